@@ -1,0 +1,373 @@
+"""Read a user's table from disk and check that it can be used for structure learning.
+
+Every check raises a specific :mod:`bnrl.errors` class whose message names the column (and the row, where
+there is one) and says how to fix the table. Nothing is dropped or filled in silently: ``on_invalid="raise"``
+is the default, and ``"drop"`` / ``"impute"`` record what they did in ``DataFrame.attrs``.
+
+Row numbers in messages read from a file are *data rows*, 1-based, not counting the header line (blank
+lines, which pandas skips, are not counted either). For a frame passed to :func:`validate_frame` directly,
+messages give the row's *index label* instead.
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import warnings
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bnrl.errors import (
+    ConfigError,
+    ConstantColumnError,
+    DuplicateColumnError,
+    EmptyDataError,
+    FileFormatError,
+    MissingValueError,
+    NonNumericColumnError,
+    TooFewRowsError,
+)
+
+__all__ = ["ACCEPTED_EXTENSIONS", "ON_INVALID", "load_table", "summarize", "validate_frame"]
+
+#: File name endings :func:`load_table` reads (matched case-insensitively).
+ACCEPTED_EXTENSIONS: tuple[str, ...] = (".csv", ".csv.gz", ".parquet")
+#: Values of the ``on_invalid`` option.
+ON_INVALID: tuple[str, ...] = ("raise", "drop", "impute")
+
+DROPPED_ATTR = "bnrl_dropped_rows"
+IMPUTED_ATTR = "bnrl_imputed_cells"
+
+_MAX_NAMES = 10  # how many offending column names a message lists before eliding
+
+
+# ----------------------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------------------
+def _names(items) -> str:
+    items = list(items)
+    shown = ", ".join(repr(x) for x in items[:_MAX_NAMES])
+    if len(items) > _MAX_NAMES:
+        shown += f", ... ({len(items) - _MAX_NAMES} more)"
+    return shown
+
+
+def _check_on_invalid(on_invalid) -> None:
+    if on_invalid not in ON_INVALID:
+        raise ConfigError(
+            f"on_invalid={on_invalid!r} is not an option; use one of {', '.join(repr(o) for o in ON_INVALID)} "
+            "('raise' reports NaN/inf cells, 'drop' removes rows holding them, 'impute' fills them with the "
+            "column mean)."
+        )
+
+
+def _extension(path: Path) -> str:
+    name = path.name.lower()
+    for ext in sorted(ACCEPTED_EXTENSIONS, key=len, reverse=True):
+        if name.endswith(ext):
+            return ext
+    suffixes = "".join(path.suffixes[-2:]) if path.suffixes else ""
+    return suffixes.lower()
+
+
+def _raw_csv_header(path: Path, compressed: bool) -> list[str] | None:
+    """The header row exactly as written (pandas renames duplicates to ``a.1``, so read it ourselves)."""
+    opener = gzip.open if compressed else open
+    with opener(path, "rt", newline="", encoding="utf-8") as fh:
+        for row in csv.reader(fh):
+            if row:  # pandas skips leading blank lines too
+                return row
+    return None
+
+
+def _duplicates(names) -> list:
+    counts = Counter(names)
+    return [name for name, c in counts.items() if c > 1]
+
+
+def _duplicate_error(dups, source: str) -> DuplicateColumnError:
+    return DuplicateColumnError(
+        f"{source}: column name(s) {_names(dups)} appear more than once; every column must have a unique "
+        "name. Rename or remove the repeated columns."
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# loading
+# ----------------------------------------------------------------------------------------------------------
+def load_table(path, *, on_invalid: str = "raise", sheet=None) -> pd.DataFrame:
+    """Read a ``.csv``, ``.csv.gz`` or ``.parquet`` file and return it validated (see :func:`validate_frame`).
+
+    Raises :class:`~bnrl.errors.FileFormatError` for a missing file, an unknown extension or contents that do
+    not parse, and the errors of :func:`validate_frame` for tables that parse but cannot be used.
+    ``sheet`` is reserved for spreadsheet formats, which are not read; passing it raises ConfigError.
+    """
+    _check_on_invalid(on_invalid)
+    path = Path(path)
+    source = str(path)
+    if sheet is not None:
+        raise ConfigError(
+            f"sheet={sheet!r} was given but bnrl reads only {', '.join(ACCEPTED_EXTENSIONS)} files, which hold "
+            "a single table; export the sheet to CSV and drop the sheet argument."
+        )
+    ext = _extension(path)
+    if ext not in ACCEPTED_EXTENSIONS:
+        raise FileFormatError(
+            f"{source}: unknown file extension {ext or '(none)'!r}; bnrl reads {', '.join(ACCEPTED_EXTENSIONS)}. "
+            "Convert the table to one of these (e.g. DataFrame.to_csv or DataFrame.to_parquet)."
+        )
+    if not path.exists():
+        raise FileFormatError(
+            f"{source}: no such file; check the path (relative paths start at {Path.cwd()})."
+        )
+    if not path.is_file():
+        raise FileFormatError(
+            f"{source}: is not a regular file (a directory?); pass the path of a table file."
+        )
+    if path.stat().st_size == 0:
+        raise EmptyDataError(f"{source}: the file is empty (0 bytes); it must hold a header and data rows.")
+
+    if ext == ".parquet":
+        df = _read_parquet(path, source)
+    else:
+        df = _read_csv(path, source, compressed=(ext == ".csv.gz"))
+    return _validate(df, on_invalid=on_invalid, source=source, row_label=lambda pos: f"data row {pos + 1}")
+
+
+def _read_csv(path: Path, source: str, compressed: bool) -> pd.DataFrame:
+    try:
+        header = _raw_csv_header(path, compressed)
+    except (OSError, EOFError, UnicodeDecodeError, csv.Error) as err:
+        raise FileFormatError(
+            f"{source}: cannot be read as {'gzip-compressed ' if compressed else ''}UTF-8 CSV ({err}); "
+            "check the file's format and encoding."
+        ) from err
+    if not header:
+        raise EmptyDataError(f"{source}: the file holds no header and no data; it must hold a table.")
+    dups = _duplicates(header)
+    if dups:
+        raise _duplicate_error(dups, source)
+    try:
+        return pd.read_csv(path, compression="gzip" if compressed else None)
+    except pd.errors.EmptyDataError as err:
+        raise EmptyDataError(f"{source}: the file holds no columns to read; it must hold a table.") from err
+    except (pd.errors.ParserError, UnicodeDecodeError, OSError, EOFError, ValueError) as err:
+        raise FileFormatError(
+            f"{source}: does not parse as CSV ({str(err).strip()}); check that every row has the same number "
+            "of comma-separated fields as the header."
+        ) from err
+
+
+def _read_parquet(path: Path, source: str) -> pd.DataFrame:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        names = pq.read_schema(path).names
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise FileFormatError(
+            f"{source}: does not parse as Parquet ({err}); check that it is a Parquet file."
+        ) from err
+    # Columns stored only to rebuild a pandas index are not data columns.
+    names = [n for n in names if not (n.startswith("__index_level_") and n.endswith("__"))]
+    dups = _duplicates(names)
+    if dups:
+        raise _duplicate_error(dups, source)
+    try:
+        return pd.read_parquet(path)
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise FileFormatError(
+            f"{source}: does not parse as Parquet ({err}); check that it is a Parquet file."
+        ) from err
+
+
+# ----------------------------------------------------------------------------------------------------------
+# validation
+# ----------------------------------------------------------------------------------------------------------
+def validate_frame(df: pd.DataFrame, *, on_invalid: str = "raise", source: str = "table") -> pd.DataFrame:
+    """Check ``df`` and return a float64 copy of it, ready for structure learning.
+
+    Checks, in order: not empty; unique column names; every column numeric (booleans become 0.0/1.0); no NaN
+    or +-inf cells (``on_invalid``: ``"raise"`` (default) reports them, ``"drop"`` removes rows holding any
+    and records the count in ``attrs["bnrl_dropped_rows"]``, ``"impute"`` fills them with the mean of the
+    column's finite values and records the count in ``attrs["bnrl_imputed_cells"]``); at least as many rows
+    as columns; no constant column. Rows in messages are given by index label; ``source`` names the table.
+    """
+    _check_on_invalid(on_invalid)
+    if not isinstance(df, pd.DataFrame):
+        raise ConfigError(
+            f"{source}: expected a pandas DataFrame, got {type(df).__name__}; wrap it in pd.DataFrame(...)."
+        )
+    return _validate(
+        df, on_invalid=on_invalid, source=source, row_label=lambda pos: f"index label {df.index[pos]!r}"
+    )
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def _to_float(col: pd.Series, name, source: str, row_label: Callable[[int], str]) -> np.ndarray:
+    dtype = col.dtype
+    fix = "Remove the column, or encode it as numbers (e.g. one-hot or category codes)."
+    if pd.api.types.is_bool_dtype(dtype) and not isinstance(dtype, pd.CategoricalDtype):
+        return col.to_numpy(dtype="float64", na_value=np.nan)
+    if (
+        pd.api.types.is_datetime64_any_dtype(dtype)
+        or pd.api.types.is_timedelta64_dtype(dtype)
+        or pd.api.types.is_complex_dtype(dtype)
+    ):
+        pos = 0
+        raise NonNumericColumnError(
+            f"{source}: column {name!r} holds {dtype} values, not real numbers (first at {row_label(pos)}: "
+            f"{col.iloc[pos]!r}). {fix}"
+        )
+    if pd.api.types.is_numeric_dtype(dtype) and not isinstance(dtype, pd.CategoricalDtype):
+        return col.to_numpy(dtype="float64", na_value=np.nan)
+    # object / string / categorical: every non-missing cell must be a number.
+    values = col.astype(object)
+    coerced = pd.to_numeric(values, errors="coerce")
+    bad = (coerced.isna() & values.notna()).to_numpy()
+    # Strings that name a number are fine; anything else (text, lists, dates, ...) is not.
+    if bad.any():
+        pos = _first_bad(bad)
+        raise NonNumericColumnError(
+            f"{source}: column {name!r} is not numeric: {int(bad.sum())} cell(s) are not numbers, the first at "
+            f"{row_label(pos)} holding {values.iloc[pos]!r}. {fix}"
+        )
+    return coerced.to_numpy(dtype="float64", na_value=np.nan)
+
+
+def _validate(
+    df: pd.DataFrame, *, on_invalid: str, source: str, row_label: Callable[[int], str]
+) -> pd.DataFrame:
+    n_rows, n_cols = df.shape
+    if n_rows == 0 or n_cols == 0:
+        raise EmptyDataError(
+            f"{source}: the table is empty ({n_rows} rows x {n_cols} columns); it needs a header of variable "
+            "names and at least one data row."
+        )
+    dups = _duplicates(list(df.columns))
+    if dups:
+        raise _duplicate_error(dups, source)
+
+    arrays = {name: _to_float(df[name], name, source, row_label) for name in df.columns}
+    values = np.column_stack([arrays[name] for name in df.columns])
+    out = pd.DataFrame(values, index=df.index.copy(), columns=df.columns.copy())
+    out.attrs = {}
+
+    bad = ~np.isfinite(values)
+    n_bad = int(bad.sum())
+    dropped = imputed = 0
+    if n_bad:
+        per_col = bad.sum(axis=0)
+        bad_cols = [c for c, k in zip(df.columns, per_col, strict=True) if k]
+        first_row = int(np.flatnonzero(bad.any(axis=1))[0])
+        first_j = int(np.flatnonzero(bad[first_row])[0])
+        first_col, first_value = df.columns[first_j], float(values[first_row, first_j])
+        detail = ", ".join(f"{c!r}: {int(k)}" for c, k in zip(df.columns, per_col, strict=True) if k)
+        if on_invalid == "raise":
+            raise MissingValueError(
+                f"{source}: {n_bad} cell(s) are NaN or +-inf (per column: {detail}); the first is in column "
+                f"{first_col!r} at {row_label(first_row)} (value {first_value}). "
+                "Fix the cells, or pass on_invalid='drop' to remove rows holding them or on_invalid='impute' "
+                "to fill them with the column mean."
+            )
+        if on_invalid == "drop":
+            keep = ~bad.any(axis=1)
+            dropped = int((~keep).sum())
+            out = out.loc[keep].copy()
+            if len(out) == 0:
+                raise EmptyDataError(
+                    f"{source}: every one of the {n_rows} rows holds a NaN or +-inf cell, so on_invalid='drop' "
+                    f"left no rows (columns with such cells: {_names(bad_cols)}). Use on_invalid='impute' or "
+                    "fix the cells."
+                )
+        else:  # impute
+            for j, name in enumerate(df.columns):
+                if not per_col[j]:
+                    continue
+                finite = values[~bad[:, j], j]
+                if finite.size == 0:
+                    raise MissingValueError(
+                        f"{source}: column {name!r} holds no finite value at all, so on_invalid='impute' has no "
+                        "mean to fill it with. Remove the column."
+                    )
+                col = values[:, j].copy()
+                col[bad[:, j]] = finite.mean()
+                out[name] = col
+            imputed = n_bad
+
+    n_rows = len(out)
+    if n_rows < n_cols:
+        raise TooFewRowsError(
+            f"{source}: the table has {n_rows} row(s) but {n_cols} columns; structure learning needs at least as "
+            "many rows as columns. Add rows, or keep fewer columns."
+        )
+    nunique = out.nunique(axis=0, dropna=False)
+    constant = [c for c in out.columns if nunique[c] <= 1]
+    if constant:
+        extra = " (after on_invalid='drop'/'impute')" if (dropped or imputed) else ""
+        raise ConstantColumnError(
+            f"{source}: column(s) {_names(constant)} hold a single value{extra}, so they carry no information. "
+            "Remove them."
+        )
+    out.attrs[DROPPED_ATTR] = dropped
+    out.attrs[IMPUTED_ATTR] = imputed
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# summary
+# ----------------------------------------------------------------------------------------------------------
+def summarize(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per column: ``n_rows, mean, std, min, max, skew, excess_kurtosis, normaltest_p``.
+
+    ``std`` uses ``ddof=1``; ``skew`` and ``excess_kurtosis`` (0 for a Gaussian) are the moment estimates
+    of :func:`scipy.stats.skew` / :func:`scipy.stats.kurtosis`; ``normaltest_p`` is the p-value of
+    D'Agostino-Pearson's test (:func:`scipy.stats.normaltest`) that the column is Gaussian (NaN when a column
+    has fewer than 8 finite values or is constant). Non-finite cells are ignored column by column.
+    """
+    from scipy import stats
+
+    if not isinstance(df, pd.DataFrame):
+        raise ConfigError(f"summarize expects a pandas DataFrame, got {type(df).__name__}.")
+    rows = {}
+    for name in df.columns:
+        try:
+            x = pd.to_numeric(df[name], errors="raise").to_numpy(dtype="float64", na_value=np.nan)
+        except (TypeError, ValueError) as err:
+            raise NonNumericColumnError(
+                f"summarize: column {name!r} is not numeric; run validate_frame first to see which cell."
+            ) from err
+        x = x[np.isfinite(x)]
+        n = x.size
+        rec = {
+            "n_rows": n,
+            "mean": np.nan,
+            "std": np.nan,
+            "min": np.nan,
+            "max": np.nan,
+            "skew": np.nan,
+            "excess_kurtosis": np.nan,
+            "normaltest_p": np.nan,
+        }
+        if n:
+            rec.update(mean=x.mean(), min=x.min(), max=x.max())
+            rec["std"] = x.std(ddof=1) if n > 1 else np.nan
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                if n > 2 and np.ptp(x) > 0:
+                    rec["skew"] = float(stats.skew(x))
+                    rec["excess_kurtosis"] = float(stats.kurtosis(x, fisher=True))
+                    if n >= 8:
+                        rec["normaltest_p"] = float(stats.normaltest(x).pvalue)
+        rows[name] = rec
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "column"
+    out["n_rows"] = out["n_rows"].astype("int64")
+    return out

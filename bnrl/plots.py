@@ -1,0 +1,73 @@
+"""Matplotlib figures used by the notebooks and the report. Each function returns the ``Axes`` it drew on."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import matplotlib.pyplot as plt
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+
+def _axes(ax=None, figsize=(5, 3)):
+    if ax is None:
+        _, ax = plt.subplots(figsize=figsize)
+    return ax
+
+
+def plot_distribution(dist: pd.Series, ax=None, title: str | None = None, color: str = "C0"):
+    """Bar plot of one discrete distribution (e.g. the Series that :func:`bnrl.inference.query` returns)."""
+    ax = _axes(ax)
+    labels = [" / ".join(map(str, k)) if isinstance(k, tuple) else str(k) for k in dist.index]
+    ax.bar(labels, dist.to_numpy(dtype=float), color=color)
+    for x, v in enumerate(dist.to_numpy(dtype=float)):
+        ax.text(x, v, f"{v:.3f}", ha="center", va="bottom", fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("probability")
+    ax.set_xlabel(" / ".join(map(str, dist.index.names)) if dist.index.names[0] is not None else "state")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_distributions(dists: Mapping[str, pd.Series], ax=None, title: str | None = None):
+    """Grouped bars comparing several distributions over the same states (e.g. prior, posterior, do)."""
+    ax = _axes(ax, figsize=(6, 3))
+    names = list(dists)
+    states = list(next(iter(dists.values())).index)
+    width = 0.8 / max(len(names), 1)
+    x = np.arange(len(states))
+    for k, name in enumerate(names):
+        vals = dists[name].reindex(states).to_numpy(dtype=float)
+        ax.bar(x + (k - (len(names) - 1) / 2) * width, vals, width, label=name, color=f"C{k}")
+    ax.set_xticks(x, [str(s) for s in states])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("probability")
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def draw_network(graph, ax=None, title: str | None = None, highlight: set | None = None):
+    """Draw a DAG (networkx, pgmpy or anything :func:`bnrl.graphs.to_digraph` accepts) in layered layout."""
+    from bnrl.graphs import to_digraph
+
+    g = to_digraph(graph)
+    ax = _axes(ax, figsize=(5, 3.5))
+    try:
+        for layer, nodes in enumerate(nx.topological_generations(g)):
+            for n in nodes:
+                g.nodes[n]["layer"] = layer
+        pos = nx.multipartite_layout(g, subset_key="layer", align="horizontal")
+        pos = {n: (x, -y) for n, (x, y) in pos.items()}
+    except nx.NetworkXUnfeasible:
+        pos = nx.spring_layout(g, seed=0)
+    colors = ["C3" if highlight and n in highlight else "C0" for n in g.nodes]
+    nx.draw_networkx(g, pos=pos, ax=ax, node_color=colors, node_size=900, font_size=8, font_color="white",
+                     arrowsize=15)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title)
+    return ax

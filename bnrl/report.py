@@ -1,0 +1,165 @@
+"""Execute the tutorial notebooks and render them as a browsable HTML report.
+
+The jupytext ``py:percent`` files in ``notebooks/`` are the reviewed source: each is read with jupytext,
+executed with nbclient in a fresh kernel (quick mode sets ``BNRL_QUICK=1`` for the kernel), and rendered
+with nbconvert's HTML exporter, plots embedded inline. ``index.html`` links one page per notebook with its
+status and run time. Every file is written atomically; a failing notebook is reported, not hidden.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from bnrl.config import QUICK_ENV
+from bnrl.errors import BnrlError, ConfigError
+from bnrl.io import atomic_write_text
+
+
+class NotebookExecutionError(BnrlError):
+    """A notebook raised while it ran."""
+
+
+@dataclass
+class NotebookResult:
+    name: str
+    source: Path
+    page: Path
+    seconds: float
+    ok: bool
+    error: str = ""
+    n_figures: int = 0
+
+
+@dataclass
+class ReportSummary:
+    index: Path
+    results: list[NotebookResult] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.results)
+
+    def lines(self) -> list[str]:
+        out = [f"report: {self.index}"]
+        for r in self.results:
+            state = "ok" if r.ok else "FAILED"
+            out.append(f"  {r.name:<40} {state:<6} {r.seconds:6.1f} s  {r.n_figures} figure(s)")
+            if r.error:
+                out.append(f"    {r.error}")
+        n_ok = sum(r.ok for r in self.results)
+        out.append(f"{n_ok}/{len(self.results)} notebooks ran without error")
+        return out
+
+
+def discover_notebooks(directory: str | os.PathLike = "notebooks") -> list[Path]:
+    """The tutorial notebooks: ``NN_name.py`` jupytext files in ``directory``, in name order."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ConfigError(f"notebook folder {directory} does not exist; run from the repository root or pass --notebooks")
+    found = sorted(p for p in directory.glob("[0-9][0-9]_*.py"))
+    if not found:
+        raise ConfigError(f"no notebooks (files named NN_name.py) in {directory}")
+    return found
+
+
+@contextmanager
+def _env(**values: str):
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def execute_notebook(source: str | os.PathLike, quick: bool = True, timeout: int = 900):
+    """Run one jupytext notebook in a fresh kernel and return the executed ``nbformat`` notebook.
+
+    Raises :class:`NotebookExecutionError` naming the notebook and the failing cell's error.
+    """
+    import jupytext
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError
+
+    source = Path(source)
+    nb = jupytext.read(source)
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                            resources={"metadata": {"path": str(source.parent.resolve())}})
+    with _env(**{QUICK_ENV: "1" if quick else "0", "MPLBACKEND": "module://matplotlib_inline.backend_inline"}):
+        try:
+            client.execute()
+        except CellExecutionError as err:
+            lines = [ln for ln in str(err).splitlines() if ln.strip()]
+            failure = NotebookExecutionError(f"{source.name}: {lines[-1] if lines else err}")
+            failure.notebook = nb  # executed up to the failing cell, its traceback in that cell's output
+            raise failure from err
+    return nb
+
+
+def _count_figures(nb) -> int:
+    return sum(
+        1 for cell in nb.cells if cell.cell_type == "code" for out in cell.get("outputs", [])
+        if "image/png" in out.get("data", {})
+    )
+
+
+def build_report(notebooks: str | os.PathLike = "notebooks", out: str | os.PathLike = "reports",
+                 quick: bool = True, timeout: int = 900) -> ReportSummary:
+    """Execute every notebook and write ``out/index.html`` plus one page per notebook."""
+    from nbconvert import HTMLExporter
+
+    out = Path(out)
+    exporter = HTMLExporter(template_name="lab")
+    summary = ReportSummary(index=out / "index.html")
+    for source in tqdm(discover_notebooks(notebooks), desc="notebooks", unit="nb"):
+        page = out / f"{source.stem}.html"
+        start = time.perf_counter()
+        try:
+            nb = execute_notebook(source, quick=quick, timeout=timeout)
+            ok, error = True, ""
+        except NotebookExecutionError as err:
+            nb, ok, error = getattr(err, "notebook", None), False, str(err)
+        seconds = time.perf_counter() - start
+        if nb is not None:
+            body, _ = exporter.from_notebook_node(nb)
+            n_fig = _count_figures(nb)
+        else:
+            body = (f"<html><body><h1>{html.escape(source.stem)}</h1><p>failed:</p>"
+                    f"<pre>{html.escape(error)}</pre></body></html>")
+            n_fig = 0
+        atomic_write_text(page, body)
+        summary.results.append(NotebookResult(source.stem, source, page, seconds, ok, error, n_fig))
+    atomic_write_text(summary.index, _index_html(summary, quick))
+    return summary
+
+
+def _index_html(summary: ReportSummary, quick: bool) -> str:
+    rows = "\n".join(
+        f"<tr><td><a href='{html.escape(r.page.name)}'>{html.escape(r.name)}</a></td>"
+        f"<td class='{'ok' if r.ok else 'fail'}'>{'ok' if r.ok else 'failed'}</td>"
+        f"<td>{r.seconds:.1f} s</td><td>{r.n_figures}</td><td>{html.escape(r.error)}</td></tr>"
+        for r in summary.results
+    )
+    mode = "quick mode (BNRL_QUICK=1: shortened loops)" if quick else "full mode"
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>bnrl report</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}td,th{{padding:.3em 1em;text-align:left}}
+.ok{{color:green}}.fail{{color:#b00}}</style></head>
+<body><h1>bnrl tutorial report</h1>
+<p>Notebooks executed in {mode} on {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>
+<table><tr><th>notebook</th><th>status</th><th>time</th><th>figures</th><th>error</th></tr>
+{rows}
+</table></body></html>
+"""

@@ -1,0 +1,66 @@
+"""The report builder on two tiny notebooks: one that plots, one that fails."""
+
+import textwrap
+
+import pytest
+
+from bnrl.errors import ConfigError
+from bnrl.report import build_report, discover_notebooks
+
+
+def _write(path, body):
+    path.write_text(textwrap.dedent(body))
+
+
+@pytest.fixture
+def nbdir(tmp_path):
+    d = tmp_path / "nbs"
+    d.mkdir()
+    _write(d / "01_plot.py", """\
+        # %% [markdown]
+        # # A plot
+        # %%
+        import os
+        import matplotlib.pyplot as plt
+        print("quick", os.environ["BNRL_QUICK"])
+        plt.plot([0, 1], [1, 0]); plt.show()
+        """)
+    _write(d / "02_fails.py", """\
+        # %%
+        raise RuntimeError("boom in cell two")
+        """)
+    (d / "helper.py").write_text("x = 1\n")  # not NN_name.py: not a notebook
+    return d
+
+
+def test_report_writes_index_and_pages(nbdir, tmp_path):
+    out = tmp_path / "reports"
+    summary = build_report(nbdir, out, quick=True, timeout=120)
+    names = [r.name for r in summary.results]
+    assert names == ["01_plot", "02_fails"]
+    ok, bad = summary.results
+    assert ok.ok and ok.n_figures == 1
+    assert not bad.ok and "boom in cell two" in bad.error
+    assert not summary.ok
+    index = (out / "index.html").read_text()
+    assert "01_plot.html" in index and "02_fails.html" in index and "failed" in index
+    page = (out / "01_plot.html").read_text()
+    assert "data:image/png;base64" in page  # plots inline
+    assert "quick 1" in page
+    assert "boom in cell two" in (out / "02_fails.html").read_text()
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
+    text = "\n".join(summary.lines())
+    assert "1/2 notebooks ran without error" in text
+
+
+def test_report_full_mode_sets_flag(nbdir, tmp_path):
+    (nbdir / "02_fails.py").unlink()
+    build_report(nbdir, tmp_path / "r", quick=False, timeout=120)
+    assert "quick 0" in (tmp_path / "r" / "01_plot.html").read_text()
+
+
+def test_discover_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        discover_notebooks(tmp_path / "missing")
+    with pytest.raises(ConfigError, match="no notebooks"):
+        discover_notebooks(tmp_path)
