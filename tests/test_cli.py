@@ -1,0 +1,99 @@
+"""The `bnrl` command: help on every command, the data commands, one-line errors with a non-zero exit."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from bnrl.cli import app
+from bnrl.data import make_benchmark
+
+runner = CliRunner()
+BNRL = [sys.executable, "-m", "bnrl.cli"]
+
+
+@pytest.mark.parametrize("args", [["--help"], ["data", "--help"], ["data", "generate", "--help"],
+                                  ["data", "inspect", "--help"], ["report", "--help"]])
+def test_help(args):
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "Usage" in result.output
+
+
+def test_generate_matches_library_and_inspect_reads_it(tmp_path: Path):
+    out = tmp_path / "x.csv"
+    result = runner.invoke(app, ["data", "generate", "--out", str(out), "--d", "6", "--n", "300",
+                                 "--noise", "nongaussian", "--seed", "3"])
+    assert result.exit_code == 0, result.output
+    expected = make_benchmark(d=6, n=300, noise="nongaussian", seed=3)
+    got = pd.read_csv(out)
+    np.testing.assert_allclose(got.to_numpy(), expected.data.to_numpy(), rtol=1e-12)
+    w = pd.read_csv(tmp_path / "x_W.csv", index_col=0)
+    np.testing.assert_allclose(w.to_numpy(), expected.weights.to_numpy(), rtol=1e-12)
+    assert list(w.columns) == list(expected.data.columns)
+
+    result = runner.invoke(app, ["data", "inspect", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["rows"] == 300 and summary["columns"] == [f"X{i}" for i in range(6)]
+    assert set(summary["summary"]["X0"]) >= {"mean", "std", "normaltest_p"}
+
+
+def test_generate_parquet(tmp_path: Path):
+    out = tmp_path / "x.parquet"
+    result = runner.invoke(app, ["data", "generate", "--out", str(out), "--d", "4", "--n", "50"])
+    assert result.exit_code == 0, result.output
+    assert pd.read_parquet(out).shape == (50, 4)
+
+
+def test_inspect_text_and_impute(tmp_path: Path):
+    path = tmp_path / "t.csv"
+    path.write_text("a,b\n1,2\n2,\n3,5\n4,1\n")
+    result = runner.invoke(app, ["data", "inspect", str(path), "--on-invalid", "impute"])
+    assert result.exit_code == 0, result.output
+    assert "imputed cells: 1" in result.output
+
+
+def _run(*args, cwd=None):
+    return subprocess.run([*BNRL, *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        ("a,b\n1,2\n,3\n4,5\n", "NaN"),
+        ("a,b\n1,x\n2,3\n4,5\n", "'b'"),
+        ("a,a\n1,2\n3,4\n5,6\n", "more than once"),
+        ("a,b\n1,2\n1,3\n1,4\n", "'a' hold a single value"),
+        ("", "empty"),
+    ],
+)
+def test_bad_data_gives_one_line_and_exit_2(tmp_path: Path, content, needle):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    proc = _run("data", "inspect", str(path))
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert needle.lower() in lines[0].lower()
+    assert "Traceback" not in proc.stderr
+
+
+def test_bad_option_value_is_a_usage_error(tmp_path: Path):
+    proc = _run("data", "generate", "--out", str(tmp_path / "x.csv"), "--noise", "cauchy")
+    assert proc.returncode == 2
+    assert "cauchy" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _run("data", "generate", "--out", str(tmp_path / "x.csv"), "--d", "1")
+    assert proc.returncode == 2 and proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+    proc = _run("data", "generate", "--out", str(tmp_path / "x.txt"))
+    assert proc.returncode == 2 and ".txt" in proc.stderr
+
+
+def test_report_on_missing_folder(tmp_path: Path):
+    proc = _run("report", "--notebooks", str(tmp_path / "nope"), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
