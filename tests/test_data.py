@@ -245,14 +245,12 @@ def test_unparseable_files(tmp_path):
         load_table(bad_gz)
 
 
-def test_bad_on_invalid_and_sheet(tmp_path):
+def test_bad_on_invalid(tmp_path):
     path = _write(_good_frame(), tmp_path, "csv")
     with pytest.raises(ConfigError, match="on_invalid='skip'"):
         load_table(path, on_invalid="skip")
     with pytest.raises(ConfigError, match="on_invalid"):
         validate_frame(_good_frame(), on_invalid=None)
-    with pytest.raises(ConfigError, match="sheet"):
-        load_table(path, sheet="Sheet1")
 
 
 def test_errors_are_bnrl_and_value_errors(tmp_path):

@@ -99,21 +99,15 @@ def _duplicate_error(dups, source: str) -> DuplicateColumnError:
 # ----------------------------------------------------------------------------------------------------------
 # loading
 # ----------------------------------------------------------------------------------------------------------
-def load_table(path, *, on_invalid: str = "raise", sheet=None) -> pd.DataFrame:
+def load_table(path, *, on_invalid: str = "raise") -> pd.DataFrame:
     """Read a ``.csv``, ``.csv.gz`` or ``.parquet`` file and return it validated (see :func:`validate_frame`).
 
     Raises :class:`~bnrl.errors.FileFormatError` for a missing file, an unknown extension or contents that do
     not parse, and the errors of :func:`validate_frame` for tables that parse but cannot be used.
-    ``sheet`` is reserved for spreadsheet formats, which are not read; passing it raises ConfigError.
     """
     _check_on_invalid(on_invalid)
     path = Path(path)
     source = str(path)
-    if sheet is not None:
-        raise ConfigError(
-            f"sheet={sheet!r} was given but bnrl reads only {', '.join(ACCEPTED_EXTENSIONS)} files, which hold "
-            "a single table; export the sheet to CSV and drop the sheet argument."
-        )
     ext = _extension(path)
     if ext not in ACCEPTED_EXTENSIONS:
         raise FileFormatError(
