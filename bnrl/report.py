@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import html
 import os
+import shutil
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -121,7 +122,7 @@ def build_report(notebooks: str | os.PathLike = "notebooks", out: str | os.PathL
     from nbconvert import HTMLExporter
 
     out = Path(out)
-    exporter = HTMLExporter(template_name="lab")
+    exporter = HTMLExporter(template_name="lab", mathjax_url=_install_mathjax(out))
     summary = ReportSummary(index=out / "index.html")
     for source in tqdm(discover_notebooks(notebooks), desc="notebooks", unit="nb"):
         page = out / f"{source.stem}.html"
@@ -143,6 +144,17 @@ def build_report(notebooks: str | os.PathLike = "notebooks", out: str | os.PathL
         summary.results.append(NotebookResult(source.stem, source, page, seconds, ok, error, n_fig))
     atomic_write_text(summary.index, _index_html(summary, quick))
     return summary
+
+
+def _install_mathjax(out: Path) -> str:
+    """Copy MathJax (shipped by the ``jupyter-server-mathjax`` package) beside the pages, so equations render
+    offline; returns the URL the pages load it from."""
+    import jupyter_server_mathjax
+
+    dst = out / "_mathjax"
+    if not (dst / "MathJax.js").exists():
+        shutil.copytree(Path(jupyter_server_mathjax.__file__).parent / "static", dst, dirs_exist_ok=True)
+    return "_mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
 
 
 def _index_html(summary: ReportSummary, quick: bool) -> str:

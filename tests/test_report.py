@@ -47,6 +47,7 @@ def test_report_writes_index_and_pages(nbdir, tmp_path):
     page = (out / "01_plot.html").read_text()
     assert "data:image/png;base64" in page  # plots inline
     assert "quick 1" in page
+    assert "_mathjax/MathJax.js" in page and (out / "_mathjax" / "MathJax.js").exists()  # equations offline
     assert "boom in cell two" in (out / "02_fails.html").read_text()
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
     text = "\n".join(summary.lines())
