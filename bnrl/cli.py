@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from bnrl.errors import BnrlError
+from bnrl.errors import BnrlError, ConfigError
 
 app = typer.Typer(help="bnrl: Bayesian networks and reinforcement learning workbench.",
                   no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
@@ -74,6 +74,62 @@ def data_inspect(
     for k, v in notes.items():
         typer.echo(f"  {k.removeprefix('bnrl_').replace('_', ' ')}: {v}")
     typer.echo(summary.to_string(float_format=lambda v: f"{v:.4g}"))
+
+
+def parse_assignments(text: str | None, option: str) -> dict[str, str]:
+    """``"A=a,B=b"`` as ``{"A": "a", "B": "b"}``; a malformed item raises :class:`ConfigError`."""
+    out: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in (text or "").split(","))):
+        name, sep, state = item.partition("=")
+        if not sep or not name.strip() or not state.strip():
+            raise ConfigError(f"{option}: cannot read {item!r}; write NAME=STATE items separated by commas, "
+                              "e.g. --evidence xray=yes,smoke=no")
+        if name.strip() in out:
+            raise ConfigError(f"{option}: {name.strip()!r} is given twice")
+        out[name.strip()] = state.strip()
+    return out
+
+
+@app.command("query")
+def query_cmd(
+    model: Path = typer.Argument(..., help="A discrete Bayesian network as a BIF file."),
+    target: list[str] = typer.Option(..., "--target", "-t", help="Query variable (repeat for a joint query)."),
+    evidence: str | None = typer.Option(None, "--evidence", "-e", help="Observed states: A=a,B=b."),
+    do: str | None = typer.Option(None, "--do", help="Interventions: C=c (what-if)."),
+    data: Path | None = typer.Option(None, "--data", help="Discrete data (CSV/Parquet, one column per node): "
+                                                          "learn the CPT posterior from it and report credible intervals."),
+    samples: int = typer.Option(1000, "--samples", help="Posterior CPT draws (with --data)."),
+    level: float = typer.Option(0.9, "--level", help="Credible level of the interval (with --data)."),
+    ess: float = typer.Option(1.0, "--ess", help="BDeu equivalent sample size of the Dirichlet prior (with --data)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the posterior draws."),
+    as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
+) -> None:
+    """P(target | evidence, do(...)) on a BIF network; with --data, under the CPT posterior with intervals."""
+    from bnrl.data import load_discrete_table, read_bif
+    from bnrl.inference import posterior_query, query
+
+    network = read_bif(model)
+    ev, interventions = parse_assignments(evidence, "--evidence"), parse_assignments(do, "--do")
+    if data is None:
+        answer = query(network, target, evidence=ev, do=interventions).to_frame()
+        how = "exact, on the network's own CPTs"
+    else:
+        from bnrl.models.cpt import CPTPosterior
+
+        table = load_discrete_table(data)
+        post = CPTPosterior(network, equivalent_sample_size=ess).fit(table, show_progress=False, seed=seed)
+        answer = posterior_query(post, target, evidence=ev, do=interventions, samples=samples, level=level,
+                                 seed=seed)
+        how = (f"CPT posterior from {len(table)} rows of {data.name} ({post.method_}), BDeu ESS {ess}, "
+               f"{samples} draws, {level:.0%} interval")
+    if as_json:
+        records = answer.reset_index().to_dict(orient="records")
+        typer.echo(json.dumps({"targets": target, "evidence": ev, "do": interventions, "method": how,
+                               "answer": records}, indent=2, default=str))
+        return
+    cond = ", ".join([f"{k}={v}" for k, v in ev.items()] + [f"do({k}={v})" for k, v in interventions.items()])
+    typer.echo(f"P({', '.join(target)}{' | ' + cond if cond else ''})  [{how}]")
+    typer.echo(answer.to_string(float_format=lambda v: f"{v:.4f}"))
 
 
 @app.command("report")

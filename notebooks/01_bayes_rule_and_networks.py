@@ -125,7 +125,8 @@ plt.show()
 # *Observing* `actuator = shutdown` tells us the sensor probably alarmed, hence a fault is likely, and
 # faults cause damage. *Forcing* the actuator to shut down, $do(\text{actuator} = \text{shutdown})$, cuts
 # the arc sensor → actuator: it says nothing about the fault, and only its protective effect remains.
-# pgmpy's `CausalInference` computes the interventional distribution.
+# We condition the mutilated network (pgmpy's `do`) by variable elimination; the tests check the answers
+# against pgmpy's `CausalInference`.
 
 # %%
 what_if = {

@@ -97,3 +97,67 @@ def test_bad_option_value_is_a_usage_error(tmp_path: Path):
 def test_report_on_missing_folder(tmp_path: Path):
     proc = _run("report", "--notebooks", str(tmp_path / "nope"), "--out", str(tmp_path / "r"))
     assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def asia_csv(tmp_path_factory):
+    from pgmpy.sampling import BayesianModelSampling
+
+    from bnrl.data import load_network
+
+    path = tmp_path_factory.mktemp("q") / "asia.csv"
+    BayesianModelSampling(load_network("asia")).forward_sample(size=300, seed=0, show_progress=False).to_csv(
+        path, index=False)
+    return path
+
+
+ASIA = str(Path(__file__).resolve().parents[1] / "data" / "networks" / "asia.bif")
+
+
+def test_query_exact_matches_library():
+    from bnrl.data import load_network
+    from bnrl.inference import query
+
+    result = runner.invoke(app, ["query", ASIA, "-t", "lung", "-e", "xray=yes", "--do", "smoke=yes", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    expect = query(load_network("asia"), "lung", evidence={"xray": "yes"}, do={"smoke": "yes"})
+    got = {r["lung"]: r["probability"] for r in out["answer"]}
+    assert got["yes"] == pytest.approx(expect["yes"])
+
+
+def test_query_with_data_reports_interval(asia_csv):
+    result = runner.invoke(app, ["query", ASIA, "-t", "lung", "-e", "xray=yes", "--data", str(asia_csv),
+                                 "--samples", "200", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.output)["answer"]
+    assert {"point", "mean", "lower", "upper"} <= set(rows[0])
+    assert all(r["lower"] <= r["mean"] <= r["upper"] for r in rows)
+    text = runner.invoke(app, ["query", ASIA, "-t", "lung", "-t", "tub", "--data", str(asia_csv), "--samples", "50"])
+    assert text.exit_code == 0 and "90% interval" in text.output
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["-t", "nope"], "unknown target"),
+        (["-t", "lung", "-e", "xray"], "NAME=STATE"),
+        (["-t", "lung", "-e", "xray=maybe"], "unknown state 'maybe'"),
+        (["-t", "lung", "-e", "smoke=yes", "--do", "smoke=no"], "both as evidence and as intervention"),
+    ],
+)
+def test_query_bad_input(args, needle):
+    proc = _run("query", ASIA, *args)
+    assert proc.returncode == 2, proc.stderr
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_query_bad_files(tmp_path: Path, asia_csv):
+    bad = tmp_path / "bad.bif"
+    bad.write_text("network { this is not BIF")
+    proc = _run("query", str(bad), "-t", "x")
+    assert proc.returncode == 2 and "bad.bif" in proc.stderr and "Traceback" not in proc.stderr
+    wrong = tmp_path / "wrong.csv"
+    pd.read_csv(asia_csv).rename(columns={"lung": "lungs"}).to_csv(wrong, index=False)
+    proc = _run("query", ASIA, "-t", "tub", "--data", str(wrong))
+    assert proc.returncode == 2 and "lung" in proc.stderr and "Traceback" not in proc.stderr

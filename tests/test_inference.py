@@ -120,3 +120,22 @@ def test_rejection_estimate_converges(bn):
     pd.testing.assert_series_equal(est, again)
     with pytest.raises(QueryError, match="at least 1"):
         rejection_estimate(bn, "fault", n=0)
+
+
+def test_intervention_agrees_with_pgmpy_causal_inference_and_leaves_ancestors(bn):
+    from pgmpy.inference import CausalInference
+
+    ci = CausalInference(bn)
+    for target, do, evidence in [("damage", {"actuator": "run"}, {}), ("damage", {"sensor": "alarm"}, {}),
+                                 ("actuator", {"load": "high"}, {}), ("damage", {"sensor": "normal"},
+                                                                      {"fault": "yes"})]:
+        ours = query(bn, target, evidence=evidence, do=do)
+        theirs = ci.query([target], do=do, evidence=evidence or None, show_progress=False)
+        np.testing.assert_allclose(ours.to_numpy(), theirs.values, atol=1e-10)
+    # evidence beside an intervention: in the mutilated graph load is d-separated from damage, so the
+    # answer is sum_f P(f) P(damage | f, shutdown) = 0.00725. pgmpy 1.1.2's CausalInference returns 0.00652
+    # here, which is why bnrl conditions the mutilated network instead.
+    got = query(bn, "damage", evidence={"load": "low"}, do={"actuator": "shutdown"})["yes"]
+    assert got == pytest.approx(0.05 * 0.05 + 0.95 * 0.005)
+    # an intervention does not change its ancestors (pgmpy's CausalInference refuses this query)
+    pd.testing.assert_series_equal(query(bn, "fault", do={"actuator": "run"}), query(bn, "fault"))

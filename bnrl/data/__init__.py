@@ -1,6 +1,13 @@
 """Data for bnrl: reading and checking user tables, synthetic linear-SEM benchmarks, and shipped networks."""
 
-from bnrl.data.loading import ACCEPTED_EXTENSIONS, ON_INVALID, load_table, summarize, validate_frame
+from bnrl.data.loading import (
+    ACCEPTED_EXTENSIONS,
+    ON_INVALID,
+    load_discrete_table,
+    load_table,
+    summarize,
+    validate_frame,
+)
 from bnrl.data.repository import (
     BENCHMARK_PARAMS,
     BENCHMARK_SEEDS,
@@ -31,6 +38,7 @@ __all__ = [
     "data_dir",
     "list_networks",
     "load_benchmark",
+    "load_discrete_table",
     "load_network",
     "load_table",
     "make_benchmark",

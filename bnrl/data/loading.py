@@ -32,7 +32,7 @@ from bnrl.errors import (
     TooFewRowsError,
 )
 
-__all__ = ["ACCEPTED_EXTENSIONS", "ON_INVALID", "load_table", "summarize", "validate_frame"]
+__all__ = ["ACCEPTED_EXTENSIONS", "ON_INVALID", "load_discrete_table", "load_table", "summarize", "validate_frame"]
 
 #: File name endings :func:`load_table` reads (matched case-insensitively).
 ACCEPTED_EXTENSIONS: tuple[str, ...] = (".csv", ".csv.gz", ".parquet")
@@ -106,6 +106,12 @@ def load_table(path, *, on_invalid: str = "raise") -> pd.DataFrame:
     not parse, and the errors of :func:`validate_frame` for tables that parse but cannot be used.
     """
     _check_on_invalid(on_invalid)
+    df, source = _read_file(path)
+    return _validate(df, on_invalid=on_invalid, source=source, row_label=lambda pos: f"data row {pos + 1}")
+
+
+def _read_file(path, dtype=None) -> tuple[pd.DataFrame, str]:
+    """Read a table file after checking its extension, existence and size; return it and its name."""
     path = Path(path)
     source = str(path)
     ext = _extension(path)
@@ -124,15 +130,27 @@ def load_table(path, *, on_invalid: str = "raise") -> pd.DataFrame:
         )
     if path.stat().st_size == 0:
         raise EmptyDataError(f"{source}: the file is empty (0 bytes); it must hold a header and data rows.")
-
     if ext == ".parquet":
         df = _read_parquet(path, source)
-    else:
-        df = _read_csv(path, source, compressed=(ext == ".csv.gz"))
-    return _validate(df, on_invalid=on_invalid, source=source, row_label=lambda pos: f"data row {pos + 1}")
+        return (df if dtype is None else df.astype(dtype).where(df.notna())), source
+    return _read_csv(path, source, compressed=(ext == ".csv.gz"), dtype=dtype), source
 
 
-def _read_csv(path: Path, source: str, compressed: bool) -> pd.DataFrame:
+def load_discrete_table(path) -> pd.DataFrame:
+    """Read a table of discrete states (one column per variable) for a Bayesian network.
+
+    Every cell is read as text (``"1"`` and ``"yes"`` alike), so states match a BIF file's state names;
+    empty cells stay missing (NaN) for :class:`bnrl.models.cpt.CPTPosterior` to handle. The file checks are
+    those of :func:`load_table`; the numeric checks do not apply.
+    """
+    df, source = _read_file(path, dtype=str)
+    if df.shape[0] == 0 or df.shape[1] == 0:
+        raise EmptyDataError(f"{source}: the table has {df.shape[0]} rows and {df.shape[1]} columns; "
+                             "it needs a header and at least one data row.")
+    return df
+
+
+def _read_csv(path: Path, source: str, compressed: bool, dtype=None) -> pd.DataFrame:
     try:
         header = _raw_csv_header(path, compressed)
     except (OSError, EOFError, UnicodeDecodeError, csv.Error) as err:
@@ -146,7 +164,7 @@ def _read_csv(path: Path, source: str, compressed: bool) -> pd.DataFrame:
     if dups:
         raise _duplicate_error(dups, source)
     try:
-        return pd.read_csv(path, compression="gzip" if compressed else None)
+        return pd.read_csv(path, compression="gzip" if compressed else None, dtype=dtype)
     except pd.errors.EmptyDataError as err:
         raise EmptyDataError(f"{source}: the file holds no columns to read; it must hold a table.") from err
     except (pd.errors.ParserError, UnicodeDecodeError, OSError, EOFError, ValueError) as err:

@@ -2,7 +2,7 @@
 
 Paper Sec 2.1: Bayes' rule (eq. 3), the network B = <G, P> (eqs. 4-5) and the posterior P(X_i = q | E = e)
 (eq. 6). Observational queries use pgmpy's ``VariableElimination``; interventional (what-if) queries
-P(X | do(x), E = e) use pgmpy's ``CausalInference``. Every answer is a ``pandas.Series`` of probabilities
+P(X | do(x), E = e) condition the mutilated network (pgmpy's ``do``) by variable elimination. Every answer is a ``pandas.Series`` of probabilities
 indexed by the target's states (a ``MultiIndex`` for several targets).
 """
 
@@ -77,7 +77,7 @@ def joint_table(model) -> pd.DataFrame:
 
 def enumerate_query(model, targets: str | Iterable[str], evidence: Mapping[str, object] | None = None) -> pd.Series:
     """P(targets | evidence) by summing the enumerated joint table: an independent check of :func:`query`."""
-    targets = _as_list(targets)
+    targets = as_targets(targets)
     evidence = dict(evidence or {})
     _validate(model, targets, evidence, {})
     joint = joint_table(model)
@@ -131,27 +131,38 @@ def query(
     >>> round(float(query(bn, "fault", evidence={"sensor": "alarm"})["yes"]), 3)
     0.436
     """
-    from pgmpy.inference import CausalInference, VariableElimination
+    from pgmpy.inference import VariableElimination
 
-    targets = _as_list(targets)
+    targets = as_targets(targets)
     evidence = dict(evidence or {})
     do = dict(do or {})
     model = _validate(model, targets, evidence, do)
+    net, observed = (mutilate(model, do), {**evidence, **do}) if do else (model, evidence)
     if evidence:
-        ev_vars = list(evidence)
-        if do:
-            p_ev = CausalInference(model).query(ev_vars, do=do, show_progress=False)
-        else:
-            p_ev = VariableElimination(model).query(ev_vars, show_progress=False)
-        if float(p_ev.get_value(**evidence)) <= 1e-15:
+        p_ev = VariableElimination(net).query(list(observed), show_progress=False)
+        if float(p_ev.get_value(**observed)) <= 1e-15:
             cond = f" under do({do})" if do else ""
             raise QueryError(f"the evidence {evidence} has probability zero{cond}; the posterior is undefined. "
                              "Drop or change the evidence.")
-    if do:
-        factor = CausalInference(model).query(targets, do=do, evidence=evidence or None, show_progress=False)
-    else:
-        factor = VariableElimination(model).query(targets, evidence=evidence or None, show_progress=False)
+    factor = VariableElimination(net).query(targets, evidence=observed or None, show_progress=False)
     return factor_to_series(factor, targets)
+
+
+def mutilate(model, do: Mapping[str, object]):
+    """The mutilated network of ``do(X = x)``: X's incoming arcs cut (pgmpy ``do``), X's CPD made uniform.
+
+    In it X has no parents, so conditioning on X = x equals intervening: P(v | do(x)) of the original
+    network is P(v | X = x) of this one (the truncated factorisation). Unlike pgmpy's ``CausalInference``,
+    this also answers queries about X's ancestors (unchanged by the intervention).
+    """
+    from pgmpy.factors.discrete import TabularCPD
+
+    net = model.do(list(do))
+    for var in do:
+        states = list(net.states[var])
+        net.remove_cpds(net.get_cpds(var))
+        net.add_cpds(TabularCPD(var, len(states), [[1 / len(states)]] * len(states), state_names={var: states}))
+    return net
 
 
 def factor_to_series(factor, order: list[str] | None = None) -> pd.Series:
@@ -169,7 +180,7 @@ def factor_to_series(factor, order: list[str] | None = None) -> pd.Series:
 
 
 # --- validation at the boundary ---------------------------------------------------------------------------
-def _as_list(targets) -> list[str]:
+def as_targets(targets) -> list[str]:
     out = [targets] if isinstance(targets, str) else list(targets)
     if not out:
         raise QueryError("name at least one target variable")
@@ -192,16 +203,23 @@ def _checked(model):
 
 def _validate(model, targets: list[str], evidence: dict, do: dict):
     model = _checked(model)
-    nodes = set(model.nodes())
+    check_assignment(set(model.nodes()), model.states, targets, evidence, do)
+    return model
+
+
+def check_assignment(nodes, states: Mapping, targets: list, evidence: Mapping, do: Mapping) -> None:
+    """Raise :class:`QueryError` unless targets, evidence and interventions name known variables and states,
+    no variable is both observed and intervened on, and no target is fixed by either."""
+    nodes = set(nodes)
     for role, names in (("target", targets), ("evidence", evidence), ("intervention", do)):
         unknown = [v for v in names if v not in nodes]
         if unknown:
-            raise QueryError(f"unknown {role} variable(s) {unknown}; the network has {sorted(nodes)}")
+            raise QueryError(f"unknown {role} variable(s) {unknown}; the network has {sorted(map(str, nodes))}")
     for role, assignment in (("evidence", evidence), ("intervention", do)):
         for var, state in assignment.items():
-            if state not in model.states[var]:
+            if state not in list(states[var]):
                 raise QueryError(f"unknown state {state!r} for {role} variable {var!r}; "
-                                 f"its states are {list(model.states[var])}")
+                                 f"its states are {list(states[var])}")
     both = sorted(set(evidence) & set(do))
     if both:
         raise QueryError(f"{both} appear both as evidence and as intervention; condition on a variable or "
@@ -210,7 +228,6 @@ def _validate(model, targets: list[str], evidence: dict, do: dict):
     if clash:
         raise QueryError(f"target(s) {clash} are also observed or intervened on; their answer is fixed. "
                          "Remove them from the targets")
-    return model
 
 
 def rejection_estimate(model, targets: str | Iterable[str], evidence: Mapping[str, object] | None = None,
@@ -222,7 +239,7 @@ def rejection_estimate(model, targets: str | Iterable[str], evidence: Mapping[st
     from pgmpy.factors.discrete import State
     from pgmpy.sampling import BayesianModelSampling
 
-    targets = _as_list(targets)
+    targets = as_targets(targets)
     evidence = dict(evidence or {})
     model = _validate(model, targets, evidence, {})
     if n < 1:
@@ -235,3 +252,20 @@ def rejection_estimate(model, targets: str | Iterable[str], evidence: Mapping[st
     levels = [list(model.states[t]) for t in targets]
     index = pd.Index(levels[0], name=targets[0]) if len(targets) == 1 else pd.MultiIndex.from_product(levels, names=targets)
     return (counts.reindex(index, fill_value=0) / n).astype(float).rename("probability")
+
+
+def map_query(model, variables: str | Iterable[str] | None = None,
+              evidence: Mapping[str, object] | None = None) -> dict[str, object]:
+    """The jointly most probable states of ``variables`` given ``evidence`` (pgmpy ``map_query``).
+
+    With ``variables=None`` this is the most probable explanation (MPE): the single most probable state
+    of every variable that is not observed.
+    """
+    from pgmpy.inference import VariableElimination
+
+    evidence = dict(evidence or {})
+    model = _checked(model)
+    variables = [v for v in model.nodes() if v not in evidence] if variables is None else as_targets(variables)
+    model = _validate(model, variables, evidence, {})
+    query(model, variables[0], evidence)  # raises on zero-probability evidence
+    return dict(VariableElimination(model).map_query(variables, evidence=evidence or None, show_progress=False))

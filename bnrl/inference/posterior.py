@@ -1,0 +1,69 @@
+"""What-if queries under the CPT posterior: each answer with a credible interval (paper Sec 3.4, Step 7).
+
+The CPTs are uncertain after finite data (their posterior comes from :class:`bnrl.models.cpt.CPTPosterior`),
+so a query's answer is uncertain too. :func:`posterior_query` reports
+
+* ``point``: the exact answer on the posterior-mean network (pgmpy variable elimination or causal
+  inference on :meth:`~bnrl.models.cpt.CPTPosterior.posterior_mean_model`);
+* ``mean``, ``sd``, ``lower``, ``upper``: the distribution of the answer over ``samples`` posterior CPT
+  draws, each draw answered exactly (:func:`bnrl.inference.batched.batched_query`); ``lower``/``upper``
+  are the equal-tailed ``level`` credible interval (quantiles of the draws).
+
+``point`` and ``mean`` differ in general: the answer is a nonlinear function of the CPTs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import torch
+
+from bnrl.errors import ConfigError
+from bnrl.inference.batched import batched_query
+from bnrl.inference.exact import as_targets, query
+
+
+def answer_draws(posterior, targets, evidence=None, do=None, samples: int = 1000, seed: int = 0) -> torch.Tensor:
+    """The answer to the query under each of ``samples`` posterior CPT draws: shape ``(samples, *cards)``."""
+    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+        raise ConfigError(f"samples must be a positive integer, got {samples!r}")
+    draws = posterior.posterior_samples(samples, seed=seed)
+    return batched_query(posterior.structure_, draws, targets, evidence, do)
+
+
+def posterior_query(posterior, targets, evidence=None, do=None, samples: int = 1000, level: float = 0.9,
+                    seed: int = 0) -> pd.DataFrame:
+    """P(targets | evidence, do) with its posterior uncertainty: one row per target state.
+
+    Returns a DataFrame indexed by the target's states (a MultiIndex for several targets) with columns
+    ``point``, ``mean``, ``sd``, ``lower``, ``upper``; ``attrs`` records ``samples``, ``level`` and the query.
+
+    >>> from bnrl.data import load_network
+    >>> from bnrl.models.cpt import CPTPosterior
+    >>> from pgmpy.sampling import BayesianModelSampling
+    >>> asia = load_network("asia")
+    >>> data = BayesianModelSampling(asia).forward_sample(size=500, seed=0, show_progress=False)
+    >>> post = CPTPosterior(asia).fit(data)
+    >>> answer = posterior_query(post, "lung", evidence={"xray": "yes"}, samples=200)
+    >>> list(answer.columns)
+    ['point', 'mean', 'sd', 'lower', 'upper']
+    """
+    if not (isinstance(level, float | int) and 0 < float(level) < 1):
+        raise ConfigError(f"level must lie strictly between 0 and 1 (e.g. 0.9), got {level!r}")
+    targets = as_targets(targets)
+    draws = answer_draws(posterior, targets, evidence, do, samples, seed).reshape(samples, -1).numpy()
+    point = query(posterior.posterior_mean_model(), targets, evidence=evidence, do=do)
+    tail = (1 - float(level)) / 2
+    frame = pd.DataFrame(
+        {
+            "point": point.to_numpy(),
+            "mean": draws.mean(axis=0),
+            "sd": draws.std(axis=0, ddof=1) if samples > 1 else np.zeros(draws.shape[1]),
+            "lower": np.quantile(draws, tail, axis=0),
+            "upper": np.quantile(draws, 1 - tail, axis=0),
+        },
+        index=point.index,
+    )
+    frame.attrs.update(samples=samples, level=float(level), targets=targets, evidence=dict(evidence or {}),
+                       do=dict(do or {}))
+    return frame
