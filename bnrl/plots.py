@@ -71,3 +71,21 @@ def draw_network(graph, ax=None, title: str | None = None, highlight: set | None
     if title:
         ax.set_title(title)
     return ax
+
+
+def plot_interval_answer(answer: pd.DataFrame, ax=None, title: str | None = None, color: str = "C0"):
+    """Bars of a posterior query's mean with its credible interval (the frame ``posterior_query`` returns)."""
+    ax = _axes(ax)
+    labels = [" / ".join(map(str, k)) if isinstance(k, tuple) else str(k) for k in answer.index]
+    mean = answer["mean"].to_numpy(dtype=float)
+    err = np.vstack([mean - answer["lower"].to_numpy(dtype=float), answer["upper"].to_numpy(dtype=float) - mean])
+    ax.bar(labels, mean, color=color, alpha=0.7, yerr=np.clip(err, 0, None), capsize=6)
+    ax.scatter(labels, answer["point"].to_numpy(dtype=float), color="k", marker="_", s=300, zorder=3,
+               label="posterior-mean network")
+    level = answer.attrs.get("level")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("probability" + (f" ({level:.0%} interval)" if level else ""))
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    return ax

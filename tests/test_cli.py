@@ -101,13 +101,10 @@ def test_report_on_missing_folder(tmp_path: Path):
 
 @pytest.fixture(scope="module")
 def asia_csv(tmp_path_factory):
-    from pgmpy.sampling import BayesianModelSampling
-
-    from bnrl.data import load_network
+    from bnrl.data import load_network, sample_network
 
     path = tmp_path_factory.mktemp("q") / "asia.csv"
-    BayesianModelSampling(load_network("asia")).forward_sample(size=300, seed=0, show_progress=False).to_csv(
-        path, index=False)
+    sample_network(load_network("asia"), 300, seed=0).to_csv(path, index=False)
     return path
 
 

@@ -4,9 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from pgmpy.sampling import BayesianModelSampling
 
-from bnrl.data import load_network
+from bnrl.data import load_network, sample_network
 from bnrl.errors import ConfigError, QueryError
 from bnrl.inference import answer_draws, map_query, posterior_query, query
 from bnrl.inference.batched import batched_query, relevant_nodes
@@ -15,7 +14,7 @@ from bnrl.models.examples import control_system_network
 
 
 def _sample(model, n, seed=0):
-    return BayesianModelSampling(model).forward_sample(size=n, seed=seed, show_progress=False)
+    return sample_network(model, n, seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +138,16 @@ def test_map_and_mpe():
     assert mpe["fault"] == "no" and mpe["actuator"] == "run"
     with pytest.raises(QueryError, match="unknown target"):
         map_query(bn, "nope")
+
+
+def test_sample_network_is_seeded_and_checked():
+    bn = control_system_network()
+    a, b = sample_network(bn, 50, seed=4), sample_network(bn, 50, seed=4)
+    pd.testing.assert_frame_equal(a, b)
+    assert list(a.columns) == list(bn.nodes()) and set(a["fault"]) <= {"yes", "no"}
+    with pytest.raises(ConfigError, match="positive integer"):
+        sample_network(bn, 0)
+    from bnrl.errors import ModelError
+
+    with pytest.raises(ModelError, match="DiscreteBayesianNetwork"):
+        sample_network("asia", 5)

@@ -17,6 +17,7 @@ from bnrl.data.repository import (
     load_benchmark,
     load_network,
     read_bif,
+    sample_network,
 )
 from bnrl.data.synthetic import (
     NOISE_TYPES,
@@ -43,6 +44,7 @@ __all__ = [
     "load_table",
     "make_benchmark",
     "read_bif",
+    "sample_network",
     "simulate_linear_sem",
     "simulate_noise",
     "simulate_weights",

@@ -166,3 +166,20 @@ def load_benchmark(noise: str = "gaussian", seed: int = 0) -> SyntheticDataset:
     return SyntheticDataset(
         data=data, dag=weights_to_dag(weights), weights=weights, noise=noise, seed=int(seed)
     )
+
+
+def sample_network(model, n: int, seed: int | None = 0) -> pd.DataFrame:
+    """``n`` rows of forward samples from a discrete network (pgmpy ``BayesianModelSampling``), seeded.
+
+    Columns in the network's node order, values its state names; what the tutorials and tests train on
+    when a network with known CPTs plays the "true" system.
+    """
+    from pgmpy.models import DiscreteBayesianNetwork
+    from pgmpy.sampling import BayesianModelSampling
+
+    if not isinstance(model, DiscreteBayesianNetwork):
+        raise ModelError(f"expected a pgmpy DiscreteBayesianNetwork, got {type(model).__name__}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"n must be a positive integer number of rows, got {n!r}")
+    frame = BayesianModelSampling(model).forward_sample(size=n, seed=seed, show_progress=False)
+    return frame[list(model.nodes())]

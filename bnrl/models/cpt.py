@@ -817,6 +817,16 @@ class CPTPosterior:
             )
         return pd.concat(frames, ignore_index=True)
 
+    def query(self, targets, evidence=None, do=None, samples: int = 1000, level: float = 0.9, seed: int = 0):
+        """P(targets | evidence, do(...)) with its credible interval over ``samples`` posterior CPT draws.
+
+        See :func:`bnrl.inference.posterior_query` (columns ``point, mean, sd, lower, upper``).
+        """
+        from bnrl.inference.posterior import posterior_query
+
+        self._fitted()
+        return posterior_query(self, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
+
     def plot_cpt(self, node: Hashable, ax=None, level: float = 0.9):
         """Prior and posterior credible interval (error bars) and mean of every CPT entry of ``node``.
 
