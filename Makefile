@@ -36,7 +36,8 @@ bench: install
 ## make lab: JupyterLab on 127.0.0.1 with a fresh token, opening notebooks/
 lab: install
 	$(BIN)/jupyter lab --ip=127.0.0.1 --port=$(PORT) --no-browser --notebook-dir=notebooks \
-		--IdentityProvider.token=$$($(BIN)/python -c 'import secrets; print(secrets.token_hex(16))')
+		--IdentityProvider.token=$$($(BIN)/python -c 'import secrets; print(secrets.token_hex(16))') \
+		$$([ "$$(id -u)" = 0 ] && echo --allow-root)
 
 ## make notebooks-sync: regenerate each .ipynb (no outputs) from its reviewed .py:percent source
 notebooks-sync: install

@@ -50,7 +50,7 @@ class WhatIfPanel:
             dd = w.Dropdown(options=[ANY, *map(str, s.states[v])], value=ANY, description=str(v),
                             layout=w.Layout(width="260px"))
             dd.add_class(f"bnrl-state-{v}")
-            mode = w.ToggleButtons(options=["observe", "do"], value="observe", style={"button_width": "70px"})
+            mode = w.ToggleButtons(options=["observe", "do"], value="observe", style={"button_width": "80px"})
             mode.add_class(f"bnrl-mode-{v}")
             self.states[v], self.modes[v] = dd, mode
             rows.append(w.HBox([dd, mode]))

@@ -1,0 +1,103 @@
+"""End to end in a real browser: JupyterLab serves notebook 04, headless Chromium runs it, a user changes a
+dropdown of the what-if panel, and the displayed posterior changes.
+
+Needs Debian's ``chromium`` (``apt-get install chromium``; ``.ci/run`` installs it) driven by Playwright's
+Python package with ``executable_path``; no browser is downloaded. ``BNRL_CHROMIUM`` overrides the path.
+"""
+
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", "--disable-dev-shm-usage"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def lab(tmp_path):
+    work = tmp_path / "nb"
+    work.mkdir()
+    shutil.copy(ROOT / "notebooks" / "04_what_if_queries.ipynb", work)
+    port, token = _free_port(), secrets.token_hex(16)
+    env = {**os.environ, "BNRL_QUICK": "1", "JUPYTER_RUNTIME_DIR": str(tmp_path / "rt"),
+           "JUPYTER_CONFIG_DIR": str(tmp_path / "cfg"), "JUPYTERLAB_SETTINGS_DIR": str(tmp_path / "settings"),
+           "JUPYTERLAB_WORKSPACES_DIR": str(tmp_path / "ws")}
+    log = open(tmp_path / "lab.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
+         f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={work}", "--LabApp.news_url=",
+         *(["--allow-root"] if os.geteuid() == 0 else []),
+         "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
+        env=env, stdout=log, stderr=subprocess.STDOUT,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 90
+        while True:
+            try:
+                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2)
+                break
+            except OSError:
+                if proc.poll() is not None or time.time() > deadline:
+                    raise RuntimeError("JupyterLab did not start:\n" + (tmp_path / "lab.log").read_text()) from None
+                time.sleep(0.5)
+        yield base, token
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+def test_what_if_panel_reacts_in_jupyterlab(lab):
+    from playwright.sync_api import sync_playwright
+
+    chromium = os.environ.get("BNRL_CHROMIUM") or shutil.which("chromium")
+    assert chromium, "Debian's chromium is needed for this test: apt-get install chromium (or set BNRL_CHROMIUM)"
+    base, token = lab
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(f"{base}/lab/tree/04_what_if_queries.ipynb?token={token}", timeout=90_000)
+            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=90_000)
+            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
+            page.get_by_role("menuitem", name="Run", exact=True).click()
+            page.get_by_text("Run All Cells", exact=True).click()
+            summary = page.locator(".bnrl-summary").first
+            summary.wait_for(state="attached", timeout=240_000)
+            page.wait_for_function(
+                "() => { const s = document.querySelector('.bnrl-summary'); return s && s.innerText.includes('xray=yes'); }",
+                timeout=240_000,
+            )  # the notebook's last cell sets xray=yes from code
+            before = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
+            dropdown = page.locator(".bnrl-state-smoke select").first
+            dropdown.scroll_into_view_if_needed(timeout=30_000)
+            dropdown.select_option("yes")
+            page.wait_for_function(
+                "() => document.querySelector('.bnrl-summary').innerText.includes('smoke=yes')", timeout=60_000)
+            after = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
+            page.screenshot(path=str(Path(os.environ.get("BNRL_SCREENSHOT_DIR", "/tmp")) / "bnrl_browser_test.png"))
+        finally:
+            browser.close()
+    assert "P(lung | xray=yes)" in before
+    assert "P(lung | smoke=yes, xray=yes)" in after or "P(lung | xray=yes, smoke=yes)" in after
+    numbers = lambda text: [ln for ln in text.splitlines() if ln.strip().startswith(("yes", "no"))]  # noqa: E731
+    assert numbers(before) != numbers(after), (before, after)
