@@ -1,5 +1,40 @@
-"""Structure search over DAGs. :mod:`bnrl.structure.exact` holds the exact, score-optimal oracle."""
+"""Structure search over DAGs (paper Sec 3.1-3.2, Sec 4.2).
 
+- :mod:`bnrl.structure.exact`: the exact, score-optimal oracle (dynamic programming over subsets).
+- :mod:`bnrl.structure.baselines`: the paper's "traditional methods", one adapter each (PC, GES, HC, K2,
+  NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact) behind :func:`learn_baseline`.
+"""
+
+from bnrl.structure.baselines import (
+    BASELINES,
+    K2_DEFAULT_MAX_PARENTS,
+    K2MaxParentsChoice,
+    LearnResult,
+    choose_k2_max_parents,
+    general_graph_to_digraph,
+    k2_random_orders,
+    k2_search,
+    learn_baseline,
+    random_orders,
+)
 from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
+from bnrl.structure.notears import notears_linear
 
-__all__ = ["MAX_EXACT_D", "MAX_EXACT_D_EQUAL", "ExactResult", "ExactSearchTimeout", "exact_search"]
+__all__ = [
+    "BASELINES",
+    "K2_DEFAULT_MAX_PARENTS",
+    "MAX_EXACT_D",
+    "MAX_EXACT_D_EQUAL",
+    "ExactResult",
+    "ExactSearchTimeout",
+    "K2MaxParentsChoice",
+    "LearnResult",
+    "choose_k2_max_parents",
+    "exact_search",
+    "general_graph_to_digraph",
+    "k2_random_orders",
+    "k2_search",
+    "learn_baseline",
+    "notears_linear",
+    "random_orders",
+]

@@ -1,0 +1,673 @@
+"""The Sec. 4.2 "traditional method" baselines behind one call: :func:`learn_baseline`.
+
+Each method is a small adapter over its library; :data:`BASELINES` maps its name to the adapter, and every
+adapter returns a :class:`LearnResult` over the data's columns (in column order).
+
+=================  ===========================================================================  ==========
+name               what runs                                                                    returns
+=================  ===========================================================================  ==========
+``pc``             causal-learn ``PC.pc`` (Fisher-z, ``alpha=0.05``, stable)                     CPDAG
+``ges``            causal-learn ``GES.ges`` with ``local_score_BIC``                             CPDAG
+``hc``             pgmpy ``causal_discovery.HillClimbSearch`` with ``structure_score.BICGauss``  DAG
+``k2``             K2 search (Cooper & Herskovits 1992) on bnrl's BIC, one random node order     DAG
+``notears``        linear NOTEARS (:mod:`bnrl.structure.notears`), ``lambda1=0.1``              DAG
+``icalingam``      ``lingam.ICALiNGAM(random_state=seed)``, ``|w| > 0.3``                         DAG
+``directlingam``   ``lingam.DirectLiNGAM(random_state=seed)``, ``|w| > 0.3``                      DAG
+``dagma``          ``dagma.linear.DagmaLinear(loss_type="l2")``, ``lambda1=0.02``, ``w_threshold=0.3``  DAG
+``exact``          :func:`bnrl.structure.exact.exact_search` on :class:`bnrl.scores.BICScore`    DAG
+=================  ===========================================================================  ==========
+
+Conventions
+-----------
+* Graphs are read row -> column everywhere (``A[i, j] != 0`` means ``i -> j``). **lingam** stores the
+  opposite, ``adjacency_matrix_[i, j]`` = effect of ``j`` on ``i``, so its matrix is transposed here.
+  **causal-learn** ``GeneralGraph.graph``: ``G[j, i] = 1, G[i, j] = -1`` is ``i -> j``; ``G[i, j] = G[j, i]
+  = -1`` is ``i - j``; ``G[i, j] = G[j, i] = 1`` is ``i <-> j`` (see :func:`general_graph_to_digraph`).
+* A CPDAG's undirected edge ``i - j`` is stored as both arcs ``i -> j`` and ``j -> i`` (the
+  :mod:`bnrl.graphs` convention; score it with ``structure_metrics(..., undirected="strict"|"lenient")``).
+  PC can also return bidirected ``i <-> j`` pairs (conflicting v-structures); they are stored the same way
+  (an unoriented adjacency) and counted in ``params["n_bidirected"]``.
+* Weighted methods (NOTEARS, DAGMA, both LiNGAMs) keep the edges with ``|w| > w_threshold`` (0.3, the value
+  of the NOTEARS / DAGMA papers and of the paper's pruning step) and return those weights in
+  ``LearnResult.weights`` (row -> column). If thresholding leaves a cycle (possible for the continuous
+  optimisers, whose ``h(W)`` is only ~0), the weakest edges are dropped until the graph is acyclic and the
+  threshold used is recorded in ``params["dag_threshold"]``.
+* ``seed`` fixes every random choice: K2's node order, FastICA (ICA-LiNGAM), DirectLiNGAM's
+  ``random_state``; PC, GES, hill climbing, NOTEARS, DAGMA and the exact search are deterministic. The same
+  ``(method, data, seed, params)`` always gives the same graph.
+* ``seconds`` is the wall time of the search itself (library imports and result conversion excluded).
+
+K2 and its maximum number of parents
+------------------------------------
+K2 needs a node order and a cap on the number of parents. The paper "set [max parents] as the optimal
+value" and averaged K2 over 100 node orders. ``learn_baseline("k2", data, seed=s)`` runs ONE order,
+``random_orders(columns, 1, seed=s)[0]`` (recorded in ``params["order"]``), so a benchmark averages metrics
+over ``seed = 0..99``; :func:`k2_random_orders` returns the graphs of ``n_orders`` orders directly.
+:func:`choose_k2_max_parents` picks the cap *from the data*: the candidate with the least mean BIC over
+random orders (ties within ``tol`` go to the smaller cap). Because K2 with a larger cap follows the same
+greedy path and only continues while BIC improves, mean BIC never gets worse as the cap grows, so this picks
+the smallest cap beyond which the extra parents no longer pay for themselves. The paper's "optimal value"
+read as "the cap whose graphs are closest to the truth" is an **oracle** choice (it looks at the true graph);
+``choose_k2_max_parents(..., oracle_true=true_dag)`` reproduces that reading by picking the least mean SHD.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import inspect
+import io
+import random
+import time
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass, field
+from numbers import Integral, Real
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from bnrl.errors import ConfigError, DataError, GraphError
+
+__all__ = [
+    "BASELINES",
+    "K2_DEFAULT_MAX_PARENTS",
+    "K2MaxParentsChoice",
+    "LearnResult",
+    "choose_k2_max_parents",
+    "general_graph_to_digraph",
+    "k2_random_orders",
+    "k2_search",
+    "learn_baseline",
+    "random_orders",
+]
+
+#: Default cap on K2's parents in :func:`learn_baseline` (the largest of the default candidates).
+K2_DEFAULT_MAX_PARENTS = 4
+#: Default magnitude threshold for the weighted methods.
+W_THRESHOLD = 0.3
+
+
+@dataclass(frozen=True, eq=False)
+class LearnResult:
+    """A learned graph and how it was obtained.
+
+    ``graph``: DiGraph over the data's columns (column order); a CPDAG's undirected edges are both arcs.
+    ``adjacency``: its 0/1 DataFrame (row -> column). ``seconds``: search wall time. ``method``: the
+    :data:`BASELINES` name. ``params``: every option used (defaults included) plus what the run chose
+    (e.g. K2's ``order``). ``is_cpdag``: True for PC and GES. ``weights``: the weighted adjacency (row ->
+    column, thresholded) for NOTEARS / DAGMA / LiNGAM, else None.
+    """
+
+    graph: nx.DiGraph
+    adjacency: pd.DataFrame
+    seconds: float
+    method: str
+    params: dict[str, Any] = field(default_factory=dict)
+    is_cpdag: bool = False
+    weights: pd.DataFrame | None = None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# option checks
+# ----------------------------------------------------------------------------------------------------------
+def _number(name: str, value, lo: float = 0.0, hi: float | None = None, lo_open: bool = False) -> float:
+    ok = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(value)
+    if ok:
+        ok = (value > lo if lo_open else value >= lo) and (hi is None or value < hi)
+    if not ok:
+        left = "(" if lo_open else "["
+        right = f"{hi})" if hi is not None else "inf)"
+        raise ConfigError(f"{name} must be a finite number in {left}{lo}, {right}, got {value!r}")
+    return float(value)
+
+
+def _integer(name: str, value, lo: int = 0, allow_none: bool = False) -> int | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
+        extra = "None or " if allow_none else ""
+        raise ConfigError(f"{name} must be {extra}an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0 or seed >= 2**32:
+        raise ConfigError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    return int(seed)
+
+
+def _check_data(data) -> pd.DataFrame:
+    from bnrl.data import validate_frame
+
+    if not isinstance(data, pd.DataFrame):
+        raise ConfigError(
+            f"data must be a pandas DataFrame (samples x variables), got {type(data).__name__}; "
+            "wrap it in pd.DataFrame(...)"
+        )
+    if data.shape[1] < 2:
+        raise DataError(
+            f"data has {data.shape[1]} column(s); structure learning needs at least 2 variables (columns)"
+        )
+    return validate_frame(data, source="baseline data")
+
+
+def _check_order(order, nodes: Sequence[Hashable]) -> list[Hashable]:
+    if isinstance(order, str | bytes) or not isinstance(order, Sequence | np.ndarray):
+        raise ConfigError(f"order must be a sequence of the data's column names, got {order!r}")
+    order = list(order)
+    if len(order) != len(nodes) or set(order) != set(nodes):
+        raise ConfigError(
+            f"order must list every column exactly once: got {order}, the columns are {list(nodes)}"
+        )
+    return order
+
+
+# ----------------------------------------------------------------------------------------------------------
+# conversions
+# ----------------------------------------------------------------------------------------------------------
+def _empty(nodes: Sequence[Hashable]) -> nx.DiGraph:
+    g = nx.DiGraph()
+    g.add_nodes_from(nodes)
+    return g
+
+
+def general_graph_to_digraph(graph, nodes: Sequence[Hashable]) -> tuple[nx.DiGraph, int]:
+    """A causal-learn ``GeneralGraph`` (or its ``.graph`` matrix) as a DiGraph over ``nodes``.
+
+    ``G[j, i] = 1, G[i, j] = -1``: ``i -> j``; ``G[i, j] = G[j, i] = -1``: undirected ``i - j``;
+    ``G[i, j] = G[j, i] = 1``: bidirected ``i <-> j``. Undirected and bidirected pairs both become the two
+    arcs ``i -> j``, ``j -> i``. Returns the graph and the number of bidirected pairs.
+
+    Raises
+    ------
+    GraphError
+        A non-square matrix, a size that does not match ``nodes``, or any other endpoint combination (circle
+        marks of a PAG, a tail or arrow without its partner mark).
+    """
+    mat = np.asarray(getattr(graph, "graph", graph))
+    nodes = list(nodes)
+    if mat.ndim != 2 or mat.shape != (len(nodes), len(nodes)):
+        raise GraphError(f"expected a {len(nodes)} x {len(nodes)} endpoint matrix, got shape {mat.shape}")
+    g = _empty(nodes)
+    n_bidirected = 0
+    d = len(nodes)
+    for i in range(d):
+        for j in range(i + 1, d):
+            a, b = int(mat[i, j]), int(mat[j, i])
+            if (a, b) == (0, 0):
+                continue
+            if (a, b) == (-1, 1):
+                g.add_edge(nodes[i], nodes[j])
+            elif (a, b) == (1, -1):
+                g.add_edge(nodes[j], nodes[i])
+            elif (a, b) in ((-1, -1), (1, 1)):
+                g.add_edge(nodes[i], nodes[j])
+                g.add_edge(nodes[j], nodes[i])
+                n_bidirected += (a, b) == (1, 1)
+            else:
+                raise GraphError(
+                    f"unsupported causal-learn endpoints G[{i},{j}]={a}, G[{j},{i}]={b} between "
+                    f"{nodes[i]!r} and {nodes[j]!r}; only tails (-1) and arrows (1) of a (C)PDAG are supported"
+                )
+    return g, n_bidirected
+
+
+def _weights_to_dag(
+    w: np.ndarray, nodes: Sequence[Hashable], w_threshold: float
+) -> tuple[nx.DiGraph, pd.DataFrame, float]:
+    """Keep ``|w| > w_threshold`` (row -> column); raise the threshold edge by edge until acyclic."""
+    w = np.array(w, dtype="float64")
+    np.fill_diagonal(w, 0.0)
+    w[np.abs(w) <= w_threshold] = 0.0
+    used = float(w_threshold)
+    while True:
+        g = _empty(nodes)
+        for i, j in zip(*np.nonzero(w), strict=True):
+            g.add_edge(nodes[i], nodes[j], weight=float(w[i, j]))
+        if nx.is_directed_acyclic_graph(g):
+            break
+        used = float(np.abs(w[w != 0]).min())
+        w[np.abs(w) <= used] = 0.0
+    return g, pd.DataFrame(w, index=pd.Index(nodes), columns=pd.Index(nodes)), used
+
+
+class _Clock:
+    """Accumulates the wall time spent inside ``with clock:`` blocks."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.used = False
+
+    def __enter__(self):
+        self.used = True
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.seconds += time.perf_counter() - self._t0
+
+
+# ----------------------------------------------------------------------------------------------------------
+# registry
+# ----------------------------------------------------------------------------------------------------------
+#: Method name -> adapter ``(data, seed=0, **params) -> LearnResult``.
+BASELINES: dict[str, Callable[..., LearnResult]] = {}
+
+
+def _baseline(name: str, is_cpdag: bool = False):
+    """Register ``fit(frame, seed, clock, **params) -> (graph, weights, extra_params)`` as ``name``."""
+
+    def deco(fit):
+        sig = inspect.signature(fit)
+        defaults = {k: p.default for k, p in sig.parameters.items() if k not in ("frame", "seed", "clock")}
+
+        @functools.wraps(fit)
+        def run(data: pd.DataFrame, seed: int = 0, **params) -> LearnResult:
+            unknown = sorted(set(params) - set(defaults))
+            if unknown:
+                raise ConfigError(
+                    f"{name!r} does not take the option(s) {unknown}; its options are "
+                    f"{sorted(defaults) or 'none'}"
+                )
+            frame = _check_data(data)
+            seed = _check_seed(seed)
+            used = {**defaults, **params}
+            clock = _Clock()
+            t0 = time.perf_counter()
+            graph, weights, extra = fit(frame, seed, clock, **used)
+            seconds = clock.seconds if clock.used else time.perf_counter() - t0
+            nodes = list(frame.columns)
+            from bnrl.graphs import to_adjacency
+
+            return LearnResult(
+                graph=graph,
+                adjacency=to_adjacency(graph, nodes=nodes),
+                seconds=float(seconds),
+                method=name,
+                params={**used, **extra},
+                is_cpdag=is_cpdag,
+                weights=weights,
+            )
+
+        run.__doc__ = (
+            f"Run the {name!r} baseline (see :mod:`bnrl.structure.baselines`).\n\n{fit.__doc__ or ''}"
+        )
+        BASELINES[name] = run
+        return run
+
+    return deco
+
+
+def learn_baseline(method: str, data: pd.DataFrame, seed: int = 0, **params) -> LearnResult:
+    """Learn a structure from ``data`` with the baseline ``method`` (a :data:`BASELINES` name).
+
+    Parameters
+    ----------
+    method
+        One of ``pc, ges, hc, k2, notears, icalingam, directlingam, dagma, exact``.
+    data
+        ``n x d`` numeric DataFrame (validated by :func:`bnrl.data.validate_frame`; ``d >= 2``).
+    seed
+        Seed of every random choice (see the module docstring).
+    **params
+        The method's options (see each adapter in :data:`BASELINES`); unknown names raise.
+
+    Raises
+    ------
+    ConfigError
+        Unknown method (the message lists the valid names), unknown or out-of-range options, bad seed.
+    DataError
+        Fewer than 2 columns, NaN / inf cells, constant columns, fewer rows than columns, ...
+    """
+    if not isinstance(method, str) or method not in BASELINES:
+        raise ConfigError(f"unknown baseline {method!r}; choose one of {', '.join(sorted(BASELINES))}")
+    return BASELINES[method](data, seed=seed, **params)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# causal-learn
+# ----------------------------------------------------------------------------------------------------------
+@_baseline("pc", is_cpdag=True)
+def _pc(frame, seed, clock, alpha: float = 0.05, indep_test: str = "fisherz", stable: bool = True):
+    """causal-learn PC; options ``alpha`` (0.05), ``indep_test`` (``"fisherz"``), ``stable`` (True)."""
+    alpha = _number("alpha", alpha, 0.0, 1.0, lo_open=True)
+    if indep_test not in ("fisherz", "kci", "chisq", "gsq", "mv_fisherz"):
+        raise ConfigError(
+            f"indep_test must be a causal-learn test name such as 'fisherz', got {indep_test!r}"
+        )
+    if not isinstance(stable, bool):
+        raise ConfigError(f"stable must be True or False, got {stable!r}")
+    from causallearn.search.ConstraintBased.PC import pc
+
+    x = frame.to_numpy(dtype="float64")
+    with clock, contextlib.redirect_stdout(io.StringIO()):
+        cg = pc(x, alpha=alpha, indep_test=indep_test, stable=stable, show_progress=False, verbose=False)
+    g, n_bi = general_graph_to_digraph(cg.G, list(frame.columns))
+    return g, None, {"n_bidirected": n_bi}
+
+
+@_baseline("ges", is_cpdag=True)
+def _ges(frame, seed, clock, max_parents: int | None = None):
+    """causal-learn GES with ``local_score_BIC`` (standard BIC penalty); option ``max_parents`` (None)."""
+    max_parents = _integer("max_parents", max_parents, 1, allow_none=True)
+    from causallearn.search.ScoreBased.GES import ges
+
+    x = frame.to_numpy(dtype="float64")
+    with clock, contextlib.redirect_stdout(io.StringIO()):
+        record = ges(x, score_func="local_score_BIC", maxP=max_parents)
+    g, n_bi = general_graph_to_digraph(record["G"], list(frame.columns))
+    return g, None, {"n_bidirected": n_bi}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# pgmpy hill climbing
+# ----------------------------------------------------------------------------------------------------------
+def _deterministic_hill_climb(hill_climb_cls):
+    """``HillClimbSearch`` whose candidate moves are visited in a fixed order.
+
+    pgmpy builds the candidate additions from a ``set`` of node pairs, so the order it visits them -- and
+    therefore which of two equally good moves wins (``X -> Y`` and ``Y -> X`` always tie under a
+    score-equivalent BIC) -- depends on Python's per-process string hashing (``PYTHONHASHSEED``). Sorting the
+    generated ``(operation, delta)`` pairs by operation makes ``max`` pick the same move in every process.
+    """
+
+    class _SortedHillClimbSearch(hill_climb_cls):
+        def _legal_operations_dag(self, *args, **kwargs):
+            ops = list(super()._legal_operations_dag(*args, **kwargs))
+            return iter(sorted(ops, key=lambda t: (t[0][0], int(t[0][1][0][1:]), int(t[0][1][1][1:]))))
+
+    return _SortedHillClimbSearch
+
+
+@_baseline("hc")
+def _hc(frame, seed, clock, max_indegree: int | None = None, tabu_length: int = 100, epsilon: float = 1e-4):
+    """pgmpy HillClimbSearch (add / delete / reverse, tabu list) maximising pgmpy's Gaussian BIC
+    (``BICGauss``, "bic-g"; higher is better there), from the empty graph. Options ``max_indegree`` (None),
+    ``tabu_length`` (100), ``epsilon`` (1e-4). Columns are renamed ``v0 .. v{d-1}`` for pgmpy (its
+    Gaussian scores build statsmodels formulas from the names) and ties between moves are broken in a
+    fixed order, so the result does not depend on the process's hash seed."""
+    max_indegree = _integer("max_indegree", max_indegree, 1, allow_none=True)
+    tabu_length = _integer("tabu_length", tabu_length, 0)
+    epsilon = _number("epsilon", epsilon, 0.0)
+    from pgmpy.causal_discovery import HillClimbSearch
+    from pgmpy.structure_score import BICGauss
+
+    nodes = list(frame.columns)
+    safe = frame.set_axis([f"v{i}" for i in range(len(nodes))], axis=1)
+    with clock:
+        est = _deterministic_hill_climb(HillClimbSearch)(
+            scoring_method=BICGauss(safe),
+            max_indegree=max_indegree,
+            tabu_length=tabu_length,
+            epsilon=epsilon,
+            return_type="dag",
+            show_progress=False,
+        ).fit(safe)
+    g = _empty(nodes)
+    g.add_edges_from((nodes[int(u[1:])], nodes[int(v[1:])]) for u, v in est.causal_graph_.edges())
+    return g, None, {}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# K2
+# ----------------------------------------------------------------------------------------------------------
+def random_orders(nodes: Sequence[Hashable], n_orders: int, seed: int = 0) -> list[list[Hashable]]:
+    """``n_orders`` random permutations of ``nodes`` from ``numpy.random.default_rng(seed)``.
+
+    ``random_orders(nodes, 1, seed=s)[0]`` is the order ``learn_baseline("k2", data, seed=s)`` uses.
+    """
+    n_orders = _integer("n_orders", n_orders, 1)
+    rng = np.random.default_rng(_check_seed(seed))
+    nodes = list(nodes)
+    return [[nodes[i] for i in rng.permutation(len(nodes))] for _ in range(n_orders)]
+
+
+def k2_search(
+    data: pd.DataFrame, order: Sequence[Hashable], max_parents: int | None, score=None
+) -> nx.DiGraph:
+    """K2 (Cooper & Herskovits 1992) with bnrl's BIC (``variance="nonequal"``; lower is better).
+
+    For each node in ``order``, start with no parents and repeatedly add the predecessor (a node earlier in
+    ``order``) whose addition lowers ``BICScore.local_score`` the most, until no addition lowers it or the
+    node has ``max_parents`` parents (``None``: no cap). Every edge therefore points forward in ``order``.
+
+    ``score``: an existing ``BICScore(data)`` to reuse (its cache makes many orders cheap); built if None.
+    """
+    from bnrl.scores import BICScore
+
+    if score is None:
+        score = BICScore(data)
+    elif not isinstance(score, BICScore) or score.variance != "nonequal":
+        raise ConfigError(
+            "score must be a bnrl BICScore with variance='nonequal' (K2 needs a decomposable score)"
+        )
+    nodes = list(score.nodes)
+    order = _check_order(order, nodes)
+    cap = _integer("max_parents", max_parents, 0, allow_none=True)
+    cap = len(nodes) - 1 if cap is None else cap
+    g = _empty(nodes)
+    for k, node in enumerate(order):
+        parents: list[Hashable] = []
+        best = score.local_score(node, parents)
+        candidates = list(order[:k])
+        while len(parents) < cap and candidates:
+            trial = [(score.local_score(node, [*parents, c]), c) for c in candidates]
+            value, pick = min(trial, key=lambda t: t[0])
+            if not value < best:
+                break
+            best = value
+            parents.append(pick)
+            candidates.remove(pick)
+        g.add_edges_from((p, node) for p in parents)
+    g.graph["order"] = list(order)
+    g.graph["max_parents"] = max_parents
+    return g
+
+
+def k2_random_orders(
+    data: pd.DataFrame, n_orders: int = 100, max_parents: int | None = K2_DEFAULT_MAX_PARENTS, seed: int = 0
+) -> list[nx.DiGraph]:
+    """K2 graphs for ``n_orders`` random node orders (:func:`random_orders` with ``seed``), sharing one score
+    cache. Each graph records its order in ``graph.graph["order"]``."""
+    from bnrl.scores import BICScore
+
+    frame = _check_data(data)
+    score = BICScore(frame)
+    return [
+        k2_search(frame, o, max_parents, score=score) for o in random_orders(frame.columns, n_orders, seed)
+    ]
+
+
+@dataclass(frozen=True, eq=False)
+class K2MaxParentsChoice:
+    """Result of :func:`choose_k2_max_parents`.
+
+    ``max_parents``: the chosen cap; ``criterion``: ``"bic"`` (from the data) or ``"shd"`` (oracle: uses the
+    true graph); ``table``: one row per candidate with ``mean_bic`` (and ``mean_shd`` / ``std_shd`` when
+    the truth was given), over the same orders.
+    """
+
+    max_parents: int
+    criterion: str
+    table: pd.DataFrame
+
+
+def choose_k2_max_parents(
+    data: pd.DataFrame,
+    candidates: Sequence[int] = (1, 2, 3, 4),
+    n_orders: int = 20,
+    seed: int = 0,
+    oracle_true=None,
+    tol: float = 1e-6,
+) -> K2MaxParentsChoice:
+    """Pick K2's cap on parents over ``n_orders`` random orders (the same orders for every candidate).
+
+    Default: the candidate of least mean BIC (bnrl's nonequal-variance BIC of each order's graph), with
+    candidates whose mean BIC is within ``tol * |best|`` of the least treated as ties and the smallest
+    taken -- a choice that uses only the data. ``oracle_true=<true DAG>`` instead picks the least mean SHD
+    (strict) to the truth, the paper's "maximum number of parent nodes set as the optimal value" read as an
+    oracle (it needs the true graph, so it is not available on real data); ties go to the smaller cap.
+    """
+    from bnrl.graphs import shd
+    from bnrl.scores import BICScore
+
+    frame = _check_data(data)
+    if isinstance(candidates, str | bytes) or not isinstance(candidates, Sequence) or not candidates:
+        raise ConfigError(f"candidates must be a non-empty sequence of integers >= 0, got {candidates!r}")
+    cands = sorted({_integer("candidate max_parents", c, 0) for c in candidates})
+    tol = _number("tol", tol, 0.0)
+    score = BICScore(frame)
+    orders = random_orders(frame.columns, n_orders, seed)
+    rows = {}
+    for c in cands:
+        graphs = [k2_search(frame, o, c, score=score) for o in orders]
+        row = {"mean_bic": float(np.mean([score.score(g) for g in graphs]))}
+        if oracle_true is not None:
+            s = [shd(g, oracle_true) for g in graphs]
+            row |= {"mean_shd": float(np.mean(s)), "std_shd": float(np.std(s))}
+        rows[c] = row
+    table = pd.DataFrame.from_dict(rows, orient="index")
+    table.index.name = "max_parents"
+    if oracle_true is None:
+        best = table["mean_bic"].min()
+        ok = table.index[table["mean_bic"] <= best + tol * abs(best)]
+        return K2MaxParentsChoice(int(min(ok)), "bic", table)
+    best = table["mean_shd"].min()
+    return K2MaxParentsChoice(int(min(table.index[table["mean_shd"] <= best])), "shd", table)
+
+
+@_baseline("k2")
+def _k2(frame, seed, clock, max_parents: int | None = K2_DEFAULT_MAX_PARENTS, order: Sequence | None = None):
+    """K2 on bnrl's BIC for ONE node order: ``order`` if given, else ``random_orders(columns, 1, seed)[0]``
+    (recorded in ``params["order"]``). Option ``max_parents`` (4; None = no cap)."""
+    max_parents = _integer("max_parents", max_parents, 0, allow_none=True)
+    nodes = list(frame.columns)
+    order = random_orders(nodes, 1, seed)[0] if order is None else _check_order(order, nodes)
+    with clock:
+        g = k2_search(frame, order, max_parents)
+    out = _empty(nodes)
+    out.add_edges_from(g.edges)
+    return out, None, {"order": list(order)}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# continuous optimisation
+# ----------------------------------------------------------------------------------------------------------
+@_baseline("notears")
+def _notears(frame, seed, clock, lambda1: float = 0.1, w_threshold: float = W_THRESHOLD, max_iter: int = 100):
+    """Linear NOTEARS (:func:`bnrl.structure.notears.notears_linear`); options ``lambda1`` (0.1),
+    ``w_threshold`` (0.3), ``max_iter`` (100)."""
+    from bnrl.structure.notears import notears_linear
+
+    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    with clock:
+        w = notears_linear(
+            frame.to_numpy(), lambda1=lambda1, w_threshold=w_threshold, max_iter=max_iter, seed=seed
+        )
+    g, weights, used = _weights_to_dag(w, list(frame.columns), w_threshold)
+    return g, weights, {"dag_threshold": used}
+
+
+@contextlib.contextmanager
+def _seeded_global_rngs(seed: int):
+    """Seed Python's and numpy's global generators for the block, then restore their previous states."""
+    py_state, np_state = random.getstate(), np.random.get_state()
+    random.seed(seed)
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        random.setstate(py_state)
+        np.random.set_state(np_state)
+
+
+@_baseline("dagma")
+def _dagma(frame, seed, clock, lambda1: float = 0.02, w_threshold: float = W_THRESHOLD, T: int = 5):
+    """DAGMA linear, least squares (``DagmaLinear(loss_type="l2").fit(X, lambda1, w_threshold, T)``);
+    options ``lambda1`` (0.02), ``w_threshold`` (0.3), ``T`` (5). Its progress bar is silenced."""
+    lambda1 = _number("lambda1", lambda1, 0.0)
+    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    T = _integer("T", T, 1)
+    from unittest import mock
+
+    import dagma.linear
+    from tqdm.auto import tqdm
+
+    from bnrl.structure.notears import single_thread_blas
+
+    x = frame.to_numpy(dtype="float64").copy()  # DagmaLinear centres X in place
+    quiet = functools.partial(tqdm, disable=True)
+    with (
+        clock,
+        single_thread_blas(),
+        _seeded_global_rngs(seed),
+        mock.patch.object(dagma.linear, "tqdm", quiet),
+    ):
+        w = dagma.linear.DagmaLinear(loss_type="l2", verbose=False).fit(
+            x, lambda1=lambda1, w_threshold=w_threshold, T=T
+        )
+    g, weights, used = _weights_to_dag(w, list(frame.columns), w_threshold)
+    return g, weights, {"dag_threshold": used}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# LiNGAM
+# ----------------------------------------------------------------------------------------------------------
+def _lingam_result(model, frame, w_threshold):
+    # lingam: adjacency_matrix_[i, j] is the effect of j on i (column -> row); bnrl reads row -> column.
+    w = np.asarray(model.adjacency_matrix_, dtype="float64").T
+    g, weights, used = _weights_to_dag(w, list(frame.columns), w_threshold)
+    return (
+        g,
+        weights,
+        {"causal_order": [frame.columns[i] for i in model.causal_order_], "dag_threshold": used},
+    )
+
+
+@_baseline("icalingam")
+def _icalingam(frame, seed, clock, w_threshold: float = W_THRESHOLD, max_iter: int = 1000):
+    """``lingam.ICALiNGAM(random_state=seed, max_iter)``; edges ``|w| > w_threshold`` (0.3)."""
+    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    max_iter = _integer("max_iter", max_iter, 1)
+    import lingam
+
+    with clock, _seeded_global_rngs(seed):
+        model = lingam.ICALiNGAM(random_state=seed, max_iter=max_iter).fit(frame.to_numpy(dtype="float64"))
+    return _lingam_result(model, frame, w_threshold)
+
+
+@_baseline("directlingam")
+def _directlingam(frame, seed, clock, w_threshold: float = W_THRESHOLD, measure: str = "pwling"):
+    """``lingam.DirectLiNGAM(random_state=seed, measure)``; edges ``|w| > w_threshold`` (0.3)."""
+    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    if measure not in ("pwling", "kernel", "pwling_fast"):
+        raise ConfigError(f"measure must be 'pwling', 'kernel' or 'pwling_fast', got {measure!r}")
+    import lingam
+
+    with clock, _seeded_global_rngs(seed):
+        model = lingam.DirectLiNGAM(random_state=seed, measure=measure).fit(frame.to_numpy(dtype="float64"))
+    return _lingam_result(model, frame, w_threshold)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# exact
+# ----------------------------------------------------------------------------------------------------------
+@_baseline("exact")
+def _exact(
+    frame,
+    seed,
+    clock,
+    variance: str = "nonequal",
+    max_parents: int | None = None,
+    time_limit: float | None = None,
+):
+    """:func:`bnrl.structure.exact.exact_search` on ``BICScore(data, variance)``; options ``variance``
+    (``"nonequal"``), ``max_parents`` (None), ``time_limit`` (None)."""
+    from bnrl.scores import BICScore
+    from bnrl.structure.exact import exact_search
+
+    with clock:
+        res = exact_search(BICScore(frame, variance=variance), max_parents=max_parents, time_limit=time_limit)
+    return res.graph.copy(), None, {"score": res.score}
