@@ -3,6 +3,8 @@
 - :mod:`bnrl.structure.exact`: the exact, score-optimal oracle (dynamic programming over subsets).
 - :mod:`bnrl.structure.baselines`: the paper's "traditional methods", one adapter each (PC, GES, HC, K2,
   NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact) behind :func:`learn_baseline`.
+- :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; eqs. 9-14).
+- :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal).
 """
 
 from bnrl.structure.baselines import (
@@ -19,6 +21,8 @@ from bnrl.structure.baselines import (
 )
 from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
 from bnrl.structure.notears import notears_linear
+from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients, regression_coefficients
+from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, reward_eq13, update_lambdas
 
 __all__ = [
     "BASELINES",
@@ -29,12 +33,21 @@ __all__ = [
     "ExactSearchTimeout",
     "K2MaxParentsChoice",
     "LearnResult",
+    "RLSS",
+    "RLSSConfig",
+    "RLSS_P",
     "choose_k2_max_parents",
+    "decoder_logits",
     "exact_search",
     "general_graph_to_digraph",
+    "greedy_edge_removal",
     "k2_random_orders",
     "k2_search",
     "learn_baseline",
     "notears_linear",
+    "prune_by_coefficients",
     "random_orders",
+    "regression_coefficients",
+    "reward_eq13",
+    "update_lambdas",
 ]

@@ -1,0 +1,136 @@
+"""Post-search pruning of a DAG (RLSS_P, Sec. 4.2): drop weak regression coefficients, then greedy edge removal.
+
+Sec. 4.2 prunes the RL search's best graph with "the traditional ... pruning method ... The threshold is set to
+the default value of 0.3 described in the paper" -- the paper is RL-BIC (Zhu et al. 2020), whose pruning refits
+each node's linear regression on its parents and drops the edges whose coefficient is small in absolute value.
+Sec. 3.2 adds "a greedy method to remove estimated edges based on regression performance or a score function";
+:func:`greedy_edge_removal` is that second step with the bnrl score.
+
+Reading (standardised or raw data?): :func:`prune_by_coefficients` uses the RAW data by default, as RL-BIC
+does. The 0.3 threshold is meant for the paper's data, whose weights are drawn with ``|w|`` in ``[0.5, 2]`` and
+unit noise: raw least-squares coefficients estimate those weights directly, so 0.3 separates true edges from
+spurious ones. Standardised coefficients ``w sd(parent) / sd(child)`` shrink true edges into children with a
+large variance (deep nodes of a linear SEM) below 0.3, so they would cut true edges there. Pass
+``standardize=True`` for data whose columns have arbitrary units (then the threshold is on the coefficient per
+standard deviation of both variables).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from numbers import Real
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from bnrl.errors import ConfigError, DataError, NodeMismatchError
+from bnrl.graphs import check_dag, to_adjacency
+
+__all__ = ["greedy_edge_removal", "prune_by_coefficients", "regression_coefficients"]
+
+
+def _frame(X, nodes: list[Hashable] | None = None) -> pd.DataFrame:
+    from bnrl.data.loading import validate_frame
+
+    if isinstance(X, np.ndarray):
+        if X.ndim != 2:
+            raise DataError(f"X must be a 2-D (samples x variables) array, got shape {X.shape}")
+        names = (
+            nodes if nodes is not None and len(nodes) == X.shape[1] else [f"X{i}" for i in range(X.shape[1])]
+        )
+        X = pd.DataFrame(X, columns=pd.Index(names))
+    elif not isinstance(X, pd.DataFrame):
+        raise DataError(f"X must be a pandas DataFrame or a 2-D numpy array, got {type(X).__name__}")
+    return validate_frame(X, source="pruning data")
+
+
+def regression_coefficients(graph, X, standardize: bool = False) -> pd.DataFrame:
+    """Least-squares coefficients (with intercept) of every node on its parents in ``graph``.
+
+    Returns a ``d x d`` DataFrame ``B`` over the data's columns with ``B.loc[p, c]`` the coefficient of parent
+    ``p`` in the regression of child ``c`` (0 where ``p -> c`` is not an edge). ``standardize=True`` fits on
+    columns scaled to unit standard deviation (see the module docstring for the default, raw data).
+    """
+    frame = _frame(X)
+    g = check_dag(graph)
+    nodes = list(frame.columns)
+    if set(g.nodes) != set(nodes):
+        raise NodeMismatchError(
+            f"the graph's nodes {sorted(map(str, g.nodes))[:10]} are not the data's columns "
+            f"{[str(c) for c in nodes[:10]]}; pass data whose columns are the graph's nodes"
+        )
+    x = frame.to_numpy(dtype="float64")
+    x = x - x.mean(axis=0)
+    if standardize:
+        x = x / x.std(axis=0)
+    index = {n: i for i, n in enumerate(nodes)}
+    coef = np.zeros((len(nodes), len(nodes)))
+    for child in nodes:
+        parents = [index[p] for p in g.predecessors(child)]
+        if not parents:
+            continue
+        c = index[child]
+        beta, *_ = np.linalg.lstsq(x[:, parents], x[:, c], rcond=None)
+        coef[parents, c] = beta
+    return pd.DataFrame(coef, index=pd.Index(nodes), columns=pd.Index(nodes))
+
+
+def prune_by_coefficients(graph, X, threshold: float = 0.3, standardize: bool = False) -> nx.DiGraph:
+    """Drop every edge whose refitted regression coefficient has ``|coefficient| < threshold`` (RL-BIC, Sec. 4.2).
+
+    Each node is regressed (least squares with intercept) on its parents in ``graph`` and the edges
+    ``p -> c`` with ``|B[p, c]| < threshold`` are removed, all at once (one refit, as RL-BIC). Returns a new
+    DiGraph over the data's columns; ``graph`` must be a DAG over them. ``standardize``: see the module
+    docstring (default raw data, as RL-BIC and the paper's 0.3).
+    """
+    if isinstance(threshold, bool) or not isinstance(threshold, Real) or not threshold >= 0:
+        raise ConfigError(f"threshold must be a number >= 0 (the paper uses 0.3), got {threshold!r}")
+    coef = regression_coefficients(graph, X, standardize=standardize)
+    nodes = list(coef.columns)
+    keep = np.abs(coef.to_numpy()) >= threshold
+    adj = to_adjacency(check_dag(graph), nodes=nodes).to_numpy() != 0
+    out = nx.DiGraph()
+    out.add_nodes_from(nodes)
+    for i, j in zip(*np.nonzero(adj & keep), strict=True):
+        out.add_edge(nodes[i], nodes[j])
+    return out
+
+
+def greedy_edge_removal(graph, score, max_steps: int | None = None) -> nx.DiGraph:
+    """Remove edges one at a time, each time the one whose removal lowers ``score`` the most, while any does.
+
+    ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.BICScore`) over the graph's nodes.
+    Every step scores all single-edge deletions in one ``score_batch`` call, so the returned DAG's score is
+    never above the input's. ``max_steps`` caps the number of removals (``None``: until no removal helps).
+    """
+    from bnrl.scores import _LinearGaussianScore
+
+    if not isinstance(score, _LinearGaussianScore):
+        raise ConfigError(
+            f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
+        )
+    if max_steps is not None and (
+        isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 0
+    ):
+        raise ConfigError(f"max_steps must be None or an integer >= 0, got {max_steps!r}")
+    nodes = list(score.nodes)
+    a = to_adjacency(check_dag(graph), nodes=nodes).to_numpy() != 0
+    current = float(score.score_batch(a[None])[0])
+    steps = 0
+    while a.any() and (max_steps is None or steps < max_steps):
+        edges = np.argwhere(a)
+        cands = np.repeat(a[None], len(edges), axis=0)
+        cands[np.arange(len(edges)), edges[:, 0], edges[:, 1]] = False
+        values = score.score_batch(cands)
+        best = int(np.argmin(values))
+        if not values[best] < current:
+            break
+        a = cands[best]
+        current = float(values[best])
+        steps += 1
+    out = nx.DiGraph()
+    out.add_nodes_from(nodes)
+    for i, j in zip(*np.nonzero(a), strict=True):
+        out.add_edge(nodes[i], nodes[j])
+    return out

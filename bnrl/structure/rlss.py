@@ -1,0 +1,780 @@
+"""RLSS: Bayesian-network structure search by reinforcement learning (Sec. 3.1, eqs. 9-14; RL-BIC style).
+
+One file, read top to bottom (CleanRL style): the hyperparameters (:class:`RLSSConfig`), the equations
+(:func:`decoder_logits` eq. 9, :func:`reward_eq13` eq. 13, :func:`update_lambdas` eq. 14's schedule), the
+networks, then :meth:`RLSS.fit` with the training loop in plain sight.
+
+The method (Zhu, Ng & Chen, "Causal Discovery with Reinforcement Learning", ICLR 2020 -- RL-BIC -- which the
+paper follows): an encoder reads a random subsample of the data's rows (one token per variable), the
+single-layer decoder of eq. 9 turns each pair of variable encodings into the logit of an edge, ``batch_size``
+adjacency matrices are sampled from the Bernoulli edge probabilities, each gets the eq. 13 reward
+``-[S(g) + lambda1 I(g not DAG) + lambda2 h(A)]`` and the actor is trained by REINFORCE with a critic
+baseline. The output is the best ACYCLIC graph ever sampled (lowest raw score ``S``). Scores are costs: LOWER
+IS BETTER (:mod:`bnrl.scores`); rewards are higher-is-better.
+
+Readings of what the paper leaves vague
+---------------------------------------
+* Eq. 9 (``u^T tanh(W1 enc_i + W2 enc_j)``) gives the logit of the edge ``i -> j`` (row -> column, bnrl's
+  convention); the diagonal is masked to ``-inf`` (probability 0), so no self-loop is ever sampled.
+* Eq. 13's ``S(g)`` is the score normalised as in RL-BIC: ``(S - S_lo) / (S_up - S_lo) * score_scale`` with
+  ``S_lo`` the fit term of the complete graph (every node on all others, no edge penalty: a lower bound of
+  every graph's score) and ``S_up`` the empty graph's score; so the normalised score is ``>= 0`` and the
+  empty graph scores ``score_scale``. The best graph is chosen by the RAW score.
+* Eq. 12's ``h`` is evaluated on the sampled 0/1 matrix (``A o A = A``), by a batched ``torch.matrix_exp``.
+  ``I(g not in DAGs)`` is computed exactly (transitive closure), not as ``h > tol``: a 12-cycle has
+  ``h = 12/12! ~ 2.5e-8``, below RL-BIC's ``1e-5`` tolerance.
+* Eq. 14 / "the update rule on the Lagrange multiplier adopted in NOTEARS ... start the penalty weight from a
+  small value, and then gradually increase it": RL-BIC's schedule. Every ``lambda_every`` iterations
+  ``lambda1 <- min(lambda1 + lambda1_step, lambda1_upper)`` and ``lambda2 <- min(lambda2 * lambda2_factor,
+  lambda2_upper)``; ``lambda1_upper`` starts at ``score_scale`` and, whenever the best penalised graph seen so
+  far is a DAG, becomes that DAG's normalised score (then every cyclic graph is penalised above the best
+  DAG). bnrl keeps the cyclic graphs' Pareto front in ``(normalised score, h)``, which gives RL-BIC's
+  "best penalised graph over all graphs scored" exactly without storing them all.
+* Sec. 3.1's critic "predicts the next behaviour based on the behaviour and score": an MLP on the mean-pooled
+  encoding predicts the reward minus a moving-average baseline (RL-BIC); the advantage is ``reward -
+  baseline - critic``, standardised over the batch by default (``normalize_advantage``; not in RL-BIC),
+  because late in training the rewards of a batch differ by ~1e-4 normalised units.
+* Encoder input: ``input_rows`` rows drawn with replacement, each variable's values forming its token (RL-BIC),
+  from columns standardised once (the scores use the data as given). ``input_batches`` such subsamples are
+  encoded per step and the ``batch_size`` graphs are split evenly among them (RL-BIC: one per graph; fewer
+  is much cheaper on a CPU and searched as well in our runs).
+* "The final output is the graph that achieves the highest return among all the graphs generated": the
+  best DAG by raw score; the empty graph (always a DAG) seeds it, so a run that never samples a DAG still
+  returns one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, fields
+from numbers import Integral, Real
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+
+from bnrl.errors import ConfigError, DataError
+from bnrl.scores import BICScore, GRSSScore
+
+__all__ = [
+    "SCORES",
+    "RLSS",
+    "RLSS_P",
+    "RLSSConfig",
+    "decoder_logits",
+    "reward_eq13",
+    "update_lambdas",
+]
+
+#: Values of :attr:`RLSSConfig.score`.
+SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss")
+_ENCODERS = ("attention", "mlp")
+_CHECKPOINT_VERSION = 1
+# Options that may change between an interrupted run and its resumption (they do not alter the search path).
+_RESUMABLE = ("n_iterations", "time_budget_s", "checkpoint_every", "progress", "threads")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# hyperparameters
+# ----------------------------------------------------------------------------------------------------------
+@dataclass
+class RLSSConfig:
+    """Every RLSS hyperparameter, with its default."""
+
+    score: str = "bic"
+    """Score ``S(g)``: ``"bic"`` (eq. 11, one noise variance per node), ``"bic_equal"`` (one shared variance) or
+    ``"grss"`` (eq. 11 with the cross-validated GRSS)."""
+    n_iterations: int = 20000
+    """Training iterations (the paper's 20,000); each samples ``batch_size`` graphs."""
+    batch_size: int = 64
+    """Graphs sampled per iteration (RL-BIC: 64)."""
+    input_batches: int = 8
+    """Row subsamples encoded per iteration; ``batch_size`` must be a multiple (RL-BIC: ``batch_size``)."""
+    input_rows: int = 64
+    """Rows of X drawn (with replacement) as each variable's input token per subsample (RL-BIC: 64)."""
+    encoder: str = "attention"
+    """``"attention"``: a transformer encoder over the ``d`` variable tokens; ``"mlp"``: a per-token MLP."""
+    hidden_dim: int = 32
+    """Width of the variable encodings."""
+    n_heads: int = 4
+    """Attention heads (``hidden_dim`` must be a multiple)."""
+    n_layers: int = 2
+    """Encoder layers."""
+    decoder_hidden: int = 16
+    """Width of ``W1 enc_i + W2 enc_j`` in the eq. 9 decoder (RL-BIC: 16)."""
+    init_edge_prob: float | None = 0.2
+    """Initial edge probability (0.2: sparse starting graphs, more of them DAGs), through a learnable scalar bias added to eq. 9's logits (RL-BIC's
+    ``use_bias`` / ``bias_initial_value``); ``None``: no bias, eq. 9 verbatim."""
+    logit_clip: float | None = None
+    """Edge logits are squashed to ``C tanh(g / C)`` (RL-BIC's tanh clipping ``C``) so every edge keeps a
+    probability of at least ``sigmoid(-C)``: the policy keeps exploring around its mode; ``None``: no clip."""
+    critic_hidden: int = 64
+    """Hidden width of the critic MLP."""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the encoder and decoder."""
+    lr_critic: float = 1e-3
+    """Adam learning rate of the critic."""
+    entropy_weight: float = 0.02
+    """Weight of the mean Bernoulli entropy bonus in the actor loss (RL-BIC: the learning rate, 1e-3)."""
+    baseline_decay: float = 0.99
+    """Decay of the moving-average reward baseline (RL-BIC's ``alpha``)."""
+    normalize_advantage: bool = True
+    """Standardise the advantages over each batch (not in RL-BIC; see the module docstring)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip of each network."""
+    score_scale: float = 5.0
+    """Normalised scores span ``[0, score_scale]`` from the complete-graph fit to the empty graph (RL-BIC: 5);
+    also the initial ``lambda1_upper``."""
+    lambda1_init: float = 1.0
+    """Initial weight of the indicator ``I(g not in DAGs)`` (eq. 13; RL-BIC: 0, raised to 1 after iteration 1)."""
+    lambda1_step: float = 1.0
+    """Added to ``lambda1`` at each update (eq. 14 schedule)."""
+    lambda2_init: float | None = 0.01
+    """Initial weight of ``h(A)``; ``None``: RL-BIC's ``10 ** -round(d / 3)`` (1e-4 at d = 12, which in our runs
+    let the policy settle on dense cyclic graphs before lambda1 rose)."""
+    lambda2_factor: float = 10.0
+    """``lambda2`` is multiplied by this at each update."""
+    lambda2_upper: float = 0.01
+    """Cap of ``lambda2``."""
+    lambda_every: int = 250
+    """Iterations between penalty updates (RL-BIC: 1000; bnrl: 250, for shorter runs)."""
+    seed: int = 0
+    """Seed of the network initialisation, the row subsamples and the graph sampling."""
+    threads: int | None = 1
+    """``torch.set_num_threads`` during the fit (restored after); ``None`` keeps torch's setting. One thread
+    is fastest for these small networks."""
+    time_budget_s: float | None = None
+    """Stop after the iteration that passes this many seconds (``None``: no limit)."""
+    checkpoint_every: int = 1000
+    """Iterations between checkpoints when ``fit(..., checkpoint=path)`` is given."""
+    log_every: int = 100
+    """Iterations between rows of ``history_``."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    prune_threshold: float = 0.3
+    """RLSS_P only: drop edges whose refitted ``|coefficient|`` is below this (Sec. 4.2's 0.3)."""
+    prune_standardize: bool = False
+    """RLSS_P only: prune on standardised instead of raw coefficients (:mod:`bnrl.structure.pruning`)."""
+    prune_greedy: bool = True
+    """RLSS_P only: then remove edges greedily while the score drops."""
+
+    def validate(self) -> RLSSConfig:
+        """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
+        if self.score not in SCORES:
+            raise ConfigError(
+                f"score={self.score!r} is not supported; use one of {', '.join(map(repr, SCORES))}"
+            )
+        if self.encoder not in _ENCODERS:
+            raise ConfigError(f"encoder={self.encoder!r} is not supported; use 'attention' or 'mlp'")
+        for name in (
+            "n_iterations",
+            "batch_size",
+            "input_batches",
+            "input_rows",
+            "hidden_dim",
+            "n_heads",
+            "n_layers",
+            "decoder_hidden",
+            "critic_hidden",
+            "lambda_every",
+            "checkpoint_every",
+            "log_every",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+                raise ConfigError(f"{name}={value!r} must be a positive integer (>= 1)")
+        if self.batch_size % self.input_batches:
+            raise ConfigError(
+                f"batch_size={self.batch_size} is not a multiple of input_batches={self.input_batches}; "
+                "choose input_batches among the divisors of batch_size"
+            )
+        if self.hidden_dim % self.n_heads:
+            raise ConfigError(f"hidden_dim={self.hidden_dim} must be a multiple of n_heads={self.n_heads}")
+        for name in (
+            "lr_actor",
+            "lr_critic",
+            "score_scale",
+            "lambda2_factor",
+            "lambda2_upper",
+            "max_grad_norm",
+        ):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, Real)
+                or not (math.isfinite(value) and value > 0)
+            ):
+                raise ConfigError(f"{name}={value!r} must be a positive finite number")
+        for name in ("entropy_weight", "lambda1_init", "lambda1_step", "prune_threshold"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, Real)
+                or not (math.isfinite(value) and value >= 0)
+            ):
+                raise ConfigError(f"{name}={value!r} must be a finite number >= 0")
+        if self.init_edge_prob is not None and (
+            isinstance(self.init_edge_prob, bool)
+            or not isinstance(self.init_edge_prob, Real)
+            or not 0 < self.init_edge_prob < 1
+        ):
+            raise ConfigError(
+                f"init_edge_prob={self.init_edge_prob!r} must be None or a probability in (0, 1)"
+            )
+        if self.logit_clip is not None and (
+            isinstance(self.logit_clip, bool)
+            or not isinstance(self.logit_clip, Real)
+            or not (math.isfinite(self.logit_clip) and self.logit_clip > 0)
+        ):
+            raise ConfigError(f"logit_clip={self.logit_clip!r} must be None or a positive number (e.g. 5)")
+        if self.lambda2_init is not None and (
+            isinstance(self.lambda2_init, bool)
+            or not isinstance(self.lambda2_init, Real)
+            or not (math.isfinite(self.lambda2_init) and self.lambda2_init >= 0)
+        ):
+            raise ConfigError(f"lambda2_init={self.lambda2_init!r} must be None or a finite number >= 0")
+        if not (isinstance(self.baseline_decay, Real) and 0 <= self.baseline_decay < 1):
+            raise ConfigError(f"baseline_decay={self.baseline_decay!r} must be in [0, 1) (RL-BIC: 0.99)")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, Integral) or self.seed < 0:
+            raise ConfigError(f"seed={self.seed!r} must be a non-negative integer")
+        if self.threads is not None and (
+            isinstance(self.threads, bool) or not isinstance(self.threads, Integral) or self.threads < 1
+        ):
+            raise ConfigError(f"threads={self.threads!r} must be None or a positive integer")
+        if self.time_budget_s is not None and (
+            isinstance(self.time_budget_s, bool)
+            or not isinstance(self.time_budget_s, Real)
+            or not self.time_budget_s > 0
+        ):
+            raise ConfigError(
+                f"time_budget_s={self.time_budget_s!r} allows no iteration; use None or a positive number of seconds"
+            )
+        for name in ("normalize_advantage", "progress", "prune_standardize", "prune_greedy"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        return self
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the equations
+# ----------------------------------------------------------------------------------------------------------
+def decoder_logits(enc: torch.Tensor, W1: torch.Tensor, W2: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """# eq. 9 -- ``g_ij = u^T tanh(W1 enc_i + W2 enc_j)``, the logit of the edge ``i -> j``; self-loops masked.
+
+    ``enc`` is ``(N, d, k)`` (or ``(d, k)``), ``W1`` and ``W2`` are ``(h, k)``, ``u`` is ``(h,)``. Returns
+    ``(N, d, d)`` (or ``(d, d)``) logits with ``-inf`` on the diagonal (edge probability ``sigmoid = 0``).
+    """
+    left = enc @ W1.T  # (N, d, h): W1 enc_i
+    right = enc @ W2.T  # (N, d, h): W2 enc_j
+    logits = torch.tanh(left.unsqueeze(-2) + right.unsqueeze(-3)) @ u  # (N, d, d)
+    d = enc.shape[-2]
+    eye = torch.eye(d, dtype=torch.bool, device=enc.device)
+    return logits.masked_fill(eye, float("-inf"))
+
+
+def reward_eq13(scores, indicator, h, lambda1: float, lambda2: float):
+    """# eq. 13 -- ``reward = -[S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)]`` (higher is better).
+
+    Elementwise over arrays or tensors of a batch: ``scores`` the (normalised) costs ``S``, ``indicator`` 0/1,
+    ``h`` the eq. 12 acyclicity values.
+    """
+    return -(scores + lambda1 * indicator + lambda2 * h)
+
+
+def update_lambdas(
+    lambda1: float,
+    lambda2: float,
+    lambda1_upper: float,
+    best_dag_score: float | None,
+    best_cyclic_penalised: float | None,
+    lambda1_step: float = 1.0,
+    lambda2_factor: float = 10.0,
+    lambda2_upper: float = 0.01,
+) -> tuple[float, float, float]:
+    """# eq. 14 schedule (RL-BIC's reading of NOTEARS' rule): raise the penalties from small values, capped.
+
+    ``best_dag_score`` is the lowest normalised score of a DAG seen so far (``None``: none yet) and
+    ``best_cyclic_penalised`` the lowest ``S + lambda1 + lambda2 h`` of a cyclic graph seen so far, at the
+    current ``lambda1, lambda2``. If the best penalised graph overall is a DAG, ``lambda1_upper`` becomes its
+    score (so any cyclic graph is penalised above it). Then ``lambda1 <- min(lambda1 + lambda1_step,
+    lambda1_upper)`` and ``lambda2 <- min(lambda2 * lambda2_factor, lambda2_upper)``.
+    Returns ``(lambda1, lambda2, lambda1_upper)``.
+    """
+    if best_dag_score is not None and (
+        best_cyclic_penalised is None or best_dag_score <= best_cyclic_penalised
+    ):
+        lambda1_upper = float(best_dag_score)
+    lambda1 = min(lambda1 + lambda1_step, lambda1_upper)
+    lambda2 = min(lambda2 * lambda2_factor, lambda2_upper)
+    return float(lambda1), float(lambda2), float(lambda1_upper)
+
+
+def batch_h(adj: torch.Tensor) -> torch.Tensor:
+    """# eq. 12 on a batch -- ``trace(matrix_exp(A o A)) - d`` for ``(B, d, d)`` 0/1 matrices, float64."""
+    a = adj.to(torch.float64)
+    return torch.linalg.matrix_exp(a * a).diagonal(dim1=-2, dim2=-1).sum(-1) - a.shape[-1]
+
+
+def batch_cyclic(adj: torch.Tensor) -> torch.Tensor:
+    """``I(g not in DAGs)`` of eq. 13 for ``(B, d, d)`` 0/1 matrices: 1.0 iff the transitive closure has a loop."""
+    reach = (adj != 0).to(torch.float32)
+    for _ in range(max(1, math.ceil(math.log2(adj.shape[-1])))):
+        reach = torch.clamp(reach + reach @ reach, max=1.0)
+    return (reach.diagonal(dim1=-2, dim2=-1).sum(-1) > 0).to(torch.float64)
+
+
+def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Non-dominated ``(score, h)`` rows (both lower is better) of ``front`` and ``points``, sorted by ``h``."""
+    allp = np.concatenate([front, points]) if len(points) else front
+    if len(allp) == 0:
+        return allp
+    allp = allp[np.lexsort((allp[:, 0], allp[:, 1]))]  # by h, then score
+    running = np.minimum.accumulate(allp[:, 0])
+    keep = np.ones(len(allp), dtype=bool)
+    keep[1:] = allp[1:, 0] < running[:-1]
+    return allp[keep]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# networks
+# ----------------------------------------------------------------------------------------------------------
+class Actor(nn.Module):
+    """Encoder (transformer or MLP over the ``d`` variable tokens) and the eq. 9 single-layer decoder."""
+
+    def __init__(self, cfg: RLSSConfig, d: int):
+        super().__init__()
+        k = cfg.hidden_dim
+        self.embed = nn.Linear(cfg.input_rows, k)
+        # a learned embedding per variable: standardised columns alone do not say which variable a token is
+        self.position = nn.Parameter(torch.randn(d, k))
+        if cfg.encoder == "attention":
+            layer = nn.TransformerEncoderLayer(
+                k, cfg.n_heads, dim_feedforward=2 * k, dropout=0.0, batch_first=True
+            )
+            self.encoder = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
+        else:
+            blocks: list[nn.Module] = []
+            for _ in range(cfg.n_layers):
+                blocks += [nn.Linear(k, k), nn.ReLU()]
+            self.encoder = nn.Sequential(*blocks, nn.LayerNorm(k))
+        self.W1 = nn.Parameter(torch.randn(cfg.decoder_hidden, k) / math.sqrt(k))
+        self.W2 = nn.Parameter(torch.randn(cfg.decoder_hidden, k) / math.sqrt(k))
+        self.u = nn.Parameter(torch.randn(cfg.decoder_hidden) / math.sqrt(cfg.decoder_hidden))
+        self.clip = cfg.logit_clip
+        p = cfg.init_edge_prob
+        self.bias = None if p is None else nn.Parameter(torch.tensor(math.log(p / (1 - p))))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` ``(N, d, input_rows)`` -> encodings ``(N, d, k)`` and eq. 9 logits ``(N, d, d)``."""
+        enc = self.encoder(self.embed(x) + self.position)
+        logits = decoder_logits(enc, self.W1, self.W2, self.u)
+        if self.bias is not None:
+            logits = logits + self.bias
+        if self.clip is not None:
+            eye = torch.eye(logits.shape[-1], dtype=torch.bool)
+            logits = (self.clip * torch.tanh(logits / self.clip)).masked_fill(eye, float("-inf"))
+        return enc, logits
+
+
+class Critic(nn.Module):
+    """Predicts the reward (minus the moving baseline) from the mean-pooled encoding (RL-BIC)."""
+
+    def __init__(self, cfg: RLSSConfig):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(cfg.hidden_dim, cfg.critic_hidden), nn.ReLU(), nn.Linear(cfg.critic_hidden, 1)
+        )
+
+    def forward(self, enc: torch.Tensor) -> torch.Tensor:
+        return self.net(enc.mean(dim=-2)).squeeze(-1)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# helpers: data, score, checkpoints
+# ----------------------------------------------------------------------------------------------------------
+def _as_frame(X) -> pd.DataFrame:
+    from bnrl.data.loading import validate_frame
+
+    if isinstance(X, np.ndarray):
+        if X.ndim != 2:
+            raise DataError(f"X must be a 2-D (samples x variables) array, got shape {X.shape}; reshape it")
+        X = pd.DataFrame(X, columns=pd.Index([f"X{i}" for i in range(X.shape[1])]))
+    elif not isinstance(X, pd.DataFrame):
+        raise DataError(f"X must be a pandas DataFrame or a 2-D numpy array, got {type(X).__name__}")
+    if X.shape[1] < 2:
+        raise DataError(
+            f"X has {X.shape[1]} column(s); structure search needs at least 2 variables (columns)"
+        )
+    return validate_frame(X, source="RLSS data")
+
+
+def _make_score(name: str, frame: pd.DataFrame):
+    if name == "bic":
+        return BICScore(frame, variance="nonequal")
+    if name == "bic_equal":
+        return BICScore(frame, variance="equal")
+    return GRSSScore(frame, variance="nonequal")
+
+
+def _fingerprint(frame: pd.DataFrame) -> str:
+    h = hashlib.sha256(np.ascontiguousarray(frame.to_numpy(dtype="float64")).tobytes())
+    h.update(repr(list(frame.columns)).encode())
+    return h.hexdigest()
+
+
+def _save_atomic(obj, path: Path) -> None:
+    """``torch.save`` to a temp file in the same folder, then ``os.replace``: readers see old or new, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+_HISTORY_COLUMNS = [
+    "iteration",
+    "mean_reward",
+    "best_score",
+    "mean_h",
+    "lambda1",
+    "lambda2",
+    "dag_fraction",
+    "seconds",
+]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the estimator
+# ----------------------------------------------------------------------------------------------------------
+class RLSS:
+    """Reinforcement-learning structure search (Sec. 3.1), sklearn-shaped.
+
+    ``RLSS(config=None, **overrides)``: ``overrides`` replace fields of ``config`` (default
+    :class:`RLSSConfig`). After :meth:`fit`: ``graph_`` (DiGraph over the data's columns, the best DAG
+    sampled), ``adjacency_`` (its 0/1 DataFrame), ``score_`` (its raw cost, lower is better), ``history_``
+    (one row per ``log_every`` iterations: ``iteration, mean_reward, best_score, mean_h, lambda1, lambda2,
+    dag_fraction, seconds``), ``n_iter_``, ``seconds_`` (search time over all sessions of a resumed run),
+    ``stopped_early_`` (the time budget ended the run) and ``score_object_`` (the bnrl score used).
+    """
+
+    def __init__(self, config: RLSSConfig | None = None, **overrides):
+        if config is None:
+            config = RLSSConfig()
+        if not isinstance(config, RLSSConfig):
+            raise ConfigError(f"config must be an RLSSConfig or None, got {type(config).__name__}")
+        names = {f.name for f in fields(RLSSConfig)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise ConfigError(f"unknown RLSS option(s) {unknown}; the options are the fields of RLSSConfig")
+        self.config = RLSSConfig(**{**asdict(config), **overrides}).validate()
+
+    # -- the search ------------------------------------------------------------------------------------
+    def fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS:
+        """Search for the best DAG of ``X`` (DataFrame or 2-D array; columns are the variables).
+
+        ``checkpoint``: a file to save the full training state to every ``checkpoint_every`` iterations (and
+        at the end); if it exists and ``resume`` is true the run continues from it, and ends exactly as an
+        uninterrupted run would. Interrupting a fit (KeyboardInterrupt) leaves the last checkpoint valid.
+        """
+        cfg = self.config.validate()
+        frame = _as_frame(X)
+        score = _make_score(cfg.score, frame)
+        ckpt_path = None if checkpoint is None else Path(checkpoint)
+        old_threads = torch.get_num_threads()
+        if cfg.threads is not None:
+            torch.set_num_threads(cfg.threads)
+        try:
+            with torch.random.fork_rng(devices=[]):
+                self._search(cfg, frame, score, ckpt_path, resume)
+        finally:
+            torch.set_num_threads(old_threads)
+        self.score_object_ = score
+        return self
+
+    def _search(
+        self, cfg: RLSSConfig, frame: pd.DataFrame, score, ckpt_path: Path | None, resume: bool
+    ) -> None:
+        from tqdm.auto import tqdm
+
+        nodes = list(frame.columns)
+        m, d = frame.shape
+        # --- setup: normalisation bounds of eq. 13's S (RL-BIC), encoder input, networks, RNGs -------------
+        complete = ~np.eye(d, dtype=bool)
+        s_lo = float(score.score(complete)) - d * (d - 1) * math.log(m)  # fit term of the complete graph
+        s_up = float(score.score(np.zeros((d, d), dtype=bool)))  # the empty graph
+        span = max(s_up - s_lo, 1e-12)
+
+        def normalise(s: np.ndarray) -> np.ndarray:
+            return (s - s_lo) / span * cfg.score_scale
+
+        x = frame.to_numpy(dtype="float64")
+        x_in = torch.as_tensor((x - x.mean(axis=0)) / x.std(axis=0), dtype=torch.float32)
+
+        torch.manual_seed(cfg.seed)
+        actor, critic = Actor(cfg, d), Critic(cfg)
+        opt_actor = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, foreach=True)
+        opt_critic = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, foreach=True)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        rng = np.random.default_rng(cfg.seed)
+
+        state = {
+            "iteration": 0,
+            "lambda1": float(cfg.lambda1_init),
+            "lambda2": float(10.0 ** -round(d / 3) if cfg.lambda2_init is None else cfg.lambda2_init),
+            "lambda1_upper": float(cfg.score_scale),
+            "baseline": None,
+            "best_adj": np.zeros((d, d), dtype=bool),
+            "best_score": s_up,
+            "front": np.zeros((0, 2)),
+            "history": [],
+            "seconds": 0.0,
+        }
+        fingerprint = _fingerprint(frame)
+        if ckpt_path is not None and resume and ckpt_path.is_file():
+            self._load_checkpoint(
+                ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
+            )
+
+        def save_checkpoint() -> None:
+            if ckpt_path is None:
+                return
+            _save_atomic(
+                {
+                    "version": _CHECKPOINT_VERSION,
+                    "config": asdict(cfg),
+                    "fingerprint": fingerprint,
+                    "actor": actor.state_dict(),
+                    "critic": critic.state_dict(),
+                    "opt_actor": opt_actor.state_dict(),
+                    "opt_critic": opt_critic.state_dict(),
+                    "torch_rng": gen.get_state(),
+                    "numpy_rng": rng.bit_generator.state,
+                    "state": {**state, "best_adj": state["best_adj"].copy(), "front": state["front"].copy()},
+                },
+                ckpt_path,
+            )
+
+        per_input = cfg.batch_size // cfg.input_batches
+        offdiag = torch.as_tensor(complete)
+        n_offdiag = d * (d - 1)
+        t_start = time.perf_counter() - state["seconds"]
+        self.stopped_early_ = False
+        start_iter = state["iteration"]
+        bar = tqdm(
+            total=cfg.n_iterations,
+            initial=min(start_iter, cfg.n_iterations),
+            disable=not cfg.progress,
+            desc="RLSS",
+            leave=False,
+        )
+        try:
+            for it in range(start_iter + 1, cfg.n_iterations + 1):
+                # 1. encoder input: input_batches random row subsamples, one token per variable
+                rows = rng.integers(0, m, size=(cfg.input_batches, cfg.input_rows))
+                inputs = x_in[torch.as_tensor(rows)].transpose(1, 2)  # (N, d, input_rows)
+
+                # 2. actor: eq. 9 logits -> Bernoulli edge probabilities -> batch_size sampled graphs
+                enc, logits = actor(inputs)
+                logits = logits.repeat_interleave(per_input, dim=0)  # (B, d, d)
+                probs = torch.sigmoid(logits)
+                adj = torch.bernoulli(probs.detach(), generator=gen)
+                log_prob = (
+                    -nn.functional.binary_cross_entropy_with_logits(
+                        logits[:, offdiag], adj[:, offdiag], reduction="none"
+                    ).sum(-1)
+                    / n_offdiag
+                )
+                p = probs[:, offdiag].clamp(1e-7, 1 - 1e-7)
+                entropy = (-(p * p.log() + (1 - p) * (1 - p).log())).mean()
+
+                # 3. eq. 13 reward: normalised score, cycle indicator, h (batched)
+                adj_np = adj.numpy().astype(bool)
+                raw = score.score_batch(adj_np)
+                s_norm = normalise(raw)
+                cyc = batch_cyclic(adj).numpy()
+                h = batch_h(adj).numpy()
+                rew = reward_eq13(s_norm, cyc, h, state["lambda1"], state["lambda2"])
+
+                # 4. best DAG (raw score) and the cyclic graphs' Pareto front (for the lambda1 bound)
+                dags = np.flatnonzero(cyc == 0)
+                if len(dags):
+                    k = dags[np.argmin(raw[dags])]
+                    if raw[k] < state["best_score"]:
+                        state["best_score"] = float(raw[k])
+                        state["best_adj"] = adj_np[k].copy()
+                cyclic = np.flatnonzero(cyc != 0)
+                if len(cyclic):
+                    state["front"] = _pareto_merge(
+                        state["front"], np.stack([s_norm[cyclic], h[cyclic]], axis=1)
+                    )
+
+                # 5. REINFORCE with a moving baseline and a critic; entropy bonus; Adam
+                rew_t = torch.as_tensor(rew, dtype=torch.float32)
+                mean_r = float(rew.mean())
+                b = mean_r if state["baseline"] is None else state["baseline"]
+                b = cfg.baseline_decay * b + (1 - cfg.baseline_decay) * mean_r
+                state["baseline"] = b
+                value = critic(enc.detach()).repeat_interleave(per_input)
+                adv = (rew_t - b - value).detach()
+                if cfg.normalize_advantage:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                loss_actor = -(adv * log_prob).mean() - cfg.entropy_weight * entropy
+                loss_critic = nn.functional.mse_loss(value, rew_t - b)
+                opt_actor.zero_grad()
+                loss_actor.backward()
+                nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
+                opt_actor.step()
+                opt_critic.zero_grad()
+                loss_critic.backward()
+                nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+                opt_critic.step()
+
+                # 6. eq. 14 penalty schedule
+                if it % cfg.lambda_every == 0:
+                    best_dag = float(normalise(np.array(state["best_score"])))
+                    fr = state["front"]
+                    best_cyc = (
+                        float((fr[:, 0] + state["lambda1"] + state["lambda2"] * fr[:, 1]).min())
+                        if len(fr)
+                        else None
+                    )
+                    state["lambda1"], state["lambda2"], state["lambda1_upper"] = update_lambdas(
+                        state["lambda1"],
+                        state["lambda2"],
+                        state["lambda1_upper"],
+                        best_dag,
+                        best_cyc,
+                        cfg.lambda1_step,
+                        cfg.lambda2_factor,
+                        cfg.lambda2_upper,
+                    )
+
+                # 7. bookkeeping: history, checkpoint, time budget
+                state["iteration"] = it
+                elapsed = time.perf_counter() - t_start
+                state["seconds"] = elapsed
+                if it % cfg.log_every == 0 or it == cfg.n_iterations:
+                    state["history"].append(
+                        (
+                            it,
+                            mean_r,
+                            state["best_score"],
+                            float(h.mean()),
+                            state["lambda1"],
+                            state["lambda2"],
+                            float(1.0 - cyc.mean()),
+                            elapsed,
+                        )
+                    )
+                bar.update(1)
+                if it % cfg.checkpoint_every == 0:
+                    save_checkpoint()
+                if cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s and it < cfg.n_iterations:
+                    self.stopped_early_ = True
+                    if not state["history"] or state["history"][-1][0] != it:
+                        state["history"].append(
+                            (
+                                it,
+                                mean_r,
+                                state["best_score"],
+                                float(h.mean()),
+                                state["lambda1"],
+                                state["lambda2"],
+                                float(1.0 - cyc.mean()),
+                                elapsed,
+                            )
+                        )
+                    break
+        finally:
+            bar.close()
+        save_checkpoint()
+
+        # --- results ---------------------------------------------------------------------------------------
+        best = state["best_adj"]
+        self.adjacency_ = pd.DataFrame(best.astype("int64"), index=pd.Index(nodes), columns=pd.Index(nodes))
+        g = nx.DiGraph()
+        g.add_nodes_from(nodes)
+        g.add_edges_from((nodes[i], nodes[j]) for i, j in zip(*np.nonzero(best), strict=True))
+        self.graph_ = g
+        self.score_ = float(state["best_score"])
+        self.history_ = pd.DataFrame(state["history"], columns=_HISTORY_COLUMNS).astype(
+            {"iteration": "int64"}
+        )
+        self.n_iter_ = int(state["iteration"])
+        self.seconds_ = float(state["seconds"])
+        self.lambda1_, self.lambda2_, self.lambda1_upper_ = (
+            state["lambda1"],
+            state["lambda2"],
+            state["lambda1_upper"],
+        )
+
+    @staticmethod
+    def _load_checkpoint(
+        path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
+    ) -> None:
+        try:
+            ck = torch.load(path, weights_only=False)
+        except Exception as err:
+            raise ConfigError(
+                f"checkpoint {path} cannot be read ({err}); delete it or pass resume=False"
+            ) from err
+        if not isinstance(ck, dict) or ck.get("version") != _CHECKPOINT_VERSION:
+            raise ConfigError(
+                f"{path} is not an RLSS checkpoint of this version; delete it or pass resume=False"
+            )
+        if ck["fingerprint"] != fingerprint:
+            raise ConfigError(
+                f"checkpoint {path} was made on different data; use another checkpoint path or resume=False"
+            )
+        now = asdict(cfg)
+        diff = sorted(k for k in now if k not in _RESUMABLE and ck["config"].get(k) != now[k])
+        if diff:
+            raise ConfigError(
+                f"checkpoint {path} was made with different options {diff}; use the same options, another "
+                "checkpoint path, or resume=False"
+            )
+        actor.load_state_dict(ck["actor"])
+        critic.load_state_dict(ck["critic"])
+        opt_actor.load_state_dict(ck["opt_actor"])
+        opt_critic.load_state_dict(ck["opt_critic"])
+        gen.set_state(ck["torch_rng"])
+        rng.bit_generator.state = ck["numpy_rng"]
+        state.update(ck["state"])
+
+
+class RLSS_P(RLSS):
+    """RLSS followed by Sec. 4.2's pruning: refit-and-threshold (0.3), then greedy score-lowering edge removal.
+
+    After :meth:`fit`, ``graph_`` / ``adjacency_`` / ``score_`` describe the pruned DAG and
+    ``search_graph_`` / ``search_score_`` the RL search's best graph before pruning.
+    """
+
+    def fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS_P:
+        from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
+
+        super().fit(X, checkpoint=checkpoint, resume=resume)
+        cfg = self.config
+        frame = _as_frame(X)
+        self.search_graph_, self.search_score_ = self.graph_, self.score_
+        g = prune_by_coefficients(
+            self.graph_, frame, threshold=cfg.prune_threshold, standardize=cfg.prune_standardize
+        )
+        if cfg.prune_greedy:
+            g = greedy_edge_removal(g, self.score_object_)
+        nodes = list(frame.columns)
+        adj = nx.to_numpy_array(g, nodelist=nodes, weight=None).astype("int64")
+        self.graph_ = g
+        self.adjacency_ = pd.DataFrame(adj, index=pd.Index(nodes), columns=pd.Index(nodes))
+        self.score_ = float(self.score_object_.score(adj))
+        return self

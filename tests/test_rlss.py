@@ -1,0 +1,218 @@
+"""RLSS (Sec. 3.1, eqs. 9-14) and the RLSS_P pruning (Sec. 4.2): small, fast runs."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from bnrl.data import make_benchmark
+from bnrl.errors import BnrlError, ConfigError, DataError
+from bnrl.graphs import is_dag
+from bnrl.scores import BICScore, h_acyclicity, is_dag_indicator, reward
+from bnrl.structure.exact import exact_search
+from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
+from bnrl.structure.rlss import (
+    RLSS,
+    RLSS_P,
+    RLSSConfig,
+    batch_cyclic,
+    batch_h,
+    decoder_logits,
+    reward_eq13,
+    update_lambdas,
+)
+
+FAST = dict(n_iterations=300, batch_size=32, input_batches=4, input_rows=32, hidden_dim=16, n_heads=2,
+            n_layers=1, lambda_every=50, log_every=25, progress=False, seed=0)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return make_benchmark(d=5, n=1000, edge_prob=0.5, noise="gaussian", seed=1)
+
+
+@pytest.fixture(scope="module")
+def fitted(small):
+    return RLSS(score="bic_equal", encoder="mlp", **FAST).fit(small.data)
+
+
+def test_finds_exact_optimum_on_five_variables(small, fitted):
+    opt = exact_search(BICScore(small.data, variance="equal"))
+    assert fitted.score_ == pytest.approx(opt.score, abs=1e-6)
+    assert fitted.score_ == pytest.approx(BICScore(small.data, variance="equal").score(fitted.graph_))
+
+
+def test_result_is_dag_with_column_names_and_history(small, fitted):
+    assert isinstance(fitted.graph_, nx.DiGraph)
+    assert list(fitted.graph_.nodes) == list(small.data.columns)
+    assert is_dag(fitted.graph_)
+    assert list(fitted.adjacency_.columns) == list(small.data.columns)
+    assert list(fitted.history_.columns) == [
+        "iteration", "mean_reward", "best_score", "mean_h", "lambda1", "lambda2", "dag_fraction", "seconds"
+    ]
+    assert fitted.history_["iteration"].iloc[-1] == fitted.n_iter_ == 300
+    assert fitted.history_["best_score"].is_monotonic_decreasing
+    assert fitted.seconds_ > 0 and not fitted.stopped_early_
+
+
+def test_deterministic_with_same_seed(small, fitted):
+    again = RLSS(score="bic_equal", encoder="mlp", **FAST).fit(small.data)
+    assert nx.utils.graphs_equal(again.graph_, fitted.graph_)
+    cols = [c for c in fitted.history_.columns if c != "seconds"]
+    pd.testing.assert_frame_equal(again.history_[cols], fitted.history_[cols])
+
+
+def test_eq9_decoder_shape_and_no_self_loops():
+    torch.manual_seed(0)
+    enc, w1, w2, u = torch.randn(3, 6, 8), torch.randn(4, 8), torch.randn(4, 8), torch.randn(4)
+    g = decoder_logits(enc, w1, w2, u)
+    assert g.shape == (3, 6, 6)
+    assert torch.isneginf(g.diagonal(dim1=1, dim2=2)).all()
+    assert (torch.sigmoid(g).diagonal(dim1=1, dim2=2) == 0).all()
+    i, j = 1, 4
+    expected = u @ torch.tanh(w1 @ enc[2, i] + w2 @ enc[2, j])
+    assert g[2, i, j] == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_eq13_reward_matches_scores_reward(small):
+    score = BICScore(small.data)
+    rng = np.random.default_rng(0)
+    adj = rng.random((6, 5, 5)) < 0.4
+    adj[:, np.arange(5), np.arange(5)] = False
+    s = score.score_batch(adj)
+    t = torch.as_tensor(adj.astype("float64"))
+    ind, h = batch_cyclic(t).numpy(), batch_h(t).numpy()
+    ours = reward_eq13(s, ind, h, 2.0, 0.5)
+    for b in range(6):
+        assert ind[b] == is_dag_indicator(adj[b])
+        assert h[b] == pytest.approx(h_acyclicity(adj[b]), abs=1e-9)
+        assert ours[b] == pytest.approx(reward(score, adj[b].astype(float), 2.0, 0.5), rel=1e-9)
+
+
+def test_cycle_indicator_catches_long_cycles():
+    a = torch.zeros(1, 12, 12)
+    for i in range(12):
+        a[0, i, (i + 1) % 12] = 1
+    assert batch_cyclic(a).item() == 1.0 and batch_h(a).item() < 1e-5  # h below RL-BIC's tolerance
+
+
+def test_lambda_schedule_increases_and_is_capped():
+    l1, l2, up = 0.0, 1e-4, 5.0
+    seen = []
+    for _ in range(10):
+        l1, l2, up = update_lambdas(l1, l2, up, best_dag_score=None, best_cyclic_penalised=0.5)
+        seen.append((l1, l2))
+    assert all(b >= a for a, b in zip([s[0] for s in seen], [s[0] for s in seen[1:]], strict=False))
+    assert seen[-1] == (5.0, 0.01)
+    # once the best penalised graph is a DAG, lambda1 is capped at that DAG's normalised score
+    l1, l2, up = update_lambdas(5.0, 0.01, 5.0, best_dag_score=1.3, best_cyclic_penalised=6.0)
+    assert (l1, up) == (1.3, 1.3)
+    # a cyclic graph still better: the bound stays
+    assert update_lambdas(0.0, 0.01, 5.0, best_dag_score=1.3, best_cyclic_penalised=1.0)[2] == 5.0
+
+
+def test_checkpoint_resume_equivalence(small, tmp_path, monkeypatch):
+    opts = dict(FAST, n_iterations=120, checkpoint_every=40)
+    full = RLSS(score="bic", **opts).fit(small.data)
+    path = tmp_path / "run.pt"
+    calls = {"n": 0}
+    original = BICScore.score_batch
+
+    def interrupting(self, adjacencies):
+        calls["n"] += 1
+        if calls["n"] == 100:  # iteration 100, after the checkpoint of iteration 80
+            raise KeyboardInterrupt
+        return original(self, adjacencies)
+
+    monkeypatch.setattr(BICScore, "score_batch", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        RLSS(score="bic", **opts).fit(small.data, checkpoint=path)
+    monkeypatch.setattr(BICScore, "score_batch", original)
+    assert torch.load(path, weights_only=False)["state"]["iteration"] == 80
+    resumed = RLSS(score="bic", **opts).fit(small.data, checkpoint=path)
+    assert resumed.n_iter_ == full.n_iter_ == 120
+    assert nx.utils.graphs_equal(resumed.graph_, full.graph_)
+    assert resumed.score_ == full.score_
+    cols = [c for c in full.history_.columns if c != "seconds"]
+    pd.testing.assert_frame_equal(resumed.history_[cols], full.history_[cols])
+    # a different option is refused
+    with pytest.raises(ConfigError, match="different options"):
+        RLSS(score="bic", **dict(opts, lr_actor=0.5)).fit(small.data, checkpoint=path)
+
+
+def test_time_budget_stops_early(small):
+    est = RLSS(score="bic", **dict(FAST, n_iterations=100000, time_budget_s=0.5)).fit(small.data)
+    assert est.stopped_early_ and 0 < est.n_iter_ < 100000
+    assert est.history_["iteration"].iloc[-1] == est.n_iter_
+    assert is_dag(est.graph_)
+
+
+@pytest.mark.parametrize(
+    "opts",
+    [dict(score="aic"), dict(n_iterations=0), dict(batch_size=-1), dict(time_budget_s=0), dict(encoder="lstm"),
+     dict(batch_size=30, input_batches=4), dict(hidden_dim=0), dict(no_such_option=1)],
+)
+def test_bad_options_raise(opts):
+    with pytest.raises(ConfigError):
+        RLSS(**opts)
+
+
+def test_bad_data_raise(small):
+    est = RLSS(**FAST)
+    with pytest.raises(DataError, match="at least 2"):
+        est.fit(small.data[["X0"]])
+    bad = small.data.copy()
+    bad.iloc[3, 2] = np.nan
+    with pytest.raises(DataError):
+        est.fit(bad)
+    with pytest.raises(BnrlError):
+        est.fit([[1.0, 2.0]])
+    with pytest.raises(ConfigError):
+        RLSS(config="fast")
+
+
+def test_prune_by_coefficients_removes_weak_planted_edge():
+    rng = np.random.default_rng(0)
+    n = 4000
+    a = rng.normal(size=n)
+    b = 1.5 * a + rng.normal(size=n)
+    c = -1.0 * b + 0.1 * a + rng.normal(size=n)
+    x = pd.DataFrame({"a": a, "b": b, "c": c})
+    g = nx.DiGraph([("a", "b"), ("b", "c"), ("a", "c")])
+    pruned = prune_by_coefficients(g, x, threshold=0.3)
+    assert set(pruned.edges) == {("a", "b"), ("b", "c")}
+    assert list(pruned.nodes) == ["a", "b", "c"]
+
+
+def test_greedy_removal_never_raises_score(small):
+    score = BICScore(small.data)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        order = rng.permutation(5)
+        dense = nx.DiGraph()
+        dense.add_nodes_from(small.data.columns)
+        cols = list(small.data.columns)
+        dense.add_edges_from((cols[order[i]], cols[order[j]]) for i in range(5) for j in range(i + 1, 5))
+        out = greedy_edge_removal(dense, score)
+        assert score.score(out) <= score.score(dense)
+        assert set(out.edges) <= set(dense.edges)
+        # no single removal improves the result further
+        for e in list(out.edges):
+            smaller = out.copy()
+            smaller.remove_edge(*e)
+            assert score.score(smaller) >= score.score(out)
+
+
+def test_rlss_p_prunes_and_never_worse_than_search(small):
+    est = RLSS_P(score="bic", **FAST).fit(small.data)
+    assert is_dag(est.graph_)
+    assert set(est.graph_.edges) <= set(est.search_graph_.edges)
+    assert est.score_ == pytest.approx(BICScore(small.data).score(est.graph_))
+
+
+def test_config_overrides():
+    est = RLSS(RLSSConfig(batch_size=16, input_batches=4), lr_actor=0.01)
+    assert est.config.batch_size == 16 and est.config.lr_actor == 0.01
