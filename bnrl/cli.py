@@ -15,6 +15,8 @@ app = typer.Typer(help="bnrl: Bayesian networks and reinforcement learning workb
                   no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
 data_app = typer.Typer(help="Generate, validate and summarise data tables.", no_args_is_help=True)
 app.add_typer(data_app, name="data")
+bench_app = typer.Typer(help="Benchmarks that reproduce the paper's figures.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
 
 
 class Noise(StrEnum):
@@ -130,6 +132,94 @@ def query_cmd(
     cond = ", ".join([f"{k}={v}" for k, v in ev.items()] + [f"do({k}={v})" for k, v in interventions.items()])
     typer.echo(f"P({', '.join(target)}{' | ' + cond if cond else ''})  [{how}]")
     typer.echo(answer.to_string(float_format=lambda v: f"{v:.4f}"))
+
+
+@app.command("learn")
+def learn_cmd(
+    data: Path = typer.Argument(..., help="A numeric table (CSV/Parquet), one column per variable."),
+    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, pc, ges, hc, k2, notears, dagma, "
+                                                               "icalingam, directlingam or exact."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv (adjacency)."),
+    true: Path | None = typer.Option(None, "--true", help="The true DAG (.json or .csv): adds SHD, TPR, FDR."),
+    score: str | None = typer.Option(None, "--score", help="RLSS score: bic (eq. 11), bic_equal or grss."),
+    iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
+    time_budget: float | None = typer.Option(None, "--time-budget", help="RLSS wall-time budget in seconds."),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="RLSS checkpoint file: resumes if it exists."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time."""
+    from bnrl.data import load_table
+    from bnrl.graphs import read_graph, structure_metrics, write_graph
+    from bnrl.scores import BICScore
+    from bnrl.structure.learn import METHODS, RL_METHODS, learn
+
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if data is not None and true is not None and not true.exists():
+        raise ConfigError(f"--true {true}: no such file")
+    frame = load_table(data)
+    truth = read_graph(true) if true is not None else None
+    if truth is not None:
+        from bnrl.graphs import check_dag
+
+        check_dag(truth, name=f"--true {true.name}")
+    params = {}
+    if method in RL_METHODS:
+        params = {k: v for k, v in {"score": score, "n_iterations": iterations, "time_budget_s": time_budget,
+                                    "checkpoint": checkpoint}.items() if v is not None}
+    elif any(v is not None for v in (score, iterations, time_budget, checkpoint)):
+        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss and rlss_p only")
+    result = learn(method, frame, seed=seed, **params)
+    report = {"method": method, "edges": result.graph.number_of_edges(), "seconds": round(result.seconds, 3),
+              "is_cpdag": result.is_cpdag}
+    from bnrl.graphs import is_dag
+
+    if is_dag(result.graph):
+        report["bic"] = BICScore(frame).score(result.graph)
+    if truth is not None:
+        m = structure_metrics(result.graph, truth)
+        report.update(shd=m["shd"], tpr=round(m["tpr"], 4), fdr=round(m["fdr"], 4))
+    if out is not None:
+        write_graph(result.graph, out)
+        report["out"] = str(out)
+    if as_json:
+        report["edge_list"] = [list(map(str, e)) for e in result.graph.edges()]
+        typer.echo(json.dumps(report, indent=2, default=str))
+        return
+    for k, v in report.items():
+        typer.echo(f"{k}: {v}")
+
+
+@bench_app.command("structure")
+def bench_structure(
+    out: Path = typer.Option(Path("benchmarks/results/structure"), "--out", help="Results folder."),
+    methods: str = typer.Option("rlss,rlss_p,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
+                                "--methods", help="Comma-separated methods."),
+    seeds: str = typer.Option("0,1,2,3,4", "--seeds", help="Comma-separated seeds."),
+    noises: str = typer.Option("gaussian,nongaussian", "--noises", help="gaussian and/or nongaussian."),
+    iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
+    address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
+) -> None:
+    """Reproduce Figs 9-10: every method x noise x seed; box plots and a summary table. Re-runs skip done cells."""
+    from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
+    from bnrl.structure.learn import METHODS
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    bad = [m for m in names if m not in METHODS]
+    if bad:
+        raise ConfigError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    try:
+        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    frame = run_structure_benchmark(out, names, noises=[x.strip() for x in noises.split(",") if x.strip()],
+                                    seeds=seed_list, iterations=iterations, backend=backend, jobs=jobs,
+                                    address=address)
+    typer.echo(summarize_structure(frame).to_string(float_format=lambda v: f"{v:.3g}"))
+    typer.echo(f"wrote {out}/results.csv, summary.csv and shd_*.png")
 
 
 @app.command("report")

@@ -31,7 +31,9 @@ Conventions
 
 from __future__ import annotations
 
+import json
 from collections.abc import Hashable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Literal
 
 import networkx as nx
@@ -363,3 +365,40 @@ def random_dag(
     upper = np.triu(rng.random((d, d)) < edge_prob, k=1)
     perm = rng.permutation(d)
     return to_digraph(upper[np.ix_(perm, perm)].astype(int), nodes)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# files
+# ----------------------------------------------------------------------------------------------------------
+def write_graph(graph: GraphLike, path) -> Path:
+    """Write a graph as networkx node-link JSON (``.json``) or a 0/1 adjacency CSV (``.csv``), atomically."""
+    from bnrl.io import atomic_write_frame, atomic_write_text
+
+    path = Path(path)
+    g = to_digraph(graph)
+    if path.suffix == ".json":
+        data = nx.node_link_data(g, edges="edges")
+        return atomic_write_text(path, json.dumps(data, indent=1, default=str))
+    if path.suffix == ".csv":
+        return atomic_write_frame(to_adjacency(g), path)
+    raise GraphError(f"cannot write {path.name}: use a .json (node-link) or .csv (adjacency) file name")
+
+
+def read_graph(path) -> nx.DiGraph:
+    """Read a graph written by :func:`write_graph` (node-link ``.json`` or adjacency ``.csv``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise GraphError(f"{path}: no such graph file")
+    try:
+        if path.suffix == ".json":
+            return to_digraph(nx.node_link_graph(json.loads(path.read_text()), directed=True, edges="edges"))
+        if path.suffix == ".csv":
+            frame = pd.read_csv(path, index_col=0)
+            frame.index = frame.index.astype(str)
+            frame.columns = frame.columns.astype(str)
+            return to_digraph(frame)
+    except (ValueError, KeyError, TypeError, nx.NetworkXError) as err:
+        if isinstance(err, GraphError):
+            raise
+        raise GraphError(f"{path}: not a readable graph ({err}); write it as node-link JSON or an adjacency CSV") from None
+    raise GraphError(f"cannot read {path.name}: use a .json (node-link) or .csv (adjacency) file")

@@ -158,3 +158,71 @@ def test_query_bad_files(tmp_path: Path, asia_csv):
     pd.read_csv(asia_csv).rename(columns={"lung": "lungs"}).to_csv(wrong, index=False)
     proc = _run("query", ASIA, "-t", "tub", "--data", str(wrong))
     assert proc.returncode == 2 and "lung" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def sem_files(tmp_path_factory):
+    from bnrl.graphs import to_digraph, write_graph
+
+    folder = tmp_path_factory.mktemp("learn")
+    ds = make_benchmark(d=5, n=400, seed=2)
+    ds.data.to_csv(folder / "x.csv", index=False)
+    write_graph(to_digraph(ds.weights), folder / "true.json")
+    return folder
+
+
+def test_learn_writes_graph_and_reports_metrics(sem_files):
+    from bnrl.graphs import read_graph, structure_metrics
+
+    out = sem_files / "est.json"
+    result = runner.invoke(app, ["learn", str(sem_files / "x.csv"), "-m", "exact", "--true",
+                                 str(sem_files / "true.json"), "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    est = read_graph(out)
+    assert report["edges"] == est.number_of_edges()
+    assert report["shd"] == structure_metrics(est, read_graph(sem_files / "true.json"))["shd"]
+    csv_out = sem_files / "est.csv"
+    assert runner.invoke(app, ["learn", str(sem_files / "x.csv"), "-m", "k2", "--out", str(csv_out)]).exit_code == 0
+    assert list(pd.read_csv(csv_out, index_col=0).columns) == [f"X{i}" for i in range(5)]
+
+
+def test_learn_rlss_with_small_budget(sem_files):
+    result = runner.invoke(app, ["learn", str(sem_files / "x.csv"), "-m", "rlss", "--iterations", "60", "--json"])
+    assert result.exit_code == 0, result.output
+    assert "bic" in json.loads(result.output)
+
+
+def test_learn_bad_input(sem_files, tmp_path: Path):
+    import networkx as nx
+
+    from bnrl.graphs import write_graph
+
+    x = str(sem_files / "x.csv")
+    cyclic = tmp_path / "cyc.json"
+    write_graph(nx.DiGraph([("X0", "X1"), ("X1", "X2"), ("X2", "X0")]), cyclic)
+    one = tmp_path / "one.csv"
+    one.write_text("a\n1\n2\n3\n")
+    cases = [
+        (["learn", x, "-m", "magic"], "unknown method 'magic'"),
+        (["learn", x, "-m", "exact", "--true", str(cyclic)], "cycle"),
+        (["learn", str(one), "-m", "exact"], "column"),
+        (["learn", x, "-m", "rlss", "--iterations", "0"], "iteration"),
+        (["learn", x, "-m", "pc", "--iterations", "10"], "rlss and rlss_p only"),
+    ]
+    for args, needle in cases:
+        proc = _run(*args)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert needle.lower() in proc.stderr.lower() and "Traceback" not in proc.stderr, (args, proc.stderr)
+
+
+def test_bench_structure_small_grid(tmp_path: Path):
+    result = runner.invoke(app, ["bench", "structure", "--out", str(tmp_path), "--methods", "exact,k2",
+                                 "--seeds", "0", "--noises", "gaussian", "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    frame = pd.read_csv(tmp_path / "results.csv")
+    assert set(frame.method) == {"exact", "k2"} and len(frame) == 2
+    assert frame.loc[frame.method == "exact", "bic_gap"].abs().max() < 1e-6
+    assert (tmp_path / "shd_gaussian.png").exists() and (tmp_path / "summary.csv").exists()
+    bad = _run("bench", "structure", "--out", str(tmp_path), "--methods", "exact,nope")
+    assert bad.returncode == 2 and "nope" in bad.stderr

@@ -1,21 +1,28 @@
-"""One cell of the structure-learning benchmark (paper Sec 4.2, Figs 9-10): learn, then measure.
+"""The structure-learning benchmark of paper Sec 4.2 (Figs 9-10): one cell, the grid, and its figures.
 
-``structure_cell({"method", "noise", "seed", "d", "n", "edge_prob"})`` draws (or loads) the linear-SEM
-benchmark, runs the method, and returns SHD (strict and lenient about CPDAG edges), TPR, FDR, the number
-of predicted edges, wall time, and for DAG outputs the BIC (per-node form, eq. 11) gap to the exact
-optimum. The shipped datasets are used for the paper's setting (d=12, n=5000, p=0.5, seeds 0-4).
+``structure_cell({"method", "noise", "seed", ...})`` loads the linear-SEM benchmark, runs the method and
+returns SHD (strict and lenient about CPDAG edges), TPR, FDR, the number of predicted edges, wall time,
+and for DAG outputs the gap to the exact optimum of both BIC forms (eq. 11 per-node variances, and one
+shared variance). RLSS/RLSS_P search with ``bic_equal`` on Gaussian data (the identifiable setting RL-BIC
+reports) and ``bic`` (eq. 11) on non-Gaussian data unless the cell names a ``score``.
+``run_structure_benchmark`` runs the grid through :func:`bnrl.experiments.run_grid` and draws the box plots.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
+
+import pandas as pd
 
 from bnrl.data import BENCHMARK_SEEDS, load_benchmark, make_benchmark
 from bnrl.graphs import is_dag, structure_metrics
 from bnrl.scores import BICScore
-from bnrl.structure import exact_search, learn_baseline
+from bnrl.structure import exact_search
+from bnrl.structure.learn import RL_METHODS, learn
 
 PAPER_SETTING = {"d": 12, "n": 5000, "edge_prob": 0.5}
+DEFAULT_SCORE = {"gaussian": "bic_equal", "nongaussian": "bic"}
 
 
 def benchmark_data(noise: str, seed: int, d: int = 12, n: int = 5000, edge_prob: float = 0.5):
@@ -30,17 +37,67 @@ def structure_cell(cell: dict) -> dict:
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     params = dict(cell.get("params") or {})
+    if cell["method"] in RL_METHODS:
+        params.setdefault("score", cell.get("score") or DEFAULT_SCORE[cell["noise"]])
+        if cell.get("iterations"):
+            params["n_iterations"] = int(cell["iterations"])
     start = time.perf_counter()
-    result = learn_baseline(cell["method"], ds.data, seed=int(cell["seed"]), **params)
+    result = learn(cell["method"], ds.data, seed=int(cell["seed"]), **params)
     seconds = time.perf_counter() - start
     strict = structure_metrics(result.graph, ds.dag, undirected="strict")
     lenient = structure_metrics(result.graph, ds.dag, undirected="lenient")
     out = {"shd": strict["shd"], "shd_lenient": lenient["shd"], "tpr": strict["tpr"], "fdr": strict["fdr"],
            "tpr_lenient": lenient["tpr"], "fdr_lenient": lenient["fdr"], "nnz": strict["nnz"],
            "seconds": seconds, "is_cpdag": bool(result.is_cpdag)}
-    score = BICScore(ds.data)
-    optimum = exact_search(score).score
-    out["bic_optimum"] = optimum
-    out["bic"] = score.score(result.graph) if is_dag(result.graph) else float("nan")
-    out["bic_gap"] = out["bic"] - optimum
+    dag = is_dag(result.graph)
+    for variance, tag in (("nonequal", "bic"), ("equal", "bic_equal")):
+        score = BICScore(ds.data, variance=variance)
+        optimum = exact_search(score).score
+        value = score.score(result.graph) if dag else float("nan")
+        out[f"{tag}_optimum"], out[tag], out[f"{tag}_gap"] = optimum, value, value - optimum
     return out
+
+
+def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), seeds=BENCHMARK_SEEDS,
+                            iterations: int | None = None, backend: str = "local", jobs: int = 2,
+                            address: str | None = None, progress: bool = True, **setting) -> pd.DataFrame:
+    """The Fig 9/10 grid: every method x noise x seed; writes ``results.csv``, ``summary.csv`` and plots."""
+    from bnrl.experiments.grid import grid, run_grid
+
+    cells = grid(noise=list(noises), method=list(methods), seed=list(seeds))
+    extra = {k: v for k, v in {"iterations": iterations, **setting}.items() if v is not None}
+    cells = [{**c, **extra} for c in cells]
+    frame = run_grid(structure_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
+    summary = summarize_structure(frame)
+    from bnrl.io import atomic_write_frame
+
+    atomic_write_frame(summary, Path(out) / "summary.csv")
+    for noise in noises:
+        fig = plot_shd_boxes(frame[frame.noise == noise], title=f"SHD, {noise} noise (Fig {9 if noise == 'nongaussian' else 10})")
+        fig.savefig(Path(out) / f"shd_{noise}.png", dpi=120, bbox_inches="tight")
+    return frame
+
+
+def summarize_structure(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per noise and method: SHD min / quartiles / median / max (as the paper's box plots), TPR, FDR, time, gaps."""
+    g = frame.groupby(["noise", "method"])
+    out = g["shd"].describe()[["min", "25%", "50%", "75%", "max"]].rename(columns=lambda c: f"shd_{c}")
+    out["tpr"], out["fdr"] = g["tpr"].mean(), g["fdr"].mean()
+    out["seconds"] = g["seconds"].mean()
+    out["bic_gap_median"] = g["bic_gap"].median()
+    out["bic_equal_gap_median"] = g["bic_equal_gap"].median()
+    out["runs"] = g.size()
+    return out
+
+
+def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD"):
+    """Box plots of SHD per method (whiskers at min and max, as in the paper's Figs 9-10)."""
+    import matplotlib.pyplot as plt
+
+    methods = list(dict.fromkeys(frame["method"]))
+    fig, ax = plt.subplots(figsize=(max(5, 0.8 * len(methods)), 3.5))
+    ax.boxplot([frame.loc[frame.method == m, "shd"].to_numpy() for m in methods], whis=(0, 100))
+    ax.set_xticks(range(1, len(methods) + 1), methods, rotation=30)
+    ax.set_ylabel("SHD")
+    ax.set_title(title)
+    return fig

@@ -1,0 +1,43 @@
+"""One entry point for every structure learner: ``learn(method, data, seed, **params) -> LearnResult``.
+
+The paper's own learners (RLSS, RLSS_P; Sec 3.1, 4.2) sit beside the baselines of
+:mod:`bnrl.structure.baselines`, so the CLI, the benchmark and the notebooks call them all the same way.
+"""
+
+from __future__ import annotations
+
+import time
+
+from bnrl.errors import ConfigError
+from bnrl.graphs import to_adjacency
+from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
+
+RL_METHODS = ("rlss", "rlss_p")
+METHODS = (*RL_METHODS, *BASELINES)
+
+
+def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
+    """Learn a graph of ``data`` with ``method`` (one of :data:`METHODS`); ``params`` go to the learner.
+
+    For ``rlss``/``rlss_p`` the params are :class:`~bnrl.structure.rlss.RLSSConfig` fields (``score``,
+    ``n_iterations``, ``time_budget_s``, ...) plus ``checkpoint`` (a file to resume from).
+    """
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method not in RL_METHODS:
+        return learn_baseline(method, data, seed=seed, **params)
+    from bnrl.data import validate_frame
+    from bnrl.structure.rlss import RLSS, RLSS_P
+
+    frame = validate_frame(data)
+    checkpoint = params.pop("checkpoint", None)
+    params.setdefault("progress", False)
+    model = (RLSS_P if method == "rlss_p" else RLSS)(seed=seed, **params)
+    start = time.perf_counter()
+    model.fit(frame, checkpoint=checkpoint)
+    seconds = time.perf_counter() - start
+    return LearnResult(graph=model.graph_, adjacency=to_adjacency(model.graph_, list(frame.columns)),
+                       seconds=seconds, method=method,
+                       params={**params, "seed": seed, "score_value": model.score_, "n_iter": model.n_iter_,
+                               "stopped_early": model.stopped_early_, "score": model.config.score},
+                       is_cpdag=False, weights=None)
