@@ -29,16 +29,7 @@ from bnrl.graphs import shd
 from bnrl.io import atomic_write_frame
 from bnrl.scores import BICScore
 from bnrl.structure import MAX_EXACT_D_EQUAL, exact_search
-
-
-def n_dags(d: int) -> int:
-    """OEIS A003024: labelled DAGs on d nodes, a(n) = sum_k (-1)^(k+1) C(n,k) 2^(k(n-k)) a(n-k), exactly."""
-    a = [1]
-    for n in range(1, d + 1):
-        a.append(
-            sum((-1) ** (k + 1) * math.comb(n, k) * 2 ** (k * (n - k)) * a[n - k] for k in range(1, n + 1))
-        )
-    return a[d]
+from bnrl.structure.exact import count_dags as n_dags
 
 
 def naive_score(x: np.ndarray, adj: np.ndarray) -> float:

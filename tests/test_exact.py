@@ -147,3 +147,12 @@ def test_refusals():
         exact_search(object())
     with pytest.raises(ExactSearchTimeout, match="time_limit"):
         exact_search(small, time_limit=1e-9)
+
+
+def test_count_dags_matches_oeis_a003024_and_small_enumerations():
+    from bnrl.structure.exact import count_dags
+
+    assert [count_dags(d) for d in range(7)] == [1, 1, 3, 25, 543, 29281, 3781503]
+    assert count_dags(12) == 521939651343829405020504063
+    with pytest.raises(ConfigError, match="non-negative integer"):
+        count_dags(-1)

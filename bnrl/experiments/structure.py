@@ -23,6 +23,7 @@ from bnrl.structure.learn import RL_METHODS, learn
 
 PAPER_SETTING = {"d": 12, "n": 5000, "edge_prob": 0.5}
 DEFAULT_SCORE = {"gaussian": "bic_equal", "nongaussian": "bic"}
+FIGURE = {"nongaussian": 9, "gaussian": 10}
 
 
 def benchmark_data(noise: str, seed: int, d: int = 12, n: int = 5000, edge_prob: float = 0.5):
@@ -72,9 +73,12 @@ def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), se
     from bnrl.io import atomic_write_frame
 
     atomic_write_frame(summary, Path(out) / "summary.csv")
+    import matplotlib.pyplot as plt
+
     for noise in noises:
-        fig = plot_shd_boxes(frame[frame.noise == noise], title=f"SHD, {noise} noise (Fig {9 if noise == 'nongaussian' else 10})")
-        fig.savefig(Path(out) / f"shd_{noise}.png", dpi=120, bbox_inches="tight")
+        ax = plot_shd_boxes(frame[frame.noise == noise], title=f"SHD, {noise} noise (Fig {FIGURE[noise]})")
+        ax.figure.savefig(Path(out) / f"shd_{noise}.png", dpi=120, bbox_inches="tight")
+        plt.close(ax.figure)
     return frame
 
 
@@ -90,14 +94,15 @@ def summarize_structure(frame: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD"):
-    """Box plots of SHD per method (whiskers at min and max, as in the paper's Figs 9-10)."""
+def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD", ax=None):
+    """Box plots of SHD per method (whiskers at min and max, as in the paper's Figs 9-10); returns the Axes."""
     import matplotlib.pyplot as plt
 
     methods = list(dict.fromkeys(frame["method"]))
-    fig, ax = plt.subplots(figsize=(max(5, 0.8 * len(methods)), 3.5))
+    if ax is None:
+        _, ax = plt.subplots(figsize=(max(5, 0.8 * len(methods)), 3.5))
     ax.boxplot([frame.loc[frame.method == m, "shd"].to_numpy() for m in methods], whis=(0, 100))
     ax.set_xticks(range(1, len(methods) + 1), methods, rotation=30)
     ax.set_ylabel("SHD")
     ax.set_title(title)
-    return fig
+    return ax

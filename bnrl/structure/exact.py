@@ -317,3 +317,16 @@ def exact_search(
         variance=score.variance,
         max_parents=max_parents,
     )
+
+
+def count_dags(d: int) -> int:
+    """The number of labelled DAGs on ``d`` nodes (OEIS A003024), exactly, by Robinson's recurrence
+    a(n) = sum_k (-1)^(k+1) C(n,k) 2^(k(n-k)) a(n-k): what a traversal of all DAGs would have to score."""
+    import math
+
+    if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+        raise ConfigError(f"d must be a non-negative integer, got {d!r}")
+    a = [1]
+    for n in range(1, d + 1):
+        a.append(sum((-1) ** (k + 1) * math.comb(n, k) * 2 ** (k * (n - k)) * a[n - k] for k in range(1, n + 1)))
+    return a[d]

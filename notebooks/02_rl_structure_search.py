@@ -1,0 +1,153 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 02 · Bayesian network structure by reinforcement learning (paper Sec 3.1, eqs. 9-14; Sec 4.2)
+#
+# The paper searches for the DAG of a linear-Gaussian Bayesian network with an actor-critic: an encoder
+# reads the data, a decoder (eq. 9) emits edge probabilities, sampled graphs are scored by BIC (eqs. 10-11)
+# with acyclicity penalties (eqs. 12-13), and the best acyclic graph seen is the answer (RLSS). RLSS_P
+# prunes it. This notebook walks through each piece on the paper's 12-variable benchmark and compares the
+# result with the exact optimum and with the paper's baselines. `BNRL_QUICK=1` shrinks every loop.
+
+# %%
+import tempfile
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from bnrl.config import quick_mode, scaled
+from bnrl.data import load_benchmark
+from bnrl.experiments.structure import FIGURE, plot_shd_boxes, run_structure_benchmark, summarize_structure
+from bnrl.graphs import structure_metrics, to_adjacency
+from bnrl.plots import draw_network
+from bnrl.scores import BICScore, h_acyclicity, penalised_score
+from bnrl.structure import RLSS_P, exact_search, learn_baseline
+from bnrl.structure.exact import count_dags
+
+print("quick mode:", quick_mode())
+
+# %% [markdown]
+# ## 1. The benchmark (Sec 4.2)
+#
+# 12 variables, a strictly upper-triangular Bernoulli(0.5) adjacency with randomly permuted nodes, weights
+# uniform on $[-2,-0.5] \cup [0.5,2]$, and 5000 samples of $X = XW + N$. The five seeds of both noise types
+# ship in `data/benchmark/`.
+
+# %%
+ds = load_benchmark("gaussian", seed=0)
+X = ds.data
+print(X.shape, "true edges:", ds.dag.number_of_edges())
+draw_network(ds.dag, title="true DAG, gaussian seed 0")
+plt.show()
+
+# %% [markdown]
+# ## 2. The score (eqs. 10-11) and the acyclicity penalty (eq. 12)
+#
+# With a linear model per node and Gaussian noise, BIC is
+# $S(g) = \sum_i m \log(\mathrm{RSS}_i / m) + \#\text{edges}\,\log m$ (eq. 11, one noise variance per node;
+# lower is better). With one variance shared by all nodes the DAG becomes identifiable, and the score is
+# $d\,m \log(\sum_i \mathrm{RSS}_i / (d m)) + \#\text{edges}\,\log m$. bnrl caches the local regressions
+# by (node, parent set), so scoring a batch of graphs costs almost nothing after the first pass.
+# $h(A) = \mathrm{tr}(e^{A \circ A}) - d$ is zero exactly on DAGs (eq. 12).
+
+# %%
+score = BICScore(X, variance="equal")
+true_adj = to_adjacency(ds.dag).to_numpy()
+empty, full = np.zeros_like(true_adj), np.triu(np.ones_like(true_adj), 1)
+cyclic = true_adj.copy()
+u, v = map(int, np.argwhere(true_adj)[0])
+cyclic[v, u] = 1  # add the reverse of one true edge: a 2-cycle
+rows = []
+for name, a in [("true DAG", true_adj), ("empty", empty), ("complete (one order)", full), ("true + one 2-cycle", cyclic)]:
+    rows.append({"graph": name, "edges": int(a.sum()), "S(g)": score.score(a), "h(A)": h_acyclicity(a),
+                 "eq. 14 with lambda1=lambda2=100": penalised_score(score, a, 100, 100)})
+pd.DataFrame(rows).set_index("graph").round(2)
+
+# %% [markdown]
+# ## 3. How hard is the search? The exact optimum
+#
+# The paper says the best-scoring 12-variable DAG is "almost impossible" to find by traversal. There are
+# indeed $5.2 \times 10^{26}$ DAGs on 12 nodes, but the score decomposes, and dynamic programming over
+# subsets (Silander & Myllymäki 2006) needs only $d\,2^{d-1} = 24{,}576$ local scores.
+
+# %%
+print(f"DAGs on 12 nodes: {count_dags(12):.3e}")
+opt = exact_search(score)
+print(f"exact optimum: score {opt.score:.2f} in {opt.seconds:.3f} s, {opt.n_local_scores} local scores; "
+      f"SHD to truth {structure_metrics(opt.graph, ds.dag)['shd']}")
+
+# %% [markdown]
+# ## 4. The actor-critic search (eqs. 9, 13, 14)
+#
+# The decoder's edge logit is $g_{ij} = u^\top \tanh(W_1 \mathrm{enc}_i + W_2 \mathrm{enc}_j)$ (eq. 9);
+# each step samples a batch of graphs, rewards them with
+# $-[S(g) + \lambda_1 I(g \notin \text{DAGs}) + \lambda_2 h(A)]$ (eq. 13), and raises $\lambda_1, \lambda_2$
+# on a Lagrangian schedule (eq. 14). RLSS_P then drops edges whose refitted coefficient is below 0.3 and
+# greedily removes edges while the score improves.
+
+# %%
+iterations = scaled(full=20000, quick=300)
+model = RLSS_P(score="bic_equal", n_iterations=iterations, seed=0, progress=False).fit(X)
+hist = model.history_
+fig, axes = plt.subplots(1, 3, figsize=(15, 3.2))
+hist.plot(x="iteration", y="mean_reward", ax=axes[0], legend=False, title="mean reward (eq. 13)")
+axes[1].plot(hist.iteration, hist.best_score - opt.score)
+axes[1].set_yscale("symlog")
+axes[1].set_title("best acyclic score - exact optimum")
+hist.plot(x="iteration", y=["lambda1", "lambda2"], ax=axes[2], logy=True, title="penalty weights (eq. 14)")
+for ax in axes:
+    ax.set_xlabel("iteration")
+plt.tight_layout()
+plt.show()
+
+# %%
+summary = pd.DataFrame(
+    {
+        "RLSS (search)": {"score gap": model.search_score_ - opt.score, **structure_metrics(model.search_graph_, ds.dag)},
+        "RLSS_P (pruned)": {"score gap": model.score_ - opt.score, **structure_metrics(model.graph_, ds.dag)},
+        "exact optimum": {"score gap": 0.0, **structure_metrics(opt.graph, ds.dag)},
+    }
+).T
+summary[["score gap", "shd", "tpr", "fdr", "nnz"]]
+
+# %% [markdown]
+# ## 5. Against the paper's baselines (Figs 9-10)
+#
+# The full benchmark (`bnrl bench structure`, 5 seeds x 2 noise types x every method) writes box plots of
+# SHD with min/quartiles/median/max as in the paper. Quick mode runs a small grid here.
+
+# %%
+methods = ["exact", "k2", "dagma", "directlingam", "rlss_p"] if quick_mode() else [
+    "rlss", "rlss_p", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam", "exact"]
+seeds = [0] if quick_mode() else [0, 1, 2, 3, 4]
+out = tempfile.mkdtemp(prefix="bnrl-structure-")
+frame = run_structure_benchmark(out, methods, seeds=seeds, iterations=iterations, jobs=1, progress=False)
+summarize_structure(frame).round(3)
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(14, 3.5), sharey=True)
+for ax, noise in zip(axes, ["nongaussian", "gaussian"], strict=True):
+    plot_shd_boxes(frame[frame.noise == noise], title=f"SHD, {noise} noise (Fig {FIGURE[noise]})", ax=ax)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# What the benchmark shows is recorded, with the command that produced it, in the issue notes and the
+# README. Where RLSS falls short of the exact optimum, the score-gap column says by how much.
+
+# %%
+k2 = learn_baseline("k2", X, seed=0)
+print("one K2 run (random order):", {k: round(v, 3) for k, v in structure_metrics(k2.graph, ds.dag).items()
+                                     if k in ("shd", "tpr", "fdr")})
