@@ -29,9 +29,10 @@ test: install lint
 lint: install
 	$(BIN)/ruff check bnrl tests benchmarks notebooks/*.py
 
-## make bench: the benchmarks under benchmarks/, results in benchmarks/results/
+## make bench: the benchmarks under benchmarks/, results in benchmarks/results/ (ONLY=name runs one)
 bench: install
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python -m pip install --quiet -e '.[bench]'
+	$(BIN)/python benchmarks/run_all.py $(if $(ONLY),--only $(ONLY))
 
 ## make lab: JupyterLab on 127.0.0.1 with a fresh token, opening notebooks/
 lab: install

@@ -10,10 +10,20 @@ HERE = Path(__file__).resolve().parent
 
 
 def main() -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--only", help="run only benchmarks/bench_ONLY.py")
+    args = parser.parse_args()
+    scripts = sorted(HERE.glob("bench_*.py"))
+    if args.only:
+        scripts = [s for s in scripts if s.stem == f"bench_{args.only}"]
+        if not scripts:
+            parser.error(f"no benchmarks/bench_{args.only}.py")
     failed = []
-    for script in sorted(HERE.glob("bench_*.py")):
+    for script in scripts:
         print(f"== {script.name}", flush=True)
-        if subprocess.call([sys.executable, str(script), *sys.argv[1:]]) != 0:
+        if subprocess.call([sys.executable, str(script)]) != 0:
             failed.append(script.name)
     if failed:
         print("failed:", ", ".join(failed))
