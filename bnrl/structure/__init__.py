@@ -5,8 +5,11 @@
   NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact) behind :func:`learn_baseline`.
 - :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; eqs. 9-14).
 - :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal).
+- :mod:`bnrl.structure.direction`: pairwise causal-direction judges and their ensemble (Sec 3.2).
+- :mod:`bnrl.structure.arcs`: arc optimisation of a learned DAG (Sec 3.2, Fig 7): ``optimise_arcs``.
 """
 
+from bnrl.structure.arcs import INVERSE_MODES, ArcOptimisation, optimise_arcs
 from bnrl.structure.baselines import (
     BASELINES,
     K2_DEFAULT_MAX_PARENTS,
@@ -19,6 +22,21 @@ from bnrl.structure.baselines import (
     learn_baseline,
     random_orders,
 )
+from bnrl.structure.direction import (
+    DEFAULT_JUDGES,
+    JUDGES,
+    LINEAR_JUDGES,
+    DirectionEnsemble,
+    anm_hsic,
+    arc_pair,
+    ensemble_judge,
+    evaluate_judges,
+    igci,
+    likelihood_ratio,
+    reci,
+    residualise,
+    simulate_pairs,
+)
 from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
 from bnrl.structure.notears import notears_linear
 from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients, regression_coefficients
@@ -26,6 +44,22 @@ from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, reward
 
 __all__ = [
     "BASELINES",
+    "DEFAULT_JUDGES",
+    "INVERSE_MODES",
+    "JUDGES",
+    "LINEAR_JUDGES",
+    "ArcOptimisation",
+    "DirectionEnsemble",
+    "anm_hsic",
+    "arc_pair",
+    "ensemble_judge",
+    "evaluate_judges",
+    "igci",
+    "likelihood_ratio",
+    "optimise_arcs",
+    "reci",
+    "residualise",
+    "simulate_pairs",
     "K2_DEFAULT_MAX_PARENTS",
     "MAX_EXACT_D",
     "MAX_EXACT_D_EQUAL",

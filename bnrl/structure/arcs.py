@@ -1,0 +1,392 @@
+"""Arc optimisation by causal-direction judgment (RLSS_CP, Sec. 3.2 and Fig. 7 of the paper).
+
+After a search returns its best DAG, Sec. 3.2 "splits" every arc, scores it with the parallel ensemble of
+pairwise causal-direction judges (:mod:`bnrl.structure.direction`), then, "in proportion to the total number
+of arcs" (Sec. 4.2: "the number of arcs for relational arc judgment is 1/20 of the total number of arcs"),
+handles the *weak relationship arcs* (smallest absolute score: "the relationship with the least transfer of
+information entropy") and the *inverse relationship arcs* (the most negative score: "the arc whose transfer
+direction of information entropy is opposite to the prediction"), prunes "arcs with high penalty values
+determined through the greedy algorithm" and finally applies "the graph traversal method" so that no
+"new subgraphs" appear.
+
+Readings (:func:`optimise_arcs`)
+--------------------------------
+* ``k = max(1, round(fraction * n_arcs))`` arcs per step, ``fraction = 1/20`` by default (Sec. 4.2). The arcs
+  are scored ONCE, on the input graph (Fig. 7: arc scoring, then arc processing); the weak and inverse
+  candidates are chosen from those scores.
+* Step 1, ``delete_weak``: the ``k`` arcs of least ``|score|`` are deleted.
+* Step 2, inverse arcs: the ``k`` most negative arcs (score < 0 only; arcs deleted in step 1 excluded).
+  ``inverse="reverse"`` (default; the issue's reading, which lets a score-based search recover directions)
+  reverses each when the reversal keeps the graph acyclic and otherwise undoes it with the reason "would
+  create a cycle"; ``inverse="delete"`` deletes them (the literal reading of Sec. 3.2, "the number of weak
+  relationship arcs and inverse relationship arcs to be deleted").
+* Step 3, ``greedy_delete`` (``greedy=True``): repeatedly delete the arc whose removal lowers the penalised
+  score (:class:`~bnrl.scores.BICScore`, ``variance="nonequal"`` by default; lower is better) the most, while
+  some removal lowers it.
+* The connectivity check ("ensure the integrity of the graph by preventing the generation of any new
+  subgraphs"): no change may raise the number of weakly connected components
+  (``networkx.number_weakly_connected_components``) above that of the graph it is applied to; such a change
+  is undone and recorded with the reason. Reversals never change it. A final traversal confirms that the
+  result has no more components than the input.
+* ``max_score_increase`` (not in the paper; default ``None``, off): when set, a step-1/2 change that would
+  raise the penalised score by more than this many units is undone too ("would raise the score by ...").
+  With ``0`` the direction judges only choose among graphs the score does not prefer less, e.g. among the
+  members of a Markov equivalence class.
+
+Every considered change is a row of :attr:`ArcOptimisation.changes`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from numbers import Real
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from bnrl.errors import ConfigError, NodeMismatchError
+from bnrl.structure.direction import DirectionEnsemble, check_graph_data
+
+__all__ = ["INVERSE_MODES", "ArcOptimisation", "optimise_arcs"]
+
+#: Values of ``optimise_arcs(inverse=...)``.
+INVERSE_MODES: tuple[str, ...] = ("reverse", "delete")
+
+_CHANGE_COLUMNS = ["step", "action", "parent", "child", "accepted", "reason", "arc_score", "score_change"]
+
+
+@dataclass(frozen=True, eq=False)
+class ArcOptimisation:
+    """Result of :func:`optimise_arcs`.
+
+    ``graph``: the optimised DAG (a new DiGraph over the data's columns). ``arc_scores``: the ensemble's
+    table for the INPUT graph (``parent, child, <judge>..., score``). ``changes``: one row per considered
+    change, columns ``step`` (1, 2, 3), ``action`` (``delete_weak``, ``reverse_inverse``, ``delete_inverse``,
+    ``greedy_delete``), ``parent``, ``child`` (the arc as it was before the change), ``accepted`` (bool),
+    ``reason`` (why it was done or undone), ``arc_score`` (ensemble score; NaN in step 3) and
+    ``score_change`` (change of the penalised score, lower is better; NaN where not computed). ``k``: arcs per
+    step; ``score_before`` / ``score_after``: penalised score of the input / output; ``components_before`` /
+    ``components_after``: weakly connected components of the input / output.
+    """
+
+    graph: nx.DiGraph
+    arc_scores: pd.DataFrame
+    changes: pd.DataFrame
+    k: int
+    inverse: str
+    score_before: float
+    score_after: float
+    components_before: int
+    components_after: int
+
+    @property
+    def undone(self) -> pd.DataFrame:
+        """The changes that were undone, with their reasons."""
+        return self.changes[~self.changes["accepted"]].reset_index(drop=True)
+
+    @property
+    def accepted(self) -> pd.DataFrame:
+        """The changes that were kept."""
+        return self.changes[self.changes["accepted"]].reset_index(drop=True)
+
+
+def _check_fraction(fraction) -> float:
+    if isinstance(fraction, bool) or not isinstance(fraction, Real) or not 0 < fraction <= 1:
+        raise ConfigError(
+            f"fraction must be in (0, 1] (the share of arcs handled per step; the paper uses 1/20), "
+            f"got {fraction!r}"
+        )
+    return float(fraction)
+
+
+def _check_score(score, frame: pd.DataFrame):
+    from bnrl.scores import BICScore, _LinearGaussianScore
+
+    if score is None:
+        return BICScore(frame, variance="nonequal")
+    if not isinstance(score, _LinearGaussianScore):
+        raise ConfigError(
+            f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
+        )
+    if list(score.nodes) != list(frame.columns):
+        raise NodeMismatchError(
+            f"the score was built on columns {list(score.nodes)} but the data has {list(frame.columns)}; "
+            "build the score on the same data"
+        )
+    return score
+
+
+def _check_arc_scores(arc_scores: pd.DataFrame, g: nx.DiGraph) -> pd.DataFrame:
+    need = {"parent", "child", "score"}
+    if not isinstance(arc_scores, pd.DataFrame) or not need <= set(arc_scores.columns):
+        raise ConfigError(f"arc_scores must be a DataFrame with columns {sorted(need)} (score_arcs' output)")
+    have = set(zip(arc_scores["parent"], arc_scores["child"], strict=True))
+    missing = [e for e in g.edges if e not in have]
+    if missing:
+        raise ConfigError(f"arc_scores has no row for the arcs {missing[:5]} of the graph; rescore the graph")
+    return arc_scores
+
+
+def optimise_arcs(
+    graph,
+    data,
+    fraction: float = 1 / 20,
+    inverse: str = "reverse",
+    ensemble: DirectionEnsemble | None = None,
+    score=None,
+    greedy: bool = True,
+    max_score_increase: float | None = None,
+    arc_scores: pd.DataFrame | None = None,
+) -> ArcOptimisation:
+    """Optimise the arcs of a DAG by causal-direction judgment (RLSS_CP's second stage; module docstring).
+
+    Parameters
+    ----------
+    graph
+        A DAG over exactly ``data``'s columns (any bnrl graph type; e.g. the output of
+        :func:`~bnrl.structure.exact.exact_search`, RLSS, GES or NOTEARS).
+    data
+        ``m x d`` DataFrame (or array, columns ``X0..``), validated by bnrl's rules.
+    fraction
+        Share of the arcs handled by steps 1 and 2 each: ``k = max(1, round(fraction * n_arcs))``.
+    inverse
+        ``"reverse"`` (default) or ``"delete"`` the inverse arcs.
+    ensemble
+        The :class:`~bnrl.structure.direction.DirectionEnsemble` (default: all judges, equal weights,
+        ``n_jobs=2`` processes).
+    score
+        Penalised score of step 3 (default ``BICScore(data, variance="nonequal")``; lower is better).
+    greedy
+        Run step 3.
+    max_score_increase
+        Optional guard on steps 1-2 (module docstring); ``None`` = off (the paper).
+    arc_scores
+        Precomputed ``ensemble.score_arcs(graph, data)`` (to compare settings without rescoring).
+
+    Raises
+    ------
+    NodeMismatchError
+        The graph's nodes are not the data's columns (naming the missing and extra ones).
+    CyclicGraphError
+        The input graph has a directed cycle.
+    DataError
+        Bad data; :class:`~bnrl.errors.ConstantColumnError` names a constant column (also one that is
+        constant once the arc's other parents are regressed out).
+    ConfigError
+        ``fraction`` outside ``(0, 1]``, unknown ``inverse``, bad ``score`` / ``max_score_increase``.
+    """
+    fraction = _check_fraction(fraction)
+    if inverse not in INVERSE_MODES:
+        raise ConfigError(f"inverse must be one of {INVERSE_MODES}, got {inverse!r}")
+    if max_score_increase is not None and (
+        isinstance(max_score_increase, bool)
+        or not isinstance(max_score_increase, Real)
+        or not max_score_increase >= 0
+    ):
+        raise ConfigError(f"max_score_increase must be None or a number >= 0, got {max_score_increase!r}")
+    g, frame = check_graph_data(graph, data)
+    score = _check_score(score, frame)
+    if ensemble is None:
+        ensemble = DirectionEnsemble()
+    elif not isinstance(ensemble, DirectionEnsemble):
+        raise ConfigError(f"ensemble must be a DirectionEnsemble, got {type(ensemble).__name__}")
+
+    nodes = list(frame.columns)
+    pos = {n: i for i, n in enumerate(nodes)}
+    n_arcs = g.number_of_edges()
+    if arc_scores is None:
+        arc_scores = ensemble.score_arcs(g, frame) if n_arcs else _empty_scores(ensemble)
+    else:
+        arc_scores = _check_arc_scores(arc_scores, g)
+    k = max(1, round(fraction * n_arcs))
+    current = g.copy()
+    comps_before = nx.number_weakly_connected_components(current)
+    adj = np.zeros((len(nodes), len(nodes)), dtype=bool)
+    for u, v in current.edges:
+        adj[pos[u], pos[v]] = True
+    cost = float(score.score_batch(adj[None])[0])
+    cost_before = cost
+    tol = 1e-9 * max(1.0, abs(cost))  # float round-off of a score-equivalent change (a covered reversal)
+    rows: list[dict] = []
+
+    def record(step, action, u, v, accepted, reason, arc_score=np.nan, change=np.nan):
+        rows.append(
+            {
+                "step": step,
+                "action": action,
+                "parent": u,
+                "child": v,
+                "accepted": bool(accepted),
+                "reason": reason,
+                "arc_score": float(arc_score),
+                "score_change": float(change),
+            }
+        )
+
+    def disconnects(u, v) -> tuple[bool, int, int]:
+        before = nx.number_weakly_connected_components(current)
+        current.remove_edge(u, v)
+        after = nx.number_weakly_connected_components(current)
+        current.add_edge(u, v)
+        return after > before, before, after
+
+    def cost_of(a: np.ndarray) -> float:
+        return float(score.score_batch(a[None])[0])
+
+    edge_score = {
+        (u, v): float(s)
+        for u, v, s in zip(arc_scores["parent"], arc_scores["child"], arc_scores["score"], strict=True)
+    }
+    arcs = [e for e in g.edges]
+
+    if n_arcs:
+        # step 1: weak arcs
+        weak = sorted(arcs, key=lambda e: (abs(edge_score[e]), pos[e[0]], pos[e[1]]))[:k]
+        for u, v in weak:
+            s = edge_score[(u, v)]
+            bad, before, after = disconnects(u, v)
+            if bad:
+                record(1, "delete_weak", u, v, False, _comp_reason(before, after), s)
+                continue
+            trial = adj.copy()
+            trial[pos[u], pos[v]] = False
+            new = cost_of(trial)
+            if max_score_increase is not None and new - cost > max_score_increase + tol:
+                record(
+                    1,
+                    "delete_weak",
+                    u,
+                    v,
+                    False,
+                    _score_reason(new - cost, max_score_increase),
+                    s,
+                    new - cost,
+                )
+                continue
+            current.remove_edge(u, v)
+            adj, change, cost = trial, new - cost, new
+            record(
+                1,
+                "delete_weak",
+                u,
+                v,
+                True,
+                f"weak arc: |score| {abs(s):.3g} among the {k} smallest",
+                s,
+                change,
+            )
+
+        # step 2: inverse arcs
+        remaining = [e for e in arcs if current.has_edge(*e) and edge_score[e] < 0]
+        inverse_arcs = sorted(remaining, key=lambda e: (edge_score[e], pos[e[0]], pos[e[1]]))[:k]
+        action = "reverse_inverse" if inverse == "reverse" else "delete_inverse"
+        for u, v in inverse_arcs:
+            s = edge_score[(u, v)]
+            trial = adj.copy()
+            trial[pos[u], pos[v]] = False
+            if inverse == "reverse":
+                current.remove_edge(u, v)
+                path = nx.shortest_path(current, u, v) if nx.has_path(current, u, v) else None
+                current.add_edge(u, v)
+                if path is not None:
+                    loop = " -> ".join(map(str, [*path, u]))
+                    record(2, action, u, v, False, f"would create a cycle ({loop})", s)
+                    continue
+                trial[pos[v], pos[u]] = True
+            else:
+                bad, before, after = disconnects(u, v)
+                if bad:
+                    record(2, action, u, v, False, _comp_reason(before, after), s)
+                    continue
+            new = cost_of(trial)
+            if max_score_increase is not None and new - cost > max_score_increase + tol:
+                record(2, action, u, v, False, _score_reason(new - cost, max_score_increase), s, new - cost)
+                continue
+            current.remove_edge(u, v)
+            if inverse == "reverse":
+                current.add_edge(v, u)
+            adj, change, cost = trial, new - cost, new
+            record(
+                2, action, u, v, True, f"judged inverse: score {s:.3g} among the {k} most negative", s, change
+            )
+
+    # step 3: greedy deletion by the penalised score
+    if greedy:
+        refused: set[tuple] = set()
+        while adj.any():
+            edges = np.argwhere(adj)
+            cands = np.repeat(adj[None], len(edges), axis=0)
+            cands[np.arange(len(edges)), edges[:, 0], edges[:, 1]] = False
+            values = score.score_batch(cands)
+            order = np.argsort(values, kind="stable")
+            done = False
+            for idx in order:
+                if not values[idx] < cost:
+                    u, v = nodes[edges[idx, 0]], nodes[edges[idx, 1]]
+                    record(
+                        3,
+                        "greedy_delete",
+                        u,
+                        v,
+                        False,
+                        f"score did not improve (the best remaining deletion changes it by {values[idx] - cost:+.4g})",
+                        change=values[idx] - cost,
+                    )
+                    break
+                u, v = nodes[edges[idx, 0]], nodes[edges[idx, 1]]
+                bad, before, after = disconnects(u, v)
+                if bad:
+                    if (u, v) not in refused:
+                        refused.add((u, v))
+                        record(
+                            3,
+                            "greedy_delete",
+                            u,
+                            v,
+                            False,
+                            _comp_reason(before, after),
+                            change=values[idx] - cost,
+                        )
+                    continue
+                current.remove_edge(u, v)
+                change = float(values[idx]) - cost
+                adj, cost = cands[idx], float(values[idx])
+                record(3, "greedy_delete", u, v, True, f"score improved by {-change:.4g}", change=change)
+                done = True
+                break
+            if not done:
+                break
+
+    # the final graph traversal: no new subgraph may have appeared
+    comps_after = nx.number_weakly_connected_components(current)
+    if comps_after > comps_before:  # pragma: no cover - every step checks it; a guard against regressions
+        raise AssertionError(f"arc optimisation split the graph: {comps_before} -> {comps_after} components")
+    out = nx.DiGraph()
+    out.add_nodes_from(nodes)
+    out.add_edges_from((u, v) for u, v in current.edges)
+    changes = pd.DataFrame(rows, columns=_CHANGE_COLUMNS)
+    changes["accepted"] = changes["accepted"].astype(bool)
+    return ArcOptimisation(
+        graph=out,
+        arc_scores=arc_scores,
+        changes=changes,
+        k=k,
+        inverse=inverse,
+        score_before=cost_before,
+        score_after=cost,
+        components_before=comps_before,
+        components_after=comps_after,
+    )
+
+
+def _empty_scores(ensemble: DirectionEnsemble) -> pd.DataFrame:
+    return pd.DataFrame(columns=["parent", "child", *ensemble.judge_names, "score"])
+
+
+def _comp_reason(before: int, after: int) -> str:
+    return f"would raise the number of weakly connected components from {before} to {after}"
+
+
+def _score_reason(increase: float, limit: float) -> str:
+    return f"would raise the score by {increase:.4g} > max_score_increase {limit:g}"
