@@ -5,6 +5,7 @@ Needs Debian's ``chromium`` (``apt-get install chromium``; ``.ci/run`` installs 
 Python package with ``executable_path``; no browser is downloaded. ``BNRL_CHROMIUM`` overrides the path.
 """
 
+import json
 import os
 import secrets
 import shutil
@@ -66,7 +67,19 @@ def lab(tmp_path):
         log.close()
 
 
-def test_what_if_panel_reacts_in_jupyterlab(lab):
+def _diagnose(page, folder: Path) -> str:
+    """What the page shows when a wait times out: a screenshot, and any error text in the outputs."""
+    shot = folder / "browser_failure.png"
+    page.screenshot(path=str(shot), full_page=True)
+    errors = page.evaluate(
+        "() => Array.from(document.querySelectorAll('.jp-OutputArea-output, .jp-Dialog'))"
+        ".map(e => e.innerText).filter(t => /Error|Traceback|Kernel|Select/.test(t)).slice(-3)")
+    status = page.evaluate("() => document.querySelector('.jp-Notebook-ExecutionIndicator')?.dataset?.status")
+    return f"kernel status {status!r}; screenshot {shot}; error outputs: {errors}"
+
+
+def test_what_if_panel_reacts_in_jupyterlab(lab, tmp_path):
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import sync_playwright
 
     chromium = os.environ.get("BNRL_CHROMIUM") or shutil.which("chromium")
@@ -76,28 +89,49 @@ def test_what_if_panel_reacts_in_jupyterlab(lab):
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.goto(f"{base}/lab/tree/04_what_if_queries.ipynb?token={token}", timeout=90_000)
-            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=90_000)
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
-            page.get_by_role("menuitem", name="Run", exact=True).click()
-            page.get_by_text("Run All Cells", exact=True).click()
-            summary = page.locator(".bnrl-summary").first
-            summary.wait_for(state="attached", timeout=240_000)
-            page.wait_for_function(
-                "() => { const s = document.querySelector('.bnrl-summary'); return s && s.innerText.includes('xray=yes'); }",
-                timeout=240_000,
-            )  # the notebook's last cell sets xray=yes from code
-            before = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
-            dropdown = page.locator(".bnrl-state-smoke select").first
-            dropdown.scroll_into_view_if_needed(timeout=30_000)
-            dropdown.select_option("yes")
-            page.wait_for_function(
-                "() => document.querySelector('.bnrl-summary').innerText.includes('smoke=yes')", timeout=60_000)
-            after = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
-            page.screenshot(path=str(Path(os.environ.get("BNRL_SCREENSHOT_DIR", "/tmp")) / "bnrl_browser_test.png"))
+            try:
+                before, after = _drive(page, base, token)
+            except PlaywrightTimeout as err:
+                raise AssertionError(f"{err}\n{_diagnose(page, tmp_path)}") from None
         finally:
             browser.close()
     assert "P(lung | xray=yes)" in before
     assert "P(lung | smoke=yes, xray=yes)" in after or "P(lung | xray=yes, smoke=yes)" in after
     numbers = lambda text: [ln for ln in text.splitlines() if ln.strip().startswith(("yes", "no"))]  # noqa: E731
     assert numbers(before) != numbers(after), (before, after)
+
+
+def _start_session(base: str, token: str, path: str) -> None:
+    """Start the notebook's kernel through the REST API, so Lab attaches to it instead of asking which kernel
+    to start (it asks when its kernelspecs arrive after the notebook opens, as on a loaded machine)."""
+    body = json.dumps({"path": path, "type": "notebook", "name": "", "kernel": {"name": "python3"}}).encode()
+    req = urllib.request.Request(f"{base}/api/sessions", data=body, method="POST",
+                                 headers={"Authorization": f"token {token}", "Content-Type": "application/json"})
+    urllib.request.urlopen(req, timeout=60).read()
+
+
+def _drive(page, base: str, token: str) -> tuple[str, str]:
+    """Open notebook 04, run all cells, read the panel's answer, change a dropdown, read it again."""
+    _start_session(base, token, "04_what_if_queries.ipynb")
+    page.goto(f"{base}/lab/tree/04_what_if_queries.ipynb?token={token}", timeout=90_000)
+    page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=90_000)
+    page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
+    dialog = page.locator(".jp-Dialog").filter(has_text="Select Kernel")
+    if dialog.count():  # a fallback: accept the preferred kernel (Python 3)
+        dialog.get_by_role("button", name="Select").click()
+    page.get_by_role("menuitem", name="Run", exact=True).click()
+    page.get_by_text("Run All Cells", exact=True).click()
+    page.locator(".bnrl-summary").first.wait_for(state="attached", timeout=240_000)
+    page.wait_for_function(
+        "() => { const s = document.querySelector('.bnrl-summary'); return s && s.innerText.includes('xray=yes'); }",
+        timeout=240_000,
+    )  # the notebook's last cell sets xray=yes from code
+    before = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
+    dropdown = page.locator(".bnrl-state-smoke select").first
+    dropdown.scroll_into_view_if_needed(timeout=30_000)
+    dropdown.select_option("yes")
+    page.wait_for_function(
+        "() => document.querySelector('.bnrl-summary').innerText.includes('smoke=yes')", timeout=60_000)
+    after = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
+    page.screenshot(path=str(Path(os.environ.get("BNRL_SCREENSHOT_DIR", "/tmp")) / "bnrl_browser_test.png"))
+    return before, after
