@@ -137,8 +137,8 @@ def query_cmd(
 @app.command("learn")
 def learn_cmd(
     data: Path = typer.Argument(..., help="A numeric table (CSV/Parquet), one column per variable."),
-    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, pc, ges, hc, k2, notears, dagma, "
-                                                               "icalingam, directlingam or exact."),
+    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, rlss_cp, pc, ges, hc, k2, notears, "
+                                                               "dagma, icalingam, directlingam or exact."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv (adjacency)."),
     true: Path | None = typer.Option(None, "--true", help="The true DAG (.json or .csv): adds SHD, TPR, FDR."),
@@ -169,7 +169,7 @@ def learn_cmd(
         params = {k: v for k, v in {"score": score, "n_iterations": iterations, "time_budget_s": time_budget,
                                     "checkpoint": checkpoint}.items() if v is not None}
     elif any(v is not None for v in (score, iterations, time_budget, checkpoint)):
-        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss and rlss_p only")
+        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p and rlss_cp only")
     result = learn(method, frame, seed=seed, **params)
     report = {"method": method, "edges": result.graph.number_of_edges(), "seconds": round(result.seconds, 3),
               "is_cpdag": result.is_cpdag}
@@ -191,10 +191,46 @@ def learn_cmd(
         typer.echo(f"{k}: {v}")
 
 
+@app.command("orient")
+def orient_cmd(
+    graph: Path = typer.Argument(..., help="A DAG (.json node-link or .csv adjacency) from any learner."),
+    data: Path = typer.Argument(..., help="The numeric table it was learnt from (CSV/Parquet)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Where to write the optimised graph (.json or .csv)."),
+    fraction: float = typer.Option(1 / 20, "--fraction", help="Share of arcs deleted as weak / handled as inverse."),
+    inverse: str = typer.Option("reverse", "--inverse", help="reverse or delete the arcs judged inverse."),
+    preset: str = typer.Option("guarded", "--preset", help="guarded (linear judges, no BIC increase) or paper."),
+    true: Path | None = typer.Option(None, "--true", help="The true DAG: report SHD before and after."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel judge workers."),
+) -> None:
+    """Optimise the arcs of a learned DAG by causal-direction judgment (Sec 3.2, Fig 7; RLSS_CP's second stage)."""
+    from bnrl.data import load_table
+    from bnrl.graphs import read_graph, structure_metrics, write_graph
+    from bnrl.structure.arcs import optimise_arcs
+    from bnrl.structure.direction import DirectionEnsemble
+    from bnrl.structure.rlss_cp import PRESETS
+
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    g, frame = read_graph(graph), load_table(data)
+    opts = PRESETS[preset]
+    result = optimise_arcs(g, frame, fraction=fraction, inverse=inverse,
+                           ensemble=DirectionEnsemble(opts["judges"], n_jobs=jobs),
+                           max_score_increase=opts["max_score_increase"])
+    write_graph(result.graph, out)
+    changes = result.changes
+    typer.echo(f"{len(result.accepted)} change(s) accepted, {len(result.undone)} undone; BIC "
+               f"{result.score_before:.2f} -> {result.score_after:.2f}; wrote {out}")
+    if len(changes):
+        typer.echo(changes.to_string(index=False))
+    if true is not None:
+        truth = read_graph(true)
+        typer.echo(f"SHD {structure_metrics(g, truth)['shd']} -> {structure_metrics(result.graph, truth)['shd']}")
+
+
 @bench_app.command("structure")
 def bench_structure(
     out: Path = typer.Option(Path("benchmarks/results/structure"), "--out", help="Results folder."),
-    methods: str = typer.Option("rlss,rlss_p,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
+    methods: str = typer.Option("rlss,rlss_p,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
                                 "--methods", help="Comma-separated methods."),
     seeds: str = typer.Option("0,1,2,3,4", "--seeds", help="Comma-separated seeds."),
     noises: str = typer.Option("gaussian,nongaussian", "--noises", help="gaussian and/or nongaussian."),

@@ -41,6 +41,7 @@ from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, Ex
 from bnrl.structure.notears import notears_linear
 from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients, regression_coefficients
 from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, reward_eq13, update_lambdas
+from bnrl.structure.rlss_cp import RLSS_CP
 
 __all__ = [
     "BASELINES",
@@ -69,6 +70,7 @@ __all__ = [
     "LearnResult",
     "RLSS",
     "RLSSConfig",
+    "RLSS_CP",
     "RLSS_P",
     "choose_k2_max_parents",
     "decoder_logits",

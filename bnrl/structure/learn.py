@@ -12,15 +12,16 @@ from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
 
-RL_METHODS = ("rlss", "rlss_p")
+RL_METHODS = ("rlss", "rlss_p", "rlss_cp")
 METHODS = (*RL_METHODS, *BASELINES)
 
 
 def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
     """Learn a graph of ``data`` with ``method`` (one of :data:`METHODS`); ``params`` go to the learner.
 
-    For ``rlss``/``rlss_p`` the params are :class:`~bnrl.structure.rlss.RLSSConfig` fields (``score``,
-    ``n_iterations``, ``time_budget_s``, ...) plus ``checkpoint`` (a file to resume from).
+    For ``rlss``/``rlss_p``/``rlss_cp`` the params are :class:`~bnrl.structure.rlss.RLSSConfig` fields
+    (``score``, ``n_iterations``, ``time_budget_s``, ...) plus ``checkpoint`` (a file to resume from);
+    ``rlss_cp`` also takes ``preset``, ``fraction``, ``inverse`` (:class:`~bnrl.structure.rlss_cp.RLSS_CP`).
     """
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -28,11 +29,12 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
         return learn_baseline(method, data, seed=seed, **params)
     from bnrl.data import validate_frame
     from bnrl.structure.rlss import RLSS, RLSS_P
+    from bnrl.structure.rlss_cp import RLSS_CP
 
     frame = validate_frame(data)
     checkpoint = params.pop("checkpoint", None)
     params.setdefault("progress", False)
-    model = (RLSS_P if method == "rlss_p" else RLSS)(seed=seed, **params)
+    model = {"rlss": RLSS, "rlss_p": RLSS_P, "rlss_cp": RLSS_CP}[method](seed=seed, **params)
     start = time.perf_counter()
     model.fit(frame, checkpoint=checkpoint)
     seconds = time.perf_counter() - start

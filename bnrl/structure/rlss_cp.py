@@ -1,0 +1,66 @@
+"""RLSS_CP: RLSS_P followed by the causal-direction arc optimisation of Sec 3.2 (Fig 7).
+
+The search and pruning are :class:`~bnrl.structure.rlss.RLSS_P`'s; then :func:`bnrl.structure.arcs.
+optimise_arcs` scores every arc with the direction ensemble, deletes the weakest 1/20 of the arcs, reverses
+the 1/20 judged most inverse (Sec 4.2), and greedily drops arcs while the BIC improves, never raising the
+number of weakly connected components.
+
+Two readings, both offered (``preset``), measured by ``benchmarks/bench_direction.py``:
+
+* ``"paper"``: every judge with equal weight and no score guard, as Sec 3.2 reads. On the benchmark's
+  near-correct graphs this deletes true arcs (the weakest arcs are true ones) and worsens SHD.
+* ``"guarded"`` (default): only the judges whose model matches the linear SEM that eq. 11 already assumes
+  (the LiNGAM likelihood ratio and the additive-noise test; IGCI and RECI fall below chance on linear
+  pairs), and no deletion or reversal may raise the BIC (``max_score_increase=0``): the judges then choose
+  among graphs of equal score, which is the job BIC cannot do inside a Markov equivalence class.
+"""
+
+from __future__ import annotations
+
+from bnrl.errors import ConfigError
+from bnrl.structure.arcs import INVERSE_MODES, optimise_arcs
+from bnrl.structure.direction import DEFAULT_JUDGES, LINEAR_JUDGES, DirectionEnsemble
+from bnrl.structure.rlss import RLSS_P
+
+PRESETS = {
+    "guarded": {"judges": LINEAR_JUDGES, "max_score_increase": 0.0},
+    "paper": {"judges": DEFAULT_JUDGES, "max_score_increase": None},
+}
+
+
+class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
+    """RLSS_P, then arc optimisation by causal-direction judgment (Sec 3.2).
+
+    ``RLSS_CP(config=None, preset="guarded", fraction=1/20, inverse="reverse", n_jobs=2, **overrides)``;
+    ``overrides`` are :class:`~bnrl.structure.rlss.RLSSConfig` fields. After ``fit``: everything RLSS_P sets
+    (``search_graph_`` is the search's graph, ``pruned_graph_`` RLSS_P's) and ``arc_optimisation_`` (the
+    :class:`~bnrl.structure.arcs.ArcOptimisation` with its arc scores and every change, accepted or undone).
+    """
+
+    def __init__(self, config=None, preset: str = "guarded", fraction: float = 1 / 20, inverse: str = "reverse",
+                 n_jobs: int = 2, **overrides):
+        if preset not in PRESETS:
+            raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+        if inverse not in INVERSE_MODES:
+            raise ConfigError(f"inverse must be one of {INVERSE_MODES}, got {inverse!r}")
+        super().__init__(config, **overrides)
+        self.preset, self.fraction, self.inverse, self.n_jobs = preset, fraction, inverse, n_jobs
+
+    def fit(self, X, checkpoint=None, resume: bool = True) -> RLSS_CP:
+        import numpy as np
+        import pandas as pd
+
+        super().fit(X, checkpoint=checkpoint, resume=resume)
+        self.pruned_graph_ = self.graph_
+        frame = X if isinstance(X, pd.DataFrame) else pd.DataFrame(np.asarray(X), columns=list(self.adjacency_.columns))
+        opts = PRESETS[self.preset]
+        result = optimise_arcs(self.graph_, frame, fraction=self.fraction, inverse=self.inverse,
+                               ensemble=DirectionEnsemble(opts["judges"], n_jobs=self.n_jobs),
+                               score=self.score_object_, max_score_increase=opts["max_score_increase"])
+        self.arc_optimisation_ = result
+        self.graph_ = result.graph
+        from bnrl.graphs import to_adjacency
+
+        self.adjacency_ = to_adjacency(self.graph_, list(self.adjacency_.columns))
+        self.score_ = self.score_object_.score(self.graph_)
+        return self
