@@ -1,0 +1,296 @@
+"""Pieces every multi-agent trainer shares: replay buffer, Polyak updates, Gumbel-softmax actions,
+stacked per-agent MLPs with per-agent gradient clipping, the per-episode log, checkpoints, rollouts.
+
+Conventions: arrays are in ``env.possible_agents`` order; a batch drawn for the per-agent learners is laid
+out ``(n_learners, batch, n_agents, ...)`` so that each agent's learner gets its own independent sample
+(as in the original MADDPG, where every agent draws its own minibatch indices).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bnrl.envs.mpe import stack_obs
+from bnrl.errors import ConfigError
+from bnrl.io import atomic_write_frame
+
+LOG_COLUMNS = ("episode", "return", "critic_loss", "actor_loss")
+"""Columns every trainer's ``log.csv`` starts with (``return`` = mean return per agent)."""
+
+
+# --- seeding ----------------------------------------------------------------------------------------------
+def seed_everything(seed: int, threads: int = 1) -> np.random.Generator:
+    """Seed Python, NumPy's legacy state and torch; set torch's thread count; return a fresh Generator."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    torch.set_num_threads(int(threads))
+    return np.random.default_rng(seed)
+
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    """Every RNG state a trainer uses (torch's global generator and ``rng``), checkpoint-ready."""
+    return {"torch": torch.get_rng_state(), "numpy": json.dumps(rng.bit_generator.state)}
+
+
+def set_rng_state(rng: np.random.Generator, state: dict[str, Any]) -> None:
+    """Restore what :func:`rng_state` saved."""
+    torch.set_rng_state(state["torch"])
+    rng.bit_generator.state = json.loads(state["numpy"])
+
+
+# --- replay buffer ----------------------------------------------------------------------------------------
+class ReplayBuffer:
+    """A ring buffer of joint transitions ``(o, a, r, o', done)``, one row per environment step.
+
+    ``obs``/``next_obs``: ``(capacity, n_agents, obs_dim)`` float32; ``act``: ``(capacity, n_agents)`` int64
+    (discrete actions; one-hot on the way out); ``rew``/``done``: ``(capacity, n_agents)`` float32. ``done``
+    is mpe2's *termination* (never set by these tasks); the time-limit truncation is not a terminal state.
+    """
+
+    def __init__(self, capacity: int, n_agents: int, obs_dim: int, n_actions: int):
+        self.capacity, self.n_agents, self.obs_dim, self.n_actions = int(capacity), n_agents, obs_dim, n_actions
+        self.obs = np.zeros((self.capacity, n_agents, obs_dim), np.float32)
+        self.next_obs = np.zeros_like(self.obs)
+        self.act = np.zeros((self.capacity, n_agents), np.int64)
+        self.rew = np.zeros((self.capacity, n_agents), np.float32)
+        self.done = np.zeros((self.capacity, n_agents), np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, act, rew, next_obs, done) -> None:
+        i = self.pos
+        self.obs[i], self.act[i], self.rew[i], self.next_obs[i], self.done[i] = obs, act, rew, next_obs, done
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch_size: int, n_learners: int) -> dict[str, torch.Tensor]:
+        """``n_learners`` independent minibatches (with replacement), stacked on a leading axis.
+
+        Returns tensors ``obs``/``next_obs`` ``(L, B, n, obs_dim)``, ``act`` ``(L, B, n, n_actions)``
+        one-hot, ``rew``/``done`` ``(L, B, n)``.
+        """
+        idx = rng.integers(0, self.size, size=(n_learners, batch_size))
+        return self.batch(idx)
+
+    def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        """The rows ``idx`` (any integer array shape ``S``) as tensors with leading shape ``S``."""
+        act = torch.from_numpy(self.act[idx])
+        return {
+            "obs": torch.from_numpy(self.obs[idx]),
+            "act": F.one_hot(act, self.n_actions).float(),
+            "rew": torch.from_numpy(self.rew[idx]),
+            "next_obs": torch.from_numpy(self.next_obs[idx]),
+            "done": torch.from_numpy(self.done[idx]),
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """The filled part of the buffer (tensors), for checkpoints."""
+        n = self.size
+        return {
+            "capacity": self.capacity, "pos": self.pos, "size": n,
+            **{k: torch.from_numpy(getattr(self, k)[:n].copy())
+               for k in ("obs", "next_obs", "act", "rew", "done")},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["capacity"]) != self.capacity:
+            raise ConfigError(f"checkpoint buffer capacity {state['capacity']} != configured {self.capacity}")
+        n = int(state["size"])
+        for k in ("obs", "next_obs", "act", "rew", "done"):
+            getattr(self, k)[:n] = state[k].numpy()
+        self.pos, self.size = int(state["pos"]), n
+
+
+# --- networks ---------------------------------------------------------------------------------------------
+class StackedMLP(nn.Module):
+    """``n_models`` independent MLPs of the same shape evaluated in one batched matmul per layer.
+
+    Input ``(n_models, batch, in_dim)`` -> output ``(n_models, batch, out_dim)``; model ``k`` only ever sees
+    slice ``k``, so it is exactly ``n_models`` separate networks (separate parameters, separate gradients).
+    ``len(hidden)`` ReLU layers; weights Glorot-uniform and biases zero (TensorFlow's ``fully_connected``
+    defaults, which the original MADDPG used).
+    """
+
+    def __init__(self, n_models: int, in_dim: int, out_dim: int, hidden: tuple[int, ...] = (64, 64)):
+        super().__init__()
+        dims = (in_dim, *hidden, out_dim)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(dims[:-1], dims[1:], strict=True):
+            bound = math.sqrt(6.0 / (a + b))
+            self.weights.append(nn.Parameter(torch.empty(n_models, a, b).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.zeros(n_models, 1, b)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = torch.relu(x)
+        return x
+
+
+def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
+    """Clip every parameter tensor's gradient to norm ``max_norm``, separately for each stacked model.
+
+    The original MADDPG clips each variable's gradient on its own (``tf.clip_by_norm`` per variable), not
+    the global norm; for a :class:`StackedMLP` parameter ``(n_models, ...)`` that is one norm per slice.
+    """
+    for p in module.parameters():
+        if p.grad is None:
+            continue
+        g = p.grad
+        norms = g.reshape(g.shape[0], -1).norm(dim=1)
+        scale = (max_norm / torch.clamp(norms, min=max_norm)).reshape(-1, *([1] * (g.dim() - 1)))
+        g.mul_(scale)
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """Polyak averaging: ``target <- (1 - tau) * target + tau * source``."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.lerp_(s, tau)
+
+
+def set_requires_grad(module: nn.Module, flag: bool) -> None:
+    for p in module.parameters():
+        p.requires_grad_(flag)
+
+
+# --- actions ----------------------------------------------------------------------------------------------
+def gumbel_softmax_action(logits: torch.Tensor, tau: float = 1.0) -> torch.Tensor:
+    """Differentiable discrete action for the policy gradient (eq 7): torch's straight-through Gumbel-softmax.
+
+    The forward value is a one-hot sample from ``softmax(logits)``; the backward pass uses the gradient of
+    the relaxed sample ``softmax((logits + g) / tau)``.
+    """
+    return F.gumbel_softmax(logits, tau=tau, hard=True)
+
+
+@torch.no_grad()
+def sample_actions(logits: torch.Tensor) -> torch.Tensor:
+    """Integer actions sampled from ``softmax(logits)`` (Gumbel-max, same noise source as eq 7's)."""
+    return F.gumbel_softmax(logits, hard=True).argmax(dim=-1)
+
+
+@torch.no_grad()
+def greedy_actions(logits: torch.Tensor) -> torch.Tensor:
+    """Integer actions ``argmax(logits)``."""
+    return logits.argmax(dim=-1)
+
+
+# --- episode log ------------------------------------------------------------------------------------------
+@dataclass
+class EpisodeLog:
+    """Per-episode rows; ``frame()`` gives the DataFrame, ``write(path)`` the CSV (atomically)."""
+
+    rows: list[dict[str, float]] = field(default_factory=list)
+
+    def append(self, **row: float) -> None:
+        self.rows.append(row)
+
+    def frame(self) -> pd.DataFrame:
+        frame = pd.DataFrame(self.rows)
+        if frame.empty:
+            frame = pd.DataFrame(columns=list(LOG_COLUMNS))
+        return frame
+
+    def write(self, path: str | os.PathLike) -> Path:
+        return atomic_write_frame(self.frame(), path, index=False)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rows": json.dumps(self.rows)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rows = json.loads(state["rows"])
+
+
+def nanmean(values: list[float]) -> float:
+    """Mean of ``values``, NaN when empty (an episode in which no update happened)."""
+    return float(np.mean(values)) if values else float("nan")
+
+
+# --- checkpoints ------------------------------------------------------------------------------------------
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
+    """``torch.save`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str | None = None,
+                    n_agents: int | None = None) -> dict[str, Any]:
+    """Load a checkpoint and check it is the one asked for.
+
+    A checkpoint carries ``meta = {"algo", "env", "n_agents", "obs_dim", "n_actions"}``. Passing ``algo``,
+    ``env`` or ``n_agents`` that differ from the checkpoint's raises :class:`ConfigError` naming both.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.exists():
+        raise ConfigError(f"no checkpoint at {path}: train a run into that folder first")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    meta = state["meta"]
+    for key, want in (("algo", algo), ("env", env), ("n_agents", n_agents)):
+        if want is not None and meta[key] != want:
+            raise ConfigError(
+                f"checkpoint {path} was trained with {key}={meta[key]!r}, but {key}={want!r} was asked for; "
+                f"use a new out folder (or {key}={meta[key]!r})"
+            )
+    return state
+
+
+# --- rollouts ---------------------------------------------------------------------------------------------
+def rollout(env, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int = 0,
+            frames: list | None = None) -> pd.DataFrame:
+    """Run ``policy`` for ``episodes`` episodes; one row per episode (``episode``, ``return``).
+
+    ``policy`` maps the stacked local observations ``(n_agents, obs_dim)`` (``possible_agents`` order) to
+    integer actions ``(n_agents,)``. ``return`` is the episode's summed reward averaged over agents. Episode
+    ``k`` is reset with the ``k``-th seed drawn from ``numpy.random.default_rng(seed)``. If ``frames`` is a
+    list, ``env.render()`` is appended to it after the reset and after every step (make the env with
+    ``render_mode="rgb_array"``).
+    """
+    rng = np.random.default_rng(seed)
+    agents = env.possible_agents
+    rows = []
+    for ep in range(episodes):
+        obs_d, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
+        if frames is not None:
+            frames.append(env.render())
+        total = np.zeros(len(agents))
+        while env.agents:
+            act = np.asarray(policy(stack_obs(obs_d, agents)))
+            obs_d, rew, _, _, _ = env.step({a: int(act[i]) for i, a in enumerate(agents)})
+            total += [rew[a] for a in agents]
+            if frames is not None:
+                frames.append(env.render())
+        rows.append({"episode": ep, "return": float(total.mean())})
+    return pd.DataFrame(rows)

@@ -1,0 +1,337 @@
+"""MADDPG (Lowe et al. 2017; the paper's Sec. 2.2, eqs 7-8) on discrete-action particle tasks, CleanRL style.
+
+What each network sees:
+
+* actor ``mu_i``: agent i's local observation ``o_i`` (``actor_obs="local"``, the original MADDPG), or the
+  "direct splicing" of all agents' observations, self first (``actor_obs="global"``, Sec. 3.3's baseline);
+  it outputs 5 action logits. Acting samples from ``softmax(logits)``; the policy gradient (eq 7) goes
+  through torch's straight-through Gumbel-softmax (one-hot forward, relaxed backward).
+* critic ``Q_i`` (one per agent, centralised): all agents' local observations and one-hot actions,
+  concatenated in ``possible_agents`` order.
+
+Eq 8: ``y_i = r_i + gamma * (1 - done) * Q'_i(o'_1..o'_n, a'_1..a'_n)`` with ``a'_j ~ mu'_j(o'_j)`` drawn
+from the *target* actors (a Gumbel-softmax sample as in Lowe et al.'s code; ``target_action="greedy"``
+takes the arg-max instead); ``r_i`` is agent i's own mpe2 reward. Eq 7: ``-mean Q_i(o, a_1..mu_i(o_i)..a_n)``
+with the other agents' actions from the replay buffer, plus the original's ``1e-3 * mean(logits^2)``.
+Every agent draws its own minibatch, updates its critic then its actor, and Polyak-averages its targets;
+the n agents' networks are stacked (:class:`~bnrl.marl.common.StackedMLP`) so the n updates run as one
+batched step -- the same arithmetic as n separate updates.
+
+Schedule (the original's): an update every ``update_every`` = 100 environment steps once
+``learning_starts`` = ``batch_size * max_cycles`` = 25,600 transitions (1,024 episodes) are stored.
+
+``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
+``actor_loss``: means over the episode's updates, NaN in an episode without an update, and ``steps``) and
+``out/checkpoint.pt`` (networks, targets, optimisers, the replay buffer, RNG states, the log) every
+``checkpoint_every`` episodes and at the end; calling it again on the same ``out`` resumes, and an
+interrupted-and-resumed run logs exactly what an uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from bnrl.envs.mpe import check_env_name, check_n_agents, check_obs_mode, make_env, policy_inputs, stack_obs
+from bnrl.errors import ConfigError
+from bnrl.marl.common import (
+    EpisodeLog,
+    ReplayBuffer,
+    StackedMLP,
+    clip_grad_norm_per_model_,
+    greedy_actions,
+    gumbel_softmax_action,
+    load_checkpoint,
+    nanmean,
+    rng_state,
+    rollout,
+    sample_actions,
+    save_checkpoint,
+    seed_everything,
+    set_requires_grad,
+    set_rng_state,
+    soft_update,
+)
+
+ALGO = "maddpg"
+
+
+@dataclass
+class MADDPGConfig:
+    env: str = "spread"
+    """the task: spread, line or formation"""
+    n_agents: int = 3
+    """number of agents N (>= 2)"""
+    episodes: int = 5000
+    """number of training episodes"""
+    max_cycles: int = 25
+    """steps per episode (the episode is truncated after it)"""
+    lr: float = 1e-2
+    """Adam learning rate of actors and critics"""
+    gamma: float = 0.95
+    """discount factor of eq 8"""
+    tau: float = 0.01
+    """Polyak rate of the target networks: target <- (1 - tau) * target + tau * online"""
+    batch_size: int = 1024
+    """minibatch size (each agent draws its own)"""
+    hidden: int = 64
+    """units in each of the two hidden ReLU layers of actors and critics"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity, in environment steps"""
+    update_every: int = 100
+    """environment steps between two updates"""
+    learning_starts: int = 1024 * 25
+    """stored transitions before the first update (the original: batch_size * max_cycles = 1,024 episodes)"""
+    grad_clip: float = 0.5
+    """gradient norm clip, per parameter tensor (as the original's tf.clip_by_norm per variable)"""
+    actor_reg: float = 1e-3
+    """weight of the original's actor-logit regulariser mean(logits^2)"""
+    actor_obs: str = "local"
+    """what an actor sees: local (its own observation) or global (all agents' observations, self first)"""
+    target_action: str = "sample"
+    """a'_j of eq 8: sample (Gumbel-softmax sample of the target actor, as the original) or greedy (arg-max)"""
+    seed: int = 0
+    """seed of torch, NumPy and the environment resets"""
+    threads: int = 1
+    """torch CPU threads"""
+    checkpoint_every: int = 500
+    """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
+    out: str = "runs/maddpg"
+    """run folder: log.csv and checkpoint.pt; a folder holding a checkpoint is resumed"""
+    progress: bool = True
+    """show a tqdm progress bar"""
+
+
+def _check_config(cfg: MADDPGConfig) -> None:
+    check_env_name(cfg.env)
+    check_n_agents(cfg.n_agents)
+    check_obs_mode(cfg.actor_obs)
+    if cfg.target_action not in ("sample", "greedy"):
+        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
+    for name in ("episodes", "max_cycles", "batch_size", "hidden", "buffer_size", "update_every", "threads"):
+        if int(getattr(cfg, name)) < 1:
+            raise ConfigError(f"{name} must be >= 1, got {getattr(cfg, name)!r}")
+    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
+        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
+    if cfg.learning_starts < 1 or cfg.checkpoint_every < 0:
+        raise ConfigError("learning_starts must be >= 1 and checkpoint_every >= 0")
+
+
+# --- the pieces of eqs 7-8 (batched over the n agents' learners) ------------------------------------------
+def actor_input(obs: torch.Tensor, mode: str) -> torch.Tensor:
+    """Actor inputs from stacked local observations ``(..., n, obs_dim)``: ``(..., n, in_dim)``."""
+    if mode == "local":
+        return obs
+    n = obs.shape[-2]
+    order = torch.tensor([[i] + [j for j in range(n) if j != i] for i in range(n)])
+    return obs[..., order, :].flatten(-2)
+
+
+def own_actor_input(obs: torch.Tensor, mode: str) -> torch.Tensor:
+    """Learner ``i``'s actor input on its own minibatch: ``obs`` ``(n, B, n, d)`` -> ``(n, B, in_dim)``."""
+    x = actor_input(obs, mode)  # (n, B, n, in)
+    i = torch.arange(x.shape[0])
+    return x[i, :, i]
+
+
+def critic_input(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+    """Centralised critic input ``[o_1..o_n, a_1..a_n]``: ``(..., n, d)``, ``(..., n, A)`` -> ``(..., n*(d+A))``."""
+    return torch.cat([obs.flatten(-2), act.flatten(-2)], dim=-1)
+
+
+def target_actions(target_actor: StackedMLP, next_obs: torch.Tensor, mode: str, how: str) -> torch.Tensor:
+    """``a'_j = mu'_j(o'_j)`` one-hot, for every learner's minibatch: ``(L, B, n, d)`` -> ``(L, B, n, A)``."""
+    L, B, n, _ = next_obs.shape
+    x = actor_input(next_obs, mode)  # (L, B, n, in)
+    x = x.permute(2, 0, 1, 3).reshape(n, L * B, -1)  # actor j gets o'_j of every sample
+    logits = target_actor(x).reshape(n, L, B, -1).permute(1, 2, 0, 3)
+    if how == "greedy":
+        return F.one_hot(greedy_actions(logits), logits.shape[-1]).float()
+    return gumbel_softmax_action(logits).detach()
+
+
+@torch.no_grad()
+def critic_target(batch: dict[str, torch.Tensor], target_actor: StackedMLP, target_critic: StackedMLP,
+                  gamma: float, mode: str = "local", how: str = "sample") -> torch.Tensor:
+    """Eq 8's ``y_i = r_i + gamma (1 - done_i) Q'_i(o', a')`` for every learner ``i``: shape ``(n, B)``."""
+    a_next = target_actions(target_actor, batch["next_obs"], mode, how)
+    q_next = target_critic(critic_input(batch["next_obs"], a_next)).squeeze(-1)  # (n, B)
+    i = torch.arange(q_next.shape[0])
+    rew = batch["rew"][i, :, i]  # learner i's own reward on its own minibatch: (n, B)
+    done = batch["done"][i, :, i]
+    return rew + gamma * (1.0 - done) * q_next
+
+
+def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg: MADDPGConfig):
+    """One MADDPG update of every agent (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
+    n = actor.weights[0].shape[0]
+    # critic, eq 8
+    y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.actor_obs, cfg.target_action)
+    q = critic(critic_input(batch["obs"], batch["act"])).squeeze(-1)
+    critic_loss = ((q - y) ** 2).mean(dim=1)  # (n,)
+    critic_opt.zero_grad()
+    critic_loss.sum().backward()
+    clip_grad_norm_per_model_(critic, cfg.grad_clip)
+    critic_opt.step()
+
+    # actor, eq 7: replace agent i's buffer action by a_i = gumbel_softmax(mu_i(o_i)) in critic i's input
+    logits = actor(own_actor_input(batch["obs"], cfg.actor_obs))  # (n, B, A)
+    a_new = gumbel_softmax_action(logits)
+    mine = torch.eye(n).reshape(n, 1, n, 1)
+    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * batch["act"]
+    set_requires_grad(critic, False)
+    q_pi = critic(critic_input(batch["obs"], acts)).squeeze(-1)
+    set_requires_grad(critic, True)
+    actor_loss = -q_pi.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
+    actor_opt.zero_grad()
+    actor_loss.sum().backward()
+    clip_grad_norm_per_model_(actor, cfg.grad_clip)
+    actor_opt.step()
+
+    soft_update(target_actor, actor, cfg.tau)
+    soft_update(target_critic, critic, cfg.tau)
+    return float(critic_loss.detach().mean()), float(actor_loss.detach().mean())
+
+
+def _build(cfg: MADDPGConfig, obs_dim: int, n_actions: int):
+    n = cfg.n_agents
+    in_dim = obs_dim if cfg.actor_obs == "local" else n * obs_dim
+    actor = StackedMLP(n, in_dim, n_actions, (cfg.hidden, cfg.hidden))
+    critic = StackedMLP(n, n * (obs_dim + n_actions), 1, (cfg.hidden, cfg.hidden))
+    return actor, critic
+
+
+def train(config: MADDPGConfig) -> pd.DataFrame:
+    """Train MADDPG; return the per-episode log (also ``out/log.csv``). Resumes from ``out/checkpoint.pt``."""
+    cfg = config
+    _check_config(cfg)
+    out = Path(cfg.out)
+    ckpt_path = out / "checkpoint.pt"
+    rng = seed_everything(cfg.seed, cfg.threads)
+
+    env = make_env(cfg.env, cfg.n_agents, cfg.max_cycles)
+    agents = env.possible_agents
+    n = len(agents)
+    obs_dim = int(env.observation_space(agents[0]).shape[0])
+    n_actions = int(env.action_space(agents[0]).n)
+
+    actor, critic = _build(cfg, obs_dim, n_actions)
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
+    buffer = ReplayBuffer(cfg.buffer_size, n, obs_dim, n_actions)
+    log = EpisodeLog()
+    start_episode, global_step, seconds = 0, 0, 0.0
+
+    if ckpt_path.exists():
+        state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
+        for key in ("actor_obs", "hidden"):
+            if state["config"][key] != getattr(cfg, key):
+                raise ConfigError(f"checkpoint {ckpt_path} has {key}={state['config'][key]!r}, config has "
+                                  f"{getattr(cfg, key)!r}; use a new out folder")
+        for module, key in ((actor, "actor"), (critic, "critic"), (target_actor, "target_actor"),
+                            (target_critic, "target_critic"), (actor_opt, "actor_opt"),
+                            (critic_opt, "critic_opt"), (buffer, "buffer"), (log, "log")):
+            module.load_state_dict(state[key])
+        set_rng_state(rng, state["rng"])
+        start_episode, global_step, seconds = state["episode"], state["global_step"], state["seconds"]
+
+    def checkpoint(episode: int) -> None:
+        save_checkpoint(ckpt_path, {
+            "meta": {"algo": ALGO, "env": cfg.env, "n_agents": n, "obs_dim": obs_dim, "n_actions": n_actions},
+            "config": asdict(cfg), "episode": episode, "global_step": global_step,
+            "seconds": seconds + time.perf_counter() - t0,
+            "actor": actor.state_dict(), "critic": critic.state_dict(),
+            "target_actor": target_actor.state_dict(), "target_critic": target_critic.state_dict(),
+            "actor_opt": actor_opt.state_dict(), "critic_opt": critic_opt.state_dict(),
+            "buffer": buffer.state_dict(), "log": log.state_dict(), "rng": rng_state(rng),
+        })
+        log.write(out / "log.csv")
+
+    t0 = time.perf_counter()
+    bar = tqdm(range(start_episode, cfg.episodes), initial=start_episode, total=cfg.episodes,
+               disable=not cfg.progress, desc=f"maddpg {cfg.env} N={n}")
+    for episode in bar:
+        obs = stack_obs(env.reset(seed=int(rng.integers(2**31 - 1)))[0], agents)
+        ep_return = np.zeros(n)
+        critic_losses, actor_losses = [], []
+        while env.agents:
+            with torch.no_grad():
+                x = torch.from_numpy(policy_inputs(obs, cfg.actor_obs)).unsqueeze(1)  # (n, 1, in)
+                act = sample_actions(actor(x).squeeze(1)).numpy()
+            next_d, rew_d, term_d, _, _ = env.step({a: int(act[i]) for i, a in enumerate(agents)})
+            next_obs = stack_obs(next_d, agents)
+            rew = np.array([rew_d[a] for a in agents], np.float32)
+            done = np.array([term_d[a] for a in agents], np.float32)
+            buffer.add(obs, act, rew, next_obs, done)
+            ep_return += rew
+            obs = next_obs
+            global_step += 1
+
+            if len(buffer) >= cfg.learning_starts and global_step % cfg.update_every == 0:
+                batch = buffer.sample(rng, cfg.batch_size, n)
+                c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
+                                        actor_opt, critic_opt, cfg)
+                critic_losses.append(c_loss)
+                actor_losses.append(a_loss)
+
+        log.append(episode=episode, **{"return": float(ep_return.mean())},
+                   critic_loss=nanmean(critic_losses), actor_loss=nanmean(actor_losses), steps=global_step)
+        if episode % 50 == 0:
+            bar.set_postfix({"return": f"{np.mean([r['return'] for r in log.rows[-100:]]):.2f}"})
+        done_episodes = episode + 1
+        if (cfg.checkpoint_every and done_episodes % cfg.checkpoint_every == 0) or done_episodes == cfg.episodes:
+            checkpoint(done_episodes)
+    bar.close()
+    env.close()
+    if start_episode >= cfg.episodes:  # nothing left to do: keep log.csv in step with the checkpoint
+        log.write(out / "log.csv")
+    return log.frame()
+
+
+def load_policy(out_dir: str | Path, env: str | None = None, n_agents: int | None = None):
+    """The trained actors of a run folder: ``(policy, meta, config)``.
+
+    ``policy(obs)`` maps stacked local observations ``(n, obs_dim)`` to logits ``(n, n_actions)``. Asking
+    for another environment or team size than the checkpoint's raises :class:`ConfigError` (MADDPG's
+    networks are sized for one team).
+    """
+    state = load_checkpoint(out_dir, algo=ALGO, env=env, n_agents=n_agents)
+    meta, saved = state["meta"], state["config"]
+    cfg = MADDPGConfig(**saved)
+    actor, _ = _build(cfg, meta["obs_dim"], meta["n_actions"])
+    actor.load_state_dict(state["actor"])
+    actor.eval()
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(policy_inputs(np.asarray(obs, np.float32), cfg.actor_obs)).unsqueeze(1)
+        return actor(x).squeeze(1)
+
+    return policy, meta, cfg
+
+
+def evaluate(out_dir: str | Path, n_agents: int | None = None, episodes: int = 100, seed: int = 0,
+             env: str | None = None, deterministic: bool = False, frames: list | None = None) -> pd.DataFrame:
+    """Roll out a trained run's actors (no learning): per-episode ``episode``, ``return`` (mean per agent).
+
+    Actions are sampled from the policies (``deterministic=True``: arg-max). ``n_agents``/``env`` default to
+    the checkpoint's; other values raise :class:`ConfigError` naming both. ``frames``: see
+    :func:`~bnrl.marl.common.rollout`.
+    """
+    policy, meta, cfg = load_policy(out_dir, env=env, n_agents=n_agents)
+    torch.manual_seed(seed)
+    e = make_env(meta["env"], meta["n_agents"], cfg.max_cycles,
+                 render_mode="rgb_array" if frames is not None else None)
+    choose = greedy_actions if deterministic else sample_actions
+    frame = rollout(e, lambda obs: choose(policy(obs)).numpy(), episodes, seed, frames)
+    e.close()
+    return frame
