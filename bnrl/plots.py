@@ -89,3 +89,29 @@ def plot_interval_answer(answer: pd.DataFrame, ax=None, title: str | None = None
     if title:
         ax.set_title(title)
     return ax
+
+
+def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None = None, cmap: str = "coolwarm_r"):
+    """Draw a DAG with each arc coloured by its direction-ensemble score (``parent, child, score`` columns):
+    blue = direction supported, red = judged inverse, pale = weak. Returns the Axes."""
+    from bnrl.graphs import to_digraph
+
+    g = to_digraph(graph)
+    ax = _axes(ax, figsize=(6, 4.5))
+    scores = {(r.parent, r.child): float(r.score) for r in arc_scores.itertuples()}
+    edges = list(g.edges())
+    values = np.array([scores.get(e, 0.0) for e in edges])
+    lim = float(np.abs(values).max()) if len(values) else 1.0
+    pos = nx.circular_layout(g)
+    nx.draw_networkx_nodes(g, pos, ax=ax, node_color="0.85", node_size=600)
+    nx.draw_networkx_labels(g, pos, ax=ax, font_size=8)
+    art = nx.draw_networkx_edges(g, pos, ax=ax, edgelist=edges, edge_color=values, edge_cmap=plt.get_cmap(cmap),
+                                 edge_vmin=-lim, edge_vmax=lim, width=2, arrowsize=14, node_size=600)
+    if edges:
+        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(-lim, lim))
+        plt.colorbar(sm, ax=ax, label="ensemble score (+: as drawn, -: inverse)")
+    del art
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title)
+    return ax
