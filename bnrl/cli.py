@@ -258,6 +258,67 @@ def bench_structure(
     typer.echo(f"wrote {out}/results.csv, summary.csv and shd_*.png")
 
 
+ALGOS = ("atma", "maddpg")
+
+
+def _trainer(algo: str):
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    import importlib
+
+    return importlib.import_module(f"bnrl.marl.{algo}")
+
+
+@app.command("train")
+def train_cmd(
+    env: str = typer.Option("spread", "--env", help="spread, line or formation."),
+    algo: str = typer.Option("atma", "--algo", help="atma or maddpg."),
+    agents: int = typer.Option(3, "--agents", help="Number of agents N (at least 2)."),
+    episodes: int = typer.Option(5000, "--episodes", help="Training episodes."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    out: Path = typer.Option(..., "--out", help="Run folder: log.csv, checkpoint.pt (resumes if present)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Train ATMA or MADDPG on an MPE task (Sec 4.3); per-episode returns go to OUT/log.csv."""
+    from bnrl.envs.mpe import check_env_name, check_n_agents
+
+    check_env_name(env)
+    check_n_agents(agents)
+    module = _trainer(algo)
+    config_cls = module.ATMAConfig if algo == "atma" else module.MADDPGConfig
+    log = module.train(config_cls(env=env, n_agents=agents, episodes=episodes, seed=seed, out=str(out),
+                                  progress=progress))
+    tail = log["return"].tail(min(500, len(log))).mean()
+    typer.echo(f"{algo} on {env} with {agents} agents: {len(log)} episodes, mean return per agent over the "
+               f"last {min(500, len(log))}: {tail:.2f}; log in {out / 'log.csv'}")
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run: Path = typer.Argument(..., help="A run folder written by `bnrl train`."),
+    agents: int | None = typer.Option(None, "--agents", help="Team size to evaluate at (ATMA transfers)."),
+    episodes: int = typer.Option(100, "--episodes", help="Evaluation episodes."),
+    seed: int = typer.Option(1000, "--seed", help="Seed of the evaluation episodes."),
+    render: Path | None = typer.Option(None, "--render", help="Also write one rolled-out episode as a GIF."),
+) -> None:
+    """Roll out a trained run's policy without learning and report the mean return per agent."""
+    from bnrl.marl.common import load_checkpoint
+
+    meta = load_checkpoint(run)["meta"]
+    module = _trainer(meta["algo"])
+    frame = module.evaluate(run, n_agents=agents, episodes=episodes, seed=seed)
+    typer.echo(f"{meta['algo']} trained on {meta['env']} with {meta['n_agents']} agents, evaluated with "
+               f"{agents or meta['n_agents']}: mean return per agent {frame['return'].mean():.2f} "
+               f"(sd {frame['return'].std(ddof=1) if len(frame) > 1 else 0.0:.2f}) over {len(frame)} episodes")
+    if render is not None:
+        from bnrl.plots import save_gif
+
+        frames: list = []
+        module.evaluate(run, n_agents=agents, episodes=1, seed=seed, frames=frames)
+        save_gif(frames, render)
+        typer.echo(f"wrote {render} ({len(frames)} frames)")
+
+
 @app.command("report")
 def report(
     notebooks: Path = typer.Option(Path("notebooks"), "--notebooks", help="Folder of NN_name.py notebooks."),

@@ -115,3 +115,22 @@ def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None
     if title:
         ax.set_title(title)
     return ax
+
+
+def save_gif(frames, path, fps: int = 10):
+    """Write RGB frames (H x W x 3 uint8 arrays, e.g. an environment's ``render()``) as an animated GIF."""
+    from PIL import Image
+
+    from bnrl.errors import ConfigError
+
+    if not frames:
+        raise ConfigError("no frames to write: the rollout recorded none (render_mode must be 'rgb_array')")
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    tmp.replace(path)
+    return path

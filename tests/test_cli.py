@@ -226,3 +226,31 @@ def test_bench_structure_small_grid(tmp_path: Path):
     assert (tmp_path / "shd_gaussian.png").exists() and (tmp_path / "summary.csv").exists()
     bad = _run("bench", "structure", "--out", str(tmp_path), "--methods", "exact,nope")
     assert bad.returncode == 2 and "nope" in bad.stderr
+
+
+def test_train_and_evaluate_maddpg_with_render(tmp_path: Path):
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["train", "--env", "line", "--algo", "maddpg", "--episodes", "3", "--seed", "1",
+                                 "--out", str(run), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    log = pd.read_csv(run / "log.csv")
+    assert list(log.columns[:2]) == ["episode", "return"] and len(log) == 3
+    gif = tmp_path / "roll.gif"
+    result = runner.invoke(app, ["evaluate", str(run), "--episodes", "2", "--render", str(gif)])
+    assert result.exit_code == 0, result.output
+    assert "mean return per agent" in result.output and gif.stat().st_size > 1000
+    proc = _run("evaluate", str(run), "--agents", "4")  # MADDPG's critics are sized for 3 agents
+    assert proc.returncode == 2 and "n_agents=3" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--env", "nope"], "unknown environment 'nope'"),
+        (["--agents", "1"], ">= 2"),
+        (["--algo", "ppo"], "unknown algorithm 'ppo'"),
+    ],
+)
+def test_train_bad_input(tmp_path: Path, args, needle):
+    proc = _run("train", "--out", str(tmp_path / "r"), "--episodes", "1", "--algo", "maddpg", *args)
+    assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr
