@@ -30,6 +30,13 @@ Readings of what the paper leaves vague
   far is a DAG, becomes that DAG's normalised score (then every cyclic graph is penalised above the best
   DAG). bnrl keeps the cyclic graphs' Pareto front in ``(normalised score, h)``, which gives RL-BIC's
   "best penalised graph over all graphs scored" exactly without storing them all.
+* ``lambda2_upper`` is 1, not RL-BIC's 0.01 (eq. 13's only graded acyclicity signal; RL-BIC's Prop. 1 holds
+  for any ``lambda2 >= 0``). With ``lambda1`` capped at the best DAG's normalised score (~1.1 on the Gaussian
+  benchmarks, where dense cyclic graphs score ~0.6), the indicator gives no gradient once no sample is a DAG
+  and ``0.01 h`` (h ~ 7-20 there) was too weak: the policy went deterministic on a dense cyclic graph by ~700
+  iterations and sampled no DAG after. At 1, a 2-cycle (``h ~ 1.09``) costs about one ``lambda1``; in our
+  runs the policy then reached DAGs in (nearly) the optimum's order on the 5 Gaussian seeds. Its best DAG is
+  still a dense supergraph (the BIC edge penalty is ~1.5e-4 normalised units); RLSS_P's pruning removes it.
 * Sec. 3.1's critic "predicts the next behaviour based on the behaviour and score": an MLP on the mean-pooled
   encoding predicts the reward minus a moving-average baseline (RL-BIC); the advantage is ``reward -
   baseline - critic``, standardised over the batch by default (``normalize_advantage``; not in RL-BIC),
@@ -141,8 +148,9 @@ class RLSSConfig:
     let the policy settle on dense cyclic graphs before lambda1 rose)."""
     lambda2_factor: float = 10.0
     """``lambda2`` is multiplied by this at each update."""
-    lambda2_upper: float = 0.01
-    """Cap of ``lambda2``."""
+    lambda2_upper: float = 1.0
+    """Cap of ``lambda2`` (RL-BIC: 0.01; see the module docstring: at 0.01 the policy settled on dense cyclic
+    graphs on the d = 12 benchmarks, since ``0.01 h`` was too weak a pull out of them)."""
     lambda_every: int = 250
     """Iterations between penalty updates (RL-BIC: 1000; bnrl: 250, for shorter runs)."""
     seed: int = 0
