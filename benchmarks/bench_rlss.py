@@ -6,8 +6,12 @@ For each seed and each dataset -- ``gaussian`` with the equal-variance BIC (``sc
 result (same seed and config, so the same search, deterministically) and its ``graph_`` the RLSS_P result;
 both rows are reported. The optimum is ``exact_search`` under the same score.
 
+Peer (``--peer-iterations N``, default 100; 0 skips it): gCastle's ``RL`` (RL-BIC, the code base the paper
+used; a benchmark-only dependency, ``pip install -e .[bench]``) and RLSS run the same number of iterations
+on gaussian seed 0 in the same process: seconds per iteration and SHD, as a ratio.
+
 Usage: ``python benchmarks/bench_rlss.py [--seeds 0 1 2 3 4] [--iterations N] [--noise gaussian nongaussian]``;
-writes ``benchmarks/results/rlss.csv`` (``--out`` to change).
+writes ``benchmarks/results/rlss.csv`` and ``rlss_peer.csv`` (``--out`` to change).
 """
 
 from __future__ import annotations
@@ -28,11 +32,38 @@ from bnrl.structure.rlss import RLSS_P, RLSSConfig
 DATASETS = {"gaussian": ("bic_equal", "equal"), "nongaussian": ("bic", "nonequal")}
 
 
+def gcastle_peer(iterations: int, noise: str = "gaussian", seed: int = 0) -> pd.DataFrame:
+    """gCastle's RL (BIC, linear regression, its defaults otherwise) vs RLSS for the same iteration count."""
+    import contextlib
+    import io
+
+    from castle.algorithms import RL
+
+    ds = load_benchmark(noise, seed)
+    rows = []
+    t0 = time.perf_counter()
+    with contextlib.redirect_stderr(io.StringIO()):  # its tqdm bar
+        peer = RL(nb_epoch=iterations, score_type="BIC", reg_type="LR", device_type="cpu", seed=seed)
+        peer.learn(ds.data.to_numpy())
+    peer_s = time.perf_counter() - t0
+    import numpy as np
+
+    peer_graph = pd.DataFrame(np.asarray(peer.causal_matrix), index=ds.data.columns, columns=ds.data.columns)
+    ours = RLSS_P(score="bic", n_iterations=iterations, seed=seed, progress=False).fit(ds.data)
+    for name, seconds, graph in (("gcastle RL", peer_s, peer_graph), ("bnrl RLSS", ours.seconds_, ours.search_graph_)):
+        rows.append({"method": name, "iterations": iterations, "seconds": seconds,
+                     "seconds_per_iteration": seconds / iterations, "shd": structure_metrics(graph, ds.dag)["shd"]})
+    frame = pd.DataFrame(rows)
+    frame["time_ratio_vs_rlss"] = frame.seconds_per_iteration / frame.seconds_per_iteration.iloc[1]
+    return frame
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--iterations", type=int, default=RLSSConfig().n_iterations)
     parser.add_argument("--noise", nargs="+", default=list(DATASETS), choices=list(DATASETS))
+    parser.add_argument("--peer-iterations", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "rlss.csv")
     args = parser.parse_args()
 
@@ -44,7 +75,7 @@ def main() -> None:
             score = BICScore(ds.data, variance=variance)
             opt = exact_search(score)
             t0 = time.perf_counter()
-            est = RLSS_P(score=score_name, n_iterations=args.iterations, progress=False).fit(ds.data)
+            est = RLSS_P(score=score_name, n_iterations=args.iterations, seed=seed, progress=False).fit(ds.data)
             total = time.perf_counter() - t0
             for method, graph, value in (
                 ("RLSS", est.search_graph_, est.search_score_),
@@ -64,6 +95,10 @@ def main() -> None:
                 )
                 print({k: rows[-1][k] for k in ("method", "noise", "seed", "gap", "shd", "seconds", "iterations")},
                       flush=True)
+    if args.peer_iterations:
+        peer = gcastle_peer(args.peer_iterations)
+        atomic_write_frame(peer, args.out.with_name("rlss_peer.csv"), index=False)
+        print(peer.to_string(index=False))
     frame = pd.DataFrame(rows)
     atomic_write_frame(frame, args.out, index=False)
     print(frame.groupby(["method", "noise"])[["gap", "shd", "tpr", "fdr", "seconds"]].mean().to_string())

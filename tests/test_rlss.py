@@ -216,3 +216,21 @@ def test_rlss_p_prunes_and_never_worse_than_search(small):
 def test_config_overrides():
     est = RLSS(RLSSConfig(batch_size=16, input_batches=4), lr_actor=0.01)
     assert est.config.batch_size == 16 and est.config.lr_actor == 0.01
+
+
+def test_fit_does_not_depend_on_a_global_default_dtype():
+    import torch
+
+    from bnrl.data import make_benchmark
+    from bnrl.structure import RLSS
+
+    X = make_benchmark(d=4, n=300, seed=0).data
+    ref = RLSS(n_iterations=20, seed=0, progress=False).fit(X)
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)  # as some libraries (gCastle) leave it
+    try:
+        again = RLSS(n_iterations=20, seed=0, progress=False).fit(X)
+        assert torch.get_default_dtype() == torch.float64  # restored
+    finally:
+        torch.set_default_dtype(old)
+    assert sorted(again.graph_.edges()) == sorted(ref.graph_.edges())

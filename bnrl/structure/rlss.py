@@ -499,14 +499,16 @@ class RLSS:
         frame = _as_frame(X)
         score = _make_score(cfg.score, frame)
         ckpt_path = None if checkpoint is None else Path(checkpoint)
-        old_threads = torch.get_num_threads()
+        old_threads, old_dtype = torch.get_num_threads(), torch.get_default_dtype()
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
+        torch.set_default_dtype(torch.float32)  # the networks are float32 whatever a caller set globally
         try:
             with torch.random.fork_rng(devices=[]):
                 self._search(cfg, frame, score, ckpt_path, resume)
         finally:
             torch.set_num_threads(old_threads)
+            torch.set_default_dtype(old_dtype)
         self.score_object_ = score
         return self
 
