@@ -154,6 +154,14 @@ def test_query_bad_files(tmp_path: Path, asia_csv):
     bad.write_text("network { this is not BIF")
     proc = _run("query", str(bad), "-t", "x")
     assert proc.returncode == 2 and "bad.bif" in proc.stderr and "Traceback" not in proc.stderr
+    cyclic = tmp_path / "cyc.bif"
+    cyclic.write_text(
+        "network unknown {\n}\n"
+        "variable a {\n  type discrete [ 2 ] { yes, no };\n}\nvariable b {\n  type discrete [ 2 ] { yes, no };\n}\n"
+        "probability ( a | b ) {\n  (yes) 0.5, 0.5;\n  (no) 0.5, 0.5;\n}\n"
+        "probability ( b | a ) {\n  (yes) 0.5, 0.5;\n  (no) 0.5, 0.5;\n}\n")
+    proc = _run("query", str(cyclic), "-t", "a")
+    assert proc.returncode == 2 and "Loops are not allowed" in proc.stderr and "Traceback" not in proc.stderr
     wrong = tmp_path / "wrong.csv"
     pd.read_csv(asia_csv).rename(columns={"lung": "lungs"}).to_csv(wrong, index=False)
     proc = _run("query", ASIA, "-t", "tub", "--data", str(wrong))
