@@ -76,3 +76,11 @@ def test_repeated_cell_and_bad_result(tmp_path):
 
 def _echo(cell):
     return {"seed": 1}
+
+
+def test_orient_cell_reports_both_readings():
+    from bnrl.experiments.structure import orient_cell
+
+    row = orient_cell({"method": "exact", "noise": "nongaussian", "seed": 0})
+    assert set(row) == {"shd_before", "shd_guarded", "shd_paper", "note"}
+    assert row["shd_guarded"] <= row["shd_before"]  # measured 2 -> 0 on this seed
