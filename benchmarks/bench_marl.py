@@ -43,6 +43,13 @@ def run_maddpg(env: str, n_agents: int, seed: int, episodes: int, out_dir: Path)
                               threads=1, progress=False))
 
 
+def run_atma(env: str, n_agents: int, seed: int, episodes: int, out_dir: Path) -> pd.DataFrame:
+    from bnrl.marl.atma import ATMAConfig, train
+
+    return train(ATMAConfig(env=env, n_agents=n_agents, seed=seed, episodes=episodes, out=str(out_dir),
+                            threads=1, progress=False))
+
+
 def run_random(env: str, n_agents: int, seed: int, episodes: int, out_dir: Path) -> pd.DataFrame:
     returns = random_policy_episode_returns(env, episodes, seed, n_agents)
     frame = pd.DataFrame({"episode": range(episodes), "return": returns})
@@ -53,7 +60,7 @@ def run_random(env: str, n_agents: int, seed: int, episodes: int, out_dir: Path)
 RUNNERS = {
     "maddpg": run_maddpg,
     "random": run_random,
-    # "atma": run_atma,  # hook: bnrl.marl.atma.train(ATMAConfig(...)), same signature as run_maddpg
+    "atma": run_atma,
 }
 
 

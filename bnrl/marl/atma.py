@@ -1,0 +1,465 @@
+"""ATMA: the attention-based multi-agent actor-critic of Sec. 3.3 (eqs 15-18), CleanRL style.
+
+ATMA is MADDPG (:mod:`bnrl.marl.maddpg`: eqs 7-8, target networks, replay buffer, straight-through
+Gumbel-softmax, the original's schedule and hyperparameters) with both networks replaced by attention over
+the set of agents. Everything but the two networks is MADDPG's.
+
+What each network sees:
+
+* actor ``mu`` (Sec. 3.3's "global observation"): agent i's query is its own local observation ``o_i``;
+  keys and values are *all* agents' local observations ``o_1..o_n`` (itself included), through shared
+  matrices ``Q``, ``K``, ``V`` (no bias):
+
+  - eq 15: ``w_ij = softmax_j( (Q o_i) . (K o_j) / kappa )`` with ``kappa = sqrt(key_dim)``;
+  - eqs 16-17: ``h_i = sum_j w_ij V o_j``;
+  - eq 18: ``m_i = f(o_i, h_i)``, an MLP (two ``hidden``-unit ReLU layers) on ``[o_i, h_i]`` whose output is
+    the 5 action logits.
+
+  There is no positional encoding, so ``mu(o_i, {o_j})`` is invariant to the order of the other agents, and
+  with ``share_policy=True`` (the default: one set of weights for all the homogeneous agents) the same
+  weights run for any team size whose observations have the same length.
+* critic ``Q_i`` (centralised; its fusion differs from the actor's because its input is state-action pairs,
+  as Sec. 3.3 says). Design: every agent's pair is embedded, ``e_j = relu(W_e [o_j, a_j] + b_e)``
+  (``a_j`` one-hot); agent i's embedding queries all agents' embeddings with a *separate* attention
+  (its own ``Q_c``, ``K_c``, ``V_c``; eqs 15-17 on ``e`` instead of ``o``), giving ``c_i``; then
+  ``Q_i = g(e_i, c_i)``, an MLP (two ``hidden``-unit ReLU layers) on ``[e_i, c_i]``. It is size-agnostic
+  and order-invariant in the other agents like the actor; with ``share_policy`` one critic serves every
+  agent (``e_i`` tells it whose value it is).
+
+With ``share_policy=False`` each agent has its own actor and critic weights (the same architectures,
+stacked), which ties the networks to the team size.
+
+Training is MADDPG's: eq 8's target ``y_i = r_i + gamma (1 - done) Q'_i(o', a')`` with ``a'_j`` drawn from
+the target actor, eq 7's actor loss with agent i's buffer action replaced by its Gumbel-softmax action,
+every agent's learner on its own minibatch (with shared weights the n learners' losses are summed into one
+step), per-tensor gradient clipping, Polyak targets, an update every 100 steps once 25,600 transitions are
+stored.
+
+``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
+``actor_loss``, ``steps``) and ``out/checkpoint.pt`` with MADDPG's semantics (resume, seeds).
+``evaluate(out, n_agents=M)`` runs a trained shared policy with ``M`` agents without retraining (transfer);
+another environment raises :class:`ConfigError`. Transfer needs observations of the same length: line and
+formation observations have the same length for every N, spread's grow with N (18 numbers at N=3, 24 at
+N=4), so a spread policy cannot run at another size and says so.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+from torch import nn
+from tqdm.auto import tqdm
+
+from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
+from bnrl.errors import ConfigError
+from bnrl.marl.common import (
+    EpisodeLog,
+    ReplayBuffer,
+    StackedMLP,
+    clip_grad_norm_per_model_,
+    greedy_actions,
+    gumbel_softmax_action,
+    load_checkpoint,
+    nanmean,
+    rng_state,
+    rollout,
+    sample_actions,
+    save_checkpoint,
+    seed_everything,
+    set_requires_grad,
+    set_rng_state,
+    soft_update,
+)
+
+ALGO = "atma"
+
+
+@dataclass
+class ATMAConfig:
+    env: str = "spread"
+    """the task: spread, line or formation"""
+    n_agents: int = 3
+    """number of agents N (>= 2)"""
+    episodes: int = 5000
+    """number of training episodes"""
+    max_cycles: int = 25
+    """steps per episode (the episode is truncated after it)"""
+    lr: float = 1e-2
+    """Adam learning rate of actor and critic (MADDPG's)"""
+    gamma: float = 0.95
+    """discount factor of eq 8"""
+    tau: float = 0.01
+    """Polyak rate of the target networks: target <- (1 - tau) * target + tau * online"""
+    batch_size: int = 1024
+    """minibatch size (each agent's learner draws its own)"""
+    hidden: int = 64
+    """units in each of the two hidden ReLU layers of the fusion MLPs f (actor) and g (critic)"""
+    embed: int = 64
+    """key/value width of the attention (Q, K, V map to it) and of the critic's (o_j, a_j) embedding"""
+    kappa: float | None = None
+    """eq 15's normalisation factor; None = sqrt(embed), the scaled dot product"""
+    share_policy: bool = True
+    """one set of actor (and critic) weights for all the homogeneous agents: lets a policy run at any N"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity, in environment steps"""
+    update_every: int = 100
+    """environment steps between two updates"""
+    learning_starts: int = 1024 * 25
+    """stored transitions before the first update (MADDPG's: batch_size * max_cycles = 1,024 episodes)"""
+    grad_clip: float = 0.5
+    """gradient norm clip, per parameter tensor (as MADDPG)"""
+    actor_reg: float = 1e-3
+    """weight of MADDPG's actor-logit regulariser mean(logits^2)"""
+    target_action: str = "sample"
+    """a'_j of eq 8: sample (Gumbel-softmax sample of the target actor) or greedy (arg-max)"""
+    seed: int = 0
+    """seed of torch, NumPy and the environment resets"""
+    threads: int = 1
+    """torch CPU threads"""
+    checkpoint_every: int = 500
+    """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
+    out: str = "runs/atma"
+    """run folder: log.csv and checkpoint.pt; a folder holding a checkpoint is resumed"""
+    progress: bool = True
+    """show a tqdm progress bar"""
+
+
+def _check_config(cfg: ATMAConfig) -> None:
+    check_env_name(cfg.env)
+    check_n_agents(cfg.n_agents)
+    if cfg.target_action not in ("sample", "greedy"):
+        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
+    for name in ("episodes", "max_cycles", "batch_size", "hidden", "embed", "buffer_size", "update_every",
+                 "threads"):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
+        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
+    if cfg.kappa is not None and not cfg.kappa > 0:
+        raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
+    if cfg.learning_starts < 1 or cfg.checkpoint_every < 0:
+        raise ConfigError("learning_starts must be >= 1 and checkpoint_every >= 0")
+
+
+# --- eqs 15-18 -------------------------------------------------------------------------------------------
+def attention_weights(q_i: torch.Tensor, K_all: torch.Tensor, kappa: float) -> torch.Tensor:
+    """Eq 15: ``w_ij = softmax_j(q_i . k_j / kappa)`` with ``q_i = Q o_i`` and ``k_j = K o_j``.
+
+    ``q_i``: ``(..., n_queries, d_k)``; ``K_all``: ``(..., n, d_k)`` (one row per agent j) -> ``w``:
+    ``(..., n_queries, n)``, each row summing to 1. With ``kappa = sqrt(d_k)`` it is the scaled dot product.
+    """
+    return torch.softmax(q_i @ K_all.transpose(-1, -2) / kappa, dim=-1)
+
+
+def aggregate(w: torch.Tensor, V_all: torch.Tensor) -> torch.Tensor:
+    """Eqs 16-17: ``h_i = sum_j w_ij v_j`` with ``v_j = V o_j``: ``(..., nq, n)``, ``(..., n, d_v)`` -> ``(..., nq, d_v)``."""
+    return w @ V_all
+
+
+def _glorot(m: int, a: int, b: int) -> nn.Parameter:
+    bound = math.sqrt(6.0 / (a + b))
+    return nn.Parameter(torch.empty(m, a, b).uniform_(-bound, bound))
+
+
+class SetAttention(nn.Module):
+    """Eqs 15-17 with ``n_models`` stacked sets of bias-free ``Q``, ``K``, ``V`` matrices.
+
+    ``forward(x_query (M, S, nq, d_in), x_set (M, S, n, d_in))`` -> ``(h (M, S, nq, d_v), w (M, S, nq, n))``;
+    model ``m`` only sees slice ``m``. No positional encoding: permuting ``x_set``'s rows leaves ``h`` as it is.
+    """
+
+    def __init__(self, n_models: int, d_in: int, d_k: int, d_v: int, kappa: float | None = None):
+        super().__init__()
+        self.Wq, self.Wk, self.Wv = _glorot(n_models, d_in, d_k), _glorot(n_models, d_in, d_k), _glorot(
+            n_models, d_in, d_v)
+        self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k)
+
+    def forward(self, x_query: torch.Tensor, x_set: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q = torch.einsum("msqd,mdk->msqk", x_query, self.Wq)
+        k = torch.einsum("msjd,mdk->msjk", x_set, self.Wk)
+        v = torch.einsum("msjd,mdk->msjk", x_set, self.Wv)
+        w = attention_weights(q, k, self.kappa)
+        return aggregate(w, v), w
+
+
+def _queries(x: torch.Tensor, n_models: int) -> torch.Tensor:
+    """``(S, n, f)`` -> ``(M, S, nq, f)``: shared weights (M=1) query with every agent, else model i with agent i."""
+    if n_models == 1:
+        return x.unsqueeze(0)
+    return x.transpose(0, 1).unsqueeze(2)
+
+
+def _sets(x: torch.Tensor, n_models: int) -> torch.Tensor:
+    """``(S, n, f)`` -> ``(M, S, n, f)``: every model attends over all n agents of its sample."""
+    return x.unsqueeze(0).expand(n_models, *x.shape)
+
+
+def _unlayout(y: torch.Tensor, n_models: int) -> torch.Tensor:
+    """Inverse of :func:`_queries`: ``(M, S, nq, f)`` -> ``(S, n, f)``."""
+    if n_models == 1:
+        return y[0]
+    return y[:, :, 0].transpose(0, 1)
+
+
+def _mlp(net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
+    """A :class:`StackedMLP` on ``(M, S, nq, in)`` -> ``(M, S, nq, out)``."""
+    M, S, nq, _ = x.shape
+    return net(x.reshape(M, S * nq, -1)).reshape(M, S, nq, -1)
+
+
+class ATMAActor(nn.Module):
+    """The policy of eqs 15-18: ``(..., n, obs_dim)`` local observations -> ``(..., n, n_actions)`` logits.
+
+    Agent i's logits are ``f([o_i, h_i])`` with ``h_i`` agent i's attention over all n observations; any
+    ``n`` works with shared weights (``n_models=1``); ``n_models=n`` gives agent i its own weights.
+    """
+
+    def __init__(self, n_models: int, obs_dim: int, n_actions: int, embed: int = 64, hidden: int = 64,
+                 kappa: float | None = None):
+        super().__init__()
+        self.n_models = n_models
+        self.attention = SetAttention(n_models, obs_dim, embed, embed, kappa)
+        self.fuse = StackedMLP(n_models, obs_dim + embed, n_actions, (hidden, hidden))  # f of eq 18
+
+    def forward(self, obs: torch.Tensor, return_weights: bool = False):
+        lead, (n, d) = obs.shape[:-2], obs.shape[-2:]
+        x = obs.reshape(-1, n, d)
+        xq = _queries(x, self.n_models)
+        h, w = self.attention(xq, _sets(x, self.n_models))
+        logits = _unlayout(_mlp(self.fuse, torch.cat([xq, h], dim=-1)), self.n_models)
+        logits = logits.reshape(*lead, n, -1)
+        if return_weights:
+            return logits, _unlayout(w, self.n_models).reshape(*lead, n, n)
+        return logits
+
+
+class ATMACritic(nn.Module):
+    """The centralised critic: ``(..., n, obs_dim)``, ``(..., n, n_actions)`` -> ``Q_i`` ``(..., n)``.
+
+    ``e_j = relu(W_e [o_j, a_j] + b_e)``; agent i's ``e_i`` queries all ``e_j`` with its own attention
+    (eqs 15-17 on embeddings), ``c_i = sum_j w_ij V_c e_j``; ``Q_i = g([e_i, c_i])``.
+    """
+
+    def __init__(self, n_models: int, obs_dim: int, n_actions: int, embed: int = 64, hidden: int = 64,
+                 kappa: float | None = None):
+        super().__init__()
+        self.n_models = n_models
+        self.encode = StackedMLP(n_models, obs_dim + n_actions, embed, ())
+        self.attention = SetAttention(n_models, embed, embed, embed, kappa)
+        self.head = StackedMLP(n_models, 2 * embed, 1, (hidden, hidden))  # g
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        lead, n = obs.shape[:-2], obs.shape[-2]
+        x = torch.cat([obs, act], dim=-1).reshape(-1, n, obs.shape[-1] + act.shape[-1])
+        M, S = self.n_models, x.shape[0]
+        e = torch.relu(self.encode(_sets(x, M).reshape(M, S * n, -1))).reshape(M, S, n, -1)  # (M, S, n, E)
+        eq = e if M == 1 else e[torch.arange(M), :, torch.arange(M)].unsqueeze(2)  # model i queries with e_i
+        c, _ = self.attention(eq, e)
+        q = _unlayout(_mlp(self.head, torch.cat([eq, c], dim=-1)), M)  # (S, n, 1)
+        return q.reshape(*lead, n)
+
+
+def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int) -> tuple[ATMAActor, ATMACritic]:
+    m = 1 if cfg.share_policy else cfg.n_agents
+    actor = ATMAActor(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
+    critic = ATMACritic(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
+    return actor, critic
+
+
+# --- MADDPG's eqs 7-8 with the attention networks ----------------------------------------------------------
+def _own(x: torch.Tensor) -> torch.Tensor:
+    """Learner ``i``'s entry for agent ``i`` on its own minibatch: ``(n, B, n, ...)`` -> ``(n, B, ...)``."""
+    i = torch.arange(x.shape[0])
+    return x[i, :, i]
+
+
+@torch.no_grad()
+def critic_target(batch: dict[str, torch.Tensor], target_actor: ATMAActor, target_critic: ATMACritic,
+                  gamma: float, how: str = "sample") -> torch.Tensor:
+    """Eq 8's ``y_i = r_i + gamma (1 - done_i) Q'_i(o', a')``, ``a'_j`` from the target actor: ``(n, B)``."""
+    logits = target_actor(batch["next_obs"])  # (n, B, n, A)
+    if how == "greedy":
+        a_next = F.one_hot(greedy_actions(logits), logits.shape[-1]).float()
+    else:
+        a_next = gumbel_softmax_action(logits).detach()
+    q_next = _own(target_critic(batch["next_obs"], a_next))
+    return _own(batch["rew"]) + gamma * (1.0 - _own(batch["done"])) * q_next
+
+
+def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg: ATMAConfig):
+    """One update of every agent's learner (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
+    n = batch["obs"].shape[0]
+    y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.target_action)
+    q = _own(critic(batch["obs"], batch["act"]))
+    critic_loss = ((q - y) ** 2).mean(dim=1)  # (n,)
+    critic_opt.zero_grad()
+    critic_loss.sum().backward()
+    clip_grad_norm_per_model_(critic, cfg.grad_clip)
+    critic_opt.step()
+
+    logits = _own(actor(batch["obs"]))  # (n, B, A): agent i's logits on learner i's minibatch
+    a_new = gumbel_softmax_action(logits)
+    mine = torch.eye(n).reshape(n, 1, n, 1)
+    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * batch["act"]
+    set_requires_grad(critic, False)
+    q_pi = _own(critic(batch["obs"], acts))
+    set_requires_grad(critic, True)
+    actor_loss = -q_pi.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
+    actor_opt.zero_grad()
+    actor_loss.sum().backward()
+    clip_grad_norm_per_model_(actor, cfg.grad_clip)
+    actor_opt.step()
+
+    soft_update(target_actor, actor, cfg.tau)
+    soft_update(target_critic, critic, cfg.tau)
+    return float(critic_loss.detach().mean()), float(actor_loss.detach().mean())
+
+
+def train(config: ATMAConfig) -> pd.DataFrame:
+    """Train ATMA; return the per-episode log (also ``out/log.csv``). Resumes from ``out/checkpoint.pt``."""
+    cfg = config
+    _check_config(cfg)
+    out = Path(cfg.out)
+    ckpt_path = out / "checkpoint.pt"
+    rng = seed_everything(cfg.seed, cfg.threads)
+
+    env = make_env(cfg.env, cfg.n_agents, cfg.max_cycles)
+    agents = env.possible_agents
+    n = len(agents)
+    obs_dim = int(env.observation_space(agents[0]).shape[0])
+    n_actions = int(env.action_space(agents[0]).n)
+
+    actor, critic = _build(cfg, obs_dim, n_actions)
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
+    buffer = ReplayBuffer(cfg.buffer_size, n, obs_dim, n_actions)
+    log = EpisodeLog()
+    start_episode, global_step, seconds = 0, 0, 0.0
+
+    if ckpt_path.exists():
+        state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
+        for key in ("hidden", "embed", "kappa", "share_policy"):
+            if state["config"][key] != getattr(cfg, key):
+                raise ConfigError(f"checkpoint {ckpt_path} has {key}={state['config'][key]!r}, config has "
+                                  f"{getattr(cfg, key)!r}; use a new out folder")
+        for module, key in ((actor, "actor"), (critic, "critic"), (target_actor, "target_actor"),
+                            (target_critic, "target_critic"), (actor_opt, "actor_opt"),
+                            (critic_opt, "critic_opt"), (buffer, "buffer"), (log, "log")):
+            module.load_state_dict(state[key])
+        set_rng_state(rng, state["rng"])
+        start_episode, global_step, seconds = state["episode"], state["global_step"], state["seconds"]
+
+    def checkpoint(episode: int) -> None:
+        save_checkpoint(ckpt_path, {
+            "meta": {"algo": ALGO, "env": cfg.env, "n_agents": n, "obs_dim": obs_dim, "n_actions": n_actions},
+            "config": asdict(cfg), "episode": episode, "global_step": global_step,
+            "seconds": seconds + time.perf_counter() - t0,
+            "actor": actor.state_dict(), "critic": critic.state_dict(),
+            "target_actor": target_actor.state_dict(), "target_critic": target_critic.state_dict(),
+            "actor_opt": actor_opt.state_dict(), "critic_opt": critic_opt.state_dict(),
+            "buffer": buffer.state_dict(), "log": log.state_dict(), "rng": rng_state(rng),
+        })
+        log.write(out / "log.csv")
+
+    t0 = time.perf_counter()
+    bar = tqdm(range(start_episode, cfg.episodes), initial=start_episode, total=cfg.episodes,
+               disable=not cfg.progress, desc=f"atma {cfg.env} N={n}")
+    for episode in bar:
+        obs = stack_obs(env.reset(seed=int(rng.integers(2**31 - 1)))[0], agents)
+        ep_return = np.zeros(n)
+        critic_losses, actor_losses = [], []
+        while env.agents:
+            with torch.no_grad():
+                act = sample_actions(actor(torch.from_numpy(obs))).numpy()  # every agent sees all o_j
+            next_d, rew_d, term_d, _, _ = env.step({a: int(act[i]) for i, a in enumerate(agents)})
+            next_obs = stack_obs(next_d, agents)
+            rew = np.array([rew_d[a] for a in agents], np.float32)
+            done = np.array([term_d[a] for a in agents], np.float32)
+            buffer.add(obs, act, rew, next_obs, done)
+            ep_return += rew
+            obs = next_obs
+            global_step += 1
+
+            if len(buffer) >= cfg.learning_starts and global_step % cfg.update_every == 0:
+                batch = buffer.sample(rng, cfg.batch_size, n)
+                c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
+                                        actor_opt, critic_opt, cfg)
+                critic_losses.append(c_loss)
+                actor_losses.append(a_loss)
+
+        log.append(episode=episode, **{"return": float(ep_return.mean())},
+                   critic_loss=nanmean(critic_losses), actor_loss=nanmean(actor_losses), steps=global_step)
+        if episode % 50 == 0:
+            bar.set_postfix({"return": f"{np.mean([r['return'] for r in log.rows[-100:]]):.2f}"})
+        done_episodes = episode + 1
+        if (cfg.checkpoint_every and done_episodes % cfg.checkpoint_every == 0) or done_episodes == cfg.episodes:
+            checkpoint(done_episodes)
+    bar.close()
+    env.close()
+    if start_episode >= cfg.episodes:  # nothing left to do: keep log.csv in step with the checkpoint
+        log.write(out / "log.csv")
+    return log.frame()
+
+
+def load_policy(out_dir: str | Path, env: str | None = None, n_agents: int | None = None):
+    """The trained actor of a run folder: ``(policy, meta, config)``, ``meta["n_agents"]`` the team it runs.
+
+    ``policy(obs)`` maps stacked local observations ``(n, obs_dim)`` to logits ``(n, n_actions)``.
+    ``n_agents`` other than the trained size is transfer: it works for a shared policy whose observations
+    keep their length at that size (line, formation); otherwise, and for another environment,
+    :class:`ConfigError` says why.
+    """
+    state = load_checkpoint(out_dir, algo=ALGO, env=env)
+    meta, saved = dict(state["meta"]), state["config"]
+    cfg = ATMAConfig(**saved)
+    if n_agents is not None and n_agents != meta["n_agents"]:
+        n_agents = check_n_agents(n_agents)
+        if not cfg.share_policy:
+            raise ConfigError(f"checkpoint {out_dir} was trained with n_agents={meta['n_agents']!r} and "
+                              f"share_policy=False (one network per agent), so it cannot run n_agents={n_agents!r}")
+        e = make_env(meta["env"], n_agents, cfg.max_cycles)
+        obs_dim = int(e.observation_space(e.possible_agents[0]).shape[0])
+        e.close()
+        if obs_dim != meta["obs_dim"]:
+            raise ConfigError(f"{meta['env']} observations have {meta['obs_dim']} numbers with "
+                              f"n_agents={meta['n_agents']!r} but {obs_dim} with n_agents={n_agents!r}, so the "
+                              f"checkpoint {out_dir} cannot run at that team size")
+        meta["trained_n_agents"], meta["n_agents"] = meta["n_agents"], n_agents
+    actor, _ = _build(cfg, state["meta"]["obs_dim"], meta["n_actions"])
+    actor.load_state_dict(state["actor"])
+    actor.eval()
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> torch.Tensor:
+        return actor(torch.from_numpy(np.asarray(obs, np.float32)))
+
+    return policy, meta, cfg
+
+
+def evaluate(out_dir: str | Path, n_agents: int | None = None, episodes: int = 100, seed: int = 0,
+             env: str | None = None, deterministic: bool = False, frames: list | None = None) -> pd.DataFrame:
+    """Roll out a trained run's actor (no learning): per-episode ``episode``, ``return`` (mean per agent).
+
+    ``n_agents`` defaults to the checkpoint's; another size runs the same weights with that many agents
+    (transfer, see :func:`load_policy`). ``env`` other than the checkpoint's raises :class:`ConfigError`
+    naming both. Actions are sampled (``deterministic=True``: arg-max); ``frames``: see
+    :func:`~bnrl.marl.common.rollout`.
+    """
+    policy, meta, cfg = load_policy(out_dir, env=env, n_agents=n_agents)
+    torch.manual_seed(seed)
+    e = make_env(meta["env"], meta["n_agents"], cfg.max_cycles,
+                 render_mode="rgb_array" if frames is not None else None)
+    choose = greedy_actions if deterministic else sample_actions
+    frame = rollout(e, lambda obs: choose(policy(obs)).numpy(), episodes, seed, frames)
+    e.close()
+    return frame

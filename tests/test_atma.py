@@ -1,0 +1,176 @@
+"""ATMA (eqs 15-18): eq 15 vs torch's SDPA, permutation invariance, any team size, smoke run, determinism,
+resume, transfer at evaluation, checkpoint and config errors."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import torch.nn.functional as F
+
+import bnrl.marl.atma as atma
+from bnrl.errors import ConfigError
+from bnrl.marl.atma import (
+    ATMAActor,
+    ATMAConfig,
+    ATMACritic,
+    aggregate,
+    attention_weights,
+    critic_target,
+    evaluate,
+    train,
+)
+from bnrl.marl.common import LOG_COLUMNS, ReplayBuffer, load_checkpoint
+
+
+def tiny(out, **kw) -> ATMAConfig:
+    base = dict(env="spread", n_agents=3, episodes=3, max_cycles=5, batch_size=8, hidden=8, embed=8,
+                buffer_size=200, update_every=2, learning_starts=8, checkpoint_every=0, out=str(out),
+                progress=False)
+    return ATMAConfig(**(base | kw))
+
+
+def test_eq15_16_is_scaled_dot_product_attention():
+    torch.manual_seed(0)
+    q, k, v = torch.randn(4, 3, 7, 16), torch.randn(4, 3, 5, 16), torch.randn(4, 3, 5, 11)
+    w = attention_weights(q, k, math.sqrt(16))
+    torch.testing.assert_close(w.sum(-1), torch.ones(4, 3, 7))
+    torch.testing.assert_close(aggregate(w, v), F.scaled_dot_product_attention(q, k, v), atol=1e-6, rtol=0)
+    # one query by hand: w_j = exp(q.k_j / kappa) / sum_l exp(q.k_l / kappa), h = sum_j w_j v_j
+    s = (k[0, 0] @ q[0, 0, 0]) / 2.5
+    wj = torch.exp(s) / torch.exp(s).sum()
+    torch.testing.assert_close(attention_weights(q, k, 2.5)[0, 0, 0], wj)
+    torch.testing.assert_close(aggregate(attention_weights(q, k, 2.5), v)[0, 0, 0], wj @ v[0, 0])
+
+
+@pytest.mark.parametrize("share", [True, False])
+def test_permutation_invariant_in_the_other_agents(share):
+    torch.manual_seed(0)
+    n, d, A = 4, 6, 5
+    actor, critic = ATMAActor(1 if share else n, d, A, 8, 8), ATMACritic(1 if share else n, d, A, 8, 8)
+    obs, act = torch.randn(7, n, d), F.one_hot(torch.randint(A, (7, n)), A).float()
+    logits, q = actor(obs), critic(obs, act)
+    assert logits.shape == (7, n, A) and q.shape == (7, n)
+    perm = [0, 3, 1, 2]  # agent 0 keeps its place (and its own weights); the others are shuffled
+    logits_p, q_p = actor(obs[:, perm]), critic(obs[:, perm], act[:, perm])
+    torch.testing.assert_close(logits_p[:, 0], logits[:, 0])
+    torch.testing.assert_close(q_p[:, 0], q[:, 0])
+    if share:  # shared weights: the whole output is permutation-equivariant
+        torch.testing.assert_close(logits_p, logits[:, perm])
+        torch.testing.assert_close(q_p, q[:, perm])
+
+
+def test_same_weights_run_any_team_size():
+    torch.manual_seed(0)
+    actor, critic = ATMAActor(1, 6, 5, 8, 8), ATMACritic(1, 6, 5, 8, 8)
+    for n in (3, 5):
+        obs = torch.randn(2, 4, n, 6)
+        logits, w = actor(obs, return_weights=True)
+        assert logits.shape == (2, 4, n, 5) and w.shape == (2, 4, n, n)
+        torch.testing.assert_close(w.sum(-1), torch.ones(2, 4, n))
+        assert critic(obs, F.one_hot(torch.randint(5, (2, 4, n)), 5).float()).shape == (2, 4, n)
+
+
+def test_critic_target_is_eq8():
+    torch.manual_seed(0)
+    n, d, A, gamma = 3, 4, 5, 0.9
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(50, n, d, A)
+    for _ in range(20):
+        buf.add(rng.normal(size=(n, d)), rng.integers(A, size=n), rng.normal(size=n), rng.normal(size=(n, d)),
+                rng.integers(2, size=n))
+    batch = buf.sample(rng, 6, n)
+    actor, critic = ATMAActor(1, d, A, 8, 8), ATMACritic(1, d, A, 8, 8)
+    y = critic_target(batch, actor, critic, gamma, "greedy")
+    for i in range(n):
+        o = batch["next_obs"][i]  # learner i's minibatch (B, n, d)
+        a = F.one_hot(actor(o).argmax(-1), A).float()
+        expected = batch["rew"][i, :, i] + gamma * (1 - batch["done"][i, :, i]) * critic(o, a)[:, i]
+        torch.testing.assert_close(y[i], expected)
+
+
+def test_smoke_run_writes_log(tmp_path):
+    log = train(tiny(tmp_path / "run"))
+    on_disk = pd.read_csv(tmp_path / "run" / "log.csv")
+    assert list(on_disk.columns[:4]) == list(LOG_COLUMNS)
+    assert on_disk["episode"].tolist() == [0, 1, 2]
+    assert np.isfinite(on_disk["return"]).all()
+    assert np.isfinite(on_disk.loc[1:, ["critic_loss", "actor_loss"]].to_numpy()).all()
+    pd.testing.assert_frame_equal(log, on_disk, check_dtype=False)
+
+
+def test_same_seed_same_log(tmp_path):
+    a = train(tiny(tmp_path / "a", seed=3))
+    b = train(tiny(tmp_path / "b", seed=3))
+    c = train(tiny(tmp_path / "c", seed=4))
+    pd.testing.assert_frame_equal(a, b)
+    assert not a["return"].equals(c["return"])
+
+
+def test_interrupted_and_resumed_run_gives_the_same_log(tmp_path, monkeypatch):
+    cfg = tiny(tmp_path / "whole", episodes=6, checkpoint_every=2)
+    whole = train(cfg)
+    real_save, calls = atma.save_checkpoint, []
+
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:  # killed right after the checkpoint at episode 4
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(atma, "save_checkpoint", save_then_die)
+    part = dataclasses.replace(cfg, out=str(tmp_path / "part"))
+    with pytest.raises(KeyboardInterrupt):
+        train(part)
+    assert load_checkpoint(tmp_path / "part")["episode"] == 4
+    monkeypatch.setattr(atma, "save_checkpoint", real_save)
+    pd.testing.assert_frame_equal(whole, train(part))
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "whole" / "log.csv"),
+                                  pd.read_csv(tmp_path / "part" / "log.csv"))
+    with pytest.raises(ConfigError, match="embed"):
+        train(dataclasses.replace(part, embed=16))
+
+
+def test_evaluate_at_another_team_size(tmp_path):
+    out = tmp_path / "line"
+    train(tiny(out, env="line", episodes=2))
+    for n in (3, 5):
+        ev = evaluate(out, n_agents=n, episodes=2, seed=0)
+        assert list(ev.columns) == ["episode", "return"] and len(ev) == 2 and np.isfinite(ev["return"]).all()
+    pd.testing.assert_frame_equal(evaluate(out, episodes=2, seed=1), evaluate(out, n_agents=3, episodes=2, seed=1))
+    # spread's observations grow with N, so its policy cannot transfer: a clear error
+    train(tiny(tmp_path / "spread", episodes=1))
+    with pytest.raises(ConfigError, match=r"18 numbers.*n_agents=3.*24.*n_agents=4"):
+        evaluate(tmp_path / "spread", n_agents=4)
+    # one network per agent: tied to the team size
+    train(tiny(tmp_path / "own", env="formation", episodes=1, share_policy=False))
+    assert np.isfinite(evaluate(tmp_path / "own", episodes=1)["return"]).all()
+    with pytest.raises(ConfigError, match="share_policy=False"):
+        evaluate(tmp_path / "own", n_agents=4)
+
+
+def test_checkpoint_from_another_env(tmp_path):
+    out = tmp_path / "run"
+    train(tiny(out, episodes=1))
+    with pytest.raises(ConfigError, match=r"'spread'.*'line'"):
+        evaluate(out, env="line")
+    with pytest.raises(ConfigError, match=r"'spread'.*'line'"):
+        train(tiny(out, env="line"))
+    with pytest.raises(ConfigError, match=r"n_agents=3.*n_agents=4"):
+        train(tiny(out, n_agents=4))
+    with pytest.raises(ConfigError, match=r"algo='maddpg'|'atma'.*'maddpg'"):
+        from bnrl.marl.maddpg import evaluate as maddpg_evaluate
+
+        maddpg_evaluate(out)
+
+
+def test_bad_config(tmp_path):
+    for kw, match in ((dict(env="nope"), "spread, line, formation"), (dict(n_agents=1), ">= 2"),
+                      (dict(embed=0), "embed"), (dict(kappa=0.0), "kappa"),
+                      (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau")):
+        with pytest.raises(ConfigError, match=match):
+            train(tiny(tmp_path / "bad", **kw))
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        evaluate(tmp_path / "nothing")
