@@ -319,6 +319,49 @@ def evaluate_cmd(
         typer.echo(f"wrote {render} ({len(frames)} frames)")
 
 
+@bench_app.command("marl")
+def bench_marl(
+    out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),
+    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, random."),
+    envs: str = typer.Option("spread,line,formation", "--envs", help="Comma-separated tasks."),
+    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
+    episodes: int = typer.Option(5000, "--episodes", help="Training episodes per run."),
+    agents: int = typer.Option(3, "--agents", help="Team size N."),
+    transfer: str = typer.Option("", "--transfer", help="Team sizes to evaluate ATMA at without retraining, e.g. 4,5,6."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
+    address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
+) -> None:
+    """Reproduce Figs 11-13 (return per episode, ATMA vs MADDPG vs random) and the transfer table."""
+    import pandas as pd
+
+    from bnrl.envs.mpe import check_env_name, check_n_agents
+    from bnrl.experiments.marl import ALGOS, run_marl_benchmark, transfer_table
+
+    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
+    bad = [a for a in algo_list if a not in ALGOS]
+    if bad:
+        raise ConfigError(f"unknown algorithm(s) {bad}; choose from {', '.join(ALGOS)}")
+    env_list = [check_env_name(e.strip()) for e in envs.split(",") if e.strip()]
+    check_n_agents(agents)
+    try:
+        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+        sizes = [int(x) for x in transfer.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError("--seeds and --transfer take comma-separated integers") from None
+    _, summary = run_marl_benchmark(out, algo_list, env_list, seed_list, episodes, agents, backend=backend,
+                                    jobs=jobs, address=address)
+    typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if sizes:
+        from bnrl.io import atomic_write_frame
+
+        table = pd.concat([transfer_table(out / "runs", e, sizes, seed=seed_list[0], trained_at=agents)
+                           for e in env_list if e != "spread"], ignore_index=True)
+        atomic_write_frame(table, out / "transfer.csv", index=False)
+        typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    typer.echo(f"wrote {out}/results.csv, summary.csv and returns_*.png")
+
+
 @app.command("report")
 def report(
     notebooks: Path = typer.Option(Path("notebooks"), "--notebooks", help="Folder of NN_name.py notebooks."),

@@ -1,0 +1,161 @@
+"""The multi-agent benchmark of paper Sec 4.3 (Figs 11-13) and the transfer study beyond it.
+
+One cell = (algorithm, task, team size, seed): train ``atma`` or ``maddpg`` (or play ``random``) for
+``episodes`` episodes into ``root/<algo>_<task>[_n<N>]_s<seed>/`` (``log.csv``, ``checkpoint.pt``,
+``result.json``); an unfinished trainer resumes from its checkpoint. Cells run through
+:func:`bnrl.experiments.run_grid` (local pool or Ray), which also skips finished cells. The curves are
+the 100-episode rolling mean of the per-agent return, mean over seeds with a min-max band.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from bnrl.io import atomic_write_frame, atomic_write_text
+
+ALGOS = ("atma", "maddpg", "random")
+
+
+def final_window(episodes: int) -> int:
+    """The window of the final return: the last 500 episodes of 5,000 (or the last tenth of shorter runs)."""
+    return 500 if episodes >= 5000 else max(1, episodes // 10)
+
+
+def run_dir(root, algo: str, env: str, n_agents: int, seed: int) -> Path:
+    return Path(root) / (f"{algo}_{env}_s{seed}" if n_agents == 3 else f"{algo}_{env}_n{n_agents}_s{seed}")
+
+
+def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Path) -> pd.DataFrame:
+    if algo == "random":
+        from bnrl.envs.mpe import random_policy_episode_returns
+
+        frame = pd.DataFrame({"episode": range(episodes),
+                              "return": random_policy_episode_returns(env, episodes, seed, n_agents)})
+        atomic_write_frame(frame, out / "log.csv", index=False)
+        return frame
+    if algo == "atma":
+        from bnrl.marl.atma import ATMAConfig as Config
+        from bnrl.marl.atma import train
+    else:
+        from bnrl.marl.maddpg import MADDPGConfig as Config
+        from bnrl.marl.maddpg import train
+    return train(Config(env=env, n_agents=n_agents, seed=seed, episodes=episodes, out=str(out), threads=1,
+                        progress=False))
+
+
+def marl_cell(cell: dict) -> dict:
+    """Train (or resume, or reuse) one run and return its final and first-window returns and its cost."""
+    import torch
+
+    torch.set_num_threads(1)
+    algo, env, n, seed, episodes = cell["algo"], cell["env"], int(cell["n_agents"]), int(cell["seed"]), int(cell["episodes"])
+    out = run_dir(cell["root"], algo, env, n, seed)
+    done = out / "result.json"
+    if done.exists():
+        result = json.loads(done.read_text())
+        if result.get("episodes") == episodes and result.get("n_agents") == n:
+            return {k: result.get(k, float("nan")) for k in ("final_return", "first_return", "seconds", "cpu_seconds")}
+    t0, c0 = time.perf_counter(), time.process_time()
+    log = _train(algo, env, n, seed, episodes, out)
+    w = final_window(episodes)
+    result = {"algo": algo, "env": env, "n_agents": n, "seed": seed, "episodes": episodes, "final_window": w,
+              "final_return": float(log["return"].tail(w).mean()), "first_return": float(log["return"].head(w).mean()),
+              "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
+    atomic_write_text(done, json.dumps(result, indent=1))
+    return {k: result[k] for k in ("final_return", "first_return", "seconds", "cpu_seconds")}
+
+
+def curves(root, frame: pd.DataFrame, window: int = 100) -> dict[tuple[str, str], pd.DataFrame]:
+    """Rolling-mean return per episode for each (env, algo): one column per seed."""
+    out = {}
+    for (env, algo), runs in frame.groupby(["env", "algo"]):
+        cols = {}
+        for r in runs.itertuples():
+            log = pd.read_csv(run_dir(root, algo, env, int(r.n_agents), int(r.seed)) / "log.csv")
+            cols[int(r.seed)] = log.set_index("episode")["return"].rolling(window, min_periods=1).mean()
+        out[(env, algo)] = pd.DataFrame(cols)
+    return out
+
+
+def episodes_to_threshold(curve: pd.Series, threshold: float) -> float:
+    """First episode at which the rolling mean reaches ``threshold`` (NaN if never)."""
+    hit = curve.index[curve.to_numpy() >= threshold]
+    return float(hit[0]) if len(hit) else float("nan")
+
+
+def summarize_marl(root, frame: pd.DataFrame) -> pd.DataFrame:
+    """Per (env, algo): final return mean/sd over seeds, wall and CPU seconds, and episodes until the
+    seed-mean curve reaches MADDPG's final return on that task (the paper's convergence-speed claim)."""
+    rows = []
+    cur = curves(root, frame)
+    for (env, algo), runs in frame.groupby(["env", "algo"]):
+        maddpg = frame[(frame.env == env) & (frame.algo == "maddpg")]
+        threshold = maddpg.final_return.mean() if len(maddpg) else float("nan")
+        rows.append({"env": env, "algo": algo, "seeds": len(runs), "final_return": runs.final_return.mean(),
+                     "final_return_sd": runs.final_return.std(ddof=1) if len(runs) > 1 else 0.0,
+                     "seconds": runs.seconds.mean(), "cpu_seconds": runs.cpu_seconds.mean(),
+                     "episodes_to_maddpg_final": episodes_to_threshold(cur[(env, algo)].mean(axis=1), threshold)})
+    return pd.DataFrame(rows)
+
+
+def plot_returns(root, frame: pd.DataFrame, env: str, ax=None):
+    """Figs 11-13: seed-mean rolling return per episode with a min-max band, one line per algorithm."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    for (_env, algo), stack in curves(root, frame[frame.env == env]).items():
+        mean = stack.mean(axis=1)
+        ax.plot(mean.index, mean.to_numpy(), label=f"{algo} ({stack.shape[1]} seed{'s' * (stack.shape[1] > 1)})")
+        ax.fill_between(mean.index, stack.min(axis=1), stack.max(axis=1), alpha=0.2)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return per agent (rolling mean, 100 ep.)")
+    ax.set_title(f"{env}, N={int(frame['n_agents'].iloc[0])}")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), seeds=(0, 1, 2), episodes: int = 5000,
+                       n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
+                       progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``."""
+    import matplotlib.pyplot as plt
+
+    from bnrl.experiments.grid import grid, run_grid
+
+    out = Path(out)
+    root = out / "runs"
+    cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root)}
+             for c in grid(algo=list(algos), env=list(envs), seed=list(seeds))]
+    frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
+    summary = summarize_marl(root, frame)
+    atomic_write_frame(summary, out / "summary.csv", index=False)
+    for env in envs:
+        ax = plot_returns(root, frame, env)
+        ax.figure.savefig(out / f"returns_{env}.png", dpi=120, bbox_inches="tight")
+        plt.close(ax.figure)
+    return frame, summary
+
+
+def transfer_table(root, env: str, sizes=(4, 5, 6), seed: int = 0, trained_at: int = 3, episodes: int = 100,
+                   eval_seed: int = 1000) -> pd.DataFrame:
+    """ATMA trained with ``trained_at`` agents, evaluated without retraining at each size, beside a random
+    policy and (where such a run exists under ``root``) ATMA trained at that size."""
+    from bnrl.envs.mpe import random_policy_return
+    from bnrl.marl.atma import evaluate
+
+    source = run_dir(root, "atma", env, trained_at, seed)
+    rows = []
+    for n in (trained_at, *sizes):
+        row = {"env": env, "n_agents": n,
+               "atma_transferred": float(evaluate(source, n_agents=n, episodes=episodes, seed=eval_seed)["return"].mean()),
+               "random": float(random_policy_return(env, episodes, eval_seed, n))}
+        native = run_dir(root, "atma", env, n, seed)
+        row["atma_trained_at_n"] = (float(evaluate(native, episodes=episodes, seed=eval_seed)["return"].mean())
+                                    if (native / "checkpoint.pt").exists() else float("nan"))
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,41 @@
+"""The Figs 11-13 grid and the transfer table, on tiny runs."""
+
+import pandas as pd
+from typer.testing import CliRunner
+
+from bnrl.cli import app
+from bnrl.experiments.marl import episodes_to_threshold, run_marl_benchmark, transfer_table
+
+
+def test_grid_curves_summary_and_transfer(tmp_path):
+    frame, summary = run_marl_benchmark(tmp_path, algos=["atma", "maddpg", "random"], envs=["line"], seeds=[0],
+                                        episodes=4, jobs=1, progress=False)
+    assert set(frame.algo) == {"atma", "maddpg", "random"} and len(frame) == 3
+    assert (tmp_path / "returns_line.png").exists() and (tmp_path / "summary.csv").exists()
+    assert set(summary.columns) >= {"final_return", "episodes_to_maddpg_final", "cpu_seconds"}
+    # a re-run reuses the finished runs (the result files are the source of truth)
+    again, _ = run_marl_benchmark(tmp_path, algos=["atma", "maddpg", "random"], envs=["line"], seeds=[0],
+                                  episodes=4, jobs=1, progress=False)
+    pd.testing.assert_frame_equal(frame, again)
+    # ATMA trained at N=3 runs at N=4 without retraining; an ATMA run trained at 4 fills the last column
+    run_marl_benchmark(tmp_path / "n4", algos=["atma"], envs=["line"], seeds=[0], episodes=2, n_agents=4,
+                       jobs=1, progress=False)
+    import shutil
+
+    shutil.copytree(tmp_path / "n4" / "runs" / "atma_line_n4_s0", tmp_path / "runs" / "atma_line_n4_s0")
+    table = transfer_table(tmp_path / "runs", "line", sizes=(4,), episodes=2)
+    assert list(table.n_agents) == [3, 4]
+    assert table.notna().all().all()
+
+
+def test_episodes_to_threshold():
+    curve = pd.Series([-30.0, -20.0, -10.0, -12.0], index=[0, 1, 2, 3])
+    assert episodes_to_threshold(curve, -15.0) == 2.0
+    assert episodes_to_threshold(curve, -5.0) != episodes_to_threshold(curve, -5.0)  # NaN: never reached
+
+
+def test_bench_marl_cli_errors(tmp_path):
+    runner = CliRunner()
+    bad = runner.invoke(app, ["bench", "marl", "--out", str(tmp_path), "--algos", "atma,ppo", "--episodes", "1"])
+    assert bad.exit_code != 0
+    assert isinstance(bad.exception, Exception) and "ppo" in str(bad.exception)
