@@ -1,0 +1,155 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 06 · ATMA versus MADDPG (paper Sec 2.2, 3.3, 4.3; eqs. 7-8, 15-18; Figs 11-13)
+#
+# MADDPG trains decentralised actors with centralised critics (eqs. 7-8); its critics read the concatenated
+# observations and actions of a fixed team. ATMA replaces concatenation by attention (eqs. 15-18): agent
+# $i$'s own observation queries all agents' observations through shared $Q, K, V$ maps, without positional
+# encoding, so one set of weights serves any team size. This notebook shows both pieces on toy inputs,
+# trains both on the MPE tasks spread, line and formation, renders a rollout, and tests transfer to larger
+# teams. `BNRL_QUICK=1` trains only a few episodes (no learning happens before 1,024 episodes are stored);
+# `make bench` / `bnrl bench marl` runs the full 5,000-episode, 3-seed benchmark.
+
+# %%
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+
+from bnrl.config import quick_mode, scaled
+from bnrl.envs.mpe import make_env, stack_obs
+from bnrl.experiments.marl import plot_returns, run_dir, run_marl_benchmark, transfer_table
+from bnrl.marl.atma import ATMAActor, attention_weights
+from bnrl.marl.atma import evaluate as evaluate_atma
+from bnrl.marl.common import StackedMLP
+from bnrl.marl.maddpg import critic_input, critic_target
+
+print("quick mode:", quick_mode())
+
+# %% [markdown]
+# ## 1. The environments
+#
+# mpe2's `simple_spread_v3`, `simple_line_v1` and `simple_formation_v1` as PettingZoo `ParallelEnv`s with
+# discrete actions. Line and formation observations say nothing about the other agents; ATMA's policy sees
+# all agents' local observations (the paper's "global observation"), MADDPG's actors only their own.
+
+# %%
+for name in ("spread", "line", "formation"):
+    env = make_env(name, n_agents=3, seed=0)
+    obs, _ = env.reset(seed=0)
+    x = stack_obs(obs, env.possible_agents)
+    print(f"{name:10s} agents {env.possible_agents}  obs per agent {x.shape[1]}  actions {env.action_space(env.possible_agents[0]).n}")
+
+# %% [markdown]
+# ## 2. MADDPG's critic target (eq. 8) on a toy batch
+#
+# $y_i = r_i + \gamma (1 - d) Q^{\prime}_i(s^{\prime}, a^{\prime}_1, \ldots, a^{\prime}_n)$ with
+# $a^{\prime}_j = \mu^{\prime}_j(o^{\prime}_j)$ ($d$ = done): the centralised critic reads every agent's
+# observation and one-hot action, concatenated.
+
+# %%
+torch.manual_seed(0)
+n, obs_dim, n_actions, batch, gamma = 3, 4, 5, 2, 0.95
+target_actor = StackedMLP(n, obs_dim, n_actions, (16, 16))  # mu'_j: one network per agent
+target_critic = StackedMLP(n, n * (obs_dim + n_actions), 1, (16, 16))  # Q'_i over all obs and actions
+toy = {"next_obs": torch.randn(n, batch, n, obs_dim),  # (learner, sample, agent, obs)
+       "rew": torch.randn(n, batch, n), "done": torch.zeros(n, batch, n)}
+y = critic_target(toy, target_actor, target_critic, gamma, how="greedy")
+# the same by hand for learner 0, sample 0: a'_j = argmax mu'_j(o'_j), y = r + gamma Q'_0(o', a')
+o = toy["next_obs"][0, 0]
+with torch.no_grad():
+    a = torch.stack([F.one_hot(target_actor(o[j].expand(n, 1, obs_dim))[j, 0].argmax(), n_actions).float()
+                     for j in range(n)])
+    q = target_critic(torch.cat([o.reshape(-1), a.reshape(-1)]).expand(n, 1, -1))[0, 0, 0]
+print("eq. 8 by the trainer:", round(float(y[0, 0]), 5), " by hand:", round(float(toy["rew"][0, 0, 0] + gamma * q), 5))
+print("critic input per learner and sample:", tuple(critic_input(toy["next_obs"], torch.zeros(n, batch, n, n_actions)).shape))
+
+# %% [markdown]
+# ## 3. ATMA's attention (eqs. 15-18) on a toy input
+#
+# $w_j = \mathrm{softmax}_j(Q o_i \cdot (K o_j)^\top / \kappa)$, $h_i = \sum_j w_j V o_j$, $m_i = f(o_i, h_i)$.
+# With $\kappa = \sqrt{d_k}$ eq. 15-16 is torch's scaled dot-product attention; the weights are the same
+# whatever order the other agents come in.
+
+# %%
+torch.manual_seed(1)
+d_k = 8
+q, k, v = torch.randn(1, 6, d_k), torch.randn(1, 6, d_k), torch.randn(1, 6, d_k)
+w = attention_weights(q, k, kappa=d_k**0.5)
+h = w @ v
+print("eq 15-16 == scaled_dot_product_attention:", torch.allclose(h, F.scaled_dot_product_attention(q, k, v), atol=1e-6))
+actor = ATMAActor(1, obs_dim=6, n_actions=5, embed=16)
+obs_team = torch.randn(5, 6)  # five agents
+_, weights = actor(obs_team, return_weights=True)
+perm = torch.tensor([0, 3, 1, 4, 2])
+_, weights_perm = actor(obs_team[perm], return_weights=True)
+print("agent 0's weights follow its teammates under permutation:",
+      torch.allclose(weights[0][perm], weights_perm[0], atol=1e-6))
+plt.imshow(weights.detach().numpy(), cmap="viridis")
+plt.colorbar(label="attention weight $w_{ij}$")
+plt.xlabel("agent j (key)")
+plt.ylabel("agent i (query)")
+plt.title("eq. 15 on five agents (untrained weights)")
+plt.show()
+
+# %% [markdown]
+# ## 4. Training curves (Figs 11-13)
+#
+# Each cell trains one algorithm on one task with one seed for `episodes` episodes (lr 1e-2, γ 0.95,
+# τ 0.01, batch 1024, two 64-unit layers, an update every 100 steps once 1024 episodes are stored), through
+# `bnrl.experiments.run_grid`. The random policy is the floor.
+
+# %%
+episodes = scaled(full=5000, quick=8)
+seeds = [0, 1, 2] if not quick_mode() else [0]
+out = Path(tempfile.mkdtemp(prefix="bnrl-marl-"))
+frame, summary = run_marl_benchmark(out, envs=["spread", "line", "formation"], seeds=seeds, episodes=episodes,
+                                    jobs=1 if quick_mode() else 2, progress=False)
+fig, axes = plt.subplots(1, 3, figsize=(16, 3.8))
+for ax, env in zip(axes, ["spread", "line", "formation"], strict=True):
+    plot_returns(out / "runs", frame, env, ax=ax)
+plt.tight_layout()
+plt.show()
+summary.round(2)
+
+# %% [markdown]
+# ## 5. A rendered rollout of the trained ATMA policy on line
+
+# %%
+frames: list = []
+evaluate_atma(run_dir(out / "runs", "atma", "line", 3, 0), episodes=1, seed=7, frames=frames)
+picks = np.linspace(0, len(frames) - 1, 4).astype(int)
+fig, axes = plt.subplots(1, 4, figsize=(14, 3.6))
+for ax, i in zip(axes, picks, strict=True):
+    ax.imshow(frames[i])
+    ax.set_title(f"step {i}")
+    ax.set_axis_off()
+plt.show()
+
+# %% [markdown]
+# ## 6. Transfer to larger teams (beyond the paper)
+#
+# The paper motivates attention by team-size independence but does not test it. ATMA trained with three
+# agents runs unchanged with four, five and six on line and formation (their observations have the same
+# length at every size; spread's grow with N, so a spread policy cannot be reused as it is).
+
+# %%
+sizes = (4, 5) if quick_mode() else (4, 5, 6)
+tables = [transfer_table(out / "runs", env, sizes, episodes=scaled(full=100, quick=3)) for env in ("line", "formation")]
+pd.concat(tables, ignore_index=True).round(2)
