@@ -12,7 +12,6 @@ import json
 import math
 import os
 import random
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +25,7 @@ from torch import nn
 
 from bnrl.envs.mpe import stack_obs
 from bnrl.errors import ConfigError
-from bnrl.io import atomic_write_frame
+from bnrl.io import atomic_torch_save, atomic_write_frame
 
 LOG_COLUMNS = ("episode", "return", "critic_loss", "actor_loss")
 """Columns every trainer's ``log.csv`` starts with (``return`` = mean return per agent)."""
@@ -231,17 +230,7 @@ def nanmean(values: list[float]) -> float:
 # --- checkpoints ------------------------------------------------------------------------------------------
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     """``torch.save`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_torch_save(payload, path)
 
 
 def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str | None = None,

@@ -55,7 +55,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, fields
 from numbers import Integral, Real
@@ -438,16 +437,10 @@ def _fingerprint(frame: pd.DataFrame) -> str:
 
 
 def _save_atomic(obj, path: Path) -> None:
-    """``torch.save`` to a temp file in the same folder, then ``os.replace``: readers see old or new, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """``torch.save`` atomically (readers see the old checkpoint or the new one, never half of one)."""
+    from bnrl.io import atomic_torch_save
+
+    atomic_torch_save(obj, path)
 
 
 _HISTORY_COLUMNS = [
