@@ -216,7 +216,7 @@ def test_learn_bad_input(sem_files, tmp_path: Path):
         (["learn", x, "-m", "exact", "--true", str(cyclic)], "cycle"),
         (["learn", str(one), "-m", "exact"], "column"),
         (["learn", x, "-m", "rlss", "--iterations", "0"], "iteration"),
-        (["learn", x, "-m", "pc", "--iterations", "10"], "rlss and rlss_p only"),
+        (["learn", x, "-m", "pc", "--iterations", "10"], "rlss_cp only"),
     ]
     for args, needle in cases:
         proc = _run(*args)
