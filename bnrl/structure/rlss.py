@@ -667,37 +667,17 @@ class RLSS:
                 state["iteration"] = it
                 elapsed = time.perf_counter() - t_start
                 state["seconds"] = elapsed
+                row = (it, mean_r, state["best_score"], float(h.mean()), state["lambda1"], state["lambda2"],
+                       float(1.0 - cyc.mean()), elapsed)
                 if it % cfg.log_every == 0 or it == cfg.n_iterations:
-                    state["history"].append(
-                        (
-                            it,
-                            mean_r,
-                            state["best_score"],
-                            float(h.mean()),
-                            state["lambda1"],
-                            state["lambda2"],
-                            float(1.0 - cyc.mean()),
-                            elapsed,
-                        )
-                    )
+                    state["history"].append(row)
                 bar.update(1)
                 if it % cfg.checkpoint_every == 0:
                     save_checkpoint()
                 if cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s and it < cfg.n_iterations:
                     self.stopped_early_ = True
                     if not state["history"] or state["history"][-1][0] != it:
-                        state["history"].append(
-                            (
-                                it,
-                                mean_r,
-                                state["best_score"],
-                                float(h.mean()),
-                                state["lambda1"],
-                                state["lambda2"],
-                                float(1.0 - cyc.mean()),
-                                elapsed,
-                            )
-                        )
+                        state["history"].append(row)
                     break
         finally:
             bar.close()
