@@ -46,7 +46,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.errors import ConfigError, DataError, GraphError, NodeMismatchError
+from bnrl.errors import ConfigError, GraphError, NodeMismatchError
 from bnrl.graphs import GraphLike, to_adjacency
 
 __all__ = [
@@ -105,25 +105,9 @@ def bic_equal_variance(rss: np.ndarray, n_edges, m: int) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 def _as_matrix(data) -> tuple[np.ndarray, list[Hashable]]:
     """Validated float64 ``(m, d)`` array and column names from a DataFrame or a 2-D array."""
-    from bnrl.data.loading import validate_frame
+    from bnrl.data.loading import as_data_frame
 
-    if isinstance(data, np.ndarray):
-        if data.ndim != 2:
-            raise DataError(
-                f"data must be a 2-D (samples x variables) array, got shape {data.shape}; "
-                "reshape it or pass a DataFrame"
-            )
-        data = pd.DataFrame(data, columns=pd.Index([f"X{i}" for i in range(data.shape[1])]))
-    elif not isinstance(data, pd.DataFrame):
-        raise DataError(
-            f"data must be a pandas DataFrame or a 2-D numpy array, got {type(data).__name__}; "
-            "wrap it in pd.DataFrame(...)"
-        )
-    if data.shape[1] < 2:
-        raise DataError(
-            f"data has {data.shape[1]} column(s); a structure score needs at least 2 variables (columns)"
-        )
-    frame = validate_frame(data, source="score data")
+    frame = as_data_frame(data, name="data", purpose="a structure score", source="score data")
     return frame.to_numpy(dtype="float64"), list(frame.columns)
 
 

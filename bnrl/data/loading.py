@@ -24,6 +24,7 @@ import pandas as pd
 from bnrl.errors import (
     ConfigError,
     ConstantColumnError,
+    DataError,
     DuplicateColumnError,
     EmptyDataError,
     FileFormatError,
@@ -32,7 +33,14 @@ from bnrl.errors import (
     TooFewRowsError,
 )
 
-__all__ = ["ACCEPTED_EXTENSIONS", "ON_INVALID", "load_discrete_table", "load_table", "summarize", "validate_frame"]
+__all__ = [
+    "ACCEPTED_EXTENSIONS",
+    "ON_INVALID",
+    "as_data_frame",
+    "load_table",
+    "summarize",
+    "validate_frame",
+]
 
 #: File name endings :func:`load_table` reads (matched case-insensitively).
 ACCEPTED_EXTENSIONS: tuple[str, ...] = (".csv", ".csv.gz", ".parquet")
@@ -200,6 +208,26 @@ def _read_parquet(path: Path, source: str) -> pd.DataFrame:
 # ----------------------------------------------------------------------------------------------------------
 # validation
 # ----------------------------------------------------------------------------------------------------------
+def as_data_frame(data, *, name: str = "data", purpose: str = "structure learning", min_columns: int = 2,
+                  source: str = "table") -> pd.DataFrame:
+    """A DataFrame or 2-D array as a validated float frame (:func:`validate_frame`) with at least
+    ``min_columns`` columns; arrays get columns ``X0..X{d-1}``. Errors name ``name`` and ``purpose``."""
+    if isinstance(data, np.ndarray):
+        if data.ndim != 2:
+            raise DataError(
+                f"{name} must be a 2-D (samples x variables) array, got shape {data.shape}; reshape it or "
+                "pass a DataFrame")
+        data = pd.DataFrame(data, columns=pd.Index([f"X{i}" for i in range(data.shape[1])]))
+    elif not isinstance(data, pd.DataFrame):
+        raise DataError(
+            f"{name} must be a pandas DataFrame or a 2-D numpy array, got {type(data).__name__}; "
+            "wrap it in pd.DataFrame(...)")
+    if data.shape[1] < min_columns:
+        raise DataError(
+            f"{name} has {data.shape[1]} column(s); {purpose} needs at least {min_columns} variables (columns)")
+    return validate_frame(data, source=source)
+
+
 def validate_frame(df: pd.DataFrame, *, on_invalid: str = "raise", source: str = "table") -> pd.DataFrame:
     """Check ``df`` and return a float64 copy of it, ready for structure learning.
 

@@ -66,7 +66,7 @@ import pandas as pd
 import torch
 from torch import nn
 
-from bnrl.errors import ConfigError, DataError
+from bnrl.errors import ConfigError
 from bnrl.scores import BICScore, GRSSScore
 
 __all__ = [
@@ -407,19 +407,9 @@ class Critic(nn.Module):
 # helpers: data, score, checkpoints
 # ----------------------------------------------------------------------------------------------------------
 def _as_frame(X) -> pd.DataFrame:
-    from bnrl.data.loading import validate_frame
+    from bnrl.data.loading import as_data_frame
 
-    if isinstance(X, np.ndarray):
-        if X.ndim != 2:
-            raise DataError(f"X must be a 2-D (samples x variables) array, got shape {X.shape}; reshape it")
-        X = pd.DataFrame(X, columns=pd.Index([f"X{i}" for i in range(X.shape[1])]))
-    elif not isinstance(X, pd.DataFrame):
-        raise DataError(f"X must be a pandas DataFrame or a 2-D numpy array, got {type(X).__name__}")
-    if X.shape[1] < 2:
-        raise DataError(
-            f"X has {X.shape[1]} column(s); structure search needs at least 2 variables (columns)"
-        )
-    return validate_frame(X, source="RLSS data")
+    return as_data_frame(X, name="X", purpose="structure search", source="RLSS data")
 
 
 def _make_score(name: str, frame: pd.DataFrame):
