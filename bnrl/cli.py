@@ -230,11 +230,14 @@ def orient_cmd(
 @bench_app.command("structure")
 def bench_structure(
     out: Path = typer.Option(Path("benchmarks/results/structure"), "--out", help="Results folder."),
-    methods: str = typer.Option("rlss,rlss_p,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
+    methods: str = typer.Option("rlss,rlss_p,rlss_hc,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
                                 "--methods", help="Comma-separated methods."),
     seeds: str = typer.Option("0,1,2,3,4", "--seeds", help="Comma-separated seeds."),
     noises: str = typer.Option("gaussian,nongaussian", "--noises", help="gaussian and/or nongaussian."),
     iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
+    scores: str | None = typer.Option(None, "--scores", help="Comma-separated scores for the RL methods, each run "
+                                      "once per score (bic, bic_equal, grss); default: bic_equal on Gaussian, "
+                                      "bic on non-Gaussian data."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
@@ -253,7 +256,8 @@ def bench_structure(
         raise ConfigError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
     frame = run_structure_benchmark(out, names, noises=[x.strip() for x in noises.split(",") if x.strip()],
                                     seeds=seed_list, iterations=iterations, backend=backend, jobs=jobs,
-                                    address=address)
+                                    address=address,
+                                    scores=None if scores is None else [x.strip() for x in scores.split(",")])
     typer.echo(summarize_structure(frame).to_string(float_format=lambda v: f"{v:.3g}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv and shd_*.png")
 

@@ -84,3 +84,23 @@ def test_orient_cell_reports_both_readings():
     row = orient_cell({"method": "exact", "noise": "nongaussian", "seed": 0})
     assert set(row) == {"shd_before", "shd_guarded", "shd_paper", "note"}
     assert row["shd_guarded"] <= row["shd_before"]  # measured 2 -> 0 on this seed
+
+
+def test_structure_benchmark_shares_one_search_per_score(tmp_path):
+    from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
+
+    frame = run_structure_benchmark(tmp_path, ["rlss", "rlss_p", "exact"], noises=["gaussian"], seeds=[0],
+                                    iterations=30, scores=["bic", "bic_equal"], jobs=1, progress=False,
+                                    d=5, n=300)
+    assert len(frame) == 5  # two scores for each RL method, one exact
+    searches = sorted(p.name for p in (tmp_path / "searches").iterdir())
+    assert len(searches) == 2 and all(p.endswith(".pt") for p in searches)
+    rl = frame[frame.method != "exact"].set_index(["method", "score"])
+    assert set(rl["search_score"]) == {"bic", "bic_equal"}
+    # RLSS_P resumed RLSS's finished search, so its time includes that search's time
+    for s in ("bic", "bic_equal"):
+        assert rl.loc[("rlss_p", s), "seconds"] >= rl.loc[("rlss", s), "seconds"] * 0.99
+    labels = set(summarize_structure(frame).index.get_level_values("method"))
+    assert labels == {"rlss[bic]", "rlss[bic_equal]", "rlss_p[bic]", "rlss_p[bic_equal]", "exact"}
+    with pytest.raises(ConfigError, match="scores"):
+        run_structure_benchmark(tmp_path / "bad", ["rlss"], scores=["aic"], progress=False)

@@ -4,7 +4,11 @@
 returns SHD (strict and lenient about CPDAG edges), TPR, FDR, the number of predicted edges, wall time,
 and for DAG outputs the gap to the exact optimum of both BIC forms (eq. 11 per-node variances, and one
 shared variance). RLSS/RLSS_P search with ``bic_equal`` on Gaussian data (the identifiable setting RL-BIC
-reports) and ``bic`` (eq. 11) on non-Gaussian data unless the cell names a ``score``.
+reports) and ``bic`` (eq. 11) on non-Gaussian data unless the cell names a ``score``
+(``run_structure_benchmark(scores=[...])`` runs the RL methods under each score named). The RL methods of
+one (noise, seed, score, iterations) share one search: the first cell saves its checkpoint under
+``out/searches/`` and the others resume it at its last iteration, so RLSS, RLSS_P, RLSS_HC and RLSS_CP are
+post-processings of the same search, and a cell's ``seconds`` is the search's time plus its own.
 ``run_structure_benchmark`` runs the grid through :func:`bnrl.experiments.run_grid` and draws the box plots.
 """
 
@@ -16,6 +20,7 @@ from pathlib import Path
 import pandas as pd
 
 from bnrl.data import BENCHMARK_SEEDS, load_benchmark, make_benchmark
+from bnrl.errors import ConfigError
 from bnrl.graphs import is_dag, structure_metrics
 from bnrl.scores import BICScore
 from bnrl.structure import exact_search
@@ -38,18 +43,27 @@ def structure_cell(cell: dict) -> dict:
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     params = dict(cell.get("params") or {})
-    if cell["method"] in RL_METHODS:
+    rl = cell["method"] in RL_METHODS
+    if rl:
         params.setdefault("score", cell.get("score") or DEFAULT_SCORE[cell["noise"]])
         if cell.get("iterations"):
             params["n_iterations"] = int(cell["iterations"])
+        if cell.get("search_dir"):
+            tag = "_".join(str(cell.get(k, v)) for k, v in PAPER_SETTING.items())
+            name = f"{cell['noise']}_{cell['seed']}_{params['score']}_{params.get('n_iterations', 'default')}_{tag}.pt"
+            Path(cell["search_dir"]).mkdir(parents=True, exist_ok=True)
+            params.setdefault("checkpoint", str(Path(cell["search_dir"]) / name))
     start = time.perf_counter()
     result = learn(cell["method"], ds.data, seed=int(cell["seed"]), **params)
     seconds = time.perf_counter() - start
+    if rl:  # a shared search counts in full for every method built on it
+        seconds = result.params["search_seconds"] + result.params["post_seconds"]
     strict = structure_metrics(result.graph, ds.dag, undirected="strict")
     lenient = structure_metrics(result.graph, ds.dag, undirected="lenient")
     out = {"shd": strict["shd"], "shd_lenient": lenient["shd"], "tpr": strict["tpr"], "fdr": strict["fdr"],
            "tpr_lenient": lenient["tpr"], "fdr_lenient": lenient["fdr"], "nnz": strict["nnz"],
-           "seconds": seconds, "is_cpdag": bool(result.is_cpdag)}
+           "seconds": seconds, "is_cpdag": bool(result.is_cpdag),
+           "search_score": result.params.get("score", "") if rl else ""}
     dag = is_dag(result.graph)
     for variance, tag in (("nonequal", "bic"), ("equal", "bic_equal")):
         score = BICScore(ds.data, variance=variance)
@@ -61,13 +75,33 @@ def structure_cell(cell: dict) -> dict:
 
 def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), seeds=BENCHMARK_SEEDS,
                             iterations: int | None = None, backend: str = "local", jobs: int = 2,
-                            address: str | None = None, progress: bool = True, **setting) -> pd.DataFrame:
-    """The Fig 9/10 grid: every method x noise x seed; writes ``results.csv``, ``summary.csv`` and plots."""
-    from bnrl.experiments.grid import grid, run_grid
+                            address: str | None = None, progress: bool = True, scores=None,
+                            **setting) -> pd.DataFrame:
+    """The Fig 9/10 grid: every method x noise x seed; writes ``results.csv``, ``summary.csv`` and plots.
 
-    cells = grid(noise=list(noises), method=list(methods), seed=list(seeds))
+    ``scores``: the RL methods run once per score named (``None``: :data:`DEFAULT_SCORE` of the noise).
+    """
+    from bnrl.experiments.grid import grid, run_grid
+    from bnrl.structure.rlss import SCORES
+
+    if scores is not None:
+        bad = [s for s in scores if s not in SCORES]
+        if bad or not scores:
+            raise ConfigError(f"scores must name some of {', '.join(SCORES)}, got {list(scores)!r}")
+    cells = []
+    for c in grid(noise=list(noises), method=list(methods), seed=list(seeds)):
+        if c["method"] in RL_METHODS and scores is not None:
+            cells += [{**c, "score": s} for s in scores]
+        else:
+            cells.append(c)
+    # the searches first (the first RL method's cells, which save them), then the RL methods resuming them
+    rank = {m: i for i, m in enumerate(methods)}
+    first_rl = next((m for m in methods if m in RL_METHODS), None)
+    cells.sort(key=lambda c: (c["method"] not in RL_METHODS, c["method"] != first_rl, c["noise"],
+                              c.get("score", ""), c["seed"], rank[c["method"]]))
     extra = {k: v for k, v in {"iterations": iterations, **setting}.items() if v is not None}
-    cells = [{**c, **extra} for c in cells]
+    cells = [{**c, **extra, **({"search_dir": str(Path(out) / "searches")} if c["method"] in RL_METHODS else {})}
+             for c in cells]
     frame = run_grid(structure_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
     summary = summarize_structure(frame)
     from bnrl.io import atomic_write_frame
@@ -84,6 +118,7 @@ def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), se
 
 def summarize_structure(frame: pd.DataFrame) -> pd.DataFrame:
     """Per noise and method: SHD min / quartiles / median / max (as the paper's box plots), TPR, FDR, time, gaps."""
+    frame = frame.assign(method=_labels(frame))
     g = frame.groupby(["noise", "method"])
     out = g["shd"].describe()[["min", "25%", "50%", "75%", "max"]].rename(columns=lambda c: f"shd_{c}")
     out["tpr"], out["fdr"] = g["tpr"].mean(), g["fdr"].mean()
@@ -94,10 +129,18 @@ def summarize_structure(frame: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def _labels(frame: pd.DataFrame) -> pd.Series:
+    """``method``, with the RL search's score appended (``rlss_p[bic_equal]``) when the grid named scores."""
+    if "score" not in frame or frame["score"].isna().all():
+        return frame["method"]
+    return frame["method"].where(frame["score"].isna(), frame["method"] + "[" + frame["score"].astype(str) + "]")
+
+
 def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD", ax=None):
     """Box plots of SHD per method (whiskers at min and max, as in the paper's Figs 9-10); returns the Axes."""
     import matplotlib.pyplot as plt
 
+    frame = frame.assign(method=_labels(frame))
     methods = list(dict.fromkeys(frame["method"]))
     if ax is None:
         _, ax = plt.subplots(figsize=(max(5, 0.8 * len(methods)), 3.5))

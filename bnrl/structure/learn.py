@@ -1,6 +1,6 @@
 """One entry point for every structure learner: ``learn(method, data, seed, **params) -> LearnResult``.
 
-The paper's own learners (RLSS, RLSS_P; Sec 3.1, 4.2) sit beside the baselines of
+The paper's own learners (RLSS, RLSS_P, RLSS_CP; Sec 3.1-3.2, 4.2; and bnrl's RLSS_P + hill climbing) sit beside the baselines of
 :mod:`bnrl.structure.baselines`, so the CLI, the benchmark and the notebooks call them all the same way.
 """
 
@@ -12,7 +12,9 @@ from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
 
-RL_METHODS = ("rlss", "rlss_p", "rlss_cp")
+RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
+#: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
+_RL_DEFAULTS = {"rlss_hc": {"prune_moves": "hill_climb"}}
 METHODS = (*RL_METHODS, *BASELINES)
 
 
@@ -34,12 +36,16 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
     frame = validate_frame(data)
     checkpoint = params.pop("checkpoint", None)
     params.setdefault("progress", False)
-    model = {"rlss": RLSS, "rlss_p": RLSS_P, "rlss_cp": RLSS_CP}[method](seed=seed, **params)
+    params = {**_RL_DEFAULTS.get(method, {}), **params}
+    model = {"rlss": RLSS, "rlss_p": RLSS_P, "rlss_hc": RLSS_P, "rlss_cp": RLSS_CP}[method](seed=seed, **params)
     start = time.perf_counter()
     model.fit(frame, checkpoint=checkpoint)
     seconds = time.perf_counter() - start
     return LearnResult(graph=model.graph_, adjacency=to_adjacency(model.graph_, list(frame.columns)),
                        seconds=seconds, method=method,
                        params={**params, "seed": seed, "score_value": model.score_, "n_iter": model.n_iter_,
-                               "stopped_early": model.stopped_early_, "score": model.config.score},
+                               "stopped_early": model.stopped_early_, "score": model.config.score,
+                               # the RL search's own time (all sessions of a resumed run) and what followed it
+                               "search_seconds": model.seconds_,
+                               "post_seconds": getattr(model, "post_seconds_", 0.0)},
                        is_cpdag=False, weights=None)

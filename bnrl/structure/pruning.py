@@ -13,6 +13,15 @@ spurious ones. Standardised coefficients ``w sd(parent) / sd(child)`` shrink tru
 large variance (deep nodes of a linear SEM) below 0.3, so they would cut true edges there. Pass
 ``standardize=True`` for data whose columns have arbitrary units (then the threshold is on the coefficient per
 standard deviation of both variables).
+
+Reading (the threshold's side effects): on a search graph whose order is not the generating one (any
+graph in a Markov equivalence class of the non-equal-variance BIC, or a wrong order), needed edges can have
+small refitted coefficients; the one-shot 0.3 cut then removes them and removal alone can never bring them
+back (measured on the non-Gaussian benchmarks: the search graph's gap to the optimum, ~230, became
+25,000-63,000 after pruning). :func:`greedy_edge_removal` therefore takes ``restore=search_graph``: its
+greedy step may also put back an edge of the search graph that the cut removed, while the score improves.
+:func:`hill_climb` (add / remove / reverse any arc, bnrl's extension beyond the paper) is the local search
+that a greedy refinement with the same score reaches from any start.
 """
 
 from __future__ import annotations
@@ -27,7 +36,10 @@ import pandas as pd
 from bnrl.errors import ConfigError, DataError, NodeMismatchError
 from bnrl.graphs import check_dag, to_adjacency
 
-__all__ = ["greedy_edge_removal", "prune_by_coefficients", "regression_coefficients"]
+__all__ = ["PRUNE_MOVES", "greedy_edge_removal", "hill_climb", "prune_by_coefficients", "regression_coefficients"]
+
+#: Values of ``RLSSConfig.prune_moves``: the greedy step after the 0.3 cut.
+PRUNE_MOVES = ("remove", "remove_restore", "hill_climb")
 
 
 def _frame(X, nodes: list[Hashable] | None = None) -> pd.DataFrame:
@@ -97,31 +109,59 @@ def prune_by_coefficients(graph, X, threshold: float = 0.3, standardize: bool = 
     return out
 
 
-def greedy_edge_removal(graph, score, max_steps: int | None = None) -> nx.DiGraph:
-    """Remove edges one at a time, each time the one whose removal lowers ``score`` the most, while any does.
-
-    ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.BICScore`) over the graph's nodes.
-    Every step scores all single-edge deletions in one ``score_batch`` call, so the returned DAG's score is
-    never above the input's. ``max_steps`` caps the number of removals (``None``: until no removal helps).
-    """
+def _check_score(score):
     from bnrl.scores import _LinearGaussianScore
 
     if not isinstance(score, _LinearGaussianScore):
         raise ConfigError(
             f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
         )
+    return score
+
+
+def _check_steps(max_steps) -> None:
     if max_steps is not None and (
         isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 0
     ):
         raise ConfigError(f"max_steps must be None or an integer >= 0, got {max_steps!r}")
+
+
+def _digraph(a: np.ndarray, nodes: list) -> nx.DiGraph:
+    out = nx.DiGraph()
+    out.add_nodes_from(nodes)
+    out.add_edges_from((nodes[i], nodes[j]) for i, j in zip(*np.nonzero(a), strict=True))
+    return out
+
+
+def greedy_edge_removal(graph, score, max_steps: int | None = None, restore=None) -> nx.DiGraph:
+    """Remove edges one at a time, each time the one whose removal lowers ``score`` the most, while any does.
+
+    ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.BICScore`) over the graph's nodes.
+    Every step scores all single-edge moves in one ``score_batch`` call, so the returned DAG's score is
+    never above the input's. ``restore``: a DAG over the same nodes that contains ``graph`` (the search graph
+    before the threshold cut); its edges missing from the current graph are candidate moves too (put back),
+    so a step takes the best removal or restoration (the result stays a subgraph of ``restore``, hence a
+    DAG). ``max_steps`` caps the number of moves (``None``: until no move helps).
+    """
+    _check_score(score)
+    _check_steps(max_steps)
     nodes = list(score.nodes)
     a = to_adjacency(check_dag(graph), nodes=nodes).to_numpy() != 0
+    allowed = None
+    if restore is not None:
+        allowed = to_adjacency(check_dag(restore), nodes=nodes).to_numpy() != 0
+        if (a & ~allowed).any():
+            raise ConfigError("restore must contain every edge of graph (it is the graph before pruning)")
     current = float(score.score_batch(a[None])[0])
     steps = 0
-    while a.any() and (max_steps is None or steps < max_steps):
-        edges = np.argwhere(a)
-        cands = np.repeat(a[None], len(edges), axis=0)
-        cands[np.arange(len(edges)), edges[:, 0], edges[:, 1]] = False
+    while max_steps is None or steps < max_steps:
+        # the current edges (remove them), and with ``restore`` also its missing edges (put them back)
+        flips = np.argwhere(a if allowed is None else allowed)
+        if not len(flips):
+            break
+        cands = np.repeat(a[None], len(flips), axis=0)
+        idx = np.arange(len(flips))
+        cands[idx, flips[:, 0], flips[:, 1]] = ~a[flips[:, 0], flips[:, 1]]
         values = score.score_batch(cands)
         best = int(np.argmin(values))
         if not values[best] < current:
@@ -129,8 +169,50 @@ def greedy_edge_removal(graph, score, max_steps: int | None = None) -> nx.DiGrap
         a = cands[best]
         current = float(values[best])
         steps += 1
-    out = nx.DiGraph()
-    out.add_nodes_from(nodes)
-    for i, j in zip(*np.nonzero(a), strict=True):
-        out.add_edge(nodes[i], nodes[j])
-    return out
+    return _digraph(a, nodes)
+
+
+def hill_climb(graph, score, max_steps: int | None = None) -> nx.DiGraph:
+    """Greedy local search from ``graph``: each step takes the best single-arc addition, removal or reversal
+    that keeps the graph a DAG, while one lowers ``score`` (bnrl's extension of Sec 3.2's greedy step).
+
+    Legality comes from the reachability of the current DAG (networkx): ``i -> j`` may be added iff ``j``
+    does not reach ``i``; ``i -> j`` may be reversed iff ``i`` reaches ``j`` only through that arc. All
+    candidate moves of a step are scored in one ``score_batch`` call. Returns the local optimum reached
+    (``max_steps`` caps the moves).
+    """
+    _check_score(score)
+    _check_steps(max_steps)
+    nodes = list(score.nodes)
+    a = to_adjacency(check_dag(graph), nodes=nodes).to_numpy() != 0
+    d = len(nodes)
+    current = float(score.score_batch(a[None])[0])
+    steps = 0
+    while max_steps is None or steps < max_steps:
+        g = nx.from_numpy_array(a.astype(np.int8), create_using=nx.DiGraph)
+        closure = nx.transitive_closure_dag(g)
+        reach = nx.to_numpy_array(closure, nodelist=range(d), weight=None) != 0
+        add = ~a & ~a.T & ~reach.T
+        np.fill_diagonal(add, False)
+        moves = [(i, j, 1) for i, j in np.argwhere(add)] + [(i, j, 0) for i, j in np.argwhere(a)]
+        for i, j in np.argwhere(a):
+            g.remove_edge(i, j)
+            if not nx.has_path(g, i, j):
+                moves.append((i, j, 2))
+            g.add_edge(i, j)
+        if not moves:
+            break
+        m = np.asarray(moves)
+        cands = np.repeat(a[None], len(m), axis=0)
+        k = np.arange(len(m))
+        cands[k, m[:, 0], m[:, 1]] = m[:, 2] == 1
+        rev = m[:, 2] == 2
+        cands[k[rev], m[rev, 1], m[rev, 0]] = True
+        values = score.score_batch(cands)
+        best = int(np.argmin(values))
+        if not values[best] < current - 1e-9 * max(1.0, abs(current)):
+            break
+        a = cands[best]
+        current = float(values[best])
+        steps += 1
+    return _digraph(a, nodes)

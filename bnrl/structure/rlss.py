@@ -84,7 +84,9 @@ SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss")
 _ENCODERS = ("attention", "mlp")
 _CHECKPOINT_VERSION = 1
 # Options that may change between an interrupted run and its resumption (they do not alter the search path).
-_RESUMABLE = ("n_iterations", "time_budget_s", "checkpoint_every", "progress", "threads")
+_RESUMABLE = ("n_iterations", "time_budget_s", "checkpoint_every", "progress", "threads",
+              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves")
+# (the prune_* options act after the search, so RLSS, RLSS_P and RLSS_CP can share one search checkpoint)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -170,13 +172,23 @@ class RLSSConfig:
     prune_standardize: bool = False
     """RLSS_P only: prune on standardised instead of raw coefficients (:mod:`bnrl.structure.pruning`)."""
     prune_greedy: bool = True
-    """RLSS_P only: then remove edges greedily while the score drops."""
+    """RLSS_P only: then take greedy score-lowering moves (``prune_moves``) while the score drops."""
+    prune_moves: str = "remove_restore"
+    """RLSS_P only, the greedy step after the cut: ``"remove"`` (Sec 3.2 verbatim: edge removals only),
+    ``"remove_restore"`` (removals, or putting back a search-graph edge the 0.3 cut removed; the default, see
+    :mod:`bnrl.structure.pruning`) or ``"hill_climb"`` (bnrl's extension: add / remove / reverse any arc)."""
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
         if self.score not in SCORES:
             raise ConfigError(
                 f"score={self.score!r} is not supported; use one of {', '.join(map(repr, SCORES))}"
+            )
+        from bnrl.structure.pruning import PRUNE_MOVES
+
+        if self.prune_moves not in PRUNE_MOVES:
+            raise ConfigError(
+                f"prune_moves={self.prune_moves!r} is not supported; use one of {', '.join(map(repr, PRUNE_MOVES))}"
             )
         if self.encoder not in _ENCODERS:
             raise ConfigError(f"encoder={self.encoder!r} is not supported; use 'attention' or 'mlp'")
@@ -727,16 +739,18 @@ class RLSS:
 
 
 class RLSS_P(RLSS):
-    """RLSS followed by Sec. 4.2's pruning: refit-and-threshold (0.3), then greedy score-lowering edge removal.
+    """RLSS followed by Sec. 4.2's pruning: refit-and-threshold (0.3), then greedy score-lowering moves.
 
-    After :meth:`fit`, ``graph_`` / ``adjacency_`` / ``score_`` describe the pruned DAG and
-    ``search_graph_`` / ``search_score_`` the RL search's best graph before pruning.
+    After :meth:`fit`, ``graph_`` / ``adjacency_`` / ``score_`` describe the pruned DAG,
+    ``search_graph_`` / ``search_score_`` the RL search's best graph before pruning and ``post_seconds_`` the
+    pruning's time. ``prune_moves`` picks the greedy step (:class:`RLSSConfig`).
     """
 
     def fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS_P:
-        from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
+        from bnrl.structure.pruning import greedy_edge_removal, hill_climb, prune_by_coefficients
 
         super().fit(X, checkpoint=checkpoint, resume=resume)
+        start = time.perf_counter()
         cfg = self.config
         frame = _as_frame(X)
         self.search_graph_, self.search_score_ = self.graph_, self.score_
@@ -744,10 +758,15 @@ class RLSS_P(RLSS):
             self.graph_, frame, threshold=cfg.prune_threshold, standardize=cfg.prune_standardize
         )
         if cfg.prune_greedy:
-            g = greedy_edge_removal(g, self.score_object_)
+            if cfg.prune_moves == "hill_climb":
+                g = hill_climb(g, self.score_object_)
+            else:
+                restore = self.search_graph_ if cfg.prune_moves == "remove_restore" else None
+                g = greedy_edge_removal(g, self.score_object_, restore=restore)
         nodes = list(frame.columns)
         adj = nx.to_numpy_array(g, nodelist=nodes, weight=None).astype("int64")
         self.graph_ = g
         self.adjacency_ = pd.DataFrame(adj, index=pd.Index(nodes), columns=pd.Index(nodes))
         self.score_ = float(self.score_object_.score(adj))
+        self.post_seconds_ = time.perf_counter() - start
         return self

@@ -47,10 +47,13 @@ class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
         self.preset, self.fraction, self.inverse, self.n_jobs = preset, fraction, inverse, n_jobs
 
     def fit(self, X, checkpoint=None, resume: bool = True) -> RLSS_CP:
+        import time
+
         import numpy as np
         import pandas as pd
 
         super().fit(X, checkpoint=checkpoint, resume=resume)
+        start = time.perf_counter()
         self.pruned_graph_ = self.graph_
         frame = X if isinstance(X, pd.DataFrame) else pd.DataFrame(np.asarray(X), columns=list(self.adjacency_.columns))
         opts = PRESETS[self.preset]
@@ -63,4 +66,5 @@ class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
 
         self.adjacency_ = to_adjacency(self.graph_, list(self.adjacency_.columns))
         self.score_ = self.score_object_.score(self.graph_)
+        self.post_seconds_ += time.perf_counter() - start
         return self
