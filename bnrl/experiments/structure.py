@@ -67,10 +67,43 @@ def structure_cell(cell: dict) -> dict:
     dag = is_dag(result.graph)
     for variance, tag in (("nonequal", "bic"), ("equal", "bic_equal")):
         score = BICScore(ds.data, variance=variance)
-        optimum = exact_search(score).score
+        optimum = _cached_optimum(cell, variance, score)
         value = score.score(result.graph) if dag else float("nan")
         out[f"{tag}_optimum"], out[tag], out[f"{tag}_gap"] = optimum, value, value - optimum
     return out
+
+
+#: Seconds the exact optimum (for the score gaps) may take per cell before the gap is reported as NaN.
+OPTIMUM_TIME_LIMIT = 600.0
+
+
+def _cached_optimum(cell: dict, variance: str, score: BICScore) -> float:
+    """:func:`exact_optimum`, kept in ``cell["optimum_dir"]`` (when given) so the cells of one dataset share it."""
+    limit = cell.get("optimum_time_limit", OPTIMUM_TIME_LIMIT)
+    if not cell.get("optimum_dir"):
+        return exact_optimum(score, limit)
+    import json
+
+    from bnrl.io import atomic_write_text
+
+    tag = "_".join(str(cell.get(k, v)) for k, v in PAPER_SETTING.items())
+    path = Path(cell["optimum_dir"]) / f"{cell['noise']}_{cell['seed']}_{tag}_{variance}.json"
+    if path.exists():
+        return float(json.loads(path.read_text())["optimum"])
+    value = exact_optimum(score, limit)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps({"optimum": value, "time_limit": limit}))
+    return value
+
+
+def exact_optimum(score: BICScore, time_limit: float | None = OPTIMUM_TIME_LIMIT) -> float:
+    """The exact optimum's score, or NaN where the DP is out of reach (too many variables or too slow)."""
+    from bnrl.structure.exact import ExactSearchTimeout
+
+    try:
+        return exact_search(score, time_limit=time_limit).score
+    except (ConfigError, ExactSearchTimeout):
+        return float("nan")
 
 
 def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), seeds=BENCHMARK_SEEDS,
