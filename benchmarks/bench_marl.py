@@ -16,8 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bnrl.experiments.marl import ALGOS, run_marl_benchmark, transfer_table
-from bnrl.io import atomic_write_frame
+from bnrl.experiments.marl import ALGOS, run_marl_benchmark
 
 OUT = Path(__file__).parent / "results" / "marl_grid"
 
@@ -35,13 +34,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     _, summary = run_marl_benchmark(args.out, args.algos, args.envs, args.seeds, args.episodes, args.agents,
-                                    backend=args.backend, jobs=args.jobs)
+                                    backend=args.backend, jobs=args.jobs, transfer_sizes=args.transfer)
     print(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    if args.transfer:
-        table = pd.concat([transfer_table(args.out / "runs", env, args.transfer, trained_at=args.agents)
-                           for env in args.envs if env != "spread"], ignore_index=True)
-        atomic_write_frame(table, args.out / "transfer.csv", index=False)
-        print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if args.transfer and (args.out / "transfer.csv").exists():
+        print(pd.read_csv(args.out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
 
 
 if __name__ == "__main__":

@@ -340,7 +340,7 @@ def bench_marl(
     import pandas as pd
 
     from bnrl.envs.mpe import check_env_name, check_n_agents
-    from bnrl.experiments.marl import ALGOS, run_marl_benchmark, transfer_table
+    from bnrl.experiments.marl import ALGOS, run_marl_benchmark
 
     algo_list = [a.strip() for a in algos.split(",") if a.strip()]
     bad = [a for a in algo_list if a not in ALGOS]
@@ -354,15 +354,10 @@ def bench_marl(
     except ValueError:
         raise ConfigError("--seeds and --transfer take comma-separated integers") from None
     _, summary = run_marl_benchmark(out, algo_list, env_list, seed_list, episodes, agents, backend=backend,
-                                    jobs=jobs, address=address)
+                                    jobs=jobs, address=address, transfer_sizes=sizes)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    if sizes:
-        from bnrl.io import atomic_write_frame
-
-        table = pd.concat([transfer_table(out / "runs", e, sizes, seed=seed_list[0], trained_at=agents)
-                           for e in env_list if e != "spread"], ignore_index=True)
-        atomic_write_frame(table, out / "transfer.csv", index=False)
-        typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if sizes and (out / "transfer.csv").exists():
+        typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv and returns_*.png")
 
 

@@ -24,6 +24,7 @@
 import tempfile
 
 import matplotlib.pyplot as plt
+import networkx as nx
 import numpy as np
 import pandas as pd
 
@@ -35,6 +36,7 @@ from bnrl.plots import draw_network
 from bnrl.scores import BICScore, h_acyclicity, penalised_score
 from bnrl.structure import RLSS_P, exact_search, learn_baseline
 from bnrl.structure.exact import count_dags
+from bnrl.structure.pruning import greedy_edge_removal, hill_climb, prune_by_coefficients
 
 print("quick mode:", quick_mode())
 
@@ -95,7 +97,7 @@ print(f"exact optimum: score {opt.score:.2f} in {opt.seconds:.3f} s, {opt.n_loca
 # each step samples a batch of graphs, rewards them with
 # $-[S(g) + \lambda_1 I(g \notin \text{DAGs}) + \lambda_2 h(A)]$ (eq. 13), and raises $\lambda_1, \lambda_2$
 # on a Lagrangian schedule (eq. 14). RLSS_P then drops edges whose refitted coefficient is below 0.3 and
-# greedily removes edges while the score improves.
+# takes greedy score-lowering steps (below: which ones).
 
 # %%
 iterations = scaled(full=20000, quick=300)
@@ -123,6 +125,30 @@ summary = pd.DataFrame(
 summary[["score gap", "shd", "tpr", "fdr", "nnz"]]
 
 # %% [markdown]
+# ### The greedy step after the 0.3 cut, three readings
+#
+# Sec 3.2 removes edges greedily; on a search graph in a non-generating order the one-shot 0.3 cut can
+# remove needed edges, which removal alone never puts back. bnrl's default also lets the greedy step
+# restore a cut search edge (`prune_moves="remove_restore"`); `hill_climb` adds, removes and reverses any
+# arc. The last row is the peer: the same hill climbing from the empty graph, without any RL search.
+
+# %%
+cut = prune_by_coefficients(model.search_graph_, X)
+empty = nx.DiGraph()
+empty.add_nodes_from(X.columns)
+readings = {
+    "remove (paper)": greedy_edge_removal(cut, score),
+    "remove_restore (default)": greedy_edge_removal(cut, score, restore=model.search_graph_),
+    "hill_climb (rlss_hc)": hill_climb(cut, score),
+    "hill_climb from empty": hill_climb(empty, score),
+}
+steps = pd.DataFrame({name: {"score gap": score.score(g) - opt.score, **structure_metrics(g, ds.dag)}
+                      for name, g in readings.items()}).T
+ax = steps["score gap"].clip(lower=1e-3).plot.barh(logx=True, figsize=(6, 2.5), title="gap to the exact optimum")
+plt.show()
+steps[["score gap", "shd", "nnz"]]
+
+# %% [markdown]
 # ## 5. Against the paper's baselines (Figs 9-10)
 #
 # The full benchmark (`bnrl bench structure`, 5 seeds x 2 noise types x every method) writes box plots of
@@ -130,7 +156,7 @@ summary[["score gap", "shd", "tpr", "fdr", "nnz"]]
 
 # %%
 methods = ["exact", "k2", "dagma", "directlingam", "rlss_p"] if quick_mode() else [
-    "rlss", "rlss_p", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam", "exact"]
+    "rlss", "rlss_p", "rlss_hc", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam", "exact"]
 seeds = [0] if quick_mode() else [0, 1, 2, 3, 4]
 out = tempfile.mkdtemp(prefix="bnrl-structure-")
 frame = run_structure_benchmark(out, methods, seeds=seeds, iterations=iterations, jobs=1, progress=False)

@@ -91,6 +91,37 @@ def test_critic_target_is_eq8():
         torch.testing.assert_close(y[i], expected)
 
 
+def test_shared_minibatch_target_and_update():
+    """One minibatch for every agent (ATMA's default with shared weights): eq 8 per agent on the same rows."""
+    torch.manual_seed(0)
+    n, d, A, gamma = 3, 4, 5, 0.9
+    rng = np.random.default_rng(1)
+    buf = ReplayBuffer(50, n, d, A)
+    for _ in range(20):
+        buf.add(rng.normal(size=(n, d)), rng.integers(A, size=n), rng.normal(size=n), rng.normal(size=(n, d)),
+                rng.integers(2, size=n))
+    batch = buf.sample(rng, 6, 1)
+    actor, critic = ATMAActor(1, d, A, 8, 8), ATMACritic(1, d, A, 8, 8)
+    y = critic_target(batch, actor, critic, gamma, "greedy")
+    assert y.shape == (n, 6)
+    o = batch["next_obs"][0]
+    a = F.one_hot(actor(o).argmax(-1), A).float()
+    q = critic(o, a)
+    for i in range(n):
+        expected = batch["rew"][0, :, i] + gamma * (1 - batch["done"][0, :, i]) * q[:, i]
+        torch.testing.assert_close(y[i], expected)
+    import copy
+
+    from bnrl.marl.atma import update
+
+    cfg = ATMAConfig(env="spread")
+    opt_a, opt_c = torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters())
+    before = [p.detach().clone() for p in actor.parameters()]
+    c_loss, a_loss = update(batch, actor, critic, copy.deepcopy(actor), copy.deepcopy(critic), opt_a, opt_c, cfg)
+    assert np.isfinite(c_loss) and np.isfinite(a_loss)
+    assert any(not torch.equal(b, p) for b, p in zip(before, actor.parameters(), strict=True))
+
+
 def test_smoke_run_writes_log(tmp_path):
     log = train(tiny(tmp_path / "run"))
     on_disk = pd.read_csv(tmp_path / "run" / "log.csv")

@@ -8,24 +8,33 @@ from bnrl.experiments.marl import episodes_to_threshold, run_marl_benchmark, tra
 
 
 def test_grid_curves_summary_and_transfer(tmp_path):
-    frame, summary = run_marl_benchmark(tmp_path, algos=["atma", "maddpg", "random"], envs=["line"], seeds=[0],
-                                        episodes=4, jobs=1, progress=False)
-    assert set(frame.algo) == {"atma", "maddpg", "random"} and len(frame) == 3
+    algos = ["atma", "maddpg", "maddpg_sched", "random"]
+    frame, summary = run_marl_benchmark(tmp_path, algos=algos, envs=["line"], seeds=[0], episodes=4, jobs=1,
+                                        progress=False, transfer_sizes=(4,))
+    assert set(frame.algo) == set(algos) and len(frame) == 4 and set(frame.n_agents) == {3}
     assert (tmp_path / "returns_line.png").exists() and (tmp_path / "summary.csv").exists()
     assert set(summary.columns) >= {"final_return", "episodes_to_maddpg_final", "cpu_seconds"}
     # a re-run reuses the finished runs (the result files are the source of truth)
-    again, _ = run_marl_benchmark(tmp_path, algos=["atma", "maddpg", "random"], envs=["line"], seeds=[0],
-                                  episodes=4, jobs=1, progress=False)
+    again, _ = run_marl_benchmark(tmp_path, algos=algos, envs=["line"], seeds=[0], episodes=4, jobs=1,
+                                  progress=False, transfer_sizes=(4,))
     pd.testing.assert_frame_equal(frame, again)
-    # ATMA trained at N=3 runs at N=4 without retraining; an ATMA run trained at 4 fills the last column
-    run_marl_benchmark(tmp_path / "n4", algos=["atma"], envs=["line"], seeds=[0], episodes=2, n_agents=4,
-                       jobs=1, progress=False)
-    import shutil
-
-    shutil.copytree(tmp_path / "n4" / "runs" / "atma_line_n4_s0", tmp_path / "runs" / "atma_line_n4_s0")
-    table = transfer_table(tmp_path / "runs", "line", sizes=(4,), episodes=2)
+    # ATMA trained at N=3 ran at N=4 without retraining, beside ATMA trained at N=4 in the same grid
+    table = pd.read_csv(tmp_path / "transfer.csv")
     assert list(table.n_agents) == [3, 4]
     assert table.notna().all().all()
+    assert (tmp_path / "runs" / "atma_line_n4_s0" / "checkpoint.pt").exists()
+    # the control runs MADDPG with ATMA's schedule, and MADDPG with the original one
+    from dataclasses import asdict
+
+    from bnrl.marl.atma import ATMAConfig
+    from bnrl.marl.common import load_checkpoint
+
+    sched = load_checkpoint(tmp_path / "runs" / "maddpg_sched_line_s0", algo="maddpg")["config"]
+    plain = load_checkpoint(tmp_path / "runs" / "maddpg_line_s0", algo="maddpg")["config"]
+    for key in ("batch_size", "update_every", "learning_starts"):
+        assert sched[key] == asdict(ATMAConfig())[key]
+    assert (plain["batch_size"], plain["update_every"], plain["learning_starts"]) == (1024, 100, 1024 * 25)
+    assert transfer_table(tmp_path / "runs", "line", sizes=(4,), episodes=2).notna().all().all()
 
 
 def test_episodes_to_threshold():

@@ -17,7 +17,10 @@ import pandas as pd
 
 from bnrl.io import atomic_write_frame, atomic_write_text
 
-ALGOS = ("atma", "maddpg", "random")
+ALGOS = ("atma", "maddpg", "maddpg_sched", "random")
+#: ``maddpg_sched`` is MADDPG with ATMA's update schedule (batch size, update interval, learning start): the
+#: control that says how much of ATMA's lead comes from its schedule rather than from its attention networks.
+SCHEDULE_FIELDS = ("batch_size", "update_every", "learning_starts")
 
 
 def final_window(episodes: int) -> int:
@@ -43,8 +46,15 @@ def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Pa
     else:
         from bnrl.marl.maddpg import MADDPGConfig as Config
         from bnrl.marl.maddpg import train
+    extra = {}
+    if algo == "maddpg_sched":
+        from dataclasses import asdict
+
+        from bnrl.marl.atma import ATMAConfig
+
+        extra = {k: asdict(ATMAConfig())[k] for k in SCHEDULE_FIELDS}
     return train(Config(env=env, n_agents=n_agents, seed=seed, episodes=episodes, out=str(out), threads=1,
-                        progress=False))
+                        progress=False, **extra))
 
 
 def marl_cell(cell: dict) -> dict:
@@ -121,8 +131,13 @@ def plot_returns(root, frame: pd.DataFrame, env: str, ax=None):
 
 def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), seeds=(0, 1, 2), episodes: int = 5000,
                        n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
-                       progress: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``."""
+                       progress: bool = True, transfer_sizes=()) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``.
+
+    ``transfer_sizes`` (e.g. ``(4, 5, 6)``): ATMA is also trained at each of these team sizes (first seed,
+    every task whose observations keep their length, i.e. not spread), in the same grid, and
+    ``transfer.csv`` compares the N-agent policy run at each size with those runs (:func:`transfer_table`).
+    """
     import matplotlib.pyplot as plt
 
     from bnrl.experiments.grid import grid, run_grid
@@ -131,7 +146,15 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
     root = out / "runs"
     cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root)}
              for c in grid(algo=list(algos), env=list(envs), seed=list(seeds))]
+    movable = [e for e in envs if e != "spread"]
+    cells += [{"algo": "atma", "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root)}
+              for m in transfer_sizes if int(m) != n_agents for e in movable]
     frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
+    if len(transfer_sizes) and movable:
+        table = pd.concat([transfer_table(root, e, [int(m) for m in transfer_sizes], seed=seeds[0],
+                                          trained_at=n_agents) for e in movable], ignore_index=True)
+        atomic_write_frame(table, out / "transfer.csv", index=False)
+    frame = frame[frame.n_agents == n_agents]
     summary = summarize_marl(root, frame)
     atomic_write_frame(summary, out / "summary.csv", index=False)
     for env in envs:

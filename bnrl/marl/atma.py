@@ -108,6 +108,10 @@ class ATMAConfig:
     """eq 15's normalisation factor; None = sqrt(embed), the scaled dot product"""
     share_policy: bool = True
     """one set of actor (and critic) weights for all the homogeneous agents: lets a policy run at any N"""
+    shared_minibatch: bool = True
+    """with share_policy: one minibatch trains every agent's loss (each agent's eq 8 target, Q and eq 7
+    actor loss on the same transitions), so the target and critic passes run once instead of n times;
+    False: one minibatch per agent, as MADDPG"""
     buffer_size: int = 1_000_000
     """replay buffer capacity, in environment steps"""
     update_every: int = 100
@@ -277,7 +281,10 @@ def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int) -> tuple[ATMAActor, AT
 
 # --- MADDPG's eqs 7-8 with the attention networks ----------------------------------------------------------
 def _own(x: torch.Tensor) -> torch.Tensor:
-    """Learner ``i``'s entry for agent ``i`` on its own minibatch: ``(n, B, n, ...)`` -> ``(n, B, ...)``."""
+    """Learner ``i``'s entry for agent ``i``: ``(n, B, n, ...)`` -> ``(n, B, ...)`` with one minibatch per
+    learner; with one shared minibatch ``(1, B, n, ...)`` -> ``(n, B, ...)`` (every agent on the same rows)."""
+    if x.shape[0] == 1:
+        return x[0].transpose(0, 1)
     i = torch.arange(x.shape[0])
     return x[i, :, i]
 
@@ -297,7 +304,7 @@ def critic_target(batch: dict[str, torch.Tensor], target_actor: ATMAActor, targe
 
 def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg: ATMAConfig):
     """One update of every agent's learner (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
-    n = batch["obs"].shape[0]
+    n = batch["obs"].shape[2]
     y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.target_action)
     q = _own(critic(batch["obs"], batch["act"]))
     critic_loss = ((q - y) ** 2).mean(dim=1)  # (n,)
@@ -311,7 +318,8 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
     mine = torch.eye(n).reshape(n, 1, n, 1)
     acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * batch["act"]
     set_requires_grad(critic, False)
-    q_pi = _own(critic(batch["obs"], acts))
+    obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
+    q_pi = _own(critic(obs, acts))
     set_requires_grad(critic, True)
     actor_loss = -q_pi.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
     actor_opt.zero_grad()
@@ -391,7 +399,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
             global_step += 1
 
             if len(buffer) >= cfg.learning_starts and global_step % cfg.update_every == 0:
-                batch = buffer.sample(rng, cfg.batch_size, n)
+                batch = buffer.sample(rng, cfg.batch_size, 1 if cfg.share_policy and cfg.shared_minibatch else n)
                 c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
                                         actor_opt, critic_opt, cfg)
                 critic_losses.append(c_loss)
