@@ -111,16 +111,20 @@ plt.show()
 # %% [markdown]
 # ## 4. Training curves (Figs 11-13)
 #
-# Each cell trains one algorithm on one task with one seed for `episodes` episodes (lr 1e-2, γ 0.95,
-# τ 0.01, batch 1024, two 64-unit layers, an update every 100 steps once 1024 episodes are stored), through
-# `bnrl.experiments.run_grid`. The random policy is the floor.
+# Each cell trains one algorithm on one task with one seed for `episodes` episodes through
+# `bnrl.experiments.run_grid`. MADDPG keeps the original's hyperparameters (lr 1e-2, γ 0.95, τ 0.01,
+# batch 1024, two 64-unit layers, an update every 100 steps once 1024 episodes are stored). ATMA has the
+# same lr, γ, τ and widths but its own schedule (an update every 25 steps on 256 transitions from 100
+# episodes on); `maddpg_sched` is MADDPG with ATMA's schedule, the control that separates the schedule's
+# share of the gain from the attention's. The random policy is the floor.
 
 # %%
 episodes = scaled(full=5000, quick=8)
 seeds = [0, 1, 2] if not quick_mode() else [0]
 out = Path(tempfile.mkdtemp(prefix="bnrl-marl-"))
+sizes = (4, 5) if quick_mode() else (4, 5, 6)
 frame, summary = run_marl_benchmark(out, envs=["spread", "line", "formation"], seeds=seeds, episodes=episodes,
-                                    jobs=1 if quick_mode() else 2, progress=False)
+                                    jobs=1 if quick_mode() else 2, progress=False, transfer_sizes=sizes)
 fig, axes = plt.subplots(1, 3, figsize=(16, 3.8))
 for ax, env in zip(axes, ["spread", "line", "formation"], strict=True):
     plot_returns(out / "runs", frame, env, ax=ax)
@@ -147,9 +151,16 @@ plt.show()
 #
 # The paper motivates attention by team-size independence but does not test it. ATMA trained with three
 # agents runs unchanged with four, five and six on line and formation (their observations have the same
-# length at every size; spread's grow with N, so a spread policy cannot be reused as it is).
+# length at every size; spread's grow with N, so a spread policy cannot be reused as it is). The grid above
+# also trained ATMA at each of those sizes, the column to compare with.
 
 # %%
-sizes = (4, 5) if quick_mode() else (4, 5, 6)
 tables = [transfer_table(out / "runs", env, sizes, episodes=scaled(full=100, quick=3)) for env in ("line", "formation")]
-pd.concat(tables, ignore_index=True).round(2)
+table = pd.concat(tables, ignore_index=True)
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.2), sharey=False)
+for ax, (env, part) in zip(axes, table.groupby("env"), strict=True):
+    part.plot(x="n_agents", y=["atma_transferred", "atma_trained_at_n", "random"], marker="o", ax=ax, title=env)
+    ax.set_ylabel("return per agent")
+plt.tight_layout()
+plt.show()
+table.round(2)

@@ -31,9 +31,17 @@ stacked), which ties the networks to the team size.
 
 Training is MADDPG's: eq 8's target ``y_i = r_i + gamma (1 - done) Q'_i(o', a')`` with ``a'_j`` drawn from
 the target actor, eq 7's actor loss with agent i's buffer action replaced by its Gumbel-softmax action,
-every agent's learner on its own minibatch (with shared weights the n learners' losses are summed into one
-step), per-tensor gradient clipping, Polyak targets, an update every 100 steps once 25,600 transitions are
-stored.
+per-tensor gradient clipping, Polyak targets, MADDPG's lr, gamma, tau and network widths. With shared
+weights the n agents' losses are summed into one step, computed on ONE minibatch (``shared_minibatch``;
+MADDPG draws one per agent), so the target and critic passes run once rather than n times.
+
+ATMA's update schedule is its own (the paper gives none): an update every 25 steps (once per episode) on
+256 transitions, from 100 stored episodes on, where MADDPG updates every 100 steps on 1,024 transitions
+from 1,024 episodes on. Measured on spread, seed 0, 5,000 episodes (2 runs at a time on 2 cores): with
+MADDPG's schedule ATMA's final return was -16.7 and it reached MADDPG's final return after ~4,300 episodes;
+with this one it reached it by ~2,000 and ended at -16.6 in 174 s (batch 512: -14.9 but 228 s, over the
+3-minute budget). ``bnrl bench marl`` runs ``maddpg_sched`` (MADDPG with this schedule) as the control that
+separates the schedule's share of the gain from the attention's.
 
 ``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
 ``actor_loss``, ``steps``) and ``out/checkpoint.pt`` with MADDPG's semantics (resume, seeds).
@@ -98,8 +106,8 @@ class ATMAConfig:
     """discount factor of eq 8"""
     tau: float = 0.01
     """Polyak rate of the target networks: target <- (1 - tau) * target + tau * online"""
-    batch_size: int = 1024
-    """minibatch size (each agent's learner draws its own)"""
+    batch_size: int = 256
+    """minibatch size (ATMA's schedule, see the module docstring; MADDPG: 1024)"""
     hidden: int = 64
     """units in each of the two hidden ReLU layers of the fusion MLPs f (actor) and g (critic)"""
     embed: int = 64
@@ -114,10 +122,10 @@ class ATMAConfig:
     False: one minibatch per agent, as MADDPG"""
     buffer_size: int = 1_000_000
     """replay buffer capacity, in environment steps"""
-    update_every: int = 100
-    """environment steps between two updates"""
-    learning_starts: int = 1024 * 25
-    """stored transitions before the first update (MADDPG's: batch_size * max_cycles = 1,024 episodes)"""
+    update_every: int = 25
+    """environment steps between two updates (one per 25-step episode; MADDPG: 100)"""
+    learning_starts: int = 100 * 25
+    """stored transitions before the first update (100 episodes; MADDPG: 1,024 episodes)"""
     grad_clip: float = 0.5
     """gradient norm clip, per parameter tensor (as MADDPG)"""
     actor_reg: float = 1e-3
