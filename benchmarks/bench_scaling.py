@@ -4,7 +4,8 @@ The generator is Sec 4.2's (linear SEM, weights +-[0.5, 2], n = 5000) with edge 
 ``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 2-4).
 Every (method, d, noise, seed) cell runs in its own process; one that passes ``--timeout`` seconds is killed
 and recorded as ``status = timeout``, which is how "where each method stops finishing" is measured (the
-issue's limit is 30 minutes, the default). RLSS methods run ``--iterations`` iterations and share one search
+issue's limit is 30 minutes, the default). RLSS methods run ``--iterations`` iterations or until
+``--rl-budget`` seconds (then ``stopped_early`` and ``n_iter`` say how far they got), and share one search
 per (d, noise, seed) as in :func:`bnrl.experiments.structure.run_structure_benchmark`. Score gaps are to the
 exact optimum where the DP finishes (d <= 25 non-equal, d <= 18 equal variance), NaN elsewhere.
 
@@ -98,6 +99,9 @@ def main() -> None:
     parser.add_argument("--degree", type=float, default=3.0)
     parser.add_argument("--timeout", type=float, default=1800.0)
     parser.add_argument("--iterations", type=int, default=10000)
+    parser.add_argument("--rl-budget", type=float, default=None,
+                        help="seconds of RL search per (d, noise, seed); default 0.8 x --timeout, so the RL "
+                             "cells return the best graph found so far (their n_iter says how far they got)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
@@ -110,7 +114,8 @@ def main() -> None:
                             "edge_prob": round(args.degree / (d - 1), 6), "optimum_time_limit": 300.0,
                             "optimum_dir": str(args.out / "optima")}
                     if method in RL:
-                        cell |= {"iterations": args.iterations, "search_dir": str(args.out / "searches")}
+                        cell |= {"iterations": args.iterations, "search_dir": str(args.out / "searches"),
+                                 "params": {"time_budget_s": args.rl_budget or 0.8 * args.timeout}}
                     cells.append(cell)
     # the searches first (the first RL method of each d/noise/seed saves the one the others resume)
     first_rl = next((m for m in args.methods if m in RL), None)
@@ -122,6 +127,10 @@ def main() -> None:
     if len(ok):
         print("SHD (median):")
         print(ok.pivot_table(index="method", columns=["d", "noise"], values="shd", aggfunc="median").to_string())
+        rl = ok[ok.method.isin(RL)]
+        if len(rl):
+            print("RL iterations done (median):")
+            print(rl.pivot_table(index="method", columns=["d", "noise"], values="n_iter", aggfunc="median").to_string())
         secs = ok.pivot_table(index="method", columns=["d", "noise"], values="seconds", aggfunc="median")
         print("seconds (median):")
         print(secs.round(1).to_string())

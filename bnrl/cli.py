@@ -137,7 +137,7 @@ def query_cmd(
 @app.command("learn")
 def learn_cmd(
     data: Path = typer.Argument(..., help="A numeric table (CSV/Parquet), one column per variable."),
-    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, rlss_cp, pc, ges, hc, k2, notears, "
+    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, rlss_hc, rlss_cp, pc, ges, hc, k2, notears, "
                                                                "dagma, icalingam, directlingam or exact."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv (adjacency)."),
@@ -169,7 +169,7 @@ def learn_cmd(
         params = {k: v for k, v in {"score": score, "n_iterations": iterations, "time_budget_s": time_budget,
                                     "checkpoint": checkpoint}.items() if v is not None}
     elif any(v is not None for v in (score, iterations, time_budget, checkpoint)):
-        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p and rlss_cp only")
+        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p, rlss_hc and rlss_cp only")
     result = learn(method, frame, seed=seed, **params)
     report = {"method": method, "edges": result.graph.number_of_edges(), "seconds": round(result.seconds, 3),
               "is_cpdag": result.is_cpdag}

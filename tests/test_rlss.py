@@ -150,6 +150,15 @@ def test_time_budget_stops_early(small):
     assert is_dag(est.graph_)
 
 
+def test_resuming_a_spent_time_budget_does_not_search_further(small, tmp_path):
+    ckpt = tmp_path / "search.pt"
+    opts = dict(FAST, n_iterations=100000, time_budget_s=0.5, checkpoint_every=10)
+    first = RLSS(score="bic", **opts).fit(small.data, checkpoint=ckpt)
+    again = RLSS_P(score="bic", **opts).fit(small.data, checkpoint=ckpt)  # e.g. the benchmark's next method
+    assert again.stopped_early_ and again.n_iter_ == first.n_iter_
+    assert set(again.search_graph_.edges) == set(first.graph_.edges)
+
+
 @pytest.mark.parametrize(
     "opts",
     [dict(score="aic"), dict(n_iterations=0), dict(batch_size=-1), dict(time_budget_s=0), dict(encoder="lstm"),

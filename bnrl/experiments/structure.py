@@ -63,7 +63,9 @@ def structure_cell(cell: dict) -> dict:
     out = {"shd": strict["shd"], "shd_lenient": lenient["shd"], "tpr": strict["tpr"], "fdr": strict["fdr"],
            "tpr_lenient": lenient["tpr"], "fdr_lenient": lenient["fdr"], "nnz": strict["nnz"],
            "seconds": seconds, "is_cpdag": bool(result.is_cpdag),
-           "search_score": result.params.get("score", "") if rl else ""}
+           "search_score": result.params.get("score", "") if rl else "",
+           "n_iter": result.params["n_iter"] if rl else float("nan"),
+           "stopped_early": bool(result.params["stopped_early"]) if rl else False}
     dag = is_dag(result.graph)
     for variance, tag in (("nonequal", "bic"), ("equal", "bic_equal")):
         score = BICScore(ds.data, variance=variance)

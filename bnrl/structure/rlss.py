@@ -583,8 +583,12 @@ class RLSS:
             desc="RLSS",
             leave=False,
         )
+        # a resumed run whose earlier sessions used up the time budget does no further iteration
+        spent = cfg.time_budget_s is not None and state["seconds"] >= cfg.time_budget_s
+        if spent and start_iter < cfg.n_iterations:
+            self.stopped_early_ = True
         try:
-            for it in range(start_iter + 1, cfg.n_iterations + 1):
+            for it in range(start_iter + 1, cfg.n_iterations + 1 if not spent else start_iter + 1):
                 # 1. encoder input: input_batches random row subsamples, one token per variable
                 rows = rng.integers(0, m, size=(cfg.input_batches, cfg.input_rows))
                 inputs = x_in[torch.as_tensor(rows)].transpose(1, 2)  # (N, d, input_rows)
