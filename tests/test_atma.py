@@ -73,14 +73,19 @@ def test_same_weights_run_any_team_size():
         assert critic(obs, F.one_hot(torch.randint(5, (2, 4, n)), 5).float()).shape == (2, 4, n)
 
 
+def _random_buffer(rng, n: int, d: int, A: int, steps: int = 20) -> ReplayBuffer:
+    buf = ReplayBuffer(50, n, d, A)
+    for _ in range(steps):
+        buf.add(rng.normal(size=(n, d)), rng.integers(A, size=n), rng.normal(size=n), rng.normal(size=(n, d)),
+                rng.integers(2, size=n))
+    return buf
+
+
 def test_critic_target_is_eq8():
     torch.manual_seed(0)
     n, d, A, gamma = 3, 4, 5, 0.9
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(50, n, d, A)
-    for _ in range(20):
-        buf.add(rng.normal(size=(n, d)), rng.integers(A, size=n), rng.normal(size=n), rng.normal(size=(n, d)),
-                rng.integers(2, size=n))
+    buf = _random_buffer(rng, n, d, A)
     batch = buf.sample(rng, 6, n)
     actor, critic = ATMAActor(1, d, A, 8, 8), ATMACritic(1, d, A, 8, 8)
     y = critic_target(batch, actor, critic, gamma, "greedy")
@@ -96,10 +101,7 @@ def test_shared_minibatch_target_and_update():
     torch.manual_seed(0)
     n, d, A, gamma = 3, 4, 5, 0.9
     rng = np.random.default_rng(1)
-    buf = ReplayBuffer(50, n, d, A)
-    for _ in range(20):
-        buf.add(rng.normal(size=(n, d)), rng.integers(A, size=n), rng.normal(size=n), rng.normal(size=(n, d)),
-                rng.integers(2, size=n))
+    buf = _random_buffer(rng, n, d, A)
     batch = buf.sample(rng, 6, 1)
     actor, critic = ATMAActor(1, d, A, 8, 8), ATMACritic(1, d, A, 8, 8)
     y = critic_target(batch, actor, critic, gamma, "greedy")

@@ -574,7 +574,6 @@ class RLSS:
         offdiag = torch.as_tensor(complete)
         n_offdiag = d * (d - 1)
         t_start = time.perf_counter() - state["seconds"]
-        self.stopped_early_ = False
         start_iter = state["iteration"]
         bar = tqdm(
             total=cfg.n_iterations,
@@ -585,10 +584,10 @@ class RLSS:
         )
         # a resumed run whose earlier sessions used up the time budget does no further iteration
         spent = cfg.time_budget_s is not None and state["seconds"] >= cfg.time_budget_s
-        if spent and start_iter < cfg.n_iterations:
-            self.stopped_early_ = True
+        last = start_iter if spent else cfg.n_iterations
+        self.stopped_early_ = last < cfg.n_iterations
         try:
-            for it in range(start_iter + 1, cfg.n_iterations + 1 if not spent else start_iter + 1):
+            for it in range(start_iter + 1, last + 1):
                 # 1. encoder input: input_batches random row subsamples, one token per variable
                 rows = rng.integers(0, m, size=(cfg.input_batches, cfg.input_rows))
                 inputs = x_in[torch.as_tensor(rows)].transpose(1, 2)  # (N, d, input_rows)
