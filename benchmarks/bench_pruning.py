@@ -2,10 +2,12 @@
 
 For every (noise, seed, score) of the Sec 4.2 benchmark, one RLSS search (``--iterations``; reused from
 ``--searches`` when ``bnrl bench structure`` already saved it there, else run and saved) is pruned three
-ways: ``remove`` (the paper verbatim: greedy edge removal after the cut), ``remove_restore`` (bnrl's default:
-removal, or putting back a search edge the cut removed) and ``hill_climb`` (add / remove / reverse any arc).
-The peer, in the same run and under the same score: the same hill climbing started from the EMPTY graph,
-which says how much the RL search's starting point is worth. Reports the gap to the exact optimum and SHD.
+ways: ``remove`` (the paper verbatim: greedy edge removal after the cut), ``remove_restore`` (removal, or
+putting back a search edge the cut removed; bnrl's default under ``bic_equal``), ``hill_climb`` (add / remove /
+reverse any arc) and, for eq. 11 (``bic``) only, ``order`` (order-based local search from the search DAG's
+topological order; bnrl's default there). The peers, in the same run and under the same score: the same hill
+climbing started from the EMPTY graph, and (eq. 11) the same order search started from a RANDOM order, which
+say how much the RL search's starting point is worth. Reports the gap to the exact optimum and SHD.
 
 Usage: ``python benchmarks/bench_pruning.py [--iterations 10000] [--searches DIR] [--seeds 0 1 2 3 4]``;
 writes ``benchmarks/results/pruning.csv``.
@@ -18,6 +20,7 @@ import time
 from pathlib import Path
 
 import networkx as nx
+import numpy as np
 import pandas as pd
 
 from bnrl.experiments.structure import PAPER_SETTING, benchmark_data
@@ -25,6 +28,7 @@ from bnrl.graphs import structure_metrics
 from bnrl.io import atomic_write_frame
 from bnrl.scores import BICScore
 from bnrl.structure.exact import exact_search
+from bnrl.structure.ordering import order_search
 from bnrl.structure.pruning import PRUNE_MOVES, hill_climb
 from bnrl.structure.rlss import RLSS_P
 
@@ -52,6 +56,8 @@ def main() -> None:
                 ckpt.parent.mkdir(parents=True, exist_ok=True)
                 graphs, seconds = {}, {}
                 for moves in PRUNE_MOVES:
+                    if moves == "order" and score_name == "bic_equal":
+                        continue  # the equal-variance BIC is not a sum over nodes
                     est = RLSS_P(score=score_name, n_iterations=args.iterations, seed=seed, prune_moves=moves,
                                  progress=False).fit(ds.data, checkpoint=ckpt)
                     graphs[moves], seconds[moves] = est.graph_, est.post_seconds_
@@ -61,6 +67,11 @@ def main() -> None:
                 t0 = time.perf_counter()
                 graphs["hill_climb_from_empty"] = hill_climb(empty, score)
                 seconds["hill_climb_from_empty"] = time.perf_counter() - t0
+                if score_name == "bic":
+                    t0 = time.perf_counter()
+                    start = list(np.random.default_rng(seed).permutation(ds.data.columns))
+                    graphs["order_from_random"] = order_search(start, score, seed=seed)
+                    seconds["order_from_random"] = time.perf_counter() - t0
                 for step, g in graphs.items():
                     rows.append({"noise": noise, "seed": seed, "score": score_name, "step": step,
                                  "gap": score.score(g) - optimum.score,

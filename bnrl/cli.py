@@ -206,16 +206,11 @@ def orient_cmd(
     from bnrl.data import load_table
     from bnrl.graphs import read_graph, structure_metrics, write_graph
     from bnrl.structure.arcs import optimise_arcs
-    from bnrl.structure.direction import DirectionEnsemble
-    from bnrl.structure.rlss_cp import PRESETS
+    from bnrl.structure.rlss_cp import preset_options
 
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    options = preset_options(preset, jobs)
     g, frame = read_graph(graph), load_table(data)
-    opts = PRESETS[preset]
-    result = optimise_arcs(g, frame, fraction=fraction, inverse=inverse,
-                           ensemble=DirectionEnsemble(opts["judges"], n_jobs=jobs),
-                           max_score_increase=opts["max_score_increase"])
+    result = optimise_arcs(g, frame, fraction=fraction, inverse=inverse, **options)
     write_graph(result.graph, out)
     changes = result.changes
     typer.echo(f"{len(result.accepted)} change(s) accepted, {len(result.undone)} undone; BIC "

@@ -33,12 +33,16 @@ from bnrl.scores import BICScore
 from bnrl.structure import (
     JUDGES,
     LINEAR_JUDGES,
+    RLSS_CP,
     DirectionEnsemble,
     evaluate_judges,
     exact_search,
     optimise_arcs,
+    order_search,
     simulate_pairs,
 )
+from bnrl.structure.pruning import hill_climb
+from bnrl.structure.rlss_cp import preset_options
 
 print("quick mode:", quick_mode())
 
@@ -99,15 +103,14 @@ scores.sort_values("score").head(8)
 # most inverse ones when that keeps the graph acyclic, and greedily drops arcs while the BIC improves; any
 # change that would raise the number of weakly connected components is undone and reported. The paper's
 # literal reading (all judges, no score guard) deletes true arcs on near-correct graphs; the guarded
-# reading only lets the judges choose among graphs BIC cannot tell apart.
+# reading only lets the judges choose among graphs BIC cannot tell apart, and leaves alone an arc whose
+# pair looks Gaussian (D'Agostino-Pearson test at 1%), since no judge can orient a linear-Gaussian pair.
 
 # %%
 rows = []
-for label, kwargs in {
-    "paper: all judges, no guard": dict(ensemble=DirectionEnsemble(list(JUDGES), n_jobs=1)),
-    "guarded: linear judges, no BIC increase": dict(ensemble=ensemble, max_score_increase=0.0),
-}.items():
-    res = optimise_arcs(start, X, **kwargs)
+for label, preset in {"paper: all judges, no guard": "paper",
+                      "guarded: linear judges, no BIC increase, no Gaussian pairs": "guarded"}.items():
+    res = optimise_arcs(start, X, **preset_options(preset, n_jobs=1))
     rows.append({"reading": label, "SHD before": structure_metrics(start, ds.dag)["shd"],
                  "SHD after": structure_metrics(res.graph, ds.dag)["shd"],
                  "accepted": len(res.accepted), "undone": len(res.undone)})
@@ -128,3 +131,61 @@ plt.bar(["before", "after (guarded)"], [np.mean(before), np.mean(after)], color=
 plt.ylabel("SHD to the true DAG")
 plt.title("nongaussian seed 0")
 plt.show()
+
+# %% [markdown]
+# ## 4. RLSS_CP end to end, under eq. 11
+#
+# Above, the judges started from the exact optimum. RLSS_CP starts from its own search. Under eq. 11's
+# per-node variances, arc moves (add / remove / reverse, `hill_climb`) stall far above the optimum, because
+# every member of an equivalence class scores the same. RLSS_P's default step under eq. 11 therefore
+# searches over topological orders, starting from the RL search's best DAG (`order_search`, bnrl's
+# extension, Teyssier & Koller 2005). The judges then orient what the score cannot. The full runs are
+# `bnrl bench structure --scores bic,bic_equal` (Figs 9-10) and `python benchmarks/bench_pruning.py`.
+
+# %%
+score = BICScore(X)
+cp = RLSS_CP(score="bic", n_iterations=scaled(full=10000, quick=200), seed=0, progress=False,
+             n_jobs=1 if quick_mode() else 2).fit(X)
+opt = exact_search(score)
+stages = {
+    "RLSS search (best DAG)": cp.search_graph_,
+    "hill climbing from it": hill_climb(cp.search_graph_, score),
+    "order search from it (RLSS_P)": cp.pruned_graph_,
+    "RLSS_CP (judges on top)": cp.graph_,
+    "exact eq. 11 optimum": opt.graph,
+}
+pipeline = pd.DataFrame({name: {"gap to the optimum": score.score(g) - opt.score,
+                                **structure_metrics(g, ds.dag)} for name, g in stages.items()}).T
+fig, axes = plt.subplots(1, 2, figsize=(13, 3))
+pipeline["gap to the optimum"].clip(lower=1e-2).plot.barh(ax=axes[0], logx=True, title="eq. 11 gap (log)")
+pipeline["shd"].plot.barh(ax=axes[1], title="SHD to the true DAG", color="C1")
+plt.tight_layout()
+plt.show()
+pipeline[["gap to the optimum", "shd", "tpr", "fdr", "nnz"]]
+
+# %% [markdown]
+# What the judges changed, and what they were refused (a higher BIC, a cycle, a Gaussian-looking pair):
+
+# %%
+cp.arc_optimisation_.changes
+
+# %% [markdown]
+# On Gaussian data the same pipeline must not pretend to orient: the judges' verdicts on linear-Gaussian
+# pairs are noise, so the guard leaves the arcs they call inverse alone and RLSS_CP returns RLSS_P's graph
+# unless a reversal is free and the pair is non-Gaussian. The order search alone, from a random order,
+# is the peer that says how much the RL start is worth (the benchmark's `order_from_random`).
+
+# %%
+gauss = load_benchmark("gaussian", seed=0)
+gcp = RLSS_CP(score="bic", n_iterations=scaled(full=10000, quick=200), seed=0, progress=False,
+              n_jobs=1 if quick_mode() else 2).fit(gauss.data)
+random_start = list(np.random.default_rng(0).permutation(gauss.data.columns))
+pd.DataFrame({
+    "RLSS_P": structure_metrics(gcp.pruned_graph_, gauss.dag),
+    "RLSS_CP": structure_metrics(gcp.graph_, gauss.dag),
+    "order search from a random order": structure_metrics(order_search(random_start, BICScore(gauss.data)),
+                                                          gauss.dag),
+}).T[["shd", "tpr", "fdr", "nnz"]]
+
+# %%
+gcp.arc_optimisation_.undone[["action", "parent", "child", "reason"]]

@@ -13,3 +13,17 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture
 def root() -> Path:
     return ROOT
+
+
+@pytest.fixture(scope="module")
+def weak_edge():
+    """a -> b -> c with a true but weak a -> c (0.2 < 0.3): the 0.3 cut drops it, the BIC wants it back."""
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+    n = 5000
+    a = rng.normal(size=n)
+    b = 1.5 * a + rng.normal(size=n)
+    c = -1.0 * b + 0.2 * a + rng.normal(size=n)
+    return pd.DataFrame({"a": a, "b": b, "c": c})

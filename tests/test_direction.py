@@ -278,3 +278,27 @@ def test_optimise_arcs_improves_other_learners_output():
     res = optimise_arcs(learned, ds.data, ensemble=DirectionEnsemble(CHEAP, n_jobs=1), max_score_increase=0.0)
     assert shd(res.graph, ds.dag) < shd(learned, ds.dag)
     assert all(not res.graph.has_edge(u, v) for u, v in extra)
+
+
+def test_gaussian_guard_leaves_a_linear_gaussian_pair_alone():
+    rng = np.random.default_rng(1)
+    n = 3000
+    gauss = pd.DataFrame({"x": (x := rng.normal(size=n)), "y": 1.2 * x + rng.normal(size=n)})
+    unif = pd.DataFrame({"x": (u := rng.uniform(-1, 1, n)), "y": 1.2 * u + rng.uniform(-1, 1, n)})
+    g = nx.DiGraph([("x", "y")])
+    scores = pd.DataFrame({"parent": ["x"], "child": ["y"], "score": [-2.0]})  # judged inverse
+    ens = DirectionEnsemble(CHEAP, n_jobs=1)
+    kept = optimise_arcs(g, gauss, fraction=1.0, arc_scores=scores, greedy=False, ensemble=ens,
+                         gaussian_alpha=0.01)
+    row = kept.changes[kept.changes["action"] == "reverse_inverse"].iloc[0]
+    assert not row["accepted"] and "look Gaussian" in row["reason"]
+    assert kept.graph.has_edge("x", "y")
+    # without the guard the (unidentifiable) reversal is done; with it, a non-Gaussian pair is still reversed
+    assert optimise_arcs(g, gauss, fraction=1.0, arc_scores=scores, greedy=False, ensemble=ens).graph.has_edge(
+        "y", "x")
+    flipped = optimise_arcs(g, unif, fraction=1.0, arc_scores=scores, greedy=False, ensemble=ens,
+                            gaussian_alpha=0.01)
+    assert flipped.graph.has_edge("y", "x")
+    for bad in (0, 1, -0.5, True, "0.01"):
+        with pytest.raises(ConfigError, match="gaussian_alpha"):
+            optimise_arcs(g, gauss, arc_scores=scores, ensemble=ens, gaussian_alpha=bad)

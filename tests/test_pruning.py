@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import networkx as nx
-import numpy as np
-import pandas as pd
 import pytest
 
 from bnrl.data import make_benchmark
@@ -15,17 +13,6 @@ from bnrl.structure.exact import exact_search
 from bnrl.structure.learn import learn
 from bnrl.structure.pruning import PRUNE_MOVES, greedy_edge_removal, hill_climb, prune_by_coefficients
 from bnrl.structure.rlss import RLSS_P
-
-
-@pytest.fixture(scope="module")
-def weak_edge():
-    """a -> b -> c with a true but weak a -> c (0.2 < 0.3): the cut drops it, the BIC wants it back."""
-    rng = np.random.default_rng(0)
-    n = 5000
-    a = rng.normal(size=n)
-    b = 1.5 * a + rng.normal(size=n)
-    c = -1.0 * b + 0.2 * a + rng.normal(size=n)
-    return pd.DataFrame({"a": a, "b": b, "c": c})
 
 
 def test_restore_puts_back_an_edge_the_cut_removed(weak_edge):
@@ -103,7 +90,7 @@ def test_rlss_p_moves_option():
     for m, est in fits.items():
         assert is_dag(est.graph_) and est.score_ == pytest.approx(score.score(est.graph_))
         assert est.post_seconds_ >= 0
-        if m != "hill_climb":
+        if m in ("remove", "remove_restore"):
             assert set(est.graph_.edges) <= set(est.search_graph_.edges)
     # hill climbing starts where the cut leaves off, so it is never worse than removal alone
     assert fits["hill_climb"].score_ <= fits["remove"].score_ + 1e-9

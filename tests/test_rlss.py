@@ -183,13 +183,8 @@ def test_bad_data_raise(small):
         RLSS(config="fast")
 
 
-def test_prune_by_coefficients_removes_weak_planted_edge():
-    rng = np.random.default_rng(0)
-    n = 4000
-    a = rng.normal(size=n)
-    b = 1.5 * a + rng.normal(size=n)
-    c = -1.0 * b + 0.1 * a + rng.normal(size=n)
-    x = pd.DataFrame({"a": a, "b": b, "c": c})
+def test_prune_by_coefficients_removes_weak_planted_edge(weak_edge):
+    x = weak_edge
     g = nx.DiGraph([("a", "b"), ("b", "c"), ("a", "c")])
     pruned = prune_by_coefficients(g, x, threshold=0.3)
     assert set(pruned.edges) == {("a", "b"), ("b", "c")}

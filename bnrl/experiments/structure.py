@@ -190,8 +190,7 @@ def orient_cell(cell: dict) -> dict:
     """Issue 4's check beyond RLSS: :func:`~bnrl.structure.arcs.optimise_arcs` on a baseline's DAG, under
     both readings (``guarded`` and ``paper``); SHD before and after. CPDAG outputs (PC, GES) are skipped."""
     from bnrl.structure.arcs import optimise_arcs
-    from bnrl.structure.direction import DirectionEnsemble
-    from bnrl.structure.rlss_cp import PRESETS
+    from bnrl.structure.rlss_cp import PRESETS, preset_options
 
     ds = benchmark_data(cell["noise"], int(cell["seed"]))
     result = learn(cell["method"], ds.data, seed=int(cell["seed"]))
@@ -199,8 +198,7 @@ def orient_cell(cell: dict) -> dict:
     out = {"shd_before": before}
     if not is_dag(result.graph):
         return {**out, "shd_guarded": float("nan"), "shd_paper": float("nan"), "note": "CPDAG: not a DAG"}
-    for preset, opts in PRESETS.items():
-        res = optimise_arcs(result.graph, ds.data, ensemble=DirectionEnsemble(opts["judges"], n_jobs=1),
-                            max_score_increase=opts["max_score_increase"])
+    for preset in PRESETS:
+        res = optimise_arcs(result.graph, ds.data, **preset_options(preset, n_jobs=1))
         out[f"shd_{preset}"] = structure_metrics(res.graph, ds.dag)["shd"]
     return {**out, "note": ""}

@@ -5,6 +5,7 @@
   NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact) behind :func:`learn_baseline`.
 - :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; eqs. 9-14).
 - :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal).
+- :mod:`bnrl.structure.ordering`: order-based local search, RLSS_P's default step under eq. 11.
 - :mod:`bnrl.structure.direction`: pairwise causal-direction judges and their ensemble (Sec 3.2).
 - :mod:`bnrl.structure.arcs`: arc optimisation of a learned DAG (Sec 3.2, Fig 7): ``optimise_arcs``.
 """
@@ -39,7 +40,13 @@ from bnrl.structure.direction import (
 )
 from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
 from bnrl.structure.notears import notears_linear
-from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients, regression_coefficients
+from bnrl.structure.ordering import OrderSearchResult, best_parents, order_search, order_search_result
+from bnrl.structure.pruning import (
+    greedy_edge_removal,
+    hill_climb,
+    prune_by_coefficients,
+    regression_coefficients,
+)
 from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, reward_eq13, update_lambdas
 from bnrl.structure.rlss_cp import RLSS_CP
 
@@ -81,6 +88,11 @@ __all__ = [
     "k2_search",
     "learn_baseline",
     "notears_linear",
+    "OrderSearchResult",
+    "best_parents",
+    "hill_climb",
+    "order_search",
+    "order_search_result",
     "prune_by_coefficients",
     "random_orders",
     "regression_coefficients",

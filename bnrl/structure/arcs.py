@@ -28,6 +28,12 @@ Readings (:func:`optimise_arcs`)
   (``networkx.number_weakly_connected_components``) above that of the graph it is applied to; such a change
   is undone and recorded with the reason. Reversals never change it. A final traversal confirms that the
   result has no more components than the input.
+* ``gaussian_alpha`` (not in the paper; default ``None``, off): when set, an inverse arc is left alone when
+  both members of its judged pair (:func:`~bnrl.structure.direction.arc_pair`) pass D'Agostino-Pearson's
+  normality test (``scipy.stats.normaltest``) at this level. By Cramer's theorem a Gaussian ``y = b x + e``
+  has Gaussian ``x`` and ``e``, whose direction no judge can identify (Shimizu et al. 2006): its verdicts on
+  such pairs are noise: without the guard, RLSS_CP[bic] on the Gaussian Sec 4.2 benchmark, seed 0,
+  reversed a true arc (SHD 1 against RLSS_P's 0; ``bnrl bench structure --scores bic``).
 * ``max_score_increase`` (not in the paper; default ``None``, off): when set, a step-1/2 change that would
   raise the penalised score by more than this many units is undone too ("would raise the score by ...").
   With ``0`` the direction judges only choose among graphs the score does not prefer less, e.g. among the
@@ -138,6 +144,7 @@ def optimise_arcs(
     greedy: bool = True,
     max_score_increase: float | None = None,
     arc_scores: pd.DataFrame | None = None,
+    gaussian_alpha: float | None = None,
 ) -> ArcOptimisation:
     """Optimise the arcs of a DAG by causal-direction judgment (RLSS_CP's second stage; module docstring).
 
@@ -163,6 +170,8 @@ def optimise_arcs(
         Optional guard on steps 1-2 (module docstring); ``None`` = off (the paper).
     arc_scores
         Precomputed ``ensemble.score_arcs(graph, data)`` (to compare settings without rescoring).
+    gaussian_alpha
+        Optional guard on step 2 (module docstring); ``None`` = off (the paper).
 
     Raises
     ------
@@ -185,6 +194,10 @@ def optimise_arcs(
         or not max_score_increase >= 0
     ):
         raise ConfigError(f"max_score_increase must be None or a number >= 0, got {max_score_increase!r}")
+    if gaussian_alpha is not None and (
+        isinstance(gaussian_alpha, bool) or not isinstance(gaussian_alpha, Real) or not 0 < gaussian_alpha < 1
+    ):
+        raise ConfigError(f"gaussian_alpha must be None or a level in (0, 1), e.g. 0.01; got {gaussian_alpha!r}")
     g, frame = check_graph_data(graph, data)
     score = _check_score(score, frame)
     if ensemble is None:
@@ -283,6 +296,11 @@ def optimise_arcs(
         action = "reverse_inverse" if inverse == "reverse" else "delete_inverse"
         for u, v in inverse_arcs:
             s = edge_score[(u, v)]
+            if gaussian_alpha is not None:
+                looks_gaussian = _gaussian_pair(g, frame, u, v, gaussian_alpha)
+                if looks_gaussian:
+                    record(2, action, u, v, False, looks_gaussian, s)
+                    continue
             trial = adj.copy()
             trial[pos[u], pos[v]] = False
             if inverse == "reverse":
@@ -378,6 +396,19 @@ def optimise_arcs(
         components_before=comps_before,
         components_after=comps_after,
     )
+
+
+def _gaussian_pair(g: nx.DiGraph, frame: pd.DataFrame, u, v, alpha: float) -> str:
+    """The reason to leave an inverse arc alone when both members of its judged pair look Gaussian, else ''."""
+    from scipy.stats import normaltest
+
+    from bnrl.structure.direction import arc_pair
+
+    pvalues = [float(normaltest(r).pvalue) for r in arc_pair(g, frame, u, v)]
+    if min(pvalues) <= alpha:
+        return ""
+    return (f"both members of the judged pair look Gaussian (normaltest p = {pvalues[0]:.3g}, {pvalues[1]:.3g} > "
+            f"{alpha:g}): the pair's linear noise is then Gaussian too, so its direction is not identifiable")
 
 
 def _empty_scores(ensemble: DirectionEnsemble) -> pd.DataFrame:

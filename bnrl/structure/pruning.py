@@ -38,8 +38,9 @@ from bnrl.graphs import check_dag, to_adjacency
 
 __all__ = ["PRUNE_MOVES", "greedy_edge_removal", "hill_climb", "prune_by_coefficients", "regression_coefficients"]
 
-#: Values of ``RLSSConfig.prune_moves``: the greedy step after the 0.3 cut.
-PRUNE_MOVES = ("remove", "remove_restore", "hill_climb")
+#: Values of ``RLSSConfig.prune_moves``: the greedy step after the 0.3 cut (``"order"``:
+#: :func:`bnrl.structure.ordering.order_search` in place of cut and greedy step; eq. 11 / GRSS only).
+PRUNE_MOVES = ("remove", "remove_restore", "hill_climb", "order")
 
 
 def _frame(X, nodes: list[Hashable] | None = None) -> pd.DataFrame:

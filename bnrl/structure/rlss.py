@@ -85,7 +85,7 @@ _ENCODERS = ("attention", "mlp")
 _CHECKPOINT_VERSION = 1
 # Options that may change between an interrupted run and its resumption (they do not alter the search path).
 _RESUMABLE = ("n_iterations", "time_budget_s", "checkpoint_every", "progress", "threads",
-              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves")
+              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts")
 # (the prune_* options act after the search, so RLSS, RLSS_P and RLSS_CP can share one search checkpoint)
 
 
@@ -173,10 +173,16 @@ class RLSSConfig:
     """RLSS_P only: prune on standardised instead of raw coefficients (:mod:`bnrl.structure.pruning`)."""
     prune_greedy: bool = True
     """RLSS_P only: then take greedy score-lowering moves (``prune_moves``) while the score drops."""
-    prune_moves: str = "remove_restore"
+    prune_moves: str = "auto"
     """RLSS_P only, the greedy step after the cut: ``"remove"`` (Sec 3.2 verbatim: edge removals only),
-    ``"remove_restore"`` (removals, or putting back a search-graph edge the 0.3 cut removed; the default, see
-    :mod:`bnrl.structure.pruning`) or ``"hill_climb"`` (bnrl's extension: add / remove / reverse any arc)."""
+    ``"remove_restore"`` (removals, or putting back a search-graph edge the 0.3 cut removed, see
+    :mod:`bnrl.structure.pruning`), ``"hill_climb"`` (bnrl's extension: add / remove / reverse any arc) or
+    ``"order"`` (bnrl's extension for eq. 11: order-based local search from the search DAG's topological
+    order, :mod:`bnrl.structure.ordering`; it replaces the cut). ``"auto"`` (default): ``"order"`` for the
+    scores that decompose over nodes (``bic``, ``grss``), where arc moves stall 80-160 units above the
+    optimum, and ``"remove_restore"`` for ``bic_equal`` (measured by ``benchmarks/bench_pruning.py``)."""
+    order_restarts: int = 20
+    """RLSS_P with ``prune_moves="order"``: iterated-local-search restarts of the order search."""
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
@@ -186,10 +192,18 @@ class RLSSConfig:
             )
         from bnrl.structure.pruning import PRUNE_MOVES
 
-        if self.prune_moves not in PRUNE_MOVES:
+        if self.prune_moves not in ("auto", *PRUNE_MOVES):
             raise ConfigError(
-                f"prune_moves={self.prune_moves!r} is not supported; use one of {', '.join(map(repr, PRUNE_MOVES))}"
+                f"prune_moves={self.prune_moves!r} is not supported; use 'auto' or one of "
+                f"{', '.join(map(repr, PRUNE_MOVES))}"
             )
+        if self.prune_moves == "order" and self.score == "bic_equal":
+            raise ConfigError(
+                "prune_moves='order' needs a score that is a sum over nodes; score='bic_equal' is not. "
+                "Use score='bic' (eq. 11) or prune_moves='hill_climb'"
+            )
+        if isinstance(self.order_restarts, bool) or not isinstance(self.order_restarts, Integral) or self.order_restarts < 0:
+            raise ConfigError(f"order_restarts={self.order_restarts!r} must be an integer >= 0")
         if self.encoder not in _ENCODERS:
             raise ConfigError(f"encoder={self.encoder!r} is not supported; use 'attention' or 'mlp'")
         for name in (
@@ -746,10 +760,20 @@ class RLSS_P(RLSS):
 
     After :meth:`fit`, ``graph_`` / ``adjacency_`` / ``score_`` describe the pruned DAG,
     ``search_graph_`` / ``search_score_`` the RL search's best graph before pruning and ``post_seconds_`` the
-    pruning's time. ``prune_moves`` picks the greedy step (:class:`RLSSConfig`).
+    pruning's time. ``prune_moves`` picks the greedy step (:class:`RLSSConfig`); ``prune_moves_`` is the one
+    ``"auto"`` resolves to.
     """
 
+    @property
+    def prune_moves_(self) -> str:
+        """The greedy step this fit uses: ``config.prune_moves``, with ``"auto"`` resolved by the score."""
+        moves = self.config.prune_moves
+        if moves == "auto":
+            return "remove_restore" if self.config.score == "bic_equal" else "order"
+        return moves
+
     def fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS_P:
+        from bnrl.structure.ordering import order_search
         from bnrl.structure.pruning import greedy_edge_removal, hill_climb, prune_by_coefficients
 
         super().fit(X, checkpoint=checkpoint, resume=resume)
@@ -757,15 +781,18 @@ class RLSS_P(RLSS):
         cfg = self.config
         frame = _as_frame(X)
         self.search_graph_, self.search_score_ = self.graph_, self.score_
-        g = prune_by_coefficients(
-            self.graph_, frame, threshold=cfg.prune_threshold, standardize=cfg.prune_standardize
-        )
-        if cfg.prune_greedy:
-            if cfg.prune_moves == "hill_climb":
+        moves = self.prune_moves_
+        if moves == "order":
+            g = order_search(self.search_graph_, self.score_object_, restarts=cfg.order_restarts, seed=cfg.seed)
+        else:
+            g = prune_by_coefficients(
+                self.graph_, frame, threshold=cfg.prune_threshold, standardize=cfg.prune_standardize
+            )
+        if cfg.prune_greedy and moves != "order":
+            if moves == "hill_climb":
                 g = hill_climb(g, self.score_object_)
             else:
-                restore = self.search_graph_ if cfg.prune_moves == "remove_restore" else None
-                g = greedy_edge_removal(g, self.score_object_, restore=restore)
+                g = greedy_edge_removal(g, self.score_object_, restore=self.search_graph_ if moves == "remove_restore" else None)
         nodes = list(frame.columns)
         adj = nx.to_numpy_array(g, nodelist=nodes, weight=None).astype("int64")
         self.graph_ = g

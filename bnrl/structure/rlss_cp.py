@@ -12,7 +12,12 @@ Two readings, both offered (``preset``), measured by ``benchmarks/bench_directio
 * ``"guarded"`` (default): only the judges whose model matches the linear SEM that eq. 11 already assumes
   (the LiNGAM likelihood ratio and the additive-noise test; IGCI and RECI fall below chance on linear
   pairs), and no deletion or reversal may raise the BIC (``max_score_increase=0``): the judges then choose
-  among graphs of equal score, which is the job BIC cannot do inside a Markov equivalence class.
+  among graphs of equal score, which is the job BIC cannot do inside a Markov equivalence class; and an
+  inverse arc whose judged pair looks Gaussian (``gaussian_alpha=0.01``) is left alone, since no judge can
+  orient a linear-Gaussian pair.
+
+The search's greedy step is RLSS_P's ``prune_moves`` (``"auto"``: the order search under eq. 11, so that the
+judges start from the eq. 11 optimum's equivalence class rather than from a graph 80-160 units above it).
 """
 
 from __future__ import annotations
@@ -23,9 +28,17 @@ from bnrl.structure.direction import DEFAULT_JUDGES, LINEAR_JUDGES, DirectionEns
 from bnrl.structure.rlss import RLSS_P
 
 PRESETS = {
-    "guarded": {"judges": LINEAR_JUDGES, "max_score_increase": 0.0},
-    "paper": {"judges": DEFAULT_JUDGES, "max_score_increase": None},
+    "guarded": {"judges": LINEAR_JUDGES, "max_score_increase": 0.0, "gaussian_alpha": 0.01},
+    "paper": {"judges": DEFAULT_JUDGES, "max_score_increase": None, "gaussian_alpha": None},
 }
+
+
+def preset_options(preset: str, n_jobs: int = 2) -> dict:
+    """The :func:`~bnrl.structure.arcs.optimise_arcs` keywords of a preset (its ensemble and guards)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    opts = dict(PRESETS[preset])
+    return {"ensemble": DirectionEnsemble(opts.pop("judges"), n_jobs=n_jobs), **opts}
 
 
 class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
@@ -56,10 +69,8 @@ class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
         start = time.perf_counter()
         self.pruned_graph_ = self.graph_
         frame = X if isinstance(X, pd.DataFrame) else pd.DataFrame(np.asarray(X), columns=list(self.adjacency_.columns))
-        opts = PRESETS[self.preset]
         result = optimise_arcs(self.graph_, frame, fraction=self.fraction, inverse=self.inverse,
-                               ensemble=DirectionEnsemble(opts["judges"], n_jobs=self.n_jobs),
-                               score=self.score_object_, max_score_increase=opts["max_score_increase"])
+                               score=self.score_object_, **preset_options(self.preset, self.n_jobs))
         self.arc_optimisation_ = result
         self.graph_ = result.graph
         from bnrl.graphs import to_adjacency

@@ -1,0 +1,229 @@
+"""Order-based local search (Teyssier & Koller 2005), started from a search DAG's topological order.
+
+bnrl's extension of Sec 3.2's greedy step, for scores that decompose over nodes (eq. 11's per-node-variance
+BIC; GRSS). Under eq. 11 the members of a Markov equivalence class score the same and arc-space moves
+(:func:`bnrl.structure.pruning.hill_climb`) stall far from the optimum: on the Sec 4.2 benchmark they end
+80-160 units above it. Searching over topological ORDERS instead, where an order's score is that of the best
+DAG consistent with it, removes the acyclicity bookkeeping and most of those plateaus.
+
+Readings (each measured by ``benchmarks/bench_pruning.py``):
+
+* The RL search's contribution is its order: ``order_search(search_graph, score)`` starts from
+  ``networkx.lexicographical_topological_sort`` of the search's best DAG (deterministic tie-break).
+* The parents of a node given the nodes before it: stepwise selection (each step adds or removes the one
+  predecessor that lowers the node's local score ``m log(RSS_i/m) + |pa_i| log m`` the most, until none does);
+  exact best-subset selection is exponential in the number of predecessors. Memoised per (node, predecessors).
+* Moves: insertions (one node moved to another position; only it and the nodes it passes change parent
+  sets), taken node by node, each node to its best position, until a full pass improves nothing. Adjacent
+  swaps alone stall 20-60 units higher on the benchmark.
+* Iterated local search: from the best order so far, ``restarts`` times move ``kick`` random nodes to random
+  positions and climb again; keep the result when it scores lower. Same ``seed``, same result.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from numbers import Integral
+
+import networkx as nx
+import numpy as np
+
+from bnrl.errors import ConfigError, NodeMismatchError
+from bnrl.graphs import check_dag
+
+__all__ = ["OrderSearchResult", "best_parents", "order_search"]
+
+
+@dataclass(frozen=True, eq=False)
+class OrderSearchResult:
+    """Result of :func:`order_search_result`: ``graph`` (the best DAG found), ``order`` (its topological
+    order, node names), ``score`` (its score, lower is better), ``start_score`` (the start order's best DAG),
+    ``climbs`` (local searches run: 1 + restarts) and ``improved_by_restart`` (restarts that lowered it)."""
+
+    graph: nx.DiGraph
+    order: list[Hashable]
+    score: float
+    start_score: float
+    climbs: int
+    improved_by_restart: int
+
+
+def _check_decomposable(score):
+    from bnrl.scores import _LinearGaussianScore
+
+    if not isinstance(score, _LinearGaussianScore):
+        raise ConfigError(
+            f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
+        )
+    if not score.decomposable:
+        raise ConfigError(
+            "order search needs a score that is a sum over nodes (variance='nonequal', eq. 11); the "
+            "equal-variance BIC is not, so use bnrl.structure.pruning.hill_climb with it instead"
+        )
+    return score
+
+
+def _count(name: str, value, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
+        raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+class _Selector:
+    """Stepwise parent selection of each node among an allowed set, memoised on (node, allowed bitmask)."""
+
+    def __init__(self, score):
+        self.score = score
+        self.d, self.m = score.n_variables, score.n_samples
+        self.penalty = math.log(self.m)
+        self.memo: dict[tuple[int, int], tuple[float, int]] = {}
+
+    def local(self, v: int, masks: np.ndarray) -> np.ndarray:
+        rss = np.maximum(self.score.batch_local_rss(v, masks), 1e-300)
+        return self.m * np.log(rss / self.m) + masks.sum(axis=1) * self.penalty
+
+    def best(self, v: int, allowed: int) -> tuple[float, int]:
+        """(local score, parent bitmask) of node ``v`` with parents chosen among the bits of ``allowed``."""
+        key = (v, allowed)
+        hit = self.memo.get(key)
+        if hit is not None:
+            return hit
+        cand = [u for u in range(self.d) if allowed >> u & 1]
+        cur = np.zeros(self.d, dtype=bool)
+        value = float(self.local(v, cur[None])[0])
+        while cand:
+            moves = np.repeat(cur[None], len(cand), axis=0)
+            moves[np.arange(len(cand)), cand] = ~cur[cand]
+            vals = self.local(v, moves)
+            b = int(np.argmin(vals))
+            if not vals[b] < value - 1e-9 * max(1.0, abs(value)):
+                break
+            cur, value = moves[b], float(vals[b])
+        mask = sum(1 << int(u) for u in np.flatnonzero(cur))
+        self.memo[key] = (value, mask)
+        return value, mask
+
+
+def best_parents(score, node, candidates: Sequence) -> list[Hashable]:
+    """The parents of ``node`` chosen among ``candidates`` by stepwise selection under ``score`` (eq. 11)."""
+    _check_decomposable(score)
+    sel = _Selector(score)
+    v = score._node(node)
+    allowed = 0
+    for c in candidates:
+        u = score._node(c)
+        if u == v:
+            raise ConfigError(f"node {node!r} is among its own candidate parents; self-loops are not allowed")
+        allowed |= 1 << u
+    _, mask = sel.best(v, allowed)
+    return [score.nodes[u] for u in range(score.n_variables) if mask >> u & 1]
+
+
+def _start_order(start, score) -> list[int]:
+    nodes = list(score.nodes)
+    if isinstance(start, nx.DiGraph):
+        g = check_dag(start)
+        if set(g.nodes) != set(nodes):
+            raise NodeMismatchError(
+                f"the start graph's nodes {sorted(map(str, g.nodes))[:10]} are not the score's variables "
+                f"{[str(n) for n in nodes[:10]]}; build the score on the same data"
+            )
+        rank = {n: i for i, n in enumerate(nodes)}
+        return [rank[n] for n in nx.lexicographical_topological_sort(g, key=lambda n: rank[n])]
+    order = [score._node(n) for n in start]
+    if sorted(order) != list(range(len(nodes))):
+        raise NodeMismatchError(
+            f"a start order must list every one of the {len(nodes)} variables exactly once, got {list(start)!r}"
+        )
+    return order
+
+
+def _locals(sel: _Selector, order: list[int]) -> tuple[list[int], list[tuple[float, int]]]:
+    prefix = [0] * (len(order) + 1)
+    for i, v in enumerate(order):
+        prefix[i + 1] = prefix[i] | 1 << v
+    return prefix, [sel.best(v, prefix[i]) for i, v in enumerate(order)]
+
+
+def _best_insertion(sel: _Selector, order: list[int], prefix: list[int], local, i: int) -> tuple[float, int]:
+    """(change of the score, new position) of the best move of ``order[i]`` to another position."""
+    v, bv = order[i], 1 << order[i]
+    best_delta, best_j = 0.0, i
+    passed, allowed = 0.0, prefix[i]  # moving right: each passed node loses v, v gains it
+    for j in range(i + 1, len(order)):
+        w = order[j]
+        passed += sel.best(w, prefix[j] & ~bv)[0] - local[j][0]
+        allowed |= 1 << w
+        delta = passed + sel.best(v, allowed)[0] - local[i][0]
+        if delta < best_delta:
+            best_delta, best_j = delta, j
+    passed = 0.0  # moving left: each passed node gains v, v loses it
+    for j in range(i - 1, -1, -1):
+        w = order[j]
+        passed += sel.best(w, prefix[j] | bv)[0] - local[j][0]
+        delta = passed + sel.best(v, prefix[j])[0] - local[i][0]
+        if delta < best_delta:
+            best_delta, best_j = delta, j
+    return best_delta, best_j
+
+
+def _climb(sel: _Selector, order: list[int]) -> tuple[float, list[int], list[tuple[float, int]]]:
+    """Move one node at a time to its best position (insertion moves), until no move lowers the score."""
+    prefix, local = _locals(sel, order)
+    improved = True
+    while improved:
+        improved = False
+        for v in list(order):
+            i = order.index(v)
+            tol = 1e-9 * max(1.0, abs(sum(s for s, _ in local)))
+            delta, j = _best_insertion(sel, order, prefix, local, i)
+            if delta < -tol:
+                order.insert(j, order.pop(i))
+                prefix, local = _locals(sel, order)
+                improved = True
+    return sum(s for s, _ in local), order, local
+
+
+def _graph(order: list[int], local, nodes: list) -> nx.DiGraph:
+    g = nx.DiGraph()
+    g.add_nodes_from(nodes)
+    for v, (_, mask) in zip(order, local, strict=True):
+        g.add_edges_from((nodes[u], nodes[v]) for u in range(len(nodes)) if mask >> u & 1)
+    return g
+
+
+def order_search_result(start, score, restarts: int = 20, kick: int = 3, seed: int = 0) -> OrderSearchResult:
+    """:func:`order_search` with its bookkeeping (:class:`OrderSearchResult`)."""
+    _check_decomposable(score)
+    restarts, kick = _count("restarts", restarts, 0), _count("kick", kick, 1)
+    if isinstance(seed, bool) or not isinstance(seed, Integral):
+        raise ConfigError(f"seed must be an integer, got {seed!r}")
+    nodes = list(score.nodes)
+    order = _start_order(start, score)
+    sel = _Selector(score)
+    rng = np.random.default_rng(int(seed))
+    best, order, local = _climb(sel, order)
+    start_score, improved = best, 0
+    d = len(order)
+    for _ in range(restarts if d > 1 else 0):
+        trial = list(order)
+        for _ in range(kick):
+            v = trial.pop(int(rng.integers(d)))
+            trial.insert(int(rng.integers(d)), v)
+        value, trial, trial_local = _climb(sel, trial)
+        if value < best - 1e-9 * max(1.0, abs(best)):
+            best, order, local, improved = value, trial, trial_local, improved + 1
+    return OrderSearchResult(graph=_graph(order, local, nodes), order=[nodes[v] for v in order], score=best,
+                             start_score=start_score, climbs=1 + restarts, improved_by_restart=improved)
+
+
+def order_search(start, score, restarts: int = 20, kick: int = 3, seed: int = 0) -> nx.DiGraph:
+    """The best DAG found by order-based local search from ``start`` under a decomposable ``score``.
+
+    ``start``: a DAG (its topological order is the start) or a sequence of every variable. ``restarts``
+    iterated-local-search rounds each move ``kick`` random nodes to random positions before climbing again.
+    Returns a DiGraph over the score's variables; its score is never above the start order's best DAG.
+    """
+    return order_search_result(start, score, restarts=restarts, kick=kick, seed=seed).graph
