@@ -5,8 +5,8 @@
 - wall time to judge every arc of a 12-variable, 5000-sample graph (``load_benchmark("nongaussian", 0)``, its
   exact BIC optimum) with ``n_jobs=2`` versus ``n_jobs=1`` (target: under 30 s);
 - SHD before / after ``optimise_arcs`` on the exact BIC optimum of the 5 non-Gaussian and the 5 Gaussian
-  shipped benchmarks, for ``inverse="reverse"`` and ``"delete"``, the paper's unguarded rule and the
-  ``max_score_increase=0`` guard, with the default ensemble (all judges, equal weights) and the
+  shipped benchmarks, for ``inverse="reverse"`` and ``"delete"``, the paper's unguarded rule, the
+  ``max_score_increase=0`` guard and that guard with ``gaussian_alpha=0.01`` (:data:`GUARDS`), with the default ensemble (all judges, equal weights) and the
   ``LINEAR_JUDGES`` ensemble.
 
 Usage: ``python benchmarks/bench_direction.py [--pairs N] [--n N] [--quick]``; writes
@@ -31,6 +31,12 @@ from bnrl.structure.direction import LINEAR_JUDGES, DirectionEnsemble, evaluate_
 from bnrl.structure.exact import exact_search
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: The guards of optimise_arcs compared: none (the paper), no BIC increase, and also no Gaussian-looking pair.
+GUARDS = {
+    "none": {},
+    "max_score_increase=0": {"max_score_increase": 0.0},
+    "max_score_increase=0+gaussian_alpha=0.01": {"max_score_increase": 0.0, "gaussian_alpha": 0.01},
+}
 
 
 def main() -> None:
@@ -84,14 +90,14 @@ def main() -> None:
             for ens_name, ens in ensembles.items():
                 scores = ens.score_arcs(learned, ds.data)
                 for inverse in ("reverse", "delete"):
-                    for guard in (None, 0.0):
+                    for guard, guard_options in GUARDS.items():
                         res = optimise_arcs(
                             learned,
                             ds.data,
                             inverse=inverse,
                             ensemble=ens,
                             arc_scores=scores,
-                            max_score_increase=guard,
+                            **guard_options,
                         )
                         ch = res.changes
                         rows.append(
@@ -100,7 +106,7 @@ def main() -> None:
                                 "seed": seed,
                                 "ensemble": ens_name,
                                 "inverse": inverse,
-                                "guard": "none" if guard is None else "max_score_increase=0",
+                                "guard": guard,
                                 "n_arcs": learned.number_of_edges(),
                                 "k": res.k,
                                 "shd_before": before,

@@ -10,8 +10,9 @@ per (d, noise, seed) as in :func:`bnrl.experiments.structure.run_structure_bench
 exact optimum where the DP finishes (d <= 25 non-equal, d <= 18 equal variance), NaN elsewhere.
 
 Finished cells are written atomically to ``OUT/cells/<key>.json`` and skipped on a re-run; a cell that timed
-out is retried only with a larger ``--timeout``. Writes ``OUT/results.csv`` and prints SHD and seconds per
-method and d, with each method's time as a ratio to DAGMA's in the same run.
+out is retried only with a larger ``--timeout``; a cell that failed with an error is retried. Writes
+``OUT/results.csv`` and prints SHD and seconds per method and d, with each method's time as a ratio to
+DAGMA's in the same run.
 
 Usage: ``python benchmarks/bench_scaling.py [--d 20 30 50] [--seeds 0] [--noises gaussian nongaussian]
 [--timeout 1800] [--iterations 10000] [--jobs 2] [--methods rlss_p rlss_hc dagma ...]``.
@@ -32,8 +33,8 @@ from bnrl.experiments.structure import structure_cell
 from bnrl.io import atomic_write_frame, atomic_write_text
 
 OUT = Path(__file__).parent / "results" / "scaling"
-METHODS = ["rlss", "rlss_p", "rlss_hc", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam",
-           "directlingam", "exact"]
+METHODS = ["rlss", "rlss_p", "rlss_hc", "rlss_cp", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam",
+           "directlingam", "exact", "obs"]
 RL = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 
 
@@ -52,8 +53,8 @@ def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int) -> pd.Dat
         path = folder / f"{cell_key(cell)}.json"
         if path.exists():
             old = json.loads(path.read_text())
-            if old["status"] != "timeout" or old["timeout"] >= timeout:
-                continue
+            if old["status"] == "ok" or (old["status"] == "timeout" and old["timeout"] >= timeout):
+                continue  # done, or timed out under this limit already; an error is retried
         todo.append(cell)
     ctx = mp.get_context("spawn")
     running: list[tuple[dict, mp.Process, mp.Queue, float]] = []

@@ -225,7 +225,7 @@ def orient_cmd(
 @bench_app.command("structure")
 def bench_structure(
     out: Path = typer.Option(Path("benchmarks/results/structure"), "--out", help="Results folder."),
-    methods: str = typer.Option("rlss,rlss_p,rlss_hc,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact",
+    methods: str = typer.Option("rlss,rlss_p,rlss_hc,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact,obs",
                                 "--methods", help="Comma-separated methods."),
     seeds: str = typer.Option("0,1,2,3,4", "--seeds", help="Comma-separated seeds."),
     noises: str = typer.Option("gaussian,nongaussian", "--noises", help="gaussian and/or nongaussian."),

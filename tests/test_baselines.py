@@ -28,7 +28,7 @@ from bnrl.structure.baselines import (
 )
 from bnrl.structure.notears import notears_linear
 
-METHODS = ["pc", "ges", "hc", "k2", "notears", "icalingam", "directlingam", "dagma", "exact"]
+METHODS = ["pc", "ges", "hc", "k2", "notears", "icalingam", "directlingam", "dagma", "exact", "obs"]
 CPDAG_METHODS = {"pc", "ges"}
 
 

@@ -157,6 +157,27 @@ def test_ensemble_serial_equals_parallel_and_deterministic():
     np.testing.assert_allclose(serial["score"], expected)
 
 
+
+def _judge_in_a_pool_worker(seed):
+    import warnings
+
+    ds = make_benchmark(d=4, n=400, noise="nongaussian", seed=seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scores = DirectionEnsemble(CHEAP, n_jobs=2).score_arcs(ds.dag, ds.data)
+    return scores, [str(w.message) for w in caught]
+
+
+def test_ensemble_inside_a_pool_worker_runs_serially():
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(1) as pool:  # pool workers are daemonic: they may not start a process pool of their own
+        scores, messages = pool.apply(_judge_in_a_pool_worker, (2,))
+    ds = make_benchmark(d=4, n=400, noise="nongaussian", seed=2)
+    pd.testing.assert_frame_equal(scores, DirectionEnsemble(CHEAP, n_jobs=1).score_arcs(ds.dag, ds.data))
+    assert any("daemonic" in m for m in messages)
+
 # ----------------------------------------------------------------------------------------------------------
 # arc optimisation
 # ----------------------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ name               what runs                                                    
 ``directlingam``   ``lingam.DirectLiNGAM(random_state=seed)``, ``|w| > 0.3``                      DAG
 ``dagma``          ``dagma.linear.DagmaLinear(loss_type="l2")``, ``lambda1=0.02``, ``w_threshold=0.3``  DAG
 ``exact``          :func:`bnrl.structure.exact.exact_search` on :class:`bnrl.scores.BICScore`    DAG
+``obs``            :func:`bnrl.structure.ordering.order_search` (eq. 11) from one random order    DAG
 =================  ===========================================================================  ==========
 
 Conventions
@@ -33,7 +34,7 @@ Conventions
   optimisers, whose ``h(W)`` is only ~0), the weakest edges are dropped until the graph is acyclic and the
   threshold used is recorded in ``params["dag_threshold"]``.
 * ``seed`` fixes every random choice: K2's node order, FastICA (ICA-LiNGAM), DirectLiNGAM's
-  ``random_state``; PC, GES, hill climbing, NOTEARS, DAGMA and the exact search are deterministic. The same
+  ``random_state``, OBS's start order and restarts; PC, GES, hill climbing, NOTEARS, DAGMA and the exact search are deterministic. The same
   ``(method, data, seed, params)`` always gives the same graph.
 * ``seconds`` is the wall time of the search itself (library imports and result conversion excluded).
 
@@ -671,3 +672,20 @@ def _exact(
     with clock:
         res = exact_search(BICScore(frame, variance=variance), max_parents=max_parents, time_limit=time_limit)
     return res.graph.copy(), None, {"score": res.score}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# order-based search
+# ----------------------------------------------------------------------------------------------------------
+@_baseline("obs")
+def _obs(frame, seed, clock, restarts: int = 20, kick: int = 3):
+    """Order-based search (Teyssier & Koller 2005; :func:`bnrl.structure.ordering.order_search`) under eq. 11
+    from ``random_orders(columns, 1, seed)[0]``: the peer that says what RLSS's start order is worth. Options
+    ``restarts`` (20), ``kick`` (3)."""
+    from bnrl.scores import BICScore
+    from bnrl.structure.ordering import order_search
+
+    start = random_orders(list(frame.columns), 1, seed=seed)[0]
+    with clock:
+        graph = order_search(start, BICScore(frame, variance="nonequal"), restarts=restarts, kick=kick, seed=seed)
+    return graph, None, {"start_order": list(start)}

@@ -498,6 +498,13 @@ def _call(task):
 
 
 def _run_tasks(tasks: list, n_jobs: int, backend: str) -> list[float]:
+    import multiprocessing
+
+    if backend == "process" and n_jobs > 1 and multiprocessing.current_process().daemon:
+        # a pool worker (e.g. a benchmark cell) may not start processes of its own: judge serially instead
+        warnings.warn("DirectionEnsemble: running the judges serially, since this is a daemonic process "
+                      "(a multiprocessing pool worker), which cannot start a process pool", stacklevel=3)
+        n_jobs = 1
     if n_jobs == 1 or len(tasks) <= 1:
         try:
             from threadpoolctl import threadpool_limits
