@@ -1,0 +1,255 @@
+"""The uncertain-environment control loop of Sec 3.4, one episode at a time, top to bottom.
+
+bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`bnrl.envs.uncertain`):
+
+* Step 1: the Bayesian network among the agents is ``A_i -> M_i`` for every agent ``i``: the commanded move
+  ``A_i`` and the move ``M_i`` its actuator made (:func:`actuator_network`). The fault probabilities are
+  the "unknown environmental parameters" the network's CPTs must learn.
+* Steps 2-5: the team's policy. Any callable from stacked observations to desired moves; bnrl's is a
+  trained ATMA actor (:func:`atma_policy`: attention over the other agents' observations, Step 5). The
+  structure search of Steps 2-4 (RLSS) is not re-run here: the actuator network's structure is given.
+* Step 6: the agents act; every step adds one row ``(A_i, M_i)`` per agent, ``M_i`` read off the observed
+  velocity (:func:`~bnrl.envs.uncertain.observed_moves`), never off the simulator's ground truth. A step
+  where some agent's move is unreadable (a collision) is left out: read as the nearest move, those steps
+  biased the fault estimate from 0.90 to 0.855 with the scripted spread policy.
+* Step 7: after every episode the CPTs' posterior is recomputed from all rows so far
+  (:class:`~bnrl.models.cpt.CPTPosterior`, Dirichlet priors, conjugate update).
+* Step 8: the network decides. For the move ``m`` the policy wants, agent ``i`` commands
+  ``argmax_c P(M_i = m | do(A_i = c))`` under the posterior (:func:`command_table`; ``A_i`` has no
+  parents, so the interventional and the conditional query agree). ``controller`` picks the CPTs:
+  ``"posterior"`` (posterior mean), ``"thompson"`` (one posterior draw per episode), and the peers
+  ``"none"`` (command what the policy wants) and ``"oracle"`` (the true fault probabilities).
+
+:func:`run_control` returns one row per episode: the return, the share of steps whose executed move was
+the desired one (ground truth, for evaluation only) and each agent's posterior fault probability with its
+credible interval (:func:`fault_estimates`). Same config, policy and seed, same result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from numbers import Integral, Real
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from bnrl.envs.mpe import check_env_name, stack_obs
+from bnrl.envs.uncertain import MIRROR, N_MOVES, _check_probs, make_faulty_env, observed_moves
+from bnrl.errors import ConfigError
+
+__all__ = ["CONTROLLERS", "ControlConfig", "actuator_network", "atma_policy", "command_table",
+           "fault_estimates", "landmark_policy", "run_control"]
+
+#: ``ControlConfig.controller`` values: the network's two decision rules and the two peers.
+CONTROLLERS = ("posterior", "thompson", "none", "oracle")
+
+
+@dataclass
+class ControlConfig:
+    env: str = "spread"
+    """the task: spread, line or formation"""
+    n_agents: int = 3
+    """number of agents"""
+    fault_prob: float | tuple[float, ...] = 0.9
+    """each agent's (unknown) probability that its move is mirrored; one number or one per agent"""
+    episodes: int = 300
+    """episodes of the loop"""
+    max_cycles: int = 25
+    """steps per episode"""
+    controller: str = "posterior"
+    """posterior | thompson | none | oracle (module docstring)"""
+    prior: str = "k2"
+    """CPTPosterior prior of every CPT column: k2 (Dirichlet(1, ..., 1)), uniform or bdeu"""
+    level: float = 0.9
+    """credible level of the reported fault-probability intervals"""
+    interval_draws: int = 400
+    """posterior draws behind each interval"""
+    seed: int = 0
+    """seed of the environment resets, the faults and the Thompson draws"""
+    progress: bool = False
+    """show a tqdm progress bar"""
+
+
+def _check(cfg: ControlConfig) -> np.ndarray:
+    check_env_name(cfg.env)
+    for name in ("n_agents", "episodes", "max_cycles", "interval_draws"):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, Integral) or value < (2 if name == "n_agents" else 1):
+            raise ConfigError(f"{name} must be an integer >= {2 if name == 'n_agents' else 1}, got {value!r}")
+    if cfg.controller not in CONTROLLERS:
+        raise ConfigError(f"controller must be one of {CONTROLLERS}, got {cfg.controller!r}")
+    if not isinstance(cfg.level, Real) or not 0 < cfg.level < 1:
+        raise ConfigError(f"level must lie strictly between 0 and 1, got {cfg.level!r}")
+    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, Integral):
+        raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
+    return _check_probs(cfg.fault_prob, cfg.n_agents)
+
+
+def actuator_network(agents) -> nx.DiGraph:
+    """Step 1: ``A_<agent> -> M_<agent>`` for every agent (commanded move -> executed move)."""
+    g = nx.DiGraph()
+    g.add_edges_from((f"A_{a}", f"M_{a}") for a in agents)
+    return g
+
+
+def command_table(cpts: np.ndarray) -> np.ndarray:
+    """Step 8: ``table[i, m]`` = the command ``c`` maximising ``cpts[i, c, m] = P(M_i = m | do(A_i = c))``.
+
+    Ties (e.g. under a flat prior) go to ``c = m``, commanding what is wanted.
+    """
+    cpts = np.asarray(cpts, dtype=float)
+    n, k, _ = cpts.shape
+    bonus = 1e-9 * np.eye(k)[None]  # prefer the identity among equal probabilities
+    return (cpts + bonus).argmax(axis=1)
+
+
+def _cpt_stack(cpts: dict, agents) -> np.ndarray:
+    return np.stack([np.asarray(cpts[f"M_{a}"], dtype=float) for a in agents])
+
+
+def fault_estimates(posterior, agents, level: float = 0.9, draws: int = 400, seed: int = 0) -> pd.DataFrame:
+    """Each agent's fault probability under the CPT posterior: ``P(M_i = mirror(a) | A_i = a)`` averaged over
+    the four moves ``a``, weighted by how often each was commanded (a move never commanded has only its
+    prior, which says nothing of the fault). Columns ``agent, mean, lower, upper`` (equal-tailed ``level``
+    interval of ``draws`` posterior draws); NaN for an agent that has commanded no move yet."""
+    samples = posterior.posterior_samples(draws, seed=seed)
+    moves = np.arange(1, N_MOVES)
+    rows = []
+    for a in agents:
+        theta = samples[f"M_{a}"].numpy()  # (draws, command, move)
+        weight = posterior.counts_[f"M_{a}"][moves].sum(axis=1)
+        if not weight.sum() > 0:
+            rows.append({"agent": a, "mean": np.nan, "lower": np.nan, "upper": np.nan})
+            continue
+        fault = theta[:, moves, MIRROR[moves]] @ (weight / weight.sum())
+        lo, hi = np.quantile(fault, [(1 - level) / 2, (1 + level) / 2])
+        rows.append({"agent": a, "mean": float(fault.mean()), "lower": float(lo), "upper": float(hi)})
+    return pd.DataFrame(rows)
+
+
+def landmark_policy(obs: np.ndarray) -> np.ndarray:
+    """A scripted spread policy: agent ``i`` moves along the larger axis towards landmark ``i``.
+
+    spread's observation is ``[vel, pos, landmark rel. positions, ...]``, so landmark ``i`` is at
+    ``obs[i, 4 + 2i : 6 + 2i]`` relative to agent ``i``. A cheap team policy for tests and tutorials.
+    """
+    obs = np.asarray(obs, dtype=float)
+    n = obs.shape[0]
+    rel = np.stack([obs[i, 4 + 2 * i : 6 + 2 * i] for i in range(n)])
+    horizontal = np.abs(rel[:, 0]) >= np.abs(rel[:, 1])
+    moves = np.where(horizontal, np.where(rel[:, 0] < 0, 1, 2), np.where(rel[:, 1] < 0, 3, 4))
+    return np.where(np.abs(rel).max(axis=1) < 0.05, 0, moves)
+
+
+def atma_policy(run_dir, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """A trained ATMA actor (:func:`bnrl.marl.atma.load_policy`) as a desired-move policy (arg-max moves)."""
+    import torch
+
+    from bnrl.marl.atma import load_policy
+    from bnrl.marl.common import greedy_actions, sample_actions
+
+    policy, _, _ = load_policy(run_dir)
+    choose = greedy_actions if deterministic else sample_actions
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return choose(policy(obs)).numpy()
+
+    return act
+
+
+def run_control(config: ControlConfig | None = None, policy: Callable | None = None, **overrides) -> pd.DataFrame:
+    """Run the Sec 3.4 loop (module docstring); one row per episode.
+
+    ``policy`` maps stacked observations ``(n_agents, obs_dim)`` to desired moves ``(n_agents,)``; default
+    :func:`landmark_policy` (spread only). Columns: ``episode, return`` (summed reward, mean per agent),
+    ``on_target`` (share of agent-steps whose executed move was the desired one), ``readable`` (share of
+    the episode's steps whose moves could all be read, hence used by Step 7), and per agent
+    ``fault_mean_<agent>, fault_lower_<agent>, fault_upper_<agent>`` after the episode's update (NaN for
+    the peers, which learn nothing). ``frame.attrs["config"]`` is the config used.
+    """
+    from bnrl.models.cpt import CPTPosterior
+
+    if config is not None and not isinstance(config, ControlConfig):
+        raise ConfigError(f"config must be a ControlConfig (or None), got {type(config).__name__}")
+    unknown = sorted(set(overrides) - set(ControlConfig.__dataclass_fields__))
+    if unknown:
+        raise ConfigError(f"unknown option(s) {unknown}; ControlConfig's fields are "
+                          f"{sorted(ControlConfig.__dataclass_fields__)}")
+    cfg = ControlConfig(**{**(asdict(config) if config is not None else {}), **overrides})
+    true_fault = _check(cfg)
+    if policy is None:
+        if cfg.env != "spread":
+            raise ConfigError(f"the default landmark_policy is for spread; pass a policy for {cfg.env!r}")
+        policy = landmark_policy
+    if not callable(policy):
+        raise ConfigError(f"policy must be a callable obs -> moves, got {type(policy).__name__}")
+
+    env = make_faulty_env(cfg.env, cfg.n_agents, cfg.fault_prob, cfg.max_cycles)
+    agents = list(env.possible_agents)
+    network = actuator_network(agents)
+    states = {v: list(range(N_MOVES)) for v in network.nodes}
+    rng = np.random.default_rng(cfg.seed)
+    learns = cfg.controller in ("posterior", "thompson")
+    # the oracle's CPTs: the true P(M | A)
+    oracle = np.zeros((len(agents), N_MOVES, N_MOVES))
+    for i, p in enumerate(true_fault):
+        oracle[i, np.arange(N_MOVES), np.arange(N_MOVES)] += 1 - p
+        oracle[i, np.arange(N_MOVES), MIRROR] += p
+    table = np.tile(np.arange(N_MOVES), (len(agents), 1))  # before any data: command what is wanted
+    if cfg.controller == "oracle":
+        table = command_table(oracle)
+    commands: list[np.ndarray] = []
+    moves: list[np.ndarray] = []
+    rows = []
+    episodes = range(cfg.episodes)
+    if cfg.progress:
+        from tqdm.auto import tqdm
+
+        episodes = tqdm(episodes, desc=f"control[{cfg.controller}]")
+    for ep in episodes:
+        obs_d, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
+        total, hits, steps, readable = np.zeros(len(agents)), 0, 0, 0
+        while env.agents:
+            obs = stack_obs(obs_d, agents)
+            wanted = np.asarray(policy(obs), dtype=int)
+            if wanted.shape != (len(agents),) or wanted.min() < 0 or wanted.max() >= N_MOVES:
+                raise ConfigError(f"the policy must return {len(agents)} moves in 0..{N_MOVES - 1}, got {wanted!r}")
+            command = table[np.arange(len(agents)), wanted]  # Step 8
+            obs_d, rew, _, _, infos = env.step({a: int(command[i]) for i, a in enumerate(agents)})  # Step 6
+            total += [rew[a] for a in agents]
+            hits += sum(infos[a]["executed_action"] == wanted[i] for i, a in enumerate(agents))
+            steps += len(agents)
+            if obs_d:
+                seen = observed_moves(obs, stack_obs(obs_d, agents))
+                readable += int((seen >= 0).all())
+                if (seen >= 0).all():  # a collision hides a move: such steps are left out of Step 7
+                    commands.append(command)
+                    moves.append(seen)
+        row = {"episode": ep, "return": float(total.mean()), "on_target": hits / max(steps, 1),
+               "readable": readable / cfg.max_cycles}
+        if learns and commands:  # Step 7: the CPT posterior from every (command, move) so far
+            c, m = np.asarray(commands), np.asarray(moves)
+            data = pd.DataFrame({**{f"A_{a}": c[:, i] for i, a in enumerate(agents)},
+                                 **{f"M_{a}": m[:, i] for i, a in enumerate(agents)}})
+            posterior = CPTPosterior(network, states=states, prior=cfg.prior).fit(
+                data, method="conjugate", show_progress=False)
+            if cfg.controller == "posterior":
+                cpts = _cpt_stack(posterior.posterior_mean(), agents)
+            else:
+                draw = posterior.posterior_samples(1, seed=cfg.seed * 100_003 + ep)
+                cpts = np.stack([draw[f"M_{a}"][0].numpy() for a in agents])
+            table = command_table(cpts)
+            est = fault_estimates(posterior, agents, cfg.level, cfg.interval_draws, seed=ep)
+            for r in est.itertuples():
+                row |= {f"fault_mean_{r.agent}": r.mean, f"fault_lower_{r.agent}": r.lower,
+                        f"fault_upper_{r.agent}": r.upper}
+        else:
+            row |= {f"fault_{k}_{a}": np.nan for a in agents for k in ("mean", "lower", "upper")}
+        rows.append(row)
+    env.close()
+    frame = pd.DataFrame(rows)
+    frame.attrs["config"] = asdict(cfg)
+    return frame
