@@ -318,6 +318,49 @@ def evaluate_cmd(
         typer.echo(f"wrote {render} ({len(frames)} frames)")
 
 
+@app.command("control")
+def control_cmd(
+    fault: str = typer.Option("0.9", "--fault", help="Mirror-fault probability: one for all agents, or one per "
+                                                   "agent separated by commas (then --agents is their number)."),
+    controller: str = typer.Option("posterior", "--controller", help="posterior, thompson, none or oracle."),
+    policy: str = typer.Option("landmark", "--policy", help="landmark (scripted) or an ATMA run folder."),
+    agents: int = typer.Option(3, "--agents", help="Number of agents when --fault is one number."),
+    episodes: int = typer.Option(200, "--episodes", help="Episodes of the loop."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    out: Path | None = typer.Option(None, "--out", help="Write the per-episode table to this CSV."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Run the Sec 3.4 loop on spread with faulty actuators: learn the faults, correct the team's moves."""
+    import pandas as pd
+
+    from bnrl.control import atma_policy, run_control
+    from bnrl.io import atomic_write_frame
+
+    try:
+        probs = [float(v) for v in fault.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"--fault: cannot read {fault!r}; give probabilities like 0.9 or 0.1,0.5,0.9") from None
+    if not probs:
+        raise ConfigError("--fault needs at least one probability, e.g. 0.9")
+    fault_prob = probs[0] if len(probs) == 1 else tuple(probs)
+    n_agents = agents if len(probs) == 1 else len(probs)
+    team = None if policy == "landmark" else atma_policy(policy)
+    frame = run_control(policy=team, fault_prob=fault_prob, n_agents=n_agents, controller=controller,
+                        episodes=episodes, seed=seed, progress=progress)
+    tail = frame.tail(min(50, len(frame)))
+    typer.echo(f"{controller} on spread, fault {fault}: mean return per agent over the last {len(tail)} episodes "
+               f"{tail['return'].mean():.2f}; moves executed as wanted {tail['on_target'].mean():.1%}")
+    end = frame.iloc[-1]
+    for i in range(n_agents):
+        a = f"agent_{i}"
+        if pd.notna(end[f"fault_mean_{a}"]):
+            typer.echo(f"  {a}: posterior fault probability {end[f'fault_mean_{a}']:.3f} "
+                       f"(90% interval {end[f'fault_lower_{a}']:.3f} to {end[f'fault_upper_{a}']:.3f})")
+    if out is not None:
+        atomic_write_frame(frame, out, index=False)
+        typer.echo(f"wrote {out}")
+
+
 @bench_app.command("marl")
 def bench_marl(
     out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),

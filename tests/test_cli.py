@@ -262,3 +262,23 @@ def test_train_and_evaluate_maddpg_with_render(tmp_path: Path):
 def test_train_bad_input(tmp_path: Path, args, needle):
     proc = _run("train", "--out", str(tmp_path / "r"), "--episodes", "1", "--algo", "maddpg", *args)
     assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_control_command_learns_the_faults_and_rejects_bad_input(tmp_path):
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from bnrl.cli import app
+
+    out = tmp_path / "control.csv"
+    ok = CliRunner().invoke(app, ["control", "--fault", "0.1,0.9", "--episodes", "20", "--no-progress",
+                                  "--out", str(out)])
+    assert ok.exit_code == 0, ok.output
+    assert "agent_1: posterior fault probability 0.8" in ok.output or "agent_1: posterior fault probability 0.9" in ok.output
+    frame = pd.read_csv(out)
+    assert len(frame) == 20 and {"return", "on_target", "fault_mean_agent_0"} <= set(frame.columns)
+    for args, message in ((["--fault", "0.1,x"], "cannot read"), (["--fault", "1.5"], "fault_prob"),
+                          (["--controller", "magic"], "controller"), (["--policy", str(tmp_path / "none")], "checkpoint")):
+        proc = _run("control", "--episodes", "2", "--no-progress", *args)
+        assert proc.returncode == 2 and proc.stderr.startswith("error: ") and message in proc.stderr
+        assert "Traceback" not in proc.stderr

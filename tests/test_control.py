@@ -148,3 +148,21 @@ def test_the_loop_rejects_bad_policies():
         run_control(episodes=1, policy="atma")
     with pytest.raises(ConfigError, match="moves in 0..4"):
         run_control(episodes=1, policy=lambda obs: np.full(3, 7))
+
+
+def test_control_benchmark_grid_measures_against_its_peers(tmp_path):
+    from bnrl.experiments.control import control_cell, run_control_benchmark
+
+    frame, summary = run_control_benchmark(tmp_path, ["landmark"], faults=["0.9"], seeds=[0], episodes=12,
+                                           jobs=1, progress=False)
+    assert len(frame) == 4 and (tmp_path / "summary.csv").exists()
+    gap = summary.set_index("controller")["gap_closed"]
+    assert gap["none"] == pytest.approx(0.0) and gap["oracle"] == pytest.approx(1.0)
+    assert gap["posterior"] > 0.5
+    learned = frame.set_index("controller")
+    assert np.isnan(learned.loc["none", "fault_abs_error"]) and learned.loc["posterior", "fault_abs_error"] < 0.2
+    again, _ = run_control_benchmark(tmp_path, ["landmark"], faults=["0.9"], seeds=[0], episodes=12, jobs=1,
+                                     progress=False)  # finished cells are read back, not rerun
+    pd.testing.assert_frame_equal(frame, again)
+    with pytest.raises(ConfigError, match="fault setting"):
+        control_cell({"policy": "landmark", "fault": "0.95", "controller": "none", "seed": 0})

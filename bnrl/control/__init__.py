@@ -3,13 +3,15 @@
 from bnrl.control.loop import (
     CONTROLLERS,
     ControlConfig,
+    ControlRun,
     actuator_network,
     atma_policy,
     command_table,
     fault_estimates,
     landmark_policy,
     run_control,
+    run_control_result,
 )
 
-__all__ = ["CONTROLLERS", "ControlConfig", "actuator_network", "atma_policy", "command_table",
-           "fault_estimates", "landmark_policy", "run_control"]
+__all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
+           "fault_estimates", "landmark_policy", "run_control", "run_control_result"]

@@ -39,8 +39,8 @@ from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, _check_probs, make_faulty_env, observed_moves
 from bnrl.errors import ConfigError
 
-__all__ = ["CONTROLLERS", "ControlConfig", "actuator_network", "atma_policy", "command_table",
-           "fault_estimates", "landmark_policy", "run_control"]
+__all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
+           "fault_estimates", "landmark_policy", "run_control", "run_control_result"]
 
 #: ``ControlConfig.controller`` values: the network's two decision rules and the two peers.
 CONTROLLERS = ("posterior", "thompson", "none", "oracle")
@@ -160,6 +160,17 @@ def atma_policy(run_dir, deterministic: bool = True) -> Callable[[np.ndarray], n
     return act
 
 
+@dataclass(frozen=True, eq=False)
+class ControlRun:
+    """:func:`run_control_result`: ``frame`` (one row per episode, :func:`run_control`), ``transitions`` (the
+    ``A_<agent>, M_<agent>`` rows Step 7 learnt from) and ``posterior`` (the final
+    :class:`~bnrl.models.cpt.CPTPosterior`; None for the peers, which learn nothing)."""
+
+    frame: pd.DataFrame
+    transitions: pd.DataFrame
+    posterior: object | None
+
+
 def run_control(config: ControlConfig | None = None, policy: Callable | None = None, **overrides) -> pd.DataFrame:
     """Run the Sec 3.4 loop (module docstring); one row per episode.
 
@@ -170,6 +181,12 @@ def run_control(config: ControlConfig | None = None, policy: Callable | None = N
     ``fault_mean_<agent>, fault_lower_<agent>, fault_upper_<agent>`` after the episode's update (NaN for
     the peers, which learn nothing). ``frame.attrs["config"]`` is the config used.
     """
+    return run_control_result(config, policy, **overrides).frame
+
+
+def run_control_result(config: ControlConfig | None = None, policy: Callable | None = None,
+                       **overrides) -> ControlRun:
+    """:func:`run_control` that also returns the transitions and the final CPT posterior (:class:`ControlRun`)."""
     from bnrl.models.cpt import CPTPosterior
 
     if config is not None and not isinstance(config, ControlConfig):
@@ -204,6 +221,7 @@ def run_control(config: ControlConfig | None = None, policy: Callable | None = N
     commands: list[np.ndarray] = []
     moves: list[np.ndarray] = []
     rows = []
+    posterior = None
     episodes = range(cfg.episodes)
     if cfg.progress:
         from tqdm.auto import tqdm
@@ -252,4 +270,8 @@ def run_control(config: ControlConfig | None = None, policy: Callable | None = N
     env.close()
     frame = pd.DataFrame(rows)
     frame.attrs["config"] = asdict(cfg)
-    return frame
+    c = np.asarray(commands, dtype=int).reshape(-1, len(agents))
+    m = np.asarray(moves, dtype=int).reshape(-1, len(agents))
+    transitions = pd.DataFrame({**{f"A_{a}": c[:, i] for i, a in enumerate(agents)},
+                                **{f"M_{a}": m[:, i] for i, a in enumerate(agents)}})
+    return ControlRun(frame=frame, transitions=transitions, posterior=posterior)

@@ -1,0 +1,140 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 05 · Control in an uncertain environment (paper Sec 3.4, Steps 1-8)
+#
+# Sec 3.4 models the "unknown environmental parameters" with a prior, learns their posterior from what the
+# agents observe, and lets the Bayesian network that holds them take part in the decisions. bnrl's reading
+# (the paper names no task): spread with faulty actuators. Every step, agent $i$'s move is executed as its
+# mirror image (left $\leftrightarrow$ right, down $\leftrightarrow$ up) with a probability $p_i$ the agents
+# do not know. The network is $A_i \to M_i$ per agent (commanded move $\to$ executed move, Step 1); its CPTs
+# get Dirichlet priors and are updated after every episode (Steps 6-7); and each agent commands the move
+# $c$ that maximises $P(M_i = m \mid do(A_i = c))$ for the move $m$ the team policy wants (Step 8).
+
+# %%
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from bnrl.config import quick_mode, scaled
+from bnrl.control import CONTROLLERS, run_control, run_control_result
+from bnrl.envs.mpe import stack_obs
+from bnrl.envs.uncertain import make_faulty_env, observed_moves
+from bnrl.experiments.control import run_control_benchmark
+from bnrl.marl.atma import ATMAConfig, train
+
+print("quick mode:", quick_mode())
+
+# %% [markdown]
+# ## 1. The uncertain environment
+#
+# `make_faulty_env` wraps mpe2's `ParallelEnv`. The controllers never see which move was executed: they read
+# it off the observed velocity (`observed_moves`), and leave out the steps where a collision's contact force
+# hides it. Here every agent commands "left" and we count what its actuator did.
+
+# %%
+env = make_faulty_env("spread", 3, fault_prob=[0.0, 0.5, 0.9])
+agents = env.possible_agents
+obs, _ = env.reset(seed=0)
+counts = np.zeros((3, 5), dtype=int)
+for _ in range(scaled(full=200, quick=40)):
+    if not env.agents:
+        obs, _ = env.reset()
+    before = stack_obs(obs, agents)
+    obs, _, _, _, infos = env.step({a: 1 for a in agents})
+    if obs:
+        seen = observed_moves(before, stack_obs(obs, agents))
+        for i, m in enumerate(seen):
+            if m >= 0:
+                counts[i, m] += 1
+pd.DataFrame(counts, index=[f"{a} (p={p})" for a, p in zip(agents, [0.0, 0.5, 0.9], strict=True)],
+             columns=["no-op", "left", "right", "down", "up"])
+
+# %% [markdown]
+# ## 2. One run of the loop
+#
+# The team policy is the scripted `landmark_policy` here (agent $i$ heads for landmark $i$); section 4 uses
+# a trained ATMA actor. With $p = (0.1, 0.5, 0.9)$ the posterior must learn three different actuators.
+
+# %%
+faults = (0.1, 0.5, 0.9)
+run = run_control_result(fault_prob=faults, episodes=scaled(full=200, quick=30), seed=0)
+frame = run.frame
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.5))
+for i, (a, p) in enumerate(zip(agents, faults, strict=True)):
+    axes[0].plot(frame.episode, frame[f"fault_mean_{a}"], color=f"C{i}", label=f"{a}, true p = {p}")
+    axes[0].fill_between(frame.episode, frame[f"fault_lower_{a}"], frame[f"fault_upper_{a}"], color=f"C{i}", alpha=0.2)
+    axes[0].axhline(p, color=f"C{i}", ls=":")
+axes[0].set(xlabel="episode", ylabel="posterior fault probability (90% interval)", ylim=(0, 1))
+axes[0].legend(fontsize=8)
+axes[1].plot(frame.episode, frame["on_target"])
+axes[1].set(xlabel="episode", ylabel="share of moves executed as wanted", ylim=(0, 1))
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# Step 7's network is a pgmpy model with CPT posteriors: prior and posterior of agent 2's actuator, and the
+# what-if query "if agent 2 commands *left*, where does it go?" with its credible interval.
+
+# %%
+run.posterior.plot_cpt(f"M_{agents[2]}")
+plt.show()
+run.posterior.query([f"M_{agents[2]}"], do={f"A_{agents[2]}": 1}, samples=scaled(full=1000, quick=200))
+
+# %% [markdown]
+# ## 3. The network's controllers against their peers
+#
+# `posterior` commands by the posterior mean CPTs, `thompson` by one posterior draw per episode; `none`
+# commands what the policy wants, and `oracle` knows the true $p_i$. The same seeds drive every controller.
+
+# %%
+curves = {c: run_control(controller=c, fault_prob=faults, episodes=scaled(full=200, quick=30), seed=0)
+          for c in CONTROLLERS}
+for c, f in curves.items():
+    plt.plot(f.episode, f["return"].rolling(10, min_periods=1).mean(), label=c)
+plt.xlabel("episode")
+plt.ylabel("return (10-episode mean)")
+plt.legend()
+plt.show()
+
+# %% [markdown]
+# ## 4. With a trained ATMA team
+#
+# ATMA is trained on the fault-free task (notebook 06), then runs in the faulty one under each controller.
+# Quick mode trains only a few episodes, so its policy is weak; the benchmark (`python
+# benchmarks/bench_control.py`) uses 5,000 episodes and 3 seeds.
+
+# %%
+out = Path(tempfile.mkdtemp(prefix="bnrl-control-"))
+train(ATMAConfig(env="spread", episodes=scaled(full=3000, quick=20), max_cycles=25, seed=0,
+                 out=str(out / "atma"), progress=False))
+_, summary = run_control_benchmark(out, ["landmark", str(out / "atma")],
+                                   faults=["0.9", "mixed"], seeds=[0], episodes=scaled(full=200, quick=15),
+                                   jobs=1, progress=False)
+summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
+summary[["policy", "fault", "controller", "return_tail", "on_target", "gap_closed", "fault_abs_error"]]
+
+# %%
+pivot = summary.pivot_table(index=["policy", "fault"], columns="controller", values="return_tail")
+pivot[list(CONTROLLERS)].plot.barh(figsize=(7, 3.5))
+plt.xlabel("mean return, last episodes")
+plt.show()
+
+# %% [markdown]
+# Not in this loop yet: Steps 2-4 (re-learning the network's structure with RLSS from the interaction data;
+# here the actuator network's structure is given) and updating the policy itself from the network (Step 6's
+# "structure or parameters ... according to the reward" is read as the parameters only).
