@@ -322,7 +322,7 @@ def evaluate_cmd(
 def control_cmd(
     fault: str = typer.Option("0.9", "--fault", help="Mirror-fault probability: one for all agents, or one per "
                                                    "agent separated by commas (then --agents is their number)."),
-    controller: str = typer.Option("posterior", "--controller", help="posterior, thompson, none or oracle."),
+    controller: str = typer.Option("thompson", "--controller", help="thompson, posterior, none or oracle."),
     policy: str = typer.Option("landmark", "--policy", help="landmark (scripted) or an ATMA run folder."),
     agents: int = typer.Option(3, "--agents", help="Number of agents when --fault is one number."),
     episodes: int = typer.Option(200, "--episodes", help="Episodes of the loop."),

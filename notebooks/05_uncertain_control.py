@@ -98,8 +98,11 @@ run.posterior.query([f"M_{agents[2]}"], do={f"A_{agents[2]}": 1}, samples=scaled
 # %% [markdown]
 # ## 3. The network's controllers against their peers
 #
-# `posterior` commands by the posterior mean CPTs, `thompson` by one posterior draw per episode; `none`
-# commands what the policy wants, and `oracle` knows the true $p_i$. The same seeds drive every controller.
+# `thompson` (the default) commands by one posterior draw of the CPTs per episode, `posterior` by the
+# posterior mean; `none` commands what the policy wants, and `oracle` knows the true $p_i$. The same seeds
+# drive every controller. The posterior-mean controller can lock itself out: a move it never commanded keeps
+# its flat prior and loses to the mirrored command for good (at $p = 0.3$ it did worse than no correction in
+# the benchmark); posterior sampling keeps trying it.
 
 # %%
 curves = {c: run_control(controller=c, fault_prob=faults, episodes=scaled(full=200, quick=30), seed=0)

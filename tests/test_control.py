@@ -116,7 +116,7 @@ def test_the_loop_runs_a_trained_atma_policy(tmp_path):
                      out=str(tmp_path / "atma"), progress=False))
     frame = run_control(ControlConfig(episodes=3, max_cycles=5), policy=atma_policy(tmp_path / "atma"))
     assert len(frame) == 3 and frame["return"].notna().all()
-    assert frame.attrs["config"]["controller"] == "posterior"
+    assert frame.attrs["config"]["controller"] == "thompson"
 
 
 def test_landmark_policy_moves_towards_its_landmark():
@@ -148,6 +148,15 @@ def test_the_loop_rejects_bad_policies():
         run_control(episodes=1, policy="atma")
     with pytest.raises(ConfigError, match="moves in 0..4"):
         run_control(episodes=1, policy=lambda obs: np.full(3, 7))
+
+
+def test_thompson_sampling_escapes_the_lock_out_of_certainty_equivalence():
+    # at p = 0.3 a move the posterior-mean controller never commanded keeps its flat prior and loses to the
+    # mirrored command for good; posterior sampling keeps trying it (module docstring, measured)
+    fast = dict(fault_prob=0.3, episodes=60, seed=0)
+    runs = {c: run_control(controller=c, **fast).iloc[-20:]["on_target"].mean() for c in CONTROLLERS}
+    assert runs["thompson"] == pytest.approx(runs["oracle"], abs=0.05)
+    assert runs["posterior"] < runs["oracle"] - 0.05
 
 
 def test_control_benchmark_grid_measures_against_its_peers(tmp_path):

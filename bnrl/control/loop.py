@@ -17,8 +17,15 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
 * Step 8: the network decides. For the move ``m`` the policy wants, agent ``i`` commands
   ``argmax_c P(M_i = m | do(A_i = c))`` under the posterior (:func:`command_table`; ``A_i`` has no
   parents, so the interventional and the conditional query agree). ``controller`` picks the CPTs:
-  ``"posterior"`` (posterior mean), ``"thompson"`` (one posterior draw per episode), and the peers
-  ``"none"`` (command what the policy wants) and ``"oracle"`` (the true fault probabilities).
+  ``"thompson"`` (default: one posterior draw per episode, posterior sampling), ``"posterior"`` (the
+  posterior mean, certainty-equivalent control), and the peers ``"none"`` (command what the policy wants)
+  and ``"oracle"`` (the true fault probabilities).
+
+Measured (``benchmarks/bench_control.py``): the posterior-mean controller can lock itself out. A move that
+was never commanded keeps its flat prior (``P(M = m | A = c) = 0.2``), so at ``p = 0.3`` the wrong command,
+whose learnt ``P(M = m | A = mirror(m)) ~ 0.3``, beats it and the right one is never tried again; it then
+did worse than no correction at all. Thompson sampling keeps trying it and matched the oracle on every
+fault setting, which is why it is the default.
 
 :func:`run_control` returns one row per episode: the return, the share of steps whose executed move was
 the desired one (ground truth, for evaluation only) and each agent's posterior fault probability with its
@@ -43,7 +50,7 @@ __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "at
            "fault_estimates", "landmark_policy", "run_control", "run_control_result"]
 
 #: ``ControlConfig.controller`` values: the network's two decision rules and the two peers.
-CONTROLLERS = ("posterior", "thompson", "none", "oracle")
+CONTROLLERS = ("thompson", "posterior", "none", "oracle")
 
 
 @dataclass
@@ -58,8 +65,8 @@ class ControlConfig:
     """episodes of the loop"""
     max_cycles: int = 25
     """steps per episode"""
-    controller: str = "posterior"
-    """posterior | thompson | none | oracle (module docstring)"""
+    controller: str = "thompson"
+    """thompson | posterior | none | oracle (module docstring)"""
     prior: str = "k2"
     """CPTPosterior prior of every CPT column: k2 (Dirichlet(1, ..., 1)), uniform or bdeu"""
     level: float = 0.9
