@@ -128,9 +128,11 @@ summary[["score gap", "shd", "tpr", "fdr", "nnz"]]
 # ### The greedy step after the 0.3 cut, three readings
 #
 # Sec 3.2 removes edges greedily; on a search graph in a non-generating order the one-shot 0.3 cut can
-# remove needed edges, which removal alone never puts back. bnrl's default also lets the greedy step
-# restore a cut search edge (`prune_moves="remove_restore"`); `hill_climb` adds, removes and reverses any
-# arc. The last row is the peer: the same hill climbing from the empty graph, without any RL search.
+# remove needed edges, which removal alone never puts back. bnrl's default under this equal-variance score
+# also lets the greedy step restore a cut search edge (`prune_moves="remove_restore"`); `hill_climb` adds,
+# removes and reverses any arc. The last row is the peer: the same hill climbing from the empty graph,
+# without any RL search. Under eq. 11's per-node variances the default is an order search from the search
+# graph's topological order instead (`prune_moves="order"`, notebook 03), where arc moves stall.
 
 # %%
 cut = prune_by_coefficients(model.search_graph_, X)

@@ -106,6 +106,7 @@ def test_the_loop_learns_the_fault_and_recovers_the_oracle():
     assert runs["none"].filter(like="fault_mean").isna().all().all()  # the peers learn nothing
     assert (post["readable"] > 0.5).all()
     pd.testing.assert_frame_equal(post, run_control(controller="posterior", **fast))  # same seed, same result
+    pd.testing.assert_frame_equal(runs["thompson"], run_control(controller="thompson", **fast))
 
 
 def test_the_loop_runs_a_trained_atma_policy(tmp_path):
@@ -168,6 +169,8 @@ def test_control_benchmark_grid_measures_against_its_peers(tmp_path):
     gap = summary.set_index("controller")["gap_closed"]
     assert gap["none"] == pytest.approx(0.0) and gap["oracle"] == pytest.approx(1.0)
     assert gap["posterior"] > 0.5
+    regret = summary.set_index("controller")["regret_per_episode"]
+    assert regret["oracle"] == pytest.approx(0.0) and regret["none"] > regret["thompson"] > 0
     learned = frame.set_index("controller")
     assert np.isnan(learned.loc["none", "fault_abs_error"]) and learned.loc["posterior", "fault_abs_error"] < 0.2
     again, _ = run_control_benchmark(tmp_path, ["landmark"], faults=["0.9"], seeds=[0], episodes=12, jobs=1,

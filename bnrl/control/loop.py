@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.envs.mpe import check_env_name, stack_obs
-from bnrl.envs.uncertain import MIRROR, N_MOVES, _check_probs, make_faulty_env, observed_moves
+from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env, observed_moves
 from bnrl.errors import ConfigError
 
 __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
@@ -91,7 +91,7 @@ def _check(cfg: ControlConfig) -> np.ndarray:
         raise ConfigError(f"level must lie strictly between 0 and 1, got {cfg.level!r}")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, Integral):
         raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
-    return _check_probs(cfg.fault_prob, cfg.n_agents)
+    return check_fault_prob(cfg.fault_prob, cfg.n_agents)
 
 
 def actuator_network(agents) -> nx.DiGraph:

@@ -24,7 +24,8 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from bnrl.envs.mpe import check_env_name, make_env
 from bnrl.errors import ConfigError
 
-__all__ = ["MIRROR", "N_MOVES", "READ_TOLERANCE", "FaultyActuators", "make_faulty_env", "observed_moves"]
+__all__ = ["MIRROR", "N_MOVES", "READ_TOLERANCE", "FaultyActuators", "check_fault_prob", "make_faulty_env",
+           "observed_moves"]
 
 #: mpe2's discrete moves: 0 no-op, 1 left, 2 right, 3 down, 4 up.
 N_MOVES = 5
@@ -35,7 +36,8 @@ _DAMPING, _DT, _SENSITIVITY = 0.25, 0.1, 5.0
 _UNIT = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=float)
 
 
-def _check_probs(fault_prob, n_agents: int) -> np.ndarray:
+def check_fault_prob(fault_prob, n_agents: int) -> np.ndarray:
+    """``fault_prob`` as one probability per agent, or :class:`ConfigError` naming what is wrong."""
     if isinstance(fault_prob, Real) and not isinstance(fault_prob, bool):
         probs = np.full(n_agents, float(fault_prob))
     elif isinstance(fault_prob, Sequence | np.ndarray) and not isinstance(fault_prob, str):
@@ -55,7 +57,7 @@ class FaultyActuators(BaseParallelWrapper):
 
     def __init__(self, env, fault_prob=0.5):
         super().__init__(env)
-        self.fault_prob = _check_probs(fault_prob, len(env.possible_agents))
+        self.fault_prob = check_fault_prob(fault_prob, len(env.possible_agents))
         self._rng = np.random.default_rng()
 
     def reset(self, seed=None, options=None):

@@ -5,7 +5,9 @@ spread with faulty actuators and reduces it to the last ``tail`` episodes' retur
 the final posterior fault estimates against the truth. ``policy`` is ``"landmark"`` (the scripted team) or a
 trained ATMA run folder. :func:`run_control_benchmark` runs the grid through
 :func:`bnrl.experiments.run_grid` (resumable, atomic) and :func:`summarize_control` measures every
-controller against the two peers of the same run: ``gap_closed = (R - R_none) / (R_oracle - R_none)``.
+controller against the two peers of the same run: ``gap_closed = (R - R_none) / (R_oracle - R_none)`` on
+the last episodes, and ``regret_per_episode`` (the oracle's mean return over all episodes minus the
+controller's: what learning the fault cost).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ FAULTS: dict[str, tuple[float, ...]] = {
 
 
 def control_cell(cell: dict) -> dict:
-    """One run of the loop; returns ``return_tail, on_target_tail, readable`` and, for the learning
+    """One run of the loop; returns ``return_tail`` (last ``tail`` episodes), ``return_all`` (every
+    episode, learning included), ``on_target_tail, readable`` and, for the learning
     controllers, ``fault_abs_error`` (mean over agents) and ``fault_covered`` (share of agents whose final
     credible interval holds the true probability)."""
     from bnrl.control import atma_policy, run_control
@@ -40,8 +43,8 @@ def control_cell(cell: dict) -> dict:
     frame = run_control(policy=policy, fault_prob=truth, n_agents=len(truth), controller=cell["controller"],
                         episodes=int(cell.get("episodes", 200)), seed=int(cell["seed"]))
     tail = frame.iloc[-int(cell.get("tail", 50)):]
-    out = {"return_tail": float(tail["return"].mean()), "on_target_tail": float(tail["on_target"].mean()),
-           "readable": float(frame["readable"].mean())}
+    out = {"return_tail": float(tail["return"].mean()), "return_all": float(frame["return"].mean()),
+           "on_target_tail": float(tail["on_target"].mean()), "readable": float(frame["readable"].mean())}
     end = frame.iloc[-1]
     agents = [f"agent_{i}" for i in range(len(truth))]
     means = np.array([end[f"fault_mean_{a}"] for a in agents], dtype=float)
@@ -75,7 +78,7 @@ def summarize_control(frame: pd.DataFrame) -> pd.DataFrame:
     none-to-oracle return gap that the controller closes (peers from the same run and seeds)."""
     keys = ["policy", "fault", "controller"]
     table = frame.groupby(keys, sort=False).agg(
-        return_tail=("return_tail", "mean"), return_sd=("return_tail", "std"),
+        return_tail=("return_tail", "mean"), return_sd=("return_tail", "std"), return_all=("return_all", "mean"),
         on_target=("on_target_tail", "mean"), fault_abs_error=("fault_abs_error", "mean"),
         fault_covered=("fault_covered", "mean"), seeds=("seed", "nunique")).reset_index()
     peers = table.pivot_table(index=["policy", "fault"], columns="controller", values="return_tail")
@@ -86,4 +89,8 @@ def summarize_control(frame: pd.DataFrame) -> pd.DataFrame:
         gap = oracle - none
         rows.append((r.return_tail - none) / gap if abs(gap) > 1e-9 else np.nan)
     table["gap_closed"] = rows
+    # the price of learning: the oracle's mean return over all episodes minus the controller's
+    oracle_all = table[table.controller == "oracle"].set_index(["policy", "fault"])["return_all"]
+    table["regret_per_episode"] = [oracle_all.get((r.policy, r.fault), np.nan) - r.return_all
+                                   for r in table.itertuples(index=False)]
     return table
