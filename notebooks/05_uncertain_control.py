@@ -29,6 +29,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from IPython.display import display
 
 from bnrl.config import quick_mode, scaled
 from bnrl.control import CONTROLLERS, run_control, run_control_result
@@ -36,6 +37,7 @@ from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import make_faulty_env, observed_moves
 from bnrl.experiments.control import run_control_benchmark
 from bnrl.marl.atma import ATMAConfig, train
+from bnrl.widgets import WhatIfPanel
 
 print("quick mode:", quick_mode())
 
@@ -94,6 +96,19 @@ plt.show()
 run.posterior.plot_cpt(f"M_{agents[2]}")
 plt.show()
 run.posterior.query([f"M_{agents[2]}"], do={f"A_{agents[2]}": 1}, samples=scaled(full=1000, quick=200))
+
+# %% [markdown]
+# The same question, interactive (live in JupyterLab, `make lab`): pick an agent's commanded move, observed
+# or set, and read the executed move's posterior with its interval. Driven from code below: agent 2
+# commanding *left* (state 1).
+
+# %%
+panel = WhatIfPanel(run.posterior, target=f"M_{agents[2]}", variables=[f"A_{agents[2]}", f"M_{agents[2]}"],
+                    samples=scaled(full=1000, quick=200))
+display(panel.widget)
+panel.modes[f"A_{agents[2]}"].value = "do"
+panel.states[f"A_{agents[2]}"].value = "1"
+panel.answer.round(3)
 
 # %% [markdown]
 # ## 3. The network's controllers against their peers
