@@ -11,7 +11,7 @@ the truth). Resumable (``bnrl.experiments.run_grid``); writes ``benchmarks/resul
 and ``summary.csv``.
 
 Usage: ``python benchmarks/bench_control.py [--policies landmark atma] [--seeds 0 1 2] [--episodes 200]
-[--atma-episodes 5000] [--jobs 2]``.
+[--atma-episodes 5000] [--jobs 2] [--backend ray]``.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--atma-episodes", type=int, default=5000)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     policies = []
@@ -45,7 +46,7 @@ def main() -> None:
         else:
             policies.append(name)
     _, summary = run_control_benchmark(args.out, policies, args.faults, seeds=args.seeds, episodes=args.episodes,
-                                       jobs=args.jobs)
+                                       jobs=args.jobs, backend=args.backend)
     summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
     print(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
 

@@ -328,6 +328,8 @@ def control_cmd(
     episodes: int = typer.Option(200, "--episodes", help="Episodes of the loop."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     out: Path | None = typer.Option(None, "--out", help="Write the per-episode table to this CSV."),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="Save the loop's state here every 50 "
+                                                                      "episodes; a rerun resumes from it."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Run the Sec 3.4 loop on spread with faulty actuators: learn the faults, correct the team's moves."""
@@ -346,7 +348,8 @@ def control_cmd(
     n_agents = agents if len(probs) == 1 else len(probs)
     team = None if policy == "landmark" else atma_policy(policy)
     frame = run_control(policy=team, fault_prob=fault_prob, n_agents=n_agents, controller=controller,
-                        episodes=episodes, seed=seed, progress=progress)
+                        episodes=episodes, seed=seed, progress=progress,
+                        checkpoint=str(checkpoint) if checkpoint is not None else None)
     tail = frame.tail(min(50, len(frame)))
     typer.echo(f"{controller} on spread, fault {fault}: mean return per agent over the last {len(tail)} episodes "
                f"{tail['return'].mean():.2f}; moves executed as wanted {tail['on_target'].mean():.1%}")

@@ -178,3 +178,36 @@ def test_control_benchmark_grid_measures_against_its_peers(tmp_path):
     pd.testing.assert_frame_equal(frame, again)
     with pytest.raises(ConfigError, match="fault setting"):
         control_cell({"policy": "landmark", "fault": "0.95", "controller": "none", "seed": 0})
+
+
+def test_step7_sequential_updates_equal_one_fit_on_everything():
+    from bnrl.control import run_control_result
+    from bnrl.models.cpt import CPTPosterior
+
+    run = run_control_result(fault_prob=[0.2, 0.7], n_agents=2, episodes=8, seed=1)
+    batch = CPTPosterior(actuator_network(["agent_0", "agent_1"]), states={
+        v: list(range(5)) for v in ["A_agent_0", "M_agent_0", "A_agent_1", "M_agent_1"]}, prior="k2").fit(
+        run.transitions, method="conjugate", show_progress=False)
+    for v, a in batch.alpha_post_.items():
+        np.testing.assert_allclose(run.posterior.alpha_post_[v], a)
+    # the last row's estimate is the final posterior's (draws seeded by the episode)
+    from bnrl.control import fault_estimates
+
+    est = fault_estimates(run.posterior, ["agent_0", "agent_1"], seed=7).set_index("agent")
+    assert est.loc["agent_1", "mean"] == pytest.approx(run.frame.iloc[-1]["fault_mean_agent_1"], abs=0.02)
+
+
+def test_an_interrupted_loop_resumes_to_the_same_result(tmp_path):
+    ck = tmp_path / "loop.pt"
+    settings = dict(fault_prob=[0.3, 0.8], n_agents=2, seed=4, controller="thompson")
+    straight = run_control(episodes=12, **settings)
+    first = run_control(episodes=7, checkpoint=str(ck), checkpoint_every=3, **settings)  # "interrupted" at 7
+    assert ck.exists() and len(first) == 7
+    resumed = run_control(episodes=12, checkpoint=str(ck), checkpoint_every=3, **settings)
+    pd.testing.assert_frame_equal(resumed, straight, check_dtype=False)
+    with pytest.raises(ConfigError, match="other settings"):
+        run_control(episodes=12, checkpoint=str(ck), **{**settings, "seed": 5})
+    with pytest.raises(ConfigError, match="already holds"):
+        run_control(episodes=5, checkpoint=str(ck), **settings)
+    with pytest.raises(ConfigError, match="checkpoint_every"):
+        run_control(episodes=5, checkpoint_every=0)

@@ -12,8 +12,10 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
   velocity (:func:`~bnrl.envs.uncertain.observed_moves`), never off the simulator's ground truth. A step
   where some agent's move is unreadable (a collision) is left out: read as the nearest move, those steps
   biased the fault estimate from 0.90 to 0.855 with the scripted spread policy.
-* Step 7: after every episode the CPTs' posterior is recomputed from all rows so far
-  (:class:`~bnrl.models.cpt.CPTPosterior`, Dirichlet priors, conjugate update).
+* Step 7: after every episode the CPTs' posterior is updated with that episode's rows
+  (:class:`~bnrl.models.cpt.CPTPosterior`, Dirichlet priors, conjugate update with the previous posterior
+  as the prior: sequential Bayesian updating, equal to one fit on all rows, at a cost per episode that does
+  not grow with the run).
 * Step 8: the network decides. For the move ``m`` the policy wants, agent ``i`` commands
   ``argmax_c P(M_i = m | do(A_i = c))`` under the posterior (:func:`command_table`; ``A_i`` has no
   parents, so the interventional and the conditional query agree). ``controller`` picks the CPTs:
@@ -37,6 +39,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from numbers import Integral, Real
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -77,11 +80,21 @@ class ControlConfig:
     """seed of the environment resets, the faults and the Thompson draws"""
     progress: bool = False
     """show a tqdm progress bar"""
+    checkpoint: str | None = None
+    """a file to save the loop's state to every ``checkpoint_every`` episodes and at the end, atomically; a
+    run that finds one with the same settings resumes after its last saved episode"""
+    checkpoint_every: int = 50
+    """episodes between checkpoints"""
+
+
+#: Options that may differ between an interrupted run and its resumption.
+_RESUMABLE = ("episodes", "progress", "checkpoint", "checkpoint_every")
+_CHECKPOINT_VERSION = 1
 
 
 def _check(cfg: ControlConfig) -> np.ndarray:
     check_env_name(cfg.env)
-    for name in ("n_agents", "episodes", "max_cycles", "interval_draws"):
+    for name in ("n_agents", "episodes", "max_cycles", "interval_draws", "checkpoint_every"):
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, Integral) or value < (2 if name == "n_agents" else 1):
             raise ConfigError(f"{name} must be an integer >= {2 if name == 'n_agents' else 1}, got {value!r}")
@@ -116,17 +129,20 @@ def _cpt_stack(cpts: dict, agents) -> np.ndarray:
     return np.stack([np.asarray(cpts[f"M_{a}"], dtype=float) for a in agents])
 
 
-def fault_estimates(posterior, agents, level: float = 0.9, draws: int = 400, seed: int = 0) -> pd.DataFrame:
+def fault_estimates(posterior, agents, level: float = 0.9, draws: int = 400, seed: int = 0,
+                    counts: dict | None = None) -> pd.DataFrame:
     """Each agent's fault probability under the CPT posterior: ``P(M_i = mirror(a) | A_i = a)`` averaged over
     the four moves ``a``, weighted by how often each was commanded (a move never commanded has only its
     prior, which says nothing of the fault). Columns ``agent, mean, lower, upper`` (equal-tailed ``level``
-    interval of ``draws`` posterior draws); NaN for an agent that has commanded no move yet."""
+    interval of ``draws`` posterior draws); NaN for an agent that has commanded no move yet. ``counts``:
+    the (command, move) counts behind the posterior (default ``posterior.counts_``)."""
+    counts = posterior.counts_ if counts is None else counts
     samples = posterior.posterior_samples(draws, seed=seed)
     moves = np.arange(1, N_MOVES)
     rows = []
     for a in agents:
         theta = samples[f"M_{a}"].numpy()  # (draws, command, move)
-        weight = posterior.counts_[f"M_{a}"][moves].sum(axis=1)
+        weight = np.asarray(counts[f"M_{a}"])[moves].sum(axis=1)
         if not weight.sum() > 0:
             rows.append({"agent": a, "mean": np.nan, "lower": np.nan, "upper": np.nan})
             continue
@@ -178,6 +194,60 @@ class ControlRun:
     posterior: object | None
 
 
+def _transitions(commands, moves, agents) -> pd.DataFrame:
+    c = np.asarray(commands, dtype=int).reshape(-1, len(agents))
+    m = np.asarray(moves, dtype=int).reshape(-1, len(agents))
+    return pd.DataFrame({**{f"A_{a}": c[:, i] for i, a in enumerate(agents)},
+                         **{f"M_{a}": m[:, i] for i, a in enumerate(agents)}})
+
+
+def _save(cfg: ControlConfig, done: int, rng, table, alpha, prior_alpha, commands, moves, rows) -> None:
+    import json
+
+    import torch
+
+    from bnrl.io import atomic_torch_save
+
+    def tensors(d):
+        return None if d is None else {k: torch.as_tensor(v) for k, v in d.items()}
+
+    atomic_torch_save({
+        "version": _CHECKPOINT_VERSION, "config": json.dumps(asdict(cfg)), "episodes_done": done,
+        "rng": json.dumps(rng.bit_generator.state), "table": torch.as_tensor(table),
+        "alpha": tensors(alpha), "prior_alpha": tensors(prior_alpha),
+        "commands": torch.as_tensor(np.asarray(commands, dtype=np.int64).reshape(-1, table.shape[0])),
+        "moves": torch.as_tensor(np.asarray(moves, dtype=np.int64).reshape(-1, table.shape[0])),
+        "rows": json.dumps(rows)}, cfg.checkpoint)
+
+
+def _resume(cfg: ControlConfig, rng, commands, moves, rows):
+    """Load ``cfg.checkpoint`` into the loop's state; refuse one written with other settings."""
+    import json
+
+    import torch
+
+    state = torch.load(cfg.checkpoint, map_location="cpu", weights_only=True)
+    if state.get("version") != _CHECKPOINT_VERSION:
+        raise ConfigError(f"{cfg.checkpoint} is not a control-loop checkpoint of this bnrl; remove it")
+    saved, now = json.loads(state["config"]), asdict(cfg)
+    differ = sorted(k for k in now if k not in _RESUMABLE and saved.get(k) != now[k])
+    if differ:
+        raise ConfigError(f"checkpoint {cfg.checkpoint} was written with other settings ({', '.join(differ)}); "
+                          "use another checkpoint file or the same settings")
+    if state["episodes_done"] > cfg.episodes:
+        raise ConfigError(f"checkpoint {cfg.checkpoint} already holds {state['episodes_done']} episodes, more than "
+                          f"episodes={cfg.episodes}")
+    rng.bit_generator.state = json.loads(state["rng"])
+    commands.extend(state["commands"].numpy())
+    moves.extend(state["moves"].numpy())
+    rows.extend(json.loads(state["rows"]))
+
+    def arrays(d):
+        return None if d is None else {k: v.numpy() for k, v in d.items()}
+
+    return state["episodes_done"], state["table"].numpy(), arrays(state["alpha"]), arrays(state["prior_alpha"])
+
+
 def run_control(config: ControlConfig | None = None, policy: Callable | None = None, **overrides) -> pd.DataFrame:
     """Run the Sec 3.4 loop (module docstring); one row per episode.
 
@@ -227,16 +297,20 @@ def run_control_result(config: ControlConfig | None = None, policy: Callable | N
         table = command_table(oracle)
     commands: list[np.ndarray] = []
     moves: list[np.ndarray] = []
-    rows = []
-    posterior = None
-    episodes = range(cfg.episodes)
+    rows: list[dict] = []
+    alpha = prior_alpha = None  # the current posterior's and the prior's Dirichlet concentrations
+    start = 0
+    if cfg.checkpoint and Path(cfg.checkpoint).exists():
+        start, table, alpha, prior_alpha = _resume(cfg, rng, commands, moves, rows)
+    episodes = range(start, cfg.episodes)
     if cfg.progress:
         from tqdm.auto import tqdm
 
-        episodes = tqdm(episodes, desc=f"control[{cfg.controller}]")
+        episodes = tqdm(episodes, desc=f"control[{cfg.controller}]", initial=start, total=cfg.episodes)
     for ep in episodes:
         obs_d, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
         total, hits, steps, readable = np.zeros(len(agents)), 0, 0, 0
+        first = len(commands)
         while env.agents:
             obs = stack_obs(obs_d, agents)
             wanted = np.asarray(policy(obs), dtype=int)
@@ -255,30 +329,36 @@ def run_control_result(config: ControlConfig | None = None, policy: Callable | N
                     moves.append(seen)
         row = {"episode": ep, "return": float(total.mean()), "on_target": hits / max(steps, 1),
                "readable": readable / cfg.max_cycles}
-        if learns and commands:  # Step 7: the CPT posterior from every (command, move) so far
-            c, m = np.asarray(commands), np.asarray(moves)
-            data = pd.DataFrame({**{f"A_{a}": c[:, i] for i, a in enumerate(agents)},
-                                 **{f"M_{a}": m[:, i] for i, a in enumerate(agents)}})
-            posterior = CPTPosterior(network, states=states, prior=cfg.prior).fit(
+        if learns and len(commands) > first:  # Step 7: this episode's rows update the posterior
+            data = _transitions(commands[first:], moves[first:], agents)
+            posterior = CPTPosterior(network, states=states, prior=cfg.prior if alpha is None else alpha).fit(
                 data, method="conjugate", show_progress=False)
+            prior_alpha = posterior.alpha_ if prior_alpha is None else prior_alpha
+            alpha = posterior.alpha_post_
             if cfg.controller == "posterior":
                 cpts = _cpt_stack(posterior.posterior_mean(), agents)
             else:
                 draw = posterior.posterior_samples(1, seed=cfg.seed * 100_003 + ep)
                 cpts = np.stack([draw[f"M_{a}"][0].numpy() for a in agents])
             table = command_table(cpts)
-            est = fault_estimates(posterior, agents, cfg.level, cfg.interval_draws, seed=ep)
+            counts = {v: alpha[v] - prior_alpha[v] for v in alpha}
+            est = fault_estimates(posterior, agents, cfg.level, cfg.interval_draws, seed=ep, counts=counts)
             for r in est.itertuples():
                 row |= {f"fault_mean_{r.agent}": r.mean, f"fault_lower_{r.agent}": r.lower,
                         f"fault_upper_{r.agent}": r.upper}
+        elif learns and rows:  # nothing readable this episode: the posterior stands
+            row |= {k: v for k, v in rows[-1].items() if k.startswith("fault_")}
         else:
             row |= {f"fault_{k}_{a}": np.nan for a in agents for k in ("mean", "lower", "upper")}
         rows.append(row)
+        if cfg.checkpoint and ((ep + 1) % cfg.checkpoint_every == 0 or ep + 1 == cfg.episodes):
+            _save(cfg, ep + 1, rng, table, alpha, prior_alpha, commands, moves, rows)
     env.close()
     frame = pd.DataFrame(rows)
     frame.attrs["config"] = asdict(cfg)
-    c = np.asarray(commands, dtype=int).reshape(-1, len(agents))
-    m = np.asarray(moves, dtype=int).reshape(-1, len(agents))
-    transitions = pd.DataFrame({**{f"A_{a}": c[:, i] for i, a in enumerate(agents)},
-                                **{f"M_{a}": m[:, i] for i, a in enumerate(agents)}})
+    transitions = _transitions(commands, moves, agents)
+    posterior = None
+    if learns and len(transitions):  # the same posterior in one fit, with the original prior (for plots)
+        posterior = CPTPosterior(network, states=states, prior=cfg.prior).fit(
+            transitions, method="conjugate", show_progress=False)
     return ControlRun(frame=frame, transitions=transitions, posterior=posterior)
