@@ -91,9 +91,11 @@ def plot_interval_answer(answer: pd.DataFrame, ax=None, title: str | None = None
     return ax
 
 
-def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None = None, cmap: str = "coolwarm_r"):
+def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None = None, cmap: str = "coolwarm_r",
+                     label: str = "ensemble score (+: as drawn, -: inverse)"):
     """Draw a DAG with each arc coloured by its direction-ensemble score (``parent, child, score`` columns):
-    blue = direction supported, red = judged inverse, pale = weak. Returns the Axes."""
+    blue = direction supported, red = judged inverse, pale = weak; ``label`` names the colour bar (any signed
+    arc score, e.g. a regression coefficient). Returns the Axes."""
     from bnrl.graphs import to_digraph
 
     g = to_digraph(graph)
@@ -109,7 +111,7 @@ def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None
                                  edge_vmin=-lim, edge_vmax=lim, width=2, arrowsize=14, node_size=600)
     if edges:
         sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(-lim, lim))
-        plt.colorbar(sm, ax=ax, label="ensemble score (+: as drawn, -: inverse)")
+        plt.colorbar(sm, ax=ax, label=label)
     del art
     ax.set_axis_off()
     if title:

@@ -32,11 +32,12 @@ import pandas as pd
 from IPython.display import display
 
 from bnrl.config import quick_mode, scaled
-from bnrl.control import CONTROLLERS, run_control, run_control_result
+from bnrl.control import CONTROLLERS, learn_wiring, run_control, run_control_result
 from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import make_faulty_env, observed_moves
 from bnrl.experiments.control import run_control_benchmark
 from bnrl.marl.atma import ATMAConfig, train
+from bnrl.plots import draw_scored_arcs
 from bnrl.widgets import WhatIfPanel
 
 print("quick mode:", quick_mode())
@@ -69,7 +70,7 @@ pd.DataFrame(counts, index=[f"{a} (p={p})" for a, p in zip(agents, [0.0, 0.5, 0.
 # %% [markdown]
 # ## 2. One run of the loop
 #
-# The team policy is the scripted `landmark_policy` here (agent $i$ heads for landmark $i$); section 4 uses
+# The team policy is the scripted `landmark_policy` here (agent $i$ heads for landmark $i$); section 5 uses
 # a trained ATMA actor. With $p = (0.1, 0.5, 0.9)$ the posterior must learn three different actuators.
 
 # %%
@@ -130,7 +131,27 @@ plt.legend()
 plt.show()
 
 # %% [markdown]
-# ## 4. With a trained ATMA team
+# ## 4. Steps 2-4 on the loop's data: learning the wiring
+#
+# The network above takes $A_i \to M_i$ as given. Steps 2-4 learn a structure from observation data with the
+# paper's RL search and a linear model: here RLSS_P (eq. 11, order-search step) over every agent's commanded
+# and executed unit accelerations, collected by the run of section 2. A mirror fault of probability $p$ gives
+# a command the linear effect $1 - 2p$ on its own axis: $+0.8$ for agent 0, none for agent 1 (no command
+# helps it on average), $-0.8$ for agent 2. Arcs are coloured by their coefficient; the weak arcs that the
+# time-correlated data leave (below 0.3, Sec 4.2's threshold) are dropped and listed.
+
+# %%
+wiring = learn_wiring(run.transitions, n_iterations=scaled(full=2000, quick=100), seed=0)
+arcs = pd.DataFrame([(u, v, d["weight"]) for u, v, d in wiring.edges(data=True)],
+                    columns=["parent", "child", "score"])
+draw_scored_arcs(wiring, arcs, title="learnt actuator wiring", label="coefficient (+: forwards, -: mirrored)")
+plt.show()
+print("dropped as weak:", wiring.graph["dropped"], " reversed (commands are interventions):",
+      wiring.graph["reversed"])
+arcs
+
+# %% [markdown]
+# ## 5. With a trained ATMA team
 #
 # ATMA is trained on the fault-free task (notebook 06), then runs in the faulty one under each controller.
 # Quick mode trains only a few episodes, so its policy is weak; the benchmark (`python
@@ -153,6 +174,6 @@ plt.xlabel("mean return, last episodes")
 plt.show()
 
 # %% [markdown]
-# Not in this loop yet: Steps 2-4 (re-learning the network's structure with RLSS from the interaction data;
-# here the actuator network's structure is given) and updating the policy itself from the network (Step 6's
-# "structure or parameters ... according to the reward" is read as the parameters only).
+# Not in this loop yet: feeding the learnt wiring (section 4) back into the decision network (the loop keeps
+# $A_i \to M_i$, which the CPTs can fit whatever the wiring), and updating the policy itself from the
+# network (Step 6's "structure or parameters ... according to the reward" is read as the parameters only).

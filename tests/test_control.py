@@ -211,3 +211,51 @@ def test_an_interrupted_loop_resumes_to_the_same_result(tmp_path):
         run_control(episodes=5, checkpoint=str(ck), **settings)
     with pytest.raises(ConfigError, match="checkpoint_every"):
         run_control(episodes=5, checkpoint_every=0)
+
+
+@pytest.fixture(scope="module")
+def loop_run():
+    from bnrl.control import run_control_result
+
+    return run_control_result(fault_prob=[0.1, 0.5, 0.9], episodes=60, seed=0)
+
+
+@pytest.mark.parametrize("method, params", [("rlss_p", {"n_iterations": 100}), ("obs", {})])
+def test_steps_2_to_4_learn_each_actuators_wiring(loop_run, method, params):
+    from bnrl.control import learn_wiring, wiring_frame
+
+    frame = wiring_frame(loop_run.transitions)
+    assert frame.shape == (len(loop_run.transitions), 12) and set(np.unique(frame.to_numpy())) <= {-1.0, 0.0, 1.0}
+    g = learn_wiring(loop_run.transitions, method=method, **params)
+    w = nx_weights(g)
+    # the healthy actuator drives its own axes forwards (1 - 2 * 0.1), the faulty one backwards (1 - 2 * 0.9)
+    for axis in "xy":
+        assert w[(f"cmd_{axis}_agent_0", f"move_{axis}_agent_0")] == pytest.approx(0.8, abs=0.1)
+        assert w[(f"cmd_{axis}_agent_2", f"move_{axis}_agent_2")] == pytest.approx(-0.8, abs=0.1)
+    # at p = 0.5 no command moves the agent on average; no agent's command moves another
+    for u, v in g.edges:
+        assert not (v.startswith("move_") and v.endswith("agent_1")), (u, v)
+        if u.startswith("cmd_") and v.startswith("move_"):
+            assert u.rsplit("_", 1)[1] == v.rsplit("_", 1)[1], (u, v)
+    assert all(abs(x) >= 0.3 for x in w.values())
+    assert not any(v.startswith("cmd_") and u.startswith("move_") for u, v in g.edges)
+
+
+def nx_weights(g):
+    return {(u, v): d["weight"] for u, v, d in g.edges(data=True)}
+
+
+def test_learn_wiring_bad_input(loop_run):
+    from bnrl.control import learn_wiring
+
+    with pytest.raises(ConfigError, match="DataFrame"):
+        learn_wiring(loop_run.transitions.to_numpy())
+    with pytest.raises(ConfigError, match="missing"):
+        learn_wiring(loop_run.transitions.drop(columns=["M_agent_1"]))
+    with pytest.raises(ConfigError, match="moves 0..4"):
+        learn_wiring(loop_run.transitions.assign(A_agent_0=-1))
+    with pytest.raises(ConfigError, match="min_weight"):
+        learn_wiring(loop_run.transitions, min_weight=-1)
+    still = loop_run.transitions.assign(A_agent_0=0)  # agent 0 never commands a move: its cmd columns are constant
+    g = learn_wiring(still, method="obs")
+    assert {"cmd_x_agent_0", "cmd_y_agent_0"} <= set(g.graph["constant"])

@@ -5,9 +5,11 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
 * Step 1: the Bayesian network among the agents is ``A_i -> M_i`` for every agent ``i``: the commanded move
   ``A_i`` and the move ``M_i`` its actuator made (:func:`actuator_network`). The fault probabilities are
   the "unknown environmental parameters" the network's CPTs must learn.
-* Steps 2-5: the team's policy. Any callable from stacked observations to desired moves; bnrl's is a
-  trained ATMA actor (:func:`atma_policy`: attention over the other agents' observations, Step 5). The
-  structure search of Steps 2-4 (RLSS) is not re-run here: the actuator network's structure is given.
+* Step 5: the team's policy. Any callable from stacked observations to desired moves; bnrl's is a trained
+  ATMA actor (:func:`atma_policy`: attention over the other agents' observations).
+* Steps 2-4 (RLSS on observation data, a linear model, the penalty schedule) run on the loop's collected
+  transitions in :func:`bnrl.control.wiring.learn_wiring`, which recovers each actuator's wiring. The loop
+  itself keeps the given network ``A_i -> M_i``, whose CPTs fit any wiring of one agent.
 * Step 6: the agents act; every step adds one row ``(A_i, M_i)`` per agent, ``M_i`` read off the observed
   velocity (:func:`~bnrl.envs.uncertain.observed_moves`), never off the simulator's ground truth. A step
   where some agent's move is unreadable (a collision) is left out: read as the nearest move, those steps
