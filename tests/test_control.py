@@ -115,9 +115,14 @@ def test_the_loop_runs_a_trained_atma_policy(tmp_path):
     train(ATMAConfig(env="spread", n_agents=3, episodes=3, max_cycles=5, batch_size=8, hidden=8, embed=8,
                      buffer_size=200, update_every=2, learning_starts=8, checkpoint_every=0,
                      out=str(tmp_path / "atma"), progress=False))
-    frame = run_control(ControlConfig(episodes=3, max_cycles=5), policy=atma_policy(tmp_path / "atma"))
+    policy = atma_policy(tmp_path / "atma")
+    frame = run_control(ControlConfig(episodes=3, max_cycles=5), policy=policy)
     assert len(frame) == 3 and frame["return"].notna().all()
     assert frame.attrs["config"]["controller"] == "thompson"
+    with pytest.raises(ConfigError, match="trained on 'spread'"):
+        run_control(episodes=1, env="line", policy=policy)
+    with pytest.raises(ConfigError, match="team size"):
+        run_control(episodes=1, n_agents=4, fault_prob=0.5, policy=policy)
 
 
 def test_landmark_policy_moves_towards_its_landmark():

@@ -175,13 +175,14 @@ def atma_policy(run_dir, deterministic: bool = True) -> Callable[[np.ndarray], n
     from bnrl.marl.atma import load_policy
     from bnrl.marl.common import greedy_actions, sample_actions
 
-    policy, _, _ = load_policy(run_dir)
+    policy, meta, _ = load_policy(run_dir)
     choose = greedy_actions if deterministic else sample_actions
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             return choose(policy(obs)).numpy()
 
+    act.env, act.obs_dim = meta["env"], meta["obs_dim"]  # checked by run_control against its environment
     return act
 
 
@@ -285,6 +286,14 @@ def run_control_result(config: ControlConfig | None = None, policy: Callable | N
 
     env = make_faulty_env(cfg.env, cfg.n_agents, cfg.fault_prob, cfg.max_cycles)
     agents = list(env.possible_agents)
+    trained_env, obs_dim = getattr(policy, "env", None), getattr(policy, "obs_dim", None)
+    if trained_env is not None and trained_env != cfg.env:
+        raise ConfigError(f"the policy was trained on {trained_env!r} but the loop runs {cfg.env!r}; "
+                          f"pass env={trained_env!r}")
+    if obs_dim is not None and obs_dim != env.observation_space(agents[0]).shape[0]:
+        raise ConfigError(f"the policy reads {obs_dim} numbers per observation, {cfg.env} with "
+                          f"n_agents={cfg.n_agents} gives {env.observation_space(agents[0]).shape[0]}; "
+                          "use the team size it was trained with")
     network = actuator_network(agents)
     states = {v: list(range(N_MOVES)) for v in network.nodes}
     rng = np.random.default_rng(cfg.seed)
