@@ -68,6 +68,13 @@ def test_observed_moves_read_the_velocity():
         observed_moves(np.zeros((3, 6)), np.zeros((2, 6)))
 
 
+def test_faulty_env_rejects_a_move_that_does_not_exist():
+    env = make_faulty_env("spread", 3, 0.5)
+    env.reset(seed=0)
+    with pytest.raises(ConfigError, match="not a move"):
+        env.step({a: 7 for a in env.possible_agents})
+
+
 @pytest.mark.parametrize("bad", [1.5, -0.1, [0.1, 0.2], "half", True, [0.1, "x", 0.2]])
 def test_bad_fault_probabilities(bad):
     with pytest.raises(ConfigError, match="fault_prob"):

@@ -20,13 +20,10 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.envs.uncertain import N_MOVES
+from bnrl.envs.uncertain import MOVE_VECTORS, N_MOVES
 from bnrl.errors import ConfigError
 
 __all__ = ["learn_wiring", "wiring_frame"]
-
-_UNIT = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=float)
-
 
 def _agents(transitions: pd.DataFrame) -> list[str]:
     if not isinstance(transitions, pd.DataFrame):
@@ -48,7 +45,8 @@ def wiring_frame(transitions: pd.DataFrame) -> pd.DataFrame:
     agents = _agents(transitions)
     cols = {}
     for a in agents:
-        cmd, move = _UNIT[transitions[f"A_{a}"].to_numpy()], _UNIT[transitions[f"M_{a}"].to_numpy()]
+        cmd = MOVE_VECTORS[transitions[f"A_{a}"].to_numpy()]
+        move = MOVE_VECTORS[transitions[f"M_{a}"].to_numpy()]
         cols |= {f"cmd_x_{a}": cmd[:, 0], f"cmd_y_{a}": cmd[:, 1], f"move_x_{a}": move[:, 0],
                  f"move_y_{a}": move[:, 1]}
     return pd.DataFrame(cols)

@@ -24,8 +24,8 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from bnrl.envs.mpe import check_env_name, make_env
 from bnrl.errors import ConfigError
 
-__all__ = ["MIRROR", "N_MOVES", "READ_TOLERANCE", "FaultyActuators", "check_fault_prob", "make_faulty_env",
-           "observed_moves"]
+__all__ = ["MIRROR", "MOVE_VECTORS", "N_MOVES", "READ_TOLERANCE", "FaultyActuators", "check_fault_prob",
+           "make_faulty_env", "observed_moves"]
 
 #: mpe2's discrete moves: 0 no-op, 1 left, 2 right, 3 down, 4 up.
 N_MOVES = 5
@@ -33,7 +33,8 @@ N_MOVES = 5
 MIRROR = np.array([0, 2, 1, 4, 3])
 # mpe2's dynamics (core.World): v' = (1 - damping) v + (force / mass) dt, force = 5 * unit move.
 _DAMPING, _DT, _SENSITIVITY = 0.25, 0.1, 5.0
-_UNIT = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=float)
+#: The unit acceleration of each move (x, y), in :data:`MIRROR`'s order.
+MOVE_VECTORS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=float)
 
 
 def check_fault_prob(fault_prob, n_agents: int) -> np.ndarray:
@@ -70,6 +71,8 @@ class FaultyActuators(BaseParallelWrapper):
         for i, agent in enumerate(self.env.possible_agents):
             if agent in actions:
                 a = int(actions[agent])
+                if not 0 <= a < N_MOVES:
+                    raise ConfigError(f"{agent}'s action {actions[agent]!r} is not a move 0..{N_MOVES - 1}")
                 executed[agent] = int(MIRROR[a]) if self._rng.random() < self.fault_prob[i] else a
         obs, rew, term, trunc, infos = self.env.step(executed)
         infos = {agent: {**infos.get(agent, {}), "executed_action": executed[agent]} for agent in infos}
@@ -101,6 +104,6 @@ def observed_moves(obs_before: np.ndarray, obs_after: np.ndarray) -> np.ndarray:
         raise ConfigError(f"observations must be two (n_agents, obs_dim) arrays of one shape, got "
                           f"{before.shape} and {after.shape}")
     dv = (after[:, :2] - (1 - _DAMPING) * before[:, :2]) / (_SENSITIVITY * _DT)
-    dist = ((dv[:, None, :] - _UNIT[None]) ** 2).sum(axis=2)
+    dist = ((dv[:, None, :] - MOVE_VECTORS[None]) ** 2).sum(axis=2)
     move = dist.argmin(axis=1)
     return np.where(dist.min(axis=1) <= READ_TOLERANCE**2, move, -1)

@@ -782,17 +782,17 @@ class RLSS_P(RLSS):
         frame = _as_frame(X)
         self.search_graph_, self.search_score_ = self.graph_, self.score_
         moves = self.prune_moves_
-        if moves == "order":
+        if moves == "order":  # in place of the cut and the greedy step
             g = order_search(self.search_graph_, self.score_object_, restarts=cfg.order_restarts, seed=cfg.seed)
         else:
             g = prune_by_coefficients(
                 self.graph_, frame, threshold=cfg.prune_threshold, standardize=cfg.prune_standardize
             )
-        if cfg.prune_greedy and moves != "order":
-            if moves == "hill_climb":
+            if cfg.prune_greedy and moves == "hill_climb":
                 g = hill_climb(g, self.score_object_)
-            else:
-                g = greedy_edge_removal(g, self.score_object_, restore=self.search_graph_ if moves == "remove_restore" else None)
+            elif cfg.prune_greedy:
+                restore = self.search_graph_ if moves == "remove_restore" else None
+                g = greedy_edge_removal(g, self.score_object_, restore=restore)
         nodes = list(frame.columns)
         adj = nx.to_numpy_array(g, nodelist=nodes, weight=None).astype("int64")
         self.graph_ = g
