@@ -10,7 +10,7 @@ how well the final posterior knows the fault (absolute error; share of agents wh
 the truth). Resumable (``bnrl.experiments.run_grid``); writes ``benchmarks/results/control/results.csv``
 and ``summary.csv``.
 
-Usage: ``python benchmarks/bench_control.py [--policies landmark atma] [--seeds 0 1 2] [--episodes 200]
+Also ``bnrl bench control``. Usage: ``python benchmarks/bench_control.py [--policies landmark atma] [--seeds 0 1 2] [--episodes 200]
 [--atma-episodes 5000] [--jobs 2] [--backend ray]``.
 """
 
@@ -19,14 +19,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bnrl.experiments.control import FAULTS, run_control_benchmark
+from bnrl.experiments.control import FAULTS, POLICIES, benchmark_policies, run_control_benchmark
 
 OUT = Path(__file__).parent / "results" / "control"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--policies", nargs="+", default=["landmark", "atma"], choices=["landmark", "atma"])
+    parser.add_argument("--policies", nargs="+", default=["landmark", "atma"], choices=list(POLICIES))
     parser.add_argument("--faults", nargs="+", default=list(FAULTS), choices=list(FAULTS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=200)
@@ -35,16 +35,7 @@ def main() -> None:
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
-    policies = []
-    for name in args.policies:
-        if name == "atma":
-            from bnrl.marl.atma import ATMAConfig, train
-
-            run = args.out / f"atma_spread_{args.atma_episodes}"
-            train(ATMAConfig(env="spread", episodes=args.atma_episodes, seed=0, out=str(run)))
-            policies.append(str(run))
-        else:
-            policies.append(name)
+    policies = benchmark_policies(args.policies, args.out, args.atma_episodes)
     _, summary = run_control_benchmark(args.out, policies, args.faults, seeds=args.seeds, episodes=args.episodes,
                                        jobs=args.jobs, backend=args.backend)
     summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)

@@ -92,6 +92,23 @@ def parse_assignments(text: str | None, option: str) -> dict[str, str]:
     return out
 
 
+def _choices(text: str, allowed, what: str) -> list[str]:
+    """Comma-separated names, each one of ``allowed``, else :class:`ConfigError` listing them."""
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in names if x not in allowed]
+    if bad:
+        raise ConfigError(f"unknown {what}(s) {bad}; choose from {', '.join(allowed)}")
+    return names
+
+
+def _integers(text: str, option: str) -> list[int]:
+    """Comma-separated integers, else :class:`ConfigError` naming the option."""
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"{option} must be comma-separated integers, got {text!r}") from None
+
+
 @app.command("query")
 def query_cmd(
     model: Path = typer.Argument(..., help="A discrete Bayesian network as a BIF file."),
@@ -241,14 +258,8 @@ def bench_structure(
     from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
     from bnrl.structure.learn import METHODS
 
-    names = [m.strip() for m in methods.split(",") if m.strip()]
-    bad = [m for m in names if m not in METHODS]
-    if bad:
-        raise ConfigError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
-    try:
-        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    names = _choices(methods, METHODS, "method")
+    seed_list = _integers(seeds, "--seeds")
     frame = run_structure_benchmark(out, names, noises=[x.strip() for x in noises.split(",") if x.strip()],
                                     seeds=seed_list, iterations=iterations, backend=backend, jobs=jobs,
                                     address=address,
@@ -383,23 +394,40 @@ def bench_marl(
     from bnrl.envs.mpe import check_env_name, check_n_agents
     from bnrl.experiments.marl import ALGOS, run_marl_benchmark
 
-    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
-    bad = [a for a in algo_list if a not in ALGOS]
-    if bad:
-        raise ConfigError(f"unknown algorithm(s) {bad}; choose from {', '.join(ALGOS)}")
+    algo_list = _choices(algos, ALGOS, "algorithm")
     env_list = [check_env_name(e.strip()) for e in envs.split(",") if e.strip()]
     check_n_agents(agents)
-    try:
-        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
-        sizes = [int(x) for x in transfer.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError("--seeds and --transfer take comma-separated integers") from None
+    seed_list, sizes = _integers(seeds, "--seeds"), _integers(transfer, "--transfer")
     _, summary = run_marl_benchmark(out, algo_list, env_list, seed_list, episodes, agents, backend=backend,
                                     jobs=jobs, address=address, transfer_sizes=sizes)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if sizes and (out / "transfer.csv").exists():
         typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv and returns_*.png")
+
+
+@bench_app.command("control")
+def bench_control(
+    out: Path = typer.Option(Path("benchmarks/results/control"), "--out", help="Results folder."),
+    policies: str = typer.Option("landmark,atma", "--policies", help="Comma-separated: landmark, atma."),
+    faults: str = typer.Option("0.0,0.3,0.6,0.9,mixed", "--faults", help="Comma-separated fault settings."),
+    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
+    episodes: int = typer.Option(200, "--episodes", help="Episodes of each loop."),
+    atma_episodes: int = typer.Option(5000, "--atma-episodes", help="ATMA training episodes (fault-free)."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel workers."),
+) -> None:
+    """The Sec 3.4 loop's controllers against no correction and the oracle, per policy, fault and seed."""
+    from bnrl.experiments.control import FAULTS, POLICIES, benchmark_policies, run_control_benchmark
+
+    fault_list = _choices(faults, list(FAULTS), "fault setting")
+    seed_list = _integers(seeds, "--seeds")
+    runs = benchmark_policies(_choices(policies, POLICIES, "policy name"), out, atma_episodes)
+    _, summary = run_control_benchmark(out, runs, fault_list, seeds=seed_list, episodes=episodes, jobs=jobs,
+                                       backend=backend)
+    summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
+    typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    typer.echo(f"wrote {out}/results.csv and summary.csv")
 
 
 @app.command("report")

@@ -282,3 +282,15 @@ def test_control_command_learns_the_faults_and_rejects_bad_input(tmp_path):
         proc = _run("control", "--episodes", "2", "--no-progress", *args)
         assert proc.returncode == 2 and proc.stderr.startswith("error: ") and message in proc.stderr
         assert "Traceback" not in proc.stderr
+
+
+def test_bench_control_command_runs_its_grid_and_rejects_bad_names(tmp_path):
+    out = tmp_path / "control"
+    proc = _run("bench", "control", "--out", str(out), "--policies", "landmark", "--faults", "0.9",
+                "--seeds", "0", "--episodes", "4", "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "summary.csv").exists() and "gap_closed" in proc.stdout
+    for args, message in ((["--faults", "0.95"], "fault setting"), (["--policies", "expert"], "policy name"),
+                          (["--seeds", "a"], "--seeds")):
+        bad = _run("bench", "control", "--out", str(out), "--episodes", "2", *args)
+        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and message in bad.stderr

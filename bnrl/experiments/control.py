@@ -56,6 +56,29 @@ def control_cell(cell: dict) -> dict:
     return out
 
 
+#: Team policies the benchmark knows by name (besides a trained ATMA run folder).
+POLICIES = ("landmark", "atma")
+
+
+def benchmark_policies(names, out, atma_episodes: int = 5000, progress: bool = True) -> list[str]:
+    """The grid's ``policy`` values for ``names``: ``"landmark"`` as is; ``"atma"`` trained on the fault-free
+    spread for ``atma_episodes`` into ``out/atma_spread_<episodes>`` (resumed if a run is there)."""
+    from bnrl.marl.atma import ATMAConfig, train
+
+    unknown = [n for n in names if n not in POLICIES]
+    if unknown:
+        raise ConfigError(f"unknown policy name(s) {unknown}; choose from {', '.join(POLICIES)}")
+    policies = []
+    for name in names:
+        if name == "atma":
+            run = Path(out) / f"atma_spread_{atma_episodes}"
+            train(ATMAConfig(env="spread", episodes=atma_episodes, seed=0, out=str(run), progress=progress))
+            policies.append(str(run))
+        else:
+            policies.append(name)
+    return policies
+
+
 def run_control_benchmark(out, policies, faults=tuple(FAULTS), controllers=None, seeds=(0, 1, 2),
                           episodes: int = 200, jobs: int = 2, backend: str = "local", progress: bool = True):
     """Every policy x fault x controller x seed cell (resumable under ``out``); returns (results, summary)."""
