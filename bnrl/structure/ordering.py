@@ -22,7 +22,6 @@ Readings (each measured by ``benchmarks/bench_pruning.py``):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from numbers import Integral
@@ -77,12 +76,13 @@ class _Selector:
     def __init__(self, score):
         self.score = score
         self.d, self.m = score.n_variables, score.n_samples
-        self.penalty = math.log(self.m)
         self.memo: dict[tuple[int, int], tuple[float, int]] = {}
 
     def local(self, v: int, masks: np.ndarray) -> np.ndarray:
-        rss = np.maximum(self.score.batch_local_rss(v, masks), 1e-300)
-        return self.m * np.log(rss / self.m) + masks.sum(axis=1) * self.penalty
+        """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node)."""
+        from bnrl.scores import bic_nonequal_variance
+
+        return bic_nonequal_variance(self.score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), self.m)
 
     def best(self, v: int, allowed: int) -> tuple[float, int]:
         """(local score, parent bitmask) of node ``v`` with parents chosen among the bits of ``allowed``."""
