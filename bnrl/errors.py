@@ -44,6 +44,14 @@ class TooFewRowsError(DataError):
     """The table has fewer rows than columns."""
 
 
+class MixedTypeColumnError(DataError):
+    """A column mixes kinds of values (numbers and text), or a table mixes discrete and continuous columns."""
+
+
+class TooManyStatesError(DataError):
+    """A discrete column has more distinct states than allowed (``max_states``)."""
+
+
 # --- graphs -----------------------------------------------------------------------------------------------
 class GraphError(BnrlError, ValueError):
     """A graph cannot be used as it is."""
@@ -69,3 +77,7 @@ class QueryError(BnrlError, ValueError):
 # --- configuration ----------------------------------------------------------------------------------------
 class ConfigError(BnrlError, ValueError):
     """An option or hyperparameter is out of range."""
+
+
+class CheckpointError(ConfigError):
+    """A checkpoint file is truncated, corrupt or not a checkpoint; it is left untouched."""
