@@ -1,4 +1,4 @@
-"""Small file helpers shared by the CLI, the report and the trainers: atomic writes."""
+"""Small file helpers shared by the CLI, the report and the trainers: atomic writes, checked checkpoint reads."""
 
 from __future__ import annotations
 
@@ -62,3 +62,27 @@ def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def load_torch_checkpoint(path: str | os.PathLike, *, weights_only: bool = True, what: str = "checkpoint"):
+    """``torch.load`` a checkpoint, turning a truncated or corrupt file into one :class:`CheckpointError`.
+
+    The message names the file and the fix, and the file is left as it is: resuming over a damaged checkpoint
+    must never silently start afresh and overwrite it.
+    """
+    import pickle
+    import zipfile
+
+    import torch
+
+    from bnrl.errors import CheckpointError
+
+    path = Path(path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=weights_only)
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, pickle.UnpicklingError, zipfile.BadZipFile,
+            AttributeError, TypeError) as err:
+        raise CheckpointError(
+            f"{what} {path} cannot be read: it is truncated, corrupt or not a torch file ({type(err).__name__}). "
+            "It was left untouched: move or delete it to start afresh, or write to another path"
+        ) from None

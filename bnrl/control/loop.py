@@ -50,6 +50,7 @@ import pandas as pd
 from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env, observed_moves
 from bnrl.errors import ConfigError
+from bnrl.io import load_torch_checkpoint
 
 __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
            "fault_estimates", "landmark_policy", "run_control", "run_control_result"]
@@ -227,10 +228,8 @@ def _resume(cfg: ControlConfig, rng, commands, moves, rows):
     """Load ``cfg.checkpoint`` into the loop's state; refuse one written with other settings."""
     import json
 
-    import torch
-
-    state = torch.load(cfg.checkpoint, map_location="cpu", weights_only=True)
-    if state.get("version") != _CHECKPOINT_VERSION:
+    state = load_torch_checkpoint(cfg.checkpoint, what="control-loop checkpoint")
+    if not isinstance(state, dict) or state.get("version") != _CHECKPOINT_VERSION:
         raise ConfigError(f"{cfg.checkpoint} is not a control-loop checkpoint of this bnrl; remove it")
     saved, now = json.loads(state["config"]), asdict(cfg)
     differ = sorted(k for k in now if k not in _RESUMABLE and saved.get(k) != now[k])

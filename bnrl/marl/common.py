@@ -24,8 +24,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from bnrl.envs.mpe import stack_obs
-from bnrl.errors import ConfigError
-from bnrl.io import atomic_torch_save, atomic_write_frame
+from bnrl.errors import CheckpointError, ConfigError
+from bnrl.io import atomic_torch_save, atomic_write_frame, load_torch_checkpoint
 
 LOG_COLUMNS = ("episode", "return", "critic_loss", "actor_loss")
 """Columns every trainer's ``log.csv`` starts with (``return`` = mean return per agent)."""
@@ -245,8 +245,10 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str |
         path = path / "checkpoint.pt"
     if not path.exists():
         raise ConfigError(f"no checkpoint at {path}: train a run into that folder first")
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    meta = state["meta"]
+    state = load_torch_checkpoint(path, what="training checkpoint")
+    meta = state.get("meta") if isinstance(state, dict) else None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path} is not a bnrl training checkpoint (no meta); move or delete it")
     for key, want in (("algo", algo), ("env", env), ("n_agents", n_agents)):
         if want is not None and meta[key] != want:
             raise ConfigError(

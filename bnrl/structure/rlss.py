@@ -1,8 +1,9 @@
 """RLSS: Bayesian-network structure search by reinforcement learning (Sec. 3.1, eqs. 9-14; RL-BIC style).
 
 One file, read top to bottom (CleanRL style): the hyperparameters (:class:`RLSSConfig`), the equations
-(:func:`decoder_logits` eq. 9, :func:`reward_eq13` eq. 13, :func:`update_lambdas` eq. 14's schedule), the
-networks, then :meth:`RLSS.fit` with the training loop in plain sight.
+(:func:`decoder_logits` eq. 9 and :func:`update_lambdas`, the penalty schedule of the text after eq. 14; eqs.
+12-13 are :func:`bnrl.scores.h_acyclicity`, :func:`bnrl.scores.not_dag_indicator` and
+:func:`bnrl.scores.reward_eq13`), the networks, then :meth:`RLSS.fit` with the training loop in plain sight.
 
 The method (Zhu, Ng & Chen, "Causal Discovery with Reinforcement Learning", ICLR 2020 -- RL-BIC -- which the
 paper follows): an encoder reads a random subsample of the data's rows (one token per variable), the
@@ -23,8 +24,8 @@ Readings of what the paper leaves vague
 * Eq. 12's ``h`` is evaluated on the sampled 0/1 matrix (``A o A = A``), by a batched ``torch.matrix_exp``.
   ``I(g not in DAGs)`` is computed exactly (transitive closure), not as ``h > tol``: a 12-cycle has
   ``h = 12/12! ~ 2.5e-8``, below RL-BIC's ``1e-5`` tolerance.
-* Eq. 14 / "the update rule on the Lagrange multiplier adopted in NOTEARS ... start the penalty weight from a
-  small value, and then gradually increase it": RL-BIC's schedule. Every ``lambda_every`` iterations
+* The penalty schedule after eq. 14, "the update rule on the Lagrange multiplier adopted in NOTEARS ... start
+  the penalty weight from a small value, and then gradually increase it": RL-BIC's schedule. Every ``lambda_every`` iterations
   ``lambda1 <- min(lambda1 + lambda1_step, lambda1_upper)`` and ``lambda2 <- min(lambda2 * lambda2_factor,
   lambda2_upper)``; ``lambda1_upper`` starts at ``score_scale`` and, whenever the best penalised graph seen so
   far is a DAG, becomes that DAG's normalised score (then every cyclic graph is penalised above the best
@@ -67,7 +68,8 @@ import torch
 from torch import nn
 
 from bnrl.errors import ConfigError
-from bnrl.scores import BICScore, GRSSScore
+from bnrl.io import load_torch_checkpoint
+from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
 
 __all__ = [
     "SCORES",
@@ -75,7 +77,6 @@ __all__ = [
     "RLSS_P",
     "RLSSConfig",
     "decoder_logits",
-    "reward_eq13",
     "update_lambdas",
 ]
 
@@ -312,15 +313,6 @@ def decoder_logits(enc: torch.Tensor, W1: torch.Tensor, W2: torch.Tensor, u: tor
     return logits.masked_fill(eye, float("-inf"))
 
 
-def reward_eq13(scores, indicator, h, lambda1: float, lambda2: float):
-    """# eq. 13 -- ``reward = -[S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)]`` (higher is better).
-
-    Elementwise over arrays or tensors of a batch: ``scores`` the (normalised) costs ``S``, ``indicator`` 0/1,
-    ``h`` the eq. 12 acyclicity values.
-    """
-    return -(scores + lambda1 * indicator + lambda2 * h)
-
-
 def update_lambdas(
     lambda1: float,
     lambda2: float,
@@ -331,7 +323,8 @@ def update_lambdas(
     lambda2_factor: float = 10.0,
     lambda2_upper: float = 0.01,
 ) -> tuple[float, float, float]:
-    """# eq. 14 schedule (RL-BIC's reading of NOTEARS' rule): raise the penalties from small values, capped.
+    """The penalty schedule of Sec. 3.1 (the text after eq. 14; RL-BIC's reading of NOTEARS' Lagrange rule):
+    raise eq. 13's penalty weights from small values, capped.
 
     ``best_dag_score`` is the lowest normalised score of a DAG seen so far (``None``: none yet) and
     ``best_cyclic_penalised`` the lowest ``S + lambda1 + lambda2 h`` of a cyclic graph seen so far, at the
@@ -347,20 +340,6 @@ def update_lambdas(
     lambda1 = min(lambda1 + lambda1_step, lambda1_upper)
     lambda2 = min(lambda2 * lambda2_factor, lambda2_upper)
     return float(lambda1), float(lambda2), float(lambda1_upper)
-
-
-def batch_h(adj: torch.Tensor) -> torch.Tensor:
-    """# eq. 12 on a batch -- ``trace(matrix_exp(A o A)) - d`` for ``(B, d, d)`` 0/1 matrices, float64."""
-    a = adj.to(torch.float64)
-    return torch.linalg.matrix_exp(a * a).diagonal(dim1=-2, dim2=-1).sum(-1) - a.shape[-1]
-
-
-def batch_cyclic(adj: torch.Tensor) -> torch.Tensor:
-    """``I(g not in DAGs)`` of eq. 13 for ``(B, d, d)`` 0/1 matrices: 1.0 iff the transitive closure has a loop."""
-    reach = (adj != 0).to(torch.float32)
-    for _ in range(max(1, math.ceil(math.log2(adj.shape[-1])))):
-        reach = torch.clamp(reach + reach @ reach, max=1.0)
-    return (reach.diagonal(dim1=-2, dim2=-1).sum(-1) > 0).to(torch.float64)
 
 
 def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -624,8 +603,8 @@ class RLSS:
                 adj_np = adj.numpy().astype(bool)
                 raw = score.score_batch(adj_np)
                 s_norm = normalise(raw)
-                cyc = batch_cyclic(adj).numpy()
-                h = batch_h(adj).numpy()
+                cyc = not_dag_indicator(adj).numpy()
+                h = h_acyclicity(adj.to(torch.float64)).numpy()
                 rew = reward_eq13(s_norm, cyc, h, state["lambda1"], state["lambda2"])
 
                 # 4. best DAG (raw score) and the cyclic graphs' Pareto front (for the lambda1 bound)
@@ -662,7 +641,7 @@ class RLSS:
                 nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
                 opt_critic.step()
 
-                # 6. eq. 14 penalty schedule
+                # 6. the penalty schedule (Sec. 3.1, after eq. 14)
                 if it % cfg.lambda_every == 0:
                     best_dag = float(normalise(np.array(state["best_score"])))
                     fr = state["front"]
@@ -725,12 +704,7 @@ class RLSS:
     def _load_checkpoint(
         path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
     ) -> None:
-        try:
-            ck = torch.load(path, weights_only=False)
-        except Exception as err:
-            raise ConfigError(
-                f"checkpoint {path} cannot be read ({err}); delete it or pass resume=False"
-            ) from err
+        ck = load_torch_checkpoint(path, weights_only=False, what="RLSS checkpoint")
         if not isinstance(ck, dict) or ck.get("version") != _CHECKPOINT_VERSION:
             raise ConfigError(
                 f"{path} is not an RLSS checkpoint of this version; delete it or pass resume=False"
