@@ -38,14 +38,16 @@ directed graph without self-loops (cycles included: that is what the eq. 13 pena
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Hashable, Iterable
-from numbers import Integral, Real
+from numbers import Integral
 from typing import Any, Literal
 
 import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_bool, check_int, check_number
 from bnrl.errors import ConfigError, GraphError, NodeMismatchError
 from bnrl.graphs import GraphLike, to_adjacency
 
@@ -55,11 +57,11 @@ __all__ = [
     "GRSSScore",
     "bic_equal_variance",
     "bic_nonequal_variance",
+    "LinearGaussianScore",
     "h_acyclicity",
-    "h_acyclicity_torch",
-    "is_dag_indicator",
+    "not_dag_indicator",
     "penalised_score",
-    "reward",
+    "reward_eq13",
 ]
 
 Variance = Literal["nonequal", "equal"]
@@ -153,8 +155,9 @@ def _mask_keys(masks: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 # scores
 # ----------------------------------------------------------------------------------------------------------
-class _LinearGaussianScore:
-    """Shared machinery: node resolution, the ``RSS_i`` cache, batched solves and the graph-level scores.
+class LinearGaussianScore:
+    """The base of :class:`BICScore` and :class:`GRSSScore`: node resolution, the ``RSS_i`` cache, batched
+    solves and the graph-level scores. Searches check ``isinstance(score, LinearGaussianScore)``.
 
     Subclasses implement :meth:`_rss_idx`: the residual sums of squares of node ``v`` on a stack of parent
     sets of one size, given as an index array ``(K, j)``.
@@ -166,9 +169,7 @@ class _LinearGaussianScore:
     def __init__(self, data, variance: Variance = "nonequal", cache: bool = True):
         x, names = _as_matrix(data)
         self.variance: str = _check_variance(variance)
-        if not isinstance(cache, bool):
-            raise ConfigError(f"cache must be True or False, got {cache!r}")
-        self.cache_enabled = cache
+        self.cache_enabled = check_bool("cache", cache)
         self.nodes: list[Hashable] = names
         self.n_samples, self.n_variables = x.shape
         self._index = {name: i for i, name in enumerate(names)}
@@ -407,7 +408,11 @@ class _LinearGaussianScore:
         )
 
 
-class BICScore(_LinearGaussianScore):
+#: Old name of :class:`LinearGaussianScore`, kept for modules not yet moved to the public name.
+_LinearGaussianScore = LinearGaussianScore
+
+
+class BICScore(LinearGaussianScore):
     """BIC cost of a linear-Gaussian DAG (eq. 10-11 with in-sample ``RSS_i``); LOWER IS BETTER.
 
     Parameters
@@ -444,7 +449,7 @@ class BICScore(_LinearGaussianScore):
         return np.maximum(rss, 0.0)
 
 
-class GRSSScore(_LinearGaussianScore):
+class GRSSScore(LinearGaussianScore):
     """The paper's generalisation score: eq. 11 with the cross-validated ``GRSS_i``; LOWER IS BETTER.
 
     Reading of the eq. 11 footnote (``GRSS_i = sum_k sum_l (x_k^i - xhat_k^i)^2 / n``): the ``m`` samples are
@@ -483,16 +488,8 @@ class GRSSScore(_LinearGaussianScore):
         seed: int | None = 0,
         cache: bool = True,
     ):
-        if isinstance(n_folds, bool) or not isinstance(n_folds, Integral):
-            raise ConfigError(f"n_folds must be an integer >= 2, got {n_folds!r}")
-        self.n_folds = int(n_folds)
-        if self.n_folds < 2:
-            raise ConfigError(
-                f"n_folds={n_folds} is too small: cross-validated GRSS needs n_folds >= 2 (e.g. 5)"
-            )
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0):
-            raise ConfigError(f"seed must be a non-negative integer or None, got {seed!r}")
-        self.seed = seed
+        self.n_folds = check_int("n_folds", n_folds, minimum=2, hint="cross-validated GRSS needs two parts (e.g. 5)")
+        self.seed = check_int("seed", seed, minimum=0, optional=True)
         super().__init__(data, variance=variance, cache=cache)
 
     def _setup(self, xc: np.ndarray) -> None:
@@ -530,7 +527,7 @@ class GRSSScore(_LinearGaussianScore):
 
 
 # ----------------------------------------------------------------------------------------------------------
-# acyclicity (eq. 12) and the penalised objective (eqs. 13-14)
+# acyclicity (eq. 12), the reward (eq. 13) and the penalised objective (eq. 14)
 # ----------------------------------------------------------------------------------------------------------
 def _square(a, what: str = "A") -> np.ndarray:
     if isinstance(a, pd.DataFrame):
@@ -548,60 +545,102 @@ def _square(a, what: str = "A") -> np.ndarray:
     return a
 
 
-def h_acyclicity(A) -> float:
-    """# eq. 12 -- NOTEARS acyclicity ``h(A) = trace(expm(A o A)) - d``; ``h = 0`` iff ``A`` is a DAG.
+def _as_square_tensor(A):
+    """``A`` if it is a torch tensor of square ``(..., d, d)`` matrices, ``None`` if it is no tensor at all."""
+    torch = sys.modules.get("torch")  # a caller holding a tensor has imported torch; others need not pay for it
+    if torch is None or not isinstance(A, torch.Tensor):
+        return None
+    if A.ndim < 2 or A.shape[-1] != A.shape[-2]:
+        raise GraphError(f"A must be a square d x d tensor (or a (B, d, d) batch), got shape {tuple(A.shape)}")
+    return A
 
-    ``A o A`` (elementwise square) makes the entries non-negative, so ``h >= 0`` with equality exactly when
-    the weighted graph has no directed cycle (self-loops included). Uses :func:`scipy.linalg.expm`.
+
+def h_acyclicity(A, *, grad: bool = False):
+    """# eq. 12 -- the NOTEARS acyclicity ``h(A) = trace(e^{A o A}) - d``; ``h = 0`` iff ``A`` is a DAG.
+
+    The paper writes ``trace(e^A) - d`` after NOTEARS (Zheng et al. 2018), whose function this is: the
+    elementwise square ``A o A`` makes the entries non-negative, so ``h >= 0`` with equality exactly when the
+    weighted graph has no directed cycle (self-loops included); on 0/1 matrices the two forms coincide.
+
+    One function for both array worlds, so the equation has one home:
+
+    * a torch tensor, one ``d x d`` matrix or a ``(B, d, d)`` batch: ``torch.linalg.matrix_exp``, returned
+      as a tensor of shape ``()`` or ``(B,)``, differentiable by autograd. Integer and boolean tensors are
+      cast to float64; pass float64 when long cycles matter (a 0/1 12-cycle has ``h = 12/12! ~ 2.5e-8``).
+    * anything else (array, DataFrame, DiGraph): one ``d x d`` matrix, validated, ``scipy.linalg.expm``;
+      returns a float, or with ``grad=True`` the pair ``(h, dh/dA)`` where ``dh/dA = 2 A o (e^{A o A})^T``
+      (NOTEARS' closed form, used by :func:`bnrl.structure.notears.notears_linear`).
+
+    >>> h_acyclicity(np.array([[0, 1], [0, 0]]))
+    0.0
+    >>> round(h_acyclicity(np.array([[0, 1], [1, 0]])), 4)  # a 2-cycle: 2 cosh(1) - 2
+    1.0862
     """
+    t = _as_square_tensor(A)
+    if t is not None:
+        if grad:
+            raise ConfigError("grad=True is for arrays; for a torch tensor call .backward() on the result")
+        import torch
+
+        if not t.is_floating_point():
+            t = t.to(torch.float64)
+        return torch.linalg.matrix_exp(t * t).diagonal(dim1=-2, dim2=-1).sum(-1) - t.shape[-1]
     from scipy.linalg import expm
 
     a = _square(A)
-    return float(np.trace(expm(a * a)) - a.shape[0])
+    e = expm(a * a)
+    h = float(np.trace(e) - a.shape[0])
+    return (h, 2.0 * e.T * a) if grad else h
 
 
-def h_acyclicity_torch(A):
-    """# eq. 12 in torch -- ``trace(matrix_exp(A * A)) - d``, differentiable in ``A`` (a square tensor)."""
-    import torch
+def not_dag_indicator(A):
+    """``I(g not in DAGs)`` of eq. 13: 1 when ``A`` (nonzero = edge) has a directed cycle or a self-loop, else 0.
 
-    if not isinstance(A, torch.Tensor):
-        A = torch.as_tensor(np.asarray(A, dtype="float64"))
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise GraphError(f"A must be a square d x d tensor, got shape {tuple(A.shape)}")
-    if not A.is_floating_point():
-        A = A.to(torch.float64)
-    return torch.trace(torch.linalg.matrix_exp(A * A)) - A.shape[0]
+    Exact, unlike ``h(A) > tol``. A torch tensor (one matrix or a ``(B, d, d)`` batch) gives a float64
+    tensor of 0/1 by a transitive closure (``ceil(log2 d)`` boolean squarings, batched); anything else
+    gives an ``int`` by :func:`networkx.is_directed_acyclic_graph`.
 
+    >>> not_dag_indicator(np.array([[0, 1], [0, 0]])), not_dag_indicator(np.array([[0, 1], [1, 0]]))
+    (0, 1)
+    """
+    t = _as_square_tensor(A)
+    if t is not None:
+        import torch
 
-def is_dag_indicator(A) -> int:
-    """``I(g not in DAGs)`` of eq. 13: 1 when ``A`` (nonzero = edge) has a directed cycle or self-loop, else 0."""
-    a = _square(A)
-    g = nx.from_numpy_array(a != 0, create_using=nx.DiGraph)
+        reach = (t != 0).to(torch.float32)
+        for _ in range(max(1, math.ceil(math.log2(t.shape[-1])))):
+            reach = torch.clamp(reach + reach @ reach, max=1.0)
+        return (reach.diagonal(dim1=-2, dim2=-1).sum(-1) > 0).to(torch.float64)
+    g = nx.from_numpy_array(_square(A) != 0, create_using=nx.DiGraph)
     return 0 if nx.is_directed_acyclic_graph(g) else 1
 
 
-def _check_lambda(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value) or value < 0:
-        raise ConfigError(f"{name}={value!r} is out of range; eq. 13 needs a finite number >= 0")
-    return float(value)
+def reward_eq13(S, indicator, h, lambda1: float, lambda2: float):
+    """# eq. 13 -- ``reward = -[S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)]``; higher is better.
 
+    Elementwise over floats, arrays or tensors of a batch: ``S`` the costs (raw or normalised, as the caller
+    scores), ``indicator`` :func:`not_dag_indicator`, ``h`` :func:`h_acyclicity`. ``-reward_eq13`` is eq. 14's
+    objective (:func:`penalised_score` for one graph and a score object).
 
-def penalised_score(score: _LinearGaussianScore, A, lambda1: float = 0.0, lambda2: float = 0.0) -> float:
-    """# eq. 14 objective -- ``S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)``; lower is better.
-
-    ``score`` is a :class:`BICScore` / :class:`GRSSScore`; ``A`` the graph's ``d x d`` adjacency (or weight)
-    matrix, read row -> column; ``S(g)`` uses its nonzero pattern and ``h`` its entries.
+    >>> reward_eq13(1.5, 1, 0.5, lambda1=2.0, lambda2=1.0)
+    -4.0
     """
-    l1 = _check_lambda("lambda1", lambda1)
-    l2 = _check_lambda("lambda2", lambda2)
-    if not isinstance(score, _LinearGaussianScore):
+    return -(S + lambda1 * indicator + lambda2 * h)
+
+
+def penalised_score(score: LinearGaussianScore, A, lambda1: float = 0.0, lambda2: float = 0.0) -> float:
+    """# eq. 14 -- the objective ``S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)`` that RLSS minimises.
+
+    ``score`` is a :class:`BICScore` / :class:`GRSSScore` (lower is better); ``A`` the graph's ``d x d``
+    adjacency (or weight) matrix, read row -> column; ``S(g)`` uses its nonzero pattern and ``h`` its entries.
+    Equal to ``-reward_eq13(S(g), I, h, lambda1, lambda2)``.
+    """
+    hint = "eq. 13's penalty weights are non-negative"
+    l1 = check_number("lambda1", lambda1, minimum=0, hint=hint)
+    l2 = check_number("lambda2", lambda2, minimum=0, hint=hint)
+    if not isinstance(score, LinearGaussianScore):
         raise ConfigError(
             f"score must be a bnrl BICScore or GRSSScore (lower-is-better), got {type(score).__name__}"
         )
     a = _square(A)
-    return float(score.score(a) + l1 * is_dag_indicator(a) + l2 * h_acyclicity(a))
-
-
-def reward(score: _LinearGaussianScore, A, lambda1: float = 0.0, lambda2: float = 0.0) -> float:
-    """# eq. 13 -- ``reward = -[S(g) + lambda1 I(g not in DAGs) + lambda2 h(A)]`` (higher is better)."""
-    return -penalised_score(score, A, lambda1, lambda2)
+    return float(-reward_eq13(score.score(a), not_dag_indicator(a), h_acyclicity(a), l1, l2))

@@ -11,17 +11,14 @@ import torch
 from bnrl.data import make_benchmark
 from bnrl.errors import BnrlError, ConfigError, DataError
 from bnrl.graphs import is_dag
-from bnrl.scores import BICScore, h_acyclicity, is_dag_indicator, reward
+from bnrl.scores import BICScore, h_acyclicity, not_dag_indicator, penalised_score, reward_eq13
 from bnrl.structure.exact import exact_search
 from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
 from bnrl.structure.rlss import (
     RLSS,
     RLSS_P,
     RLSSConfig,
-    batch_cyclic,
-    batch_h,
     decoder_logits,
-    reward_eq13,
     update_lambdas,
 )
 
@@ -77,26 +74,27 @@ def test_eq9_decoder_shape_and_no_self_loops():
     assert g[2, i, j] == pytest.approx(float(expected), rel=1e-5)
 
 
-def test_eq13_reward_matches_scores_reward(small):
+def test_eq13_batched_reward_matches_one_graph_at_a_time(small):
     score = BICScore(small.data)
     rng = np.random.default_rng(0)
     adj = rng.random((6, 5, 5)) < 0.4
     adj[:, np.arange(5), np.arange(5)] = False
     s = score.score_batch(adj)
     t = torch.as_tensor(adj.astype("float64"))
-    ind, h = batch_cyclic(t).numpy(), batch_h(t).numpy()
+    ind, h = not_dag_indicator(t).numpy(), h_acyclicity(t).numpy()
     ours = reward_eq13(s, ind, h, 2.0, 0.5)
     for b in range(6):
-        assert ind[b] == is_dag_indicator(adj[b])
+        assert ind[b] == not_dag_indicator(adj[b])
         assert h[b] == pytest.approx(h_acyclicity(adj[b]), abs=1e-9)
-        assert ours[b] == pytest.approx(reward(score, adj[b].astype(float), 2.0, 0.5), rel=1e-9)
+        assert ours[b] == pytest.approx(-penalised_score(score, adj[b].astype(float), 2.0, 0.5), rel=1e-9)
 
 
 def test_cycle_indicator_catches_long_cycles():
     a = torch.zeros(1, 12, 12)
     for i in range(12):
         a[0, i, (i + 1) % 12] = 1
-    assert batch_cyclic(a).item() == 1.0 and batch_h(a).item() < 1e-5  # h below RL-BIC's tolerance
+    assert not_dag_indicator(a).item() == 1.0
+    assert h_acyclicity(a.double()).item() < 1e-5  # h below RL-BIC's tolerance
 
 
 def test_lambda_schedule_increases_and_is_capped():
@@ -215,6 +213,7 @@ def test_rlss_p_prunes_and_never_worse_than_search(small):
     assert is_dag(est.graph_)
     assert set(est.graph_.edges) <= set(est.search_graph_.edges)
     assert est.score_ == pytest.approx(BICScore(small.data).score(est.graph_))
+    assert est.score_ <= est.search_score_ + 1e-9  # what the name says: the pruning never made it worse
 
 
 def test_config_overrides():

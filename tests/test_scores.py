@@ -14,12 +14,12 @@ from bnrl.errors import ConfigError, DataError, GraphError, MissingValueError, N
 from bnrl.scores import (
     BICScore,
     GRSSScore,
+    LinearGaussianScore,
     bic_nonequal_variance,
     h_acyclicity,
-    h_acyclicity_torch,
-    is_dag_indicator,
+    not_dag_indicator,
     penalised_score,
-    reward,
+    reward_eq13,
 )
 
 
@@ -209,15 +209,29 @@ def test_h_zero_on_dags_positive_with_cycle(truth):
     cyc = np.array([[0, 1, 0], [0, 0, 1], [1, 0, 0]])
     assert h_acyclicity(cyc) > 0
     assert h_acyclicity(pd.DataFrame(cyc)) == h_acyclicity(cyc)
-    assert is_dag_indicator(truth) == 0 and is_dag_indicator(cyc) == 1
-    assert is_dag_indicator(np.diag([0, 1.0])) == 1  # a self-loop is a cycle
+    assert not_dag_indicator(truth) == 0 and not_dag_indicator(cyc) == 1
+    assert not_dag_indicator(np.diag([0, 1.0])) == 1  # a self-loop is a cycle
+    # the tensor path (batched) gives the same values as the array path
+    batch = torch.as_tensor(np.stack([truth, np.pad(cyc, (0, len(truth) - 3))]), dtype=torch.float64)
+    assert not_dag_indicator(batch).tolist() == [0.0, 1.0]
+    np.testing.assert_allclose(h_acyclicity(batch).numpy(), [h_acyclicity(truth), h_acyclicity(cyc)], atol=1e-12)
+
+
+def test_h_gradient_is_notears_closed_form():
+    a = np.random.default_rng(1).normal(size=(4, 4)) * 0.5
+    h, g = h_acyclicity(a, grad=True)
+    assert h == h_acyclicity(a)
+    step = 1e-6
+    bumped = a.copy()
+    bumped[1, 2] += step
+    assert g[1, 2] == pytest.approx((h_acyclicity(bumped) - h) / step, rel=1e-4)
 
 
 def test_torch_h_agrees_and_is_differentiable():
     rng = np.random.default_rng(0)
     a = rng.normal(size=(6, 6)) * 0.5
     t = torch.tensor(a, requires_grad=True)
-    h = h_acyclicity_torch(t)
+    h = h_acyclicity(t)
     assert float(h.detach()) == pytest.approx(h_acyclicity(a), rel=1e-10)
     h.backward()
     analytic = expm(a * a).T * 2 * a  # NOTEARS gradient
@@ -236,7 +250,8 @@ def test_penalised_score_ordering(bench, truth):
     assert penalised_score(s, cyclic, 5.0, 2.0) == pytest.approx(base + 5.0 + 2.0 * h)
     assert penalised_score(s, cyclic, 1e4, 1.0) > penalised_score(s, cyclic, 1.0, 1.0)
     assert penalised_score(s, cyclic, 1e4, 1.0) > penalised_score(s, truth, 1e4, 1.0)
-    assert reward(s, cyclic, 5.0, 2.0) == -penalised_score(s, cyclic, 5.0, 2.0)
+    assert reward_eq13(base, 1, h, 5.0, 2.0) == pytest.approx(-penalised_score(s, cyclic, 5.0, 2.0))
+    assert isinstance(s, LinearGaussianScore)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -280,9 +295,11 @@ def test_bad_graphs_and_nodes_raise():
     with pytest.raises(GraphError, match="square"):
         h_acyclicity(np.zeros((2, 3)))
     with pytest.raises(GraphError, match="square"):
-        h_acyclicity_torch(torch.zeros(2, 3))
+        h_acyclicity(torch.zeros(2, 3))
+    with pytest.raises(ConfigError, match="backward"):
+        h_acyclicity(torch.zeros(2, 2), grad=True)
     with pytest.raises(GraphError, match="NaN"):
-        is_dag_indicator(np.array([[0, np.nan], [0, 0]]))
+        not_dag_indicator(np.array([[0, np.nan], [0, 0]]))
     with pytest.raises(ConfigError, match="lambda1"):
         penalised_score(s, np.zeros((3, 3)), -1.0, 0.0)
     with pytest.raises(ConfigError, match="BICScore or GRSSScore"):

@@ -47,7 +47,7 @@ from bnrl.structure.pruning import (
     prune_by_coefficients,
     regression_coefficients,
 )
-from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, reward_eq13, update_lambdas
+from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig, decoder_logits, update_lambdas
 from bnrl.structure.rlss_cp import RLSS_CP
 
 __all__ = [
@@ -96,6 +96,5 @@ __all__ = [
     "prune_by_coefficients",
     "random_orders",
     "regression_coefficients",
-    "reward_eq13",
     "update_lambdas",
 ]

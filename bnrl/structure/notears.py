@@ -3,7 +3,8 @@
 Solves ``min_W  1/(2n) ||X - X W||_F^2 + lambda1 ||W||_1  subject to  h(W) = tr(exp(W o W)) - d = 0`` with the
 augmented Lagrangian of the paper (``rho`` raised tenfold until ``h`` shrinks by 4x, then ``alpha += rho h``).
 Each inner problem is smooth after the usual split ``W = W+ - W-`` (``W+, W- >= 0``, the diagonal held at 0)
-and is solved by ``scipy.optimize.minimize(method="L-BFGS-B")``; ``h`` uses ``scipy.linalg.expm``. This is the
+and is solved by ``scipy.optimize.minimize(method="L-BFGS-B")``; ``h`` and its gradient are eq. 12's
+:func:`bnrl.scores.h_acyclicity` (``scipy.linalg.expm``). This is the
 original ``notears/linear.py`` algorithm (the gCastle ``Notears`` class uses the polynomial ``h`` of Yu et al.
 2019 instead). Weights ``|w| <= w_threshold`` are dropped at the end.
 
@@ -15,21 +16,13 @@ uniform interface and only fixes the result's provenance.
 from __future__ import annotations
 
 import contextlib
-from numbers import Integral, Real
 
 import numpy as np
 
+from bnrl.checks import check_int, check_number
 from bnrl.errors import ConfigError
 
 __all__ = ["notears_linear", "single_thread_blas"]
-
-
-def _positive(name: str, value, allow_zero: bool = False) -> float:
-    ok = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ConfigError(f"{name} must be a finite number {bound}, got {value!r}")
-    return float(value)
 
 
 def notears_linear(
@@ -61,18 +54,18 @@ def notears_linear(
     ConfigError
         A non-2-D ``X`` or an out-of-range option.
     """
-    import scipy.linalg as sla
     import scipy.optimize as sopt
+
+    from bnrl.scores import h_acyclicity
 
     X = np.asarray(X, dtype="float64")
     if X.ndim != 2 or X.shape[1] < 2 or X.shape[0] < 1:
         raise ConfigError(f"X must be an n x d array with d >= 2, got shape {X.shape}")
-    lambda1 = _positive("lambda1", lambda1, allow_zero=True)
-    w_threshold = _positive("w_threshold", w_threshold, allow_zero=True)
-    h_tol = _positive("h_tol", h_tol)
-    rho_max = _positive("rho_max", rho_max)
-    if isinstance(max_iter, bool) or not isinstance(max_iter, Integral) or max_iter < 1:
-        raise ConfigError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    lambda1 = check_number("lambda1", lambda1, minimum=0)
+    w_threshold = check_number("w_threshold", w_threshold, minimum=0)
+    h_tol = check_number("h_tol", h_tol, above=0)
+    rho_max = check_number("rho_max", rho_max, above=0)
+    max_iter = check_int("max_iter", max_iter, minimum=1)
 
     n, d = X.shape
     X = X - X.mean(axis=0, keepdims=True)
@@ -82,8 +75,7 @@ def notears_linear(
         return 0.5 / n * (R**2).sum(), -1.0 / n * X.T @ R
 
     def _h(W):
-        E = sla.expm(W * W)
-        return np.trace(E) - d, E.T * W * 2
+        return h_acyclicity(W, grad=True)  # eq. 12 and its gradient
 
     def _adj(w):
         return (w[: d * d] - w[d * d :]).reshape(d, d)

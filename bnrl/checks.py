@@ -1,0 +1,117 @@
+"""Argument checks shared by every bnrl module: each returns the value or raises a :class:`~bnrl.errors.ConfigError`
+that names the argument, the value it got and what it accepts.
+
+Use these at a public boundary (a config's ``validate``, a function's first lines) instead of hand-written
+``isinstance`` guards, so that two modules never accept different values for the same kind of option.
+
+* ``bool`` is never a number here: ``True`` is an ``int`` to Python, but ``n_iterations=True`` is a mistake.
+* Numbers must be finite (no NaN, no inf); ``optional=True`` lets ``None`` through unchanged.
+* ``hint`` is appended to the message: the fix, or the paper's value.
+
+>>> check_int("batch_size", 64, minimum=1)
+64
+>>> check_number("lr", 1e-3, above=0)
+0.001
+>>> check_probability("init_edge_prob", None, optional=True) is None
+True
+>>> check_choice("encoder", "mlp", ("attention", "mlp"))
+'mlp'
+>>> check_int("n_iterations", True, minimum=1)
+Traceback (most recent call last):
+    ...
+bnrl.errors.ConfigError: n_iterations=True must be an integer >= 1
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from numbers import Integral, Real
+
+from bnrl.errors import ConfigError
+
+__all__ = ["check_bool", "check_choice", "check_int", "check_number", "check_probability"]
+
+
+def _fail(name: str, value, what: str, optional: bool, hint: str):
+    if optional:
+        what = "None or " + what
+    raise ConfigError(f"{name}={value!r} must be {what}" + (f"; {hint}" if hint else ""))
+
+
+def check_int(
+    name: str,
+    value,
+    *,
+    minimum: int | None = None,
+    maximum: int | None = None,
+    optional: bool = False,
+    hint: str = "",
+) -> int | None:
+    """``value`` as an ``int`` in ``[minimum, maximum]`` (either bound may be ``None``: unbounded)."""
+    if value is None and optional:
+        return None
+    bounds = [f">= {minimum}"] if minimum is not None else []
+    bounds += [f"<= {maximum}"] if maximum is not None else []
+    what = "an integer" + (" " + " and ".join(bounds) if bounds else "")
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        _fail(name, value, what, optional, hint)
+    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+        _fail(name, value, what, optional, hint)
+    return int(value)
+
+
+def check_number(
+    name: str,
+    value,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    above: float | None = None,
+    below: float | None = None,
+    optional: bool = False,
+    hint: str = "",
+) -> float | None:
+    """``value`` as a finite ``float``; ``minimum`` / ``maximum`` are inclusive bounds, ``above`` / ``below``
+    exclusive ones (``above=0``: positive)."""
+    if value is None and optional:
+        return None
+    bounds = [f"{op} {b:g}" for op, b in ((">=", minimum), (">", above), ("<=", maximum), ("<", below))
+              if b is not None]
+    what = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        _fail(name, value, what, optional, hint)
+    if ((minimum is not None and value < minimum) or (maximum is not None and value > maximum)
+            or (above is not None and value <= above) or (below is not None and value >= below)):
+        _fail(name, value, what, optional, hint)
+    return float(value)
+
+
+def check_probability(
+    name: str, value, *, strict: bool = False, optional: bool = False, hint: str = ""
+) -> float | None:
+    """``value`` as a probability: in ``[0, 1]``, or in ``(0, 1)`` with ``strict=True``."""
+    if value is None and optional:
+        return None
+    what = "a probability in " + ("(0, 1)" if strict else "[0, 1]")
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        _fail(name, value, what, optional, hint)
+    if (strict and not 0 < value < 1) or not 0 <= value <= 1:
+        _fail(name, value, what, optional, hint)
+    return float(value)
+
+
+def check_bool(name: str, value) -> bool:
+    """``value`` if it is ``True`` or ``False`` (not 0/1, not a string)."""
+    if not isinstance(value, bool):
+        raise ConfigError(f"{name} must be True or False, got {value!r}")
+    return value
+
+
+def check_choice(name: str, value, choices: Iterable, hint: str = ""):
+    """``value`` if it is one of ``choices``; the message lists them."""
+    choices = tuple(choices)
+    if not any(value == c and type(value) is type(c) for c in choices):
+        listed = ", ".join(map(repr, choices))
+        raise ConfigError(f"{name}={value!r} is not supported; use one of {listed}" + (f"; {hint}" if hint else ""))
+    return value
