@@ -3,6 +3,10 @@ dropdown of the what-if panel, and the displayed posterior changes.
 
 Needs Debian's ``chromium`` (``apt-get install chromium``; ``.ci/run`` installs it) driven by Playwright's
 Python package with ``executable_path``; no browser is downloaded. ``BNRL_CHROMIUM`` overrides the path.
+
+Where chromium is missing (a bare laptop), the test is SKIPPED with a loud reason, so `make test` passes with
+only Python 3.11. CI's ``.ci/run`` installs chromium and sets ``BNRL_REQUIRE_BROWSER=1``, which turns a missing
+browser into a failure: CI can never go green without having run it.
 """
 
 import json
@@ -23,6 +27,28 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
                  "--disable-sync", "--no-first-run", "--disable-dev-shm-usage"]
 
 
+def find_chromium() -> str | None:
+    """The chromium executable to drive: ``BNRL_CHROMIUM`` if it names a file, else ``chromium`` on PATH."""
+    override = os.environ.get("BNRL_CHROMIUM")
+    if override:
+        return override if Path(override).is_file() else None
+    return shutil.which("chromium")
+
+
+MISSING = ("Debian's chromium is missing, so the real-browser test of notebook 04's what-if panel did NOT run "
+           "(apt-get install chromium, or set BNRL_CHROMIUM; CI requires it via BNRL_REQUIRE_BROWSER=1)")
+
+
+@pytest.fixture
+def chromium() -> str:
+    path = find_chromium()
+    if path is None:
+        if os.environ.get("BNRL_REQUIRE_BROWSER") == "1":
+            pytest.fail(MISSING)
+        pytest.skip(MISSING)
+    return path
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -30,7 +56,7 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def lab(tmp_path):
+def lab(tmp_path, chromium):
     work = tmp_path / "nb"
     work.mkdir()
     shutil.copy(ROOT / "notebooks" / "04_what_if_queries.ipynb", work)
@@ -78,12 +104,10 @@ def _diagnose(page, folder: Path) -> str:
     return f"kernel status {status!r}; screenshot {shot}; error outputs: {errors}"
 
 
-def test_what_if_panel_reacts_in_jupyterlab(lab, tmp_path):
+def test_what_if_panel_reacts_in_jupyterlab(chromium, lab, tmp_path):
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import sync_playwright
 
-    chromium = os.environ.get("BNRL_CHROMIUM") or shutil.which("chromium")
-    assert chromium, "Debian's chromium is needed for this test: apt-get install chromium (or set BNRL_CHROMIUM)"
     base, token = lab
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
@@ -135,3 +159,19 @@ def _drive(page, base: str, token: str) -> tuple[str, str]:
     after = page.evaluate("() => document.querySelector('.bnrl-summary').innerText")
     page.screenshot(path=str(Path(os.environ.get("BNRL_SCREENSHOT_DIR", "/tmp")) / "bnrl_browser_test.png"))
     return before, after
+
+
+@pytest.mark.parametrize("required", [False, True])
+def test_a_missing_browser_is_skipped_loudly_or_fails_when_required(tmp_path, required):
+    env = {**os.environ, "BNRL_CHROMIUM": str(tmp_path / "no-such-chromium")}
+    env.pop("BNRL_REQUIRE_BROWSER", None)
+    if required:
+        env["BNRL_REQUIRE_BROWSER"] = "1"
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider",
+                           f"{__file__}::test_what_if_panel_reacts_in_jupyterlab"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    if required:
+        assert proc.returncode == 1 and "1 error" in proc.stdout, proc.stdout
+    else:
+        assert proc.returncode == 0 and "1 skipped" in proc.stdout, proc.stdout
+    assert "chromium is missing" in proc.stdout
