@@ -158,13 +158,58 @@ def test_resuming_a_spent_time_budget_does_not_search_further(small, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "opts",
-    [dict(score="aic"), dict(n_iterations=0), dict(batch_size=-1), dict(time_budget_s=0), dict(encoder="lstm"),
-     dict(batch_size=30, input_batches=4), dict(hidden_dim=0), dict(no_such_option=1)],
+    ("opts", "match"),
+    [(dict(score="aic"), "score='aic' is not supported"),
+     (dict(n_iterations=0), "n_iterations=0 must be an integer >= 1"),
+     (dict(batch_size=-1), "batch_size"), (dict(time_budget_s=0), "allows no iteration"),
+     (dict(encoder="lstm"), "encoder"), (dict(batch_size=30, input_batches=4), "multiple of input_batches"),
+     (dict(hidden_dim=0), "hidden_dim"), (dict(no_such_option=1), "unknown RLSS option"),
+     (dict(n_layers=True), "n_layers=True must be an integer"), (dict(baseline_decay=1.0), "baseline_decay"),
+     (dict(init_edge_prob=1.0), r"init_edge_prob=1.0 must be None or a probability in \(0, 1\)"),
+     (dict(logit_clip=0.0), "logit_clip"), (dict(lambda2_init=-1.0), "lambda2_init"),
+     (dict(threads=0), "threads"), (dict(progress="yes"), "progress must be True or False"),
+     (dict(lr_actor=float("nan")), "lr_actor"), (dict(prune_moves="shuffle"), "prune_moves"),
+     (dict(score="bic_equal", prune_moves="order"), "sum over nodes"), (dict(order_restarts=-1), "order_restarts")],
 )
-def test_bad_options_raise(opts):
-    with pytest.raises(ConfigError):
+def test_bad_options_raise(opts, match):
+    with pytest.raises(ConfigError, match=match):
         RLSS(**opts)
+
+
+TINY = dict(FAST, n_iterations=20)
+
+
+def test_edge_bias_and_logit_clip_shape_the_initial_policy():
+    from bnrl.structure.rlss import Actor
+
+    x = torch.randn(4, 6, TINY["input_rows"])
+    off = ~torch.eye(6, dtype=torch.bool)
+    with torch.no_grad():
+        torch.manual_seed(0)
+        biased = torch.sigmoid(Actor(RLSSConfig(**TINY, init_edge_prob=0.05), 6)(x)[1])[:, off]
+        torch.manual_seed(0)
+        verbatim = Actor(RLSSConfig(**TINY, init_edge_prob=None), 6)
+        assert verbatim.bias is None  # eq. 9 with no added bias
+        assert float(biased.mean()) < float(torch.sigmoid(verbatim(x)[1])[:, off].mean())
+        clipped = Actor(RLSSConfig(**TINY, init_edge_prob=1e-6, logit_clip=2.0), 6)(x)[1]
+    assert float(clipped[:, off].min()) >= -2.0 and torch.isinf(clipped[:, ~off]).all()
+
+
+def test_lambda2_init_none_is_rl_bics_rule_and_advantage_switch_changes_the_path():
+    X = make_benchmark(d=4, n=200, seed=2).data  # RL-BIC: 10 ** -round(d / 3) = 0.1 at d = 4
+    est = RLSS(**dict(TINY, lambda_every=1000), lambda2_init=None).fit(X)
+    assert est.lambda2_ == pytest.approx(0.1)
+    plain = RLSS(**TINY, normalize_advantage=False).fit(X)
+    normed = RLSS(**TINY, normalize_advantage=True).fit(X)
+    assert not np.allclose(plain.history_["mean_reward"], normed.history_["mean_reward"])
+
+
+def test_rlss_p_cut_options_reach_the_pruning(small):
+    base = dict(TINY, score="bic", prune_moves="remove", prune_greedy=False)
+    for standardize in (False, True):
+        est = RLSS_P(**base, prune_standardize=standardize, prune_threshold=0.5).fit(small.data)
+        cut = prune_by_coefficients(est.search_graph_, small.data, threshold=0.5, standardize=standardize)
+        assert set(est.graph_.edges) == set(cut.edges)  # prune_greedy=False: the cut alone
 
 
 def test_bad_data_raise(small):

@@ -58,7 +58,6 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, fields
-from numbers import Integral, Real
 from pathlib import Path
 
 import networkx as nx
@@ -67,6 +66,7 @@ import pandas as pd
 import torch
 from torch import nn
 
+from bnrl.checks import check_bool, check_choice, check_int, check_number, check_probability
 from bnrl.errors import ConfigError
 from bnrl.io import load_torch_checkpoint
 from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
@@ -187,43 +187,23 @@ class RLSSConfig:
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
-        if self.score not in SCORES:
-            raise ConfigError(
-                f"score={self.score!r} is not supported; use one of {', '.join(map(repr, SCORES))}"
-            )
         from bnrl.structure.pruning import PRUNE_MOVES
 
-        if self.prune_moves not in ("auto", *PRUNE_MOVES):
-            raise ConfigError(
-                f"prune_moves={self.prune_moves!r} is not supported; use 'auto' or one of "
-                f"{', '.join(map(repr, PRUNE_MOVES))}"
-            )
+        check_choice("score", self.score, SCORES)
+        check_choice("encoder", self.encoder, _ENCODERS)
+        check_choice("prune_moves", self.prune_moves, ("auto", *PRUNE_MOVES))
         if self.prune_moves == "order" and self.score == "bic_equal":
             raise ConfigError(
                 "prune_moves='order' needs a score that is a sum over nodes; score='bic_equal' is not. "
                 "Use score='bic' (eq. 11) or prune_moves='hill_climb'"
             )
-        if isinstance(self.order_restarts, bool) or not isinstance(self.order_restarts, Integral) or self.order_restarts < 0:
-            raise ConfigError(f"order_restarts={self.order_restarts!r} must be an integer >= 0")
-        if self.encoder not in _ENCODERS:
-            raise ConfigError(f"encoder={self.encoder!r} is not supported; use 'attention' or 'mlp'")
-        for name in (
-            "n_iterations",
-            "batch_size",
-            "input_batches",
-            "input_rows",
-            "hidden_dim",
-            "n_heads",
-            "n_layers",
-            "decoder_hidden",
-            "critic_hidden",
-            "lambda_every",
-            "checkpoint_every",
-            "log_every",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
-                raise ConfigError(f"{name}={value!r} must be a positive integer (>= 1)")
+        for name in ("n_iterations", "batch_size", "input_batches", "input_rows", "hidden_dim", "n_heads",
+                     "n_layers", "decoder_hidden", "critic_hidden", "lambda_every", "checkpoint_every",
+                     "log_every"):
+            check_int(name, getattr(self, name), minimum=1)
+        check_int("order_restarts", self.order_restarts, minimum=0)
+        check_int("seed", self.seed, minimum=0)
+        check_int("threads", self.threads, minimum=1, optional=True)
         if self.batch_size % self.input_batches:
             raise ConfigError(
                 f"batch_size={self.batch_size} is not a multiple of input_batches={self.input_batches}; "
@@ -231,68 +211,18 @@ class RLSSConfig:
             )
         if self.hidden_dim % self.n_heads:
             raise ConfigError(f"hidden_dim={self.hidden_dim} must be a multiple of n_heads={self.n_heads}")
-        for name in (
-            "lr_actor",
-            "lr_critic",
-            "score_scale",
-            "lambda2_factor",
-            "lambda2_upper",
-            "max_grad_norm",
-        ):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, Real)
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise ConfigError(f"{name}={value!r} must be a positive finite number")
+        for name in ("lr_actor", "lr_critic", "score_scale", "lambda2_factor", "lambda2_upper", "max_grad_norm"):
+            check_number(name, getattr(self, name), above=0)
         for name in ("entropy_weight", "lambda1_init", "lambda1_step", "prune_threshold"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, Real)
-                or not (math.isfinite(value) and value >= 0)
-            ):
-                raise ConfigError(f"{name}={value!r} must be a finite number >= 0")
-        if self.init_edge_prob is not None and (
-            isinstance(self.init_edge_prob, bool)
-            or not isinstance(self.init_edge_prob, Real)
-            or not 0 < self.init_edge_prob < 1
-        ):
-            raise ConfigError(
-                f"init_edge_prob={self.init_edge_prob!r} must be None or a probability in (0, 1)"
-            )
-        if self.logit_clip is not None and (
-            isinstance(self.logit_clip, bool)
-            or not isinstance(self.logit_clip, Real)
-            or not (math.isfinite(self.logit_clip) and self.logit_clip > 0)
-        ):
-            raise ConfigError(f"logit_clip={self.logit_clip!r} must be None or a positive number (e.g. 5)")
-        if self.lambda2_init is not None and (
-            isinstance(self.lambda2_init, bool)
-            or not isinstance(self.lambda2_init, Real)
-            or not (math.isfinite(self.lambda2_init) and self.lambda2_init >= 0)
-        ):
-            raise ConfigError(f"lambda2_init={self.lambda2_init!r} must be None or a finite number >= 0")
-        if not (isinstance(self.baseline_decay, Real) and 0 <= self.baseline_decay < 1):
-            raise ConfigError(f"baseline_decay={self.baseline_decay!r} must be in [0, 1) (RL-BIC: 0.99)")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, Integral) or self.seed < 0:
-            raise ConfigError(f"seed={self.seed!r} must be a non-negative integer")
-        if self.threads is not None and (
-            isinstance(self.threads, bool) or not isinstance(self.threads, Integral) or self.threads < 1
-        ):
-            raise ConfigError(f"threads={self.threads!r} must be None or a positive integer")
-        if self.time_budget_s is not None and (
-            isinstance(self.time_budget_s, bool)
-            or not isinstance(self.time_budget_s, Real)
-            or not self.time_budget_s > 0
-        ):
-            raise ConfigError(
-                f"time_budget_s={self.time_budget_s!r} allows no iteration; use None or a positive number of seconds"
-            )
+            check_number(name, getattr(self, name), minimum=0)
+        check_probability("init_edge_prob", self.init_edge_prob, strict=True, optional=True)
+        check_number("logit_clip", self.logit_clip, above=0, optional=True, hint="e.g. 5")
+        check_number("lambda2_init", self.lambda2_init, minimum=0, optional=True)
+        check_number("baseline_decay", self.baseline_decay, minimum=0, below=1, hint="RL-BIC: 0.99")
+        check_number("time_budget_s", self.time_budget_s, above=0, optional=True,
+                     hint="a budget of 0 seconds allows no iteration")
         for name in ("normalize_advantage", "progress", "prune_standardize", "prune_greedy"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            check_bool(name, getattr(self, name))
         return self
 
 
