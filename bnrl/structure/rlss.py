@@ -32,20 +32,17 @@ Readings of what the paper leaves vague
   DAG). bnrl keeps the cyclic graphs' Pareto front in ``(normalised score, h)``, which gives RL-BIC's
   "best penalised graph over all graphs scored" exactly without storing them all.
 * ``lambda2_upper`` is 1, not RL-BIC's 0.01 (eq. 13's only graded acyclicity signal; RL-BIC's Prop. 1 holds
-  for any ``lambda2 >= 0``). With ``lambda1`` capped at the best DAG's normalised score (~1.1 on the Gaussian
-  benchmarks, where dense cyclic graphs score ~0.6), the indicator gives no gradient once no sample is a DAG
-  and ``0.01 h`` (h ~ 7-20 there) was too weak: the policy went deterministic on a dense cyclic graph by ~700
-  iterations and sampled no DAG after. At 1, a 2-cycle (``h ~ 1.09``) costs about one ``lambda1``; in our
-  runs the policy then reached DAGs in (nearly) the optimum's order on the 5 Gaussian seeds. Its best DAG is
-  still a dense supergraph (the BIC edge penalty is ~1.5e-4 normalised units); RLSS_P's pruning removes it.
+  for any ``lambda2 >= 0``): once no sample is a DAG the indicator gives no gradient, and ``lambda2 h`` must
+  then be strong enough to pull the policy out of dense cyclic graphs; at 1 a 2-cycle costs about one
+  ``lambda1``. The runs behind this choice: ``docs/readings.md`` (RLSS).
 * Sec. 3.1's critic "predicts the next behaviour based on the behaviour and score": an MLP on the mean-pooled
   encoding predicts the reward minus a moving-average baseline (RL-BIC); the advantage is ``reward -
   baseline - critic``, standardised over the batch by default (``normalize_advantage``; not in RL-BIC),
-  because late in training the rewards of a batch differ by ~1e-4 normalised units.
+  because late in training the rewards of a batch differ by tiny amounts (``docs/readings.md``).
 * Encoder input: ``input_rows`` rows drawn with replacement, each variable's values forming its token (RL-BIC),
   from columns standardised once (the scores use the data as given). ``input_batches`` such subsamples are
   encoded per step and the ``batch_size`` graphs are split evenly among them (RL-BIC: one per graph; fewer
-  is much cheaper on a CPU and searched as well in our runs).
+  is much cheaper on a CPU, see ``docs/readings.md``).
 * "The final output is the graph that achieves the highest return among all the graphs generated": the
   best DAG by raw score; the empty graph (always a DAG) seeds it, so a run that never samples a DAG still
   returns one.
@@ -146,13 +143,12 @@ class RLSSConfig:
     lambda1_step: float = 1.0
     """Added to ``lambda1`` at each update (eq. 14 schedule)."""
     lambda2_init: float | None = 0.01
-    """Initial weight of ``h(A)``; ``None``: RL-BIC's ``10 ** -round(d / 3)`` (1e-4 at d = 12, which in our runs
-    let the policy settle on dense cyclic graphs before lambda1 rose)."""
+    """Initial weight of ``h(A)``; ``None``: RL-BIC's ``10 ** -round(d / 3)`` (1e-4 at d = 12: too weak early on,
+    see ``docs/readings.md``)."""
     lambda2_factor: float = 10.0
     """``lambda2`` is multiplied by this at each update."""
     lambda2_upper: float = 1.0
-    """Cap of ``lambda2`` (RL-BIC: 0.01; see the module docstring: at 0.01 the policy settled on dense cyclic
-    graphs on the d = 12 benchmarks, since ``0.01 h`` was too weak a pull out of them)."""
+    """Cap of ``lambda2`` (RL-BIC: 0.01; why bnrl's is higher: the module docstring)."""
     lambda_every: int = 250
     """Iterations between penalty updates (RL-BIC: 1000; bnrl: 250, for shorter runs)."""
     seed: int = 0
@@ -180,8 +176,8 @@ class RLSSConfig:
     :mod:`bnrl.structure.pruning`), ``"hill_climb"`` (bnrl's extension: add / remove / reverse any arc) or
     ``"order"`` (bnrl's extension for eq. 11: order-based local search from the search DAG's topological
     order, :mod:`bnrl.structure.ordering`; it replaces the cut). ``"auto"`` (default): ``"order"`` for the
-    scores that decompose over nodes (``bic``, ``grss``), where arc moves stall 80-160 units above the
-    optimum, and ``"remove_restore"`` for ``bic_equal`` (measured by ``benchmarks/bench_pruning.py``)."""
+    scores that decompose over nodes (``bic``, ``grss``), where arc moves stall on score plateaus, and
+    ``"remove_restore"`` for ``bic_equal`` (measured by ``benchmarks/bench_pruning.py``; docs/readings.md)."""
     order_restarts: int = 20
     """RLSS_P with ``prune_moves="order"``: iterated-local-search restarts of the order search."""
 
