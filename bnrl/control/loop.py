@@ -13,7 +13,7 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
 * Step 6: the agents act; every step adds one row ``(A_i, M_i)`` per agent, ``M_i`` read off the observed
   velocity (:func:`~bnrl.envs.uncertain.observed_moves`), never off the simulator's ground truth. A step
   where some agent's move is unreadable (a collision) is left out: read as the nearest move, those steps
-  biased the fault estimate from 0.90 to 0.855 with the scripted spread policy.
+  biased the fault estimate (``docs/readings.md``).
 * Step 7: after every episode the CPTs' posterior is updated with that episode's rows
   (:class:`~bnrl.models.cpt.CPTPosterior`, Dirichlet priors, conjugate update with the previous posterior
   as the prior: sequential Bayesian updating, equal to one fit on all rows, at a cost per episode that does
@@ -25,11 +25,10 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
   posterior mean, certainty-equivalent control), and the peers ``"none"`` (command what the policy wants)
   and ``"oracle"`` (the true fault probabilities).
 
-Measured (``benchmarks/bench_control.py``): the posterior-mean controller can lock itself out. A move that
-was never commanded keeps its flat prior (``P(M = m | A = c) = 0.2``), so at ``p = 0.3`` the wrong command,
-whose learnt ``P(M = m | A = mirror(m)) ~ 0.3``, beats it and the right one is never tried again; it then
-did worse than no correction at all. Thompson sampling keeps trying it and matched the oracle on every
-fault setting, which is why it is the default.
+Why Thompson sampling is the default: the posterior-mean controller can lock itself out. A move that was
+never commanded keeps its flat prior, so a wrong command whose learnt probability of giving that move is a
+little higher beats it, and the right one is never tried again; a posterior draw keeps trying it. The runs
+(``benchmarks/bench_control.py``) are in ``docs/readings.md``.
 
 :func:`run_control` returns one row per episode: the return, the share of steps whose executed move was
 the desired one (ground truth, for evaluation only) and each agent's posterior fault probability with its

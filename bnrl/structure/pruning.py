@@ -17,8 +17,7 @@ standard deviation of both variables).
 Reading (the threshold's side effects): on a search graph whose order is not the generating one (any
 graph in a Markov equivalence class of the non-equal-variance BIC, or a wrong order), needed edges can have
 small refitted coefficients; the one-shot 0.3 cut then removes them and removal alone can never bring them
-back (measured on the non-Gaussian benchmarks: the search graph's gap to the optimum, ~230, became
-25,000-63,000 after pruning). :func:`greedy_edge_removal` therefore takes ``restore=search_graph``: its
+back (how far that went on the benchmarks: ``docs/readings.md``). :func:`greedy_edge_removal` therefore takes ``restore=search_graph``: its
 greedy step may also put back an edge of the search graph that the cut removed, while the score improves.
 :func:`hill_climb` (add / remove / reverse any arc, bnrl's extension beyond the paper) is the local search
 that a greedy refinement with the same score reaches from any start.
