@@ -155,7 +155,7 @@ def query_cmd(
 def learn_cmd(
     data: Path = typer.Argument(..., help="A numeric table (CSV/Parquet), one column per variable."),
     method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, rlss_hc, rlss_cp, pc, ges, hc, k2, notears, "
-                                                               "dagma, icalingam, directlingam or exact."),
+                                                               "dagma, icalingam, directlingam, exact or obs."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv (adjacency)."),
     true: Path | None = typer.Option(None, "--true", help="The true DAG (.json or .csv): adds SHD, TPR, FDR."),
@@ -378,7 +378,7 @@ def control_cmd(
 @bench_app.command("marl")
 def bench_marl(
     out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),
-    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, random."),
+    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random."),
     envs: str = typer.Option("spread,line,formation", "--envs", help="Comma-separated tasks."),
     seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
     episodes: int = typer.Option(5000, "--episodes", help="Training episodes per run."),
