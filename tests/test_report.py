@@ -65,3 +65,19 @@ def test_discover_errors(tmp_path):
         discover_notebooks(tmp_path / "missing")
     with pytest.raises(ConfigError, match="no notebooks"):
         discover_notebooks(tmp_path)
+
+
+def test_report_prints_the_progress_bar_and_summary_only(nbdir, tmp_path):
+    """`make demo`'s output: no kernel warnings (the kernel talks over private Unix sockets, not plain TCP)."""
+    import subprocess
+    import sys
+
+    (nbdir / "02_fails.py").unlink()
+    proc = subprocess.run([sys.executable, "-m", "bnrl.cli", "report", "--quick", "--notebooks", str(nbdir),
+                           "--out", str(tmp_path / "rep")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "without encryption" not in proc.stderr + proc.stdout
+    assert "WARNING" not in proc.stderr + proc.stdout
+    assert "1/1 notebooks ran without error" in proc.stdout
+    leftovers = [ln for ln in proc.stderr.replace("\r", "\n").splitlines() if ln.strip()]
+    assert all(ln.startswith("notebooks:") for ln in leftovers), leftovers
