@@ -101,6 +101,19 @@ def _choices(text: str, allowed, what: str) -> list[str]:
     return names
 
 
+def _command_line(ctx: typer.Context) -> str:
+    """The running command with every option's effective value, defaults included (recorded beside shipped
+    results, so the run can be repeated exactly)."""
+    words = ["bnrl", *ctx.command_path.split()[1:]]
+    for name, value in ctx.params.items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            words += [flag] if value else []
+        elif value is not None:
+            words += [flag, str(value)]
+    return " ".join(words)
+
+
 def _integers(text: str, option: str) -> list[int]:
     """Comma-separated integers, else :class:`ConfigError` naming the option."""
     try:
@@ -241,6 +254,7 @@ def orient_cmd(
 
 @bench_app.command("structure")
 def bench_structure(
+    ctx: typer.Context,
     out: Path = typer.Option(Path("benchmarks/results/structure"), "--out", help="Results folder."),
     methods: str = typer.Option("rlss,rlss_p,rlss_hc,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact,obs",
                                 "--methods", help="Comma-separated methods."),
@@ -253,6 +267,7 @@ def bench_structure(
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
+    ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
 ) -> None:
     """Reproduce Figs 9-10: every method x noise x seed; box plots and a summary table. Re-runs skip done cells."""
     from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
@@ -266,6 +281,10 @@ def bench_structure(
                                     scores=None if scores is None else [x.strip() for x in scores.split(",")])
     typer.echo(summarize_structure(frame).to_string(float_format=lambda v: f"{v:.3g}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv and shd_*.png")
+    if ship:
+        from bnrl.experiments.shipped import ship_structure
+
+        typer.echo(f"wrote {ship_structure(frame, _command_line(ctx))}")
 
 
 ALGOS = ("atma", "maddpg")
@@ -377,6 +396,7 @@ def control_cmd(
 
 @bench_app.command("marl")
 def bench_marl(
+    ctx: typer.Context,
     out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),
     algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random."),
     envs: str = typer.Option("spread,line,formation", "--envs", help="Comma-separated tasks."),
@@ -387,6 +407,7 @@ def bench_marl(
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
+    ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
 ) -> None:
     """Reproduce Figs 11-13 (return per episode, ATMA vs MADDPG vs random) and the transfer table."""
     import pandas as pd
@@ -404,10 +425,16 @@ def bench_marl(
     if sizes and (out / "transfer.csv").exists():
         typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv and returns_*.png")
+    if ship:
+        from bnrl.experiments.shipped import ship_marl
+
+        for path in ship_marl(out, _command_line(ctx), transfer=bool(sizes)):
+            typer.echo(f"wrote {path}")
 
 
 @bench_app.command("control")
 def bench_control(
+    ctx: typer.Context,
     out: Path = typer.Option(Path("benchmarks/results/control"), "--out", help="Results folder."),
     policies: str = typer.Option("landmark,atma", "--policies", help="Comma-separated: landmark, atma."),
     faults: str = typer.Option("0.0,0.3,0.6,0.9,mixed", "--faults", help="Comma-separated fault settings."),
@@ -416,6 +443,7 @@ def bench_control(
     atma_episodes: int = typer.Option(5000, "--atma-episodes", help="ATMA training episodes (fault-free)."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers."),
+    ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
 ) -> None:
     """The Sec 3.4 loop's controllers against no correction and the oracle, per policy, fault and seed."""
     from bnrl.experiments.control import FAULTS, POLICIES, benchmark_policies, run_control_benchmark
@@ -428,6 +456,10 @@ def bench_control(
     summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(f"wrote {out}/results.csv and summary.csv")
+    if ship:
+        from bnrl.experiments.shipped import write_shipped
+
+        typer.echo(f"wrote {write_shipped(summary, 'control_summary', _command_line(ctx))}")
 
 
 @app.command("report")

@@ -1,0 +1,42 @@
+"""Shipped summaries of the full benchmark runs: written with their command, date and machine, read back."""
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from bnrl.cli import app
+from bnrl.errors import FileFormatError
+from bnrl.experiments.shipped import load_shipped, machine_description, shipped_label, write_shipped
+
+
+def test_round_trip_keeps_the_frame_and_the_header(tmp_path):
+    frame = pd.DataFrame({"method": ["a", "b"], "shd": [0, 3], "seconds": [0.25, 12.5]})
+    path = write_shipped(frame, "demo", "bnrl bench demo --seeds 0,1", root=tmp_path, note="two\nlines")
+    assert path == tmp_path / "demo.csv"
+    back, meta = load_shipped("demo", root=tmp_path)
+    pd.testing.assert_frame_equal(back, frame)
+    assert meta["command"] == "bnrl bench demo --seeds 0,1"
+    assert meta["note"] == "two lines" and meta["machine"] == machine_description()
+    assert meta["date"].endswith("UTC")
+    assert "bnrl bench demo" in shipped_label(meta)
+
+
+def test_missing_or_headerless_files_are_clear_errors(tmp_path):
+    with pytest.raises(FileFormatError, match="--ship"):
+        load_shipped("nothing", root=tmp_path)
+    (tmp_path / "bare.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(FileFormatError, match="command"):
+        load_shipped("bare", root=tmp_path)
+    with pytest.raises(FileFormatError, match="plain file stem"):
+        write_shipped(pd.DataFrame(), "../escape", "x", root=tmp_path)
+
+
+def test_bench_structure_ships_its_per_cell_shd(tmp_path, monkeypatch):
+    monkeypatch.setenv("BNRL_RESULTS_DIR", str(tmp_path / "shipped"))
+    result = CliRunner().invoke(app, ["bench", "structure", "--out", str(tmp_path / "grid"), "--methods", "pc,obs",
+                                      "--seeds", "0", "--noises", "gaussian", "--jobs", "1", "--ship"])
+    assert result.exit_code == 0, result.output
+    frame, meta = load_shipped("structure_shd")
+    assert sorted(frame["method"]) == ["obs", "pc"]
+    assert {"noise", "seed", "shd", "seconds"} <= set(frame.columns)
+    assert meta["command"].startswith("bnrl bench structure")
