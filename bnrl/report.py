@@ -3,12 +3,20 @@
 The jupytext ``py:percent`` files in ``notebooks/`` are the reviewed source: each is read with jupytext,
 executed with nbclient in a fresh kernel (quick mode sets ``BNRL_QUICK=1`` for the kernel), and rendered
 with nbconvert's HTML exporter, plots embedded inline. ``index.html`` links one page per notebook with its
-status and run time. Every file is written atomically; a failing notebook is reported, not hidden.
+status, run time, one-line headline result and a thumbnail of its main figure, then a table that sets the
+paper's claims beside what bnrl measured. Every file is written atomically; a failing notebook is reported,
+not hidden.
+
+A notebook states its headline and claims by calling :func:`headline` and :func:`claim` with text it computed
+(from its own run or a shipped full-run summary); its main figure is the first figure of the cell tagged
+``main-figure`` (jupytext: ``# %% tags=["main-figure"]``), else its last figure.
 """
 
 from __future__ import annotations
 
+import base64
 import html
+import json
 import os
 import shutil
 import tempfile
@@ -28,6 +36,22 @@ class NotebookExecutionError(BnrlError):
     """A notebook raised while it ran."""
 
 
+HEADLINE_MARK = "bnrl-headline: "
+CLAIM_MARK = "bnrl-claim: "
+MAIN_FIGURE_TAG = "main-figure"
+
+
+def headline(text: str) -> None:
+    """Print the notebook's one-line headline result, which the report's index shows beside its name."""
+    print(HEADLINE_MARK + " ".join(str(text).split()))
+
+
+def claim(paper: str, measured: str, where: str = "") -> None:
+    """Print one row of the report's claims table: what the paper claims, what bnrl measured, and where the
+    measurement comes from (a benchmark command or shipped file; the notebook itself is linked anyway)."""
+    print(CLAIM_MARK + json.dumps({"paper": str(paper), "measured": str(measured), "where": str(where)}))
+
+
 @dataclass
 class NotebookResult:
     name: str
@@ -37,6 +61,9 @@ class NotebookResult:
     ok: bool
     error: str = ""
     n_figures: int = 0
+    headline: str = ""
+    claims: list[dict] = field(default_factory=list)
+    thumbnail: str = ""  # file name beside index.html, "" when the notebook drew nothing
 
 
 @dataclass
@@ -125,6 +152,41 @@ def _count_figures(nb) -> int:
     )
 
 
+def _stdout(nb) -> list[str]:
+    lines = []
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            for out in cell.get("outputs", []):
+                if out.get("output_type") == "stream" and out.get("name") == "stdout":
+                    lines += out.get("text", "").splitlines()
+    return lines
+
+
+def notebook_marks(nb) -> tuple[str, list[dict]]:
+    """The headline (the last one printed) and the claims a notebook printed through :func:`headline` and
+    :func:`claim`."""
+    heads = [ln[len(HEADLINE_MARK):] for ln in _stdout(nb) if ln.startswith(HEADLINE_MARK)]
+    claims = [json.loads(ln[len(CLAIM_MARK):]) for ln in _stdout(nb) if ln.startswith(CLAIM_MARK)]
+    return (heads[-1] if heads else ""), claims
+
+
+def main_figure(nb) -> bytes | None:
+    """PNG bytes of the notebook's main figure: the first figure of the cell tagged ``main-figure``, else the
+    last figure it drew; ``None`` without figures."""
+    tagged, last = None, None
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        for out in cell.get("outputs", []):
+            data = out.get("data", {}).get("image/png")
+            if data:
+                last = data
+                if tagged is None and MAIN_FIGURE_TAG in cell.get("metadata", {}).get("tags", []):
+                    tagged = data
+    chosen = tagged or last
+    return base64.b64decode(chosen) if chosen else None
+
+
 def build_report(notebooks: str | os.PathLike = "notebooks", out: str | os.PathLike = "reports",
                  quick: bool = True, timeout: int = 900) -> ReportSummary:
     """Execute every notebook and write ``out/index.html`` plus one page per notebook."""
@@ -142,15 +204,22 @@ def build_report(notebooks: str | os.PathLike = "notebooks", out: str | os.PathL
         except NotebookExecutionError as err:
             nb, ok, error = getattr(err, "notebook", None), False, str(err)
         seconds = time.perf_counter() - start
+        head, claims, thumb = "", [], ""
         if nb is not None:
             body, _ = exporter.from_notebook_node(nb)
             n_fig = _count_figures(nb)
+            head, claims = notebook_marks(nb)
+            png = main_figure(nb)
+            if png is not None:
+                thumb = f"_thumbs/{source.stem}.png"
+                _atomic_write_bytes(out / thumb, png)
         else:
             body = (f"<html><body><h1>{html.escape(source.stem)}</h1><p>failed:</p>"
                     f"<pre>{html.escape(error)}</pre></body></html>")
             n_fig = 0
         atomic_write_text(page, body)
-        summary.results.append(NotebookResult(source.stem, source, page, seconds, ok, error, n_fig))
+        summary.results.append(NotebookResult(source.stem, source, page, seconds, ok, error, n_fig, head, claims,
+                                              thumb))
     atomic_write_text(summary.index, _index_html(summary, quick))
     return summary
 
@@ -166,21 +235,48 @@ def _install_mathjax(out: Path) -> str:
     return "_mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
 
 
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
 def _index_html(summary: ReportSummary, quick: bool) -> str:
+    def thumb(r: NotebookResult) -> str:
+        if not r.thumbnail:
+            return ""
+        return (f"<a href='{html.escape(r.page.name)}'><img class='thumb' src='{html.escape(r.thumbnail)}' "
+                f"alt='main figure of {html.escape(r.name)}'></a>")
+
     rows = "\n".join(
-        f"<tr><td><a href='{html.escape(r.page.name)}'>{html.escape(r.name)}</a></td>"
+        f"<tr><td>{thumb(r)}</td><td><a href='{html.escape(r.page.name)}'>{html.escape(r.name)}</a>"
+        f"<div class='head'>{html.escape(r.headline)}</div></td>"
         f"<td class='{'ok' if r.ok else 'fail'}'>{'ok' if r.ok else 'failed'}</td>"
         f"<td>{r.seconds:.1f} s</td><td>{r.n_figures}</td><td>{html.escape(r.error)}</td></tr>"
         for r in summary.results
+    )
+    claims = "\n".join(
+        f"<tr><td>{html.escape(c['paper'])}</td><td>{html.escape(c['measured'])}</td>"
+        f"<td><a href='{html.escape(r.page.name)}'>{html.escape(r.name)}</a>"
+        f"{'<br><code>' + html.escape(c['where']) + '</code>' if c.get('where') else ''}</td></tr>"
+        for r in summary.results for c in r.claims
     )
     mode = "quick mode (BNRL_QUICK=1: shortened loops)" if quick else "full mode"
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>bnrl report</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}td,th{{padding:.3em 1em;text-align:left}}
-.ok{{color:green}}.fail{{color:#b00}}</style></head>
+.ok{{color:green}}.fail{{color:#b00}}.thumb{{width:220px;border:1px solid #ccc}}.head{{color:#333;font-size:.9em;
+margin-top:.3em}}td{{vertical-align:top}}</style></head>
 <body><h1>bnrl tutorial report</h1>
 <p>Notebooks executed in {mode} on {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>
-<table><tr><th>notebook</th><th>status</th><th>time</th><th>figures</th><th>error</th></tr>
+<table><tr><th>main figure</th><th>notebook and headline</th><th>status</th><th>time</th><th>figures</th>
+<th>error</th></tr>
 {rows}
+</table>
+<h2>The paper's claims beside what bnrl measured</h2>
+<table><tr><th>the paper claims</th><th>bnrl measured</th><th>from</th></tr>
+{claims or "<tr><td colspan='3'>no notebook stated a claim</td></tr>"}
 </table></body></html>
 """

@@ -81,3 +81,40 @@ def test_report_prints_the_progress_bar_and_summary_only(nbdir, tmp_path):
     assert "1/1 notebooks ran without error" in proc.stdout
     leftovers = [ln for ln in proc.stderr.replace("\r", "\n").splitlines() if ln.strip()]
     assert all(ln.startswith("notebooks:") for ln in leftovers), leftovers
+
+
+def test_index_shows_headline_main_figure_and_claims(tmp_path):
+    d = tmp_path / "nbs"
+    d.mkdir()
+    _write(d / "01_marks.py", """\
+        # %%
+        import matplotlib.pyplot as plt
+        from bnrl.report import claim, headline
+        plt.figure(figsize=(2, 2)); plt.plot([0, 1], [0, 1], color="red"); plt.show()
+        # %% tags=["main-figure"]
+        plt.figure(figsize=(3, 1)); plt.plot([0, 1], [1, 0]); plt.show()
+        headline("first draft")
+        headline("RLSS_P median SHD <0> & friends")
+        # %%
+        plt.figure(figsize=(2, 2)); plt.plot([0, 1], [1, 1]); plt.show()
+        claim("Fig 9: RLSS_P beats PC", "median SHD 0 vs 23", where="bnrl bench structure --ship")
+        """)
+    _write(d / "02_plain.py", """\
+        # %%
+        print("nothing to mark")
+        """)
+    out = tmp_path / "rep"
+    summary = build_report(d, out, quick=True, timeout=120)
+    marks, plain = summary.results
+    assert marks.headline == "RLSS_P median SHD <0> & friends"  # the last headline wins
+    assert marks.claims == [{"paper": "Fig 9: RLSS_P beats PC", "measured": "median SHD 0 vs 23",
+                             "where": "bnrl bench structure --ship"}]
+    from PIL import Image
+
+    with Image.open(out / marks.thumbnail) as img:  # the tagged cell's figure: 3 x 1 inches, not 2 x 2
+        assert img.width > 2 * img.height
+    assert plain.thumbnail == "" and plain.headline == "" and plain.claims == []
+    index = (out / "index.html").read_text()
+    assert "RLSS_P median SHD &lt;0&gt; &amp; friends" in index  # escaped
+    assert "_thumbs/01_marks.png" in index and "median SHD 0 vs 23" in index
+    assert "bnrl bench structure --ship" in index and "01_marks.html" in index
