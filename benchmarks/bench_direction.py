@@ -27,8 +27,9 @@ from bnrl.graphs import shd
 from bnrl.io import atomic_write_frame
 from bnrl.scores import BICScore
 from bnrl.structure.arcs import optimise_arcs
-from bnrl.structure.direction import LINEAR_JUDGES, DirectionEnsemble, evaluate_judges
+from bnrl.structure.direction import DirectionEnsemble, evaluate_judges
 from bnrl.structure.exact import exact_search
+from bnrl.structure.judges import LINEAR_JUDGES
 
 RESULTS = Path(__file__).resolve().parent / "results"
 #: The guards of optimise_arcs compared: none (the paper), no BIC increase, and also no Gaussian-looking pair.

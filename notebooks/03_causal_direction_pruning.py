@@ -27,6 +27,7 @@ import pandas as pd
 
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_benchmark
+from bnrl.data.pairs import simulate_pairs
 from bnrl.graphs import structure_metrics
 from bnrl.plots import draw_scored_arcs
 from bnrl.scores import BICScore
@@ -39,7 +40,6 @@ from bnrl.structure import (
     exact_search,
     optimise_arcs,
     order_search,
-    simulate_pairs,
 )
 from bnrl.structure.pruning import hill_climb
 from bnrl.structure.rlss_cp import preset_options

@@ -15,15 +15,12 @@ import pytest
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError, DataError, GraphError, MissingValueError
 from bnrl.graphs import is_dag, structure_metrics
-from bnrl.structure.baselines import (
-    BASELINES,
+from bnrl.structure.baselines import BASELINES, LearnResult, general_graph_to_digraph, learn_baseline
+from bnrl.structure.k2 import (
     K2MaxParentsChoice,
-    LearnResult,
     choose_k2_max_parents,
-    general_graph_to_digraph,
     k2_random_orders,
     k2_search,
-    learn_baseline,
     random_orders,
 )
 from bnrl.structure.notears import notears_linear

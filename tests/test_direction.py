@@ -6,24 +6,15 @@ import pandas as pd
 import pytest
 
 from bnrl.data import make_benchmark
+from bnrl.data.pairs import simulate_pairs
 from bnrl.errors import ConfigError, ConstantColumnError, CyclicGraphError, DataError, NodeMismatchError
 from bnrl.graphs import shd
 from bnrl.scores import BICScore
+from bnrl.structure.arc_pairs import arc_pair, residualise
 from bnrl.structure.arcs import optimise_arcs
-from bnrl.structure.direction import (
-    JUDGES,
-    DirectionEnsemble,
-    anm_hsic,
-    arc_pair,
-    ensemble_judge,
-    evaluate_judges,
-    igci,
-    likelihood_ratio,
-    reci,
-    residualise,
-    simulate_pairs,
-)
+from bnrl.structure.direction import DirectionEnsemble, ensemble_judge, evaluate_judges
 from bnrl.structure.exact import exact_search
+from bnrl.structure.judges import JUDGES, anm_hsic, igci, likelihood_ratio, reci
 
 CHEAP = ["likelihood_ratio", "igci", "reci"]
 

@@ -10,35 +10,28 @@
 - :mod:`bnrl.structure.arcs`: arc optimisation of a learned DAG (Sec 3.2, Fig 7): ``optimise_arcs``.
 """
 
+from bnrl.structure.arc_pairs import arc_pair, check_graph_data, residualise
 from bnrl.structure.arcs import INVERSE_MODES, ArcOptimisation, optimise_arcs
-from bnrl.structure.baselines import (
-    BASELINES,
-    K2_DEFAULT_MAX_PARENTS,
-    K2MaxParentsChoice,
-    LearnResult,
-    choose_k2_max_parents,
-    general_graph_to_digraph,
-    k2_random_orders,
-    k2_search,
-    learn_baseline,
-    random_orders,
-)
-from bnrl.structure.direction import (
+from bnrl.structure.baselines import BASELINES, LearnResult, general_graph_to_digraph, learn_baseline
+from bnrl.structure.direction import DirectionEnsemble, ensemble_judge, evaluate_judges
+from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
+from bnrl.structure.judges import (
     DEFAULT_JUDGES,
     JUDGES,
     LINEAR_JUDGES,
-    DirectionEnsemble,
     anm_hsic,
-    arc_pair,
-    ensemble_judge,
-    evaluate_judges,
     igci,
     likelihood_ratio,
     reci,
-    residualise,
-    simulate_pairs,
 )
-from bnrl.structure.exact import MAX_EXACT_D, MAX_EXACT_D_EQUAL, ExactResult, ExactSearchTimeout, exact_search
+from bnrl.structure.k2 import (
+    K2_DEFAULT_MAX_PARENTS,
+    K2MaxParentsChoice,
+    choose_k2_max_parents,
+    k2_random_orders,
+    k2_search,
+    random_orders,
+)
 from bnrl.structure.notears import notears_linear
 from bnrl.structure.ordering import OrderSearchResult, best_parents, order_search, order_search_result
 from bnrl.structure.pruning import (
@@ -67,7 +60,7 @@ __all__ = [
     "optimise_arcs",
     "reci",
     "residualise",
-    "simulate_pairs",
+    "check_graph_data",
     "K2_DEFAULT_MAX_PARENTS",
     "MAX_EXACT_D",
     "MAX_EXACT_D_EQUAL",

@@ -52,7 +52,8 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError, NodeMismatchError
-from bnrl.structure.direction import DirectionEnsemble, check_graph_data
+from bnrl.structure.arc_pairs import check_graph_data
+from bnrl.structure.direction import DirectionEnsemble
 
 __all__ = ["INVERSE_MODES", "ArcOptimisation", "optimise_arcs"]
 
@@ -402,7 +403,7 @@ def _gaussian_pair(g: nx.DiGraph, frame: pd.DataFrame, u, v, alpha: float) -> st
     """The reason to leave an inverse arc alone when both members of its judged pair look Gaussian, else ''."""
     from scipy.stats import normaltest
 
-    from bnrl.structure.direction import arc_pair
+    from bnrl.structure.arc_pairs import arc_pair
 
     pvalues = [float(normaltest(r).pvalue) for r in arc_pair(g, frame, u, v)]
     if min(pvalues) <= alpha:

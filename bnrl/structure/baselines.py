@@ -38,18 +38,7 @@ Conventions
   ``(method, data, seed, params)`` always gives the same graph.
 * ``seconds`` is the wall time of the search itself (library imports and result conversion excluded).
 
-K2 and its maximum number of parents
-------------------------------------
-K2 needs a node order and a cap on the number of parents. The paper "set [max parents] as the optimal
-value" and averaged K2 over 100 node orders. ``learn_baseline("k2", data, seed=s)`` runs ONE order,
-``random_orders(columns, 1, seed=s)[0]`` (recorded in ``params["order"]``), so a benchmark averages metrics
-over ``seed = 0..99``; :func:`k2_random_orders` returns the graphs of ``n_orders`` orders directly.
-:func:`choose_k2_max_parents` picks the cap *from the data*: the candidate with the least mean BIC over
-random orders (ties within ``tol`` go to the smaller cap). Because K2 with a larger cap follows the same
-greedy path and only continues while BIC improves, mean BIC never gets worse as the cap grows, so this picks
-the smallest cap beyond which the extra parents no longer pay for themselves. The paper's "optimal value"
-read as "the cap whose graphs are closest to the truth" is an **oracle** choice (it looks at the true graph);
-``choose_k2_max_parents(..., oracle_true=true_dag)`` reproduces that reading by picking the least mean SHD.
+K2 (its search, node orders and the choice of its cap on parents) is :mod:`bnrl.structure.k2`.
 """
 
 from __future__ import annotations
@@ -62,30 +51,23 @@ import random
 import time
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
-from numbers import Integral, Real
 from typing import Any
 
 import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_int, check_number
 from bnrl.errors import ConfigError, DataError, GraphError
+from bnrl.structure.k2 import K2_DEFAULT_MAX_PARENTS, check_order, k2_search, random_orders
 
 __all__ = [
     "BASELINES",
-    "K2_DEFAULT_MAX_PARENTS",
-    "K2MaxParentsChoice",
     "LearnResult",
-    "choose_k2_max_parents",
     "general_graph_to_digraph",
-    "k2_random_orders",
-    "k2_search",
     "learn_baseline",
-    "random_orders",
 ]
 
-#: Default cap on K2's parents in :func:`learn_baseline` (the largest of the default candidates).
-K2_DEFAULT_MAX_PARENTS = 4
 #: Default magnitude threshold for the weighted methods.
 W_THRESHOLD = 0.3
 
@@ -113,30 +95,8 @@ class LearnResult:
 # ----------------------------------------------------------------------------------------------------------
 # option checks
 # ----------------------------------------------------------------------------------------------------------
-def _number(name: str, value, lo: float = 0.0, hi: float | None = None, lo_open: bool = False) -> float:
-    ok = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(value)
-    if ok:
-        ok = (value > lo if lo_open else value >= lo) and (hi is None or value < hi)
-    if not ok:
-        left = "(" if lo_open else "["
-        right = f"{hi})" if hi is not None else "inf)"
-        raise ConfigError(f"{name} must be a finite number in {left}{lo}, {right}, got {value!r}")
-    return float(value)
-
-
-def _integer(name: str, value, lo: int = 0, allow_none: bool = False) -> int | None:
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
-        extra = "None or " if allow_none else ""
-        raise ConfigError(f"{name} must be {extra}an integer >= {lo}, got {value!r}")
-    return int(value)
-
-
 def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0 or seed >= 2**32:
-        raise ConfigError(f"seed must be an integer in [0, 2**32), got {seed!r}")
-    return int(seed)
+    return check_int("seed", seed, minimum=0, maximum=2**32 - 1)
 
 
 def _check_data(data) -> pd.DataFrame:
@@ -152,17 +112,6 @@ def _check_data(data) -> pd.DataFrame:
             f"data has {data.shape[1]} column(s); structure learning needs at least 2 variables (columns)"
         )
     return validate_frame(data, source="baseline data")
-
-
-def _check_order(order, nodes: Sequence[Hashable]) -> list[Hashable]:
-    if isinstance(order, str | bytes) or not isinstance(order, Sequence | np.ndarray):
-        raise ConfigError(f"order must be a sequence of the data's column names, got {order!r}")
-    order = list(order)
-    if len(order) != len(nodes) or set(order) != set(nodes):
-        raise ConfigError(
-            f"order must list every column exactly once: got {order}, the columns are {list(nodes)}"
-        )
-    return order
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -333,7 +282,7 @@ def learn_baseline(method: str, data: pd.DataFrame, seed: int = 0, **params) -> 
 @_baseline("pc", is_cpdag=True)
 def _pc(frame, seed, clock, alpha: float = 0.05, indep_test: str = "fisherz", stable: bool = True):
     """causal-learn PC; options ``alpha`` (0.05), ``indep_test`` (``"fisherz"``), ``stable`` (True)."""
-    alpha = _number("alpha", alpha, 0.0, 1.0, lo_open=True)
+    alpha = check_number("alpha", alpha, above=0, below=1)
     if indep_test not in ("fisherz", "kci", "chisq", "gsq", "mv_fisherz"):
         raise ConfigError(
             f"indep_test must be a causal-learn test name such as 'fisherz', got {indep_test!r}"
@@ -352,7 +301,7 @@ def _pc(frame, seed, clock, alpha: float = 0.05, indep_test: str = "fisherz", st
 @_baseline("ges", is_cpdag=True)
 def _ges(frame, seed, clock, max_parents: int | None = None):
     """causal-learn GES with ``local_score_BIC`` (standard BIC penalty); option ``max_parents`` (None)."""
-    max_parents = _integer("max_parents", max_parents, 1, allow_none=True)
+    max_parents = check_int("max_parents", max_parents, minimum=1, optional=True)
     from causallearn.search.ScoreBased.GES import ges
 
     x = frame.to_numpy(dtype="float64")
@@ -389,9 +338,9 @@ def _hc(frame, seed, clock, max_indegree: int | None = None, tabu_length: int = 
     ``tabu_length`` (100), ``epsilon`` (1e-4). Columns are renamed ``v0 .. v{d-1}`` for pgmpy (its
     Gaussian scores build statsmodels formulas from the names) and ties between moves are broken in a
     fixed order, so the result does not depend on the process's hash seed."""
-    max_indegree = _integer("max_indegree", max_indegree, 1, allow_none=True)
-    tabu_length = _integer("tabu_length", tabu_length, 0)
-    epsilon = _number("epsilon", epsilon, 0.0)
+    max_indegree = check_int("max_indegree", max_indegree, minimum=1, optional=True)
+    tabu_length = check_int("tabu_length", tabu_length, minimum=0)
+    epsilon = check_number("epsilon", epsilon, minimum=0)
     from pgmpy.causal_discovery import HillClimbSearch
     from pgmpy.structure_score import BICGauss
 
@@ -412,140 +361,15 @@ def _hc(frame, seed, clock, max_indegree: int | None = None, tabu_length: int = 
 
 
 # ----------------------------------------------------------------------------------------------------------
-# K2
+# K2 (bnrl.structure.k2)
 # ----------------------------------------------------------------------------------------------------------
-def random_orders(nodes: Sequence[Hashable], n_orders: int, seed: int = 0) -> list[list[Hashable]]:
-    """``n_orders`` random permutations of ``nodes`` from ``numpy.random.default_rng(seed)``.
-
-    ``random_orders(nodes, 1, seed=s)[0]`` is the order ``learn_baseline("k2", data, seed=s)`` uses.
-    """
-    n_orders = _integer("n_orders", n_orders, 1)
-    rng = np.random.default_rng(_check_seed(seed))
-    nodes = list(nodes)
-    return [[nodes[i] for i in rng.permutation(len(nodes))] for _ in range(n_orders)]
-
-
-def k2_search(
-    data: pd.DataFrame, order: Sequence[Hashable], max_parents: int | None, score=None
-) -> nx.DiGraph:
-    """K2 (Cooper & Herskovits 1992) with bnrl's BIC (``variance="nonequal"``; lower is better).
-
-    For each node in ``order``, start with no parents and repeatedly add the predecessor (a node earlier in
-    ``order``) whose addition lowers ``BICScore.local_score`` the most, until no addition lowers it or the
-    node has ``max_parents`` parents (``None``: no cap). Every edge therefore points forward in ``order``.
-
-    ``score``: an existing ``BICScore(data)`` to reuse (its cache makes many orders cheap); built if None.
-    """
-    from bnrl.scores import BICScore
-
-    if score is None:
-        score = BICScore(data)
-    elif not isinstance(score, BICScore) or score.variance != "nonequal":
-        raise ConfigError(
-            "score must be a bnrl BICScore with variance='nonequal' (K2 needs a decomposable score)"
-        )
-    nodes = list(score.nodes)
-    order = _check_order(order, nodes)
-    cap = _integer("max_parents", max_parents, 0, allow_none=True)
-    cap = len(nodes) - 1 if cap is None else cap
-    g = _empty(nodes)
-    for k, node in enumerate(order):
-        parents: list[Hashable] = []
-        best = score.local_score(node, parents)
-        candidates = list(order[:k])
-        while len(parents) < cap and candidates:
-            trial = [(score.local_score(node, [*parents, c]), c) for c in candidates]
-            value, pick = min(trial, key=lambda t: t[0])
-            if not value < best:
-                break
-            best = value
-            parents.append(pick)
-            candidates.remove(pick)
-        g.add_edges_from((p, node) for p in parents)
-    g.graph["order"] = list(order)
-    g.graph["max_parents"] = max_parents
-    return g
-
-
-def k2_random_orders(
-    data: pd.DataFrame, n_orders: int = 100, max_parents: int | None = K2_DEFAULT_MAX_PARENTS, seed: int = 0
-) -> list[nx.DiGraph]:
-    """K2 graphs for ``n_orders`` random node orders (:func:`random_orders` with ``seed``), sharing one score
-    cache. Each graph records its order in ``graph.graph["order"]``."""
-    from bnrl.scores import BICScore
-
-    frame = _check_data(data)
-    score = BICScore(frame)
-    return [
-        k2_search(frame, o, max_parents, score=score) for o in random_orders(frame.columns, n_orders, seed)
-    ]
-
-
-@dataclass(frozen=True, eq=False)
-class K2MaxParentsChoice:
-    """Result of :func:`choose_k2_max_parents`.
-
-    ``max_parents``: the chosen cap; ``criterion``: ``"bic"`` (from the data) or ``"shd"`` (oracle: uses the
-    true graph); ``table``: one row per candidate with ``mean_bic`` (and ``mean_shd`` / ``std_shd`` when
-    the truth was given), over the same orders.
-    """
-
-    max_parents: int
-    criterion: str
-    table: pd.DataFrame
-
-
-def choose_k2_max_parents(
-    data: pd.DataFrame,
-    candidates: Sequence[int] = (1, 2, 3, 4),
-    n_orders: int = 20,
-    seed: int = 0,
-    oracle_true=None,
-    tol: float = 1e-6,
-) -> K2MaxParentsChoice:
-    """Pick K2's cap on parents over ``n_orders`` random orders (the same orders for every candidate).
-
-    Default: the candidate of least mean BIC (bnrl's nonequal-variance BIC of each order's graph), with
-    candidates whose mean BIC is within ``tol * |best|`` of the least treated as ties and the smallest
-    taken -- a choice that uses only the data. ``oracle_true=<true DAG>`` instead picks the least mean SHD
-    (strict) to the truth, the paper's "maximum number of parent nodes set as the optimal value" read as an
-    oracle (it needs the true graph, so it is not available on real data); ties go to the smaller cap.
-    """
-    from bnrl.graphs import shd
-    from bnrl.scores import BICScore
-
-    frame = _check_data(data)
-    if isinstance(candidates, str | bytes) or not isinstance(candidates, Sequence) or not candidates:
-        raise ConfigError(f"candidates must be a non-empty sequence of integers >= 0, got {candidates!r}")
-    cands = sorted({_integer("candidate max_parents", c, 0) for c in candidates})
-    tol = _number("tol", tol, 0.0)
-    score = BICScore(frame)
-    orders = random_orders(frame.columns, n_orders, seed)
-    rows = {}
-    for c in cands:
-        graphs = [k2_search(frame, o, c, score=score) for o in orders]
-        row = {"mean_bic": float(np.mean([score.score(g) for g in graphs]))}
-        if oracle_true is not None:
-            s = [shd(g, oracle_true) for g in graphs]
-            row |= {"mean_shd": float(np.mean(s)), "std_shd": float(np.std(s))}
-        rows[c] = row
-    table = pd.DataFrame.from_dict(rows, orient="index")
-    table.index.name = "max_parents"
-    if oracle_true is None:
-        best = table["mean_bic"].min()
-        ok = table.index[table["mean_bic"] <= best + tol * abs(best)]
-        return K2MaxParentsChoice(int(min(ok)), "bic", table)
-    best = table["mean_shd"].min()
-    return K2MaxParentsChoice(int(min(table.index[table["mean_shd"] <= best])), "shd", table)
-
-
 @_baseline("k2")
 def _k2(frame, seed, clock, max_parents: int | None = K2_DEFAULT_MAX_PARENTS, order: Sequence | None = None):
     """K2 on bnrl's BIC for ONE node order: ``order`` if given, else ``random_orders(columns, 1, seed)[0]``
     (recorded in ``params["order"]``). Option ``max_parents`` (4; None = no cap)."""
-    max_parents = _integer("max_parents", max_parents, 0, allow_none=True)
+    max_parents = check_int("max_parents", max_parents, minimum=0, optional=True)
     nodes = list(frame.columns)
-    order = random_orders(nodes, 1, seed)[0] if order is None else _check_order(order, nodes)
+    order = random_orders(nodes, 1, seed)[0] if order is None else check_order(order, nodes)
     with clock:
         g = k2_search(frame, order, max_parents)
     out = _empty(nodes)
@@ -562,7 +386,7 @@ def _notears(frame, seed, clock, lambda1: float = 0.1, w_threshold: float = W_TH
     ``w_threshold`` (0.3), ``max_iter`` (100)."""
     from bnrl.structure.notears import notears_linear
 
-    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    w_threshold = check_number("w_threshold", w_threshold, minimum=0)
     with clock:
         w = notears_linear(
             frame.to_numpy(), lambda1=lambda1, w_threshold=w_threshold, max_iter=max_iter, seed=seed
@@ -588,9 +412,9 @@ def _seeded_global_rngs(seed: int):
 def _dagma(frame, seed, clock, lambda1: float = 0.02, w_threshold: float = W_THRESHOLD, T: int = 5):
     """DAGMA linear, least squares (``DagmaLinear(loss_type="l2").fit(X, lambda1, w_threshold, T)``);
     options ``lambda1`` (0.02), ``w_threshold`` (0.3), ``T`` (5). Its progress bar is silenced."""
-    lambda1 = _number("lambda1", lambda1, 0.0)
-    w_threshold = _number("w_threshold", w_threshold, 0.0)
-    T = _integer("T", T, 1)
+    lambda1 = check_number("lambda1", lambda1, minimum=0)
+    w_threshold = check_number("w_threshold", w_threshold, minimum=0)
+    T = check_int("T", T, minimum=1)
     from unittest import mock
 
     import dagma.linear
@@ -630,8 +454,8 @@ def _lingam_result(model, frame, w_threshold):
 @_baseline("icalingam")
 def _icalingam(frame, seed, clock, w_threshold: float = W_THRESHOLD, max_iter: int = 1000):
     """``lingam.ICALiNGAM(random_state=seed, max_iter)``; edges ``|w| > w_threshold`` (0.3)."""
-    w_threshold = _number("w_threshold", w_threshold, 0.0)
-    max_iter = _integer("max_iter", max_iter, 1)
+    w_threshold = check_number("w_threshold", w_threshold, minimum=0)
+    max_iter = check_int("max_iter", max_iter, minimum=1)
     import lingam
 
     with clock, _seeded_global_rngs(seed):
@@ -642,7 +466,7 @@ def _icalingam(frame, seed, clock, w_threshold: float = W_THRESHOLD, max_iter: i
 @_baseline("directlingam")
 def _directlingam(frame, seed, clock, w_threshold: float = W_THRESHOLD, measure: str = "pwling"):
     """``lingam.DirectLiNGAM(random_state=seed, measure)``; edges ``|w| > w_threshold`` (0.3)."""
-    w_threshold = _number("w_threshold", w_threshold, 0.0)
+    w_threshold = check_number("w_threshold", w_threshold, minimum=0)
     if measure not in ("pwling", "kernel", "pwling_fast"):
         raise ConfigError(f"measure must be 'pwling', 'kernel' or 'pwling_fast', got {measure!r}")
     import lingam

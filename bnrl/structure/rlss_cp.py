@@ -24,7 +24,8 @@ from __future__ import annotations
 
 from bnrl.errors import ConfigError
 from bnrl.structure.arcs import INVERSE_MODES, optimise_arcs
-from bnrl.structure.direction import DEFAULT_JUDGES, LINEAR_JUDGES, DirectionEnsemble
+from bnrl.structure.direction import DirectionEnsemble
+from bnrl.structure.judges import DEFAULT_JUDGES, LINEAR_JUDGES
 from bnrl.structure.rlss import RLSS_P
 
 PRESETS = {
