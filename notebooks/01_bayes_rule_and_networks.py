@@ -23,6 +23,7 @@
 
 # %%
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 from IPython.display import display
 
@@ -31,6 +32,7 @@ from bnrl.data import load_network
 from bnrl.inference import bayes_rule, enumerate_query, joint_table, query, rejection_estimate
 from bnrl.models.examples import control_system_network
 from bnrl.plots import draw_network, plot_distribution, plot_distributions
+from bnrl.report import claim, headline
 
 print("quick mode:", quick_mode())
 
@@ -137,7 +139,7 @@ what_if = {
 }
 pd.DataFrame(what_if).T
 
-# %%
+# %% tags=["main-figure"]
 plot_distributions(what_if, title="damage: seeing vs doing")
 plt.gca().set_ylim(0, 0.06)
 plt.gca().set_xlim(-0.5, 0.5)
@@ -191,3 +193,18 @@ ax.set_xlabel("accepted samples n")
 ax.legend()
 plt.show()
 mean_err
+
+# %% [markdown]
+# ## Summary
+#
+# The numbers below are computed by this run (the report's index shows them beside the notebook's name).
+
+# %%
+seen = float(what_if["P(damage | actuator=shutdown)"]["yes"])
+done = float(what_if["P(damage | do(actuator=shutdown))"]["yes"])
+slope = float(np.polyfit(np.log(mean_err.index), np.log(mean_err.to_numpy()), 1)[0])
+headline(f"Seeing is not doing: P(damage=yes | actuator=shutdown) = {seen:.4f}, but "
+         f"P(damage=yes | do(actuator=shutdown)) = {done:.4f}")
+claim("Sec 2.1, eq. 6: a Bayesian network answers P(X | E = e) exactly",
+      f"variable elimination equals brute-force enumeration on all {len(questions)} queries; rejection "
+      f"sampling's error falls with log-log slope {slope:.2f} (1/sqrt(n) is -0.50)")

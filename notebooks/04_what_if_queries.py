@@ -37,6 +37,7 @@ from bnrl.data import load_network, sample_network
 from bnrl.inference import posterior_query, query
 from bnrl.models.cpt import CPTPosterior, cpt_model
 from bnrl.plots import draw_network, plot_interval_answer
+from bnrl.report import claim, headline
 from bnrl.widgets import WhatIfPanel
 
 print("quick mode:", quick_mode())
@@ -109,7 +110,7 @@ print("max |difference|:", float(np.abs(full_mean - svi_mean).max()))
 # asia), but observing a positive X-ray is evidence that flows *up* the graph, which an intervention on the
 # X-ray cannot do.
 
-# %%
+# %% tags=["main-figure"]
 draws = scaled(full=2000, quick=300)
 questions = {
     "P(lung)": {},
@@ -128,7 +129,9 @@ for ax, (label, kw) in zip(axes, questions.items(), strict=True):
     rows.append({"query": label, "true": true, **ans.loc["yes"].to_dict()})
 plt.tight_layout()
 plt.show()
-pd.DataFrame(rows).set_index("query").round(4)
+answers = pd.DataFrame(rows).set_index("query")
+covered = int(((answers.lower <= answers.true) & (answers.true <= answers.upper)).sum())
+answers.round(4)
 
 # %% [markdown]
 # The red dotted line is the answer of the true network. Each interval should cover it about 90% of the
@@ -149,6 +152,15 @@ plt.xlabel("training rows n")
 plt.ylabel("width of P(lung=yes | xray=yes)")
 plt.legend()
 plt.show()
+width_slope = float(np.polyfit(np.log(sizes), np.log(widths), 1)[0])
+do_smoke = answers.loc["P(lung | do(smoke=yes))"]
+headline(f"P(lung=yes | do(smoke=yes)) = {do_smoke['mean']:.3f}, 90% interval [{do_smoke['lower']:.3f}, "
+         f"{do_smoke['upper']:.3f}] from {n_train} rows (true {do_smoke['true']:.3f}); {covered} of {len(answers)} "
+         "intervals cover the true answer")
+claim("Sec 3.4 Step 7: the CPTs are optimised from the collected data",
+      f"Dirichlet CPT posterior from {n_train} rows: {covered}/{len(answers)} 90% intervals cover the true "
+      f"network's answer; interval width falls with log-log slope {width_slope:.2f} in the rows (1/sqrt(n): -0.50)",
+      where="coverage over many random queries: python benchmarks/bench_posterior.py")
 
 # %% [markdown]
 # ## 6. Ask your own what-if question
