@@ -136,3 +136,47 @@ def save_gif(frames, path, fps: int = 10):
     images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     tmp.replace(path)
     return path
+
+
+def plot_rollout(positions: pd.DataFrame, steps=None, axes=None, title: str | None = None):
+    """Snapshots of a recorded episode (:func:`bnrl.envs.mpe.record_rollout`): agents and landmarks as large
+    markers (their true radii, a few hundredths of the arena, would be invisible; the legend gives them), each
+    agent's trail so far, and the team's reward at that step. Returns the Axes."""
+    from matplotlib.lines import Line2D
+
+    last = int(positions["step"].max())
+    steps = list(steps) if steps is not None else sorted({0, last // 3, 2 * last // 3, last})
+    if axes is None:
+        _, axes = plt.subplots(1, len(steps), figsize=(3.6 * len(steps), 3.8))
+    axes = np.atleast_1d(axes)
+    pad = 0.25
+    lo = min(positions.x.min(), positions.y.min()) - pad
+    hi = max(positions.x.max(), positions.y.max()) + pad
+    agents = positions[positions.kind == "agent"]
+    landmarks = positions[positions.kind == "landmark"]
+    for ax, step in zip(axes, steps, strict=True):
+        now = positions[positions.step == step]
+        marks = now[now.kind == "landmark"]
+        ax.scatter(marks.x, marks.y, s=260, marker="X", color="0.45", edgecolor="black", lw=0.8, zorder=2)
+        for i, trail in agents[agents.step <= step].groupby("index"):
+            ax.plot(trail.x, trail.y, color=f"C{i}", lw=1.5, alpha=0.7, zorder=1)
+        for row in now[now.kind == "agent"].itertuples():
+            ax.scatter([row.x], [row.y], s=220, color=f"C{row.index}", edgecolor="black", lw=0.8, zorder=3)
+        reward = now["reward"].iloc[0]
+        ax.set_title(f"step {step}" + ("" if np.isnan(reward) else f", team reward {reward:.2f}"), fontsize=10)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    n_agents = agents["index"].nunique()
+    handles = [Line2D([], [], marker="o", ls="", markersize=12, markerfacecolor=f"C{i}", markeredgecolor="black",
+                      label=f"agent {i}") for i in range(n_agents)]
+    handles += [Line2D([], [], marker="X", ls="", markersize=12, markerfacecolor="0.45", markeredgecolor="black",
+                       label="landmark"), Line2D([], [], color="0.3", lw=1.5, label="trail so far")]
+    sizes = (f"true radii: agent {agents['size'].iloc[0]:g}, landmark {landmarks['size'].iloc[0]:g}"
+             if len(landmarks) else f"true radius: agent {agents['size'].iloc[0]:g}")
+    axes[-1].legend(handles=handles, loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=9, title=sizes,
+                    title_fontsize=8)
+    if title:
+        axes[0].figure.suptitle(title)
+    return axes

@@ -151,3 +151,37 @@ def random_policy_return(name: str, episodes: int = 100, seed: int = 0, n_agents
                          max_cycles: int = 25) -> float:
     """Mean over ``episodes`` of :func:`random_policy_episode_returns`: one number, the random floor."""
     return float(random_policy_episode_returns(name, episodes, seed, n_agents, max_cycles).mean())
+
+
+def record_rollout(name: str, act, n_agents: int = 3, seed: int = 0, max_cycles: int = 25):
+    """One episode of ``act`` on task ``name``, recorded as the world's positions step by step.
+
+    ``act(stacked_obs) -> int actions (n_agents,)`` (e.g. the arg-max of a trained policy's logits). Returns a
+    pandas frame with one row per entity and step: ``step`` (0 = after reset), ``kind`` (``agent`` or
+    ``landmark``), ``index``, ``x``, ``y``, ``size`` (the entity's radius in world units) and ``reward`` (the
+    team's mean reward of the step that led there; NaN at step 0). This is what :func:`bnrl.plots.plot_rollout`
+    draws, at true scale, instead of mpe2's small rendered sprites.
+    """
+    import pandas as pd
+
+    env = make_env(name, n_agents, max_cycles)
+    agents = env.possible_agents
+    obs, _ = env.reset(seed=int(seed))
+    world = env.unwrapped.world
+    rows: list[dict] = []
+
+    def record(step: int, reward: float) -> None:
+        for kind, entities in (("agent", world.agents), ("landmark", world.landmarks)):
+            for i, e in enumerate(entities):
+                rows.append({"step": step, "kind": kind, "index": i, "x": float(e.state.p_pos[0]),
+                             "y": float(e.state.p_pos[1]), "size": float(e.size), "reward": reward})
+
+    record(0, float("nan"))
+    for step in range(1, max_cycles + 1):
+        actions = np.asarray(act(stack_obs(obs, agents))).reshape(-1)
+        obs, rew, _, trunc, _ = env.step({a: int(actions[i]) for i, a in enumerate(agents)})
+        record(step, float(np.mean([rew[a] for a in agents])))
+        if all(trunc.values()):
+            break
+    env.close()
+    return pd.DataFrame(rows)
