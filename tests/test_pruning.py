@@ -100,3 +100,21 @@ def test_rlss_p_moves_option():
     res = learn("rlss_hc", ds.data, seed=0, **{k: v for k, v in fast.items() if k != "seed"})
     assert res.method == "rlss_hc" and is_dag(res.graph)
     assert res.params["search_seconds"] > 0
+
+
+def test_greedy_removal_can_keep_the_graph_connected_and_logs_its_moves():
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+    x0 = rng.normal(size=500)
+    frame = pd.DataFrame({"a": x0, "b": 2 * x0 + rng.normal(size=500), "c": rng.normal(size=500)})
+    score = BICScore(frame)
+    g = nx.DiGraph([("a", "b"), ("b", "c")])  # c is independent: the BIC wants b -> c gone
+    assert set(greedy_edge_removal(g, score).edges) == {("a", "b")}
+    log: list = []
+    kept = greedy_edge_removal(g, score, keep_connected=True, log=log)
+    assert set(kept.edges) == {("a", "b"), ("b", "c")}
+    refused = [m for m in log if not m["accepted"] and m["child"] == "c"]
+    assert refused and refused[0]["reason"].startswith("would raise the number of weakly connected components from 1 to 2")
+    assert refused[0]["change"] < 0  # it would have lowered the score

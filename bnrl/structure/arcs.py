@@ -45,13 +45,14 @@ Every considered change is a row of :attr:`ArcOptimisation.changes`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Real
 
 import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_bool, check_choice, check_number
 from bnrl.errors import ConfigError, NodeMismatchError
+from bnrl.graphs import to_adjacency
 from bnrl.structure.arc_pairs import check_graph_data
 from bnrl.structure.direction import DirectionEnsemble
 
@@ -98,21 +99,12 @@ class ArcOptimisation:
         return self.changes[self.changes["accepted"]].reset_index(drop=True)
 
 
-def _check_fraction(fraction) -> float:
-    if isinstance(fraction, bool) or not isinstance(fraction, Real) or not 0 < fraction <= 1:
-        raise ConfigError(
-            f"fraction must be in (0, 1] (the share of arcs handled per step; the paper uses 1/20), "
-            f"got {fraction!r}"
-        )
-    return float(fraction)
-
-
 def _check_score(score, frame: pd.DataFrame):
-    from bnrl.scores import BICScore, _LinearGaussianScore
+    from bnrl.scores import BICScore, LinearGaussianScore
 
     if score is None:
         return BICScore(frame, variance="nonequal")
-    if not isinstance(score, _LinearGaussianScore):
+    if not isinstance(score, LinearGaussianScore):
         raise ConfigError(
             f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
         )
@@ -186,19 +178,12 @@ def optimise_arcs(
     ConfigError
         ``fraction`` outside ``(0, 1]``, unknown ``inverse``, bad ``score`` / ``max_score_increase``.
     """
-    fraction = _check_fraction(fraction)
-    if inverse not in INVERSE_MODES:
-        raise ConfigError(f"inverse must be one of {INVERSE_MODES}, got {inverse!r}")
-    if max_score_increase is not None and (
-        isinstance(max_score_increase, bool)
-        or not isinstance(max_score_increase, Real)
-        or not max_score_increase >= 0
-    ):
-        raise ConfigError(f"max_score_increase must be None or a number >= 0, got {max_score_increase!r}")
-    if gaussian_alpha is not None and (
-        isinstance(gaussian_alpha, bool) or not isinstance(gaussian_alpha, Real) or not 0 < gaussian_alpha < 1
-    ):
-        raise ConfigError(f"gaussian_alpha must be None or a level in (0, 1), e.g. 0.01; got {gaussian_alpha!r}")
+    fraction = check_number("fraction", fraction, above=0, maximum=1,
+                            hint="the share of arcs handled per step; the paper uses 1/20")
+    check_choice("inverse", inverse, INVERSE_MODES)
+    check_number("max_score_increase", max_score_increase, minimum=0, optional=True)
+    check_number("gaussian_alpha", gaussian_alpha, above=0, below=1, optional=True, hint="e.g. 0.01")
+    check_bool("greedy", greedy)
     g, frame = check_graph_data(graph, data)
     score = _check_score(score, frame)
     if ensemble is None:
@@ -206,185 +191,35 @@ def optimise_arcs(
     elif not isinstance(ensemble, DirectionEnsemble):
         raise ConfigError(f"ensemble must be a DirectionEnsemble, got {type(ensemble).__name__}")
 
-    nodes = list(frame.columns)
-    pos = {n: i for i, n in enumerate(nodes)}
+    # arc scoring, once, on the input graph (Fig. 7)
     n_arcs = g.number_of_edges()
     if arc_scores is None:
         arc_scores = ensemble.score_arcs(g, frame) if n_arcs else _empty_scores(ensemble)
     else:
         arc_scores = _check_arc_scores(arc_scores, g)
-    k = max(1, round(fraction * n_arcs))
-    current = g.copy()
-    comps_before = nx.number_weakly_connected_components(current)
-    adj = np.zeros((len(nodes), len(nodes)), dtype=bool)
-    for u, v in current.edges:
-        adj[pos[u], pos[v]] = True
-    cost = float(score.score_batch(adj[None])[0])
-    cost_before = cost
-    tol = 1e-9 * max(1.0, abs(cost))  # float round-off of a score-equivalent change (a covered reversal)
-    rows: list[dict] = []
-
-    def record(step, action, u, v, accepted, reason, arc_score=np.nan, change=np.nan):
-        rows.append(
-            {
-                "step": step,
-                "action": action,
-                "parent": u,
-                "child": v,
-                "accepted": bool(accepted),
-                "reason": reason,
-                "arc_score": float(arc_score),
-                "score_change": float(change),
-            }
-        )
-
-    def disconnects(u, v) -> tuple[bool, int, int]:
-        before = nx.number_weakly_connected_components(current)
-        current.remove_edge(u, v)
-        after = nx.number_weakly_connected_components(current)
-        current.add_edge(u, v)
-        return after > before, before, after
-
-    def cost_of(a: np.ndarray) -> float:
-        return float(score.score_batch(a[None])[0])
-
     edge_score = {
         (u, v): float(s)
         for u, v, s in zip(arc_scores["parent"], arc_scores["child"], arc_scores["score"], strict=True)
     }
-    arcs = [e for e in g.edges]
+    k = max(1, round(fraction * n_arcs))
+    state = _ArcEdits(g, list(frame.columns), score, max_score_increase)
+    cost_before, comps_before = state.cost, nx.number_weakly_connected_components(g)
 
+    # arc processing: the three steps
     if n_arcs:
-        # step 1: weak arcs
-        weak = sorted(arcs, key=lambda e: (abs(edge_score[e]), pos[e[0]], pos[e[1]]))[:k]
-        for u, v in weak:
-            s = edge_score[(u, v)]
-            bad, before, after = disconnects(u, v)
-            if bad:
-                record(1, "delete_weak", u, v, False, _comp_reason(before, after), s)
-                continue
-            trial = adj.copy()
-            trial[pos[u], pos[v]] = False
-            new = cost_of(trial)
-            if max_score_increase is not None and new - cost > max_score_increase + tol:
-                record(
-                    1,
-                    "delete_weak",
-                    u,
-                    v,
-                    False,
-                    _score_reason(new - cost, max_score_increase),
-                    s,
-                    new - cost,
-                )
-                continue
-            current.remove_edge(u, v)
-            adj, change, cost = trial, new - cost, new
-            record(
-                1,
-                "delete_weak",
-                u,
-                v,
-                True,
-                f"weak arc: |score| {abs(s):.3g} among the {k} smallest",
-                s,
-                change,
-            )
-
-        # step 2: inverse arcs
-        remaining = [e for e in arcs if current.has_edge(*e) and edge_score[e] < 0]
-        inverse_arcs = sorted(remaining, key=lambda e: (edge_score[e], pos[e[0]], pos[e[1]]))[:k]
-        action = "reverse_inverse" if inverse == "reverse" else "delete_inverse"
-        for u, v in inverse_arcs:
-            s = edge_score[(u, v)]
-            if gaussian_alpha is not None:
-                looks_gaussian = _gaussian_pair(g, frame, u, v, gaussian_alpha)
-                if looks_gaussian:
-                    record(2, action, u, v, False, looks_gaussian, s)
-                    continue
-            trial = adj.copy()
-            trial[pos[u], pos[v]] = False
-            if inverse == "reverse":
-                current.remove_edge(u, v)
-                path = nx.shortest_path(current, u, v) if nx.has_path(current, u, v) else None
-                current.add_edge(u, v)
-                if path is not None:
-                    loop = " -> ".join(map(str, [*path, u]))
-                    record(2, action, u, v, False, f"would create a cycle ({loop})", s)
-                    continue
-                trial[pos[v], pos[u]] = True
-            else:
-                bad, before, after = disconnects(u, v)
-                if bad:
-                    record(2, action, u, v, False, _comp_reason(before, after), s)
-                    continue
-            new = cost_of(trial)
-            if max_score_increase is not None and new - cost > max_score_increase + tol:
-                record(2, action, u, v, False, _score_reason(new - cost, max_score_increase), s, new - cost)
-                continue
-            current.remove_edge(u, v)
-            if inverse == "reverse":
-                current.add_edge(v, u)
-            adj, change, cost = trial, new - cost, new
-            record(
-                2, action, u, v, True, f"judged inverse: score {s:.3g} among the {k} most negative", s, change
-            )
-
-    # step 3: greedy deletion by the penalised score
+        _delete_weak(state, list(g.edges), edge_score, k)
+        _handle_inverse(state, g, frame, edge_score, k, inverse, gaussian_alpha)
     if greedy:
-        refused: set[tuple] = set()
-        while adj.any():
-            edges = np.argwhere(adj)
-            cands = np.repeat(adj[None], len(edges), axis=0)
-            cands[np.arange(len(edges)), edges[:, 0], edges[:, 1]] = False
-            values = score.score_batch(cands)
-            order = np.argsort(values, kind="stable")
-            done = False
-            for idx in order:
-                if not values[idx] < cost:
-                    u, v = nodes[edges[idx, 0]], nodes[edges[idx, 1]]
-                    record(
-                        3,
-                        "greedy_delete",
-                        u,
-                        v,
-                        False,
-                        f"score did not improve (the best remaining deletion changes it by {values[idx] - cost:+.4g})",
-                        change=values[idx] - cost,
-                    )
-                    break
-                u, v = nodes[edges[idx, 0]], nodes[edges[idx, 1]]
-                bad, before, after = disconnects(u, v)
-                if bad:
-                    if (u, v) not in refused:
-                        refused.add((u, v))
-                        record(
-                            3,
-                            "greedy_delete",
-                            u,
-                            v,
-                            False,
-                            _comp_reason(before, after),
-                            change=values[idx] - cost,
-                        )
-                    continue
-                current.remove_edge(u, v)
-                change = float(values[idx]) - cost
-                adj, cost = cands[idx], float(values[idx])
-                record(3, "greedy_delete", u, v, True, f"score improved by {-change:.4g}", change=change)
-                done = True
-                break
-            if not done:
-                break
+        _greedy_delete(state)
 
     # the final graph traversal: no new subgraph may have appeared
-    comps_after = nx.number_weakly_connected_components(current)
+    comps_after = nx.number_weakly_connected_components(state.graph)
     if comps_after > comps_before:  # pragma: no cover - every step checks it; a guard against regressions
         raise AssertionError(f"arc optimisation split the graph: {comps_before} -> {comps_after} components")
     out = nx.DiGraph()
-    out.add_nodes_from(nodes)
-    out.add_edges_from((u, v) for u, v in current.edges)
-    changes = pd.DataFrame(rows, columns=_CHANGE_COLUMNS)
+    out.add_nodes_from(state.nodes)
+    out.add_edges_from(state.graph.edges)
+    changes = pd.DataFrame(state.rows, columns=_CHANGE_COLUMNS)
     changes["accepted"] = changes["accepted"].astype(bool)
     return ArcOptimisation(
         graph=out,
@@ -393,10 +228,117 @@ def optimise_arcs(
         k=k,
         inverse=inverse,
         score_before=cost_before,
-        score_after=cost,
+        score_after=state.cost,
         components_before=comps_before,
         components_after=comps_after,
     )
+
+
+class _ArcEdits:
+    """The graph being optimised (a DiGraph and its adjacency over ``nodes``), its score and the change log."""
+
+    def __init__(self, g: nx.DiGraph, nodes: list, score, max_score_increase: float | None):
+        self.graph, self.nodes, self.score = g.copy(), nodes, score
+        self.pos = {n: i for i, n in enumerate(nodes)}
+        self.adj = to_adjacency(g, nodes=nodes).to_numpy() != 0
+        self.cost = self.cost_of(self.adj)
+        self.tol = 1e-9 * max(1.0, abs(self.cost))  # round-off of a score-equivalent change (a covered reversal)
+        self.max_score_increase = max_score_increase
+        self.rows: list[dict] = []
+
+    def cost_of(self, a: np.ndarray) -> float:
+        return float(self.score.score_batch(a[None])[0])
+
+    def record(self, step, action, u, v, accepted, reason, arc_score=np.nan, change=np.nan) -> None:
+        self.rows.append({"step": step, "action": action, "parent": u, "child": v, "accepted": bool(accepted),
+                          "reason": reason, "arc_score": float(arc_score), "score_change": float(change)})
+
+    def disconnects(self, u, v) -> str:
+        """The reason to refuse deleting ``u -> v`` if that raises the number of weak components, else ''."""
+        before = nx.number_weakly_connected_components(self.graph)
+        self.graph.remove_edge(u, v)
+        after = nx.number_weakly_connected_components(self.graph)
+        self.graph.add_edge(u, v)
+        return _comp_reason(before, after) if after > before else ""
+
+    def too_costly(self, new: float) -> str:
+        """The reason to refuse a step-1/2 change to cost ``new`` under ``max_score_increase``, else ''."""
+        limit = self.max_score_increase
+        if limit is not None and new - self.cost > limit + self.tol:
+            return _score_reason(new - self.cost, limit)
+        return ""
+
+    def accept(self, trial: np.ndarray, new: float) -> float:
+        """Make ``trial`` (cost ``new``) the current graph, editing the DiGraph in place; returns the score
+        change."""
+        n = self.nodes
+        self.graph.remove_edges_from((n[i], n[j]) for i, j in np.argwhere(self.adj & ~trial))
+        self.graph.add_edges_from((n[i], n[j]) for i, j in np.argwhere(trial & ~self.adj))
+        change, self.adj, self.cost = new - self.cost, trial, new
+        return change
+
+
+def _delete_weak(state: _ArcEdits, arcs: list, edge_score: dict, k: int) -> None:
+    """Step 1: delete the ``k`` arcs of least ``|score|``, unless that splits the graph (or costs too much)."""
+    pos = state.pos
+    weak = sorted(arcs, key=lambda e: (abs(edge_score[e]), pos[e[0]], pos[e[1]]))[:k]
+    for u, v in weak:
+        s = edge_score[(u, v)]
+        trial = state.adj.copy()
+        trial[pos[u], pos[v]] = False
+        new = state.cost_of(trial) if not (why := state.disconnects(u, v)) else np.nan
+        if why or (why := state.too_costly(new)):
+            state.record(1, "delete_weak", u, v, False, why, s, new - state.cost)
+            continue
+        change = state.accept(trial, new)
+        state.record(1, "delete_weak", u, v, True, f"weak arc: |score| {abs(s):.3g} among the {k} smallest", s, change)
+
+
+def _handle_inverse(state: _ArcEdits, g: nx.DiGraph, frame: pd.DataFrame, edge_score: dict, k: int,
+                    inverse: str, gaussian_alpha: float | None) -> None:
+    """Step 2: reverse (or delete) the ``k`` most negative arcs left, unless that makes a cycle, splits the
+    graph, costs too much, or (``gaussian_alpha``) the judged pair looks Gaussian."""
+    pos = state.pos
+    remaining = [e for e in g.edges if state.graph.has_edge(*e) and edge_score[e] < 0]
+    action = "reverse_inverse" if inverse == "reverse" else "delete_inverse"
+    for u, v in sorted(remaining, key=lambda e: (edge_score[e], pos[e[0]], pos[e[1]]))[:k]:
+        s = edge_score[(u, v)]
+        if gaussian_alpha is not None and (why := _gaussian_pair(g, frame, u, v, gaussian_alpha)):
+            state.record(2, action, u, v, False, why, s)
+            continue
+        trial = state.adj.copy()
+        trial[pos[u], pos[v]] = False
+        if inverse == "reverse":
+            state.graph.remove_edge(u, v)
+            path = nx.shortest_path(state.graph, u, v) if nx.has_path(state.graph, u, v) else None
+            state.graph.add_edge(u, v)
+            if path is not None:
+                state.record(2, action, u, v, False, f"would create a cycle ({' -> '.join(map(str, [*path, u]))})", s)
+                continue
+            trial[pos[v], pos[u]] = True
+        elif why := state.disconnects(u, v):
+            state.record(2, action, u, v, False, why, s)
+            continue
+        new = state.cost_of(trial)
+        if why := state.too_costly(new):
+            state.record(2, action, u, v, False, why, s, new - state.cost)
+            continue
+        change = state.accept(trial, new)
+        state.record(2, action, u, v, True, f"judged inverse: score {s:.3g} among the {k} most negative", s, change)
+
+
+def _greedy_delete(state: _ArcEdits) -> None:
+    """Step 3: greedy deletion by the penalised score, never splitting the graph
+    (:func:`bnrl.structure.pruning.greedy_edge_removal` with ``keep_connected=True``)."""
+    from bnrl.structure.pruning import greedy_edge_removal
+
+    log: list[dict] = []
+    out = greedy_edge_removal(state.graph, state.score, keep_connected=True, log=log)
+    for m in log:
+        state.record(3, "greedy_delete", m["parent"], m["child"], m["accepted"], m["reason"], change=m["change"])
+    trial = to_adjacency(out, nodes=state.nodes).to_numpy() != 0
+    if (trial != state.adj).any():
+        state.accept(trial, state.cost_of(trial))
 
 
 def _gaussian_pair(g: nx.DiGraph, frame: pd.DataFrame, u, v, alpha: float) -> str:

@@ -133,7 +133,15 @@ def _digraph(a: np.ndarray, nodes: list) -> nx.DiGraph:
     return out
 
 
-def greedy_edge_removal(graph, score, max_steps: int | None = None, restore=None) -> nx.DiGraph:
+def _n_components(a: np.ndarray) -> int:
+    from scipy.sparse.csgraph import connected_components
+
+    return int(connected_components(a, directed=True, connection="weak")[0])
+
+
+def greedy_edge_removal(
+    graph, score, max_steps: int | None = None, restore=None, keep_connected: bool = False, log: list | None = None
+) -> nx.DiGraph:
     """Remove edges one at a time, each time the one whose removal lowers ``score`` the most, while any does.
 
     ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.BICScore`) over the graph's nodes.
@@ -142,6 +150,12 @@ def greedy_edge_removal(graph, score, max_steps: int | None = None, restore=None
     before the threshold cut); its edges missing from the current graph are candidate moves too (put back),
     so a step takes the best removal or restoration (the result stays a subgraph of ``restore``, hence a
     DAG). ``max_steps`` caps the number of moves (``None``: until no move helps).
+
+    ``keep_connected``: a removal that would raise the number of weakly connected components is refused and
+    the next-best move taken (Sec. 3.2's "no new subgraphs", :func:`bnrl.structure.arcs.optimise_arcs`).
+    ``log``: a list that receives one dict per move decided (``parent, child, action`` ``"remove"`` /
+    ``"restore"``, ``accepted``, ``reason``, ``change`` of the score): every move taken, each refused
+    removal (once per edge) and the first move that no longer lowers the score.
     """
     _check_score(score)
     _check_steps(max_steps)
@@ -152,7 +166,14 @@ def greedy_edge_removal(graph, score, max_steps: int | None = None, restore=None
         allowed = to_adjacency(check_dag(restore), nodes=nodes).to_numpy() != 0
         if (a & ~allowed).any():
             raise ConfigError("restore must contain every edge of graph (it is the graph before pruning)")
+    log = [] if log is None else log
+
+    def note(i, j, accepted, reason, change):
+        log.append({"parent": nodes[i], "child": nodes[j], "action": "remove" if a[i, j] else "restore",
+                    "accepted": accepted, "reason": reason, "change": float(change)})
+
     current = float(score.score_batch(a[None])[0])
+    refused: set[tuple[int, int]] = set()
     steps = 0
     while max_steps is None or steps < max_steps:
         # the current edges (remove them), and with ``restore`` also its missing edges (put them back)
@@ -163,11 +184,28 @@ def greedy_edge_removal(graph, score, max_steps: int | None = None, restore=None
         idx = np.arange(len(flips))
         cands[idx, flips[:, 0], flips[:, 1]] = ~a[flips[:, 0], flips[:, 1]]
         values = score.score_batch(cands)
-        best = int(np.argmin(values))
-        if not values[best] < current:
+        taken = None
+        for best in np.argsort(values, kind="stable"):  # best first; the first index among equal values
+            i, j = flips[best]
+            if not values[best] < current:
+                note(i, j, False, f"score did not improve (the best remaining move changes it by "
+                                  f"{values[best] - current:+.4g})", values[best] - current)
+                break
+            if keep_connected and a[i, j]:
+                before, after = _n_components(a), _n_components(cands[best])
+                if after > before:
+                    if (i, j) not in refused:
+                        refused.add((i, j))
+                        note(i, j, False, f"would raise the number of weakly connected components from {before} "
+                                          f"to {after}", values[best] - current)
+                    continue
+            taken = best
+            note(i, j, True, f"score improved by {current - values[best]:.4g}", values[best] - current)
             break
-        a = cands[best]
-        current = float(values[best])
+        if taken is None:
+            break
+        a = cands[taken]
+        current = float(values[taken])
         steps += 1
     return _digraph(a, nodes)
 
