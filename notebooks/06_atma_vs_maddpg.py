@@ -27,18 +27,18 @@ import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
 import torch
 import torch.nn.functional as F
 
 from bnrl.config import quick_mode, scaled
-from bnrl.envs.mpe import make_env, stack_obs
+from bnrl.envs.mpe import make_env, record_rollout, stack_obs
 from bnrl.experiments.marl import plot_returns, run_dir, run_marl_benchmark, transfer_table
 from bnrl.marl.atma import ATMAActor, attention_weights
-from bnrl.marl.atma import evaluate as evaluate_atma
+from bnrl.marl.atma import load_policy as load_atma_policy
 from bnrl.marl.common import StackedMLP
 from bnrl.marl.maddpg import critic_input, critic_target
+from bnrl.plots import plot_rollout
 
 print("quick mode:", quick_mode())
 
@@ -136,14 +136,9 @@ summary.round(2)
 # ## 5. A rendered rollout of the trained ATMA policy on line
 
 # %%
-frames: list = []
-evaluate_atma(run_dir(out / "runs", "atma", "line", 3, 0), episodes=1, seed=7, frames=frames)
-picks = np.linspace(0, len(frames) - 1, 4).astype(int)
-fig, axes = plt.subplots(1, 4, figsize=(14, 3.6))
-for ax, i in zip(axes, picks, strict=True):
-    ax.imshow(frames[i])
-    ax.set_title(f"step {i}")
-    ax.set_axis_off()
+policy, _, _ = load_atma_policy(run_dir(out / "runs", "atma", "line", 3, 0))
+positions = record_rollout("line", lambda obs: policy(obs).argmax(-1).numpy(), n_agents=3, seed=7)
+plot_rollout(positions, title=f"ATMA on line after {episodes} training episodes (greedy actions)")
 plt.show()
 
 # %% [markdown]
