@@ -180,3 +180,34 @@ def plot_rollout(positions: pd.DataFrame, steps=None, axes=None, title: str | No
     if title:
         axes[0].figure.suptitle(title)
     return axes
+
+
+def plot_cpt(posterior, node, ax=None, level: float = 0.9):
+    """Prior and posterior credible interval (error bars) and mean of every CPT entry of ``node``.
+
+    ``posterior`` is a fitted :class:`~bnrl.models.cpt.CPTPosterior` (also reachable as
+    ``posterior.plot_cpt(node)``); the intervals are its :meth:`~bnrl.models.cpt.CPTPosterior.credible_intervals`
+    at ``level``. Raises :class:`~bnrl.errors.QueryError` for a node the network lacks.
+    """
+    from bnrl.errors import QueryError
+
+    table = posterior.credible_intervals(level)
+    nodes = list(dict.fromkeys(table["node"]))
+    if node not in nodes:
+        raise QueryError(f"unknown node {node!r}; the network has {nodes}")
+    table = table[table["node"] == node].reset_index(drop=True)
+    ax = _axes(ax, figsize=(max(4.0, 0.6 * len(table) + 1.5), 3.5))
+    x = np.arange(len(table), dtype=float)
+    for offset, prefix, label, color in ((-0.15, "prior_", "prior", "0.6"), (0.15, "", "posterior", "C0")):
+        mean = table[f"{prefix}mean"].to_numpy()
+        err = np.vstack([mean - table[f"{prefix}lower"].to_numpy(), table[f"{prefix}upper"].to_numpy() - mean])
+        ax.errorbar(x + offset, mean, yerr=np.clip(err, 0, None), fmt="o", color=color, capsize=3,
+                    label=f"{label} mean, {level:.0%} interval")
+    ticks = [f"{st}\n{par}" if par else str(st) for st, par in zip(table["state"], table["parents"], strict=True)]
+    ax.set_xticks(x, ticks, fontsize=7, rotation=0 if len(table) <= 8 else 90)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel(f"P({node} = state | parents)")
+    ax.set_title(f"CPT of {node}: prior vs posterior")
+    ax.legend(fontsize=7, loc="best")
+    return ax
+

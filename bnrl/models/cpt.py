@@ -55,7 +55,6 @@ from bnrl.errors import (
     EmptyDataError,
     ModelError,
     NodeMismatchError,
-    QueryError,
 )
 from bnrl.graphs import check_dag
 
@@ -828,32 +827,10 @@ class CPTPosterior:
         return posterior_query(self, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
 
     def plot_cpt(self, node: Hashable, ax=None, level: float = 0.9):
-        """Prior and posterior credible interval (error bars) and mean of every CPT entry of ``node``.
+        """Draw ``node``'s CPT, prior against posterior: :func:`bnrl.plots.plot_cpt` (returns its ``Axes``)."""
+        from bnrl.plots import plot_cpt
 
-        Returns the matplotlib ``Axes`` (a new figure's when ``ax`` is None).
-        """
-        s = self._fitted()
-        if node not in s.cardinalities:
-            raise QueryError(f"unknown node {node!r}; the network has {list(s.nodes)}")
-        import matplotlib.pyplot as plt
-
-        table = self.credible_intervals(level)
-        table = table[table["node"] == node].reset_index(drop=True)
-        if ax is None:
-            _, ax = plt.subplots(figsize=(max(4.0, 0.6 * len(table) + 1.5), 3.5))
-        x = np.arange(len(table), dtype=float)
-        for offset, prefix, label, color in ((-0.15, "prior_", "prior", "0.6"), (0.15, "", "posterior", "C0")):
-            mean = table[f"{prefix}mean"].to_numpy()
-            err = np.vstack([mean - table[f"{prefix}lower"].to_numpy(), table[f"{prefix}upper"].to_numpy() - mean])
-            ax.errorbar(x + offset, mean, yerr=np.clip(err, 0, None), fmt="o", color=color, capsize=3,
-                        label=f"{label} mean, {level:.0%} interval")
-        ticks = [f"{st}\n{par}" if par else str(st) for st, par in zip(table["state"], table["parents"], strict=True)]
-        ax.set_xticks(x, ticks, fontsize=7, rotation=0 if len(table) <= 8 else 90)
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_ylabel(f"P({node} = state | parents)")
-        ax.set_title(f"CPT of {node}: prior vs posterior")
-        ax.legend(fontsize=7, loc="best")
-        return ax
+        return plot_cpt(self, node, ax=ax, level=level)
 
 
 # ----------------------------------------------------------------------------------------------------------
