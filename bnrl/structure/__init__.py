@@ -1,13 +1,21 @@
 """Structure search over DAGs (paper Sec 3.1-3.2, Sec 4.2).
 
-- :mod:`bnrl.structure.exact`: the exact, score-optimal oracle (dynamic programming over subsets).
-- :mod:`bnrl.structure.baselines`: the paper's "traditional methods", one adapter each (PC, GES, HC, K2,
-  NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact) behind :func:`learn_baseline`.
-- :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; eqs. 9-14).
-- :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal).
+- :mod:`bnrl.structure.learn`: ``learn(method, data, seed)``, one entry point for every learner below.
+- :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; Sec 3.1, eq. 9 and the penalty
+  schedule; eqs. 10-14 are :mod:`bnrl.scores`).
+- :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal, hill
+  climbing).
 - :mod:`bnrl.structure.ordering`: order-based local search, RLSS_P's default step under eq. 11.
-- :mod:`bnrl.structure.direction`: pairwise causal-direction judges and their ensemble (Sec 3.2).
+- :mod:`bnrl.structure.judges`: the pairwise causal-direction judges (Sec 3.2).
+- :mod:`bnrl.structure.direction`: their ensemble and the executor that runs them in parallel (Sec 3.2).
+- :mod:`bnrl.structure.arc_pairs`: an arc's pair inside a graph, and the graph/data check.
 - :mod:`bnrl.structure.arcs`: arc optimisation of a learned DAG (Sec 3.2, Fig 7): ``optimise_arcs``.
+- :mod:`bnrl.structure.rlss_cp`: RLSS_CP, the search followed by arc optimisation (Sec 4.2).
+- :mod:`bnrl.structure.baselines`: the paper's "traditional methods", one adapter each (PC, GES, HC, K2,
+  NOTEARS, ICA-LiNGAM, DirectLiNGAM, DAGMA, exact, OBS) behind :func:`learn_baseline`.
+- :mod:`bnrl.structure.k2`: K2, its node orders and the choice of its cap on parents.
+- :mod:`bnrl.structure.notears`: linear NOTEARS.
+- :mod:`bnrl.structure.exact`: the exact, score-optimal oracle (dynamic programming over subsets).
 """
 
 from bnrl.structure.arc_pairs import arc_pair, check_graph_data, residualise
