@@ -28,7 +28,7 @@ from bnrl.marl.common import LOG_COLUMNS, ReplayBuffer, load_checkpoint
 def tiny(out, **kw) -> ATMAConfig:
     base = dict(env="spread", n_agents=3, episodes=3, max_cycles=5, batch_size=8, hidden=8, embed=8,
                 buffer_size=200, update_every=2, learning_starts=8, checkpoint_every=0, out=str(out),
-                progress=False)
+                progress=False, num_envs=2)
     return ATMAConfig(**(base | kw))
 
 
@@ -134,12 +134,14 @@ def test_smoke_run_writes_log(tmp_path):
     pd.testing.assert_frame_equal(log, on_disk, check_dtype=False)
 
 
-def test_same_seed_same_log(tmp_path):
-    a = train(tiny(tmp_path / "a", seed=3))
-    b = train(tiny(tmp_path / "b", seed=3))
-    c = train(tiny(tmp_path / "c", seed=4))
+@pytest.mark.parametrize("num_envs", [1, 2])  # one mpe2 environment, or BatchedMPE
+def test_same_seed_same_log(tmp_path, num_envs):
+    a = train(tiny(tmp_path / "a", seed=3, num_envs=num_envs))
+    b = train(tiny(tmp_path / "b", seed=3, num_envs=num_envs))
+    c = train(tiny(tmp_path / "c", seed=4, num_envs=num_envs))
     pd.testing.assert_frame_equal(a, b)
     assert not a["return"].equals(c["return"])
+    assert a["steps"].tolist() == [5, 10, 15]
 
 
 def test_interrupted_and_resumed_run_gives_the_same_log(tmp_path, monkeypatch):

@@ -1,4 +1,6 @@
-"""MADDPG (eqs 7-8): a smoke run, determinism, resume, the eq 8 target, Gumbel-softmax, checkpoint errors."""
+"""MADDPG (eqs 7-8): a smoke run, determinism, resume, the eq 8 target, eq 7's loss, Gumbel-softmax, the
+global actor input, many worlds at the single-environment replay ratio, the replay buffer, config and
+checkpoint errors."""
 
 import dataclasses
 
@@ -10,13 +12,31 @@ import torch.nn.functional as F
 
 import bnrl.marl.maddpg as maddpg
 from bnrl.errors import ConfigError
-from bnrl.marl.common import LOG_COLUMNS, ReplayBuffer, StackedMLP, gumbel_softmax_action, load_checkpoint
-from bnrl.marl.maddpg import MADDPGConfig, critic_input, critic_target, evaluate, target_actions, train
+from bnrl.marl.atma import ATMAConfig
+from bnrl.marl.atma import train as atma_train
+from bnrl.marl.common import (
+    LOG_COLUMNS,
+    ReplayBuffer,
+    StackedMLP,
+    actor_loss_eq7,
+    gumbel_softmax_action,
+    load_checkpoint,
+)
+from bnrl.marl.maddpg import (
+    MADDPGConfig,
+    actor_input,
+    critic_input,
+    critic_target,
+    evaluate,
+    target_actions,
+    train,
+)
 
 
 def tiny(out, **kw) -> MADDPGConfig:
     base = dict(env="spread", n_agents=3, episodes=3, max_cycles=5, batch_size=8, hidden=8, buffer_size=200,
-                update_every=2, learning_starts=8, checkpoint_every=0, out=str(out), progress=False)
+                update_every=2, learning_starts=8, checkpoint_every=0, out=str(out), progress=False,
+                num_envs=2)
     return MADDPGConfig(**(base | kw))
 
 
@@ -155,3 +175,77 @@ def test_bad_config():
         train(MADDPGConfig(env="nope", progress=False))
     with pytest.raises(ConfigError, match=">= 2"):
         train(MADDPGConfig(n_agents=1, progress=False))
+
+
+def test_replay_add_batch_is_add_in_order():
+    rng = np.random.default_rng(0)
+    rows = [(rng.normal(size=(3, 4)), rng.integers(5, size=3), rng.normal(size=3), rng.normal(size=(3, 4)),
+             np.zeros(3)) for _ in range(13)]
+    one, many = ReplayBuffer(10, 3, 4, 5), ReplayBuffer(10, 3, 4, 5)
+    for r in rows:
+        one.add(*r)
+    for chunk in (rows[:4], rows[4:11], rows[11:]):  # wraps around the ring
+        many.add_batch(*(np.stack(x) for x in zip(*chunk, strict=True)))
+    big = ReplayBuffer(10, 3, 4, 5)
+    big.add_batch(*(np.stack(x) for x in zip(*rows, strict=True)))  # more rows than capacity
+    for buf in (many, big):
+        assert (buf.pos, buf.size) == (one.pos, one.size)
+        for k in ("obs", "next_obs", "act", "rew", "done"):
+            np.testing.assert_array_equal(getattr(buf, k), getattr(one, k))
+
+
+def test_eq7_actor_loss_by_hand():
+    torch.manual_seed(0)
+    n, B, A, d = 3, 5, 5, 4
+    critic = StackedMLP(n, n * (d + A), 1, (6,))
+    obs, buf_act = torch.randn(n, B, n, d), F.one_hot(torch.randint(A, (n, B, n)), A).float()
+    logits = torch.randn(n, B, A, requires_grad=True)
+    torch.manual_seed(1)
+    loss = actor_loss_eq7(logits, buf_act, lambda acts: critic(critic_input(obs, acts)).squeeze(-1), critic, 1e-3)
+    torch.manual_seed(1)
+    a_i = gumbel_softmax_action(logits)
+    for i in range(n):  # learner i: its own action from its logits, the others' from the buffer
+        acts = buf_act[i].clone()
+        acts[:, i] = a_i[i]
+        q = _mlp(critic, i, critic_input(obs[i], acts))[:, 0]
+        torch.testing.assert_close(loss[i], -q.mean() + 1e-3 * (logits[i] ** 2).mean())
+    loss.sum().backward()
+    assert logits.grad.abs().sum() > 0 and all(p.grad is None for p in critic.parameters())
+    assert all(p.requires_grad for p in critic.parameters())
+
+
+def test_global_actor_observation(tmp_path):
+    """actor_obs='global': each actor sees all agents' observations, self first (Sec 3.3's spliced input)."""
+    out = tmp_path / "global"
+    log = train(tiny(out, env="line", actor_obs="global"))
+    assert np.isfinite(log["return"]).all()
+    w = load_checkpoint(out)["actor"]["weights.0"]
+    assert w.shape == (3, 3 * 8, 8)  # n actors, input n * obs_dim (line: 8 numbers each)
+    assert np.isfinite(evaluate(out, episodes=2)["return"]).all()
+    x = torch.arange(2 * 3 * 2.0).reshape(2, 3, 2)
+    torch.testing.assert_close(actor_input(x, "global")[:, 1], torch.cat([x[:, 1], x[:, 0], x[:, 2]], dim=-1))
+    with pytest.raises(ConfigError, match="actor_obs"):
+        train(tiny(out, env="line", actor_obs="local"))
+
+
+def test_many_worlds_keep_the_single_environment_replay_ratio(tmp_path, monkeypatch):
+    calls = []
+    real = maddpg.update
+    monkeypatch.setattr(maddpg, "update", lambda *a, **k: calls.append(1) or real(*a, **k))
+    logs = {}
+    for m in (1, 3):
+        calls.clear()
+        logs[m] = train(tiny(tmp_path / f"m{m}", episodes=6, num_envs=m))
+        logs[m]["updates"] = len(calls)
+    assert logs[1]["updates"][0] == logs[3]["updates"][0] == 12  # (30 - 8) / 2 + 1 updates either way
+    for log in logs.values():
+        assert log["episode"].tolist() == list(range(6)) and log["steps"].tolist() == [5, 10, 15, 20, 25, 30]
+
+
+def test_bad_config_values_match_atma():
+    for kw, match in ((dict(batch_size=8.0), "batch_size"), (dict(num_envs=0), "num_envs"),
+                      (dict(hidden=True), "hidden"), (dict(checkpoint_every=-1), "checkpoint_every")):
+        with pytest.raises(ConfigError, match=match):
+            train(MADDPGConfig(progress=False, **kw))
+        with pytest.raises(ConfigError, match=match):
+            atma_train(ATMAConfig(progress=False, **kw))

@@ -37,11 +37,11 @@ MADDPG draws one per agent), so the target and critic passes run once rather tha
 
 ATMA's update schedule is its own (the paper gives none): an update every 25 steps (once per episode) on
 256 transitions, from 100 stored episodes on, where MADDPG updates every 100 steps on 1,024 transitions
-from 1,024 episodes on. Measured on spread, seed 0, 5,000 episodes (2 runs at a time on 2 cores): with
-MADDPG's schedule ATMA's final return was -16.7 and it reached MADDPG's final return after ~4,300 episodes;
-with this one it reached it by ~2,000 and ended at -16.6 in 174 s (batch 512: -14.9 but 228 s, over the
-3-minute budget). ``bnrl bench marl`` runs ``maddpg_sched`` (MADDPG with this schedule) as the control that
+from 1,024 episodes on; ``bnrl bench marl`` measures both schedules (its results, not this docstring, hold
+the numbers) and runs ``maddpg_sched`` (MADDPG with this schedule) as the control that
 separates the schedule's share of the gain from the attention's.
+
+Episodes are collected ``num_envs`` at a time, with MADDPG's semantics (see :mod:`bnrl.marl.maddpg`).
 
 ``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
 ``actor_loss``, ``steps``) and ``out/checkpoint.pt`` with MADDPG's semantics (resume, seeds).
@@ -66,28 +66,34 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
-from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
+from bnrl.envs.mpe import check_n_agents, make_env
 from bnrl.errors import ConfigError
 from bnrl.marl.common import (
     EpisodeLog,
+    ParallelEpisodes,
     ReplayBuffer,
     StackedMLP,
+    actor_loss_eq7,
+    check_trainer_config,
+    checkpoint_due,
     clip_grad_norm_per_model_,
     greedy_actions,
     gumbel_softmax_action,
     load_checkpoint,
-    nanmean,
+    log_round,
     rng_state,
     rollout,
     sample_actions,
     save_checkpoint,
     seed_everything,
-    set_requires_grad,
     set_rng_state,
     soft_update,
+    updates_due,
 )
 
 ALGO = "atma"
+NUM_ENVS = 16
+"""Default number of episodes collected at once."""
 
 
 @dataclass
@@ -136,6 +142,9 @@ class ATMAConfig:
     """seed of torch, NumPy and the environment resets"""
     threads: int = 1
     """torch CPU threads"""
+    num_envs: int = NUM_ENVS
+    """episodes collected at once (bnrl.envs.batched.BatchedMPE); 1 = one mpe2 environment, the reference
+    path; the replay ratio stays the single-environment one (see bnrl.marl.common.updates_due)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/atma"
@@ -145,21 +154,9 @@ class ATMAConfig:
 
 
 def _check_config(cfg: ATMAConfig) -> None:
-    check_env_name(cfg.env)
-    check_n_agents(cfg.n_agents)
-    if cfg.target_action not in ("sample", "greedy"):
-        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
-    for name in ("episodes", "max_cycles", "batch_size", "hidden", "embed", "buffer_size", "update_every",
-                 "threads"):
-        value = getattr(cfg, name)
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
-        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
+    check_trainer_config(cfg, ("embed",))
     if cfg.kappa is not None and not cfg.kappa > 0:
         raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
-    if cfg.learning_starts < 1 or cfg.checkpoint_every < 0:
-        raise ConfigError("learning_starts must be >= 1 and checkpoint_every >= 0")
 
 
 # --- eqs 15-18 -------------------------------------------------------------------------------------------
@@ -322,14 +319,8 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
     critic_opt.step()
 
     logits = _own(actor(batch["obs"]))  # (n, B, A): agent i's logits on learner i's minibatch
-    a_new = gumbel_softmax_action(logits)
-    mine = torch.eye(n).reshape(n, 1, n, 1)
-    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * batch["act"]
-    set_requires_grad(critic, False)
     obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
-    q_pi = _own(critic(obs, acts))
-    set_requires_grad(critic, True)
-    actor_loss = -q_pi.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
+    actor_loss = actor_loss_eq7(logits, batch["act"], lambda acts: _own(critic(obs, acts)), critic, cfg.actor_reg)
     actor_opt.zero_grad()
     actor_loss.sum().backward()
     clip_grad_norm_per_model_(actor, cfg.grad_clip)
@@ -348,11 +339,8 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     ckpt_path = out / "checkpoint.pt"
     rng = seed_everything(cfg.seed, cfg.threads)
 
-    env = make_env(cfg.env, cfg.n_agents, cfg.max_cycles)
-    agents = env.possible_agents
-    n = len(agents)
-    obs_dim = int(env.observation_space(agents[0]).shape[0])
-    n_actions = int(env.action_space(agents[0]).n)
+    worlds = ParallelEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs)
+    n, obs_dim, n_actions = cfg.n_agents, worlds.obs_dim, worlds.n_actions
 
     actor, critic = _build(cfg, obs_dim, n_actions)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
@@ -388,40 +376,37 @@ def train(config: ATMAConfig) -> pd.DataFrame:
         log.write(out / "log.csv")
 
     t0 = time.perf_counter()
-    bar = tqdm(range(start_episode, cfg.episodes), initial=start_episode, total=cfg.episodes,
-               disable=not cfg.progress, desc=f"atma {cfg.env} N={n}")
-    for episode in bar:
-        obs = stack_obs(env.reset(seed=int(rng.integers(2**31 - 1)))[0], agents)
-        ep_return = np.zeros(n)
+    bar = tqdm(initial=start_episode, total=cfg.episodes, disable=not cfg.progress, desc=f"atma {cfg.env} N={n}")
+    episode = start_episode
+    while episode < cfg.episodes:  # one round: `count` episodes side by side, max_cycles steps
+        count = min(cfg.num_envs, cfg.episodes - episode)
+        obs = worlds.reset(count, int(rng.integers(2**31 - 1)))
+        ep_return = np.zeros((count, n))
         critic_losses, actor_losses = [], []
-        while env.agents:
+        for _ in range(cfg.max_cycles):
             with torch.no_grad():
                 act = sample_actions(actor(torch.from_numpy(obs))).numpy()  # every agent sees all o_j
-            next_d, rew_d, term_d, _, _ = env.step({a: int(act[i]) for i, a in enumerate(agents)})
-            next_obs = stack_obs(next_d, agents)
-            rew = np.array([rew_d[a] for a in agents], np.float32)
-            done = np.array([term_d[a] for a in agents], np.float32)
-            buffer.add(obs, act, rew, next_obs, done)
+            next_obs, rew, done = worlds.step(act)
+            buffer.add_batch(obs, act, rew, next_obs, done)
             ep_return += rew
             obs = next_obs
-            global_step += 1
-
-            if len(buffer) >= cfg.learning_starts and global_step % cfg.update_every == 0:
-                batch = buffer.sample(rng, cfg.batch_size, 1 if cfg.share_policy and cfg.shared_minibatch else n)
-                c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
-                                        actor_opt, critic_opt, cfg)
-                critic_losses.append(c_loss)
-                actor_losses.append(a_loss)
-
-        log.append(episode=episode, **{"return": float(ep_return.mean())},
-                   critic_loss=nanmean(critic_losses), actor_loss=nanmean(actor_losses), steps=global_step)
-        if episode % 50 == 0:
+            global_step += count
+            if len(buffer) >= cfg.learning_starts:
+                for _ in range(updates_due(global_step - count, global_step, cfg.update_every)):
+                    batch = buffer.sample(rng, cfg.batch_size,
+                                          1 if cfg.share_policy and cfg.shared_minibatch else n)
+                    c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
+                                            actor_opt, critic_opt, cfg)
+                    critic_losses.append(c_loss)
+                    actor_losses.append(a_loss)
+        episode = log_round(log, episode, ep_return, critic_losses, actor_losses, global_step, cfg.max_cycles)
+        bar.update(count)
+        if episode % 50 < count:
             bar.set_postfix({"return": f"{np.mean([r['return'] for r in log.rows[-100:]]):.2f}"})
-        done_episodes = episode + 1
-        if (cfg.checkpoint_every and done_episodes % cfg.checkpoint_every == 0) or done_episodes == cfg.episodes:
-            checkpoint(done_episodes)
+        if checkpoint_due(episode - count, episode, cfg.checkpoint_every, cfg.episodes):
+            checkpoint(episode)
     bar.close()
-    env.close()
+    worlds.close()
     if start_episode >= cfg.episodes:  # nothing left to do: keep log.csv in step with the checkpoint
         log.write(out / "log.csv")
     return log.frame()

@@ -1,5 +1,6 @@
-"""Pieces every multi-agent trainer shares: replay buffer, Polyak updates, Gumbel-softmax actions,
-stacked per-agent MLPs with per-agent gradient clipping, the per-episode log, checkpoints, rollouts.
+"""Pieces every multi-agent trainer shares: replay buffer, Polyak updates, Gumbel-softmax actions and eq 7's
+actor loss, stacked per-agent MLPs with per-agent gradient clipping, the config checks, episodes collected
+from many worlds at once, the per-episode log, checkpoints, rollouts.
 
 Conventions: arrays are in ``env.possible_agents`` order; a batch drawn for the per-agent learners is laid
 out ``(n_learners, batch, n_agents, ...)`` so that each agent's learner gets its own independent sample
@@ -23,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bnrl.envs.mpe import stack_obs
+from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
 from bnrl.errors import CheckpointError, ConfigError
 from bnrl.io import atomic_torch_save, atomic_write_frame, load_torch_checkpoint
 
@@ -79,6 +80,19 @@ class ReplayBuffer:
         self.obs[i], self.act[i], self.rew[i], self.next_obs[i], self.done[i] = obs, act, rew, next_obs, done
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+
+    def add_batch(self, obs, act, rew, next_obs, done) -> None:
+        """Add ``k`` transitions at once (leading axis ``k``), in order, as ``k`` calls of :meth:`add` would."""
+        k = len(act)
+        if k > self.capacity:  # only the last `capacity` rows would survive
+            obs, act, rew, next_obs, done = (x[-self.capacity:] for x in (obs, act, rew, next_obs, done))
+            self.pos = (self.pos + k - self.capacity) % self.capacity
+            k = self.capacity
+        rows = (self.pos + np.arange(k)) % self.capacity
+        self.obs[rows], self.act[rows], self.rew[rows] = obs, act, rew
+        self.next_obs[rows], self.done[rows] = next_obs, done
+        self.pos = (self.pos + k) % self.capacity
+        self.size = min(self.size + k, self.capacity)
 
     def sample(self, rng: np.random.Generator, batch_size: int, n_learners: int) -> dict[str, torch.Tensor]:
         """``n_learners`` independent minibatches (with replacement), stacked on a leading axis.
@@ -184,6 +198,26 @@ def gumbel_softmax_action(logits: torch.Tensor, tau: float = 1.0) -> torch.Tenso
     return F.gumbel_softmax(logits, tau=tau, hard=True)
 
 
+def actor_loss_eq7(logits: torch.Tensor, buffer_act: torch.Tensor, q_of: Callable[[torch.Tensor], torch.Tensor],
+                   critic: nn.Module, actor_reg: float) -> torch.Tensor:
+    """Eq 7, the deterministic policy gradient of MADDPG (and ATMA), as one loss per learner: ``(n,)``.
+
+    Learner i's loss is ``-mean_B Q_i(o, a_1..a_i..a_n) + actor_reg * mean(logits_i^2)`` where ``a_i`` is
+    :func:`gumbel_softmax_action` of its own ``logits[i]`` ``(n, B, A)`` (so the gradient reaches agent i's
+    policy) and every other ``a_j`` is the replay buffer's, ``buffer_act`` ``(n or 1, B, n, A)``. ``q_of``
+    maps the joint actions ``(n, B, n, A)`` to ``Q_i`` ``(n, B)``; the ``critic`` it uses is frozen meanwhile,
+    so only the actors receive gradients. The ``1e-3 * mean(logits^2)`` term is the original MADDPG code's.
+    """
+    n = logits.shape[0]
+    a_new = gumbel_softmax_action(logits)
+    mine = torch.eye(n).reshape(n, 1, n, 1)
+    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * buffer_act
+    set_requires_grad(critic, False)
+    q_pi = q_of(acts)
+    set_requires_grad(critic, True)
+    return -q_pi.mean(dim=1) + actor_reg * (logits**2).mean(dim=(1, 2))
+
+
 @torch.no_grad()
 def sample_actions(logits: torch.Tensor) -> torch.Tensor:
     """Integer actions sampled from ``softmax(logits)`` (Gumbel-max, same noise source as eq 7's)."""
@@ -194,6 +228,84 @@ def sample_actions(logits: torch.Tensor) -> torch.Tensor:
 def greedy_actions(logits: torch.Tensor) -> torch.Tensor:
     """Integer actions ``argmax(logits)``."""
     return logits.argmax(dim=-1)
+
+
+# --- config checks --------------------------------------------------------------------------------------
+def check_positive_ints(cfg: Any, names: tuple[str, ...]) -> None:
+    """Each ``cfg.<name>`` must be an integer >= 1 (a bool or a float is refused): else :class:`ConfigError`."""
+    for name in names:
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+def check_trainer_config(cfg: Any, int_fields: tuple[str, ...]) -> None:
+    """The checks MADDPG's and ATMA's configs share: task, team, ``target_action``, the integer fields,
+    ``tau``/``gamma``/``lr``/``grad_clip``, ``learning_starts`` and ``checkpoint_every``."""
+    check_env_name(cfg.env)
+    check_n_agents(cfg.n_agents)
+    if cfg.target_action not in ("sample", "greedy"):
+        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
+    check_positive_ints(cfg, ("episodes", "max_cycles", "batch_size", "hidden", "buffer_size", "update_every",
+                              "threads", "num_envs", "learning_starts", *int_fields))
+    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
+        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
+    c = cfg.checkpoint_every
+    if isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 0:
+        raise ConfigError(f"checkpoint_every must be an integer >= 0, got {c!r}")
+
+
+# --- collecting episodes ----------------------------------------------------------------------------------
+class ParallelEpisodes:
+    """Episodes collected ``num_envs`` at a time, as NumPy arrays in ``possible_agents`` order.
+
+    ``num_envs == 1`` steps mpe2's own ParallelEnv (the reference path; episode ``k`` is reset with the
+    seed drawn for it); ``num_envs > 1`` steps :class:`bnrl.envs.batched.BatchedMPE`, which reproduces mpe2's
+    physics and rewards, with one seed per round of episodes. ``reset(count, seed)`` starts ``count``
+    episodes (``count <= num_envs``) and returns ``obs [count, n, obs_dim]`` float32; ``step(actions
+    [count, n])`` returns ``(next_obs, rewards [count, n] float32, terminated [count, n] float32)``. The
+    tasks never terminate (mpe2's default), and every episode lasts ``max_cycles`` steps.
+    """
+
+    def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int):
+        self.task, self.n_agents, self.max_cycles, self.num_envs = task, n_agents, max_cycles, num_envs
+        if num_envs == 1:
+            self._env = make_env(task, n_agents, max_cycles)
+            self.agents = self._env.possible_agents
+            self.obs_dim = int(self._env.observation_space(self.agents[0]).shape[0])
+            self.n_actions = int(self._env.action_space(self.agents[0]).n)
+        else:
+            from bnrl.envs.batched import N_ACTIONS, obs_dim
+
+            self._env = None
+            self.obs_dim, self.n_actions = obs_dim(task, n_agents), N_ACTIONS
+
+    def reset(self, count: int, seed: int) -> np.ndarray:
+        if self.num_envs == 1:
+            return stack_obs(self._env.reset(seed=int(seed))[0], self.agents)[None]
+        from bnrl.envs.batched import BatchedMPE
+
+        self._env = BatchedMPE(self.task, self.n_agents, count, seed=int(seed), max_cycles=self.max_cycles)
+        return self._env.reset().numpy().astype(np.float32)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.num_envs == 1:
+            next_d, rew_d, term_d, _, _ = self._env.step({a: int(actions[0, i]) for i, a in enumerate(self.agents)})
+            return (stack_obs(next_d, self.agents)[None], np.array([[rew_d[a] for a in self.agents]], np.float32),
+                    np.array([[term_d[a] for a in self.agents]], np.float32))
+        obs, rew, _ = self._env.step(torch.from_numpy(np.ascontiguousarray(actions, np.int64)))
+        return obs.numpy().astype(np.float32), rew.numpy().astype(np.float32), np.zeros(rew.shape, np.float32)
+
+    def close(self) -> None:
+        if self.num_envs == 1:
+            self._env.close()
+
+
+def updates_due(step_before: int, step_after: int, update_every: int) -> int:
+    """How many multiples of ``update_every`` the transition count passed from ``step_before`` to
+    ``step_after``: the single-environment schedule (one update every ``update_every`` transitions) kept
+    when ``k`` worlds add ``k`` transitions per step."""
+    return step_after // update_every - step_before // update_every
 
 
 # --- episode log ------------------------------------------------------------------------------------------
@@ -225,6 +337,29 @@ class EpisodeLog:
 def nanmean(values: list[float]) -> float:
     """Mean of ``values``, NaN when empty (an episode in which no update happened)."""
     return float(np.mean(values)) if values else float("nan")
+
+
+def log_round(log: EpisodeLog, first_episode: int, ep_return: np.ndarray, critic_losses: list[float],
+              actor_losses: list[float], global_step: int, max_cycles: int) -> int:
+    """Log a round of ``len(ep_return)`` episodes collected side by side; return the next episode number.
+
+    Row ``first_episode + j``: ``return`` = episode j's return averaged over agents (``ep_return [count, n]``);
+    ``critic_loss``/``actor_loss`` = the means over the round's updates (shared by its episodes, which
+    ran during them); ``steps`` = transitions collected up to episode j, counting the round's episodes as
+    if laid end to end (with one environment, the step count at the episode's end).
+    """
+    count = len(ep_return)
+    c_loss, a_loss = nanmean(critic_losses), nanmean(actor_losses)
+    for j in range(count):
+        log.append(episode=first_episode + j, **{"return": float(ep_return[j].mean())}, critic_loss=c_loss,
+                   actor_loss=a_loss, steps=global_step - (count - 1 - j) * max_cycles)
+    return first_episode + count
+
+
+def checkpoint_due(before: int, after: int, every: int, total: int) -> bool:
+    """Checkpoint after a round that ended at episode ``after`` (began at ``before``)? At the end, and
+    whenever the round passed a multiple of ``every`` (0: only at the end)."""
+    return after == total or (every > 0 and after // every > before // every)
 
 
 # --- checkpoints ------------------------------------------------------------------------------------------

@@ -20,6 +20,17 @@ batched step -- the same arithmetic as n separate updates.
 Schedule (the original's): an update every ``update_every`` = 100 environment steps once
 ``learning_starts`` = ``batch_size * max_cycles`` = 25,600 transitions (1,024 episodes) are stored.
 
+Many worlds at once (``num_envs``, default 16): a *round* runs ``num_envs`` episodes side by side in
+:class:`bnrl.envs.batched.BatchedMPE` (mpe2's physics and rewards, tested equal), one seed per round. Each
+of its ``max_cycles`` steps adds ``num_envs`` transitions to the replay buffer, and the updates due are
+those of the single-environment schedule on the transition count: one per ``update_every`` transitions
+(:func:`~bnrl.marl.common.updates_due`) once ``learning_starts`` are stored. So ``episodes``, the total of
+transitions, the number of updates, the minibatch size and the buffer's capacity are the same as with one
+environment; what differs is that the episodes of a round are collected side by side, all under the
+policy as the updates leave it at each step. ``num_envs=1`` steps mpe2's own environment (the reference
+path; its logs are those of the single-environment trainer). In the log, a round's episodes share the
+means of the round's losses; ``steps`` counts them as if laid end to end.
+
 ``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
 ``actor_loss``: means over the episode's updates, NaN in an episode without an update, and ``steps``) and
 ``out/checkpoint.pt`` (networks, targets, optimisers, the replay buffer, RNG states, the log) every
@@ -40,28 +51,34 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from bnrl.envs.mpe import check_env_name, check_n_agents, check_obs_mode, make_env, policy_inputs, stack_obs
+from bnrl.envs.mpe import check_obs_mode, make_env, policy_inputs
 from bnrl.errors import ConfigError
 from bnrl.marl.common import (
     EpisodeLog,
+    ParallelEpisodes,
     ReplayBuffer,
     StackedMLP,
+    actor_loss_eq7,
+    check_trainer_config,
+    checkpoint_due,
     clip_grad_norm_per_model_,
     greedy_actions,
     gumbel_softmax_action,
     load_checkpoint,
-    nanmean,
+    log_round,
     rng_state,
     rollout,
     sample_actions,
     save_checkpoint,
     seed_everything,
-    set_requires_grad,
     set_rng_state,
     soft_update,
+    updates_due,
 )
 
 ALGO = "maddpg"
+NUM_ENVS = 16
+"""Default number of episodes collected at once."""
 
 
 @dataclass
@@ -102,6 +119,9 @@ class MADDPGConfig:
     """seed of torch, NumPy and the environment resets"""
     threads: int = 1
     """torch CPU threads"""
+    num_envs: int = NUM_ENVS
+    """episodes collected at once (bnrl.envs.batched.BatchedMPE); 1 = one mpe2 environment, the reference
+    path; the replay ratio stays the single-environment one (see bnrl.marl.common.updates_due)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/maddpg"
@@ -111,18 +131,8 @@ class MADDPGConfig:
 
 
 def _check_config(cfg: MADDPGConfig) -> None:
-    check_env_name(cfg.env)
-    check_n_agents(cfg.n_agents)
+    check_trainer_config(cfg, ())
     check_obs_mode(cfg.actor_obs)
-    if cfg.target_action not in ("sample", "greedy"):
-        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
-    for name in ("episodes", "max_cycles", "batch_size", "hidden", "buffer_size", "update_every", "threads"):
-        if int(getattr(cfg, name)) < 1:
-            raise ConfigError(f"{name} must be >= 1, got {getattr(cfg, name)!r}")
-    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
-        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
-    if cfg.learning_starts < 1 or cfg.checkpoint_every < 0:
-        raise ConfigError("learning_starts must be >= 1 and checkpoint_every >= 0")
 
 
 # --- the pieces of eqs 7-8 (batched over the n agents' learners) ------------------------------------------
@@ -172,7 +182,6 @@ def critic_target(batch: dict[str, torch.Tensor], target_actor: StackedMLP, targ
 
 def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg: MADDPGConfig):
     """One MADDPG update of every agent (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
-    n = actor.weights[0].shape[0]
     # critic, eq 8
     y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.actor_obs, cfg.target_action)
     q = critic(critic_input(batch["obs"], batch["act"])).squeeze(-1)
@@ -184,13 +193,8 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
 
     # actor, eq 7: replace agent i's buffer action by a_i = gumbel_softmax(mu_i(o_i)) in critic i's input
     logits = actor(own_actor_input(batch["obs"], cfg.actor_obs))  # (n, B, A)
-    a_new = gumbel_softmax_action(logits)
-    mine = torch.eye(n).reshape(n, 1, n, 1)
-    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * batch["act"]
-    set_requires_grad(critic, False)
-    q_pi = critic(critic_input(batch["obs"], acts)).squeeze(-1)
-    set_requires_grad(critic, True)
-    actor_loss = -q_pi.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
+    actor_loss = actor_loss_eq7(logits, batch["act"], lambda acts: critic(critic_input(batch["obs"], acts)).squeeze(-1),
+                                critic, cfg.actor_reg)
     actor_opt.zero_grad()
     actor_loss.sum().backward()
     clip_grad_norm_per_model_(actor, cfg.grad_clip)
@@ -217,11 +221,8 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
     ckpt_path = out / "checkpoint.pt"
     rng = seed_everything(cfg.seed, cfg.threads)
 
-    env = make_env(cfg.env, cfg.n_agents, cfg.max_cycles)
-    agents = env.possible_agents
-    n = len(agents)
-    obs_dim = int(env.observation_space(agents[0]).shape[0])
-    n_actions = int(env.action_space(agents[0]).n)
+    worlds = ParallelEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs)
+    n, obs_dim, n_actions = cfg.n_agents, worlds.obs_dim, worlds.n_actions
 
     actor, critic = _build(cfg, obs_dim, n_actions)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
@@ -257,41 +258,37 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
         log.write(out / "log.csv")
 
     t0 = time.perf_counter()
-    bar = tqdm(range(start_episode, cfg.episodes), initial=start_episode, total=cfg.episodes,
-               disable=not cfg.progress, desc=f"maddpg {cfg.env} N={n}")
-    for episode in bar:
-        obs = stack_obs(env.reset(seed=int(rng.integers(2**31 - 1)))[0], agents)
-        ep_return = np.zeros(n)
+    bar = tqdm(initial=start_episode, total=cfg.episodes, disable=not cfg.progress, desc=f"maddpg {cfg.env} N={n}")
+    episode = start_episode
+    while episode < cfg.episodes:  # one round: `count` episodes side by side, max_cycles steps
+        count = min(cfg.num_envs, cfg.episodes - episode)
+        obs = worlds.reset(count, int(rng.integers(2**31 - 1)))
+        ep_return = np.zeros((count, n))
         critic_losses, actor_losses = [], []
-        while env.agents:
-            with torch.no_grad():
-                x = torch.from_numpy(policy_inputs(obs, cfg.actor_obs)).unsqueeze(1)  # (n, 1, in)
-                act = sample_actions(actor(x).squeeze(1)).numpy()
-            next_d, rew_d, term_d, _, _ = env.step({a: int(act[i]) for i, a in enumerate(agents)})
-            next_obs = stack_obs(next_d, agents)
-            rew = np.array([rew_d[a] for a in agents], np.float32)
-            done = np.array([term_d[a] for a in agents], np.float32)
-            buffer.add(obs, act, rew, next_obs, done)
+        for _ in range(cfg.max_cycles):
+            with torch.no_grad():  # actor j acts on agent j's input in every world: (n, count, in)
+                x = torch.from_numpy(policy_inputs(obs, cfg.actor_obs)).transpose(0, 1)
+                act = sample_actions(actor(x)).T.numpy()
+            next_obs, rew, done = worlds.step(act)
+            buffer.add_batch(obs, act, rew, next_obs, done)
             ep_return += rew
             obs = next_obs
-            global_step += 1
-
-            if len(buffer) >= cfg.learning_starts and global_step % cfg.update_every == 0:
-                batch = buffer.sample(rng, cfg.batch_size, n)
-                c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
-                                        actor_opt, critic_opt, cfg)
-                critic_losses.append(c_loss)
-                actor_losses.append(a_loss)
-
-        log.append(episode=episode, **{"return": float(ep_return.mean())},
-                   critic_loss=nanmean(critic_losses), actor_loss=nanmean(actor_losses), steps=global_step)
-        if episode % 50 == 0:
+            global_step += count
+            if len(buffer) >= cfg.learning_starts:
+                for _ in range(updates_due(global_step - count, global_step, cfg.update_every)):
+                    batch = buffer.sample(rng, cfg.batch_size, n)
+                    c_loss, a_loss = update(batch, actor, critic, target_actor, target_critic,
+                                            actor_opt, critic_opt, cfg)
+                    critic_losses.append(c_loss)
+                    actor_losses.append(a_loss)
+        episode = log_round(log, episode, ep_return, critic_losses, actor_losses, global_step, cfg.max_cycles)
+        bar.update(count)
+        if episode % 50 < count:
             bar.set_postfix({"return": f"{np.mean([r['return'] for r in log.rows[-100:]]):.2f}"})
-        done_episodes = episode + 1
-        if (cfg.checkpoint_every and done_episodes % cfg.checkpoint_every == 0) or done_episodes == cfg.episodes:
-            checkpoint(done_episodes)
+        if checkpoint_due(episode - count, episode, cfg.checkpoint_every, cfg.episodes):
+            checkpoint(episode)
     bar.close()
-    env.close()
+    worlds.close()
     if start_episode >= cfg.episodes:  # nothing left to do: keep log.csv in step with the checkpoint
         log.write(out / "log.csv")
     return log.frame()
