@@ -66,8 +66,26 @@ def test_errors_are_shown_in_the_panel_not_raised(post):
         WhatIfPanel(CPTPosterior(control_system_network()))
 
 
-def test_panel_draws_a_plot(post):
+def test_panel_draws_a_plot_of_each_answer_only_when_asked(post, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    import bnrl.widgets as widgets
+
+    drawn = []
+    real = widgets.plot_interval_answer
+
+    def spy(answer, ax, title):
+        drawn.append((answer, title, ax))
+        return real(answer, ax=ax, title=title)
+
+    monkeypatch.setattr(widgets, "plot_interval_answer", spy)
+    figures = set(plt.get_fignums())
     panel = WhatIfPanel(post, target="fault", samples=50, plot=True)
     panel.states["sensor"].value = "alarm"
-    assert panel.figure.outputs is not None
-    assert panel.widget.children
+    assert [title for _, title, _ in drawn] == ["P(fault)", "P(fault | sensor=alarm)"]
+    answer, _, ax = drawn[-1]
+    assert answer is panel.answer and len(ax.patches) + len(ax.lines) + len(ax.collections) > 0
+    assert set(plt.get_fignums()) == figures  # each figure is closed once shown
+    assert panel.figure in panel.widget.children[1].children and panel.summary in panel.widget.children[1].children
+    WhatIfPanel(post, target="fault", samples=50, plot=False).states["sensor"].value = "alarm"
+    assert len(drawn) == 2  # plot=False draws nothing
