@@ -13,8 +13,15 @@ Torch runs on ``--threads`` threads (default 1, the trainers' default ``threads=
 machine a second intra-op thread mostly waits for the busy core); the 1-minute load average is recorded
 beside each row, since the machine may be shared.
 
+With ``--train-episodes E`` it also trains ATMA (its defaults) on ``--train-task`` for ``E`` episodes per
+``--train-seeds`` seed, once with ``num_envs=1`` (one mpe2 environment, the single-environment path) and
+once with the default ``num_envs``, one after the other for each seed, and writes the wall seconds and
+the final return (mean of the last 500 episodes of 5,000, :func:`bnrl.experiments.marl.final_window`) to
+``benchmarks/results/envs_train.csv``.
+
 Usage: ``python benchmarks/bench_envs.py [--tasks spread line formation] [--n-agents 3]
-[--num-envs 1 64 1024] [--seconds 2] [--threads 1] [--quick]``; writes ``benchmarks/results/envs.csv``.
+[--num-envs 1 64 1024] [--seconds 2] [--threads 1] [--train-episodes 5000 --train-seeds 0 1 2] [--quick]``;
+writes ``benchmarks/results/envs.csv``.
 """
 
 from __future__ import annotations
@@ -33,6 +40,31 @@ from bnrl.envs.mpe import make_env
 from bnrl.io import atomic_write_frame
 
 OUT = Path(__file__).parent / "results" / "envs.csv"
+
+
+def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
+    """ATMA with num_envs=1 and with the default num_envs, per seed: wall seconds and final return."""
+    import tempfile
+
+    from bnrl.experiments.marl import final_window
+    from bnrl.marl.atma import ATMAConfig, train
+
+    rows = []
+    for seed in seeds:
+        for m in (1, ATMAConfig().num_envs):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                log = train(ATMAConfig(env=task, episodes=episodes, seed=seed, num_envs=m, out=tmp, progress=False,
+                                       checkpoint_every=0))
+                seconds = time.perf_counter() - t0
+            rows.append({"task": task, "seed": seed, "episodes": episodes, "num_envs": m, "seconds": seconds,
+                         "final_return": float(log["return"].tail(final_window(episodes)).mean()),
+                         "load_avg_1min": os.getloadavg()[0]})
+            print(rows[-1], flush=True)
+    frame = pd.DataFrame(rows)
+    single = frame[frame.num_envs == 1].set_index("seed").seconds
+    frame["speedup_vs_num_envs_1"] = single.loc[frame.seed].to_numpy() / frame.seconds.to_numpy()
+    return frame
 
 
 def time_mpe2(task: str, n: int, seconds: float) -> tuple[float, float]:
@@ -76,11 +108,16 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, nargs="+", default=[1, 64, 1024])
     parser.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--train-episodes", type=int, default=0, help="also time ATMA training (0: skip)")
+    parser.add_argument("--train-task", default="spread")
+    parser.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--quick", action="store_true", help="tiny run for the smoke test")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     if args.quick:
         args.tasks, args.num_envs, args.seconds = args.tasks[:1], [1, 8], 0.05
+        if args.train_episodes:
+            args.train_episodes, args.train_seeds = min(args.train_episodes, 20), args.train_seeds[:1]
     torch.set_num_threads(args.threads)
     rows = []
     for task in args.tasks:
@@ -97,6 +134,12 @@ def main() -> None:
     atomic_write_frame(frame, args.out, index=False)
     print(frame.to_string(index=False, float_format=lambda v: f"{v:,.4g}"))
     print(f"wrote {args.out}")
+    if args.train_episodes:
+        train_out = args.out.with_name(args.out.stem + "_train.csv")
+        frame = train_speed(args.train_task, args.train_episodes, args.train_seeds)
+        atomic_write_frame(frame, train_out, index=False)
+        print(frame.to_string(index=False, float_format=lambda v: f"{v:,.4g}"))
+        print(f"wrote {train_out}")
 
 
 if __name__ == "__main__":

@@ -202,11 +202,13 @@ def test_bad_input():
 def test_bench_envs_quick(tmp_path):
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "envs.csv"
-    run = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_envs.py"), "--quick", "--out", str(out)],
-                         capture_output=True, text=True, timeout=120, cwd=root)
+    run = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_envs.py"), "--quick", "--out", str(out),
+                          "--train-episodes", "20"], capture_output=True, text=True, timeout=300, cwd=root)
     assert run.returncode == 0, run.stderr
     frame = pd.read_csv(out)
     assert {"task", "impl", "num_envs", "env_steps_per_s", "us_per_step", "ratio_vs_mpe2"} <= set(frame.columns)
     assert set(frame.impl) == {"mpe2", "batched"} and (frame.env_steps_per_s > 0).all()
     mpe2 = frame[frame.impl == "mpe2"]
     assert (mpe2.ratio_vs_mpe2 == 1.0).all()
+    train = pd.read_csv(tmp_path / "envs_train.csv")
+    assert sorted(train.num_envs) == [1, 16] and (train.seconds > 0).all() and train.final_return.notna().all()
