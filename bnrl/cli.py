@@ -122,103 +122,183 @@ def _integers(text: str, option: str) -> list[int]:
         raise ConfigError(f"{option} must be comma-separated integers, got {text!r}") from None
 
 
+class DataType(StrEnum):
+    auto = "auto"
+    discrete = "discrete"
+    continuous = "continuous"
+
+
 @app.command("query")
 def query_cmd(
-    model: Path = typer.Argument(..., help="A discrete Bayesian network as a BIF file."),
+    model: Path = typer.Argument(..., help="A model file: a discrete network (.bif, e.g. from `bnrl learn "
+                                           "--out model.bif`) or a linear-Gaussian one (.json, `--model m.json`)."),
     target: list[str] = typer.Option(..., "--target", "-t", help="Query variable (repeat for a joint query)."),
-    evidence: str | None = typer.Option(None, "--evidence", "-e", help="Observed states: A=a,B=b."),
+    evidence: str | None = typer.Option(None, "--evidence", "-e", help="Observed states (or values): A=a,B=b."),
     do: str | None = typer.Option(None, "--do", help="Interventions: C=c (what-if)."),
-    data: Path | None = typer.Option(None, "--data", help="Discrete data (CSV/Parquet, one column per node): "
-                                                          "learn the CPT posterior from it and report credible intervals."),
-    samples: int = typer.Option(1000, "--samples", help="Posterior CPT draws (with --data)."),
-    level: float = typer.Option(0.9, "--level", help="Credible level of the interval (with --data)."),
-    ess: float = typer.Option(1.0, "--ess", help="BDeu equivalent sample size of the Dirichlet prior (with --data)."),
+    data: Path | None = typer.Option(None, "--data", help="A table (CSV/Parquet, one column per node): fit the "
+                                     "parameter posterior on the model's graph from it and report credible "
+                                     "intervals (.bif models; a .json model holds its posterior already)."),
+    samples: int = typer.Option(1000, "--samples", help="Posterior parameter draws."),
+    level: float = typer.Option(0.9, "--level", help="Credible level of the interval."),
+    ess: float = typer.Option(1.0, "--ess", help="BDeu equivalent sample size of the Dirichlet prior (.bif with --data)."),
+    threshold: float | None = typer.Option(None, "--threshold", help="Linear-Gaussian models: report "
+                                           "P(target > THRESHOLD) instead of E[target]."),
     seed: int = typer.Option(0, "--seed", help="Seed of the posterior draws."),
     as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
 ) -> None:
-    """P(target | evidence, do(...)) on a BIF network; with --data, under the CPT posterior with intervals."""
-    from bnrl.data import load_discrete_table, read_bif
-    from bnrl.inference import posterior_query, query
+    """P(target | evidence, do(...)) on a .bif network (with --data: under the CPT posterior, with intervals),
+    or E[target | evidence, do(...)] on a linear-Gaussian .json model, with point, mean, sd, lower, upper."""
+    from bnrl.data import load_discrete_table
+    from bnrl.whatif import model_kind, query_model
 
-    network = read_bif(model)
     ev, interventions = parse_assignments(evidence, "--evidence"), parse_assignments(do, "--do")
-    if data is None:
-        answer = query(network, target, evidence=ev, do=interventions).to_frame()
-        how = "exact, on the network's own CPTs"
-    else:
-        from bnrl.models.cpt import CPTPosterior
-
-        table = load_discrete_table(data)
-        post = CPTPosterior(network, equivalent_sample_size=ess).fit(table, show_progress=False, seed=seed)
-        answer = posterior_query(post, target, evidence=ev, do=interventions, samples=samples, level=level,
-                                 seed=seed)
-        how = (f"CPT posterior from {len(table)} rows of {data.name} ({post.method_}), BDeu ESS {ess}, "
-               f"{samples} draws, {level:.0%} interval")
+    kind = model_kind(model)
+    table = None
+    if data is not None:
+        table = load_discrete_table(data) if kind == "discrete" else _continuous_table(data)
+    answer, how = query_model(model, target, evidence=ev, do=interventions, data=table, samples=samples,
+                              level=level, equivalent_sample_size=ess, threshold=threshold, seed=seed)
+    if data is not None and kind == "discrete":
+        how = how.replace(" rows ", f" rows of {data.name} ", 1)
     if as_json:
         records = answer.reset_index().to_dict(orient="records")
         typer.echo(json.dumps({"targets": target, "evidence": ev, "do": interventions, "method": how,
                                "answer": records}, indent=2, default=str))
         return
     cond = ", ".join([f"{k}={v}" for k, v in ev.items()] + [f"do({k}={v})" for k, v in interventions.items()])
-    typer.echo(f"P({', '.join(target)}{' | ' + cond if cond else ''})  [{how}]")
+    head = "P" if kind == "discrete" else ("P" if threshold is not None else "E")
+    typer.echo(f"{head}({', '.join(target)}{' | ' + cond if cond else ''})  [{how}]")
     typer.echo(answer.to_string(float_format=lambda v: f"{v:.4f}"))
+
+
+def _continuous_table(path: Path):
+    """A table for a linear-Gaussian model: continuous, else one line saying that it is discrete."""
+    from bnrl.data.discrete import load_typed_table
+
+    kind, table = load_typed_table(path, "continuous")
+    return table
 
 
 @app.command("learn")
 def learn_cmd(
-    data: Path = typer.Argument(..., help="A numeric table (CSV/Parquet), one column per variable."),
-    method: str = typer.Option("rlss_p", "--method", "-m", help="rlss, rlss_p, rlss_hc, rlss_cp, pc, ges, hc, k2, notears, "
-                                                               "dagma, icalingam, directlingam, exact or obs."),
+    data: Path = typer.Argument(..., help="A table (CSV/Parquet), one column per variable: numbers (continuous) "
+                                          "or states (discrete: text, or integers with at most --max-states values)."),
+    method: str | None = typer.Option(None, "--method", "-m", help="Continuous (default rlss_p): rlss, rlss_p, "
+                                      "rlss_hc, rlss_cp, pc, ges, hc, k2, notears, dagma, icalingam, directlingam, "
+                                      "exact or obs. Discrete (default tabu_obs): tabu_obs, obs, hc, tabu, exact, "
+                                      "rlss, rlss_p, pc or pgmpy_hc."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
-    out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv (adjacency)."),
-    true: Path | None = typer.Option(None, "--true", help="The true DAG (.json or .csv): adds SHD, TPR, FDR."),
-    score: str | None = typer.Option(None, "--score", help="RLSS score: bic (eq. 11), bic_equal or grss."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Write the graph: .json (node-link) or .csv "
+                                    "(adjacency); for discrete data also .bif: the DAG with its posterior-mean CPTs."),
+    model_out: Path | None = typer.Option(None, "--model", help="Also fit the parameter posterior on the learnt "
+                                          "DAG and write it: .bif (discrete data) or .json (linear-Gaussian, "
+                                          "continuous data). Query it with `bnrl query`."),
+    true: Path | None = typer.Option(None, "--true", help="The true DAG (.json, .csv or .bif): adds SHD, TPR, FDR."),
+    data_type: DataType = typer.Option(DataType.auto, "--data-type", help="auto (by the columns), discrete or "
+                                       "continuous."),
+    max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
+    score: str | None = typer.Option(None, "--score", help="Continuous, RLSS only: bic (eq. 11), bic_equal or grss. "
+                                     "Discrete, every score-based method: bic (default) or bdeu."),
+    ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size (score and CPT prior)."),
     iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
     time_budget: float | None = typer.Option(None, "--time-budget", help="RLSS wall-time budget in seconds."),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="RLSS checkpoint file: resumes if it exists."),
+    progress: bool = typer.Option(False, "--progress/--no-progress", help="Show a progress bar."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
-    """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time."""
-    from bnrl.data import load_table
-    from bnrl.graphs import read_graph, structure_metrics, write_graph
-    from bnrl.scores import BICScore
-    from bnrl.structure.learn import METHODS, RL_METHODS, learn
+    """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time; optionally save the
+    fitted network (--out model.bif for discrete data, --model model.json for continuous data)."""
+    from bnrl.data.discrete import load_typed_table
+    from bnrl.graphs import structure_metrics, write_graph
+    from bnrl.structure.discrete import DISCRETE_METHODS
+    from bnrl.structure.learn import METHODS
+    from bnrl.whatif import _check_kind, fit_model, learn_table, save_model
 
-    if method not in METHODS:
-        raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method is not None and method not in (*METHODS, *DISCRETE_METHODS):
+        raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(dict.fromkeys((*METHODS, *DISCRETE_METHODS)))}")
     if data is not None and true is not None and not true.exists():
         raise ConfigError(f"--true {true}: no such file")
-    frame = load_table(data)
-    truth = read_graph(true) if true is not None else None
-    if truth is not None:
-        from bnrl.graphs import check_dag
-
-        check_dag(truth, name=f"--true {true.name}")
-    params = {}
-    if method in RL_METHODS:
-        params = {k: v for k, v in {"score": score, "n_iterations": iterations, "time_budget_s": time_budget,
-                                    "checkpoint": checkpoint}.items() if v is not None}
-    elif any(v is not None for v in (score, iterations, time_budget, checkpoint)):
-        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p, rlss_hc and rlss_cp only")
-    result = learn(method, frame, seed=seed, **params)
-    report = {"method": method, "edges": result.graph.number_of_edges(), "seconds": round(result.seconds, 3),
-              "is_cpdag": result.is_cpdag}
+    kind, table = load_typed_table(data, data_type.value, max_states)
+    truth = _read_any_graph(true) if true is not None else None
+    bif_out = out is not None and out.name.lower().endswith(".bif")
+    for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
+        _check_kind(path, kind)
+    result = learn_table(kind, table, method=method, seed=seed, score=score, equivalent_sample_size=ess,
+                         progress=progress, n_iterations=iterations, time_budget_s=time_budget,
+                         checkpoint=checkpoint)
+    report = {"method": result.method, "data_type": kind, "edges": result.graph.number_of_edges(),
+              "seconds": round(result.seconds, 3), "is_cpdag": result.is_cpdag}
     from bnrl.graphs import is_dag
 
-    if is_dag(result.graph):
-        report["bic"] = BICScore(frame).score(result.graph)
+    if kind == "discrete":
+        report["score"] = f"{result.params['score']} (lower is better)"
+        if "score_value" in result.params:
+            report["score_value"] = result.params["score_value"]
+    elif is_dag(result.graph):
+        from bnrl.scores import BICScore
+
+        report["bic"] = BICScore(table).score(result.graph)
     if truth is not None:
         m = structure_metrics(result.graph, truth)
         report.update(shd=m["shd"], tpr=round(m["tpr"], 4), fdr=round(m["fdr"], 4))
+    posterior = fit_model(result.graph, table, kind, equivalent_sample_size=ess, seed=seed) \
+        if (model_out is not None or bif_out) else None
     if out is not None:
-        write_graph(result.graph, out)
+        if bif_out:
+            save_model(posterior, out)
+        else:
+            write_graph(result.graph, out)
         report["out"] = str(out)
+    if model_out is not None:
+        save_model(posterior, model_out)
+        report["model"] = str(model_out)
     if as_json:
         report["edge_list"] = [list(map(str, e)) for e in result.graph.edges()]
         typer.echo(json.dumps(report, indent=2, default=str))
         return
     for k, v in report.items():
         typer.echo(f"{k}: {v}")
+
+
+def _read_any_graph(path: Path):
+    """A DAG from a graph file (.json / .csv, :func:`bnrl.graphs.read_graph`) or a BIF network's structure."""
+    import networkx as nx
+
+    from bnrl.graphs import check_dag, read_graph
+
+    if path.name.lower().endswith((".bif", ".bif.gz")):
+        from bnrl.data import read_bif
+
+        net = read_bif(path)
+        g = nx.DiGraph(net.edges())
+        g.add_nodes_from(net.nodes())
+    else:
+        g = read_graph(path)
+    return check_dag(g, name=path.name)
+
+
+@app.command("fit")
+def fit_cmd(
+    graph: Path = typer.Argument(..., help="The DAG: .json (node-link), .csv (adjacency) or a .bif network's structure."),
+    data: Path = typer.Argument(..., help="The table (CSV/Parquet), one column per node of the graph."),
+    out: Path = typer.Option(..., "--out", "-o", help="The model file: .bif (discrete data: posterior-mean CPTs) "
+                             "or .json (continuous data: the linear-Gaussian NIG posterior)."),
+    data_type: DataType = typer.Option(DataType.auto, "--data-type", help="auto (by the columns), discrete or continuous."),
+    max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
+    ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size of the Dirichlet prior."),
+) -> None:
+    """Fit the parameter posterior of a graph you supply to a table and write the model file."""
+    from bnrl.data.discrete import load_typed_table
+    from bnrl.whatif import _check_kind, fit_model, model_kind, save_model
+
+    model_kind(out)
+    dag = _read_any_graph(graph)
+    kind, table = load_typed_table(data, data_type.value, max_states)
+    _check_kind(out, kind)
+    posterior = fit_model(dag, table, kind, equivalent_sample_size=ess)
+    save_model(posterior, out)
+    typer.echo(f"wrote {out} ({kind} network: {dag.number_of_nodes()} nodes, {dag.number_of_edges()} edges, "
+               f"fitted on {len(table.codes) if kind == 'discrete' else len(table)} rows)")
 
 
 @app.command("orient")
@@ -306,6 +386,8 @@ def train_cmd(
     episodes: int = typer.Option(5000, "--episodes", help="Training episodes."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     out: Path = typer.Option(..., "--out", help="Run folder: log.csv, checkpoint.pt (resumes if present)."),
+    num_envs: int = typer.Option(16, "--num-envs", help="Episodes collected at once (batched worlds); 1 = one "
+                                                        "mpe2 environment. Same updates per transition either way."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Train ATMA or MADDPG on an MPE task (Sec 4.3); per-episode returns go to OUT/log.csv."""
@@ -316,7 +398,7 @@ def train_cmd(
     module = _trainer(algo)
     config_cls = module.ATMAConfig if algo == "atma" else module.MADDPGConfig
     log = module.train(config_cls(env=env, n_agents=agents, episodes=episodes, seed=seed, out=str(out),
-                                  progress=progress))
+                                  num_envs=num_envs, progress=progress))
     tail = log["return"].tail(min(500, len(log))).mean()
     typer.echo(f"{algo} on {env} with {agents} agents: {len(log)} episodes, mean return per agent over the "
                f"last {min(500, len(log))}: {tail:.2f}; log in {out / 'log.csv'}")
@@ -408,6 +490,7 @@ def bench_marl(
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
+    num_envs: int = typer.Option(16, "--num-envs", help="Episodes each trainer collects at once (1 = one mpe2 env)."),
 ) -> None:
     """Reproduce Figs 11-13 (return per episode, ATMA vs MADDPG vs random) and the transfer table."""
     import pandas as pd
@@ -420,7 +503,7 @@ def bench_marl(
     check_n_agents(agents)
     seed_list, sizes = _integers(seeds, "--seeds"), _integers(transfer, "--transfer")
     _, summary = run_marl_benchmark(out, algo_list, env_list, seed_list, episodes, agents, backend=backend,
-                                    jobs=jobs, address=address, transfer_sizes=sizes)
+                                    jobs=jobs, address=address, transfer_sizes=sizes, num_envs=num_envs)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if sizes and (out / "transfer.csv").exists():
         typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))

@@ -64,7 +64,8 @@ class ExactResult:
     ``graph``: DiGraph over the data's columns (column order); ``adjacency``: its 0/1 DataFrame (row ->
     column); ``score``: its cost ``score.score(graph)`` (lower is better, the global minimum over DAGs with
     in-degree <= ``max_parents``); ``seconds``: wall time; ``n_local_scores``: local fits evaluated
-    (``d * sum_{j <= p} C(d-1, j)``); ``variance`` and ``max_parents`` as searched.
+    (``d * sum_{j <= p} C(d-1, j)``); ``variance`` (``"discrete"`` for a discrete score) and ``max_parents``
+    as searched.
     """
 
     graph: nx.DiGraph
@@ -126,7 +127,8 @@ def exact_search(
     Parameters
     ----------
     score
-        A :class:`~bnrl.scores.BICScore` or :class:`~bnrl.scores.GRSSScore`. ``variance="nonequal"`` uses
+        A :class:`~bnrl.scores.BICScore` or :class:`~bnrl.scores.GRSSScore` (or a decomposable discrete score,
+        :class:`~bnrl.discrete_scores.DiscreteBICScore` / ``BDeuScore``). ``variance="nonequal"`` uses
         the decomposable DP; ``variance="equal"`` the exact edge-count-indexed DP (module docstring),
         limited to ``d <= 18``.
     max_parents
@@ -142,13 +144,16 @@ def exact_search(
         The search ran past ``time_limit``.
     """
     t0 = time.perf_counter()
-    if not isinstance(score, _LinearGaussianScore):
+    from bnrl.discrete_scores import is_discrete_score
+
+    discrete = is_discrete_score(score)  # its local terms are costs already (bnrl.discrete_scores)
+    if not isinstance(score, _LinearGaussianScore) and not discrete:
         raise ConfigError(
             f"exact_search needs a bnrl BICScore or GRSSScore (lower-is-better), got {type(score).__name__}; "
             "pgmpy scores are higher-is-better and are not accepted"
         )
     d = score.n_variables
-    equal = score.variance == "equal"
+    equal = not discrete and score.variance == "equal"
     if d > MAX_EXACT_D:
         raise ConfigError(
             f"exact_search is limited to d <= {MAX_EXACT_D} variables (the DP needs d*2^(d-1) local scores "
@@ -193,7 +198,13 @@ def exact_search(
     for v in range(d):
         r = np.full(n_sets, np.inf)
         for comps, pos in by_size:
-            r[comps] = score._rss_sets(v, pos + (pos >= v))
+            if discrete:
+                masks = np.zeros((len(comps), d), dtype=bool)
+                if pos.shape[1]:
+                    np.put_along_axis(masks, pos + (pos >= v), True, axis=1)
+                r[comps] = score.batch_local_scores(v, masks)
+            else:
+                r[comps] = score._rss_sets(v, pos + (pos >= v))
         rss.append(r)
         check_time(f"local scores (node {v + 1} of {d})")
     n_local = d * sum(len(c) for c, _ in by_size)
@@ -211,7 +222,10 @@ def exact_search(
         bps, bpa = [], []
         log_m = math.log(m)
         for v in range(d):
-            ls = m * np.log(np.maximum(rss[v], np.finfo("float64").tiny) / m) + pc_sets * log_m
+            if discrete:
+                ls = rss[v].copy()
+            else:
+                ls = m * np.log(np.maximum(rss[v], np.finfo("float64").tiny) / m) + pc_sets * log_m
             ls[pc_sets > p] = np.inf
             arg = np.arange(n_sets, dtype=np.int32 if d <= 31 else np.int64)
             _subset_min(ls, arg, d - 1)
@@ -314,7 +328,7 @@ def exact_search(
         score=score.score(adj),
         seconds=time.perf_counter() - t0,
         n_local_scores=n_local,
-        variance=score.variance,
+        variance="discrete" if discrete else score.variance,
         max_parents=max_parents,
     )
 

@@ -50,11 +50,13 @@ class OrderSearchResult:
 
 
 def _check_decomposable(score):
+    from bnrl.discrete_scores import is_discrete_score
     from bnrl.scores import _LinearGaussianScore
 
-    if not isinstance(score, _LinearGaussianScore):
+    if not isinstance(score, _LinearGaussianScore) and not is_discrete_score(score):
         raise ConfigError(
-            f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
+            f"score must be a bnrl BICScore, GRSSScore, DiscreteBICScore or BDeuScore (lower is better), got "
+            f"{type(score).__name__}"
         )
     if not score.decomposable:
         raise ConfigError(
@@ -79,9 +81,12 @@ class _Selector:
         self.memo: dict[tuple[int, int], tuple[float, int]] = {}
 
     def local(self, v: int, masks: np.ndarray) -> np.ndarray:
-        """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node)."""
+        """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node); a discrete
+        score's own local terms (:mod:`bnrl.discrete_scores`)."""
         from bnrl.scores import bic_nonequal_variance
 
+        if hasattr(self.score, "batch_local_scores"):
+            return self.score.batch_local_scores(v, masks)
         return bic_nonequal_variance(self.score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), self.m)
 
     def best(self, v: int, allowed: int) -> tuple[float, int]:

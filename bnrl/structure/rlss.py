@@ -78,7 +78,9 @@ __all__ = [
 ]
 
 #: Values of :attr:`RLSSConfig.score`.
-SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss")
+SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss", "discrete_bic", "bdeu")
+#: The scores of discrete data (:mod:`bnrl.discrete_scores`): the columns hold states, not numbers.
+DISCRETE_SCORES: tuple[str, ...] = ("discrete_bic", "bdeu")
 _ENCODERS = ("attention", "mlp")
 _CHECKPOINT_VERSION = 1
 # Options that may change between an interrupted run and its resumption (they do not alter the search path).
@@ -95,8 +97,12 @@ class RLSSConfig:
     """Every RLSS hyperparameter, with its default."""
 
     score: str = "bic"
-    """Score ``S(g)``: ``"bic"`` (eq. 11, one noise variance per node), ``"bic_equal"`` (one shared variance) or
-    ``"grss"`` (eq. 11 with the cross-validated GRSS)."""
+    """Score ``S(g)``: ``"bic"`` (eq. 11, one noise variance per node), ``"bic_equal"`` (one shared variance),
+    ``"grss"`` (eq. 11 with the cross-validated GRSS), or for a table of discrete states ``"discrete_bic"``
+    (eq. 10 with categorical CPTs) or ``"bdeu"`` (:mod:`bnrl.discrete_scores`; the encoder then reads the
+    states' integer codes)."""
+    equivalent_sample_size: float = 1.0
+    """BDeu's equivalent sample size (``score="bdeu"`` only)."""
     n_iterations: int = 20000
     """Training iterations (the paper's 20,000); each samples ``batch_size`` graphs."""
     batch_size: int = 64
@@ -188,6 +194,12 @@ class RLSSConfig:
         check_choice("score", self.score, SCORES)
         check_choice("encoder", self.encoder, _ENCODERS)
         check_choice("prune_moves", self.prune_moves, ("auto", *PRUNE_MOVES))
+        if self.score in DISCRETE_SCORES and self.prune_moves not in ("auto", "order"):
+            raise ConfigError(
+                f"prune_moves={self.prune_moves!r} refits linear regressions, which discrete data have not; "
+                f"with score={self.score!r} use prune_moves='order' (or 'auto')"
+            )
+        check_number("equivalent_sample_size", self.equivalent_sample_size, above=0)
         if self.prune_moves == "order" and self.score == "bic_equal":
             raise ConfigError(
                 "prune_moves='order' needs a score that is a sum over nodes; score='bic_equal' is not. "
@@ -337,13 +349,21 @@ class Critic(nn.Module):
 # ----------------------------------------------------------------------------------------------------------
 # helpers: data, score, checkpoints
 # ----------------------------------------------------------------------------------------------------------
-def _as_frame(X) -> pd.DataFrame:
+def _as_frame(X, score: str = "bic") -> pd.DataFrame:
     from bnrl.data.loading import as_data_frame
 
+    if score in DISCRETE_SCORES:  # the states' integer codes, as floats (the encoder's input)
+        from bnrl.data.discrete import encode_discrete
+
+        return encode_discrete(X, min_columns=2).codes_frame()
     return as_data_frame(X, name="X", purpose="structure search", source="RLSS data")
 
 
-def _make_score(name: str, frame: pd.DataFrame):
+def _make_score(name: str, frame: pd.DataFrame, equivalent_sample_size: float = 1.0):
+    if name in DISCRETE_SCORES:
+        from bnrl.discrete_scores import discrete_score
+
+        return discrete_score(name.removeprefix("discrete_"), frame, equivalent_sample_size=equivalent_sample_size)
     if name == "bic":
         return BICScore(frame, variance="nonequal")
     if name == "bic_equal":
@@ -410,8 +430,8 @@ class RLSS:
         uninterrupted run would. Interrupting a fit (KeyboardInterrupt) leaves the last checkpoint valid.
         """
         cfg = self.config.validate()
-        frame = _as_frame(X)
-        score = _make_score(cfg.score, frame)
+        frame = _as_frame(X, cfg.score)
+        score = _make_score(cfg.score, frame, cfg.equivalent_sample_size)
         ckpt_path = None if checkpoint is None else Path(checkpoint)
         old_threads, old_dtype = torch.get_num_threads(), torch.get_default_dtype()
         if cfg.threads is not None:
@@ -435,7 +455,10 @@ class RLSS:
         m, d = frame.shape
         # --- setup: normalisation bounds of eq. 13's S (RL-BIC), encoder input, networks, RNGs -------------
         complete = ~np.eye(d, dtype=bool)
-        s_lo = float(score.score(complete)) - d * (d - 1) * math.log(m)  # fit term of the complete graph
+        if hasattr(score, "fit_floor"):  # discrete scores: the fit term of each node on all the others
+            s_lo = float(score.fit_floor())
+        else:  # the fit term of the complete graph
+            s_lo = float(score.score(complete)) - d * (d - 1) * math.log(m)
         s_up = float(score.score(np.zeros((d, d), dtype=bool)))  # the empty graph
         span = max(s_up - s_lo, 1e-12)
 
@@ -679,7 +702,7 @@ class RLSS_P(RLSS):
         super().fit(X, checkpoint=checkpoint, resume=resume)
         start = time.perf_counter()
         cfg = self.config
-        frame = _as_frame(X)
+        frame = _as_frame(X, cfg.score)
         self.search_graph_, self.search_score_ = self.graph_, self.score_
         moves = self.prune_moves_
         if moves == "order":  # in place of the cut and the greedy step

@@ -1,0 +1,265 @@
+"""Column types of a user's table (discrete or continuous) and its discrete encoding.
+
+A table is *discrete* when every column holds states: text, booleans, pandas categoricals, or integer-valued
+numbers with at most ``max_states`` distinct values ("small integers", e.g. 0/1/2 codes). It is *continuous*
+when every column holds real numbers that are not such small integers. The states of a discrete column come
+from the data (sorted; integer-valued floats become ints), and :class:`DiscreteTable` holds the integer code
+of every cell (its state's position in that list), which is what the discrete scores count.
+
+Reading of "small integer": an integer-valued numeric column with at most ``max_states`` distinct values is a
+discrete column; with more it is a continuous one. So a table of counts 0..200 is continuous under the
+default ``max_states=50``, while a table mixing such a column with text columns is refused as mixed (the error
+names the columns and the ``data_type`` option that settles it). ``data_type="discrete"`` treats every value as
+a state (then a column with more than ``max_states`` states is an error that names it);
+``data_type="continuous"`` leaves the table to :func:`bnrl.data.validate_frame`.
+
+Every problem raises a :mod:`bnrl.errors` class naming the column: a column mixing numbers and text
+(:class:`~bnrl.errors.MixedTypeColumnError`), no observed value or a single state
+(:class:`~bnrl.errors.EmptyDataError`, :class:`~bnrl.errors.ConstantColumnError`), too many states
+(:class:`~bnrl.errors.TooManyStatesError`), missing cells (:class:`~bnrl.errors.MissingValueError`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Mapping
+from dataclasses import dataclass
+from numbers import Integral
+
+import numpy as np
+import pandas as pd
+
+from bnrl.errors import (
+    ConfigError,
+    ConstantColumnError,
+    DataError,
+    DuplicateColumnError,
+    EmptyDataError,
+    MissingValueError,
+    MixedTypeColumnError,
+    TooManyStatesError,
+)
+
+__all__ = [
+    "DATA_TYPES",
+    "DEFAULT_MAX_STATES",
+    "DiscreteTable",
+    "column_kind",
+    "encode_discrete",
+    "infer_data_type",
+    "load_typed_table",
+]
+
+#: Values of the ``data_type`` option.
+DATA_TYPES: tuple[str, ...] = ("auto", "discrete", "continuous")
+#: Default largest number of states of a discrete column.
+DEFAULT_MAX_STATES = 50
+
+
+def _check_max_states(max_states) -> int:
+    if isinstance(max_states, bool) or not isinstance(max_states, Integral) or max_states < 2:
+        raise ConfigError(f"max_states must be an integer >= 2, got {max_states!r}")
+    return int(max_states)
+
+
+def _numeric_view(col: pd.Series) -> tuple[np.ndarray | None, bool]:
+    """``(distinct float values, is_text)`` of a column's observed cells: floats if every one is a number.
+
+    Raises :class:`MixedTypeColumnError` when some cells are numbers and others text.
+    """
+    dtype = col.dtype
+    if isinstance(dtype, pd.CategoricalDtype) or pd.api.types.is_bool_dtype(dtype):
+        return None, True
+    uniques = pd.Series(pd.unique(col.dropna()), dtype=object)
+    if pd.api.types.is_numeric_dtype(dtype):
+        return uniques.to_numpy(dtype="float64"), False
+    as_num = pd.to_numeric(uniques.map(lambda v: v if isinstance(v, int | float) else str(v)), errors="coerce")
+    numeric = as_num.notna().to_numpy() & ~uniques.map(lambda v: isinstance(v, bool)).to_numpy(dtype=bool)
+    if numeric.all() and len(uniques):
+        return as_num.to_numpy(dtype="float64"), False
+    if numeric.any():
+        raise MixedTypeColumnError(
+            f"column {col.name!r} mixes numbers (e.g. {uniques[numeric].iloc[0]!r}) and text (e.g. "
+            f"{uniques[~numeric].iloc[0]!r}); a column must hold one kind of value. Recode it (e.g. every "
+            "state as text, or every value as a number)"
+        )
+    return None, True
+
+
+def column_kind(col: pd.Series, max_states: int = DEFAULT_MAX_STATES) -> str:
+    """``"discrete"`` or ``"continuous"`` for one column (see the module docstring for the rule)."""
+    max_states = _check_max_states(max_states)
+    nums, is_text = _numeric_view(col)
+    if is_text:
+        return "discrete"
+    if len(nums) and np.isfinite(nums).all() and np.all(nums == np.round(nums)):
+        if len(nums) <= max_states:
+            return "discrete"
+    return "continuous"
+
+
+def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -> str:
+    """``"discrete"`` or ``"continuous"`` for a whole table; a table that mixes the two is an error."""
+    if not isinstance(frame, pd.DataFrame):
+        raise DataError(f"data must be a pandas DataFrame, got {type(frame).__name__}")
+    if frame.shape[0] == 0 or frame.shape[1] == 0:
+        raise EmptyDataError(f"the table is empty ({frame.shape[0]} rows x {frame.shape[1]} columns)")
+    empty = [c for c in frame.columns if frame[c].isna().all()]
+    if empty:
+        raise EmptyDataError(f"column(s) {empty[:5]} hold no value at all; remove them or fill them in")
+    kinds = {c: column_kind(frame[c], max_states) for c in frame.columns}
+    disc = [c for c, k in kinds.items() if k == "discrete"]
+    cont = [c for c, k in kinds.items() if k == "continuous"]
+    if disc and cont:
+        raise MixedTypeColumnError(
+            f"the table mixes discrete columns {disc[:5]} and continuous columns {cont[:5]} (integer columns "
+            f"with more than max_states={max_states} values count as continuous); bnrl learns one kind at a "
+            "time: pass --data-type discrete (every value a state) or --data-type continuous, or drop columns"
+        )
+    return "discrete" if disc else "continuous"
+
+
+def _states(col: pd.Series) -> list:
+    values = [v.item() if isinstance(v, np.generic) else v for v in pd.unique(col.dropna())]
+    if all(isinstance(v, float) and v.is_integer() for v in values):
+        values = [int(v) for v in values]
+    try:
+        return sorted(values)
+    except TypeError:
+        return sorted(values, key=str)
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteTable:
+    """A discrete table: ``data`` (the states as given), ``codes`` (``(m, d)`` int64: each cell's position in
+    its column's ``states``) and ``states`` (``column -> sorted list of states``), columns in order."""
+
+    data: pd.DataFrame
+    codes: np.ndarray
+    states: dict[Hashable, list]
+
+    @property
+    def columns(self) -> list[Hashable]:
+        """The variables, in column order."""
+        return list(self.data.columns)
+
+    @property
+    def cardinalities(self) -> np.ndarray:
+        """Number of states of each column, in column order."""
+        return np.asarray([len(self.states[c]) for c in self.columns], dtype=np.int64)
+
+    def codes_frame(self) -> pd.DataFrame:
+        """The codes as a float frame over the same columns (what a numeric learner's input needs)."""
+        return pd.DataFrame(self.codes.astype("float64"), columns=pd.Index(self.columns))
+
+    def state_frame(self) -> pd.DataFrame:
+        """The table with every state as it is listed in ``states`` (ints for integer-valued numbers)."""
+        return pd.DataFrame({c: np.asarray(self.states[c], dtype=object)[self.codes[:, j]]
+                             for j, c in enumerate(self.columns)})
+
+
+def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping | None = None,
+                    min_columns: int = 1) -> DiscreteTable:
+    """Check ``data`` as a discrete table and encode it (:class:`DiscreteTable`).
+
+    ``states`` fixes the states of some columns (e.g. a model's); a value outside them is an error naming it.
+    Columns whose states come from the data need at least 2 of them, and at most ``max_states``.
+    """
+    if isinstance(data, DiscreteTable):
+        if len(data.columns) < min_columns:
+            raise DataError(f"the table has {len(data.columns)} column(s); this needs at least {min_columns} "
+                            "variables (columns)")
+        return data
+    max_states = _check_max_states(max_states)
+    if isinstance(data, np.ndarray):
+        if data.ndim != 2:
+            raise DataError(f"data must be a 2-D (rows x variables) array, got shape {data.shape}")
+        data = pd.DataFrame(data, columns=pd.Index([f"X{i}" for i in range(data.shape[1])]))
+    if not isinstance(data, pd.DataFrame):
+        raise DataError(f"data must be a pandas DataFrame or a 2-D array, got {type(data).__name__}")
+    if data.shape[0] == 0 or data.shape[1] == 0:
+        raise EmptyDataError(f"the table is empty ({data.shape[0]} rows x {data.shape[1]} columns); it needs "
+                             "a header of variable names and at least one data row")
+    if data.columns.has_duplicates:
+        dup = sorted({str(c) for c in data.columns[data.columns.duplicated()]})
+        raise DuplicateColumnError(f"column name(s) {dup} appear more than once; give each variable one column")
+    if data.shape[1] < min_columns:
+        raise DataError(f"the table has {data.shape[1]} column(s); this needs at least {min_columns} variables "
+                        "(columns)")
+    fixed = dict(states or {})
+    codes = np.empty(data.shape, dtype=np.int64)
+    out_states: dict[Hashable, list] = {}
+    for j, c in enumerate(data.columns):
+        col = data[c]
+        _numeric_view(col)  # mixed numbers and text: an error naming the column
+        missing = col.isna().to_numpy()
+        if missing.all():
+            raise EmptyDataError(f"column {c!r} holds no value at all; remove it or fill it in")
+        if missing.any():
+            raise MissingValueError(
+                f"column {c!r} has {int(missing.sum())} empty cell(s) (first at row {int(np.flatnonzero(missing)[0]) + 1}); "
+                "structure learning needs complete rows: drop or fill them"
+            )
+        if c in fixed:
+            st = list(fixed[c])
+            mapped = _codes(col, st)
+            if (mapped < 0).any():
+                bad = list(pd.unique(col[mapped < 0]))[:5]
+                raise DataError(f"column {c!r} holds value(s) {bad} that are not states of {c!r}; its states "
+                                f"are {st}")
+        else:
+            st = _states(col)
+            if len(st) < 2:
+                raise ConstantColumnError(
+                    f"column {c!r} holds a single state ({st[0]!r}), so it carries no information; remove it")
+            if len(st) > max_states:
+                raise TooManyStatesError(
+                    f"column {c!r} has {len(st)} distinct states, more than max_states={max_states}; it looks "
+                    "continuous or like an identifier: drop it, bin it, raise --max-states, or learn a "
+                    "continuous network (--data-type continuous)")
+            mapped = _codes(col, st)
+        codes[:, j] = mapped
+        out_states[c] = st
+    return DiscreteTable(data=data, codes=codes, states=out_states)
+
+
+def _codes(col: pd.Series, states: list) -> np.ndarray:
+    """The position of each cell's value in ``states`` (-1 where it is none of them), via ``pd.factorize``."""
+    lookup = {_key(s): k for k, s in enumerate(states)}
+    inv, uniques = pd.factorize(col)
+    lut = np.asarray([lookup.get(_key(u), -1) for u in uniques], dtype=np.int64)
+    return lut[inv]
+
+
+def _key(value):
+    """A lookup key under which ``1``, ``1.0``, ``np.int64(1)`` and ``"1"`` are the same state."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return str(value).strip()
+
+
+def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES):
+    """Read a table file and decide its kind: ``(kind, table)`` with ``kind`` ``"discrete"`` (``table`` a
+    :class:`DiscreteTable`) or ``"continuous"`` (``table`` the validated float frame of
+    :func:`bnrl.data.validate_frame`). ``data_type`` forces the kind (``"auto"``: :func:`infer_data_type`)."""
+    from bnrl.data.loading import _read_file, validate_frame
+
+    if data_type not in DATA_TYPES:
+        raise ConfigError(f"data_type={data_type!r} is not a data type; use one of {', '.join(DATA_TYPES)}")
+    frame, source = _read_file(path)
+    if frame.shape[0] == 0 or frame.shape[1] == 0:
+        raise EmptyDataError(f"{source}: the table has {frame.shape[0]} rows and {frame.shape[1]} columns; "
+                             "it needs a header and at least one data row")
+    kind = infer_data_type(frame, max_states) if data_type == "auto" else data_type
+    if kind == "discrete":
+        try:
+            return kind, encode_discrete(frame, max_states=max_states)
+        except DataError as err:
+            raise type(err)(f"{source}: {err}") from None
+    if data_type == "continuous":
+        for c in frame.columns:
+            _numeric_view(frame[c])
+    return kind, validate_frame(frame, source=source)

@@ -1,0 +1,241 @@
+"""From a user's table to what-if answers: learn a network, fit its parameter posterior, save it, query it.
+
+The one path the ``bnrl learn`` / ``bnrl fit`` / ``bnrl query`` commands and notebook 08 share, for both kinds
+of table (:mod:`bnrl.data.discrete` decides which a table is):
+
+* **discrete** (states): a structure learner of :mod:`bnrl.structure.discrete` under the discrete BIC / BDeu,
+  then the Dirichlet CPT posterior (:class:`~bnrl.models.cpt.CPTPosterior`, BDeu prior with the same
+  equivalent sample size) on the learnt DAG. Model file: BIF (``.bif``) holding the DAG and the
+  posterior-mean CPTs, readable by pgmpy's ``BIFReader``; a query with ``data`` refits the posterior on the
+  file's DAG to report credible intervals.
+* **continuous** (real numbers): a learner of :mod:`bnrl.structure.learn`, then the linear-Gaussian network
+  with the conjugate Normal-Inverse-Gamma posterior (:class:`~bnrl.models.lgbn.LinearGaussianPosterior`).
+  Model file: its JSON (``.json``), which stores the posterior itself.
+
+File kinds go by extension: ``.bif`` (also ``.bif.gz`` to read) is a discrete model, ``.json`` a
+linear-Gaussian one. A model of the wrong kind for the table, a table whose columns or states do not match the
+model, and a file that does not parse are :mod:`bnrl.errors` with the fix; every file is written atomically
+after every check has passed, so nothing is left half-written.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import networkx as nx
+import pandas as pd
+
+from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable
+from bnrl.errors import ConfigError, DataError, ModelError, QueryError
+
+__all__ = ["MODEL_KINDS", "fit_model", "learn_table", "load_model", "model_kind", "query_model", "save_model",
+           "to_dag"]
+
+#: Model file endings and the table kind each holds.
+MODEL_KINDS: dict[str, str] = {".bif": "discrete", ".json": "continuous"}
+
+
+def model_kind(path) -> str:
+    """``"discrete"`` for a ``.bif`` (or ``.bif.gz``) file, ``"continuous"`` for ``.json``; else an error."""
+    name = Path(path).name.lower()
+    if name.endswith(".bif") or name.endswith(".bif.gz"):
+        return "discrete"
+    if name.endswith(".json"):
+        return "continuous"
+    raise ConfigError(f"{path}: a model file is .bif (discrete network with CPTs) or .json (linear-Gaussian "
+                      "network); rename it or choose one of these")
+
+
+def _check_kind(path, kind: str) -> None:
+    want = model_kind(path)
+    if want != kind:
+        fix = ".bif" if kind == "discrete" else ".json"
+        raise DataError(f"{path} is a {want} model file but the table is {kind}; write a {fix} model for "
+                        f"{kind} data (or force the table's kind with --data-type {want})")
+
+
+def to_dag(graph: nx.DiGraph) -> nx.DiGraph:
+    """The graph itself if it is a DAG; a CPDAG (undirected edges as both arcs) becomes one of its DAGs."""
+    if nx.is_directed_acyclic_graph(graph):
+        return graph
+    from bnrl.structure.discrete import cpdag_to_dag
+
+    return cpdag_to_dag(graph)
+
+
+def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed: int = 0):
+    """The parameter posterior on ``graph``: a fitted ``CPTPosterior`` (discrete ``table``, a
+    :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame)."""
+    dag = to_dag(nx.DiGraph(graph))
+    if kind == "discrete":
+        from bnrl.data.discrete import encode_discrete
+        from bnrl.models.cpt import CPTPosterior
+
+        tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES)
+        _same_nodes(dag, tab.columns)
+        post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size)
+        return post.fit(tab.state_frame(), method="conjugate", seed=seed, show_progress=False)
+    if kind == "continuous":
+        from bnrl.models.lgbn import LinearGaussianPosterior
+
+        frame = table.data if isinstance(table, DiscreteTable) else table
+        _same_nodes(dag, list(frame.columns))
+        return LinearGaussianPosterior().fit(dag, frame)
+    raise ConfigError(f"kind must be 'discrete' or 'continuous', got {kind!r}")
+
+
+def _same_nodes(dag: nx.DiGraph, columns: list) -> None:
+    from bnrl.errors import NodeMismatchError
+
+    missing = [v for v in dag.nodes if v not in set(columns)]
+    extra = [c for c in columns if c not in set(dag.nodes)]
+    if missing or extra:
+        raise NodeMismatchError(f"the graph's nodes and the table's columns differ: columns missing for {missing}, "
+                                f"columns not in the graph {extra}; pass a table with one column per node")
+
+
+def save_model(posterior, path) -> Path:
+    """Write a fitted posterior atomically: ``.bif`` (posterior-mean CPTs) or ``.json`` (the NIG posterior)."""
+    path = Path(path)
+    kind = model_kind(path)
+    from bnrl.models.cpt import CPTPosterior
+
+    if kind == "discrete":
+        if not isinstance(posterior, CPTPosterior):
+            raise ConfigError(f"{path}: a .bif file holds a discrete network; this model is linear-Gaussian, "
+                              "write it to a .json file")
+        return _write_bif(posterior.posterior_mean_model(), path)
+    if isinstance(posterior, CPTPosterior):
+        raise ConfigError(f"{path}: a .json model file holds a linear-Gaussian network; this model is "
+                          "discrete, write it to a .bif file")
+    return posterior.save(path)
+
+
+def _write_bif(model, path: Path) -> Path:
+    from pgmpy.readwrite import BIFWriter
+
+    bad = [v for v in model.nodes if not str(v).replace("_", "").replace("-", "").replace(".", "").isalnum()]
+    if bad:
+        raise DataError(f"BIF names must be letters, digits, '_', '-' or '.': rename the column(s) {bad[:5]}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".bif")
+    os.close(fd)
+    try:
+        BIFWriter(model).write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_model(path):
+    """``(kind, model)``: a pgmpy ``DiscreteBayesianNetwork`` from a BIF file, or a fitted
+    ``LinearGaussianPosterior`` from its JSON file. A file that does not parse is a :class:`ModelError`."""
+    kind = model_kind(path)
+    if not Path(path).is_file():
+        raise ModelError(f"{path}: no such model file; check the path")
+    if kind == "discrete":
+        from bnrl.data import read_bif
+
+        return kind, read_bif(path)
+    from bnrl.models.lgbn import LinearGaussianPosterior
+
+    return kind, LinearGaussianPosterior.load(path)
+
+
+def _floats(values: Mapping[str, str] | None, option: str) -> dict[str, float]:
+    out = {}
+    for k, v in (values or {}).items():
+        try:
+            out[k] = float(v)
+        except (TypeError, ValueError):
+            raise QueryError(f"{option}: {k}={v!r} is not a number; a linear-Gaussian model takes numeric "
+                             "values (e.g. X1=0.5)") from None
+    return out
+
+
+def query_model(path, targets: list[str], evidence: Mapping | None = None, do: Mapping | None = None,
+                data=None, samples: int = 1000, level: float = 0.9, equivalent_sample_size: float = 1.0,
+                threshold: float | None = None, seed: int = 0) -> tuple[pd.DataFrame, str]:
+    """Answer a what-if query on a model file: ``(answer frame, how it was answered)``.
+
+    The frame has the columns ``point, mean, sd, lower, upper`` (one row per target state for a discrete
+    model; one row for a linear-Gaussian one, ``E[target]`` or with ``threshold`` ``P(target > threshold)``).
+    Discrete: without ``data`` the exact answer on the file's CPTs (one ``probability`` column,
+    :func:`bnrl.inference.query`); with ``data`` (a frame of states) the CPT posterior from it on the file's
+    DAG. Continuous: the stored posterior, or with ``data`` the posterior refitted on it.
+    """
+    kind, model = load_model(path)
+    if kind == "discrete":
+        from bnrl.inference import posterior_query, query
+
+        if threshold is not None:
+            raise ConfigError("--threshold applies to linear-Gaussian (.json) models; a discrete query asks for "
+                              "the target's states")
+        if data is None:
+            return query(model, targets, evidence=evidence, do=do).to_frame(), "exact, on the network's own CPTs"
+        from bnrl.models.cpt import CPTPosterior
+
+        post = CPTPosterior(model, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
+                                                                                    seed=seed)
+        answer = posterior_query(post, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
+        return answer, (f"CPT posterior from {len(data)} rows ({post.method_}), BDeu ESS {equivalent_sample_size}, "
+                        f"{samples} draws, {level:.0%} interval")
+    if len(targets) != 1:
+        raise QueryError(f"a linear-Gaussian model answers one target at a time, got {targets}")
+    post = model
+    how = f"NIG posterior of {post.n_rows_} rows (from the model file)"
+    if data is not None:
+        from bnrl.models.lgbn import LinearGaussianPosterior
+
+        post = LinearGaussianPosterior(**model.prior_options()).fit(model.graph_, data)
+        how = f"NIG posterior refitted on {len(data)} rows"
+    ans = post.query(targets[0], evidence=_floats(evidence, "--evidence"), do=_floats(do, "--do"),
+                     threshold=threshold, samples=samples, level=level, seed=seed)
+    what = f"P({targets[0]} > {threshold})" if threshold is not None else f"E[{targets[0]}]"
+    frame = pd.DataFrame([ans], index=pd.Index([what], name="answer"))
+    return frame, f"{how}, {samples} draws, {level:.0%} interval"
+
+
+def learn_table(kind: str, table, method: str | None = None, seed: int = 0, score: str | None = None,
+                equivalent_sample_size: float = 1.0, progress: bool = False, **rl_options):
+    """Learn a graph of a table of either kind: :func:`bnrl.structure.discrete.learn_discrete` for a discrete
+    one (``method`` default ``"tabu_obs"``, ``score`` default ``"bic"``), :func:`bnrl.structure.learn.learn` for
+    a continuous one (default ``"rlss_p"``). A method of the other kind is a :class:`ConfigError` naming the
+    methods that fit. ``rl_options``: ``n_iterations``, ``time_budget_s``, ``checkpoint`` (RLSS methods)."""
+    from bnrl.structure.discrete import DISCRETE_METHODS, learn_discrete
+    from bnrl.structure.learn import METHODS, RL_METHODS, learn
+
+    rl_options = {k: v for k, v in rl_options.items() if v is not None}
+    if kind == "discrete":
+        method = method or "tabu_obs"
+        if method not in DISCRETE_METHODS:
+            hint = " (it learns continuous data)" if method in METHODS else ""
+            raise ConfigError(f"method {method!r}{hint} does not take a discrete table; for discrete data choose "
+                              f"one of {', '.join(DISCRETE_METHODS)}")
+        if "checkpoint" in rl_options:
+            raise ConfigError("--checkpoint applies to continuous RLSS runs; a discrete learn restarts from scratch")
+        if rl_options and method not in ("rlss", "rlss_p"):
+            raise ConfigError("--iterations and --time-budget apply to rlss and rlss_p only")
+        return learn_discrete(method, table, score=score or "bic", equivalent_sample_size=equivalent_sample_size,
+                              seed=seed, progress=progress, **rl_options)
+    method = method or "rlss_p"
+    if method not in METHODS:
+        hint = " (it learns discrete data)" if method in DISCRETE_METHODS else ""
+        raise ConfigError(f"method {method!r}{hint} does not take a continuous table; for continuous data choose "
+                          f"one of {', '.join(METHODS)}")
+    if score in ("bdeu",):
+        raise ConfigError("score 'bdeu' is for discrete tables; for continuous data use bic, bic_equal or grss")
+    params = {}
+    if method in RL_METHODS:
+        params = {"score": score, "n_iterations": rl_options.get("n_iterations"), "progress": progress,
+                  "time_budget_s": rl_options.get("time_budget_s"), "checkpoint": rl_options.get("checkpoint")}
+        params = {k: v for k, v in params.items() if v is not None}
+    elif score is not None or rl_options:
+        raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p, rlss_hc "
+                          "and rlss_cp only")
+    return learn(method, table, seed=seed, **params)
