@@ -48,3 +48,21 @@ def test_bench_marl_cli_errors(tmp_path):
     bad = runner.invoke(app, ["bench", "marl", "--out", str(tmp_path), "--algos", "atma,ppo", "--episodes", "1"])
     assert bad.exit_code != 0
     assert isinstance(bad.exception, Exception) and "ppo" in str(bad.exception)
+
+
+def test_grid_passes_num_envs_to_the_trainers(tmp_path):
+    from bnrl.experiments.marl import NUM_ENVS
+    from bnrl.marl.atma import ATMAConfig
+    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.maddpg import MADDPGConfig
+
+    assert NUM_ENVS == ATMAConfig().num_envs == MADDPGConfig().num_envs
+    run_marl_benchmark(tmp_path, algos=["atma"], envs=["formation"], seeds=[0], episodes=3, jobs=1, progress=False,
+                       num_envs=1)
+    assert load_checkpoint(tmp_path / "runs" / "atma_formation_s0")["config"]["num_envs"] == 1
+    result = CliRunner().invoke(app, ["train", "--env", "line", "--episodes", "3", "--num-envs", "3", "--out",
+                                      str(tmp_path / "cli"), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert load_checkpoint(tmp_path / "cli")["config"]["num_envs"] == 3
+    bad = CliRunner().invoke(app, ["train", "--episodes", "3", "--num-envs", "0", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code != 0 and "num_envs" in (bad.output + str(bad.exception))

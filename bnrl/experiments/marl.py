@@ -21,6 +21,8 @@ ALGOS = ("atma", "maddpg", "maddpg_sched", "random")
 #: ``maddpg_sched`` is MADDPG with ATMA's update schedule (batch size, update interval, learning start): the
 #: control that says how much of ATMA's lead comes from its schedule rather than from its attention networks.
 SCHEDULE_FIELDS = ("batch_size", "update_every", "learning_starts")
+NUM_ENVS = 16
+"""Episodes each trainer collects at once in the grid (the trainers' default)."""
 
 
 def final_window(episodes: int) -> int:
@@ -32,7 +34,7 @@ def run_dir(root, algo: str, env: str, n_agents: int, seed: int) -> Path:
     return Path(root) / (f"{algo}_{env}_s{seed}" if n_agents == 3 else f"{algo}_{env}_n{n_agents}_s{seed}")
 
 
-def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Path) -> pd.DataFrame:
+def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Path, num_envs: int) -> pd.DataFrame:
     if algo == "random":
         from bnrl.envs.mpe import random_policy_episode_returns
 
@@ -54,7 +56,7 @@ def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Pa
 
         extra = {k: asdict(ATMAConfig())[k] for k in SCHEDULE_FIELDS}
     return train(Config(env=env, n_agents=n_agents, seed=seed, episodes=episodes, out=str(out), threads=1,
-                        progress=False, **extra))
+                        num_envs=num_envs, progress=False, **extra))
 
 
 def marl_cell(cell: dict) -> dict:
@@ -63,16 +65,18 @@ def marl_cell(cell: dict) -> dict:
 
     torch.set_num_threads(1)
     algo, env, n, seed, episodes = cell["algo"], cell["env"], int(cell["n_agents"]), int(cell["seed"]), int(cell["episodes"])
+    num_envs = int(cell.get("num_envs", NUM_ENVS))
     out = run_dir(cell["root"], algo, env, n, seed)
     done = out / "result.json"
     if done.exists():
         result = json.loads(done.read_text())
-        if result.get("episodes") == episodes and result.get("n_agents") == n:
+        if (result.get("episodes"), result.get("n_agents"), result.get("num_envs", 1)) == (episodes, n, num_envs):
             return {k: result.get(k, float("nan")) for k in ("final_return", "first_return", "seconds", "cpu_seconds")}
     t0, c0 = time.perf_counter(), time.process_time()
-    log = _train(algo, env, n, seed, episodes, out)
+    log = _train(algo, env, n, seed, episodes, out, num_envs)
     w = final_window(episodes)
-    result = {"algo": algo, "env": env, "n_agents": n, "seed": seed, "episodes": episodes, "final_window": w,
+    result = {"algo": algo, "env": env, "n_agents": n, "seed": seed, "episodes": episodes, "num_envs": num_envs,
+              "final_window": w,
               "final_return": float(log["return"].tail(w).mean()), "first_return": float(log["return"].head(w).mean()),
               "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
     atomic_write_text(done, json.dumps(result, indent=1))
@@ -131,12 +135,15 @@ def plot_returns(root, frame: pd.DataFrame, env: str, ax=None):
 
 def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), seeds=(0, 1, 2), episodes: int = 5000,
                        n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
-                       progress: bool = True, transfer_sizes=()) -> tuple[pd.DataFrame, pd.DataFrame]:
+                       progress: bool = True, transfer_sizes=(), num_envs: int = NUM_ENVS
+                       ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``.
 
     ``transfer_sizes`` (e.g. ``(4, 5, 6)``): ATMA is also trained at each of these team sizes (first seed,
     every task whose observations keep their length, i.e. not spread), in the same grid, and
     ``transfer.csv`` compares the N-agent policy run at each size with those runs (:func:`transfer_table`).
+    ``num_envs``: episodes each trainer collects at once (1: one mpe2 environment; the trainers keep the
+    single-environment replay ratio either way, see :mod:`bnrl.marl.maddpg`).
     """
     import matplotlib.pyplot as plt
 
@@ -144,10 +151,11 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
 
     out = Path(out)
     root = out / "runs"
-    cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root)}
+    cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root), "num_envs": int(num_envs)}
              for c in grid(algo=list(algos), env=list(envs), seed=list(seeds))]
     movable = [e for e in envs if e != "spread"]
-    cells += [{"algo": "atma", "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root)}
+    cells += [{"algo": "atma", "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root),
+               "num_envs": int(num_envs)}
               for m in transfer_sizes if int(m) != n_agents for e in movable]
     frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
     if len(transfer_sizes) and movable:
