@@ -147,6 +147,9 @@ def test_reset_draws_mpe2s_initial_states_and_seeds_them():
             assert lm.abs().max() <= 0.5
         torch.testing.assert_close(BatchedMPE(task, 4, 500, seed=1).reset(), o)
         assert not torch.equal(BatchedMPE(task, 4, 500, seed=2).reset(), o)
+    before = torch.get_rng_state()
+    assert not torch.equal(BatchedMPE("line", 3, 50).reset(), BatchedMPE("line", 3, 50).reset())  # seed=None
+    assert torch.equal(torch.get_rng_state(), before)  # ... without touching torch's global generator
     assert obs_dim("spread", 3) == 18 and obs_dim("line", 6) == 8 and obs_dim("formation", 5) == 6
 
 

@@ -98,7 +98,10 @@ class BatchedMPE:
         self.n_actions = N_ACTIONS
         self.name = ENV_NAMES[task]
         self.generator = torch.Generator()
-        self.generator.manual_seed(int(seed) if seed is not None else int(torch.seed()) % 2**63)
+        if seed is None:
+            self.generator.seed()  # a non-deterministic seed for this generator only (torch's global one is left alone)
+        else:
+            self.generator.manual_seed(int(seed))
 
         n, E, L = self.n_agents, self.num_envs, self.n_landmarks
         # Internally every position and velocity is component-major, [2 (x, y), E, count], so that the
