@@ -14,7 +14,8 @@ name           what runs                                                        
 ``rlss``       RLSS (Sec 3.1) with the discrete score as eq. 13's ``S(g)``                           DAG
 ``rlss_p``     RLSS then the order search from its best DAG (RLSS_P's step for decomposable scores)  DAG
 ``pc``         causal-learn PC with a chi-square (``chisq``) or G-test (``gsq``) on the states       CPDAG
-``pgmpy_hc``   pgmpy ``HillClimbSearch`` with pgmpy's own ``BIC`` / ``BDeu`` (the peer)              DAG
+``pgmpy_hc``   pgmpy ``HillClimbSearch`` with pgmpy's own ``BIC`` / ``BDeu`` (the peer; ties between  DAG
+               moves broken in a fixed order, so the result does not depend on the hash seed)
 =============  =====================================================================================  =======
 
 Reading: "hill climbing, plus tabu search" are bnrl's :mod:`bnrl.structure.tabu` (deltas of the bnrl score's
@@ -38,7 +39,12 @@ import networkx as nx
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
 from bnrl.errors import ConfigError, GraphError
 from bnrl.graphs import to_adjacency
-from bnrl.structure.baselines import LearnResult, general_graph_to_digraph, random_orders
+from bnrl.structure.baselines import (
+    LearnResult,
+    _deterministic_hill_climb,
+    general_graph_to_digraph,
+    random_orders,
+)
 
 __all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "cpdag_to_dag", "learn_discrete"]
 
@@ -72,7 +78,7 @@ def _pgmpy_hc(table: DiscreteTable, score: str, ess: float, tabu_length: int = 1
     nodes = list(frame.columns)
     safe = frame.set_axis([f"v{i}" for i in range(len(nodes))], axis=1)
     scorer = BIC(safe) if score == "bic" else BDeu(safe, equivalent_sample_size=ess)
-    est = HillClimbSearch(scoring_method=scorer, tabu_length=tabu_length, return_type="dag",
+    est = _deterministic_hill_climb(HillClimbSearch)(scoring_method=scorer, tabu_length=tabu_length, return_type="dag",
                           show_progress=False).fit(safe)
     g = nx.DiGraph()
     g.add_nodes_from(nodes)
