@@ -34,7 +34,10 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.policies, args.faults, args.seeds, args.episodes, args.jobs = ["landmark"], ["0.3"], [0], 2, 1
     policies = benchmark_policies(args.policies, args.out, args.atma_episodes)
     _, summary = run_control_benchmark(args.out, policies, args.faults, seeds=args.seeds, episodes=args.episodes,
                                        jobs=args.jobs, backend=args.backend)

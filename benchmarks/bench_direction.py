@@ -44,14 +44,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=50)
     ap.add_argument("--n", type=int, default=1000)
-    ap.add_argument("--quick", action="store_true", help="10 pairs per kind and 2 seeds per noise")
+    ap.add_argument("--quick", action="store_true", help="a tiny run (4 pairs of 300 per kind, one seed per noise)")
     args = ap.parse_args()
     quick = args.quick or os.environ.get("BNRL_QUICK") == "1"
-    n_pairs = 10 if quick else args.pairs
-    seeds = range(2) if quick else range(5)
+    n_pairs, n = (4, 300) if quick else (args.pairs, args.n)
+    seeds = range(1) if quick else range(5)
 
     t0 = time.perf_counter()
-    acc = evaluate_judges(n_pairs=n_pairs, n=args.n, seed=0, n_jobs=2)
+    acc = evaluate_judges(n_pairs=n_pairs, n=n, seed=0, n_jobs=2)
     acc["seconds"] = time.perf_counter() - t0
     atomic_write_frame(acc, RESULTS / "direction_accuracy.csv", index=False)
     print(acc.to_string(index=False), flush=True)
@@ -59,7 +59,7 @@ def main() -> None:
     ds = load_benchmark("nongaussian", 0)
     learned = exact_search(BICScore(ds.data)).graph
     timing = []
-    for n_jobs in (1, 2):
+    for n_jobs in (1,) if quick else (1, 2):
         ens = DirectionEnsemble(n_jobs=n_jobs)
         t = time.perf_counter()
         ens.score_arcs(learned, ds.data)

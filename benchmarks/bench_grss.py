@@ -48,15 +48,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "grss.csv")
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    noises, conditions, columns = ("gaussian", "nongaussian"), ("clean", "few", "outliers", "missing"), None
+    if args.quick:  # one noise, two conditions, the first 6 variables
+        args.seeds, noises, conditions, columns = [0], ("gaussian",), ("clean", "missing"), 6
     rows = []
-    for noise in ("gaussian", "nongaussian"):
+    for noise in noises:
         for seed in args.seeds:
             ds = load_benchmark(noise, seed)
-            for condition in ("clean", "few", "outliers", "missing"):
-                X = corrupt(ds.data, condition, np.random.default_rng(seed))
+            data, dag = ds.data.iloc[:, :columns], ds.dag.subgraph(list(ds.data.columns[:columns]))
+            for condition in conditions:
+                X = corrupt(data, condition, np.random.default_rng(seed))
                 for name, score in (("BIC", BICScore(X)), ("GRSS", GRSSScore(X, n_folds=5, seed=seed))):
-                    m = structure_metrics(exact_search(score).graph, ds.dag)
+                    m = structure_metrics(exact_search(score).graph, dag)
                     rows.append({"noise": noise, "seed": seed, "condition": condition, "score": name,
                                  "shd": m["shd"], "tpr": m["tpr"], "fdr": m["fdr"]})
     frame = pd.DataFrame(rows)

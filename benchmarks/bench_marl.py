@@ -32,7 +32,10 @@ def main() -> None:
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--transfer", type=int, nargs="*", default=[])
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.algos, args.envs, args.seeds, args.episodes, args.jobs = ["atma", "random"], ["spread"], [0], 2, 1
     _, summary = run_marl_benchmark(args.out, args.algos, args.envs, args.seeds, args.episodes, args.agents,
                                     backend=args.backend, jobs=args.jobs, transfer_sizes=args.transfer)
     print(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))

@@ -22,8 +22,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "orient")
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
-    cells = grid(noise=["nongaussian", "gaussian"], method=METHODS, seed=args.seeds)
+    noises, methods = ["nongaussian", "gaussian"], METHODS
+    if args.quick:
+        args.seeds, args.jobs, noises, methods = [0], 1, ["nongaussian"], ["hc"]
+    cells = grid(noise=noises, method=methods, seed=args.seeds)
     frame = run_grid(orient_cell, cells, args.out, jobs=args.jobs)
     for preset in ("guarded", "paper"):
         frame[f"change_{preset}"] = frame[f"shd_{preset}"] - frame["shd_before"]

@@ -108,12 +108,15 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=300, help="posterior draws per calibration query")
     parser.add_argument("--level", type=float, default=0.9)
     parser.add_argument("--peer-draws", type=int, default=50)
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    sizes, names = (100, 1000, 10000), ("asia", "sachs", "alarm")
+    if args.quick:
+        args.queries, args.draws, args.peer_draws, sizes, names = 2, 20, 2, (100,), ("asia",)
     sp = speed(args.peer_draws)
     atomic_write_frame(sp, RESULTS / "posterior_speed.csv", index=False)
     print(sp.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    cal = calibration(args.queries, args.draws, args.level, sizes=(100, 1000, 10000),
-                      names=("asia", "sachs", "alarm"))
+    cal = calibration(args.queries, args.draws, args.level, sizes=sizes, names=names)
     atomic_write_frame(cal, RESULTS / "posterior_calibration.csv", index=False)
     print(f"\ncoverage of the {args.level:.0%} credible interval")
     print(cal.to_string(index=False, float_format=lambda v: f"{v:.3f}"))

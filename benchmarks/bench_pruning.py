@@ -43,7 +43,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--noises", nargs="+", default=["gaussian", "nongaussian"])
     parser.add_argument("--scores", nargs="+", default=["bic", "bic_equal"])
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.iterations, args.seeds, args.noises, args.scores = 20, [0], ["gaussian"], ["bic"]
     tag = "_".join(str(v) for v in PAPER_SETTING.values())
     rows = []
     for noise in args.noises:

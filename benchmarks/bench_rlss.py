@@ -65,7 +65,10 @@ def main() -> None:
     parser.add_argument("--noise", nargs="+", default=list(DATASETS), choices=list(DATASETS))
     parser.add_argument("--peer-iterations", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "rlss.csv")
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.seeds, args.iterations, args.noise, args.peer_iterations = [0], 20, ["nongaussian"], 0
 
     rows = []
     for noise in args.noise:

@@ -105,7 +105,11 @@ def main() -> None:
                              "cells return the best graph found so far (their n_iter says how far they got)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.d, args.noises, args.methods, args.iterations, args.timeout, args.jobs = [6], ["gaussian"], \
+            ["rlss_p", "hc"], 20, 120.0, 1
     cells = []
     for d in args.d:
         for noise in args.noises:

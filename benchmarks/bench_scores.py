@@ -50,7 +50,10 @@ def main() -> None:
     parser.add_argument(
         "--max-seconds", type=float, default=120.0, help="rough budget for the exact-search sizes"
     )
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
+    if args.quick:
+        args.graphs, args.max_seconds = 20, 1.0
     rows = []
 
     # 1. cached batched scoring vs naive per-graph lstsq
