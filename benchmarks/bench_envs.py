@@ -15,9 +15,9 @@ beside each row, since the machine may be shared.
 
 With ``--train-episodes E`` it also trains ATMA (its defaults) on ``--train-task`` for ``E`` episodes per
 ``--train-seeds`` seed, once with ``num_envs=1`` (one mpe2 environment, the single-environment path) and
-once with the default ``num_envs``, one after the other for each seed, and writes the wall seconds and
-the final return (mean of the last 500 episodes of 5,000, :func:`bnrl.experiments.marl.final_window`) to
-``benchmarks/results/envs_train.csv``.
+once with the default ``num_envs``, one after the other for each seed, and writes the wall and CPU seconds
+(CPU time is the fairer figure on a loaded machine) and the final return (mean of the last 500 episodes
+of 5,000, :func:`bnrl.experiments.marl.final_window`) to ``benchmarks/results/envs_train.csv``.
 
 Usage: ``python benchmarks/bench_envs.py [--tasks spread line formation] [--n-agents 3]
 [--num-envs 1 64 1024] [--seconds 2] [--threads 1] [--train-episodes 5000 --train-seeds 0 1 2] [--quick]``;
@@ -53,17 +53,19 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
     for seed in seeds:
         for m in (1, ATMAConfig().num_envs):
             with tempfile.TemporaryDirectory() as tmp:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 log = train(ATMAConfig(env=task, episodes=episodes, seed=seed, num_envs=m, out=tmp, progress=False,
                                        checkpoint_every=0))
-                seconds = time.perf_counter() - t0
+                seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
             rows.append({"task": task, "seed": seed, "episodes": episodes, "num_envs": m, "seconds": seconds,
+                         "cpu_seconds": cpu,
                          "final_return": float(log["return"].tail(final_window(episodes)).mean()),
                          "load_avg_1min": os.getloadavg()[0]})
             print(rows[-1], flush=True)
     frame = pd.DataFrame(rows)
-    single = frame[frame.num_envs == 1].set_index("seed").seconds
-    frame["speedup_vs_num_envs_1"] = single.loc[frame.seed].to_numpy() / frame.seconds.to_numpy()
+    for col in ("seconds", "cpu_seconds"):
+        single = frame[frame.num_envs == 1].set_index("seed")[col]
+        frame[f"speedup_{col}"] = single.loc[frame.seed].to_numpy() / frame[col].to_numpy()
     return frame
 
 
