@@ -27,3 +27,15 @@ def weak_edge():
     b = 1.5 * a + rng.normal(size=n)
     c = -1.0 * b + 0.2 * a + rng.normal(size=n)
     return pd.DataFrame({"a": a, "b": b, "c": c})
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny torch linear algebra (NUTS on small models, 2x2 Cholesky) on a shared, loaded CPU: one torch thread
+    is far faster than the thread pool, whose start-up costs more than the work."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
