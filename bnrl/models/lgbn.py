@@ -1,0 +1,417 @@
+"""Linear-Gaussian Bayesian networks with a conjugate Normal-Inverse-Gamma posterior over every node.
+
+The continuous counterpart of :class:`bnrl.models.cpt.CPTPosterior`. On a fixed DAG G (Sec 2.1, eqs. 4-5)
+every node is a linear regression on its parents with Gaussian noise,
+
+    sigma2_j ~ InvGamma(noise_shape, noise_rate),
+    w_j | sigma2_j ~ N(weight_mean, sigma2_j * weight_scale^2 I),           w_j = (intercept, parent weights),
+    x_{n,j} | x_{n,Pa(j)} ~ N(w_j . (1, x_{n,Pa(j)}), sigma2_j),
+
+and Sec 3.4 Step 7 ("the parameters of the network are optimised") becomes the exact posterior: the
+likelihood factorises over nodes and the priors are independent, so each node's (w_j, sigma2_j) posterior is
+the Normal-Inverse-Gamma update of its own regression (:class:`bnrl.models.nig.NIG`), in closed form.
+:func:`lgbn_model` is the same network as a plain Pyro model (sites ``"{node}/sigma2"``, ``"{node}/w"``,
+``"{node}/y"``), which tests check against NUTS.
+
+The prior is stated in the data's own units: ``weight_scale`` is the prior sd of a weight per unit of noise
+sd, and InvGamma(1, 1) suits noise variances near 1. Rescale columns whose spread is far from 1, or set the
+options to match.
+
+Model file (``save`` / ``load``): JSON, ``{"format": "bnrl.linear_gaussian", "version": 1, "nodes": [...]
+(topological order), "edges": [[parent, child], ...], "prior": {"weight_mean", "weight_scale",
+"noise_shape", "noise_rate"}, "n_rows": N, "cpds": [{"node", "parents", "intercept", "weights": [one per
+parent], "noise_variance", "posterior": {"mean": [p], "precision": [[p x p]], "a", "b"}}, ...]}``. The
+``posterior`` block (the NIG's sufficient statistics: ``p = 1 + len(parents)``, intercept first) is what
+draws and intervals use, so queries need no data; ``intercept``, ``weights`` and ``noise_variance`` are the
+posterior means, written for people to read, and must agree with the ``posterior`` block.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Hashable, Mapping
+from numbers import Real
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+import torch
+from pyro.contrib.autoname import scope
+
+from bnrl.data.loading import as_data_frame
+from bnrl.errors import (
+    BnrlError,
+    ConfigError,
+    DataError,
+    ModelError,
+    NodeMismatchError,
+    NonNumericColumnError,
+)
+from bnrl.graphs import check_dag
+from bnrl.inference.gaussian import LinearGaussianParams, answer, check_query
+from bnrl.io import atomic_write_text
+from bnrl.models.nig import NIG, nig_regression_model
+
+__all__ = ["FILE_FORMAT", "LinearGaussianPosterior", "lgbn_model"]
+
+#: The ``format`` field of a model file.
+FILE_FORMAT = "bnrl.linear_gaussian"
+_VERSION = 1
+_DTYPE = torch.float64
+_FIX = "write it with LinearGaussianPosterior.save (or bnrl fit) and see the schema in bnrl.models.lgbn"
+
+
+def lgbn_model(data: Mapping[Hashable, torch.Tensor] | None, parents: Mapping[Hashable, list],
+               priors: Mapping[Hashable, NIG], num_rows: int | None = None) -> dict[Hashable, torch.Tensor]:
+    """The linear-Gaussian network as a Pyro model: one NIG regression per node, in topological order.
+
+    ``parents`` maps every node (in topological order) to its parents; ``priors[node]`` is its NIG prior
+    over (intercept, parent weights) and noise variance. Each node runs
+    :func:`bnrl.models.nig.nig_regression_model` on the design ``(1, parents' values)`` under the name scope
+    ``node``, so its sites are ``"{node}/sigma2"``, ``"{node}/w"`` and ``"{node}/y"`` (observed when ``data``
+    holds the node's column, ``(N,)``). With ``data=None`` it draws ``num_rows`` rows from the prior.
+    Returns ``node -> values``.
+    """
+    n = int(num_rows or 1) if data is None else int(next(iter(data.values())).shape[0])
+    values: dict[Hashable, torch.Tensor] = {}
+    for node, pa in parents.items():
+        design = torch.stack([torch.ones(n, dtype=_DTYPE), *(values[p] for p in pa)], dim=-1)
+        obs = None if data is None else data[node]
+        values[node] = scope(nig_regression_model, prefix=str(node))(design, obs, priors[node])
+    return values
+
+
+class LinearGaussianPosterior:
+    """A linear-Gaussian Bayesian network on a given DAG, with the exact NIG posterior of every node.
+
+    Parameters
+    ----------
+    weight_mean : float
+        Prior mean of every intercept and weight.
+    weight_scale : float
+        ``> 0``: prior sd of each intercept and weight, in units of the node's noise sd.
+    noise_shape, noise_rate : float
+        ``> 0``: the InvGamma(shape, rate) prior of each noise variance (density ``~ s2^(-shape-1)
+        exp(-rate/s2)``; "rate" is the rate of the Gamma prior on the precision).
+
+    Attributes (after :meth:`fit` or :meth:`load`)
+    ----------------------------------------------
+    graph_ : networkx.DiGraph
+        The DAG, its nodes in topological order.
+    nodes_ : list
+        That order. ``parents_``: ``node -> parents``.
+    priors_, posteriors_ : dict of NIG
+        ``node -> NIG`` over ``(intercept, *parent weights)`` and the noise variance.
+    n_rows_ : int
+        Rows the posterior was fitted on.
+
+    Examples
+    --------
+    >>> import networkx as nx
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.normal(size=200)
+    >>> df = pd.DataFrame({"a": a, "b": 1.0 + 2.0 * a + rng.normal(size=200)})
+    >>> post = LinearGaussianPosterior().fit(nx.DiGraph([("a", "b")]), df)
+    >>> ans = post.query("b", do={"a": 1.0})
+    >>> abs(ans["point"] - 3.0) < 0.3, ans["lower"] < ans["point"] < ans["upper"]
+    (True, True)
+    """
+
+    def __init__(self, weight_mean: float = 0.0, weight_scale: float = 10.0, noise_shape: float = 1.0,
+                 noise_rate: float = 1.0) -> None:
+        for name, value, positive in (("weight_mean", weight_mean, False), ("weight_scale", weight_scale, True),
+                                      ("noise_shape", noise_shape, True), ("noise_rate", noise_rate, True)):
+            ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok or (positive and value <= 0):
+                need = "a finite number > 0" if positive else "a finite number"
+                raise ConfigError(f"{name} must be {need}, got {value!r}")
+        self.weight_mean = float(weight_mean)
+        self.weight_scale = float(weight_scale)
+        self.noise_shape = float(noise_shape)
+        self.noise_rate = float(noise_rate)
+        self.graph_: nx.DiGraph | None = None
+        self.nodes_: list | None = None
+        self.parents_: dict[Hashable, list] | None = None
+        self.priors_: dict[Hashable, NIG] | None = None
+        self.posteriors_: dict[Hashable, NIG] | None = None
+        self.n_rows_: int | None = None
+
+    # --- fitting -------------------------------------------------------------------------------------------
+    def prior_options(self) -> dict[str, float]:
+        """The prior's hyperparameters, as passed to the constructor."""
+        return {"weight_mean": self.weight_mean, "weight_scale": self.weight_scale,
+                "noise_shape": self.noise_shape, "noise_rate": self.noise_rate}
+
+    def _prior(self, p: int) -> NIG:
+        return NIG.prior(p, mean=self.weight_mean, scale=self.weight_scale, a=self.noise_shape, b=self.noise_rate)
+
+    def _set_structure(self, dag: nx.DiGraph, columns: list) -> None:
+        position = {v: k for k, v in enumerate(columns)}
+        order = list(nx.lexicographical_topological_sort(dag, key=lambda v: position[v]))
+        graph = nx.DiGraph()
+        graph.add_nodes_from(order)
+        graph.add_edges_from((u, v) for u, v in dag.edges)
+        self.graph_, self.nodes_ = graph, order
+        rank = {v: k for k, v in enumerate(order)}
+        self.parents_ = {v: sorted(dag.predecessors(v), key=rank.__getitem__) for v in order}
+        self.priors_ = {v: self._prior(1 + len(self.parents_[v])) for v in order}
+
+    def fit(self, dag, data: pd.DataFrame) -> LinearGaussianPosterior:
+        """Compute every node's NIG posterior from ``data`` (one numeric column per node of ``dag``).
+
+        Raises :class:`~bnrl.errors.CyclicGraphError` for a graph with a cycle,
+        :class:`~bnrl.errors.NodeMismatchError` when the data's columns are not the graph's nodes,
+        :class:`~bnrl.errors.NonNumericColumnError` for a discrete (text, categorical or boolean) column and
+        :class:`~bnrl.errors.MissingValueError` for NaN / inf cells.
+        """
+        g = check_dag(dag, name="the graph")
+        frame = _continuous_frame(data, list(g.nodes))
+        self._set_structure(g, list(frame.columns))
+        values = {v: torch.tensor(frame[v].to_numpy(), dtype=_DTYPE) for v in self.nodes_}
+        n = len(frame)
+        self.posteriors_ = {}
+        for v in self.nodes_:
+            design = torch.stack([torch.ones(n, dtype=_DTYPE), *(values[p] for p in self.parents_[v])], dim=-1)
+            self.posteriors_[v] = self.priors_[v].update(design, values[v])
+        self.n_rows_ = n
+        return self
+
+    def _fitted(self) -> None:
+        if self.posteriors_ is None:
+            raise ModelError("the posterior is not fitted; call fit(dag, data) or LinearGaussianPosterior.load")
+
+    # --- parameters ----------------------------------------------------------------------------------------
+    def _params(self, intercept: torch.Tensor, node_weights: Mapping, noise: torch.Tensor) -> LinearGaussianParams:
+        s, d = intercept.shape
+        w = torch.zeros(s, d, d, dtype=_DTYPE)
+        rank = {v: k for k, v in enumerate(self.nodes_)}
+        for v in self.nodes_:
+            for k, p in enumerate(self.parents_[v]):
+                w[:, rank[p], rank[v]] = node_weights[v][:, k]
+        return LinearGaussianParams(self.nodes_, intercept, w, noise)
+
+    def posterior_mean_params(self) -> LinearGaussianParams:
+        """The posterior-mean network (``S = 1``): E[w_j] and E[sigma2_j] = b / (a - 1) per node."""
+        self._fitted()
+        post = self.posteriors_
+        noise = torch.stack([post[v].mean_sigma2() for v in self.nodes_])[None]
+        if not bool(torch.isfinite(noise).all()):
+            raise ModelError("a noise variance has no posterior mean (its InvGamma shape a <= 1); fit on more "
+                             "rows or raise noise_shape")
+        intercept = torch.stack([post[v].mean_weights()[0] for v in self.nodes_])[None]
+        return self._params(intercept, {v: post[v].mean_weights()[None, 1:] for v in self.nodes_}, noise)
+
+    def posterior_samples(self, n: int, seed: int = 0) -> LinearGaussianParams:
+        """``n`` exact joint draws of every node's intercept, weights and noise variance, as one batch of
+        ``n`` networks (:class:`~bnrl.inference.gaussian.LinearGaussianParams`; torch tensors). Same seed,
+        same draws."""
+        self._fitted()
+        _check_samples(n)
+        gen = torch.Generator().manual_seed(int(seed))
+        draws = {v: self.posteriors_[v].sample(n, generator=gen) for v in self.nodes_}
+        intercept = torch.stack([draws[v][0][:, 0] for v in self.nodes_], dim=1)
+        noise = torch.stack([draws[v][1] for v in self.nodes_], dim=1)
+        return self._params(intercept, {v: draws[v][0][:, 1:] for v in self.nodes_}, noise)
+
+    def to_pgmpy(self):
+        """The posterior-mean network as a pgmpy ``LinearGaussianBayesianNetwork`` (std = sqrt of E[sigma2])."""
+        from pgmpy.factors.continuous import LinearGaussianCPD
+        from pgmpy.models import LinearGaussianBayesianNetwork
+
+        params = self.posterior_mean_params()
+        model = LinearGaussianBayesianNetwork()
+        model.add_nodes_from(self.nodes_)
+        model.add_edges_from(self.graph_.edges)
+        rank = {v: k for k, v in enumerate(self.nodes_)}
+        for v in self.nodes_:
+            k = rank[v]
+            beta = [float(params.intercept[0, k]), *(float(params.weights[0, rank[p], k]) for p in self.parents_[v])]
+            model.add_cpds(LinearGaussianCPD(v, beta, math.sqrt(float(params.noise_variance[0, k])),
+                                             list(self.parents_[v])))
+        return model
+
+    # --- queries -------------------------------------------------------------------------------------------
+    def answer_draws(self, target: Hashable, evidence: Mapping[Hashable, float] | None = None,
+                     do: Mapping[Hashable, float] | None = None, threshold: float | None = None,
+                     samples: int = 1000, seed: int = 0) -> torch.Tensor:
+        """The query's answer under each of ``samples`` posterior draws, shape ``(samples,)`` (see :meth:`query`)."""
+        self._fitted()
+        check_query(self.nodes_, target, evidence, do, threshold)
+        _check_samples(samples)
+        return answer(self.posterior_samples(samples, seed), target, evidence, do, threshold)
+
+    def query(self, target: Hashable, evidence: Mapping[Hashable, float] | None = None,
+              do: Mapping[Hashable, float] | None = None, threshold: float | None = None, samples: int = 1000,
+              level: float = 0.9, seed: int = 0) -> dict[str, float]:
+        """``E[X_target | do(...), evidence]`` or, with ``threshold = t``, ``P(X_target > t | do, evidence)``.
+
+        Returns ``point`` (the exact answer of the posterior-mean network) and ``mean``, ``sd``, ``lower``,
+        ``upper``: the answer's distribution over ``samples`` posterior parameter draws, each answered exactly;
+        ``lower``/``upper`` bound the equal-tailed ``level`` credible interval. Unknown variables, a variable
+        in both ``evidence`` and ``do`` and non-numeric values are :class:`~bnrl.errors.QueryError`;
+        ``samples < 1`` or ``level`` outside (0, 1) are :class:`~bnrl.errors.ConfigError`.
+        """
+        self._fitted()
+        check_query(self.nodes_, target, evidence, do, threshold)
+        _check_samples(samples)
+        if isinstance(level, bool) or not isinstance(level, Real) or not 0 < float(level) < 1:
+            raise ConfigError(f"level must lie strictly between 0 and 1 (e.g. 0.9), got {level!r}")
+        draws = self.answer_draws(target, evidence, do, threshold, samples, seed).numpy()
+        point = float(answer(self.posterior_mean_params(), target, evidence, do, threshold)[0])
+        tail = (1.0 - float(level)) / 2.0
+        return {"point": point, "mean": float(draws.mean()),
+                "sd": float(draws.std(ddof=1)) if samples > 1 else 0.0,
+                "lower": float(np.quantile(draws, tail)), "upper": float(np.quantile(draws, 1.0 - tail))}
+
+    # --- model files ---------------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The model file's content (see the module docstring), JSON-ready."""
+        self._fitted()
+        mean = self.posterior_mean_params()
+        rank = {v: k for k, v in enumerate(self.nodes_)}
+        cpds = []
+        for v in self.nodes_:
+            k, post = rank[v], self.posteriors_[v]
+            cpds.append({
+                "node": _plain(v), "parents": [_plain(p) for p in self.parents_[v]],
+                "intercept": float(mean.intercept[0, k]),
+                "weights": [float(mean.weights[0, rank[p], k]) for p in self.parents_[v]],
+                "noise_variance": float(mean.noise_variance[0, k]),
+                "posterior": {"mean": post.mean.tolist(), "precision": post.precision.tolist(),
+                              "a": float(post.a), "b": float(post.b)},
+            })
+        return {"format": FILE_FORMAT, "version": _VERSION, "nodes": [_plain(v) for v in self.nodes_],
+                "edges": [[_plain(u), _plain(v)] for u, v in self.graph_.edges], "prior": self.prior_options(),
+                "n_rows": int(self.n_rows_), "cpds": cpds}
+
+    def save(self, path) -> Path:
+        """Write the model file (JSON, see the module docstring) atomically; returns the path."""
+        return atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path) -> LinearGaussianPosterior:
+        """Read a model file written by :meth:`save`. A file that does not parse or does not follow the
+        schema is a :class:`~bnrl.errors.ModelError` naming the file and the fix."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise ModelError(f"{path}: cannot be read ({err}); pass the path of a model file ({_FIX})") from err
+        try:
+            content = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ModelError(f"{path}: is not JSON ({err}); a linear-Gaussian model file is JSON: {_FIX}") from err
+        try:
+            return cls.from_dict(content)
+        except ModelError as err:
+            fix = "" if "save" in str(err) or "refit" in str(err) else f"; {_FIX}"
+            raise ModelError(f"{path}: {err}{fix}") from err
+
+    @classmethod
+    def from_dict(cls, content) -> LinearGaussianPosterior:
+        """The model of :meth:`to_dict`'s content, checked against the schema (:class:`ModelError` if not)."""
+        if not isinstance(content, dict) or content.get("format") != FILE_FORMAT:
+            found = content.get("format") if isinstance(content, dict) else type(content).__name__
+            raise ModelError(f"not a linear-Gaussian model file (format {found!r}, expected {FILE_FORMAT!r}); "
+                             f"{_FIX}")
+        if content.get("version") != _VERSION:
+            raise ModelError(f"model file version {content.get('version')!r} is not supported (expected "
+                             f"{_VERSION}); {_FIX}")
+        try:
+            post = cls(**content["prior"])
+            nodes = [_hashable(v) for v in content["nodes"]]
+            dag = nx.DiGraph()
+            dag.add_nodes_from(nodes)
+            dag.add_edges_from((_hashable(u), _hashable(v)) for u, v in content["edges"])
+            if len(dag) != len(nodes):
+                raise ModelError("the edges name nodes that are not in 'nodes'")
+            dag = check_dag(dag, name="the model file's graph")
+            post._set_structure(dag, nodes)
+            if post.nodes_ != nodes:
+                raise ModelError("'nodes' is not in a topological order of 'edges'")
+            cpds = {_hashable(c["node"]): c for c in content["cpds"]}
+            if list(cpds) != nodes:
+                raise ModelError("'cpds' must hold one entry per node, in the order of 'nodes'")
+            post.posteriors_ = {v: _read_cpd(v, cpds[v], post.parents_[v]) for v in nodes}
+            post.n_rows_ = int(content["n_rows"])
+            _check_readable_fields(post, cpds)
+        except ModelError:
+            raise
+        except BnrlError as err:
+            raise ModelError(f"the model file is not valid ({err}); {_FIX}") from err
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError) as err:
+            what = f"missing field {err}" if isinstance(err, KeyError) else f"{type(err).__name__}: {err}"
+            raise ModelError(f"the model file does not follow the schema ({what}); {_FIX}") from err
+        return post
+
+
+def _read_cpd(node, cpd: Mapping, parents: list) -> NIG:
+    if [_hashable(p) for p in cpd["parents"]] != parents:
+        raise ModelError(f"node {node!r}: 'parents' {cpd['parents']} do not match the edges ({parents})")
+    block = cpd["posterior"]
+    p = 1 + len(parents)
+    mean = torch.tensor(block["mean"], dtype=_DTYPE)
+    precision = torch.tensor(block["precision"], dtype=_DTYPE)
+    a, b = torch.tensor(float(block["a"]), dtype=_DTYPE), torch.tensor(float(block["b"]), dtype=_DTYPE)
+    if mean.shape != (p,) or precision.shape != (p, p):
+        raise ModelError(f"node {node!r}: the posterior needs mean [{p}] and precision [{p} x {p}] (intercept "
+                         f"first), got {list(mean.shape)} and {list(precision.shape)}")
+    finite = all(bool(torch.isfinite(t).all()) for t in (mean, precision, a, b))
+    if not finite or float(a) <= 0 or float(b) <= 0 or torch.linalg.cholesky_ex(precision)[1] != 0:
+        raise ModelError(f"node {node!r}: the posterior needs finite values, a > 0, b > 0 and a positive "
+                         "definite precision")
+    return NIG(mean, precision, a, b)
+
+
+def _check_readable_fields(post: LinearGaussianPosterior, cpds: Mapping) -> None:
+    """The posterior means written for people must agree with the posterior blocks (an edited file fails)."""
+    mean = post.posterior_mean_params()
+    rank = {v: k for k, v in enumerate(post.nodes_)}
+    for v, cpd in cpds.items():
+        k = rank[v]
+        written = [float(cpd["intercept"]), *map(float, cpd["weights"]), float(cpd["noise_variance"])]
+        derived = [float(mean.intercept[0, k]), *(float(mean.weights[0, rank[p], k]) for p in post.parents_[v]),
+                   float(mean.noise_variance[0, k])]
+        if len(written) != len(derived) or not np.allclose(written, derived, rtol=1e-9, atol=1e-12):
+            raise ModelError(f"node {v!r}: 'intercept', 'weights' or 'noise_variance' disagree with its "
+                             "'posterior' block (was the file edited?); edit the data and refit instead")
+
+
+def _plain(value):
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _hashable(value):
+    if isinstance(value, list):
+        raise ModelError(f"node names must be strings or numbers, got the list {value!r}")
+    return value
+
+
+def _check_samples(samples) -> None:
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+        raise ConfigError(f"samples must be a positive integer (e.g. 1000), got {samples!r}")
+
+
+def _continuous_frame(data, nodes: list) -> pd.DataFrame:
+    """``data`` as a validated float frame over exactly ``nodes``, refusing discrete columns."""
+    if not isinstance(data, pd.DataFrame):
+        raise DataError(f"data must be a pandas DataFrame with one column per node, got {type(data).__name__}")
+    missing = [v for v in nodes if v not in set(data.columns)]
+    extra = [c for c in data.columns if c not in set(nodes)]
+    if missing or extra:
+        raise NodeMismatchError(
+            f"the data's columns do not match the graph's nodes: missing columns {missing}, extra columns "
+            f"{extra}; pass a table with exactly one column per node (e.g. data[list(graph.nodes)])"
+        )
+    hint = ("the linear-Gaussian model takes continuous (numeric) columns; for discrete data use "
+            "bnrl.models.cpt.CPTPosterior (bnrl fit/learn --data-type discrete)")
+    for c in data.columns:
+        dtype = data[c].dtype
+        if isinstance(dtype, pd.CategoricalDtype) or pd.api.types.is_bool_dtype(dtype):
+            raise NonNumericColumnError(f"column {c!r} is discrete ({dtype}); {hint}")
+    try:
+        return as_data_frame(data, purpose="a linear-Gaussian network", min_columns=1)
+    except NonNumericColumnError as err:
+        raise NonNumericColumnError(f"{err} ({hint})") from err
