@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bnrl.data import load_benchmark
+from bnrl.data import load_benchmark, make_benchmark
 from bnrl.graphs import shd
 from bnrl.io import atomic_write_frame
 from bnrl.scores import BICScore
@@ -40,6 +40,11 @@ GUARDS = {
 }
 
 
+def dataset(noise: str, seed: int, quick: bool):
+    """The shipped Sec 4.2 dataset; a 6-variable one of the same generator in quick mode."""
+    return make_benchmark(d=6, n=500, noise=noise, seed=seed) if quick else load_benchmark(noise, seed)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=50)
@@ -49,14 +54,15 @@ def main() -> None:
     quick = args.quick or os.environ.get("BNRL_QUICK") == "1"
     n_pairs, n = (4, 300) if quick else (args.pairs, args.n)
     seeds = range(1) if quick else range(5)
+    jobs = 1 if quick else 2  # quick: no process pool to start
 
     t0 = time.perf_counter()
-    acc = evaluate_judges(n_pairs=n_pairs, n=n, seed=0, n_jobs=2)
+    acc = evaluate_judges(n_pairs=n_pairs, n=n, seed=0, n_jobs=jobs)
     acc["seconds"] = time.perf_counter() - t0
     atomic_write_frame(acc, RESULTS / "direction_accuracy.csv", index=False)
     print(acc.to_string(index=False), flush=True)
 
-    ds = load_benchmark("nongaussian", 0)
+    ds = dataset("nongaussian", 0, quick)
     learned = exact_search(BICScore(ds.data)).graph
     timing = []
     for n_jobs in (1,) if quick else (1, 2):
@@ -80,12 +86,12 @@ def main() -> None:
 
     rows = []
     ensembles = {
-        "all_equal": DirectionEnsemble(n_jobs=2),
-        "linear_judges": DirectionEnsemble(LINEAR_JUDGES, n_jobs=2),
+        "all_equal": DirectionEnsemble(n_jobs=jobs),
+        "linear_judges": DirectionEnsemble(LINEAR_JUDGES, n_jobs=jobs),
     }
     for noise in ("nongaussian", "gaussian"):
         for seed in seeds:
-            ds = load_benchmark(noise, seed)
+            ds = dataset(noise, seed, quick)
             learned = exact_search(BICScore(ds.data)).graph
             before = shd(learned, ds.dag)
             for ens_name, ens in ensembles.items():

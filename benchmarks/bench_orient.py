@@ -24,10 +24,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "orient")
     parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
     args = parser.parse_args()
-    noises, methods = ["nongaussian", "gaussian"], METHODS
-    if args.quick:
-        args.seeds, args.jobs, noises, methods = [0], 1, ["nongaussian"], ["hc"]
-    cells = grid(noise=noises, method=methods, seed=args.seeds)
+    noises, methods, size = ["nongaussian", "gaussian"], METHODS, {}
+    if args.quick:  # one small cell
+        args.seeds, args.jobs, noises, methods, size = [0], 1, ["nongaussian"], ["hc"], {"d": [5], "n": [300]}
+    cells = grid(noise=noises, method=methods, seed=args.seeds, **size)
     frame = run_grid(orient_cell, cells, args.out, jobs=args.jobs)
     for preset in ("guarded", "paper"):
         frame[f"change_{preset}"] = frame[f"shd_{preset}"] - frame["shd_before"]

@@ -192,7 +192,8 @@ def orient_cell(cell: dict) -> dict:
     from bnrl.structure.arcs import optimise_arcs
     from bnrl.structure.rlss_cp import PRESETS, preset_options
 
-    ds = benchmark_data(cell["noise"], int(cell["seed"]))
+    setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}  # as structure_cell: d, n, edge_prob
+    ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     result = learn(cell["method"], ds.data, seed=int(cell["seed"]))
     before = structure_metrics(result.graph, ds.dag)["shd"]
     out = {"shd_before": before}
