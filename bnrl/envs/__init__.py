@@ -23,3 +23,13 @@ __all__ = [
     "random_policy_return",
     "stack_obs",
 ]
+
+# The linear control task (issue 11): a DC servo motor with an unknown gain, registered with Gymnasium.
+import gymnasium as _gym  # noqa: E402
+
+from bnrl.envs.linear_control import DCMotorEnv, motor_matrices, motor_prior  # noqa: E402
+
+LINEAR_ENV_ID = "bnrl/DCMotor-v0"
+if LINEAR_ENV_ID not in _gym.registry:
+    _gym.register(id=LINEAR_ENV_ID, entry_point="bnrl.envs.linear_control:DCMotorEnv")
+__all__ += ["LINEAR_ENV_ID", "DCMotorEnv", "motor_matrices", "motor_prior"]
