@@ -256,7 +256,8 @@ def learn_baseline(method: str, data: pd.DataFrame, seed: int = 0, **params) -> 
     Parameters
     ----------
     method
-        One of ``pc, ges, hc, k2, notears, icalingam, directlingam, dagma, exact``.
+        A name in :data:`BASELINES` (the table in the module docstring: ``pc, ges, hc, k2, notears,
+        icalingam, directlingam, dagma, exact, obs``).
     data
         ``n x d`` numeric DataFrame (validated by :func:`bnrl.data.validate_frame`; ``d >= 2``).
     seed
