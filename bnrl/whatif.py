@@ -31,8 +31,8 @@ import pandas as pd
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable
 from bnrl.errors import ConfigError, DataError, ModelError, QueryError
 
-__all__ = ["MODEL_KINDS", "fit_model", "learn_table", "load_model", "model_kind", "query_model", "save_model",
-           "to_dag"]
+__all__ = ["MODEL_KINDS", "STATUS_COLORS", "compare_graphs", "draw_comparison", "fit_model", "learn_table",
+           "load_model", "model_kind", "query_model", "save_model", "to_dag", "width_by_rows"]
 
 #: Model file endings and the table kind each holds.
 MODEL_KINDS: dict[str, str] = {".bif": "discrete", ".json": "continuous"}
@@ -239,3 +239,85 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
         raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p, rlss_hc "
                           "and rlss_cp only")
     return learn(method, table, seed=seed, **params)
+
+
+def compare_graphs(est, true) -> pd.DataFrame:
+    """Every arc of either graph with its status against the true DAG: ``correct`` (in both, same direction),
+    ``reversed`` (in the truth the other way; for a CPDAG's undirected edge too), ``extra`` (not in the
+    truth), ``missing`` (in the truth, not learnt). Columns ``source, target, status`` (the learnt direction
+    for correct / reversed / extra, the true one for missing)."""
+    from bnrl.graphs import to_digraph
+
+    e, t = to_digraph(est), to_digraph(true)
+    rows, seen = [], set()
+    for u, v in e.edges:
+        pair = frozenset((u, v))
+        if pair in seen:
+            continue
+        seen.add(pair)
+        if e.has_edge(v, u):  # undirected
+            status = "reversed" if (t.has_edge(u, v) or t.has_edge(v, u)) else "extra"
+        elif t.has_edge(u, v):
+            status = "correct"
+        elif t.has_edge(v, u):
+            status = "reversed"
+        else:
+            status = "extra"
+        rows.append((u, v, status))
+    rows += [(u, v, "missing") for u, v in t.edges if frozenset((u, v)) not in seen]
+    return pd.DataFrame(rows, columns=["source", "target", "status"])
+
+
+#: Colours of :func:`draw_comparison`.
+STATUS_COLORS = {"correct": "0.35", "reversed": "C1", "extra": "C3", "missing": "C0"}
+
+
+def draw_comparison(est, true, axes=None, titles=("true DAG", "learnt DAG")):
+    """The true DAG and the learnt one side by side in the true graph's layout; on the learnt side arcs are
+    coloured by :func:`compare_graphs` (grey correct, orange reversed, red extra, blue dashed missing)."""
+    import matplotlib.pyplot as plt
+
+    from bnrl.graphs import to_digraph
+
+    t, e = to_digraph(true), to_digraph(est)
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(13, 5))
+    for layer, nodes in enumerate(nx.topological_generations(t)):
+        for n in nodes:
+            t.nodes[n]["layer"] = layer
+    pos = {n: (x, -y) for n, (x, y) in nx.multipartite_layout(t, subset_key="layer", align="horizontal").items()}
+    status = compare_graphs(e, t)
+    opts = dict(node_size=500, font_size=6, font_color="white", arrowsize=10)
+    nx.draw_networkx(t, pos=pos, ax=axes[0], edge_color="0.35", **opts)
+    g = nx.DiGraph()
+    g.add_nodes_from(t.nodes)
+    g.add_edges_from(zip(status.source, status.target, strict=True))
+    colors = [STATUS_COLORS[s] for s in status.status]
+    styles = ["dashed" if s == "missing" else "solid" for s in status.status]
+    nx.draw_networkx(g, pos=pos, ax=axes[1], edgelist=list(zip(status.source, status.target, strict=True)),
+                     edge_color=colors, style=styles, **opts)
+    counts = status.status.value_counts()
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_axis_off()
+        ax.set_title(title)
+    axes[1].set_title(f"{titles[1]}: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in STATUS_COLORS))
+    return axes
+
+
+def width_by_rows(sample, learn, fit, ask, sizes, seed: int = 0) -> pd.DataFrame:
+    """How a what-if answer's credible interval narrows with the number of rows.
+
+    For each ``n`` in ``sizes``: ``table = sample(n, seed)``, ``graph = learn(table)``, ``post = fit(graph,
+    table)``, ``answer = ask(post)`` (a dict or one-row frame with ``point, lower, upper``). Returns one row
+    per ``n``: ``n, edges, point, lower, upper, width``."""
+    rows = []
+    for n in sizes:
+        table = sample(int(n), seed)
+        graph = learn(table)
+        ans = ask(fit(graph, table))
+        if isinstance(ans, pd.DataFrame):
+            ans = ans.iloc[0].to_dict()
+        rows.append({"n": int(n), "edges": graph.number_of_edges(), "point": float(ans["point"]),
+                     "lower": float(ans["lower"]), "upper": float(ans["upper"]),
+                     "width": float(ans["upper"]) - float(ans["lower"])})
+    return pd.DataFrame(rows)

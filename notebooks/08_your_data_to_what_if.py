@@ -1,0 +1,187 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 08 · From your own table to what-if answers (paper Sec 2.1 eqs. 4-6, Sec 3.1)
+#
+# A user has a table (sensor states, faults, outcomes) and wants to know "what happens to Y if I set X?",
+# with an honest interval. That takes three steps, all in `bnrl`:
+#
+# 1. **structure** $G$ of $B = \langle G, P\rangle$ (eq. 4): learnt from the table under a score. For
+#    discrete columns the score is eq. 10 with categorical CPTs (discrete BIC) or BDeu
+#    (`bnrl.discrete_scores`); the default learner is tabu search followed by the order search
+#    (`bnrl.structure.discrete`);
+# 2. **parameters** $P$: the Dirichlet posterior of every CPT column on the learnt DAG (`CPTPosterior`), or,
+#    for continuous columns, the Normal-Inverse-Gamma posterior of a linear-Gaussian network
+#    (`LinearGaussianPosterior`);
+# 3. **queries** (eq. 6) answered under posterior draws: a point answer and a credible interval.
+#
+# The same path is `bnrl learn table.csv --out model.bif` then `bnrl query model.bif -t T --do X=x --data
+# table.csv`. `BNRL_QUICK=1` shrinks the sample sizes.
+
+# %%
+import matplotlib.pyplot as plt
+import networkx as nx
+from IPython.display import display
+
+from bnrl.config import quick_mode, scaled
+from bnrl.data import load_network, make_benchmark, sample_network
+from bnrl.data.discrete import encode_discrete, infer_data_type
+from bnrl.discrete_scores import DiscreteBICScore
+from bnrl.graphs import structure_metrics
+from bnrl.inference import posterior_query, query
+from bnrl.plots import plot_interval_answer
+from bnrl.report import claim, headline
+from bnrl.whatif import compare_graphs, draw_comparison, fit_model, learn_table, width_by_rows
+from bnrl.widgets import WhatIfPanel
+
+print("quick mode:", quick_mode())
+
+# %% [markdown]
+# ## 1. A table sampled from alarm
+#
+# alarm (37 variables, 46 arcs; `data/networks/alarm.bif`) plays the real system. We keep only a sample of
+# its rows, as a user would have, and forget the network. The column types come from the data: text columns
+# are discrete, and their states are the distinct values seen.
+
+# %%
+alarm = load_network("alarm")
+true_dag = nx.DiGraph(alarm.edges())
+true_dag.add_nodes_from(alarm.nodes())
+n_rows = scaled(full=5000, quick=1000)
+table = sample_network(alarm, n_rows, seed=0)
+print(f"{n_rows} rows x {table.shape[1]} columns, data type: {infer_data_type(table)}")
+discrete = encode_discrete(table)
+display(table.head())
+print({c: discrete.states[c] for c in list(discrete.columns)[:4]})
+
+# %% [markdown]
+# ## 2. The learnt network beside the true one
+#
+# `tabu_obs` under the discrete BIC (lower is better). On the right, arcs are coloured by their status
+# against the truth: grey correct, orange reversed (often inside the Markov equivalence class, where BIC
+# cannot tell the directions apart), red extra, blue dashed missing.
+
+# %%
+result = learn_table("discrete", discrete, method="tabu_obs", score="bic")
+metrics = structure_metrics(result.graph, true_dag)
+draw_comparison(result.graph, true_dag, titles=("alarm: true DAG", "learnt (tabu + order search)"))
+plt.tight_layout()
+plt.show()
+status = compare_graphs(result.graph, true_dag)
+display(status[status.status != "correct"])
+print(f"SHD {metrics['shd']} in {result.seconds:.1f} s; score {result.params['score_value']:.1f} (the true "
+      f"DAG's: {DiscreteBICScore(discrete).score(true_dag):.1f})")
+
+# %% [markdown]
+# ## 3. A what-if query with its interval
+#
+# The CPT posterior on the learnt DAG (BDeu prior, ESS 1). Intervene on the heart rate and ask for the blood
+# pressure: $P(BP \mid do(HR = \text{HIGH}))$, the true network's exact answer beside it.
+
+# %%
+post = fit_model(result.graph, discrete, "discrete")
+samples = scaled(full=1000, quick=200)
+answer = posterior_query(post, "BP", do={"HR": "HIGH"}, samples=samples)
+truth = query(alarm, "BP", do={"HR": "HIGH"}).to_frame()
+answer["true network"] = truth.iloc[:, 0].reindex(answer.index.map(str)).to_numpy()
+display(answer)
+plot_interval_answer(answer, title="P(BP | do(HR=HIGH)) on the learnt network")
+plt.scatter(range(len(answer)), answer["true network"], color="C3", marker="x", s=80, zorder=4, label="true")
+plt.legend(fontsize=7)
+plt.show()
+inside = ((answer["lower"] <= answer["true network"]) & (answer["true network"] <= answer["upper"])).mean()
+headline(f"alarm, {n_rows} rows: learnt SHD {metrics['shd']}; P(BP=HIGH | do(HR=HIGH)) = "
+         f"{answer.loc['HIGH', 'mean']:.3f} [{answer.loc['HIGH', 'lower']:.3f}, {answer.loc['HIGH', 'upper']:.3f}]"
+         f" vs true {answer.loc['HIGH', 'true network']:.3f}")
+claim("Sec 2.1 eqs. 4-6: a BN <G, P> answers P(X | E = e) once G and its CPTs are known",
+      f"G and P learnt from {n_rows} rows of alarm: SHD {metrics['shd']}; {inside:.0%} of the true answers of "
+      "this query inside the 90% intervals",
+      "benchmarks/bench_discrete.py (coverage over 100 random queries per network and n)")
+
+# %% [markdown]
+# ## 4. Interval width against the number of rows
+#
+# Each size is a fresh sample, a fresh structure and a fresh posterior; the interval narrows roughly like
+# $1/\sqrt{n}$ once the structure is right. Small samples of alarm miss rare states (ANAPHYLAXIS is TRUE
+# in 1% of rows), and a column with one observed state is refused unless its states are known: here we pass
+# alarm's state lists (`states=`), as a user who knows the sensor's possible readings would.
+
+# %%
+sizes = [250, 1000] if quick_mode() else [250, 1000, 4000, 16000]
+widths = width_by_rows(
+    sample=lambda n, seed: encode_discrete(sample_network(alarm, n, seed=seed), states=alarm.states),
+    learn=lambda t: learn_table("discrete", t).graph,
+    fit=lambda g, t: fit_model(g, t, "discrete"),
+    ask=lambda p: posterior_query(p, "BP", do={"HR": "HIGH"}, samples=samples).loc[["HIGH"]],
+    sizes=sizes,
+)
+display(widths)
+fig, ax = plt.subplots(figsize=(5, 3))
+ax.loglog(widths.n, widths.width, "o-", label="90% interval width")
+ax.loglog(widths.n, widths.width.iloc[0] * (widths.n / widths.n.iloc[0]) ** -0.5, "k--", label=r"$n^{-1/2}$")
+ax.set_xlabel("rows")
+ax.set_ylabel("width")
+ax.set_title("P(BP=HIGH | do(HR=HIGH))")
+ax.legend(fontsize=7)
+plt.show()
+
+# %% [markdown]
+# ## 5. The what-if panel on the learnt model
+#
+# Pick a target, observe or set any variable; the panel answers with its interval (logic in
+# `bnrl.widgets.WhatIfPanel`, which takes any fitted `CPTPosterior`).
+
+# %%
+panel = WhatIfPanel(post, target="BP", variables=["HR", "CO", "TPR", "HYPOVOLEMIA"], samples=samples)
+panel.states["HR"].value = "HIGH"
+panel.modes["HR"].value = "do"
+display(panel.widget)
+display(panel.answer)
+
+# %% [markdown]
+# ## 6. The same for a continuous table
+#
+# A linear SEM of the paper's Sec 4.2 (12 variables, Gaussian noise). The table is continuous, so `bnrl`
+# learns the DAG under eq. 11 (order search) and fits the linear-Gaussian network with the conjugate
+# Normal-Inverse-Gamma posterior; a query is $E[X_j \mid do(X_i = v)]$ with its interval, and
+# $P(X_j > t \mid do(\dots))$ with `threshold`.
+
+# %%
+sem = make_benchmark(d=12, n=scaled(full=2000, quick=500), seed=0)
+print("data type:", infer_data_type(sem.data))
+cont = learn_table("continuous", sem.data, method="obs")
+draw_comparison(cont.graph, sem.dag, titles=("linear SEM: true DAG", "learnt (order search, eq. 11)"))
+plt.tight_layout()
+plt.show()
+lg = fit_model(cont.graph, sem.data, "continuous")
+order = list(nx.topological_sort(sem.dag))
+cause, effect = order[0], order[-1]
+ans = lg.query(effect, do={cause: 1.0}, samples=samples)
+ans_p = lg.query(effect, do={cause: 1.0}, threshold=0.0, samples=samples)
+print(f"E[{effect} | do({cause}=1)] = {ans['point']:.3f}, 90% interval [{ans['lower']:.3f}, {ans['upper']:.3f}]")
+print(f"P({effect} > 0 | do({cause}=1)) = {ans_p['point']:.3f} [{ans_p['lower']:.3f}, {ans_p['upper']:.3f}]")
+cwidths = width_by_rows(
+    sample=lambda n, seed: make_benchmark(d=12, n=n, seed=0).data,
+    learn=lambda t: learn_table("continuous", t, method="obs").graph,
+    fit=lambda g, t: fit_model(g, t, "continuous"),
+    ask=lambda p: p.query(effect, do={cause: 1.0}, samples=samples),
+    sizes=[200, 800] if quick_mode() else [200, 800, 3200, 12800],
+)
+display(cwidths)
+fig, ax = plt.subplots(figsize=(5, 3))
+ax.loglog(cwidths.n, cwidths.width, "o-", color="C2")
+ax.set_xlabel("rows")
+ax.set_ylabel("90% interval width")
+ax.set_title(f"E[{effect} | do({cause}=1)], linear-Gaussian")
+plt.show()
