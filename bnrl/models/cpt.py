@@ -57,6 +57,7 @@ from bnrl.errors import (
     NodeMismatchError,
 )
 from bnrl.graphs import check_dag
+from bnrl.models.dirichlet import dirichlet_marginals, dirichlet_posterior
 
 __all__ = [
     "METHODS",
@@ -624,7 +625,7 @@ class CPTPosterior:
         self.n_rows_, self.n_missing_ = len(frame), n_missing
         pyro.set_rng_seed(int(seed))
         if method == "conjugate":
-            self.alpha_post_ = {v: alpha[v] + self.counts_[v] for v in structure.nodes}
+            self.alpha_post_ = {v: dirichlet_posterior(alpha[v], self.counts_[v]) for v in structure.nodes}
         elif method == "svi":
             self._fit_svi(codes, num_steps, learning_rate, show_progress)
         else:
@@ -791,12 +792,12 @@ class CPTPosterior:
         frames = []
         for v in s.nodes:
             labels = s.column_labels(v)
-            p_mean, p_lo, p_hi = _beta_summary(self.alpha_[v], lo_q, hi_q)
+            p_mean, p_lo, p_hi = dirichlet_marginals(self.alpha_[v], lo_q, hi_q)
             if self.samples_ is not None:
                 draws = self.samples_[v]
                 mean, lo, hi = draws.mean(0), np.quantile(draws, lo_q, axis=0), np.quantile(draws, hi_q, axis=0)
             else:
-                mean, lo, hi = _beta_summary(self.alpha_post_[v], lo_q, hi_q)
+                mean, lo, hi = dirichlet_marginals(self.alpha_post_[v], lo_q, hi_q)
             n_cols, card = s.shape(v)
             frames.append(
                 pd.DataFrame(
@@ -878,15 +879,3 @@ def _family_counts(s: CPTStructure, codes: Mapping[Hashable, torch.Tensor]) -> d
         flat = np.asarray(column, dtype=np.int64) * card + arrays[v][ok]
         out[v] = np.bincount(flat, minlength=n_cols * card).reshape(n_cols, card).astype(float)
     return out
-
-
-def _beta_summary(a: np.ndarray, lo_q: float, hi_q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean and quantiles of each Dirichlet(a_row) entry's Beta(a_k, sum - a_k) marginal."""
-    from scipy.stats import beta
-
-    total = a.sum(axis=1, keepdims=True)
-    rest = np.maximum(total - a, 1e-300)  # a one-state node: Beta(a, 0) is a point mass at 1
-    mean = a / total
-    lo = np.where(total - a > 0, beta.ppf(lo_q, a, rest), 1.0)
-    hi = np.where(total - a > 0, beta.ppf(hi_q, a, rest), 1.0)
-    return mean, lo, hi

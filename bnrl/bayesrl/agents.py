@@ -1,0 +1,66 @@
+"""Build a tabular Bayesian RL agent by name for an env: the one place that knows every agent's class."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from bnrl.bayesrl.common import tabular_sizes
+from bnrl.errors import ConfigError
+
+__all__ = ["AGENTS", "config_class", "make_agent"]
+
+#: Agent names: PSRL with the independent conjugate prior, RLSVI, UCRL2, epsilon-greedy Q-learning, the oracle.
+AGENTS: tuple[str, ...] = ("psrl", "rlsvi", "ucrl2", "qlearning", "oracle")
+
+
+def config_class(name: str):
+    """The config dataclass of agent ``name``."""
+    if name not in AGENTS:
+        raise ConfigError(f"unknown agent {name!r}; choose one of {', '.join(AGENTS)}")
+    if name == "psrl":
+        from bnrl.bayesrl.psrl import PSRLConfig as cls
+    elif name == "rlsvi":
+        from bnrl.bayesrl.rlsvi import RLSVIConfig as cls
+    elif name == "ucrl2":
+        from bnrl.bayesrl.ucrl2 import UCRL2Config as cls
+    elif name == "qlearning":
+        from bnrl.bayesrl.qlearning import QLearningConfig as cls
+    else:
+        from bnrl.bayesrl.oracle import OracleConfig as cls
+    return cls
+
+
+def make_agent(name: str, env, seed: int = 0, **options):
+    """Agent ``name`` for ``env`` (Discrete spaces, ``env.horizon``), with config fields from ``options``.
+
+    An unknown option is a :class:`ConfigError` listing the agent's fields; a non-Discrete space is one
+    naming the space (:func:`bnrl.bayesrl.common.tabular_sizes`).
+    """
+    cls = config_class(name)
+    S, A, H = tabular_sizes(env)
+    allowed = [f.name for f in fields(cls)]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ConfigError(f"agent {name!r} has no option(s) {unknown}; its options are {allowed or 'none'}")
+    config = cls(**options)
+    if name == "psrl":
+        from bnrl.bayesrl.psrl import PSRL
+
+        return PSRL(S, A, H, config, seed=seed)
+    if name == "rlsvi":
+        from bnrl.bayesrl.rlsvi import RLSVI
+
+        return RLSVI(S, A, H, config, seed=seed)
+    if name == "ucrl2":
+        from bnrl.bayesrl.ucrl2 import UCRL2
+
+        return UCRL2(S, A, H, config, seed=seed)
+    if name == "qlearning":
+        from bnrl.bayesrl.qlearning import QLearning
+
+        return QLearning(S, A, H, config, seed=seed)
+    from bnrl.bayesrl.oracle import Oracle
+
+    if not callable(getattr(env, "mdp", None)):
+        raise ConfigError("the oracle needs an env that exposes its true model as env.mdp()")
+    return Oracle(env.mdp(), config, seed=seed)

@@ -1,0 +1,153 @@
+"""Run one tabular Bayesian RL agent on RiverSwim or DeepSea, logged per episode, resumable.
+
+:func:`run_bayesrl` plays ``episodes`` episodes of agent ``agent`` in env ``env`` and returns (and with
+``out`` writes to ``out/log.csv``) one row per episode:
+
+* ``episode`` (1-based), ``return`` (the undiscounted return of that episode),
+* ``regret``: cumulative ``V*_0 - return`` against the env's exact optimal value (realised regret),
+* ``expected_regret``: cumulative ``V*_0 - V^pi_0`` of the policy the agent committed to for the episode
+  (exact; NaN for Q-learning, whose policy changes within an episode),
+* ``bad_episode`` (DeepSea only: bsuite's flag, see :mod:`bnrl.envs.deepsea`).
+
+With ``out`` the run saves its whole state (agent, env, RNGs, rows) to ``out/checkpoint.pt`` every
+``checkpoint_every`` episodes, atomically, and a later call with the same arguments resumes from it and
+gives the same log as an uninterrupted run. A checkpoint written for another env, agent, seed or options is
+refused with a :class:`~bnrl.errors.ConfigError` naming the field that differs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from bnrl.bayesrl.agents import AGENTS, make_agent
+from bnrl.errors import ConfigError
+from bnrl.io import atomic_torch_save, atomic_write_frame
+
+__all__ = ["AGENTS", "ENVS", "make_tabular_env", "run_bayesrl"]
+
+ENVS: tuple[str, ...] = ("riverswim", "deepsea")
+_FORMAT = "bnrl-bayesrl-checkpoint-1"
+
+
+def make_tabular_env(name: str, size: int = 10, mapping_seed: int = 0):
+    """``RiverSwimEnv()`` or ``DeepSeaEnv(size, mapping_seed)`` by name."""
+    if name == "riverswim":
+        from bnrl.envs.riverswim import RiverSwimEnv
+
+        return RiverSwimEnv()
+    if name == "deepsea":
+        from bnrl.envs.deepsea import DeepSeaEnv
+
+        return DeepSeaEnv(size, mapping_seed)
+    raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENVS)}")
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | Path | None = None,
+                progress: bool = False, size: int = 10, checkpoint_every: int = 50,
+                agent_options: dict | None = None) -> pd.DataFrame:
+    """Play ``episodes`` episodes of ``agent`` on ``env``; see the module docstring for the log's columns.
+
+    Parameters
+    ----------
+    env : {"riverswim", "deepsea"}
+    agent : {"psrl", "rlsvi", "ucrl2", "qlearning", "oracle"}
+    episodes : int
+        Episodes to play (a resumed run plays the ones its checkpoint lacks).
+    seed : int
+        Seeds the agent and the env (and DeepSea's action mapping). Same seed, same log.
+    out : path, optional
+        Run folder for ``log.csv`` and ``checkpoint.pt``.
+    size : int
+        DeepSea's N.
+    agent_options : dict, optional
+        Fields of the agent's config dataclass (e.g. ``{"epsilon": 0.05}`` for Q-learning).
+    """
+    episodes = _check_int("episodes", episodes, 1)
+    seed = _check_int("seed", seed, 0)
+    checkpoint_every = _check_int("checkpoint_every", checkpoint_every, 1)
+    if agent not in AGENTS:
+        raise ConfigError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
+    options = dict(agent_options or {})
+    meta = {"format": _FORMAT, "env": env, "agent": agent, "seed": seed,
+            "size": size if env == "deepsea" else None, "agent_options": json.dumps(options, sort_keys=True)}
+    ckpt = Path(out) / "checkpoint.pt" if out is not None else None
+    if ckpt is not None and ckpt.exists():
+        state = _load(ckpt, meta)
+        env_obj, learner, rows = state["env"], state["agent"], state["rows"]
+        if len(rows) > episodes:
+            raise ConfigError(f"{ckpt} already holds {len(rows)} episodes, more than episodes={episodes}; "
+                              "ask for at least as many or use another --out")
+    else:
+        env_obj = make_tabular_env(env, size=size, mapping_seed=seed)
+        learner = make_agent(agent, env_obj, seed=seed, **options)
+        env_obj.reset(seed=seed)
+        rows = []
+    mdp = env_obj.mdp()
+    v_star = float(env_obj.optimal_value)
+    done = len(rows)
+    regret = rows[-1]["regret"] if rows else 0.0
+    expected = rows[-1]["expected_regret"] if rows else 0.0
+    bar = tqdm(total=episodes, initial=done, desc=f"{agent} on {env}", unit="ep", disable=not progress)
+    try:
+        for ep in range(done, episodes):
+            s, _ = env_obj.reset()
+            learner.begin_episode()
+            policy = None if learner.policy is None else learner.policy.copy()
+            total, info = 0.0, {}
+            for h in range(env_obj.horizon):
+                a = learner.act(h, s)
+                s2, r, terminated, truncated, info = env_obj.step(a)
+                learner.observe(h, s, a, r, s2, terminated)
+                total += r
+                s = s2
+                if terminated or truncated:
+                    break
+            learner.end_episode()
+            regret += v_star - total
+            expected = expected + (v_star - mdp.policy_value(policy)) if policy is not None else float("nan")
+            row = {"episode": ep + 1, "return": total, "regret": regret, "expected_regret": expected}
+            if env == "deepsea":
+                row["bad_episode"] = bool(info.get("bad_episode", False))
+            rows.append(row)
+            bar.update()
+            if ckpt is not None and ((ep + 1) % checkpoint_every == 0 or ep + 1 == episodes):
+                _save(ckpt, meta, env_obj, learner, rows)
+    finally:
+        bar.close()
+    frame = pd.DataFrame(rows)
+    if out is not None:
+        atomic_write_frame(frame, Path(out) / "log.csv", index=False)
+    return frame
+
+
+def _save(path: Path, meta: dict, env_obj, learner, rows: list[dict]) -> None:
+    atomic_torch_save({"meta": meta, "env": env_obj, "agent": learner, "rows": rows}, path)
+    atomic_write_frame(pd.DataFrame(rows), path.parent / "log.csv", index=False)
+
+
+def _load(path: Path, meta: dict) -> dict:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # a truncated or foreign file
+        raise ConfigError(f"{path} is not a readable bnrl bayesrl checkpoint ({type(err).__name__}); "
+                          "remove it or use another --out") from None
+    got = state.get("meta", {}) if isinstance(state, dict) else {}
+    if got.get("format") != _FORMAT:
+        raise ConfigError(f"{path} is not a bnrl bayesrl checkpoint; remove it or use another --out")
+    for field in ("env", "agent", "seed", "size", "agent_options"):
+        if got.get(field) != meta[field]:
+            raise ConfigError(f"checkpoint {path} was written for {field}={got.get(field)!r}, not "
+                              f"{meta[field]!r}; use the same {field} or another --out folder")
+    return state

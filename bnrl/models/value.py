@@ -1,0 +1,112 @@
+"""A Bayesian linear Q function: a Normal-Inverse-Gamma prior over the weights of Q(s, a) = phi(s, a)' w.
+
+Sec 3.4: "Prior distributions can model environmental model parameters, value functions, ...". Here the
+prior is over a value function: the weights ``w`` of a linear Q function over features ``phi(s, a)``, with
+regression targets ``y`` (e.g. RLSVI's ``r + max_a' Q_{h+1}(s', a')``) and unknown noise variance sigma2,
+
+    sigma2 ~ InvGamma(noise_shape, noise_scale),  w | sigma2 ~ N(prior_mean, sigma2 prior_scale^2 I),
+    y_i | w, sigma2 ~ N(phi_i' w, sigma2),
+
+whose posterior is closed form (:class:`bnrl.models.nig.NIG`, bnrl's one home of this regression). Tests
+check it against Pyro NUTS on :func:`bnrl.models.nig.nig_regression_model`.
+
+:func:`onehot_posterior_draw` is the tabular fast path: with one-hot features (one cell per (s, a)), X'X
+is diagonal, so a cell never observed keeps its prior given sigma2; the regression is solved over the
+observed cells only, exactly, and the other cells are drawn from the prior with the same sigma2 draw.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from bnrl.errors import ConfigError, DataError
+from bnrl.models.nig import NIG
+
+__all__ = ["BayesianLinearQ", "onehot_posterior_draw"]
+
+_DTYPE = torch.float64
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value <= 0:
+        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+class BayesianLinearQ:
+    """Q(s, a) = phi(s, a)' w with the Normal-Inverse-Gamma prior above, over ``n_features`` features.
+
+    Parameters
+    ----------
+    n_features : int
+        Length p of phi(s, a).
+    prior_mean : float
+        Prior mean of every weight.
+    prior_scale : float
+        Prior standard deviation of every weight, in units of the noise sigma (> 0).
+    noise_shape, noise_scale : float
+        The inverse-gamma prior of the noise variance sigma2 (shape, scale; both > 0).
+    """
+
+    def __init__(self, n_features: int, prior_mean: float = 0.0, prior_scale: float = 1.0,
+                 noise_shape: float = 2.0, noise_scale: float = 1.0):
+        if isinstance(n_features, bool) or not isinstance(n_features, int) or n_features < 1:
+            raise ConfigError(f"n_features must be an integer >= 1, got {n_features!r}")
+        if not np.isfinite(prior_mean):
+            raise ConfigError(f"prior_mean must be finite, got {prior_mean!r}")
+        self.n_features = n_features
+        self.prior_mean = float(prior_mean)
+        self.prior_scale = _positive("prior_scale", prior_scale)
+        self.noise_shape = _positive("noise_shape", noise_shape)
+        self.noise_scale = _positive("noise_scale", noise_scale)
+        self.prior = NIG.prior(n_features, mean=self.prior_mean, scale=self.prior_scale, a=self.noise_shape,
+                               b=self.noise_scale)
+
+    def posterior(self, X, y) -> NIG:
+        """The posterior NIG after regressing targets ``y [n]`` on features ``X [n, p]`` (closed form)."""
+        X = torch.as_tensor(np.asarray(X, dtype=float), dtype=_DTYPE)
+        if X.dim() != 2 or X.shape[1] != self.n_features:
+            raise DataError(f"features must be [n, {self.n_features}], got shape {tuple(X.shape)}")
+        return self.prior.update(X, torch.as_tensor(np.asarray(y, dtype=float), dtype=_DTYPE))
+
+    def q_values(self, features, w) -> torch.Tensor:
+        """``phi' w`` for features ``[..., p]`` and weights ``[p]`` (or ``[n, p]`` draws: ``[n, ...]``)."""
+        phi = torch.as_tensor(np.asarray(features, dtype=float), dtype=_DTYPE)
+        w = torch.as_tensor(w, dtype=_DTYPE)
+        if w.dim() == 1:
+            return phi @ w
+        return torch.einsum("...p,np->n...", phi, w)
+
+
+def onehot_posterior_draw(model: BayesianLinearQ, cells: np.ndarray, y: np.ndarray,
+                          generator: torch.Generator) -> np.ndarray:
+    """One exact posterior draw of all weights of ``model`` when feature i is the indicator of cell i.
+
+    ``cells [n]`` are the observed rows' cell indices (0..p-1), ``y [n]`` their targets. The regression runs
+    through :meth:`NIG.update` on the observed cells' columns only (X'X is diagonal, so the other cells do
+    not enter it), then the unobserved cells get ``prior_mean + sqrt(sigma2) prior_scale z`` with the same
+    sigma2 draw, which is their exact conditional. Returns ``w [p]`` (numpy).
+    """
+    p = model.n_features
+    cells = np.asarray(cells, dtype=np.int64)
+    y = np.asarray(y, dtype=float)
+    if cells.shape != y.shape or cells.ndim != 1:
+        raise DataError(f"cells and y must be 1-D of one length, got {cells.shape} and {y.shape}")
+    if cells.size and (cells.min() < 0 or cells.max() >= p):
+        raise DataError(f"cells must index features 0..{p - 1}, got values {cells.min()}..{cells.max()}")
+    seen, column = np.unique(cells, return_inverse=True)
+    if seen.size == 0:
+        prior = model.prior
+        w, sigma2 = prior.sample(1, generator=generator)
+        return w[0].numpy()
+    X = np.zeros((cells.size, seen.size))
+    X[np.arange(cells.size), column] = 1.0
+    sub = NIG.prior(seen.size, mean=model.prior_mean, scale=model.prior_scale, a=model.noise_shape,
+                    b=model.noise_scale)
+    post = sub.update(torch.as_tensor(X, dtype=_DTYPE), torch.as_tensor(y, dtype=_DTYPE))
+    w_seen, sigma2 = post.sample(1, generator=generator)
+    z = torch.randn(p, generator=generator, dtype=_DTYPE)
+    w = (model.prior_mean + sigma2[0].sqrt() * model.prior_scale * z).numpy()
+    w[seen] = w_seen[0].numpy()
+    return w

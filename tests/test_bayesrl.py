@@ -1,0 +1,184 @@
+"""Tabular Bayesian RL: envs, planning, the agents, the logged / resumable runner, the CLI and the bench."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from bnrl.bayesrl.agents import make_agent
+from bnrl.bayesrl.planning import TabularMDP, policy_value, value_iteration
+from bnrl.bayesrl.ucrl2 import optimistic_transitions
+from bnrl.envs.deepsea import DeepSeaEnv, solve_episode
+from bnrl.envs.riverswim import RiverSwimEnv, riverswim_mdp
+from bnrl.errors import ConfigError
+from bnrl.experiments.bayesrl import run_bayesrl
+
+
+# --- environments ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("env", [RiverSwimEnv(), DeepSeaEnv(5)], ids=["riverswim", "deepsea"])
+def test_envs_pass_gymnasium_check_env(env):
+    check_env(env, skip_render_check=True)
+
+
+def test_riverswim_is_the_issue_s_mdp_and_its_optimal_value_is_exact():
+    mdp = riverswim_mdp()
+    assert mdp.n_states == 6 and mdp.n_actions == 2 and mdp.horizon == 20 and mdp.initial_state == 0
+    np.testing.assert_allclose(mdp.P[2, 1, [1, 2, 3]], [0.05, 0.6, 0.35])
+    np.testing.assert_allclose(mdp.P[0, 1, [0, 1]], [0.4, 0.6])
+    np.testing.assert_allclose(mdp.P[5, 1, [4, 5]], [0.4, 0.6])
+    assert np.all(mdp.P[np.arange(6), 0, np.maximum(np.arange(6) - 1, 0)] == 1.0)
+    assert mdp.R[0, 0] == 0.005 and mdp.R[5, 1] == 1.0 and mdp.R.sum() == pytest.approx(1.005)
+    env = RiverSwimEnv()
+    env.reset(seed=3)
+    policy = mdp.optimal_policy()
+    returns = []
+    for _ in range(3000):
+        s, _ = env.reset()
+        total = 0.0
+        for h in range(20):
+            s, r, term, trunc, _ = env.step(int(policy[h, s]))
+            total += r
+        assert trunc and not term
+        returns.append(total)
+    assert np.mean(returns) == pytest.approx(env.optimal_value, abs=4 * np.std(returns) / np.sqrt(3000))
+
+
+def test_deepsea_rewards_only_the_all_right_path_and_flags_bad_episodes():
+    env = DeepSeaEnv(6, mapping_seed=1)
+    assert env.optimal_value == pytest.approx(0.99)
+    assert len(np.unique(env.right)) == 2  # the action mapping is randomised per cell
+    env.reset(seed=0)
+    total = 0.0
+    for row in range(6):
+        _, r, term, _, info = env.step(int(env.right[row, row]))
+        total += r
+    assert term and total == pytest.approx(0.99) and info["bad_episode"] is False
+    env.reset()
+    _, _, _, _, _ = env.step(1 - int(env.right[0, 0]))  # left on the diagonal: bad
+    for _ in range(5):
+        _, _, term, _, info = env.step(0)
+    assert term and info["bad_episode"] is True
+    assert solve_episode([1, 1, 0, 0, 0]) == 3  # 1, 1, 2/3 < 0.8: episode 3
+    assert solve_episode([1, 1, 1]) is None
+
+
+# --- planning ----------------------------------------------------------------------------------------------
+def test_value_iteration_is_batched_and_matches_policy_evaluation():
+    rng = np.random.default_rng(0)
+    P = rng.dirichlet(np.ones(4), size=(3, 4, 2))
+    R = rng.random((3, 4, 2))
+    Q, V = value_iteration(P, R, 5)
+    for k in range(3):
+        Qk, Vk = value_iteration(P[k], R[k], 5)
+        np.testing.assert_allclose(Q[k], Qk)
+        np.testing.assert_allclose(policy_value(P[k], R[k], Qk.argmax(-1)), Vk)
+    # no policy does better than the greedy one
+    for _ in range(20):
+        pol = rng.integers(0, 2, size=(5, 4))
+        assert np.all(policy_value(P[0], R[0], pol)[0] <= V[0, 0] + 1e-12)
+
+
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True])
+def test_horizon_must_be_positive(horizon):
+    with pytest.raises(ConfigError, match="horizon"):
+        value_iteration(np.ones((2, 1, 2)) / 2, np.zeros((2, 1)), horizon)
+    with pytest.raises(ConfigError, match="horizon"):
+        TabularMDP(np.ones((2, 1, 2)) / 2, np.zeros((2, 1)), horizon)
+
+
+def test_ucrl2_inner_maximisation_solves_the_l1_ball_linear_program():
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        S = 5
+        p_hat = rng.dirichlet(np.ones(S))
+        V = rng.random(S)
+        radius = rng.uniform(0, 1.5)
+        p = optimistic_transitions(p_hat[None, None].copy(), np.array([[radius]]), V)[0, 0]
+        assert p.sum() == pytest.approx(1.0) and np.all(p >= -1e-12)
+        assert np.abs(p - p_hat).sum() <= radius + 1e-9
+        # LP over (p, t): max V.p s.t. sum p = 1, |p - p_hat| <= t, sum t <= radius
+        c = np.concatenate([-V, np.zeros(S)])
+        A_ub = np.block([[np.eye(S), -np.eye(S)], [-np.eye(S), -np.eye(S)], [np.zeros((1, S)), np.ones((1, S))]])
+        b_ub = np.concatenate([p_hat, -p_hat, [radius]])
+        A_eq = np.concatenate([np.ones(S), np.zeros(S)])[None]
+        lp = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, 1)] * S + [(0, None)] * S)
+        assert V @ p == pytest.approx(-lp.fun, abs=1e-7)
+
+
+# --- agents ------------------------------------------------------------------------------------------------
+def test_psrl_learns_riverswim_and_the_oracle_has_no_expected_regret():
+    psrl = run_bayesrl("riverswim", "psrl", 200, seed=0)
+    oracle = run_bayesrl("riverswim", "oracle", 200, seed=0)
+    q = run_bayesrl("riverswim", "qlearning", 200, seed=0)
+    assert oracle["expected_regret"].abs().max() < 1e-9
+    late = np.diff(psrl["expected_regret"].to_numpy())[-50:]
+    assert late.mean() < 0.1  # PSRL found the far reward
+    assert psrl["regret"].iloc[-1] < q["regret"].iloc[-1] / 3
+    assert q["expected_regret"].isna().all()
+    assert list(psrl.columns[:3]) == ["episode", "return", "regret"]
+
+
+def test_qlearning_applies_the_bellman_update():
+    agent = make_agent("qlearning", RiverSwimEnv(), seed=0, step_size=0.5, gamma=0.9, epsilon=0.0)
+    agent.Q[:] = [[1.0, 2.0]] * 6
+    agent.observe(0, 3, 1, 1.0, 4, terminated=False)
+    assert agent.Q[3, 1] == pytest.approx(2.0 + 0.5 * (1.0 + 0.9 * 2.0 - 2.0))
+    agent.observe(0, 2, 0, 1.0, 1, terminated=True)
+    assert agent.Q[2, 0] == pytest.approx(1.0 + 0.5 * (1.0 - 1.0))
+    with pytest.raises(ConfigError, match="epsilon"):
+        make_agent("qlearning", RiverSwimEnv(), epsilon=1.5)
+
+
+@pytest.mark.parametrize("agent", ["psrl", "rlsvi", "ucrl2", "qlearning", "oracle"])
+def test_every_agent_runs_on_deepsea_and_is_seeded(agent):
+    a = run_bayesrl("deepsea", agent, 8, seed=2, size=4)
+    b = run_bayesrl("deepsea", agent, 8, seed=2, size=4)
+    assert a.equals(b)
+    assert a["bad_episode"].dtype == bool and len(a) == 8
+
+
+def test_psrl_solves_a_small_deepsea():
+    log = run_bayesrl("deepsea", "psrl", 150, seed=0, size=8)
+    assert solve_episode(log["bad_episode"]) is not None
+    assert log["return"].iloc[-20:].mean() > 0.9
+
+
+class _BoxEnv(RiverSwimEnv):
+    def __init__(self):
+        super().__init__()
+        self.observation_space = gym.spaces.Box(0, 1, (2,))
+
+
+def test_a_non_discrete_space_is_refused_naming_it():
+    with pytest.raises(ConfigError, match="observation_space"):
+        make_agent("psrl", _BoxEnv())
+    with pytest.raises(ConfigError, match="unknown agent"):
+        make_agent("dqn", RiverSwimEnv())
+    with pytest.raises(ConfigError, match="no option"):
+        make_agent("psrl", RiverSwimEnv(), epsilon=0.1)
+
+
+# --- the runner: resume and checkpoints --------------------------------------------------------------------
+@pytest.mark.parametrize("agent,env", [("psrl", "riverswim"), ("qlearning", "riverswim"), ("rlsvi", "deepsea")])
+def test_interrupted_run_resumes_to_the_same_log(tmp_path, agent, env):
+    import pandas as pd
+
+    full = run_bayesrl(env, agent, 30, seed=4, out=tmp_path / "full", size=4)
+    run_bayesrl(env, agent, 12, seed=4, out=tmp_path / "part", checkpoint_every=5, size=4)
+    resumed = run_bayesrl(env, agent, 30, seed=4, out=tmp_path / "part", checkpoint_every=5, size=4)
+    pd.testing.assert_frame_equal(full, resumed)
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "part" / "log.csv"), pd.read_csv(tmp_path / "full" / "log.csv"))
+
+
+@pytest.mark.parametrize("field,kwargs", [("agent", dict(agent="ucrl2")), ("env", dict(env="deepsea")),
+                                          ("seed", dict(seed=1))])
+def test_a_checkpoint_of_another_run_is_refused(tmp_path, field, kwargs):
+    run_bayesrl("riverswim", "psrl", 5, seed=0, out=tmp_path)
+    args = {"env": "riverswim", "agent": "psrl", "episodes": 10, "seed": 0, **kwargs}
+    with pytest.raises(ConfigError, match=f"{field}="):
+        run_bayesrl(out=tmp_path, **args)
+    (tmp_path / "checkpoint.pt").write_text("not a checkpoint")
+    with pytest.raises(ConfigError, match="not a readable"):
+        run_bayesrl("riverswim", "psrl", 10, seed=0, out=tmp_path)
