@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import BnrlError, ConfigError
-from bnrl.scores import _LinearGaussianScore
+from bnrl.scores import LinearGaussianScore
 
 __all__ = ["MAX_EXACT_D", "MAX_EXACT_D_EQUAL", "ExactResult", "ExactSearchTimeout", "exact_search"]
 
@@ -120,7 +120,7 @@ def _max_edges(k: int, p: int) -> int:
 # the search
 # ----------------------------------------------------------------------------------------------------------
 def exact_search(
-    score: _LinearGaussianScore, max_parents: int | None = None, time_limit: float | None = None
+    score: LinearGaussianScore, max_parents: int | None = None, time_limit: float | None = None
 ) -> ExactResult:
     """The DAG of least cost under ``score`` by exact dynamic programming over subsets.
 
@@ -147,7 +147,7 @@ def exact_search(
     from bnrl.discrete_scores import is_discrete_score
 
     discrete = is_discrete_score(score)  # its local terms are costs already (bnrl.discrete_scores)
-    if not isinstance(score, _LinearGaussianScore) and not discrete:
+    if not isinstance(score, LinearGaussianScore) and not discrete:
         raise ConfigError(
             f"exact_search needs a bnrl BICScore or GRSSScore (lower-is-better), got {type(score).__name__}; "
             "pgmpy scores are higher-is-better and are not accepted"

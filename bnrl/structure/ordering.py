@@ -51,9 +51,9 @@ class OrderSearchResult:
 
 def _check_decomposable(score):
     from bnrl.discrete_scores import is_discrete_score
-    from bnrl.scores import _LinearGaussianScore
+    from bnrl.scores import LinearGaussianScore
 
-    if not isinstance(score, _LinearGaussianScore) and not is_discrete_score(score):
+    if not isinstance(score, LinearGaussianScore) and not is_discrete_score(score):
         raise ConfigError(
             f"score must be a bnrl BICScore, GRSSScore, DiscreteBICScore or BDeuScore (lower is better), got "
             f"{type(score).__name__}"

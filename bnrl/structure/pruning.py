@@ -110,9 +110,9 @@ def prune_by_coefficients(graph, X, threshold: float = 0.3, standardize: bool = 
 
 
 def _check_score(score):
-    from bnrl.scores import _LinearGaussianScore
+    from bnrl.scores import LinearGaussianScore
 
-    if not isinstance(score, _LinearGaussianScore):
+    if not isinstance(score, LinearGaussianScore):
         raise ConfigError(
             f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"
         )
