@@ -211,3 +211,42 @@ def plot_cpt(posterior, node, ax=None, level: float = 0.9):
     ax.legend(fontsize=7, loc="best")
     return ax
 
+
+
+def plot_interval_by_rows(frame: pd.DataFrame, ax=None, title: str | None = None, color: str = "C0"):
+    """A continuous what-if answer against the number of rows fitted (the frame of
+    :func:`bnrl.experiments.whatif.interval_width_by_rows`): the credible band, the point answer, and the
+    true answer as a dashed line when the frame has a ``truth`` column. Log-scaled rows."""
+    ax = _axes(ax)
+    n = frame["n"].to_numpy(dtype=float)
+    ax.fill_between(n, frame["lower"].to_numpy(dtype=float), frame["upper"].to_numpy(dtype=float), color=color,
+                    alpha=0.3, label="credible interval")
+    ax.plot(n, frame["point"].to_numpy(dtype=float), "o-", color=color, label="posterior-mean network")
+    if "truth" in frame:
+        ax.axhline(float(frame["truth"].iloc[0]), color="k", ls="--", lw=1, label="true network")
+    ax.set_xscale("log")
+    ax.set_xlabel("rows fitted")
+    ax.set_ylabel("answer")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_answer_draws(draws, answer: Mapping[str, float], ax=None, truth: float | None = None,
+                      title: str | None = None, color: str = "C0"):
+    """Histogram of one query's answers over posterior draws (e.g. ``LinearGaussianPosterior.answer_draws``)
+    with the ``answer`` dict's interval (``lower``/``upper``) and ``point`` marked, and ``truth`` if known."""
+    ax = _axes(ax)
+    ax.hist(np.asarray(draws, dtype=float).ravel(), bins=40, color=color, alpha=0.6, label="posterior draws")
+    for key, style in (("lower", ":"), ("upper", ":")):
+        ax.axvline(float(answer[key]), color=color, ls=style, lw=1.5)
+    ax.axvline(float(answer["point"]), color=color, lw=2, label="posterior-mean network")
+    if truth is not None:
+        ax.axvline(float(truth), color="k", ls="--", lw=1, label="true network")
+    ax.set_xlabel("answer")
+    ax.set_ylabel("draws")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    return ax
