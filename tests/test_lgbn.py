@@ -319,3 +319,79 @@ def test_bad_queries(fitted, kwargs, error, match):
 def test_numeric_strings_are_accepted_as_values(fitted):
     _, post = fitted
     assert post.query("X0", do={"X1": "1.5"}, samples=50) == post.query("X0", do={"X1": 1.5}, samples=50)
+
+
+# --- calibration experiment, plots and the benchmark ------------------------------------------------------------
+def test_random_queries_are_well_formed():
+    from bnrl.experiments.whatif import random_query
+
+    ds = make_benchmark(d=5, n=10, edge_prob=0.5, seed=2)
+    truth = LinearGaussianParams.from_weights(ds.weights)
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        q = random_query(truth, rng, kind="prob" if k % 2 else "mean")
+        assert q["target"] not in q["evidence"] and q["target"] not in q["do"]
+        assert not set(q["evidence"]) & set(q["do"]) and (q["evidence"] or q["do"])
+        if k % 2:
+            assert 0.04 < float(answer(truth, **q)[0]) < 0.96
+        else:
+            assert q["threshold"] is None
+
+
+def test_whatif_cell_and_summary():
+    from bnrl.experiments.whatif import summarize_cells, whatif_cell
+
+    base = dict(seed=0, d=4, edge_prob=0.5, method="obs", queries=6, draws=100, boot=20, level=0.9)
+    rows = [{**base, "n": 200, "dag": dag, **whatif_cell({**base, "n": 200, "dag": dag})} for dag in ("true", "learnt")]
+    assert rows[0]["shd"] == 0 and rows[0]["mean_queries"] == 3 and rows[0]["prob_queries"] == 3
+    assert 0 <= rows[0]["mean_covered_bayes"] <= 3
+    summary = summarize_cells(pd.DataFrame(rows))
+    assert list(summary["kind"]) == ["mean", "prob", "all"] * 2
+    one = summary.iloc[0]
+    assert one["coverage_bayes"] == rows[0]["mean_covered_bayes"] / 3
+    assert one["width_ratio"] == pytest.approx(rows[0]["mean_width_bayes"] / rows[0]["mean_width_boot"])
+    assert summary.loc[2, "queries"] == 6
+
+
+def test_bootstrap_peer_spreads_like_the_posterior(fitted):
+    from bnrl.experiments.whatif import bootstrap_params
+
+    ds, post = fitted
+    boot = bootstrap_params(post, ds.data, n_boot=300, seed=0)
+    assert boot.n_draws == 300 and boot.nodes == post.nodes_
+    bayes = post.posterior_samples(300, seed=0)
+    ratio = boot.weights.std(0)[bayes.weights.std(0) > 0] / bayes.weights.std(0)[bayes.weights.std(0) > 0]
+    assert 0.7 < float(ratio.median()) < 1.4
+
+
+def test_interval_width_by_rows_and_plots():
+    import matplotlib.pyplot as plt
+
+    from bnrl.experiments.whatif import interval_width_by_rows
+    from bnrl.plots import plot_answer_draws, plot_interval_by_rows
+
+    frame = interval_width_by_rows([50, 400, 3000], samples=200)
+    assert list(frame.columns) == ["n", "point", "mean", "sd", "lower", "upper", "width", "truth"]
+    assert frame["width"].is_monotonic_decreasing and frame.attrs["do"]
+    ax = plot_interval_by_rows(frame)
+    assert ax.get_xscale() == "log" and len(ax.lines) == 2
+    ds, _ = make_benchmark(d=4, n=200, seed=0), None
+    post = LinearGaussianPosterior().fit(ds.dag, ds.data)
+    draws = post.answer_draws("X1", do={"X0": 1.0}, samples=100)
+    ax = plot_answer_draws(draws, post.query("X1", do={"X0": 1.0}, samples=100), truth=0.0)
+    assert len(ax.patches) == 40 and len(ax.lines) == 4
+    plt.close("all")
+
+
+def test_bench_continuous_whatif_quick(root, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "whatif"
+    run = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_continuous_whatif.py"), "--quick",
+                          "--jobs", "1", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    summary = pd.read_csv(out / "continuous_whatif.csv")
+    assert set(summary["dag"]) == {"true", "learnt"} and set(summary["n"]) == {50, 200}
+    assert {"coverage_bayes", "coverage_bootstrap", "width_ratio", "err_ratio"} <= set(summary.columns)
+    assert summary["coverage_bayes"].between(0, 1).all()

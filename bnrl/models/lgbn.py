@@ -183,7 +183,11 @@ class LinearGaussianPosterior:
             raise ModelError("the posterior is not fitted; call fit(dag, data) or LinearGaussianPosterior.load")
 
     # --- parameters ----------------------------------------------------------------------------------------
-    def _params(self, intercept: torch.Tensor, node_weights: Mapping, noise: torch.Tensor) -> LinearGaussianParams:
+    def network_params(self, intercept: torch.Tensor, node_weights: Mapping,
+                       noise: torch.Tensor) -> LinearGaussianParams:
+        """A batch of ``S`` networks on this DAG from per-node parameters: ``intercept (S, d)`` and
+        ``noise (S, d)`` in :attr:`nodes_` order, ``node_weights[node] (S, len(parents_[node]))``."""
+        self._fitted()
         s, d = intercept.shape
         w = torch.zeros(s, d, d, dtype=_DTYPE)
         rank = {v: k for k, v in enumerate(self.nodes_)}
@@ -201,7 +205,7 @@ class LinearGaussianPosterior:
             raise ModelError("a noise variance has no posterior mean (its InvGamma shape a <= 1); fit on more "
                              "rows or raise noise_shape")
         intercept = torch.stack([post[v].mean_weights()[0] for v in self.nodes_])[None]
-        return self._params(intercept, {v: post[v].mean_weights()[None, 1:] for v in self.nodes_}, noise)
+        return self.network_params(intercept, {v: post[v].mean_weights()[None, 1:] for v in self.nodes_}, noise)
 
     def posterior_samples(self, n: int, seed: int = 0) -> LinearGaussianParams:
         """``n`` exact joint draws of every node's intercept, weights and noise variance, as one batch of
@@ -213,7 +217,7 @@ class LinearGaussianPosterior:
         draws = {v: self.posteriors_[v].sample(n, generator=gen) for v in self.nodes_}
         intercept = torch.stack([draws[v][0][:, 0] for v in self.nodes_], dim=1)
         noise = torch.stack([draws[v][1] for v in self.nodes_], dim=1)
-        return self._params(intercept, {v: draws[v][0][:, 1:] for v in self.nodes_}, noise)
+        return self.network_params(intercept, {v: draws[v][0][:, 1:] for v in self.nodes_}, noise)
 
     def to_pgmpy(self):
         """The posterior-mean network as a pgmpy ``LinearGaussianBayesianNetwork`` (std = sqrt of E[sigma2])."""
