@@ -1,0 +1,297 @@
+"""Thompson-sampling LQ control, its certainty-equivalent peer and the LQR oracle, on the DC motor, CleanRL style.
+
+The plant (:class:`bnrl.envs.linear_control.DCMotorEnv`) is ``x' = A x + B u + w`` with ``A``, ``B`` unknown
+to the learners; they know the cost ``x'Qx + u'Ru`` and hold the conjugate posterior of
+:class:`bnrl.models.linear_dynamics.LinearGaussianDynamics` from the motor's prior (:func:`motor_prior`). Each
+episode of ``horizon`` steps, every agent fixes one feedback gain ``K`` and plays ``u = -K x`` (clipped to
+the motor's voltage limit, and the clipped voltage is what it learns from):
+
+* ``psrl`` -- Thompson sampling (posterior sampling for LQ; Abeille & Lazaric 2018, Ouyang et al. 2017):
+  draw ``(A, B)`` from the posterior, solve its Riccati equation (:func:`lqr_gain`), act with that gain.
+* ``ce`` -- certainty equivalence: the LQR gain of the posterior *mean* ``(A, B)``; no deliberate exploration.
+* ``oracle`` -- the LQR gain of the true ``(A, B)``; with the env's terminal cost ``x_H' P* x_H`` it is the
+  exactly optimal policy of every episode, the reference for regret.
+
+**Draws that cannot be controlled.** A draw is *usable* when ``scipy.linalg.solve_discrete_are`` returns a
+finite solution and the gain stabilises the drawn model (spectral radius of ``A - B K`` below 1): exactly
+when the drawn pair is stabilisable (and detectable through ``Q > 0``). Thompson sampling redraws up to
+``max_redraws`` times; if no draw is usable it takes the posterior mean's gain, and if that is not usable
+either, the previous episode's gain (at the start: the prior mean's, the nominal motor's, which is checked
+to be usable). Certainty equivalence falls back the same way. ``redraws`` and ``gain_source`` are logged.
+
+**Regret** (column ``regret``): the cumulative ``oracle_return - return``, where the oracle plays a twin of
+the env with the same seed, so both see the same starts and disturbances (common random numbers, see
+:mod:`bnrl.envs.linear_control`). Because the oracle is exactly optimal, its expectation is the regret
+against the exact optimal value ``V*`` (:meth:`DCMotorEnv.optimal_value`); ``regret_vs_value`` is that
+other reading (``sum(-V* - return)``), which carries the disturbances' own sqrt(T) noise. Time ``t`` counts
+plant steps (``steps``), so regret over ``T`` steps is the row with ``steps == T``.
+
+:func:`run_lq` is the loop, top to bottom, with its settings in :class:`LQConfig`. With ``checkpoint`` set it
+saves its whole state atomically every ``checkpoint_every`` episodes and at the end; calling it again with
+the same settings resumes and returns what an uninterrupted run returns.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import scipy.linalg
+import torch
+from tqdm.auto import tqdm
+
+from bnrl.checks import check_bool, check_choice, check_int, check_number
+from bnrl.envs.linear_control import DCMotorEnv, motor_gain, motor_prior
+from bnrl.errors import CheckpointError, ConfigError, DataError
+from bnrl.io import atomic_torch_save, load_torch_checkpoint
+from bnrl.models.linear_dynamics import LinearGaussianDynamics
+
+__all__ = ["AGENTS", "LQConfig", "ce_gain", "lqr_gain", "run_lq", "thompson_gain", "usable_gain"]
+
+#: The agents by name: Thompson sampling ("psrl"), certainty equivalence, and the oracle.
+AGENTS: tuple[str, ...] = ("psrl", "ce", "oracle")
+ENV_NAME = "linear"
+_FORMAT = "bnrl-lq-checkpoint-1"
+
+
+@dataclass
+class LQConfig:
+    agent: str = "psrl"
+    """``psrl`` (Thompson sampling), ``ce`` (certainty equivalence) or ``oracle`` (knows A and B)"""
+    episodes: int = 200
+    """episodes to play; ``episodes * horizon`` plant steps in all"""
+    horizon: int = 50
+    """plant steps per episode (one gain per episode)"""
+    seed: int = 0
+    """seeds the env's starts and disturbances and the agent's draws"""
+    prior_weight_sd: float = 0.5
+    """prior sd of every coefficient of [A | B] about the nominal motor (:func:`motor_prior`)"""
+    warmup_episodes: int = 1
+    """commissioning episodes (``psrl`` and ``ce``): the nominal motor's gain plus a white probing voltage"""
+    warmup_sd: float = 0.5
+    """sd of the probing voltage (V) in the warm-up episodes"""
+    max_redraws: int = 20
+    """Thompson draws tried per episode before falling back (see the module docstring)"""
+    gain_draws: int = 200
+    """posterior draws of the motor gain logged per episode (its mean and 90% interval); own RNG stream"""
+    checkpoint: str | None = None
+    """file to save the whole state to; an existing one is resumed"""
+    checkpoint_every: int = 10
+    """episodes between checkpoints"""
+    progress: bool = False
+    """show a tqdm bar over episodes"""
+
+
+#: Fields that may differ between a run and its resumption.
+_RESUMABLE = ("episodes", "checkpoint", "checkpoint_every", "progress")
+
+
+def _check(cfg: LQConfig) -> LQConfig:
+    if not isinstance(cfg, LQConfig):
+        raise ConfigError(f"config must be an LQConfig, got {type(cfg).__name__}")
+    check_choice("agent", cfg.agent, AGENTS, hint="psrl is Thompson sampling")
+    for name in ("episodes", "horizon", "max_redraws", "gain_draws", "checkpoint_every"):
+        check_int(name, getattr(cfg, name), minimum=1)
+    check_int("warmup_episodes", cfg.warmup_episodes, minimum=0)
+    check_number("warmup_sd", cfg.warmup_sd, minimum=0)
+    check_int("seed", cfg.seed, minimum=0)
+    check_number("prior_weight_sd", cfg.prior_weight_sd, above=0, hint="it is a prior scale (an sd)")
+    check_bool("progress", cfg.progress)
+    return cfg
+
+
+# --- the control step: the Riccati equation and the rules for draws that cannot be controlled ------------
+def lqr_gain(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """The infinite-horizon discrete LQR: ``P`` solves the DARE ``P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA``
+    (``scipy.linalg.solve_discrete_are``) and ``K = (R + B'PB)^-1 B'PA``, so that ``u = -K x``.
+
+    Raises :class:`DataError` when ``(A, B)`` is not stabilisable (no usable solution, see
+    :func:`usable_gain`) or the shapes do not match.
+    """
+    A, B, Q, R = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, Q, R))
+    n, m = B.shape
+    if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m):
+        raise DataError(f"lqr_gain: A must be [n, n], B [n, m], Q [n, n], R [m, m]; got A {A.shape}, B {B.shape}, "
+                        f"Q {Q.shape}, R {R.shape}")
+    for name, mat in (("A", A), ("B", B), ("Q", Q), ("R", R)):
+        if not np.all(np.isfinite(mat)):
+            raise DataError(f"lqr_gain: {name} holds NaN or inf")
+    found = usable_gain(A, B, Q, R)
+    if found is None:
+        raise DataError("lqr_gain: (A, B) is not stabilisable (the Riccati equation has no stabilising "
+                        f"solution) for A={A.tolist()}, B={B.tolist()}")
+    return found
+
+
+def usable_gain(A, B, Q, R) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(K, P)`` if the DARE has a finite solution whose gain stabilises ``(A, B)``, else None."""
+    try:
+        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not np.all(np.isfinite(P)):
+        return None
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    if not np.all(np.isfinite(K)) or np.max(np.abs(np.linalg.eigvals(A - B @ K))) >= 1.0:
+        return None
+    return K, P
+
+
+def thompson_gain(model: LinearGaussianDynamics, Q, R, generator: torch.Generator, previous: np.ndarray,
+                  max_redraws: int = 20) -> tuple[np.ndarray, int, str]:
+    """One Thompson-sampling gain: ``(K, draws tried, source)``, source ``"draw"``, ``"mean"`` or ``"previous"``
+    (the module docstring's rule)."""
+    for tried in range(1, max_redraws + 1):
+        d = model.posterior_samples(1, generator=generator)
+        found = usable_gain(d["A"][0].numpy(), d["B"][0].numpy(), Q, R)
+        if found is not None:
+            return found[0], tried, "draw"
+    K, source = ce_gain(model, Q, R, previous)
+    return K, max_redraws, source
+
+
+def ce_gain(model: LinearGaussianDynamics, Q, R, previous: np.ndarray) -> tuple[np.ndarray, str]:
+    """The certainty-equivalent gain (LQR of the posterior mean): ``(K, "mean")``, or ``(previous, "previous")``
+    when the mean is not stabilisable."""
+    A, B = model.mean()
+    found = usable_gain(A.numpy(), B.numpy(), Q, R)
+    return (found[0], "mean") if found is not None else (previous, "previous")
+
+
+# --- one episode --------------------------------------------------------------------------------------
+def play_episode(env: DCMotorEnv, K: np.ndarray, dither: np.ndarray | None = None):
+    """Play ``u = -K x (+ dither[t])``, clipped, for one episode: ``(states, controls, next_states, return,
+    clipped steps)``."""
+    x, _ = env.reset()
+    xs, us, ys, total, clipped = [], [], [], 0.0, 0
+    for t in range(env.horizon):
+        raw = -K @ x + (0.0 if dither is None else dither[t])
+        u = np.clip(raw, -env.u_max, env.u_max)
+        y, reward, terminated, truncated, info = env.step(u)
+        xs.append(x)
+        us.append(info["u"])
+        ys.append(y)
+        total += reward
+        clipped += bool(np.any(u != raw))
+        x = y
+        if terminated or truncated:
+            break
+    return np.array(xs), np.array(us), np.array(ys), total, clipped
+
+
+def _gain_summary(model: LinearGaussianDynamics, draws: int, seed: int) -> tuple[float, float, float]:
+    """The motor gain's posterior mean and 90% interval from ``draws`` draws (a stream of its own)."""
+    d = model.posterior_samples(draws, seed=seed)
+    k = motor_gain(d["A"].numpy(), d["B"].numpy())
+    lo, hi = np.quantile(k, [0.05, 0.95])
+    return float(np.mean(k)), float(lo), float(hi)
+
+
+# --- checkpoints --------------------------------------------------------------------------------------
+def _meta(cfg: LQConfig, env: DCMotorEnv) -> dict:
+    fixed = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE}
+    return {"format": _FORMAT, "env": ENV_NAME, "agent": cfg.agent, "seed": cfg.seed,
+            "config": json.dumps(fixed, sort_keys=True), "env_params": json.dumps(env.params(), sort_keys=True)}
+
+
+def _save(path, meta, model, generator, env, oracle_env, previous, rows) -> None:
+    atomic_torch_save({"meta": meta, "posterior": model.state_dict(), "generator": generator.get_state(),
+                       "env_rng": json.dumps(env.np_random.bit_generator.state),
+                       "oracle_rng": json.dumps(oracle_env.np_random.bit_generator.state),
+                       "previous_gain": torch.as_tensor(previous), "rows": json.dumps(rows)}, path)
+
+
+def _load(path: Path, meta: dict) -> dict:
+    try:
+        state = load_torch_checkpoint(path, what="linear-task checkpoint")
+    except CheckpointError as err:
+        raise CheckpointError(f"{err}. (A tabular bayesrl run's checkpoint cannot be read here either: the linear "
+                              "task needs its own out folder)") from None
+    got = state.get("meta") if isinstance(state, dict) else None
+    if not isinstance(got, dict) or got.get("format") != _FORMAT:
+        env = got.get("env") if isinstance(got, dict) else None
+        raise CheckpointError(f"{path} is not a linear-task checkpoint (env={env!r}); remove it or use another out "
+                              "folder")
+    for field in ("env", "agent", "seed", "config", "env_params"):
+        if got.get(field) != meta[field]:
+            raise ConfigError(f"checkpoint {path} was written for {field}={got.get(field)!r}, not {meta[field]!r}; "
+                              f"use the same {field} or another out folder")
+    return state
+
+
+# --- the loop -----------------------------------------------------------------------------------------
+def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
+    """Play ``config.episodes`` episodes; one row per episode.
+
+    Columns: ``episode`` (1-based), ``steps`` (plant steps so far), ``return`` (= -cost), ``oracle_return``
+    (the oracle on the same starts and disturbances), ``regret`` (cumulative ``oracle_return - return``),
+    ``regret_vs_value`` (cumulative ``-V* - return``), ``clipped`` (steps at the voltage limit),
+    ``redraws`` (Thompson draws tried), ``gain_source``, ``K_theta``, ``K_omega`` (the gain played) and
+    ``gain_mean``, ``gain_lower``, ``gain_upper`` (the motor gain's posterior after the episode).
+    """
+    cfg = LQConfig(**{**asdict(config or LQConfig()), **overrides}) if overrides or config is None else config
+    cfg = _check(cfg)
+    env, oracle_env = DCMotorEnv(horizon=cfg.horizon), DCMotorEnv(horizon=cfg.horizon)
+    Q, R, v_star = env.Q, env.R, env.optimal_value()
+    K_star, _ = lqr_gain(env.A, env.B, Q, R)  # only the oracle (and the regret's twin) reads the true A, B
+    model = LinearGaussianDynamics(2, 1, **motor_prior(cfg.prior_weight_sd))
+    prior_A, prior_B = model.mean()
+    nominal = lqr_gain(prior_A.numpy(), prior_B.numpy(), Q, R)[0]  # the nominal motor must be controllable
+    previous = nominal
+    generator = torch.Generator().manual_seed(cfg.seed)
+    env.reset(seed=cfg.seed)
+    oracle_env.reset(seed=cfg.seed)
+    meta, rows = _meta(cfg, env), []
+    ckpt = Path(cfg.checkpoint) if cfg.checkpoint else None
+    if ckpt is not None and ckpt.exists():
+        state = _load(ckpt, meta)
+        rows = json.loads(state["rows"])
+        if len(rows) > cfg.episodes:
+            raise ConfigError(f"checkpoint {ckpt} already holds {len(rows)} episodes, more than "
+                              f"episodes={cfg.episodes}; ask for at least as many or use another out folder")
+        model.load_state_dict(state["posterior"])
+        generator.set_state(state["generator"])
+        env.np_random.bit_generator.state = json.loads(state["env_rng"])
+        oracle_env.np_random.bit_generator.state = json.loads(state["oracle_rng"])
+        previous = state["previous_gain"].numpy()
+    regret = rows[-1]["regret"] if rows else 0.0
+    regret_value = rows[-1]["regret_vs_value"] if rows else 0.0
+    bar = tqdm(total=cfg.episodes, initial=len(rows), desc=f"{cfg.agent} on {ENV_NAME}", unit="ep",
+               disable=not cfg.progress)
+    try:
+        for ep in range(len(rows), cfg.episodes):
+            # 1. choose this episode's gain
+            redraws, dither = 0, None
+            if cfg.agent != "oracle" and ep < cfg.warmup_episodes:
+                K, source = nominal, "warmup"
+                dither = cfg.warmup_sd * torch.randn(cfg.horizon, 1, generator=generator, dtype=torch.float64).numpy()
+            elif cfg.agent == "psrl":
+                K, redraws, source = thompson_gain(model, Q, R, generator, previous, cfg.max_redraws)
+            elif cfg.agent == "ce":
+                K, source = ce_gain(model, Q, R, previous)
+            else:
+                K, source = K_star, "truth"
+            # 2. play it, and the oracle on the twin env (same starts and disturbances)
+            xs, us, ys, ret, clipped = play_episode(env, K, dither)
+            *_, oracle_ret, _ = play_episode(oracle_env, K_star)
+            # 3. the conjugate posterior update with the episode's transitions
+            if cfg.agent != "oracle":
+                model.update(xs, us, ys)
+            previous = K
+            regret += oracle_ret - ret
+            regret_value += -v_star - ret
+            mean, lo, hi = _gain_summary(model, cfg.gain_draws, seed=cfg.seed * 1_000_003 + ep)
+            rows.append({"episode": ep + 1, "steps": (ep + 1) * cfg.horizon, "return": ret,
+                         "oracle_return": oracle_ret, "regret": regret, "regret_vs_value": regret_value,
+                         "clipped": int(clipped), "redraws": redraws, "gain_source": source,
+                         "K_theta": float(K[0, 0]), "K_omega": float(K[0, 1]), "gain_mean": mean,
+                         "gain_lower": lo, "gain_upper": hi})
+            bar.update()
+            if ckpt is not None and ((ep + 1) % cfg.checkpoint_every == 0 or ep + 1 == cfg.episodes):
+                _save(ckpt, meta, model, generator, env, oracle_env, previous, rows)
+    finally:
+        bar.close()
+    return pd.DataFrame(rows)

@@ -1,0 +1,249 @@
+"""The DC motor task, Thompson-sampling LQ, certainty equivalence and the oracle; the logged, resumable runner."""
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.linalg
+import torch
+
+import bnrl.bayesrl.lq as lq
+from bnrl.bayesrl.lq import LQConfig, ce_gain, lqr_gain, run_lq, thompson_gain, usable_gain
+from bnrl.envs import LINEAR_ENV_ID
+from bnrl.envs.linear_control import DCMotorEnv, motor_gain, motor_matrices, motor_prior
+from bnrl.errors import CheckpointError, ConfigError, DataError
+from bnrl.experiments.bayesrl_linear import run_linear_logged
+from bnrl.models.linear_dynamics import LinearGaussianDynamics
+
+
+# --- the environment ----------------------------------------------------------------------------------
+def test_env_passes_check_env_and_is_registered():
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # gymnasium's advice on unbounded / un-normalised boxes
+        check_env(DCMotorEnv())
+        env = gym.make(LINEAR_ENV_ID, horizon=7)
+    assert isinstance(env.unwrapped, DCMotorEnv) and env.unwrapped.horizon == 7
+
+
+def test_env_true_parameters_and_prior():
+    env = DCMotorEnv()
+    assert np.isclose(motor_gain(env.A, env.B), 2.0) and np.isclose(env.A[1, 1], np.exp(-0.1 / 0.5))
+    prior = motor_prior()
+    nominal = prior["prior_mean"]
+    assert np.isclose(motor_gain(nominal[:, :2], nominal[:, 2:]), 1.0)
+    # the true rows lie within one prior sd (weight_sd = 0.5) of the nominal motor's
+    assert np.all(np.abs(np.hstack([env.A, env.B]) - nominal) < 0.5)
+    assert np.allclose(prior["prior_scale"] * np.sqrt(prior["prior_b"]), 0.5)
+
+
+def test_env_common_random_numbers_and_the_cost():
+    a, b = DCMotorEnv(horizon=5), DCMotorEnv(horizon=5)
+    xa, _ = a.reset(seed=3)
+    xb, _ = b.reset(seed=3)
+    assert np.array_equal(xa, xb)
+    total = 0.0
+    for t in range(5):
+        ua, ub = np.array([1.0]), np.array([-2.0 * t])
+        ya, ra, term, trunc, info = a.step(ua)
+        yb, *_ = b.step(ub)
+        # the same disturbance whatever the action
+        assert np.allclose(ya - a.A @ xa - a.B @ ua, yb - b.A @ xb - b.B @ ub)
+        expected = xa @ a.Q @ xa + ua @ a.R @ ua + (ya @ a.P_star @ ya if t == 4 else 0.0)
+        assert np.isclose(-ra, expected) and np.isclose(info["cost"], expected)
+        assert not term and trunc == (t == 4)
+        total += ra
+        xa, xb = ya, yb
+    _, r, *_, info = DCMotorEnv().step(np.array([100.0]))
+    assert info["clipped"] and info["u"][0] == 12.0
+    x, _ = DCMotorEnv().reset(seed=0, options={"state": [0.3, -0.1]})
+    assert np.array_equal(x, [0.3, -0.1])
+
+
+def test_oracle_mean_cost_is_the_exact_optimal_value():
+    env = DCMotorEnv()
+    K = lqr_gain(env.A, env.B, env.Q, env.R)[0]
+    env.reset(seed=0)
+    costs = [-lq.play_episode(env, K)[3] for _ in range(300)]
+    assert abs(np.mean(costs) - env.optimal_value()) < 3 * np.std(costs) / np.sqrt(len(costs))
+
+
+@pytest.mark.parametrize("kwargs, field", [({"horizon": 0}, "horizon"), ({"horizon": -3}, "horizon"),
+                                           ({"noise_std": (0.1, 0.0)}, "noise_std"), ({"gain": 0.0}, "gain"),
+                                           ({"time_constant": -1.0}, "time_constant"), ({"u_max": np.inf}, "u_max")])
+def test_env_bad_settings_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        DCMotorEnv(**kwargs)
+
+
+def test_env_bad_actions_and_states_are_data_errors():
+    env = DCMotorEnv()
+    env.reset(seed=0)
+    with pytest.raises(DataError, match="action must be a finite voltage"):
+        env.step(np.array([np.nan]))
+    with pytest.raises(DataError, match="action must be one voltage"):
+        env.step(np.array([1.0, 2.0]))
+    with pytest.raises(DataError, match="options\\['state'\\]"):
+        env.reset(options={"state": [np.inf, 0.0]})
+    with pytest.raises(DataError, match="options\\['state'\\]"):
+        env.reset(options={"state": [0.0]})
+
+
+# --- the control step ---------------------------------------------------------------------------------
+def test_lqr_gain_is_the_riccati_gain_and_refuses_unstabilisable_pairs():
+    A, B = motor_matrices()
+    Q, R = np.diag([1.0, 0.01]), np.array([[0.01]])
+    K, P = lqr_gain(A, B, Q, R)
+    P_ref = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    assert np.allclose(P, P_ref) and np.allclose(K, np.linalg.solve(R + B.T @ P_ref @ B, B.T @ P_ref @ A))
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1
+    # the unstable first mode is not reachable: no stabilising solution
+    A_bad, B_bad = np.diag([1.5, 0.5]), np.array([[0.0], [1.0]])
+    assert usable_gain(A_bad, B_bad, Q, R) is None
+    with pytest.raises(DataError, match="not stabilisable"):
+        lqr_gain(A_bad, B_bad, Q, R)
+    with pytest.raises(DataError, match="B \\(3, 1\\)"):
+        lqr_gain(A, np.ones((3, 1)), Q, R)
+    with pytest.raises(DataError, match="A holds NaN"):
+        lqr_gain(np.full((2, 2), np.nan), B, Q, R)
+
+
+def test_oracle_run_plays_the_riccati_gain_with_zero_regret():
+    env = DCMotorEnv()
+    K = scipy.linalg.solve_discrete_are(env.A, env.B, env.Q, env.R)
+    K = np.linalg.solve(env.R + env.B.T @ K @ env.B, env.B.T @ K @ env.A)
+    frame = run_lq(agent="oracle", episodes=4, seed=1)
+    assert np.allclose(frame[["K_theta", "K_omega"]].values, K) and (frame["regret"] == 0).all()
+    assert list(frame["gain_source"]) == ["truth"] * 4 and list(frame["steps"]) == [50, 100, 150, 200]
+
+
+def test_unusable_draws_fall_back_by_the_documented_rule(monkeypatch):
+    model = LinearGaussianDynamics(2, 1, **motor_prior())
+    Q, R, prev = np.diag([1.0, 0.01]), np.array([[0.01]]), np.array([[1.0, 2.0]])
+    calls = []
+    real = lq.usable_gain
+
+    def only_the_mean(A, B, Q_, R_):  # every draw unusable; the posterior mean usable
+        calls.append(1)
+        return real(A, B, Q_, R_) if len(calls) > 3 else None
+
+    monkeypatch.setattr(lq, "usable_gain", only_the_mean)
+    K, tried, source = thompson_gain(model, Q, R, torch.Generator().manual_seed(0), prev, max_redraws=3)
+    A_mean, B_mean = model.mean()
+    assert (tried, source) == (3, "mean") and np.allclose(K, real(A_mean.numpy(), B_mean.numpy(), Q, R)[0])
+    monkeypatch.setattr(lq, "usable_gain", lambda *a: None)
+    K, tried, source = thompson_gain(model, Q, R, torch.Generator().manual_seed(0), prev, max_redraws=2)
+    assert (tried, source) == (2, "previous") and np.array_equal(K, prev)
+    assert ce_gain(model, Q, R, prev)[1] == "previous"
+
+
+def test_thompson_sampling_learns_the_gain_and_its_regret_grows_sublinearly():
+    frames = [run_lq(agent="psrl", episodes=40, seed=s, gain_draws=50) for s in range(3)]
+    env = DCMotorEnv()
+    K_star = lqr_gain(env.A, env.B, env.Q, env.R)[0].ravel()
+    _, lo, hi = lq._gain_summary(LinearGaussianDynamics(2, 1, **motor_prior()), 200, seed=0)
+    prior_width = hi - lo
+    regret = np.mean([f["regret"].values for f in frames], axis=0)
+    first, second = regret[20] - regret[0], regret[39] - regret[20]  # after the warm-up episode
+    assert 0 < second < first
+    for f in frames:
+        assert f["gain_source"].iloc[0] == "warmup" and (f["gain_source"].iloc[1:] == "draw").all()
+        err = np.hypot(f.K_theta - K_star[0], f.K_omega - K_star[1]) / np.linalg.norm(K_star)
+        assert err[-10:].mean() < 0.1  # the draws' gains stay near K*
+        last = f.iloc[-1]
+        assert last.gain_lower < 2.0 < last.gain_upper and last.gain_upper - last.gain_lower < 0.5 * prior_width
+    assert frames[0].equals(run_lq(agent="psrl", episodes=40, seed=0, gain_draws=50))
+
+
+# --- the logged runner: resume, checkpoints, bad inputs ------------------------------------------------
+def test_resume_gives_the_uninterrupted_log(tmp_path, monkeypatch):
+    whole = run_linear_logged("psrl", 14, 2, tmp_path / "whole", False)
+    assert list(whole.columns) == ["episode", "return", "regret"] and len(whole) == 14
+    assert pd.read_csv(tmp_path / "whole" / "log.csv").shape == (14, 3)
+    # stopped after 5 episodes, then asked for 14
+    run_linear_logged("psrl", 5, 2, tmp_path / "split", False)
+    again = run_linear_logged("psrl", 14, 2, tmp_path / "split", False)
+    pd.testing.assert_frame_equal(again, whole)
+    # killed mid-run at episode 13 (the last checkpoint is after episode 10), then resumed
+    real = lq.play_episode
+    count = {"n": 0}
+
+    def dies(env, K, dither=None):
+        count["n"] += 1
+        if count["n"] > 2 * 12:  # two plays (agent, oracle) per episode
+            raise KeyboardInterrupt
+        return real(env, K, dither)
+
+    monkeypatch.setattr(lq, "play_episode", dies)
+    with pytest.raises(KeyboardInterrupt):
+        run_linear_logged("psrl", 14, 2, tmp_path / "killed", False)
+    monkeypatch.setattr(lq, "play_episode", real)
+    pd.testing.assert_frame_equal(run_linear_logged("psrl", 14, 2, tmp_path / "killed", False), whole)
+
+
+def test_checkpoints_from_another_run_are_refused(tmp_path):
+    run_linear_logged("ce", 3, 0, tmp_path, False)
+    with pytest.raises(ConfigError, match="agent='ce'"):
+        run_linear_logged("psrl", 3, 0, tmp_path, False)
+    with pytest.raises(ConfigError, match="seed=0"):
+        run_linear_logged("ce", 3, 1, tmp_path, False)
+    with pytest.raises(ConfigError, match="already holds 3 episodes"):
+        run_linear_logged("ce", 2, 0, tmp_path, False)
+    with pytest.raises(ConfigError, match="horizon"):
+        run_lq(agent="ce", episodes=3, seed=0, horizon=20, checkpoint=str(tmp_path / "checkpoint.pt"))
+    # a tabular run's checkpoint (pickled objects, another env) and a damaged file
+    other = tmp_path / "other"
+    other.mkdir()
+    torch.save({"meta": {"format": "bnrl-bayesrl-checkpoint-1", "env": "riverswim"}, "agent": object.__new__(
+        DCMotorEnv)}, other / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="linear task needs its own out folder"):
+        run_linear_logged("psrl", 3, 0, other, False)
+    torch.save({"meta": {"format": "bnrl-bayesrl-checkpoint-1", "env": "deepsea"}}, other / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="not a linear-task checkpoint \\(env='deepsea'\\)"):
+        run_linear_logged("psrl", 3, 0, other, False)
+    (other / "checkpoint.pt").write_bytes(b"not a torch file")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        run_linear_logged("psrl", 3, 0, other, False)
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "log.csv").write_text("episode,return,regret\n")
+    with pytest.raises(ConfigError, match="no checkpoint.pt"):
+        run_linear_logged("psrl", 3, 0, stray, False)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"agent": "ucrl2"}, "psrl"), ({"episodes": 0}, "episodes"), ({"seed": -1}, "seed"),
+    ({"progress": "yes"}, "progress"),
+])
+def test_runner_bad_arguments_name_the_field(tmp_path, kwargs, field):
+    args = {"agent": "psrl", "episodes": 2, "seed": 0, "out": tmp_path, "progress": False, **kwargs}
+    with pytest.raises(ConfigError, match=field) as err:
+        run_linear_logged(**args)
+    if "agent" in kwargs:
+        assert all(name in str(err.value) for name in ("'psrl'", "'ce'", "'oracle'"))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"horizon": 0}, "horizon"), ({"prior_weight_sd": 0.0}, "prior_weight_sd"),
+    ({"prior_weight_sd": -1.0}, "prior_weight_sd"), ({"max_redraws": 0}, "max_redraws"),
+    ({"warmup_sd": -0.1}, "warmup_sd"), ({"agent": "qlearning"}, "agent"),
+])
+def test_config_bad_values_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        run_lq(LQConfig(**kwargs))
+
+
+def test_bench_quick_runs_in_a_subprocess(tmp_path, root):
+    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_lq.py"), "--quick", "--work",
+                           str(tmp_path / "w"), "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = pd.read_csv(tmp_path / "lq_quick.csv")
+    assert set(table["agent"]) == {"psrl", "ce", "oracle", "psrl_no_warmup"}
+    assert (table.set_index("agent").loc["oracle", "regret_T"] == 0) and (table["regret_T"] >= 0).all()
+    curves = pd.read_csv(tmp_path / "lq_quick_curves.csv")
+    assert len(curves) == 4 * 8 and {"regret_mean", "regret_se", "gain_error_mean"} <= set(curves.columns)
