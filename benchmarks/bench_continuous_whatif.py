@@ -17,7 +17,7 @@ Resumable: each finished (seed, n, dag) cell is kept under ``--out`` (``bnrl.exp
 summary is written atomically to ``benchmarks/results/continuous_whatif.csv`` (``--quick``: a tiny run for the
 smoke test, into ``--out``).
 
-Usage: ``python benchmarks/bench_continuous_whatif.py [--seeds 5] [--queries 24] [--jobs 2] [--quick]``.
+Usage: ``python benchmarks/bench_continuous_whatif.py [--seeds 10] [--queries 24] [--jobs 2] [--quick]``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=5, help="random SEMs per n")
+    parser.add_argument("--seeds", type=int, default=10, help="random SEMs per n")
     parser.add_argument("--queries", type=int, default=24, help="random queries per (seed, n)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000])
     parser.add_argument("--d", type=int, default=8)

@@ -56,6 +56,7 @@ def fitted():
 
 
 # --- closed form ----------------------------------------------------------------------------------------------
+@pytest.mark.filterwarnings("ignore:`torch.jit.trace` is deprecated:DeprecationWarning")
 def test_closed_form_matches_nuts(one_thread):
     """NUTS over the Pyro model of the whole network (a -> c <- b) against exact draws of the closed form."""
     rng = np.random.default_rng(1)
@@ -395,3 +396,21 @@ def test_bench_continuous_whatif_quick(root, tmp_path):
     assert set(summary["dag"]) == {"true", "learnt"} and set(summary["n"]) == {50, 200}
     assert {"coverage_bayes", "coverage_bootstrap", "width_ratio", "err_ratio"} <= set(summary.columns)
     assert summary["coverage_bayes"].between(0, 1).all()
+
+
+def test_summary_matches_the_draws(fitted):
+    ds, post = fitted
+    table = post.summary(level=0.8)
+    assert len(table) == sum(2 + len(post.parents_[v]) for v in post.nodes_)
+    draws = post.posterior_samples(20000, seed=1)
+    rank = {v: k for k, v in enumerate(post.nodes_)}
+    for row in table.itertuples():
+        k = rank[row.node]
+        x = (draws.intercept[:, k] if row.term == "intercept" else draws.noise_variance[:, k]
+             if row.term == "noise_variance" else draws.weights[:, rank[row.term], k]).numpy()
+        assert row.mean == pytest.approx(x.mean(), abs=0.03 * row.sd + 1e-9)
+        assert row.sd == pytest.approx(x.std(), rel=0.05)
+        assert row.lower == pytest.approx(np.quantile(x, 0.1), abs=0.05 * row.sd)
+        assert row.upper == pytest.approx(np.quantile(x, 0.9), abs=0.05 * row.sd)
+    with pytest.raises(ConfigError, match="level"):
+        post.summary(level=2)

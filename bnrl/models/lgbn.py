@@ -236,6 +236,31 @@ class LinearGaussianPosterior:
                                              list(self.parents_[v])))
         return model
 
+    def summary(self, level: float = 0.9) -> pd.DataFrame:
+        """Every parameter's exact posterior: one row per (node, term), ``term`` being ``"intercept"``, a parent's
+        name or ``"noise_variance"``; columns ``mean, sd, lower, upper`` (equal-tailed ``level`` interval of the
+        Student-t marginal of a weight, of the InvGamma of a noise variance)."""
+        from scipy import stats
+
+        self._fitted()
+        if isinstance(level, bool) or not isinstance(level, Real) or not 0 < float(level) < 1:
+            raise ConfigError(f"level must lie strictly between 0 and 1 (e.g. 0.9), got {level!r}")
+        q = (1.0 - float(level)) / 2.0
+        rows = []
+        for v in self.nodes_:
+            post = self.posteriors_[v]
+            a, b = float(post.a), float(post.b)
+            scale = (b / a * torch.linalg.inv(post.precision).diagonal()).sqrt().numpy()
+            sd = post.covariance_weights().diagonal().sqrt().numpy()
+            for k, term in enumerate(["intercept", *self.parents_[v]]):
+                t = stats.t(df=2 * a, loc=float(post.mean[k]), scale=float(scale[k]))
+                rows.append({"node": v, "term": term, "mean": float(post.mean[k]), "sd": float(sd[k]),
+                             "lower": float(t.ppf(q)), "upper": float(t.ppf(1 - q))})
+            ig = stats.invgamma(a, scale=b)
+            rows.append({"node": v, "term": "noise_variance", "mean": float(post.mean_sigma2()),
+                         "sd": float(ig.std()), "lower": float(ig.ppf(q)), "upper": float(ig.ppf(1 - q))})
+        return pd.DataFrame(rows)
+
     # --- queries -------------------------------------------------------------------------------------------
     def answer_draws(self, target: Hashable, evidence: Mapping[Hashable, float] | None = None,
                      do: Mapping[Hashable, float] | None = None, threshold: float | None = None,
