@@ -11,7 +11,9 @@ network's exact answers:
 * coverage and width of the 90% credible interval (``--draws`` posterior draws);
 * peers in the same run: a bootstrap-refit percentile interval (``--boot`` refits on resampled rows, same
   DAG; ``width_ratio`` = Bayes / bootstrap width) and the plug-in error of the posterior-mean network
-  (``err_ratio`` = error of the posterior mean answer / plug-in error).
+  (``err_ratio`` = error of the posterior mean answer / plug-in error);
+* on the learnt DAG, a bagged interval (``--bags`` structure bootstraps: the DAG relearnt on resampled rows,
+  posterior draws pooled over bags), which carries the structure's uncertainty as well.
 
 Resumable: each finished (seed, n, dag) cell is kept under ``--out`` (``bnrl.experiments.run_grid``); the
 summary is written atomically to ``benchmarks/results/continuous_whatif.csv`` (``--quick``: a tiny run for the
@@ -47,15 +49,16 @@ def main() -> None:
     parser.add_argument("--method", default="obs", help="structure learner for the learnt DAG")
     parser.add_argument("--draws", type=int, default=1000, help="posterior draws per query")
     parser.add_argument("--boot", type=int, default=200, help="bootstrap refits (the peer interval)")
+    parser.add_argument("--bags", type=int, default=10, help="structure bootstraps of the learnt DAG (0: none)")
     parser.add_argument("--level", type=float, default=0.9)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=RESULTS / "continuous_whatif")
     parser.add_argument("--quick", action="store_true", help="a tiny run (d=4, n=50/200, one seed) for the smoke test")
     args = parser.parse_args()
     if args.quick:
-        args.seeds, args.queries, args.sizes, args.d, args.draws, args.boot = 1, 6, [50, 200], 4, 100, 20
+        args.seeds, args.queries, args.sizes, args.d, args.draws, args.boot, args.bags = 1, 6, [50, 200], 4, 100, 20, 2
     cells = [{**c, "d": args.d, "edge_prob": args.edge_prob, "method": args.method, "queries": args.queries,
-              "draws": args.draws, "boot": args.boot, "level": args.level}
+              "draws": args.draws, "boot": args.boot, "bags": args.bags, "level": args.level}
              for c in grid(seed=range(args.seeds), n=args.sizes, dag=["true", "learnt"])]
     raw = run_grid(whatif_cell, cells, args.out, jobs=args.jobs)
     summary = summarize_cells(raw)

@@ -342,7 +342,7 @@ def test_random_queries_are_well_formed():
 def test_whatif_cell_and_summary():
     from bnrl.experiments.whatif import summarize_cells, whatif_cell
 
-    base = dict(seed=0, d=4, edge_prob=0.5, method="obs", queries=6, draws=100, boot=20, level=0.9)
+    base = dict(seed=0, d=4, edge_prob=0.5, method="obs", queries=6, draws=100, boot=20, bags=2, level=0.9)
     rows = [{**base, "n": 200, "dag": dag, **whatif_cell({**base, "n": 200, "dag": dag})} for dag in ("true", "learnt")]
     assert rows[0]["shd"] == 0 and rows[0]["mean_queries"] == 3 and rows[0]["prob_queries"] == 3
     assert 0 <= rows[0]["mean_covered_bayes"] <= 3
@@ -352,6 +352,9 @@ def test_whatif_cell_and_summary():
     assert one["coverage_bayes"] == rows[0]["mean_covered_bayes"] / 3
     assert one["width_ratio"] == pytest.approx(rows[0]["mean_width_bayes"] / rows[0]["mean_width_boot"])
     assert summary.loc[2, "queries"] == 6
+    assert rows[0]["mean_bagged_queries"] == 0 and rows[1]["mean_bagged_queries"] == 3
+    assert np.isnan(summary.loc[0, "coverage_bagged"]) and 0 <= summary.loc[3, "coverage_bagged"] <= 1
+    assert summary.loc[3, "width_bagged"] == pytest.approx(rows[1]["mean_width_bagged"] / 3)
 
 
 def test_bootstrap_peer_spreads_like_the_posterior(fitted):
@@ -394,7 +397,7 @@ def test_bench_continuous_whatif_quick(root, tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     summary = pd.read_csv(out / "continuous_whatif.csv")
     assert set(summary["dag"]) == {"true", "learnt"} and set(summary["n"]) == {50, 200}
-    assert {"coverage_bayes", "coverage_bootstrap", "width_ratio", "err_ratio"} <= set(summary.columns)
+    assert {"coverage_bayes", "coverage_bootstrap", "coverage_bagged", "width_ratio", "err_ratio"} <= set(summary.columns)
     assert summary["coverage_bayes"].between(0, 1).all()
 
 

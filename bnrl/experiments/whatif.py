@@ -10,7 +10,10 @@ query's true answer (the true network, exactly) it records
 * the peer a frequentist would use: a bootstrap-refit percentile interval (:func:`bootstrap_params`, the
   posterior-mean network refitted on resampled rows, same DAG): covered or not, and its width;
 * the plug-in error ``|point - truth|`` of the posterior-mean network (no interval) beside the error of the
-  posterior mean answer.
+  posterior mean answer;
+* on the learnt DAG only, a "bagged" interval that also carries the structure's uncertainty
+  (:func:`_bagged_answers`: learn the DAG again on resampled rows, pool the posterior answers of every bag).
+  The credible interval is conditional on the one learnt DAG; this one is not.
 
 Cells return sums per query kind so a resumable grid (:func:`bnrl.experiments.grid.run_grid`) can hold them;
 :func:`summarize_cells` turns them into coverage, widths and ratios per (dag, n, kind).
@@ -34,7 +37,8 @@ __all__ = ["KINDS", "bootstrap_params", "interval_width_by_rows", "random_query"
 
 #: Query kinds: the conditional mean, or the probability of exceeding a threshold.
 KINDS = ("mean", "prob")
-_MEASURES = ("queries", "covered_bayes", "covered_boot", "width_bayes", "width_boot", "err_plugin", "err_bayes")
+_MEASURES = ("queries", "covered_bayes", "covered_boot", "width_bayes", "width_boot", "err_plugin", "err_bayes",
+             "bagged_queries", "covered_bagged", "width_bagged")
 
 
 def random_query(truth: LinearGaussianParams, rng: np.random.Generator, kind: str = "mean") -> dict:
@@ -100,10 +104,29 @@ def _interval(draws: torch.Tensor, level: float) -> tuple[float, float]:
     return float(np.quantile(x, tail)), float(np.quantile(x, 1.0 - tail))
 
 
+def _bagged_answers(cell: dict, data: pd.DataFrame, queries: list[dict]) -> list[torch.Tensor]:
+    """Structure uncertainty too: ``cell["bags"]`` times, learn a DAG on rows drawn with replacement (seed
+    ``seed * 1000 + bag``), fit the posterior on those rows and answer every query under ``draws // bags``
+    posterior draws; each query's answers over all bags pooled (bootstrap model averaging over DAGs)."""
+    from bnrl.structure.learn import learn
+
+    rng = np.random.default_rng([cell["seed"], cell["n"], 7])
+    per_bag = max(cell["draws"] // cell["bags"], 1)
+    pooled: list[list[torch.Tensor]] = [[] for _ in queries]
+    for bag in range(cell["bags"]):
+        rows = data.iloc[rng.integers(0, len(data), size=len(data))].reset_index(drop=True)
+        dag = learn(cell["method"], rows, seed=cell["seed"] * 1000 + bag).graph
+        draws = LinearGaussianPosterior().fit(dag, rows).posterior_samples(per_bag, seed=bag)
+        for k, query in enumerate(queries):
+            pooled[k].append(answer(draws, **query))
+    return [torch.cat(p) for p in pooled]
+
+
 def whatif_cell(cell: dict) -> dict:
     """One (seed, n, dag) cell; see the module docstring. Keys: ``seed``, ``n``, ``dag`` (``"true"`` or
     ``"learnt"``), ``d``, ``edge_prob``, ``method`` (the learner for ``"learnt"``), ``queries``, ``draws``,
-    ``boot``, ``level``. The queries depend on (seed, n) only, so the true and learnt DAGs answer the same."""
+    ``boot``, ``bags`` (structure bootstraps of the ``"learnt"`` DAG; 0 for none), ``level``. The queries depend
+    on (seed, n) only, so the true and learnt DAGs answer the same."""
     ds = make_benchmark(d=cell["d"], n=cell["n"], edge_prob=cell["edge_prob"], seed=cell["seed"])
     truth = LinearGaussianParams.from_weights(ds.weights)
     if cell["dag"] == "true":
@@ -118,10 +141,12 @@ def whatif_cell(cell: dict) -> dict:
     point = post.posterior_mean_params()
     boot = bootstrap_params(post, ds.data, cell["boot"], seed=cell["seed"])
     rng = np.random.default_rng([cell["seed"], cell["n"]])
+    queries = [random_query(truth, rng, KINDS[q % len(KINDS)]) for q in range(cell["queries"])]
+    bagged = (_bagged_answers(cell, ds.data, queries) if cell["dag"] == "learnt" and cell.get("bags", 0)
+              else [None] * len(queries))
     out = {f"{kind}_{m}": 0.0 for kind in KINDS for m in _MEASURES}
-    for q in range(cell["queries"]):
+    for q, (query, bag) in enumerate(zip(queries, bagged, strict=True)):
         kind = KINDS[q % len(KINDS)]
-        query = random_query(truth, rng, kind)
         true = float(answer(truth, **query)[0])
         bayes = answer(draws, **query)
         lo, hi = _interval(bayes, cell["level"])
@@ -129,6 +154,9 @@ def whatif_cell(cell: dict) -> dict:
         rec = {"queries": 1, "covered_bayes": lo <= true <= hi, "covered_boot": blo <= true <= bhi,
                "width_bayes": hi - lo, "width_boot": bhi - blo,
                "err_plugin": abs(float(answer(point, **query)[0]) - true), "err_bayes": abs(float(bayes.mean()) - true)}
+        if bag is not None:
+            glo, ghi = _interval(bag, cell["level"])
+            rec.update(bagged_queries=1, covered_bagged=glo <= true <= ghi, width_bagged=ghi - glo)
         for m, v in rec.items():
             out[f"{kind}_{m}"] += float(v)
     return {**out, "shd": int(shd)}
@@ -137,10 +165,11 @@ def whatif_cell(cell: dict) -> dict:
 def summarize_cells(cells: pd.DataFrame) -> pd.DataFrame:
     """Per (dag, n, kind): queries, coverage of both intervals, mean widths and errors, and the ratios
     against the peers (``width_ratio`` = Bayes / bootstrap width, ``err_ratio`` = posterior-mean error /
-    plug-in error); ``kind = "all"`` rows pool the coverage of both kinds (widths are on different scales)."""
+    plug-in error; ``coverage_bagged``/``width_bagged``: the structure-bootstrap interval, NaN on the true
+    DAG); ``kind = "all"`` rows pool the coverage of both kinds (widths are on different scales)."""
     rows = []
     for (dag, n), group in cells.groupby(["dag", "n"], sort=False):
-        total = {m: 0.0 for m in ("queries", "covered_bayes", "covered_boot")}
+        total = {m: 0.0 for m in ("queries", "covered_bayes", "covered_boot", "bagged_queries", "covered_bagged")}
         for kind in KINDS:
             s = {m: float(group[f"{kind}_{m}"].sum()) for m in _MEASURES}
             q = max(s["queries"], 1.0)
@@ -152,12 +181,19 @@ def summarize_cells(cells: pd.DataFrame) -> pd.DataFrame:
                          "width_ratio": s["width_bayes"] / s["width_boot"] if s["width_boot"] else np.nan,
                          "err_plugin": s["err_plugin"] / q, "err_bayes_mean": s["err_bayes"] / q,
                          "err_ratio": s["err_bayes"] / s["err_plugin"] if s["err_plugin"] else np.nan,
+                         "coverage_bagged": _ratio(s["covered_bagged"], s["bagged_queries"]),
+                         "width_bagged": _ratio(s["width_bagged"], s["bagged_queries"]),
                          "mean_shd": float(group["shd"].mean())})
         q = max(total["queries"], 1.0)
         rows.append({"dag": dag, "n": n, "kind": "all", "queries": int(total["queries"]),
                      "coverage_bayes": total["covered_bayes"] / q, "coverage_bootstrap": total["covered_boot"] / q,
+                     "coverage_bagged": _ratio(total["covered_bagged"], total["bagged_queries"]),
                      "mean_shd": float(group["shd"].mean())})
     return pd.DataFrame(rows)
+
+
+def _ratio(num: float, den: float) -> float:
+    return num / den if den else float("nan")
 
 
 def interval_width_by_rows(sizes: Sequence[int], target: Hashable | None = None, do: dict | None = None,
