@@ -375,7 +375,7 @@ def test_interval_width_by_rows_and_plots():
     from bnrl.plots import plot_answer_draws, plot_interval_by_rows
 
     frame = interval_width_by_rows([50, 400, 3000], samples=200)
-    assert list(frame.columns) == ["n", "point", "mean", "sd", "lower", "upper", "width", "truth"]
+    assert list(frame.columns) == ["n", "edges", "point", "lower", "upper", "width", "truth"]
     assert frame["width"].is_monotonic_decreasing and frame.attrs["do"]
     ax = plot_interval_by_rows(frame)
     assert ax.get_xscale() == "log" and len(ax.lines) == 2

@@ -199,10 +199,13 @@ def _ratio(num: float, den: float) -> float:
 def interval_width_by_rows(sizes: Sequence[int], target: Hashable | None = None, do: dict | None = None,
                            evidence: dict | None = None, d: int = 6, edge_prob: float = 0.5, seed: int = 0,
                            samples: int = 500, level: float = 0.9) -> pd.DataFrame:
-    """One what-if query asked of models fitted (on the true DAG) to the first ``n`` rows of one SEM sample,
-    for each ``n`` in ``sizes``: columns ``n, point, mean, sd, lower, upper, width, truth``. By default the
-    target is the last node (in topological order) with an ancestor, set by ``do(first ancestor = 1)``."""
+    """One what-if query asked of models fitted on the TRUE DAG to the first ``n`` rows of one SEM sample, for
+    each ``n`` in ``sizes`` (:func:`bnrl.whatif.width_by_rows`), beside the true network's answer: columns
+    ``n, edges, point, lower, upper, width, truth``. By default the target is the last node (in topological
+    order) with an ancestor, set by ``do(first ancestor = 1)``."""
     import networkx as nx
+
+    from bnrl.whatif import width_by_rows
 
     ds = make_benchmark(d=d, n=int(max(sizes)), edge_prob=edge_prob, seed=seed)
     if target is None:
@@ -210,12 +213,11 @@ def interval_width_by_rows(sizes: Sequence[int], target: Hashable | None = None,
         target = next(v for v in reversed(order) if nx.ancestors(ds.dag, v))
         if do is None and evidence is None:
             do = {next(v for v in order if v in nx.ancestors(ds.dag, target)): 1.0}
-    truth = float(answer(LinearGaussianParams.from_weights(ds.weights), target, evidence, do)[0])
-    rows = []
-    for n in sizes:
-        post = LinearGaussianPosterior().fit(ds.dag, ds.data.iloc[: int(n)])
-        ans = post.query(target, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
-        rows.append({"n": int(n), **ans, "width": ans["upper"] - ans["lower"], "truth": truth})
-    frame = pd.DataFrame(rows)
+    frame = width_by_rows(sample=lambda n, _seed: ds.data.iloc[:n], learn=lambda _table: ds.dag,
+                          fit=lambda dag, table: LinearGaussianPosterior().fit(dag, table),
+                          ask=lambda post: post.query(target, evidence=evidence, do=do, samples=samples, level=level,
+                                                      seed=seed),
+                          sizes=sizes, seed=seed)
+    frame["truth"] = float(answer(LinearGaussianParams.from_weights(ds.weights), target, evidence, do)[0])
     frame.attrs.update(target=target, do=dict(do or {}), evidence=dict(evidence or {}))
     return frame
