@@ -164,7 +164,8 @@ class LinearGaussianPosterior:
         Raises :class:`~bnrl.errors.CyclicGraphError` for a graph with a cycle,
         :class:`~bnrl.errors.NodeMismatchError` when the data's columns are not the graph's nodes,
         :class:`~bnrl.errors.NonNumericColumnError` for a discrete (text, categorical or boolean) column and
-        :class:`~bnrl.errors.MissingValueError` for NaN / inf cells.
+        :class:`~bnrl.errors.MissingValueError` for NaN / inf cells; the table checks of
+        :func:`bnrl.data.loading.validate_frame` apply too (no constant column, at least as many rows as columns).
         """
         g = check_dag(dag, name="the graph")
         frame = _continuous_frame(data, list(g.nodes))
