@@ -545,6 +545,59 @@ def bench_control(
         typer.echo(f"wrote {write_shipped(summary, 'control_summary', _command_line(ctx))}")
 
 
+BAYESRL_AGENTS = ("psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle")
+LINEAR_AGENTS = ("psrl", "ce", "oracle")
+
+
+@app.command("bayesrl")
+def bayesrl_cmd(
+    env: str = typer.Option("riverswim", "--env", help="riverswim, deepsea or linear."),
+    agent: str = typer.Option("psrl", "--agent", help="psrl, psrl_hier (RiverSwim's hierarchical prior), rlsvi, "
+                                                      "ucrl2, qlearning or oracle; for linear: psrl, ce or oracle."),
+    episodes: int = typer.Option(500, "--episodes", help="Episodes to play."),
+    seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same log."),
+    out: Path = typer.Option(..., "--out", help="Run folder: log.csv and checkpoint.pt (a rerun resumes)."),
+    size: int = typer.Option(10, "--size", help="DeepSea's N."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Bayesian RL (Sec 3.4): one agent on one env; per-episode return and cumulative regret to OUT/log.csv."""
+    if env == "linear":
+        if agent not in LINEAR_AGENTS:
+            raise ConfigError(f"agent {agent!r} does not run on the linear task; choose one of "
+                              f"{', '.join(LINEAR_AGENTS)} (psrl is Thompson-sampling LQ control)")
+        from bnrl.experiments.bayesrl_linear import run_linear_logged
+
+        log = run_linear_logged(agent, episodes, seed, out, progress)
+    else:
+        import torch
+
+        from bnrl.experiments.bayesrl import ENVS, run_bayesrl
+
+        if env not in ENVS:
+            raise ConfigError(f"unknown env {env!r}; choose one of {', '.join(ENVS)}, linear")
+        _choices(agent, BAYESRL_AGENTS, "agent")
+        torch.set_num_threads(1)  # the tabular posteriors are tiny: one thread is fastest
+        log = run_bayesrl(env, agent, episodes, seed, out=out, progress=progress, size=size)
+    typer.echo(f"{agent} on {env}: {len(log)} episodes, cumulative regret {log['regret'].iloc[-1]:.2f}, mean "
+               f"return of the last {min(50, len(log))} {log['return'].tail(50).mean():.3f}; log in {out / 'log.csv'}")
+
+
+@bench_app.command("bayesrl", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def bench_bayesrl(ctx: typer.Context) -> None:
+    """RiverSwim regret (PSRL vs published, UCRL2, RLSVI, tuned Q-learning) and DeepSea learning times.
+
+    Runs benchmarks/bench_bayesrl.py with the options given (e.g. --quick, --seeds 20, --jobs 2, --no-hier).
+    """
+    import runpy
+
+    import bnrl
+
+    script = Path(bnrl.__file__).resolve().parents[1] / "benchmarks" / "bench_bayesrl.py"
+    if not script.exists():
+        raise ConfigError(f"{script} is missing: run `bnrl bench bayesrl` from a source checkout of bnrl")
+    runpy.run_path(str(script), run_name="bnrl_bench")["main"](list(ctx.args))
+
+
 @app.command("report")
 def report(
     notebooks: Path = typer.Option(Path("notebooks"), "--notebooks", help="Folder of NN_name.py notebooks."),

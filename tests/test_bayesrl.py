@@ -182,3 +182,99 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path, field, kwargs):
     (tmp_path / "checkpoint.pt").write_text("not a checkpoint")
     with pytest.raises(ConfigError, match="not a readable"):
         run_bayesrl("riverswim", "psrl", 10, seed=0, out=tmp_path)
+
+
+# --- the hierarchical river prior (NUTS) -------------------------------------------------------------------
+def test_move_counts_and_the_river_draws_are_valid_mdps():
+    from bnrl.models.river_prior import RiverPriorConfig, move_counts, river_dynamics
+
+    mdp = riverswim_mdp()
+    counts = np.round(mdp.P * 40)
+    moves = move_counts(counts)
+    np.testing.assert_allclose(moves.sum(-1), counts.sum(-1))
+    assert moves[2, 1].tolist() == [2.0, 24.0, 14.0]  # right in the interior: 0.05 / 0.6 / 0.35 of 40
+    bad = np.zeros((6, 2, 6))
+    bad[0, 0, 3] = 1
+    with pytest.raises(ConfigError, match="at most one state"):
+        move_counts(bad)
+    dyn = river_dynamics(6, 2, RiverPriorConfig(num_samples=10, warmup_steps=10, first_fit=10_000))
+    P, R = dyn.sample_mdp(np.random.default_rng(0))
+    assert P.shape == (6, 2, 6) and R.shape == (6, 2)
+    np.testing.assert_allclose(P.sum(-1), 1.0)
+    assert np.all(P[2, :, [0, 4, 5]] == 0)  # a swim moves one state at most
+    with pytest.raises(ConfigError, match="pool_scale"):
+        RiverPriorConfig(pool_scale=0.0)
+
+
+def test_hierarchical_psrl_refits_by_nuts_with_an_arviz_summary():
+    import torch
+
+    from bnrl.bayesrl.psrl import PSRL
+    from bnrl.models.river_prior import RiverPriorConfig, arviz_summary, river_dynamics
+
+    torch.set_num_threads(1)
+    env = RiverSwimEnv()
+    dyn = river_dynamics(6, 2, RiverPriorConfig(num_samples=40, warmup_steps=50, first_fit=20), seed=0)
+    agent = PSRL(6, 2, 20, seed=0, dynamics=dyn)
+    env.reset(seed=0)
+    for _ in range(3):
+        s, _ = env.reset()
+        agent.begin_episode()
+        for h in range(20):
+            a = agent.act(h, s)
+            s2, r, *_ = env.step(a)
+            agent.observe(h, s, a, r, s2, False)
+            s = s2
+    assert [f["transitions"] for f in dyn.fits_] == [20, 40]  # refits when the data doubled
+    assert all(np.isfinite(f["max_r_hat"]) and f["min_ess_bulk"] > 0 for f in dyn.fits_)
+    summary = arviz_summary(dyn.last_mcmc_)
+    assert {"r_hat", "ess_bulk", "mean"} <= set(summary.columns)
+    assert any(i.startswith("kappa") for i in summary.index) and any(i.startswith("phi") for i in summary.index)
+
+
+# --- CLI and benchmark smoke tests -------------------------------------------------------------------------
+def test_cli_resumes_to_the_same_log_and_reports_bad_input(tmp_path):
+    import subprocess
+    import sys
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from bnrl.cli import app
+    from bnrl.errors import BnrlError
+
+    runner = CliRunner()
+
+    def bnrl(*args):
+        return runner.invoke(app, ["bayesrl", "--env", "deepsea", "--size", "4", "--agent", "psrl", "--seed", "3",
+                                   "--no-progress", *args])
+
+    assert bnrl("--episodes", "60", "--out", str(tmp_path / "a")).exit_code == 0
+    assert bnrl("--episodes", "50", "--out", str(tmp_path / "b")).exit_code == 0
+    again = bnrl("--episodes", "60", "--out", str(tmp_path / "b"))
+    assert again.exit_code == 0 and "60 episodes" in again.output
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "a" / "log.csv"), pd.read_csv(tmp_path / "b" / "log.csv"))
+    for args, match in ((["--agent", "ucrl2", "--episodes", "60", "--out", str(tmp_path / "b")], "agent="),
+                        (["--env", "linear", "--agent", "rlsvi", "--out", str(tmp_path / "c")], "linear"),
+                        (["--agent", "dqn", "--out", str(tmp_path / "c")], "agent")):
+        result = bnrl(*args)
+        assert isinstance(result.exception, BnrlError) and match in str(result.exception)
+    assert "--episodes" in runner.invoke(app, ["bayesrl", "--help"]).output
+    # the console entry point turns the error into one line and exit status 2
+    run = subprocess.run([sys.executable, "-m", "bnrl.cli", "bayesrl", "--agent", "dqn", "--out", str(tmp_path / "d")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and run.stderr.startswith("error:") and run.stderr.count("\n") == 1
+
+
+def test_bench_quick_smoke(tmp_path, root):
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    run = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_bayesrl.py"), "--quick", "--jobs", "1",
+                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = pd.read_csv(tmp_path / "bayesrl_quick.csv")
+    assert {"riverswim_psrl_regret", "psrl_time_over_numpy_loop", "riverswim_qlearning_over_psrl"} <= set(result["figure"])
+    assert (tmp_path / "bayesrl_qlearning_grid.csv").exists() and (tmp_path / "bayesrl_deepsea.csv").exists()

@@ -9,8 +9,9 @@ from bnrl.errors import ConfigError
 
 __all__ = ["AGENTS", "config_class", "make_agent"]
 
-#: Agent names: PSRL with the independent conjugate prior, RLSVI, UCRL2, epsilon-greedy Q-learning, the oracle.
-AGENTS: tuple[str, ...] = ("psrl", "rlsvi", "ucrl2", "qlearning", "oracle")
+#: Agent names: PSRL with the independent conjugate prior, PSRL with RiverSwim's hierarchical prior (NUTS),
+#: RLSVI, UCRL2, epsilon-greedy Q-learning and the oracle.
+AGENTS: tuple[str, ...] = ("psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle")
 
 
 def config_class(name: str):
@@ -19,6 +20,8 @@ def config_class(name: str):
         raise ConfigError(f"unknown agent {name!r}; choose one of {', '.join(AGENTS)}")
     if name == "psrl":
         from bnrl.bayesrl.psrl import PSRLConfig as cls
+    elif name == "psrl_hier":
+        from bnrl.models.river_prior import RiverPriorConfig as cls
     elif name == "rlsvi":
         from bnrl.bayesrl.rlsvi import RLSVIConfig as cls
     elif name == "ucrl2":
@@ -47,6 +50,11 @@ def make_agent(name: str, env, seed: int = 0, **options):
         from bnrl.bayesrl.psrl import PSRL
 
         return PSRL(S, A, H, config, seed=seed)
+    if name == "psrl_hier":
+        from bnrl.bayesrl.psrl import PSRL
+        from bnrl.models.river_prior import river_dynamics
+
+        return PSRL(S, A, H, seed=seed, dynamics=river_dynamics(S, A, config, seed=seed))
     if name == "rlsvi":
         from bnrl.bayesrl.rlsvi import RLSVI
 

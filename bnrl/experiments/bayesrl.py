@@ -62,7 +62,7 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     Parameters
     ----------
     env : {"riverswim", "deepsea"}
-    agent : {"psrl", "rlsvi", "ucrl2", "qlearning", "oracle"}
+    agent : {"psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle"}
     episodes : int
         Episodes to play (a resumed run plays the ones its checkpoint lacks).
     seed : int

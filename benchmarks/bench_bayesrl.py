@@ -1,0 +1,214 @@
+"""Bayesian RL on RiverSwim and DeepSea: regret of PSRL, its hierarchical prior, RLSVI, UCRL2, Q-learning, oracle.
+
+RiverSwim (Osband, Russo & Van Roy 2013, Table 1): cumulative regret after 10,000 steps (500 episodes of 20),
+20 seeds, mean and standard error, realised (``V* - return``, the log's ``regret``) and expected (``V* -
+V^pi`` of each episode's policy, ``expected_regret``: same mean, far less noise). Published beside it: PSRL
+68.8, UCRL2 1,260. Epsilon-greedy Q-learning is first tuned on a grid of epsilon x step size (5 seeds; the
+grid is written out) and run at the best cell. Also timed: the whole grid, each agent's cost per episode,
+and bnrl's PSRL against a plain NumPy PSRL loop written below, run in the same process.
+
+DeepSea (bsuite): N = 10, 20, 30; the learning time is the first episode at which the running share of bad
+episodes falls below 0.8 (bsuite's ``find_solution``), for PSRL and RLSVI (1,000 episodes) and tuned
+Q-learning (10,000).
+
+Writes benchmarks/results/bayesrl.csv (one row per figure, with its target and peer), bayesrl_riverswim.csv
+(per agent), bayesrl_qlearning_grid.csv, bayesrl_deepsea.csv, and the cells under
+benchmarks/results/bayesrl_grid/ (resumable). ``--quick`` runs a tiny version for the smoke test. Also
+``bnrl bench bayesrl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+OUT = Path(__file__).parent / "results"
+PUBLISHED = {"psrl": 68.8, "ucrl2": 1260.0}
+EPSILONS = (0.01, 0.05, 0.1, 0.2)
+STEP_SIZES = (0.05, 0.1, 0.3, 0.5)
+
+
+def run_cell(cell: dict) -> dict:
+    """One run: ``cell`` names env, agent, episodes, seed, size and Q-learning's epsilon / step size."""
+    import torch
+
+    from bnrl.envs.deepsea import solve_episode
+    from bnrl.experiments.bayesrl import run_bayesrl
+
+    torch.set_num_threads(1)
+    opts = {}
+    if cell["agent"] == "qlearning":
+        opts = {"epsilon": cell["epsilon"], "step_size": cell["step_size"]}
+    start = time.perf_counter()
+    log = run_bayesrl(cell["env"], cell["agent"], cell["episodes"], cell["seed"], size=cell["size"],
+                      agent_options=opts)
+    seconds = time.perf_counter() - start
+    out = {"final_regret": float(log["regret"].iloc[-1]), "final_expected_regret": float(log["expected_regret"].iloc[-1]),
+           "seconds": seconds, "seconds_per_episode": seconds / cell["episodes"]}
+    if cell["env"] == "deepsea":
+        solved = solve_episode(log["bad_episode"])
+        out["learning_time"] = float("nan") if solved is None else float(solved)
+        out["final_bad_share"] = float(log["bad_episode"].mean())
+    return out
+
+
+def numpy_psrl(seed: int, episodes: int) -> float:
+    """A plain NumPy PSRL on RiverSwim (the timing peer): same prior, same planning, no bnrl code."""
+    from bnrl.envs.riverswim import riverswim_mdp
+
+    mdp = riverswim_mdp()
+    P_true, R_true, H = mdp.P, mdp.R, mdp.horizon
+    S, A = R_true.shape
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((S, A, S))
+    n, rsum, rsq = np.zeros((S, A)), np.zeros((S, A)), np.zeros((S, A))
+    cum = np.cumsum(P_true, -1)
+    regret, v_star = 0.0, mdp.optimal_value
+    for _ in range(episodes):
+        g = rng.standard_gamma(1.0 / S + counts)
+        P = g / g.sum(-1, keepdims=True)
+        kappa = 1.0 + n
+        mu = rsum / kappa
+        shape = 1.0 + n / 2
+        rate = 0.1 + 0.5 * np.maximum(rsq - kappa * mu**2, 0.0)
+        tau = rng.gamma(shape, 1.0 / rate)
+        R = mu + rng.standard_normal((S, A)) / np.sqrt(kappa * tau)
+        V = np.zeros(S)
+        pol = np.zeros((H, S), dtype=int)
+        for h in range(H - 1, -1, -1):
+            Q = R + P @ V
+            pol[h] = Q.argmax(1)
+            V = Q.max(1)
+        s, total = 0, 0.0
+        for h in range(H):
+            a = pol[h, s]
+            r = R_true[s, a]
+            s2 = min(int(np.searchsorted(cum[s, a], rng.random(), side="right")), S - 1)
+            counts[s, a, s2] += 1
+            n[s, a] += 1
+            rsum[s, a] += r
+            rsq[s, a] += r * r
+            total += r
+            s = s2
+        regret += v_star - total
+    return regret
+
+
+def _mean_se(x: pd.Series) -> tuple[float, float]:
+    x = x.dropna()
+    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+
+
+def main(argv=None) -> pd.DataFrame:
+    from bnrl.experiments import run_grid
+    from bnrl.io import atomic_write_frame
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes for a smoke test")
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--backend", default="local", choices=["local", "ray"])
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--no-hier", action="store_true",
+                        help="leave out PSRL with the hierarchical prior (always left out with --quick)")
+    args = parser.parse_args(argv)
+    q = args.quick
+    seeds = list(range(2 if q else args.seeds))
+    episodes = 10 if q else 500
+    folder = args.out / ("bayesrl_grid_quick" if q else "bayesrl_grid")
+    base = {"env": "riverswim", "episodes": episodes, "size": 0, "epsilon": 0.0, "step_size": 0.0}
+
+    # 1. tune Q-learning's epsilon and step size (5 seeds), report the grid
+    tune = [dict(base, agent="qlearning", seed=s, epsilon=e, step_size=a)
+            for e in (EPSILONS[:2] if q else EPSILONS) for a in (STEP_SIZES[:2] if q else STEP_SIZES)
+            for s in seeds[:5]]
+    tuned = run_grid(run_cell, tune, folder, backend=args.backend, jobs=args.jobs, progress=not q)
+    qgrid = tuned.groupby(["epsilon", "step_size"])["final_regret"].agg(["mean", "sem"]).reset_index()
+    atomic_write_frame(qgrid, args.out / "bayesrl_qlearning_grid.csv", index=False)
+    best = qgrid.loc[qgrid["mean"].idxmin()]
+    eps, step = float(best["epsilon"]), float(best["step_size"])
+
+    # 2. RiverSwim: every agent x seed, timed as a whole
+    agents = ["oracle", "psrl", "ucrl2", "rlsvi", "qlearning"] + ([] if args.no_hier or q else ["psrl_hier"])
+    cells = [dict(base, agent=a, seed=s, **({"epsilon": eps, "step_size": step} if a == "qlearning" else {}))
+             for a in agents for s in seeds]
+    start = time.perf_counter()
+    river = run_grid(run_cell, cells, folder, backend=args.backend, jobs=args.jobs, progress=not q)
+    grid_seconds = time.perf_counter() - start
+    rows = []
+    for a in agents:
+        part = river[river["agent"] == a]
+        m, se = _mean_se(part["final_regret"])
+        me, see = _mean_se(part["final_expected_regret"])
+        rows.append({"agent": a, "seeds": len(part), "regret_mean": m, "regret_se": se, "expected_regret_mean": me,
+                     "expected_regret_se": see, "published": PUBLISHED.get(a, float("nan")),
+                     "cpu_seconds": part["seconds"].sum(), "ms_per_episode": 1e3 * part["seconds_per_episode"].mean()})
+    per_agent = pd.DataFrame(rows).set_index("agent")
+    atomic_write_frame(per_agent.reset_index(), args.out / "bayesrl_riverswim.csv", index=False)
+
+    # 3. bnrl's PSRL against the plain NumPy loop, same process, same episodes
+    from bnrl.experiments.bayesrl import run_bayesrl
+
+    reps = seeds[:2] if q else seeds[:5]
+    t0 = time.perf_counter()
+    for s in reps:
+        run_bayesrl("riverswim", "psrl", episodes, s)
+    t_bnrl = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    np_regret = [numpy_psrl(s, episodes) for s in reps]
+    t_numpy = time.perf_counter() - t0
+
+    # 4. DeepSea learning times
+    sizes = [4, 5] if q else [10, 20, 30]
+    ds_seeds = seeds[:1] if q else seeds[:2]
+    ds_cells = [dict(base, env="deepsea", agent=a, size=n, seed=s, episodes=(20 if q else 1000))
+                for a in ("psrl", "rlsvi") for n in sizes for s in ds_seeds]
+    ds_cells += [dict(base, env="deepsea", agent="qlearning", size=n, seed=s, episodes=(50 if q else 10000),
+                      epsilon=eps, step_size=step) for n in sizes for s in ds_seeds]
+    deep = run_grid(run_cell, ds_cells, folder, backend=args.backend, jobs=args.jobs, progress=not q)
+    deep_summary = deep.groupby(["agent", "size"]).agg(
+        runs=("seed", "size"), episodes=("episodes", "max"), solved_runs=("learning_time", lambda x: int(x.notna().sum())),
+        learning_time_mean=("learning_time", "mean"), final_bad_share=("final_bad_share", "mean"),
+        ms_per_episode=("seconds_per_episode", lambda x: 1e3 * x.mean())).reset_index()
+    atomic_write_frame(deep_summary, args.out / "bayesrl_deepsea.csv", index=False)
+
+    # 5. the figures, each beside its target and peer
+    pr = per_agent.loc["psrl"]
+    ql = per_agent.loc["qlearning"]
+    figures = [
+        ("riverswim_psrl_regret", pr["regret_mean"], "<= 70", "published PSRL 68.8"),
+        ("riverswim_psrl_expected_regret", pr["expected_regret_mean"], "<= 70", "published PSRL 68.8"),
+        ("riverswim_ucrl2_regret", per_agent.loc["ucrl2"]["regret_mean"], "reported", "published UCRL2 1260"),
+        ("riverswim_rlsvi_regret", per_agent.loc["rlsvi"]["regret_mean"], "reported", "PSRL"),
+        ("riverswim_qlearning_over_psrl", ql["regret_mean"] / pr["regret_mean"], ">= 15",
+         f"tuned Q-learning (epsilon {eps}, step {step})"),
+        ("riverswim_grid_seconds", grid_seconds, "< 60", f"{len(cells)} runs, {args.jobs} workers"),
+        ("psrl_time_over_numpy_loop", t_bnrl / t_numpy, "<= 3", f"plain NumPy PSRL, {len(reps)} runs, same process "
+         f"(its regret {np.mean(np_regret):.1f})"),
+    ]
+    if "psrl_hier" in per_agent.index:
+        hi = per_agent.loc["psrl_hier"]
+        figures += [("riverswim_hier_over_independent_expected_regret", hi["expected_regret_mean"] / pr["expected_regret_mean"],
+                     "< 1", "PSRL, independent prior"),
+                    ("riverswim_hier_ms_per_episode", hi["ms_per_episode"], "reported",
+                     f"independent PSRL {pr['ms_per_episode']:.2f} ms")]
+    for _, r in deep_summary.iterrows():
+        figures.append((f"deepsea_{r['agent']}_N{r['size']}_learning_time", r["learning_time_mean"],
+                        "<= 1000 (N=20)" if r["agent"] != "qlearning" else "fails within 10000",
+                        f"{r['solved_runs']}/{r['runs']} runs solved in {r['episodes']} episodes"))
+    result = pd.DataFrame(figures, columns=["figure", "value", "target", "peer"])
+    atomic_write_frame(result, args.out / ("bayesrl_quick.csv" if q else "bayesrl.csv"), index=False)
+    with pd.option_context("display.width", 160, "display.max_colwidth", 80):
+        print(per_agent.to_string(float_format=lambda v: f"{v:.2f}"))
+        print(qgrid.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        print(deep_summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+        print(result.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    return result
+
+
+if __name__ == "__main__":
+    main()
