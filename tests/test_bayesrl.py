@@ -20,6 +20,13 @@ def test_envs_pass_gymnasium_check_env(env):
     check_env(env, skip_render_check=True)
 
 
+def test_envs_are_registered_with_gymnasium():
+    from bnrl.envs import DEEPSEA_ENV_ID, RIVERSWIM_ENV_ID
+
+    assert gym.make(RIVERSWIM_ENV_ID).unwrapped.optimal_value == pytest.approx(RiverSwimEnv().optimal_value)
+    assert gym.make(DEEPSEA_ENV_ID, size=7).observation_space.n == 49
+
+
 def test_riverswim_is_the_issue_s_mdp_and_its_optimal_value_is_exact():
     mdp = riverswim_mdp()
     assert mdp.n_states == 6 and mdp.n_actions == 2 and mdp.horizon == 20 and mdp.initial_state == 0

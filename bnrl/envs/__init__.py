@@ -33,3 +33,14 @@ LINEAR_ENV_ID = "bnrl/DCMotor-v0"
 if LINEAR_ENV_ID not in _gym.registry:
     _gym.register(id=LINEAR_ENV_ID, entry_point="bnrl.envs.linear_control:DCMotorEnv")
 __all__ += ["LINEAR_ENV_ID", "DCMotorEnv", "motor_matrices", "motor_prior"]
+
+# The tabular Bayesian RL envs (issue 11): RiverSwim and DeepSea, registered with Gymnasium.
+from bnrl.envs.deepsea import DeepSeaEnv  # noqa: E402
+from bnrl.envs.riverswim import RiverSwimEnv  # noqa: E402
+
+RIVERSWIM_ENV_ID, DEEPSEA_ENV_ID = "bnrl/RiverSwim-v0", "bnrl/DeepSea-v0"
+if RIVERSWIM_ENV_ID not in _gym.registry:
+    _gym.register(id=RIVERSWIM_ENV_ID, entry_point="bnrl.envs.riverswim:RiverSwimEnv")
+if DEEPSEA_ENV_ID not in _gym.registry:
+    _gym.register(id=DEEPSEA_ENV_ID, entry_point="bnrl.envs.deepsea:DeepSeaEnv")
+__all__ += ["DEEPSEA_ENV_ID", "RIVERSWIM_ENV_ID", "DeepSeaEnv", "RiverSwimEnv"]
