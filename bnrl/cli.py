@@ -203,7 +203,8 @@ def learn_cmd(
     iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
     time_budget: float | None = typer.Option(None, "--time-budget", help="RLSS wall-time budget in seconds."),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="RLSS checkpoint file: resumes if it exists."),
-    progress: bool = typer.Option(False, "--progress/--no-progress", help="Show a progress bar."),
+    progress: bool | None = typer.Option(None, "--progress/--no-progress", help="Show a progress bar "
+                                         "(default: when stderr is a terminal)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time; optionally save the
@@ -224,7 +225,7 @@ def learn_cmd(
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
         _check_kind(path, kind)
     result = learn_table(kind, table, method=method, seed=seed, score=score, equivalent_sample_size=ess,
-                         progress=progress, n_iterations=iterations, time_budget_s=time_budget,
+                         progress=sys.stderr.isatty() if progress is None else progress, n_iterations=iterations, time_budget_s=time_budget,
                          checkpoint=checkpoint)
     report = {"method": result.method, "data_type": kind, "edges": result.graph.number_of_edges(),
               "seconds": round(result.seconds, 3), "is_cpdag": result.is_cpdag}

@@ -184,3 +184,20 @@ def test_cpt_posterior_on_learnt_dag_and_bif_round_trip(asia, tmp_path):
     np.testing.assert_allclose(ans["point"].to_numpy(), exact.iloc[:, 0].to_numpy(), atol=0.02)
     with pytest.raises(ConfigError):
         save_model(post, tmp_path / "m.json")
+
+
+def test_compare_graphs_and_width_by_rows(asia):
+    from bnrl.whatif import compare_graphs, fit_model, width_by_rows
+
+    net, true, df = asia
+    est = nx.DiGraph([("tub", "asia"), ("smoke", "lung"), ("asia", "xray")])
+    est.add_nodes_from(true.nodes)
+    status = compare_graphs(est, true).set_index(["source", "target"])["status"]
+    assert status[("tub", "asia")] == "reversed" and status[("smoke", "lung")] == "correct"
+    assert status[("asia", "xray")] == "extra" and status[("smoke", "bronc")] == "missing"
+    assert (status == "missing").sum() == true.number_of_edges() - 2
+    frame = width_by_rows(sample=lambda n, seed: sample_network(net, n, seed=seed),
+                          learn=lambda t: true, fit=lambda g, t: fit_model(g, t, "discrete"),
+                          ask=lambda p: p.query("lung", do={"smoke": "yes"}, samples=200).loc[["yes"]],
+                          sizes=[200, 3200])
+    assert list(frame.n) == [200, 3200] and frame.width.iloc[1] < frame.width.iloc[0] / 2
