@@ -285,3 +285,28 @@ def test_bench_quick_smoke(tmp_path, root):
     result = pd.read_csv(tmp_path / "bayesrl_quick.csv")
     assert {"riverswim_psrl_regret", "psrl_time_over_numpy_loop", "riverswim_qlearning_over_psrl"} <= set(result["figure"])
     assert (tmp_path / "bayesrl_qlearning_grid.csv").exists() and (tmp_path / "bayesrl_deepsea.csv").exists()
+
+
+def test_snapshots_curves_and_plots():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from bnrl.experiments.bayesrl import posterior_snapshots, regret_curves
+    from bnrl.models.dynamics_plots import (
+        plot_regret_curves,
+        plot_rollout_returns,
+        plot_transition_posteriors,
+    )
+
+    snaps = posterior_snapshots([3, 0], seed=1)
+    assert sorted(snaps) == [0, 3]
+    assert snaps[0].counts_.sum() == 0 and snaps[3].counts_.sum() == 60
+    curves = regret_curves("riverswim", ["oracle", "psrl"], 5, [0, 1])
+    assert len(curves) == 20 and set(curves["agent"]) == {"oracle", "psrl"}
+    mdp = riverswim_mdp()
+    returns = mdp.sample_returns(mdp.optimal_policy(), 4000, seed=0)
+    assert returns.mean() == pytest.approx(mdp.optimal_value, abs=4 * returns.std() / np.sqrt(4000))
+    assert plot_transition_posteriors(snaps).axes
+    assert plot_regret_curves(curves).axes
+    roll = snaps[3].rollouts(mdp.optimal_policy(), 50, 20, seed=0)
+    assert plot_rollout_returns(roll, returns).axes

@@ -79,6 +79,18 @@ class TabularMDP:
         """A greedy optimal policy ``[H, S]`` (ties to the lowest action)."""
         return greedy_policy(self.solve()[0])
 
+    def sample_returns(self, policy: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+        """Returns of ``n`` episodes of the deterministic policy ``[H, S]`` in this MDP (Monte Carlo)."""
+        rng = np.random.default_rng(seed)
+        cum = np.cumsum(self.P, -1)
+        s = np.full(int(n), int(self.initial_state))
+        total = np.zeros(int(n))
+        for h in range(self.horizon):
+            a = np.asarray(policy)[h, s]
+            total += self.R[s, a]
+            s = np.minimum((cum[s, a] < rng.random(int(n))[:, None]).sum(-1), self.n_states - 1)
+        return total
+
     def policy_value(self, policy: np.ndarray) -> float:
         """V^pi_0(initial_state) of a deterministic time-dependent policy ``[H, S]`` (eq. 2)."""
         return float(policy_value(self.P, self.R, policy)[0, self.initial_state])

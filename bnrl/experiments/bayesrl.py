@@ -29,7 +29,7 @@ from bnrl.bayesrl.agents import AGENTS, make_agent
 from bnrl.errors import ConfigError
 from bnrl.io import atomic_torch_save, atomic_write_frame
 
-__all__ = ["AGENTS", "ENVS", "make_tabular_env", "run_bayesrl"]
+__all__ = ["AGENTS", "ENVS", "make_tabular_env", "posterior_snapshots", "regret_curves", "run_bayesrl"]
 
 ENVS: tuple[str, ...] = ("riverswim", "deepsea")
 _FORMAT = "bnrl-bayesrl-checkpoint-1"
@@ -151,3 +151,47 @@ def _load(path: Path, meta: dict) -> dict:
             raise ConfigError(f"checkpoint {path} was written for {field}={got.get(field)!r}, not "
                               f"{meta[field]!r}; use the same {field} or another --out folder")
     return state
+
+
+def regret_curves(env: str, agents, episodes: int, seeds, size: int = 10, agent_options: dict | None = None,
+                  progress: bool = False) -> pd.DataFrame:
+    """Long table of every (agent, seed) run's log: columns ``agent, seed`` plus the log's columns.
+
+    ``agent_options`` maps an agent name to its config fields. Feeds
+    :func:`bnrl.models.dynamics_plots.plot_regret_curves`.
+    """
+    frames = []
+    for agent in agents:
+        for seed in seeds:
+            log = run_bayesrl(env, agent, episodes, seed, size=size, progress=progress,
+                              agent_options=(agent_options or {}).get(agent))
+            frames.append(log.assign(agent=agent, seed=seed))
+    return pd.concat(frames, ignore_index=True)
+
+
+def posterior_snapshots(episodes, seed: int = 0):
+    """PSRL's independent posterior on RiverSwim after each count of episodes in ``episodes`` (sorted).
+
+    Returns ``{episodes_seen: TabularPosterior}`` (deep copies), the data behind the prior-to-posterior
+    small multiples of notebook 07.
+    """
+    import copy
+
+    marks = sorted({_check_int("episodes", e, 0) for e in episodes})
+    env_obj = make_tabular_env("riverswim")
+    learner = make_agent("psrl", env_obj, seed=seed)
+    env_obj.reset(seed=seed)
+    out = {}
+    for ep in range(marks[-1] + 1):
+        if ep in marks:
+            out[ep] = copy.deepcopy(learner.dynamics)
+        if ep == marks[-1]:
+            break
+        s, _ = env_obj.reset()
+        learner.begin_episode()
+        for h in range(env_obj.horizon):
+            a = learner.act(h, s)
+            s2, r, terminated, truncated, _ = env_obj.step(a)
+            learner.observe(h, s, a, r, s2, terminated)
+            s = s2
+    return out
