@@ -21,7 +21,8 @@ its error); and the ratio of each agent's regret at T to certainty equivalence's
 Cells run through ``bnrl.experiments.run_grid`` (resumable under ``--work``). Writes
 ``benchmarks/results/lq.csv`` (the summary) and ``benchmarks/results/lq_curves.csv`` (mean and standard error
 of regret per episode), atomically. Usage: ``python benchmarks/bench_lq.py [--seeds 10] [--steps 10000]
-[--jobs 1] [--quick]``; ``--quick`` runs 2 seeds for 400 steps (a smoke test).
+[--variants psrl ce] [--jobs 1] [--quick]``; ``--quick`` runs 2 seeds for 400 steps (a smoke test); another
+``--steps`` writes ``lq_T<steps>.csv``.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--steps", type=int, default=10_000, help="plant steps per run (a multiple of 50)")
     parser.add_argument("--fit-from", type=int, default=500, help="first T of the log-log fit")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="2 seeds, 400 steps: a smoke test")
     parser.add_argument("--work", type=Path, default=RESULTS / "lq_cells")
@@ -107,10 +109,10 @@ def main(argv=None) -> None:
     seeds, steps, fit_from = (2, 400, 100) if args.quick else (args.seeds, args.steps, args.fit_from)
     if steps % 50:
         parser.error("--steps must be a multiple of the 50-step episode")
-    cells = [{**c, "episodes": steps // 50} for c in grid(variant=list(VARIANTS), seed=list(range(seeds)))]
+    cells = [{**c, "episodes": steps // 50} for c in grid(variant=args.variants, seed=list(range(seeds)))]
     frame = run_grid(lq_cell, cells, args.work / ("quick" if args.quick else "full"), jobs=args.jobs)
     table, curves = summarize(frame, fit_from)
-    name = "lq_quick" if args.quick else "lq"
+    name = "lq_quick" if args.quick else ("lq" if steps == 10_000 else f"lq_T{steps}")
     atomic_write_frame(table, args.out / f"{name}.csv", index=False)
     atomic_write_frame(curves, args.out / f"{name}_curves.csv", index=False)
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))

@@ -247,3 +247,21 @@ def test_bench_quick_runs_in_a_subprocess(tmp_path, root):
     assert (table.set_index("agent").loc["oracle", "regret_T"] == 0) and (table["regret_T"] >= 0).all()
     curves = pd.read_csv(tmp_path / "lq_quick_curves.csv")
     assert len(curves) == 4 * 8 and {"regret_mean", "regret_se", "gain_error_mean"} <= set(curves.columns)
+
+
+def test_controllers_under_posterior_draws_play_the_true_motor():
+    from bnrl.bayesrl.lq import closed_loops_under_draws, nominal_gain, run_lq_result, true_closed_loop
+
+    run = run_lq_result(agent="psrl", episodes=6, seed=0, gain_draws=20)
+    assert run.dynamics.n_transitions_ == 6 * 50 and len(run.frame) == 6
+    env = DCMotorEnv()
+    K_star = lqr_gain(env.A, env.B, env.Q, env.R)[0]
+    path, ret = true_closed_loop(K_star, (0.5, 0.0), horizon=50, seed=1)
+    assert path.shape == (51, 2) and np.array_equal(path[0], [0.5, 0.0]) and abs(path[-1, 0]) < 0.1
+    gains, paths, returns = closed_loops_under_draws(run.dynamics, n=5, x0=(0.5, 0.0), seed=1)
+    assert gains.shape == (5, 1, 2) and paths.shape == (5, 51, 2) and returns.shape == (5,)
+    assert np.all(np.abs(returns - ret) < 0.05 * abs(ret))  # same disturbances: near the oracle after 6 episodes
+    prior = LinearGaussianDynamics(2, 1, **motor_prior())
+    spread_prior = closed_loops_under_draws(prior, n=20, seed=1)[0][:, 0, 0].std()
+    assert gains[:, 0, 0].std() < spread_prior
+    assert nominal_gain().shape == (1, 2) and np.all(nominal_gain() > 0)

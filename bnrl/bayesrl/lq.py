@@ -49,7 +49,8 @@ from bnrl.errors import CheckpointError, ConfigError, DataError
 from bnrl.io import atomic_torch_save, load_torch_checkpoint
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 
-__all__ = ["AGENTS", "LQConfig", "ce_gain", "lqr_gain", "run_lq", "thompson_gain", "usable_gain"]
+__all__ = ["AGENTS", "LQConfig", "LQRun", "ce_gain", "closed_loops_under_draws", "lqr_gain", "nominal_gain",
+           "play_episode", "run_lq", "run_lq_result", "thompson_gain", "true_closed_loop", "usable_gain"]
 
 #: The agents by name: Thompson sampling ("psrl"), certainty equivalence, and the oracle.
 AGENTS: tuple[str, ...] = ("psrl", "ce", "oracle")
@@ -161,6 +162,47 @@ def ce_gain(model: LinearGaussianDynamics, Q, R, previous: np.ndarray) -> tuple[
     return (found[0], "mean") if found is not None else (previous, "previous")
 
 
+def nominal_gain(prior_weight_sd: float = 0.5) -> np.ndarray:
+    """The LQR gain of the prior mean (the nominal motor): the warm-up controller and the first fallback."""
+    A, B = LinearGaussianDynamics(2, 1, **motor_prior(prior_weight_sd)).mean()
+    env = DCMotorEnv()
+    return lqr_gain(A.numpy(), B.numpy(), env.Q, env.R)[0]
+
+
+def closed_loops_under_draws(model: LinearGaussianDynamics, n: int = 8, x0=(0.5, 0.0), horizon: int = 50,
+                             seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What Thompson sampling would do with each of ``n`` posterior draws: ``(gains [k, 1, 2], trajectories
+    [k, horizon + 1, 2], returns [k])`` of the *true* plant from ``x0`` under each usable draw's LQR gain,
+    every trajectory with the same disturbances (one env seed). Unusable draws are left out (``k <= n``)."""
+    n = check_int("n", n, minimum=1)
+    draws = model.posterior_samples(n, seed=seed)
+    env = DCMotorEnv(horizon=horizon)
+    gains, paths, returns = [], [], []
+    for A, B in zip(draws["A"].numpy(), draws["B"].numpy(), strict=True):
+        found = usable_gain(A, B, env.Q, env.R)
+        if found is not None:
+            path, total = true_closed_loop(found[0], x0, horizon, seed)
+            gains.append(found[0])
+            paths.append(path)
+            returns.append(total)
+    return np.array(gains), np.array(paths), np.array(returns)
+
+
+def true_closed_loop(K, x0=(0.5, 0.0), horizon: int = 50, seed: int = 0) -> tuple[np.ndarray, float]:
+    """The true motor from ``x0`` under ``u = -K x`` (clipped) for ``horizon`` steps with the disturbances of
+    env seed ``seed``: ``(trajectory [horizon + 1, 2], return)``."""
+    env = DCMotorEnv(horizon=horizon)
+    env.reset(seed=seed)
+    x, _ = env.reset(options={"state": np.asarray(x0, dtype=float)})
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    path, total = [x], 0.0
+    for _ in range(horizon):
+        x, r, *_ = env.step(np.clip(-K @ x, -env.u_max, env.u_max))
+        path.append(x)
+        total += r
+    return np.array(path), total
+
+
 # --- one episode --------------------------------------------------------------------------------------
 def play_episode(env: DCMotorEnv, K: np.ndarray, dither: np.ndarray | None = None):
     """Play ``u = -K x (+ dither[t])``, clipped, for one episode: ``(states, controls, next_states, return,
@@ -223,6 +265,14 @@ def _load(path: Path, meta: dict) -> dict:
 
 
 # --- the loop -----------------------------------------------------------------------------------------
+@dataclass
+class LQRun:
+    """What :func:`run_lq_result` returns: the per-episode ``frame`` and the final ``dynamics`` posterior."""
+
+    frame: pd.DataFrame
+    dynamics: LinearGaussianDynamics
+
+
 def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
     """Play ``config.episodes`` episodes; one row per episode.
 
@@ -232,6 +282,11 @@ def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
     ``redraws`` (Thompson draws tried), ``gain_source``, ``K_theta``, ``K_omega`` (the gain played) and
     ``gain_mean``, ``gain_lower``, ``gain_upper`` (the motor gain's posterior after the episode).
     """
+    return run_lq_result(config, **overrides).frame
+
+
+def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
+    """:func:`run_lq`, also returning the agent's final posterior (the prior for the oracle, which learns nothing)."""
     cfg = LQConfig(**{**asdict(config or LQConfig()), **overrides}) if overrides or config is None else config
     cfg = _check(cfg)
     env, oracle_env = DCMotorEnv(horizon=cfg.horizon), DCMotorEnv(horizon=cfg.horizon)
@@ -294,4 +349,4 @@ def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
                 _save(ckpt, meta, model, generator, env, oracle_env, previous, rows)
     finally:
         bar.close()
-    return pd.DataFrame(rows)
+    return LQRun(pd.DataFrame(rows), model)

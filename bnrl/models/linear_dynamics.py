@@ -247,16 +247,21 @@ def linear_dynamics_model(states, controls, next_states=None, prior: NIG | None 
 
 
 def fit_nuts(dynamics: LinearGaussianDynamics, states, controls, next_states, num_samples: int = 300,
-             warmup_steps: int | None = None, num_chains: int = 2, seed: int = 0, progress: bool = False):
+             warmup_steps: int | None = None, num_chains: int = 2, full_mass: bool = True, jit_compile: bool = False,
+             seed: int = 0, progress: bool = False):
     """NUTS over :func:`linear_dynamics_model` on the same data and prior: returns the ``pyro.infer.MCMC``
     (``arviz.from_pyro(mcmc, log_likelihood=False)`` summarises it; R-hat needs ``num_chains >= 2``, which
-    Pyro runs as parallel processes). The sampling check of the closed form, not a fast path."""
+    Pyro runs as parallel processes where CPUs allow). ``full_mass``: adapt a dense mass matrix, for the
+    strongly correlated coefficients of closed-loop data; ``jit_compile`` pays a compile for cheaper steps
+    (worth it on long chains). The sampling check of the closed form, not a fast
+    path."""
     from pyro.infer import MCMC, NUTS
 
     z, y = dynamics.design(states, controls, next_states)
     x, u = z[:, : dynamics.n_state], z[:, dynamics.n_state:]
     pyro.set_rng_seed(int(seed))
-    kernel = NUTS(linear_dynamics_model, jit_compile=False)
+    kernel = NUTS(linear_dynamics_model, full_mass=bool(full_mass), jit_compile=bool(jit_compile),
+                  ignore_jit_warnings=True)
     mcmc = MCMC(kernel, num_samples=_dim("num_samples", num_samples),
                 warmup_steps=num_samples if warmup_steps is None else _dim("warmup_steps", warmup_steps),
                 num_chains=_dim("num_chains", num_chains), disable_progbar=not progress)
