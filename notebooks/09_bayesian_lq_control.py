@@ -58,7 +58,7 @@ pd.DataFrame({"true [A | B]": list(np.round(np.hstack([env.A, env.B]), 4)),
 # variance (`bnrl.models.linear_dynamics.LinearGaussianDynamics`, through `bnrl.models.nig`): the per-output
 # form of the matrix-normal prior. Before any data, the posterior-predictive rollouts of the nominal
 # controller spread widely: the prior allows motors from dead to twice as strong, and even a motor wired
-# backwards.
+# backwards, under which the nominal controller runs away (the band leaves the plot).
 
 # %%
 prior = LinearGaussianDynamics(2, 1, **motor_prior())
@@ -68,7 +68,9 @@ true_path, _ = true_closed_loop(nominal_gain(), x0, seed=0)  # the true motor, u
 bands = rollout_bands(prior.rollouts(x0, 50, n=n_roll, gain=nominal_gain(), u_max=12.0, seed=0), level=0.9,
                       state_names=["angle error (rad)", "speed (rad/s)"])
 fig = plot_rollout_bands(bands, truth=true_path, label="prior predictive")
-fig.suptitle("the nominal controller, predicted under the prior (90% band) and on the true motor")
+fig.axes[0].set_ylim(-1.5, 1.5)
+fig.axes[1].set_ylim(-6, 6)
+fig.suptitle("the nominal controller, predicted under the prior (90% band; some draws run away) and on the true motor")
 plt.tight_layout()
 plt.show()
 
@@ -161,16 +163,24 @@ seeds = range(scaled(full=10, quick=2))
 runs = pd.concat([run_lq(agent=a, episodes=episodes, seed=s, gain_draws=20).assign(agent=a, seed=s)
                   for a in ("psrl", "ce", "oracle") for s in seeds])
 stats = runs.groupby(["agent", "steps"])["regret"].agg(["mean", "sem"]).reset_index().fillna(0.0)
+# after the commissioning episode: the regret added since, against the steps since (log-log)
+runs["added"] = runs["regret"] - runs.groupby(["agent", "seed"])["regret"].transform("first")
+added = runs[runs.steps > 50].groupby(["agent", "steps"])["added"].mean().reset_index()
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
 for a, label in [("psrl", "Thompson sampling"), ("ce", "certainty equivalence"), ("oracle", "oracle")]:
     part = stats[stats.agent == a]
-    for ax in axes:
-        ax.plot(part.steps, part["mean"], label=label)
-        ax.fill_between(part.steps, part["mean"] - part["sem"], part["mean"] + part["sem"], alpha=0.25)
-axes[0].set(xlabel="plant steps T", ylabel="cumulative regret")
-axes[1].set(xscale="log", yscale="symlog", xlabel="plant steps T (log)", ylabel="cumulative regret (log)",
-            title="slope 0.5 = sqrt(T) growth")
+    axes[0].plot(part.steps, part["mean"], label=label)
+    axes[0].fill_between(part.steps, part["mean"] - part["sem"], part["mean"] + part["sem"], alpha=0.25)
+    late = added[(added.agent == a) & (added.added > 0)]
+    if len(late):
+        axes[1].loglog(late.steps - 50, late.added, label=label)
+t = np.array([50.0, (episodes - 1) * 50.0])
+reference = added[added.agent == "psrl"].added.iloc[0] if (added.agent == "psrl").any() else 1e-3
+axes[1].loglog(t, reference * np.sqrt(t / t[0]), "k:", label="sqrt(T) slope")
+axes[0].set(xlabel="plant steps T", ylabel="cumulative regret (mean ± s.e.)")
+axes[1].set(xlabel="plant steps since commissioning", ylabel="regret added since commissioning")
 axes[0].legend()
+axes[1].legend(fontsize=8)
 plt.tight_layout()
 plt.show()
 stats.groupby("agent").tail(1)
