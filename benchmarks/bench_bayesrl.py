@@ -116,6 +116,8 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--ship", action="store_true",
+                        help="also write the summaries to data/results/ (bnrl.experiments.shipped) for the notebook")
     parser.add_argument("--no-hier", action="store_true",
                         help="leave out PSRL with the hierarchical prior (always left out with --quick)")
     args = parser.parse_args(argv)
@@ -212,6 +214,15 @@ def main(argv=None) -> pd.DataFrame:
                         f"{r['solved_runs']}/{r['runs']} runs solved in {r['episodes']} episodes"))
     result = pd.DataFrame(figures, columns=["figure", "value", "target", "peer"])
     atomic_write_frame(result, args.out / ("bayesrl_quick.csv" if q else "bayesrl.csv"), index=False)
+    if args.ship and not q:
+        import sys
+
+        from bnrl.experiments.shipped import write_shipped
+
+        command = "python benchmarks/bench_bayesrl.py " + " ".join(sys.argv[1:] if argv is None else argv)
+        for frame, name in ((result, "bayesrl"), (per_agent.reset_index(), "bayesrl_riverswim"),
+                            (qgrid, "bayesrl_qlearning_grid"), (deep_summary, "bayesrl_deepsea")):
+            write_shipped(frame, name, command, note="times measured on a 2-core machine shared with other jobs")
     with pd.option_context("display.width", 160, "display.max_colwidth", 80):
         print(per_agent.to_string(float_format=lambda v: f"{v:.2f}"))
         print(qgrid.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
