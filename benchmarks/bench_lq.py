@@ -12,8 +12,9 @@ nominal controller plus a probing voltage) plays ``--steps`` plant steps as
 
 Regret is against the oracle on the same starts and disturbances (see :mod:`bnrl.bayesrl.lq`). Reported per
 agent (mean and standard error over seeds): regret at T; the log-log slope of the mean regret curve over
-T in [``--fit-from``, ``--steps``], raw and after the warm-up episode (``R(T) - R(T_w)`` against ``T - T_w``;
-sqrt(T) growth is a slope of 0.5, linear growth a slope of 1); ``late_to_early``, the regret added in the
+T in [``--fit-from``, ``--steps``] (default: the last decade, [T/10, T]), raw and after the warm-up episode
+(``R(T) - R(T_w)`` against ``T - T_w``; sqrt(T) growth is a slope of 0.5, linear growth a slope of 1), the
+latter with a 90% bootstrap interval over seeds; ``late_to_early``, the regret added in the
 second half of the run over that added in the first half after the warm-up (0.41 for sqrt(T), 1 for linear);
 the relative gain error ``|K - K*| / |K*|`` at 10% of the run and at its end (a controller that stalls keeps
 its error); and the ratio of each agent's regret at T to certainty equivalence's.
@@ -78,9 +79,14 @@ def summarize(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, pd.Data
         half, tenth = reg.shape[1] // 2, max(reg.shape[1] // 10, 1)
         early = reg[:, half - 1] - (reg[:, w - 1] if w > 0 else 0.0)
         late = reg[:, -1] - reg[:, half - 1]
+        rng = np.random.default_rng(0)
+        boot = [loglog_slope(steps[after] - h * w, (r := reg[rng.integers(0, len(reg), len(reg))].mean(0))[after]
+                             - (r[w - 1] if w > 0 else 0.0)) for _ in range(200)]
+        lo, hi = np.nanquantile(boot, [0.05, 0.95]) if np.isfinite(boot).any() else (np.nan, np.nan)
         rows.append({"agent": variant, "seeds": len(reg), "T": int(steps[-1]), "regret_T": mean[-1], "regret_T_se": se[-1],
                      "slope_raw": loglog_slope(steps[tail], mean[tail]),
                      "slope_after_warmup": loglog_slope(steps[after] - h * w, mean[after] - base),
+                     "slope_after_warmup_lo": lo, "slope_after_warmup_hi": hi,
                      "late_to_early": float(late.mean() / early.mean()) if early.mean() > 0 else float("nan"),
                      "gain_error_10pct": float(err[:, tenth - 1].mean()), "gain_error_end": float(err[:, -1].mean()),
                      "worst_seed_regret_T": float(reg[:, -1].max())})
@@ -99,7 +105,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--steps", type=int, default=10_000, help="plant steps per run (a multiple of 50)")
-    parser.add_argument("--fit-from", type=int, default=500, help="first T of the log-log fit")
+    parser.add_argument("--fit-from", type=int, default=None, help="first T of the log-log fit (default T/10)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="2 seeds, 400 steps: a smoke test")
@@ -107,6 +113,7 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     seeds, steps, fit_from = (2, 400, 100) if args.quick else (args.seeds, args.steps, args.fit_from)
+    fit_from = steps // 10 if fit_from is None else fit_from
     if steps % 50:
         parser.error("--steps must be a multiple of the 50-step episode")
     cells = [{**c, "episodes": steps // 50} for c in grid(variant=args.variants, seed=list(range(seeds)))]

@@ -12,6 +12,14 @@ the motor's voltage limit, and the clipped voltage is what it learns from):
 * ``oracle`` -- the LQR gain of the true ``(A, B)``; with the env's terminal cost ``x_H' P* x_H`` it is the
   exactly optimal policy of every episode, the reference for regret.
 
+**Commissioning.** The learners' first ``warmup_episodes`` (default 1) play the nominal motor's gain plus a
+white probing voltage (sd ``warmup_sd``). Closed-loop data alone, ``u = -K x``, leave the direction
+``[K, -I]`` of ``(A, B)`` at its prior width; a draw from the broad prior can then flip the gain's sign and
+hold the motor at its voltage limit for a whole episode, a cost no later learning repays. The probing episode
+identifies all of ``(A, B)`` roughly, as commissioning a drive does (and as the LQ-learning analyses assume
+with an initial stabilising controller). ``bench_lq`` measures Thompson sampling without it
+(``psrl_no_warmup``). The oracle needs none.
+
 **Draws that cannot be controlled.** A draw is *usable* when ``scipy.linalg.solve_discrete_are`` returns a
 finite solution and the gain stabilises the drawn model (spectral radius of ``A - B K`` below 1): exactly
 when the drawn pair is stabilisable (and detectable through ``Q > 0``). Thompson sampling redraws up to
