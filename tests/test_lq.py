@@ -236,6 +236,15 @@ def test_runner_bad_arguments_name_the_field(tmp_path, kwargs, field):
 def test_config_bad_values_name_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         run_lq(LQConfig(**kwargs))
+    with pytest.raises(ConfigError, match=field):
+        run_lq(**kwargs)
+
+
+def test_run_lq_refuses_unknown_options_and_non_configs():
+    with pytest.raises(ConfigError, match="unknown option\\(s\\) \\['horizn'\\]"):
+        run_lq(horizn=5)
+    with pytest.raises(ConfigError, match="must be an LQConfig"):
+        run_lq({"agent": "psrl"})
 
 
 def test_bench_quick_runs_in_a_subprocess(tmp_path, root):

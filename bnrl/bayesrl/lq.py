@@ -99,8 +99,6 @@ _RESUMABLE = ("episodes", "checkpoint", "checkpoint_every", "progress")
 
 
 def _check(cfg: LQConfig) -> LQConfig:
-    if not isinstance(cfg, LQConfig):
-        raise ConfigError(f"config must be an LQConfig, got {type(cfg).__name__}")
     check_choice("agent", cfg.agent, AGENTS, hint="psrl is Thompson sampling")
     for name in ("episodes", "horizon", "max_redraws", "gain_draws", "checkpoint_every"):
         check_int(name, getattr(cfg, name), minimum=1)
@@ -295,15 +293,17 @@ def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
 
 def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
     """:func:`run_lq`, also returning the agent's final posterior (the prior for the oracle, which learns nothing)."""
-    cfg = LQConfig(**{**asdict(config or LQConfig()), **overrides}) if overrides or config is None else config
-    cfg = _check(cfg)
+    if config is not None and not isinstance(config, LQConfig):
+        raise ConfigError(f"config must be an LQConfig (or None), got {type(config).__name__}")
+    unknown = sorted(set(overrides) - set(LQConfig.__dataclass_fields__))
+    if unknown:
+        raise ConfigError(f"unknown option(s) {unknown}; LQConfig's fields are {sorted(LQConfig.__dataclass_fields__)}")
+    cfg = _check(LQConfig(**{**asdict(config or LQConfig()), **overrides}))
     env, oracle_env = DCMotorEnv(horizon=cfg.horizon), DCMotorEnv(horizon=cfg.horizon)
     Q, R, v_star = env.Q, env.R, env.optimal_value()
     K_star, _ = lqr_gain(env.A, env.B, Q, R)  # only the oracle (and the regret's twin) reads the true A, B
     model = LinearGaussianDynamics(2, 1, **motor_prior(cfg.prior_weight_sd))
-    prior_A, prior_B = model.mean()
-    nominal = lqr_gain(prior_A.numpy(), prior_B.numpy(), Q, R)[0]  # the nominal motor must be controllable
-    previous = nominal
+    previous = nominal = nominal_gain(cfg.prior_weight_sd)
     generator = torch.Generator().manual_seed(cfg.seed)
     env.reset(seed=cfg.seed)
     oracle_env.reset(seed=cfg.seed)
