@@ -104,9 +104,11 @@ plt.show()
 ts.dynamics.coefficients(state_names=["theta", "omega"], control_names=["u"]).round(4)
 
 # %% [markdown]
-# The interval narrows fast at first and then slowly. Closed-loop data barely inform one direction of
-# $(A, B)$: with $u = -Kx$ the regressors $[x, u]$ lie on a plane, and only a change of gain (Thompson
-# sampling's varying draws, or the probing voltage) shows the rest.
+# The commissioning episode narrows the interval at once; after it, the interval on $k$ hardly narrows, and
+# its mean may wander inside it. Closed-loop data barely inform one direction of $(A, B)$: with $u = -Kx$
+# the regressors $[x, u]$ lie on a plane, and only a change of gain (Thompson sampling's varying draws, or
+# the probing voltage) shows the rest. $k$ is a ratio that leans on that direction, while the gain the
+# controller needs does not: the table's coefficients, and section 4's controllers, are well determined.
 #
 # ## 3. Posterior-predictive rollouts after learning
 #
@@ -157,6 +159,10 @@ plt.show()
 # episodes; the oracle (the true plant's Riccati gain) is exactly optimal here, so this is the regret against
 # the optimal value with the disturbances' own noise taken out. Bands: mean ± 1 standard error over seeds.
 # `benchmarks/bench_lq.py` runs the full comparison (10 seeds, T = 10,000 steps) and fits the log-log slope.
+# Read the right panel against the dotted sqrt(T) line: a curve parallel to it grows like sqrt(T), one
+# steeper than it grows faster. Certainty equivalence explores only by accident; its gain stops improving
+# after the commissioning episode (the benchmark's `gain_error` columns), so its regret eventually grows
+# linearly, while Thompson sampling pays more early for the exploration that keeps its gain improving.
 
 # %%
 seeds = range(scaled(full=10, quick=2))
