@@ -30,9 +30,11 @@ import pandas as pd
 
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_benchmark
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.experiments.structure import FIGURE, plot_shd_boxes, run_structure_benchmark, summarize_structure
 from bnrl.graphs import structure_metrics, to_adjacency
 from bnrl.plots import draw_network
+from bnrl.report import claim, headline
 from bnrl.scores import BICScore, h_acyclicity, penalised_score
 from bnrl.structure import RLSS_P, exact_search, learn_baseline
 from bnrl.structure.exact import count_dags
@@ -154,7 +156,9 @@ steps[["score gap", "shd", "nnz"]]
 # ## 5. Against the paper's baselines (Figs 9-10)
 #
 # The full benchmark (`bnrl bench structure`, 5 seeds x 2 noise types x every method) writes box plots of
-# SHD with min/quartiles/median/max as in the paper. Quick mode runs a small grid here.
+# SHD with min/quartiles/median/max as in the paper. This notebook runs a small grid of its own first (in
+# quick mode a smoke run: one seed, a few hundred RL iterations, so the RL rows say nothing about RLSS), then
+# draws the full run that `bnrl bench structure --ship` shipped in `data/results/structure_shd.csv`.
 
 # %%
 methods = ["exact", "k2", "dagma", "directlingam", "rlss_p"] if quick_mode() else [
@@ -165,15 +169,49 @@ frame = run_structure_benchmark(out, methods, seeds=seeds, iterations=iterations
 summarize_structure(frame).round(3)
 
 # %%
+run = f"this notebook's {'smoke ' if quick_mode() else ''}run: {len(seeds)} seed(s), {iterations} RL iterations"
 fig, axes = plt.subplots(1, 2, figsize=(14, 3.5), sharey=True)
 for ax, noise in zip(axes, ["nongaussian", "gaussian"], strict=True):
-    plot_shd_boxes(frame[frame.noise == noise], title=f"SHD, {noise} noise (Fig {FIGURE[noise]})", ax=ax)
+    plot_shd_boxes(frame[frame.noise == noise], title=f"{run}\nSHD, {noise} noise (Fig {FIGURE[noise]})", ax=ax)
 plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# What the benchmark shows is recorded, with the command that produced it, in the issue notes and the
-# README. Where RLSS falls short of the exact optimum, the score-gap column says by how much.
+# ### The full run (shipped)
+#
+# The same grid with every method, five seeds and the default 20,000 RL iterations, as measured by the command
+# in the caption. Under Gaussian noise the RL methods search under the equal-variance BIC (`bic_equal`), under
+# non-Gaussian noise under eq. 11; `exact` is eq. 11's optimum, which on Gaussian data is not the true graph's
+# equivalence class alone.
+
+# %% tags=["main-figure"]
+full, meta = load_shipped("structure_shd")
+fig, axes = plt.subplots(1, 2, figsize=(15, 3.8), sharey=True)
+for ax, noise in zip(axes, ["nongaussian", "gaussian"], strict=True):
+    plot_shd_boxes(full[full.noise == noise], title=f"full run: SHD, {noise} noise (Fig {FIGURE[noise]})", ax=ax)
+fig.text(0.01, -0.12, shipped_label(meta), fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+medians = full.groupby(["noise", "method"]).shd.median().unstack("noise")
+medians.T
+
+# %%
+baselines = ["pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam"]
+best = {noise: medians.loc[baselines, noise].idxmin() for noise in ("gaussian", "nongaussian")}
+headline(f"Full run: median SHD of RLSS_P {medians.loc['rlss_p', 'gaussian']:g} (Gaussian) and "
+         f"{medians.loc['rlss_p', 'nongaussian']:g} (non-Gaussian); the best baseline is "
+         f"{best['gaussian']} ({medians.loc[best['gaussian'], 'gaussian']:g}) and "
+         f"{best['nongaussian']} ({medians.loc[best['nongaussian'], 'nongaussian']:g}); RLSS alone: "
+         f"{medians.loc['rlss', 'gaussian']:g} and {medians.loc['rlss', 'nongaussian']:g}")
+for noise, fig_no in (("nongaussian", 9), ("gaussian", 10)):
+    claim(f"Fig {fig_no} ({noise} noise): RLSS_P and RLSS_CP have a lower SHD than the traditional methods",
+          f"median SHD rlss_p {medians.loc['rlss_p', noise]:g}, rlss_cp {medians.loc['rlss_cp', noise]:g}, "
+          f"rlss {medians.loc['rlss', noise]:g}; best baseline {best[noise]} "
+          f"{medians.loc[best[noise], noise]:g}; PC {medians.loc['pc', noise]:g}, GES {medians.loc['ges', noise]:g}, "
+          f"K2 {medians.loc['k2', noise]:g}", where=meta["command"].split(" --out")[0] + " --ship")
+
+# %% [markdown]
+# Where RLSS falls short of the exact optimum, the score-gap column of the summary says by how much.
 
 # %%
 k2 = learn_baseline("k2", X, seed=0)
