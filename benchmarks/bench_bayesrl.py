@@ -116,6 +116,7 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--deepsea-sizes", type=int, nargs="+", default=[10, 20, 30])
     parser.add_argument("--ship", action="store_true",
                         help="also write the summaries to data/results/ (bnrl.experiments.shipped) for the notebook")
     parser.add_argument("--no-hier", action="store_true",
@@ -169,7 +170,7 @@ def main(argv=None) -> pd.DataFrame:
     t_numpy = time.perf_counter() - t0
 
     # 4. DeepSea learning times
-    sizes = [4, 5] if q else [10, 20, 30]
+    sizes = [4, 5] if q else args.deepsea_sizes
     ds_seeds = seeds[:1] if q else seeds[:max(1, args.slow_seeds // 5)]
     ds_cells = [dict(base, env="deepsea", agent=a, size=n, seed=s, episodes=(20 if q else 1000))
                 for a in ("psrl", "rlsvi") for n in sizes for s in ds_seeds]
