@@ -28,8 +28,10 @@ import pandas as pd
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_benchmark
 from bnrl.data.pairs import simulate_pairs
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.graphs import structure_metrics
 from bnrl.plots import draw_scored_arcs
+from bnrl.report import claim, headline
 from bnrl.scores import BICScore
 from bnrl.structure import (
     JUDGES,
@@ -189,3 +191,43 @@ pd.DataFrame({
 
 # %%
 gcp.arc_optimisation_.undone[["action", "parent", "child", "reason"]]
+
+# %% [markdown]
+# ## 5. The full run (shipped): do the judges earn their place?
+#
+# The cells above are one dataset, and in quick mode a 200-iteration search. The full Figs 9-10 grid
+# (`bnrl bench structure --ship`, five seeds, 20,000 iterations) has RLSS_P and RLSS_CP on the same search
+# per seed, beside order search from a random order (`obs`, no RL and no judges), the exact eq. 11 optimum
+# and DirectLiNGAM. Each line below is one seed.
+
+# %% tags=["main-figure"]
+full, meta = load_shipped("structure_shd")
+compare = ["obs", "exact", "rlss_p", "rlss_cp", "directlingam"]
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.6), sharey=True)
+for ax, noise in zip(axes, ["nongaussian", "gaussian"], strict=True):
+    table = full[(full.noise == noise) & full.method.isin(compare)].pivot(index="seed", columns="method",
+                                                                          values="shd")[compare]
+    for seed, row in table.iterrows():
+        ax.plot(range(len(compare)), row.to_numpy(), marker="o", alpha=0.7, label=f"seed {seed}")
+    ax.set_xticks(range(len(compare)), compare)
+    ax.set_title(f"full run, {noise} noise: SHD per seed")
+    ax.set_ylabel("SHD")
+axes[-1].legend(fontsize=8)
+fig.text(0.01, -0.1, shipped_label(meta), fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+
+# %%
+shd = full.pivot_table(index=["noise", "seed"], columns="method", values="shd")
+non = shd.loc["nongaussian"]
+better, worse = int((non.rlss_cp < non.rlss_p).sum()), int((non.rlss_cp > non.rlss_p).sum())
+as_optimum = int((non.rlss_p == non.exact).sum())
+headline(f"Full run, non-Gaussian: RLSS_CP beats RLSS_P on {better} of {len(non)} seeds and is worse on {worse} "
+         f"(SHD {' '.join(f'{v:g}' for v in non.rlss_cp)} vs {' '.join(f'{v:g}' for v in non.rlss_p)}); "
+         f"DirectLiNGAM {' '.join(f'{v:g}' for v in non.directlingam)}")
+claim("Sec 3.2 / Fig 7: optimising weak and inverse arcs by causal direction improves the pruned network (RLSS_CP "
+      "over RLSS_P)",
+      f"non-Gaussian: RLSS_CP better on {better}/{len(non)} seeds, worse on {worse}; RLSS_P equals the exact eq. 11 "
+      f"optimum's SHD on {as_optimum}/{len(non)} seeds, whose remaining errors the guarded judges may not undo",
+      where=meta["command"].split(" --out")[0] + " --ship")
+shd.round(0)
