@@ -36,8 +36,10 @@ from bnrl.control import CONTROLLERS, learn_wiring, run_control, run_control_res
 from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import make_faulty_env, observed_moves
 from bnrl.experiments.control import run_control_benchmark
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.marl.atma import ATMAConfig, train
 from bnrl.plots import draw_scored_arcs
+from bnrl.report import claim, headline
 from bnrl.widgets import WhatIfPanel
 
 print("quick mode:", quick_mode())
@@ -171,7 +173,45 @@ summary[["policy", "fault", "controller", "return_tail", "on_target", "gap_close
 pivot = summary.pivot_table(index=["policy", "fault"], columns="controller", values="return_tail")
 pivot[list(CONTROLLERS)].plot.barh(figsize=(7, 3.5))
 plt.xlabel("mean return, last episodes")
+plt.title(f"this notebook's {'smoke ' if quick_mode() else ''}run: 1 seed, ATMA trained "
+          f"{scaled(full=3000, quick=20)} episodes")
 plt.show()
+
+# %% [markdown]
+# ### The full run (shipped)
+#
+# `bnrl bench control --ship`: both policies (the scripted landmark team and ATMA trained 5,000 episodes),
+# every fault setting, three seeds, 200 episodes per loop. The share of the gap between no correction and the
+# oracle that a controller closes is 1 at the oracle's return and 0 at no correction's (empty where faults
+# cost nothing: at $p \le 0.3$ a mirrored move is rarer than the intended one, so no correction is already
+# optimal).
+
+# %% tags=["main-figure"]
+full, meta = load_shipped("control_summary")
+fig, axes = plt.subplots(1, 2, figsize=(14, 3.8), sharex=True)
+for ax, (policy, part) in zip(axes, full.groupby("policy", sort=False), strict=True):
+    table = part.pivot(index="fault", columns="controller", values="return_tail")[list(CONTROLLERS)]
+    table.plot.bar(ax=ax, rot=0, title=f"full run, {policy} team: mean return over the last episodes")
+    ax.set_xlabel("fault probability p (mixed: one per agent)")
+    ax.set_ylabel("return per agent")
+fig.text(0.01, -0.1, shipped_label(meta), fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+closed = full[full.controller == "thompson"].dropna(subset=["gap_closed"])
+closed[["policy", "fault", "gap_closed", "fault_abs_error", "regret_per_episode"]].round(3)
+
+# %%
+worst = closed.gap_closed.min()
+headline(f"Full run: Thompson sampling over the actuator network's CPT posterior closes {worst:.0%} to "
+         f"{closed.gap_closed.max():.0%} of the gap from no correction to the oracle wherever faults matter, for "
+         f"the scripted team and for ATMA")
+claim("Sec 3.4: the BN's probability inference, updated from the collected data (Steps 6-8), lets the agents act "
+      "well in an uncertain environment",
+      f"faulty-actuator spread, {len(closed)} (policy, fault) settings where faults cost return: the Thompson "
+      f"controller's return is the oracle's within {closed.regret_per_episode.abs().max():.2f} per episode "
+      f"(share of the gap closed {worst:.2f}-{closed.gap_closed.max():.2f}); no correction loses up to "
+      f"{(full[full.controller == 'oracle'].return_tail.to_numpy() - full[full.controller == 'none'].return_tail.to_numpy()).max():.1f}",
+      where=meta["command"].split(" --out")[0] + " --ship")
 
 # %% [markdown]
 # Not in this loop yet: feeding the learnt wiring (section 4) back into the decision network (the loop keeps
