@@ -120,28 +120,24 @@ def execute_notebook(source: str | os.PathLike, quick: bool = True, timeout: int
     import jupytext
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
-    from traitlets.config import Config
 
     source = Path(source)
     nb = jupytext.read(source)
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    with tempfile.TemporaryDirectory(prefix="bnrl-kernel-") as sockets:
-        # The kernel talks over Unix-domain sockets in a private folder, not plain-text TCP on localhost: safer,
-        # and ipykernel then has no reason to print its "running over TCP without encryption" warning.
-        config = Config()
-        config.KernelManager.transport = "ipc"
-        config.KernelManager.ip = os.path.join(sockets, "kernel")
-        client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=config,
-                                resources={"metadata": {"path": str(source.parent.resolve())}})
-        with _env(**{QUICK_ENV: "1" if quick else "0",
-                     "MPLBACKEND": "module://matplotlib_inline.backend_inline"}):
-            try:
-                client.execute()
-            except CellExecutionError as err:
-                lines = [ln for ln in str(err).splitlines() if ln.strip()]
-                failure = NotebookExecutionError(f"{source.name}: {lines[-1] if lines else err}")
-                failure.notebook = nb  # executed up to the failing cell, its traceback in that cell's output
-                raise failure from err
+    # The kernel logs at ERROR only: ipykernel otherwise prints "Kernel is running over TCP without encryption"
+    # for every notebook, noise in `make demo` that says nothing about the notebook (the kernel listens on
+    # 127.0.0.1 with a per-kernel HMAC key). Errors in cells still arrive as cell outputs.
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                            extra_arguments=["--IPKernelApp.log_level=ERROR"],
+                            resources={"metadata": {"path": str(source.parent.resolve())}})
+    with _env(**{QUICK_ENV: "1" if quick else "0", "MPLBACKEND": "module://matplotlib_inline.backend_inline"}):
+        try:
+            client.execute()
+        except CellExecutionError as err:
+            lines = [ln for ln in str(err).splitlines() if ln.strip()]
+            failure = NotebookExecutionError(f"{source.name}: {lines[-1] if lines else err}")
+            failure.notebook = nb  # executed up to the failing cell, its traceback in that cell's output
+            raise failure from err
     return nb
 
 

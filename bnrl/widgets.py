@@ -1,4 +1,5 @@
-"""An ipywidgets panel for interactive what-if queries under the CPT posterior (notebook 04).
+"""ipywidgets panels for interactive what-if queries: under the CPT posterior (notebook 04) and under a
+linear-Gaussian network's posterior (notebook 08).
 
 Pick a target, then for any other variable a state and whether it is *observed* (evidence) or *set*
 (``do``); the panel answers P(target | evidence, do(...)) with its credible interval, as a plot and a table.
@@ -104,5 +105,92 @@ class WhatIfPanel:
             with self.figure:
                 fig, ax = plt.subplots(figsize=(4, 2.6))
                 plot_interval_answer(self.answer, ax=ax, title=title)
+                plt.show()
+            plt.close(fig)
+
+
+class GaussianWhatIfPanel:
+    """The what-if panel for a fitted linear-Gaussian network (:class:`~bnrl.models.lgbn.LinearGaussianPosterior`).
+
+    Continuous variables take a number, not a state: each variable has a checkbox (use it or not), a value and
+    the observe / do toggle; the target may carry a threshold, which turns the answer from ``E[target | ...]``
+    into ``P(target > threshold | ...)``. The answer is the posterior's ``query`` (point, mean, sd and the
+    credible interval) with a histogram of the answer over posterior draws.
+
+    Attributes: ``target`` (Dropdown), ``use`` / ``values`` / ``modes`` (one Checkbox, FloatText and
+    ToggleButtons per variable), ``threshold`` (Checkbox) with ``threshold_value`` (FloatText), ``summary``
+    (HTML, CSS class ``bnrl-summary``), ``answer`` (the last ``query`` dict or ``None``) and ``error``.
+    """
+
+    def __init__(self, posterior, target: str | None = None, variables=None, samples: int = 500,
+                 level: float = 0.9, seed: int = 0, plot: bool = True) -> None:
+        nodes = getattr(posterior, "nodes_", None)
+        if not nodes:
+            raise BnrlError("fit the LinearGaussianPosterior before building a panel (posterior.fit(dag, data))")
+        self.posterior, self.samples, self.level, self.seed, self.plot = posterior, samples, level, seed, plot
+        names = [str(v) for v in nodes]
+        self._node = dict(zip(names, nodes, strict=True))
+        variables = [str(v) for v in variables] if variables is not None else names
+        self.target = w.Dropdown(options=names, value=str(target) if target is not None else names[-1],
+                                 description="target")
+        self.threshold = w.Checkbox(value=False, description="P(target > t)")
+        self.threshold_value = w.FloatText(value=0.0, description="t", layout=w.Layout(width="160px"))
+        self.use, self.values, self.modes, rows = {}, {}, {}, []
+        for v in variables:
+            self.use[v] = w.Checkbox(value=False, description=v, layout=w.Layout(width="120px"))
+            self.values[v] = w.FloatText(value=0.0, layout=w.Layout(width="90px"))
+            self.modes[v] = w.ToggleButtons(options=["observe", "do"], value="observe",
+                                            style={"button_width": "70px"})
+            rows.append(w.HBox([self.use[v], self.values[v], self.modes[v]]))
+        self.summary = w.HTML()
+        self.summary.add_class("bnrl-summary")
+        self.figure = w.Output()
+        self.answer, self.error = None, ""
+        for widget in [self.target, self.threshold, self.threshold_value, *self.use.values(),
+                       *self.values.values(), *self.modes.values()]:
+            widget.observe(lambda _change: self.update(), names="value")
+        self.widget = w.HBox([w.VBox([self.target, w.HBox([self.threshold, self.threshold_value]), *rows]),
+                              w.VBox([self.summary, self.figure])])
+        self.update()
+
+    def assignment(self) -> tuple[dict, dict]:
+        """The current (evidence, interventions): the ticked variables other than the target."""
+        evidence, do = {}, {}
+        for v, box in self.use.items():
+            if box.value and v != self.target.value:
+                (do if self.modes[v].value == "do" else evidence)[self._node[v]] = float(self.values[v].value)
+        return evidence, do
+
+    def update(self) -> None:
+        """Recompute the answer for the current widget values and redraw the table and the histogram."""
+        evidence, do = self.assignment()
+        threshold = float(self.threshold_value.value) if self.threshold.value else None
+        cond = ", ".join([f"{k}={v:g}" for k, v in evidence.items()] + [f"do({k}={v:g})" for k, v in do.items()])
+        what = f"P({self.target.value} > {threshold:g}" if threshold is not None else f"E[{self.target.value}"
+        title = f"{what}{' | ' + cond if cond else ''}{')' if threshold is not None else ']'}"
+        target = self._node[self.target.value]
+        try:
+            self.answer = self.posterior.query(target, evidence=evidence, do=do, threshold=threshold,
+                                               samples=self.samples, level=self.level, seed=self.seed)
+            self.error = ""
+        except BnrlError as err:
+            self.answer, self.error = None, str(err)
+            self.summary.value = f"<b>{html.escape(title)}</b><br><span style='color:#b00'>{html.escape(self.error)}</span>"
+            self.figure.clear_output()
+            return
+        a = self.answer
+        self.summary.value = (f"<b>{html.escape(title)}</b><table><tr><th>point</th><th>mean</th><th>sd</th>"
+                              f"<th>{self.level:.0%} interval</th></tr><tr><td>{a['point']:.3f}</td>"
+                              f"<td>{a['mean']:.3f}</td><td>{a['sd']:.3f}</td>"
+                              f"<td>[{a['lower']:.3f}, {a['upper']:.3f}]</td></tr></table>")
+        if self.plot:
+            from bnrl.plots import plot_answer_draws
+
+            draws = self.posterior.answer_draws(target, evidence=evidence, do=do, threshold=threshold,
+                                                samples=self.samples, seed=self.seed)
+            self.figure.clear_output(wait=True)
+            with self.figure:
+                fig, ax = plt.subplots(figsize=(4, 2.6))
+                plot_answer_draws(draws.numpy(), a, ax=ax, title=title)
                 plt.show()
             plt.close(fig)

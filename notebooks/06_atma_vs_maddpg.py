@@ -39,6 +39,7 @@ from bnrl.marl.atma import load_policy as load_atma_policy
 from bnrl.marl.common import StackedMLP
 from bnrl.marl.maddpg import critic_input, critic_target
 from bnrl.plots import plot_rollout
+from bnrl.report import claim, headline
 
 print("quick mode:", quick_mode())
 
@@ -93,14 +94,15 @@ d_k = 8
 q, k, v = torch.randn(1, 6, d_k), torch.randn(1, 6, d_k), torch.randn(1, 6, d_k)
 w = attention_weights(q, k, kappa=d_k**0.5)
 h = w @ v
-print("eq 15-16 == scaled_dot_product_attention:", torch.allclose(h, F.scaled_dot_product_attention(q, k, v), atol=1e-6))
+same_as_sdpa = torch.allclose(h, F.scaled_dot_product_attention(q, k, v), atol=1e-6)
+print("eq 15-16 == scaled_dot_product_attention:", same_as_sdpa)
 actor = ATMAActor(1, obs_dim=6, n_actions=5, embed=16)
 obs_team = torch.randn(5, 6)  # five agents
 _, weights = actor(obs_team, return_weights=True)
 perm = torch.tensor([0, 3, 1, 4, 2])
 _, weights_perm = actor(obs_team[perm], return_weights=True)
-print("agent 0's weights follow its teammates under permutation:",
-      torch.allclose(weights[0][perm], weights_perm[0], atol=1e-6))
+invariant = torch.allclose(weights[0][perm], weights_perm[0], atol=1e-6)
+print("agent 0's weights follow its teammates under permutation:", invariant)
 plt.imshow(weights.detach().numpy(), cmap="viridis")
 plt.colorbar(label="attention weight $w_{ij}$")
 plt.xlabel("agent j (key)")
@@ -130,6 +132,17 @@ for ax, env in zip(axes, ["spread", "line", "formation"], strict=True):
     plot_returns(out / "runs", frame, env, ax=ax)
 plt.tight_layout()
 plt.show()
+finals = summary.set_index(["env", "algo"])["final_return"]
+headline(f"Eqs. 15-16 equal torch's scaled dot-product attention: {same_as_sdpa}; permutation-equivariant: "
+         f"{invariant}. This run trained {episodes} episodes per cell"
+         + (" (a smoke run: no learning happens before 1,024 episodes are stored)" if quick_mode() else ""))
+claim("Sec 4.3, Figs 11-13: ATMA converges faster than MADDPG on spread, line and formation",
+      f"this run, {episodes} episodes, {len(seeds)} seed(s): final return ATMA vs MADDPG "
+      + ", ".join(f"{env} {finals.get((env, 'atma'), float('nan')):.1f} vs {finals.get((env, 'maddpg'), float('nan')):.1f}"
+                  for env in ("spread", "line", "formation"))
+      + ("; a smoke run says nothing about convergence: the full grid is bnrl bench marl --ship, not yet shipped"
+         if quick_mode() else ""),
+      where="bnrl bench marl --ship")
 summary.round(2)
 
 # %% [markdown]

@@ -43,7 +43,7 @@ from bnrl.inference import posterior_query, query
 from bnrl.plots import plot_interval_answer
 from bnrl.report import claim, headline
 from bnrl.whatif import compare_graphs, draw_comparison, fit_model, learn_table, width_by_rows
-from bnrl.widgets import WhatIfPanel
+from bnrl.widgets import GaussianWhatIfPanel, WhatIfPanel
 
 print("quick mode:", quick_mode())
 
@@ -185,3 +185,13 @@ ax.set_xlabel("rows")
 ax.set_ylabel("90% interval width")
 ax.set_title(f"E[{effect} | do({cause}=1)], linear-Gaussian")
 plt.show()
+
+# %% [markdown]
+# The continuous panel: tick a variable, give it a value, and choose whether it is observed or set; tick
+# `P(target > t)` for a probability instead of a mean. The histogram is the answer over posterior draws.
+
+# %%
+cpanel = GaussianWhatIfPanel(lg, target=str(effect), samples=samples)
+cpanel.use[str(cause)].value, cpanel.modes[str(cause)].value, cpanel.values[str(cause)].value = True, "do", 1.0
+print(cpanel.assignment())
+cpanel.widget

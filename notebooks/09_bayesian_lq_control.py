@@ -42,6 +42,7 @@ from bnrl.bayesrl.lq import (
 from bnrl.config import quick_mode, scaled
 from bnrl.envs.linear_control import DCMotorEnv, motor_prior
 from bnrl.models.linear_dynamics import LinearGaussianDynamics, fit_nuts, plot_rollout_bands, rollout_bands
+from bnrl.report import claim, headline
 
 print("quick mode:", quick_mode())
 env = DCMotorEnv()
@@ -164,7 +165,7 @@ plt.show()
 # after the commissioning episode (the benchmark's `gain_error` columns), so its regret eventually grows
 # linearly, while Thompson sampling pays more early for the exploration that keeps its gain improving.
 
-# %%
+# %% tags=["main-figure"]
 seeds = range(scaled(full=10, quick=2))
 runs = pd.concat([run_lq(agent=a, episodes=episodes, seed=s, gain_draws=20).assign(agent=a, seed=s)
                   for a in ("psrl", "ce", "oracle") for s in seeds])
@@ -189,7 +190,17 @@ axes[0].legend()
 axes[1].legend(fontsize=8)
 plt.tight_layout()
 plt.show()
-stats.groupby("agent").tail(1)
+final = stats.groupby("agent").tail(1).set_index("agent")
+headline(f"This run ({len(seeds)} seeds, {episodes} episodes of the DC motor): cumulative regret of Thompson "
+         f"sampling {final.loc['psrl', 'mean']:.3f}, certainty equivalence {final.loc['ce', 'mean']:.3f} "
+         "(oracle 0)")
+claim("Sec 3.4: with a prior over the unknown environment parameters, Bayesian RL 'maintains a probability "
+      "distribution and converges to the optimal strategy'",
+      f"DC motor with an unknown gain, this run: Thompson-sampling LQ regret {final.loc['psrl', 'mean']:.3f} after "
+      f"{int(final.loc['psrl', 'steps'])} steps, certainty equivalence {final.loc['ce', 'mean']:.3f}; the "
+      "T = 10,000 benchmark's log-log slope is in its output",
+      where="python benchmarks/bench_lq.py")
+final
 
 # %% [markdown]
 # ## 6. Checking the closed form with NUTS (ArviZ)
