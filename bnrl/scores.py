@@ -408,9 +408,6 @@ class LinearGaussianScore:
         )
 
 
-#: Old name of :class:`LinearGaussianScore`, kept for modules not yet moved to the public name.
-_LinearGaussianScore = LinearGaussianScore
-
 
 class BICScore(LinearGaussianScore):
     """BIC cost of a linear-Gaussian DAG (eq. 10-11 with in-sample ``RSS_i``); LOWER IS BETTER.

@@ -204,9 +204,10 @@ def anm_hsic(x, y, max_samples: int = 500, regressor: str = "spline", seed: int 
     ``> 0`` (the backward residual more dependent) favours ``x -> y``. Linear-Gaussian pairs give ``~ 0``.
 
     ``regressor="spline"`` (default): a cubic least-squares regression spline with 6 interior knots at
-    quantiles (scipy ``make_lsq_spline``; ~30 ms a pair). ``"gp"``: Gaussian-process regression as in Hoyer
-    et al. and causal-learn (sklearn, RBF + white noise, marginal-likelihood hyperparameters fitted on 200 of
-    the points; ~10x slower, same accuracy on :func:`simulate_pairs` in our runs).
+    quantiles (scipy ``make_lsq_spline``). ``"gp"``: Gaussian-process regression as in Hoyer et al. and
+    causal-learn (sklearn, RBF + white noise, marginal-likelihood hyperparameters fitted on 200 of the points);
+    slower, and no more accurate on :func:`simulate_pairs` (``benchmarks/bench_direction.py`` times both; see
+    ``docs/readings.md``).
     """
     check_choice("regressor", regressor, ("spline", "gp"))
     x, y = _pair(x, y)

@@ -2,11 +2,11 @@
 
 bnrl's extension of Sec 3.2's greedy step, for scores that decompose over nodes (eq. 11's per-node-variance
 BIC; GRSS). Under eq. 11 the members of a Markov equivalence class score the same and arc-space moves
-(:func:`bnrl.structure.pruning.hill_climb`) stall far from the optimum: on the Sec 4.2 benchmark they end
-80-160 units above it. Searching over topological ORDERS instead, where an order's score is that of the best
-DAG consistent with it, removes the acyclicity bookkeeping and most of those plateaus.
+(:func:`bnrl.structure.pruning.hill_climb`) stall far from the optimum. Searching over topological ORDERS
+instead, where an order's score is that of the best DAG consistent with it, removes the acyclicity bookkeeping
+and most of those plateaus.
 
-Readings (each measured by ``benchmarks/bench_pruning.py``):
+Readings (each measured by ``benchmarks/bench_pruning.py``; the figures are in ``docs/readings.md``):
 
 * The RL search's contribution is its order: ``order_search(search_graph, score)`` starts from
   ``networkx.lexicographical_topological_sort`` of the search's best DAG (deterministic tie-break).
@@ -15,7 +15,7 @@ Readings (each measured by ``benchmarks/bench_pruning.py``):
   exact best-subset selection is exponential in the number of predecessors. Memoised per (node, predecessors).
 * Moves: insertions (one node moved to another position; only it and the nodes it passes change parent
   sets), taken node by node, each node to its best position, until a full pass improves nothing. Adjacent
-  swaps alone stall 20-60 units higher on the benchmark.
+  swaps alone stall higher on the benchmark.
 * Iterated local search: from the best order so far, ``restarts`` times move ``kick`` random nodes to random
   positions and climb again; keep the result when it scores lower. Same ``seed``, same result.
 """
