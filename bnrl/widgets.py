@@ -20,6 +20,23 @@ from bnrl.plots import plot_interval_answer
 ANY = "(any)"
 
 
+def _show_error(panel, title: str, err: Exception) -> None:
+    """Show a query's error in the panel (an impossible query is an answer to show, not a crash)."""
+    panel.answer, panel.error = None, str(err)
+    panel.summary.value = f"<b>{html.escape(title)}</b><br><span style='color:#b00'>{html.escape(panel.error)}</span>"
+    panel.figure.clear_output()
+
+
+def _draw(output, draw) -> None:
+    """Replace what the Output widget shows with one small figure drawn by ``draw(ax)``."""
+    output.clear_output(wait=True)
+    with output:
+        fig, ax = plt.subplots(figsize=(4, 2.6))
+        draw(ax)
+        plt.show()
+    plt.close(fig)
+
+
 class WhatIfPanel:
     """Dropdowns for target, evidence and interventions over a fitted :class:`~bnrl.models.cpt.CPTPosterior`.
 
@@ -90,9 +107,7 @@ class WhatIfPanel:
                                           samples=self.samples, level=self.level, seed=self.seed)
             self.error = ""
         except BnrlError as err:
-            self.answer, self.error = None, str(err)
-            self.summary.value = f"<b>{html.escape(title)}</b><br><span style='color:#b00'>{html.escape(self.error)}</span>"
-            self.figure.clear_output()
+            _show_error(self, title, err)
             return
         rows = "".join(
             f"<tr><td>{html.escape(str(k))}</td><td>{r['mean']:.3f}</td><td>[{r['lower']:.3f}, {r['upper']:.3f}]</td></tr>"
@@ -101,12 +116,7 @@ class WhatIfPanel:
         self.summary.value = (f"<b>{html.escape(title)}</b><table><tr><th>state</th><th>mean</th>"
                               f"<th>{self.level:.0%} interval</th></tr>{rows}</table>")
         if self.plot:
-            self.figure.clear_output(wait=True)
-            with self.figure:
-                fig, ax = plt.subplots(figsize=(4, 2.6))
-                plot_interval_answer(self.answer, ax=ax, title=title)
-                plt.show()
-            plt.close(fig)
+            _draw(self.figure, lambda ax: plot_interval_answer(self.answer, ax=ax, title=title))
 
 
 class GaussianWhatIfPanel:
@@ -174,9 +184,7 @@ class GaussianWhatIfPanel:
                                                samples=self.samples, level=self.level, seed=self.seed)
             self.error = ""
         except BnrlError as err:
-            self.answer, self.error = None, str(err)
-            self.summary.value = f"<b>{html.escape(title)}</b><br><span style='color:#b00'>{html.escape(self.error)}</span>"
-            self.figure.clear_output()
+            _show_error(self, title, err)
             return
         a = self.answer
         self.summary.value = (f"<b>{html.escape(title)}</b><table><tr><th>point</th><th>mean</th><th>sd</th>"
@@ -188,9 +196,4 @@ class GaussianWhatIfPanel:
 
             draws = self.posterior.answer_draws(target, evidence=evidence, do=do, threshold=threshold,
                                                 samples=self.samples, seed=self.seed)
-            self.figure.clear_output(wait=True)
-            with self.figure:
-                fig, ax = plt.subplots(figsize=(4, 2.6))
-                plot_answer_draws(draws.numpy(), a, ax=ax, title=title)
-                plt.show()
-            plt.close(fig)
+            _draw(self.figure, lambda ax: plot_answer_draws(draws.numpy(), a, ax=ax, title=title))
