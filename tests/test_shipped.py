@@ -40,3 +40,21 @@ def test_bench_structure_ships_its_per_cell_shd(tmp_path, monkeypatch):
     assert sorted(frame["method"]) == ["obs", "pc"]
     assert {"noise", "seed", "shd", "seconds"} <= set(frame.columns)
     assert meta["command"].startswith("bnrl bench structure")
+
+
+def test_plot_curve_frame_draws_the_seed_mean_and_band_per_algorithm():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import numpy as np
+
+    from bnrl.experiments.marl import plot_curve_frame
+
+    rows = [{"env": env, "algo": algo, "seed": seed, "episode": ep, "return": base + seed + ep / 100}
+            for env in ("spread", "line") for algo, base in (("atma", -10.0), ("maddpg", -20.0))
+            for seed in (0, 1, 2) for ep in (50, 100, 150)]
+    ax = plot_curve_frame(pd.DataFrame(rows), "spread")
+    lines = ax.get_lines()
+    assert [ln.get_label() for ln in lines] == ["atma (3 seeds)", "maddpg (3 seeds)"]
+    np.testing.assert_allclose(lines[0].get_ydata(), [-8.5, -8.0, -7.5])  # mean over seeds 0, 1, 2
+    assert len(ax.collections) == 2 and ax.get_title() == "spread"

@@ -133,6 +133,27 @@ def plot_returns(root, frame: pd.DataFrame, env: str, ax=None):
     return ax
 
 
+def plot_curve_frame(curves: pd.DataFrame, env: str, ax=None, title: str | None = None):
+    """Figs 11-13 from a long frame of rolling-mean returns (``env, algo, seed, episode, return``; what
+    ``bnrl bench marl --ship`` writes to ``data/results/marl_curves.csv``): the seed mean per algorithm with a
+    min-max band, as :func:`plot_returns` draws from run folders. Returns the Axes."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    part = curves[curves.env == env]
+    for algo, runs in part.groupby("algo", sort=False):
+        stack = runs.pivot(index="episode", columns="seed", values="return")
+        mean = stack.mean(axis=1)
+        ax.plot(mean.index, mean.to_numpy(), label=f"{algo} ({stack.shape[1]} seed{'s' * (stack.shape[1] > 1)})")
+        ax.fill_between(mean.index, stack.min(axis=1), stack.max(axis=1), alpha=0.2)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return per agent (rolling mean, 100 ep.)")
+    ax.set_title(title or env)
+    ax.legend(fontsize=8)
+    return ax
+
+
 def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), seeds=(0, 1, 2), episodes: int = 5000,
                        n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
                        progress: bool = True, transfer_sizes=(), num_envs: int = NUM_ENVS
