@@ -33,7 +33,8 @@ import torch.nn.functional as F
 
 from bnrl.config import quick_mode, scaled
 from bnrl.envs.mpe import make_env, record_rollout, stack_obs
-from bnrl.experiments.marl import plot_returns, run_dir, run_marl_benchmark, transfer_table
+from bnrl.experiments.marl import plot_curve_frame, plot_returns, run_dir, run_marl_benchmark, transfer_table
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.marl.atma import ATMAActor, attention_weights
 from bnrl.marl.atma import load_policy as load_atma_policy
 from bnrl.marl.common import StackedMLP
@@ -132,18 +133,44 @@ for ax, env in zip(axes, ["spread", "line", "formation"], strict=True):
     plot_returns(out / "runs", frame, env, ax=ax)
 plt.tight_layout()
 plt.show()
-finals = summary.set_index(["env", "algo"])["final_return"]
 headline(f"Eqs. 15-16 equal torch's scaled dot-product attention: {same_as_sdpa}; permutation-equivariant: "
          f"{invariant}. This run trained {episodes} episodes per cell"
          + (" (a smoke run: no learning happens before 1,024 episodes are stored)" if quick_mode() else ""))
-claim("Sec 4.3, Figs 11-13: ATMA converges faster than MADDPG on spread, line and formation",
-      f"this run, {episodes} episodes, {len(seeds)} seed(s): final return ATMA vs MADDPG "
-      + ", ".join(f"{env} {finals.get((env, 'atma'), float('nan')):.1f} vs {finals.get((env, 'maddpg'), float('nan')):.1f}"
-                  for env in ("spread", "line", "formation"))
-      + ("; a smoke run says nothing about convergence: the full grid is bnrl bench marl --ship, not yet shipped"
-         if quick_mode() else ""),
-      where="bnrl bench marl --ship")
 summary.round(2)
+
+# %% [markdown]
+# ### The full run (shipped)
+#
+# The grid above is this notebook's own run (in quick mode a smoke run, too short for any learning). The full
+# Figs 11-13 grid, 5,000 episodes and three seeds per algorithm and task, was measured by the command in the
+# caption and shipped by `bnrl bench marl --ship` (`data/results/marl_curves.csv` and `marl_summary.csv`).
+
+# %% tags=["main-figure"]
+full_curves, meta = load_shipped("marl_curves")
+full_summary, _ = load_shipped("marl_summary")
+fig, axes = plt.subplots(1, 3, figsize=(16, 3.8))
+for ax, (env, fig_no) in zip(axes, [("spread", 11), ("line", 12), ("formation", 13)], strict=True):
+    plot_curve_frame(full_curves, env, ax=ax, title=f"full run: {env}, N=3 (Fig {fig_no})")
+fig.text(0.01, -0.1, shipped_label(meta), fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+full_summary.round(2)
+
+# %%
+final = full_summary.set_index(["env", "algo"])
+faster = {env: final.loc[(env, "atma"), "episodes_to_maddpg_final"] for env in ("spread", "line", "formation")}
+headline("Full run (5,000 episodes, 3 seeds): final return ATMA vs MADDPG "
+         + ", ".join(f"{env} {final.loc[(env, 'atma'), 'final_return']:.2f} vs "
+                     f"{final.loc[(env, 'maddpg'), 'final_return']:.2f}" for env in ("spread", "line", "formation")))
+for env, fig_no in (("spread", 11), ("line", 12), ("formation", 13)):
+    claim(f"Fig {fig_no}: ATMA converges faster than MADDPG on {env} (and, on spread, to a better return)",
+          f"final return ATMA {final.loc[(env, 'atma'), 'final_return']:.2f} ± "
+          f"{final.loc[(env, 'atma'), 'final_return_sd']:.2f} vs MADDPG {final.loc[(env, 'maddpg'), 'final_return']:.2f}"
+          f" ± {final.loc[(env, 'maddpg'), 'final_return_sd']:.2f}; ATMA's seed-mean curve reaches MADDPG's final "
+          f"return at episode {faster[env]:.0f}" if faster[env] == faster[env] else
+          f"final return ATMA {final.loc[(env, 'atma'), 'final_return']:.2f} vs MADDPG "
+          f"{final.loc[(env, 'maddpg'), 'final_return']:.2f}; ATMA's curve never reaches MADDPG's final return",
+          where=meta["command"].split(" --out")[0] + " --ship")
 
 # %% [markdown]
 # ## 5. A rendered rollout of the trained ATMA policy on line

@@ -58,3 +58,25 @@ def test_plot_curve_frame_draws_the_seed_mean_and_band_per_algorithm():
     assert [ln.get_label() for ln in lines] == ["atma (3 seeds)", "maddpg (3 seeds)"]
     np.testing.assert_allclose(lines[0].get_ydata(), [-8.5, -8.0, -7.5])  # mean over seeds 0, 1, 2
     assert len(ax.collections) == 2 and ax.get_title() == "spread"
+
+
+def test_ship_marl_reads_the_run_folders_of_a_grid(tmp_path):
+    from bnrl.experiments.marl import run_dir
+    from bnrl.experiments.shipped import ship_marl
+
+    out = tmp_path / "grid"
+    cells = [{"env": "line", "algo": a, "n_agents": 3, "seed": s} for a in ("atma", "maddpg") for s in (0, 1)]
+    for c in cells:
+        folder = run_dir(out / "runs", c["algo"], c["env"], 3, c["seed"])
+        folder.mkdir(parents=True)
+        pd.DataFrame({"episode": range(1, 201), "return": [-10.0 + c["seed"]] * 200}).to_csv(folder / "log.csv",
+                                                                                            index=False)
+    pd.DataFrame(cells).to_csv(out / "results.csv", index=False)
+    pd.DataFrame({"env": ["line"], "algo": ["atma"], "final_return": [-9.5]}).to_csv(out / "summary.csv", index=False)
+    paths = ship_marl(out, "bnrl bench marl --ship", root=tmp_path / "shipped")
+    assert [p.name for p in paths] == ["marl_curves.csv", "marl_summary.csv"]
+    curves, meta = load_shipped("marl_curves", root=tmp_path / "shipped")
+    assert meta["command"] == "bnrl bench marl --ship"
+    assert sorted(set(curves.episode)) == [50, 100, 150, 200]  # every 50th episode
+    assert len(curves) == 4 * 4 and set(curves.seed) == {0, 1}
+    assert curves[curves.seed == 1]["return"].eq(-9.0).all()

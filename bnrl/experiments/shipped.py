@@ -116,7 +116,7 @@ def ship_marl(out, command: str, transfer: bool = False, every: int = 50, root=N
     out = Path(out)
     frame = pd.read_csv(out / "results.csv")
     rows = []
-    for (env, algo), stack in curves(out, frame).items():
+    for (env, algo), stack in curves(out / "runs", frame).items():
         sub = stack.iloc[every - 1 :: every] if len(stack) >= every else stack.iloc[-1:]
         for seed in sub.columns:
             rows.append(pd.DataFrame({"env": env, "algo": algo, "seed": int(seed), "episode": sub.index,
