@@ -81,3 +81,8 @@ class ConfigError(BnrlError, ValueError):
 
 class CheckpointError(ConfigError):
     """A checkpoint file is truncated, corrupt or not a checkpoint; it is left untouched."""
+
+
+class LayoutMismatchError(ConfigError):
+    """A trained network is asked to read observations laid out otherwise than those it was trained on
+    (agent-level vs entity tokens, or another task's layout)."""
