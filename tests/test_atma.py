@@ -1,5 +1,6 @@
-"""ATMA (eqs 15-18): eq 15 vs torch's SDPA, permutation invariance, any team size, smoke run, determinism,
-resume, transfer at evaluation, checkpoint and config errors."""
+"""ATMA (eqs 15-18): eq 15 vs torch's SDPA, permutation invariance, any team size (agent-level and entity
+attention), smoke run, determinism, resume, transfer at evaluation (spread too, and through the CLI),
+observation-layout mismatches, checkpoint and config errors."""
 
 import dataclasses
 import math
@@ -11,11 +12,13 @@ import torch
 import torch.nn.functional as F
 
 import bnrl.marl.atma as atma
-from bnrl.errors import ConfigError
+from bnrl.errors import CheckpointError, ConfigError, LayoutMismatchError
 from bnrl.marl.atma import (
     ATMAActor,
     ATMAConfig,
     ATMACritic,
+    EntityActor,
+    EntityCritic,
     aggregate,
     attention_weights,
     critic_target,
@@ -168,19 +171,28 @@ def test_interrupted_and_resumed_run_gives_the_same_log(tmp_path, monkeypatch):
         train(dataclasses.replace(part, embed=16))
 
 
-def test_evaluate_at_another_team_size(tmp_path):
+@pytest.mark.parametrize("attention", ["agent", "entity"])
+def test_evaluate_at_another_team_size(tmp_path, attention):
     out = tmp_path / "line"
-    train(tiny(out, env="line", episodes=2))
+    train(tiny(out, env="line", episodes=2, attention=attention))
     for n in (3, 5):
         ev = evaluate(out, n_agents=n, episodes=2, seed=0)
         assert list(ev.columns) == ["episode", "return"] and len(ev) == 2 and np.isfinite(ev["return"]).all()
     pd.testing.assert_frame_equal(evaluate(out, episodes=2, seed=1), evaluate(out, n_agents=3, episodes=2, seed=1))
-    # spread's observations grow with N, so its policy cannot transfer: a clear error
-    train(tiny(tmp_path / "spread", episodes=1))
-    with pytest.raises(ConfigError, match=r"18 numbers.*n_agents=3.*24.*n_agents=4"):
-        evaluate(tmp_path / "spread", n_agents=4)
+    train(tiny(tmp_path / "spread", episodes=1, attention=attention))
+    if attention == "agent":  # spread's observations grow with N, so its agent-level policy cannot move
+        with pytest.raises(ConfigError, match=r"18 numbers.*n_agents=3.*24.*n_agents=4.*attention='entity'"):
+            evaluate(tmp_path / "spread", n_agents=4)
+        return
+    for n in (2, 4, 6):  # entity tokens: the N=3 spread policy runs at any size
+        policy, meta, _ = atma.load_policy(tmp_path / "spread", n_agents=n)
+        assert meta["obs_dim"] == 4 + 2 * n + 4 * (n - 1) and meta["trained_n_agents"] == 3
+        assert policy(np.zeros((n, meta["obs_dim"]), np.float32)).shape == (n, 5)
+        with pytest.raises(ConfigError, match="numbers per agent"):
+            policy(np.zeros((n, 18 if n != 3 else 24), np.float32))
+        assert np.isfinite(evaluate(tmp_path / "spread", n_agents=n, episodes=1)["return"]).all()
     # one network per agent: tied to the team size
-    train(tiny(tmp_path / "own", env="formation", episodes=1, share_policy=False))
+    train(tiny(tmp_path / "own", env="formation", episodes=1, share_policy=False, attention="agent"))
     assert np.isfinite(evaluate(tmp_path / "own", episodes=1)["return"]).all()
     with pytest.raises(ConfigError, match="share_policy=False"):
         evaluate(tmp_path / "own", n_agents=4)
@@ -204,8 +216,96 @@ def test_checkpoint_from_another_env(tmp_path):
 def test_bad_config(tmp_path):
     for kw, match in ((dict(env="nope"), "spread, line, formation"), (dict(n_agents=1), ">= 2"),
                       (dict(embed=0), "embed"), (dict(kappa=0.0), "kappa"),
-                      (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau")):
+                      (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau"),
+                      (dict(attention="token"), "attention must be one of agent, entity"),
+                      (dict(share_policy=False), "needs share_policy=True"),
+                      (dict(entity_layers=0), "entity_layers")):
         with pytest.raises(ConfigError, match=match):
             train(tiny(tmp_path / "bad", **kw))
     with pytest.raises(ConfigError, match="no checkpoint"):
         evaluate(tmp_path / "nothing")
+
+
+# --- entity attention -------------------------------------------------------------------------------------
+def _team_obs(task: str, n: int, count: int = 4) -> torch.Tensor:
+    from bnrl.envs.batched import BatchedMPE
+
+    env = BatchedMPE(task, n, count, seed=n)
+    env.reset()
+    return env.step(torch.randint(5, (count, n)))[0].float()
+
+
+@pytest.mark.parametrize("task", ["spread", "line", "formation"])
+def test_one_entity_network_runs_at_n3_and_n6(task):
+    torch.manual_seed(0)
+    actor, critic = EntityActor(task, 5, 8, 8), EntityCritic(task, 5, 8, 8)
+    n_weights = sum(p.numel() for p in actor.parameters())
+    for n in (3, 6):
+        obs = _team_obs(task, n)
+        act = F.one_hot(torch.randint(5, (4, n)), 5).float()
+        logits, w = actor(obs, return_weights=True)
+        n_tokens = 1 + {"spread": n, "line": 2, "formation": 1}[task] + n - 1
+        assert logits.shape == (4, n, 5) and w.shape == (4, n, n_tokens)
+        torch.testing.assert_close(w.sum(-1), torch.ones(4, n))
+        assert critic(obs, act).shape == (4, n) and torch.isfinite(critic(obs, act)).all()
+        if task != "spread":  # o_i holds no other agent, so reordering the team's rows relabels the agents
+            perm = list(range(1, n)) + [0]
+            torch.testing.assert_close(actor(obs[:, perm]), logits[:, perm])
+    assert sum(p.numel() for p in actor.parameters()) == n_weights  # nothing grew with n
+
+
+def test_entity_networks_are_equivariant_in_the_agents():
+    """Relabel the agents of a spread world (a new world state, observed afresh): every agent's logits and Q
+    move with it, because no weight sees an index."""
+    from bnrl.envs.batched import BatchedMPE
+
+    torch.manual_seed(0)
+    actor, critic = EntityActor("spread", 5, 8, 8, layers=2), EntityCritic("spread", 5, 8, 8, layers=2)
+    env = BatchedMPE("spread", 4, 3, seed=0)
+    env.reset()
+    obs = env.step(torch.randint(5, (3, 4)))[0]
+    pos, vel, lm = env.state()
+    perm = [2, 0, 3, 1]
+    obs_p = env.set_state(pos[:, perm], vel[:, perm], lm.flip(1))  # agents relabelled, landmarks reversed
+    act = F.one_hot(torch.randint(5, (3, 4)), 5).float()
+    torch.testing.assert_close(actor(obs_p.float()), actor(obs.float())[:, perm], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(critic(obs_p.float(), act[:, perm]), critic(obs.float(), act)[:, perm],
+                               atol=1e-5, rtol=1e-5)
+
+
+def test_layout_mismatch_is_a_clear_error(tmp_path):
+    train(tiny(tmp_path / "ent", episodes=1, attention="entity"))
+    train(tiny(tmp_path / "agt", episodes=1, attention="agent"))
+    assert load_checkpoint(tmp_path / "ent")["meta"]["attention"] == "entity"
+    both = r"attention='agent' on spread agent-level observations \(18 numbers.*attention='entity'.*entity tokens"
+    with pytest.raises(LayoutMismatchError, match=both):
+        train(tiny(tmp_path / "agt", episodes=2, attention="entity"))  # resume with the other layout
+    with pytest.raises(LayoutMismatchError, match=r"attention='entity' on spread entity tokens.*'agent'.*agent-level"):
+        atma.load_policy(tmp_path / "ent", attention="agent")
+    with pytest.raises(LayoutMismatchError, match=r"env='spread' on spread entity tokens.*'line'.*line entity tokens"):
+        evaluate(tmp_path / "ent", env="line")
+    # weights of one layout under a config naming the other: a CheckpointError naming the file, no traceback
+    state = torch.load(tmp_path / "agt" / "checkpoint.pt", weights_only=False)
+    state["config"]["attention"] = "entity"
+    torch.save(state, tmp_path / "agt" / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"checkpoint.*do not fit the spread entity tokens.*move or delete it"):
+        atma.load_policy(tmp_path / "agt")
+    # a checkpoint from before the attention option: agent-level
+    del state["config"]["attention"], state["config"]["entity_layers"], state["meta"]["attention"]
+    torch.save(state, tmp_path / "agt" / "checkpoint.pt")
+    _, meta, cfg = atma.load_policy(tmp_path / "agt")
+    assert cfg.attention == "agent" and meta["attention"] == "agent"
+
+
+def test_cli_evaluates_a_spread_run_at_five_agents(tmp_path):
+    from typer.testing import CliRunner
+
+    from bnrl.cli import app
+
+    train(tiny(tmp_path / "run", episodes=2))
+    result = CliRunner().invoke(app, ["evaluate", str(tmp_path / "run"), "--agents", "5", "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    assert "trained on spread with 3 agents, evaluated with 5: mean return per agent" in result.output
+    value = float(result.output.split("mean return per agent ")[1].split()[0])
+    assert value == pytest.approx(evaluate(tmp_path / "run", n_agents=5, episodes=2, seed=1000)["return"].mean(),
+                                  abs=0.006)

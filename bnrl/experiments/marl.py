@@ -17,9 +17,12 @@ import pandas as pd
 
 from bnrl.io import atomic_write_frame, atomic_write_text
 
-ALGOS = ("atma", "maddpg", "maddpg_sched", "random")
+ALGOS = ("atma", "maddpg", "maddpg_sched", "random", "atma_agent", "atma_entity")
 #: ``maddpg_sched`` is MADDPG with ATMA's update schedule (batch size, update interval, learning start): the
 #: control that says how much of ATMA's lead comes from its schedule rather than from its attention networks.
+#: ``atma_agent`` / ``atma_entity``: ATMA with ``attention="agent"`` / ``"entity"`` (``atma`` is the default).
+ATMA_VARIANTS = {"atma": {}, "atma_agent": {"attention": "agent"}, "atma_entity": {"attention": "entity"}}
+"""Each ATMA algorithm name -> the config fields it sets."""
 SCHEDULE_FIELDS = ("batch_size", "update_every", "learning_starts")
 NUM_ENVS = 16
 """Episodes each trainer collects at once in the grid (the trainers' default)."""
@@ -42,13 +45,13 @@ def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Pa
                               "return": random_policy_episode_returns(env, episodes, seed, n_agents)})
         atomic_write_frame(frame, out / "log.csv", index=False)
         return frame
-    if algo == "atma":
+    extra = dict(ATMA_VARIANTS.get(algo, {}))
+    if algo in ATMA_VARIANTS:
         from bnrl.marl.atma import ATMAConfig as Config
         from bnrl.marl.atma import train
     else:
         from bnrl.marl.maddpg import MADDPGConfig as Config
         from bnrl.marl.maddpg import train
-    extra = {}
     if algo == "maddpg_sched":
         from dataclasses import asdict
 
@@ -160,9 +163,10 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
                        ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``.
 
-    ``transfer_sizes`` (e.g. ``(4, 5, 6)``): ATMA is also trained at each of these team sizes (first seed,
-    every task whose observations keep their length, i.e. not spread), in the same grid, and
-    ``transfer.csv`` compares the N-agent policy run at each size with those runs (:func:`transfer_table`).
+    ``transfer_sizes`` (e.g. ``(4, 5, 6)``): every ATMA algorithm of ``algos`` is also trained at each of
+    these team sizes (first seed, every task), in the same grid, and ``transfer.csv`` compares the N-agent
+    policy run at each size with those runs (:func:`transfer_table`; an agent-level spread policy cannot
+    move, so its transferred column is NaN there).
     ``num_envs``: episodes each trainer collects at once (1: one mpe2 environment; the trainers keep the
     single-environment replay ratio either way, see :mod:`bnrl.marl.maddpg`).
     """
@@ -174,14 +178,14 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
     root = out / "runs"
     cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root), "num_envs": int(num_envs)}
              for c in grid(algo=list(algos), env=list(envs), seed=list(seeds))]
-    movable = [e for e in envs if e != "spread"]
-    cells += [{"algo": "atma", "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root),
+    variants = [a for a in algos if a in ATMA_VARIANTS]
+    cells += [{"algo": a, "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root),
                "num_envs": int(num_envs)}
-              for m in transfer_sizes if int(m) != n_agents for e in movable]
+              for m in transfer_sizes if int(m) != n_agents for e in envs for a in variants]
     frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
-    if len(transfer_sizes) and movable:
+    if len(transfer_sizes) and variants:
         table = pd.concat([transfer_table(root, e, [int(m) for m in transfer_sizes], seed=seeds[0],
-                                          trained_at=n_agents) for e in movable], ignore_index=True)
+                                          trained_at=n_agents, algos=variants) for e in envs], ignore_index=True)
         atomic_write_frame(table, out / "transfer.csv", index=False)
     frame = frame[frame.n_agents == n_agents]
     summary = summarize_marl(root, frame)
@@ -194,20 +198,29 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
 
 
 def transfer_table(root, env: str, sizes=(4, 5, 6), seed: int = 0, trained_at: int = 3, episodes: int = 100,
-                   eval_seed: int = 1000) -> pd.DataFrame:
-    """ATMA trained with ``trained_at`` agents, evaluated without retraining at each size, beside a random
-    policy and (where such a run exists under ``root``) ATMA trained at that size."""
+                   eval_seed: int = 1000, algos=("atma",)) -> pd.DataFrame:
+    """Each ATMA algorithm of ``algos`` trained with ``trained_at`` agents, evaluated without retraining at
+    each size (``<algo>_transferred``; NaN where its networks cannot run at that size: agent-level attention
+    on spread), beside a random policy and (where such a run exists under ``root``) the same algorithm
+    trained at that size (``<algo>_trained_at_n``)."""
     from bnrl.envs.mpe import random_policy_return
+    from bnrl.errors import ConfigError
     from bnrl.marl.atma import evaluate
 
-    source = run_dir(root, "atma", env, trained_at, seed)
     rows = []
     for n in (trained_at, *sizes):
-        row = {"env": env, "n_agents": n,
-               "atma_transferred": float(evaluate(source, n_agents=n, episodes=episodes, seed=eval_seed)["return"].mean()),
-               "random": float(random_policy_return(env, episodes, eval_seed, n))}
-        native = run_dir(root, "atma", env, n, seed)
-        row["atma_trained_at_n"] = (float(evaluate(native, episodes=episodes, seed=eval_seed)["return"].mean())
-                                    if (native / "checkpoint.pt").exists() else float("nan"))
+        row = {"env": env, "n_agents": n}
+        for algo in algos:
+            source, native = run_dir(root, algo, env, trained_at, seed), run_dir(root, algo, env, n, seed)
+            try:
+                moved = float(evaluate(source, n_agents=n, episodes=episodes, seed=eval_seed)["return"].mean())
+            except ConfigError:
+                if not (source / "checkpoint.pt").exists():
+                    raise
+                moved = float("nan")  # the checkpoint exists but its layout cannot run at this size
+            row[f"{algo}_transferred"] = moved
+            row[f"{algo}_trained_at_n"] = (float(evaluate(native, episodes=episodes, seed=eval_seed)["return"].mean())
+                                           if (native / "checkpoint.pt").exists() else float("nan"))
+        row["random"] = float(random_policy_return(env, episodes, eval_seed, n))
         rows.append(row)
     return pd.DataFrame(rows)

@@ -29,6 +29,14 @@ What each network sees:
 With ``share_policy=False`` each agent has its own actor and critic weights (the same architectures,
 stacked), which ties the networks to the team size.
 
+Entity attention (``attention="entity"``): the networks above attend over agents, each token a whole
+observation ``o_j``, whose length on spread grows with N. With entity attention each agent's view is split into
+tokens, one per entity (itself, each landmark, each other agent, each with its type one-hot;
+:mod:`bnrl.marl.entities`), and eqs 15-17 run over agent i's tokens with its self token as the query
+(:class:`EntityEncoder`; eq 18's ``o_i`` is the self token's embedding). The critic summarises each agent's
+tokens the same way (its own encoder) and then attends over the agents as above. No weight depends on N or
+on the number of landmarks, so one actor and one critic run at any team size on all three tasks.
+
 Training is MADDPG's: eq 8's target ``y_i = r_i + gamma (1 - done) Q'_i(o', a')`` with ``a'_j`` drawn from
 the target actor, eq 7's actor loss with agent i's buffer action replaced by its Gumbel-softmax action,
 per-tensor gradient clipping, Polyak targets, MADDPG's lr, gamma, tau and network widths. With shared
@@ -54,10 +62,12 @@ beliefs and their size, and a policy run with other beliefs (or none) is a :clas
 
 ``train(config)`` writes ``out/log.csv`` (``episode``, ``return`` = mean return per agent, ``critic_loss``,
 ``actor_loss``, ``steps``) and ``out/checkpoint.pt`` with MADDPG's semantics (resume, seeds).
-``evaluate(out, n_agents=M)`` runs a trained shared policy with ``M`` agents without retraining (transfer);
-another environment raises :class:`ConfigError`. Transfer needs observations of the same length: line and
-formation observations have the same length for every N, spread's grow with N (18 numbers at N=3, 24 at
-N=4), so a spread policy cannot run at another size and says so.
+``evaluate(out, n_agents=M)`` runs a trained shared policy with ``M`` agents without retraining (transfer).
+An entity-attention policy runs at any M on every task. An agent-level one needs observations of the same
+length: line's and formation's keep theirs for every N, spread's grow with N (18 numbers at N=3, 24 at N=4), so
+an agent-level spread policy cannot run at another size and says so. The checkpoint records the layout its
+networks read (``meta["attention"]``, ``meta["layout"]``); resuming or loading it with another attention or
+another task raises :class:`~bnrl.errors.LayoutMismatchError` naming both layouts.
 """
 
 from __future__ import annotations
@@ -76,7 +86,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from bnrl.envs.mpe import check_n_agents, make_env
-from bnrl.errors import ConfigError
+from bnrl.errors import CheckpointError, ConfigError, LayoutMismatchError
 from bnrl.marl.common import (
     EpisodeLog,
     ReplayBuffer,
@@ -103,10 +113,13 @@ from bnrl.marl.common import (
     soft_update,
     updates_due,
 )
+from bnrl.marl.entities import describe_layout, entity_tokens, token_dim
 
 ALGO = "atma"
 NUM_ENVS = 16
 """Default number of episodes collected at once."""
+ATTENTIONS = ("agent", "entity")
+"""What the attention of eqs 15-17 runs over: every agent's whole observation, or entity tokens."""
 
 
 @dataclass
@@ -135,6 +148,15 @@ class ATMAConfig:
     """eq 15's normalisation factor; None = sqrt(embed), the scaled dot product"""
     share_policy: bool = True
     """one set of actor (and critic) weights for all the homogeneous agents: lets a policy run at any N"""
+    attention: str = "entity"
+    """what eqs 15-17 attend over. ``agent``: agent i's whole observation o_i queries every o_j (the paper's
+    Sec 3.3 reading; it ties spread's networks to N, whose o_i grows with N). ``entity``: o_i is split into
+    tokens (self, each landmark, each other agent, bnrl.marl.entities) and agent i's self token queries its
+    tokens, so one actor and one critic run at any N on all three tasks (needs share_policy)"""
+    entity_layers: int = 2
+    """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
+    token attend to every other (so a landmark token can see which agents are near it), the last is the self
+    token's query of eqs 15-17"""
     shared_minibatch: bool = True
     """with share_policy: one minibatch trains every agent's loss (each agent's eq 8 target, Q and eq 7
     actor loss on the same transitions), so the target and critic passes run once instead of n times;
@@ -173,9 +195,14 @@ class ATMAConfig:
 
 
 def _check_config(cfg: ATMAConfig) -> None:
-    check_trainer_config(cfg, ("embed",))
+    check_trainer_config(cfg, ("embed", "entity_layers"))
     if cfg.kappa is not None and not cfg.kappa > 0:
         raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
+    if cfg.attention not in ATTENTIONS:
+        raise ConfigError(f"attention must be one of {', '.join(ATTENTIONS)}, got {cfg.attention!r}")
+    if cfg.attention == "entity" and not cfg.share_policy:
+        raise ConfigError("attention='entity' runs one shared network at any team size: it needs "
+                          "share_policy=True (or use attention='agent' for one network per agent)")
 
 
 # --- eqs 15-18 -------------------------------------------------------------------------------------------
@@ -212,9 +239,12 @@ class SetAttention(nn.Module):
         self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k)
 
     def forward(self, x_query: torch.Tensor, x_set: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        q = torch.einsum("msqd,mdk->msqk", x_query, self.Wq)
-        k = torch.einsum("msjd,mdk->msjk", x_set, self.Wk)
-        v = torch.einsum("msjd,mdk->msjk", x_set, self.Wv)
+        if self.Wq.shape[0] == 1:  # one model: plain matrix products (one GEMM each, not a batch of small ones)
+            q, k, v = x_query @ self.Wq[0], x_set @ self.Wk[0], x_set @ self.Wv[0]
+        else:
+            q = torch.einsum("msqd,mdk->msqk", x_query, self.Wq)
+            k = torch.einsum("msjd,mdk->msjk", x_set, self.Wk)
+            v = torch.einsum("msjd,mdk->msjk", x_set, self.Wv)
         w = attention_weights(q, k, self.kappa)
         return aggregate(w, v), w
 
@@ -296,11 +326,110 @@ class ATMACritic(nn.Module):
         return q.reshape(*lead, n)
 
 
-def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int) -> tuple[ATMAActor, ATMACritic]:
+def _dense(net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
+    """A one-model :class:`StackedMLP` on ``(..., in)`` -> ``(..., out)`` as plain ``addmm`` products (the
+    same function as ``net(x[None])[0]``, without the batched-matmul overhead on many tokens)."""
+    lead = x.shape[:-1]
+    x = x.reshape(-1, x.shape[-1])
+    last = len(net.weights) - 1
+    for k, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+        x = torch.addmm(b[0], x, w[0])
+        if k < last:
+            x = torch.relu(x)
+    return x.reshape(*lead, -1)
+
+
+class EntityEncoder(nn.Module):
+    """Eqs 15-17 over one agent's entity tokens: ``(S, T, token_dim)`` -> ``(u_self (S, E), h (S, E), w (S, T))``.
+
+    Every token is embedded, ``u_t = relu(W_u x_t + b_u)`` (a linear key of a raw relative position cannot
+    tell near from far, its embedding can); ``layers - 1`` rounds of self-attention with a residual,
+    ``u <- u + relu(W_r [u, h(u)] + b_r)`` with ``h`` eqs 15-17 queried by every token; then the self token
+    (token 0) queries all tokens: ``h = sum_t w_t V u_t``, ``w = softmax_t((Q u_self) . (K u_t) / kappa)``.
+    No positional encoding: permuting the landmark or other-agent tokens leaves ``(u_self, h)`` as it is.
+    """
+
+    def __init__(self, d_token: int, embed: int, kappa: float | None = None, layers: int = 2):
+        super().__init__()
+        self.embed = StackedMLP(1, d_token, embed, ())
+        self.mixers = nn.ModuleList(SetAttention(1, embed, embed, embed, kappa) for _ in range(layers - 1))
+        self.mix_out = nn.ModuleList(StackedMLP(1, 2 * embed, embed, ()) for _ in range(layers - 1))
+        self.attention = SetAttention(1, embed, embed, embed, kappa)
+
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        u = torch.relu(_dense(self.embed, tokens)).unsqueeze(0)  # (1, S, T, E)
+        for mix, out in zip(self.mixers, self.mix_out, strict=True):
+            h, _ = mix(u, u)
+            u = u + torch.relu(_dense(out, torch.cat([u, h], dim=-1)))
+        h, w = self.attention(u[:, :, :1], u)  # the self token's query
+        return u[0, :, 0], h[0, :, 0], w[0, :, 0]
+
+
+class EntityActor(nn.Module):
+    """The policy of eqs 15-18 over entity tokens: ``(..., n, obs_dim)`` -> ``(..., n, n_actions)`` logits.
+
+    Agent i's logits are ``f([u_i, h_i])`` (eq 18 with the self token's embedding ``u_i`` for ``o_i``), ``h_i``
+    its :class:`EntityEncoder` attention over its tokens (:func:`bnrl.marl.entities.entity_tokens` of the
+    team's observations). The weights do not depend on n: the same actor runs at any team size.
+    """
+
+    def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
+                 layers: int = 2, belief_size: int = 0):
+        super().__init__()
+        self.task, self.belief_size = task, int(belief_size)
+        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
+        self.fuse = StackedMLP(1, 2 * embed, n_actions, (hidden, hidden))  # f of eq 18
+
+    def forward(self, obs: torch.Tensor, return_weights: bool = False):
+        lead, (n, d) = obs.shape[:-2], obs.shape[-2:]
+        tok = entity_tokens(obs.reshape(-1, n, d), self.task, self.belief_size)  # (S, n, T, D)
+        u, h, w = self.encoder(tok.reshape(-1, *tok.shape[-2:]))
+        logits = _dense(self.fuse, torch.cat([u, h], dim=-1)).reshape(*lead, n, -1)
+        if return_weights:
+            return logits, w.reshape(*lead, n, tok.shape[-2])
+        return logits
+
+
+class EntityCritic(nn.Module):
+    """The centralised critic over entity tokens: ``(..., n, obs_dim)``, ``(..., n, n_actions)`` -> ``(..., n)``.
+
+    Each agent j's tokens are summarised by the critic's own :class:`EntityEncoder` as ``[u_j, h_j]``; then
+    :class:`ATMACritic` runs on those summaries in place of ``o_j`` (``e_j = relu(W_e [u_j, h_j, a_j] + b_e)``,
+    agent i's ``e_i`` attends over all ``e_j``, ``Q_i = g([e_i, c_i])``), so it too runs at any n.
+    """
+
+    def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
+                 layers: int = 2, belief_size: int = 0):
+        super().__init__()
+        self.task, self.belief_size = task, int(belief_size)
+        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
+        self.agents = ATMACritic(1, 2 * embed, n_actions, embed, hidden, kappa)
+
+    def summarise(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every agent's ``[u_j, h_j]``: ``(..., n, obs_dim)`` -> ``(..., n, 2 embed)`` (no action enters it)."""
+        lead, (n, d) = obs.shape[:-2], obs.shape[-2:]
+        tok = entity_tokens(obs.reshape(-1, n, d), self.task, self.belief_size)
+        u, h, _ = self.encoder(tok.reshape(-1, *tok.shape[-2:]))
+        return torch.cat([u, h], dim=-1).reshape(*lead, n, -1)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return self.agents(self.summarise(obs), act)
+
+
+def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int, belief_size: int = 0):
+    """The actor and critic ``cfg`` asks for (agent-level or entity attention)."""
+    if cfg.attention == "entity":
+        args = (cfg.env, n_actions, cfg.embed, cfg.hidden, cfg.kappa, cfg.entity_layers, belief_size)
+        return EntityActor(*args), EntityCritic(*args)
     m = 1 if cfg.share_policy else cfg.n_agents
     actor = ATMAActor(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
     critic = ATMACritic(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
     return actor, critic
+
+
+def layout_of(cfg: ATMAConfig, n_agents: int | None = None, belief_size: int = 0) -> str:
+    """The observation layout a network built from ``cfg`` reads (:func:`bnrl.marl.entities.describe_layout`)."""
+    return describe_layout(cfg.env, cfg.attention, n_agents or cfg.n_agents, belief_size)
 
 
 # --- MADDPG's eqs 7-8 with the attention networks ----------------------------------------------------------
@@ -338,8 +467,19 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
     critic_opt.step()
 
     logits = _own(actor(batch["obs"]))  # (n, B, A): agent i's logits on learner i's minibatch
-    obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
-    actor_loss = actor_loss_eq7(logits, batch["act"], lambda acts: _own(critic(obs, acts)), critic, cfg.actor_reg)
+    if isinstance(critic, EntityCritic):  # the token summaries do not depend on the actions: once, not n times
+        with torch.no_grad():
+            summary = critic.summarise(batch["obs"])
+        summary = summary.expand(n, *summary.shape[1:])
+
+        def q_of(acts):
+            return _own(critic.agents(summary, acts))
+    else:
+        obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
+
+        def q_of(acts):
+            return _own(critic(obs, acts))
+    actor_loss = actor_loss_eq7(logits, batch["act"], q_of, critic, cfg.actor_reg)
     actor_opt.zero_grad()
     actor_loss.sum().backward()
     clip_grad_norm_per_model_(actor, cfg.grad_clip)
@@ -361,7 +501,8 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     worlds = make_episodes(cfg)
     n, obs_dim, n_actions = cfg.n_agents, worlds.obs_dim, worlds.n_actions
 
-    actor, critic = _build(cfg, obs_dim, n_actions)
+    beliefs = belief_meta(cfg)
+    actor, critic = _build(cfg, obs_dim, n_actions, beliefs["belief_size"])
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
@@ -371,9 +512,16 @@ def train(config: ATMAConfig) -> pd.DataFrame:
 
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
-        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs"):
-            if state["config"].get(key, getattr(ATMAConfig(), key)) != getattr(cfg, key):
-                raise ConfigError(f"checkpoint {ckpt_path} has {key}={state['config'][key]!r}, config has "
+        trained = _saved_config(state)
+        if trained.attention != cfg.attention:
+            raise LayoutMismatchError(
+                f"checkpoint {ckpt_path} was trained with attention={trained.attention!r} on "
+                f"{layout_of(trained, n, beliefs['belief_size'])}, but the config asks for "
+                f"attention={cfg.attention!r} on {layout_of(cfg, n, beliefs['belief_size'])}; use a new out "
+                f"folder (or attention={trained.attention!r})")
+        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "entity_layers"):
+            if getattr(trained, key) != getattr(cfg, key):
+                raise ConfigError(f"checkpoint {ckpt_path} has {key}={getattr(trained, key)!r}, config has "
                                   f"{getattr(cfg, key)!r}; use a new out folder")
         for module, key in ((actor, "actor"), (critic, "critic"), (target_actor, "target_actor"),
                             (target_critic, "target_critic"), (actor_opt, "actor_opt"),
@@ -385,7 +533,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     def checkpoint(episode: int) -> None:
         save_checkpoint(ckpt_path, {
             "meta": {"algo": ALGO, "env": cfg.env, "n_agents": n, "obs_dim": obs_dim, "n_actions": n_actions,
-                     **belief_meta(cfg)},
+                     **beliefs, "attention": cfg.attention, "layout": layout_of(cfg, n, beliefs["belief_size"])},
             "config": asdict(cfg), "episode": episode, "global_step": global_step,
             "seconds": seconds + time.perf_counter() - t0,
             "actor": actor.state_dict(), "critic": critic.state_dict(),
@@ -432,34 +580,64 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     return log.frame()
 
 
+def _saved_config(state: dict) -> ATMAConfig:
+    """The config a checkpoint was trained with; checkpoints from before ``attention`` existed are agent-level."""
+    saved = dict(state["config"])
+    saved.setdefault("attention", "agent")
+    saved.setdefault("entity_layers", ATMAConfig.entity_layers)
+    return ATMAConfig(**saved)
+
+
 def load_policy(out_dir: str | Path, env: str | None = None, n_agents: int | None = None,
-                beliefs: str | None = None):
+                beliefs: str | None = None, attention: str | None = None):
     """The trained actor of a run folder: ``(policy, meta, config)``, ``meta["n_agents"]`` the team it runs.
 
     ``policy(obs)`` maps stacked local observations ``(n, obs_dim)`` to logits ``(n, n_actions)``.
-    ``n_agents`` other than the trained size is transfer: it works for a shared policy whose observations
-    keep their length at that size (line, formation); otherwise, and for another environment,
-    :class:`ConfigError` says why.
+    ``n_agents`` other than the trained size is transfer: an entity-attention policy runs at any size; an
+    agent-level one only where the observations keep their length (line, formation; not spread) and with
+    shared weights; otherwise :class:`ConfigError` says why. ``env`` or ``attention`` other than the
+    checkpoint's raise :class:`LayoutMismatchError` naming both observation layouts.
     """
-    state = load_checkpoint(out_dir, algo=ALGO, env=env)
-    meta, saved = dict(state["meta"]), state["config"]
-    cfg = ATMAConfig(**saved)
+    state = load_checkpoint(out_dir, algo=ALGO)
+    meta = dict(state["meta"])
+    cfg = _saved_config(state)
+    k = meta.get("belief_size", 0)
+    trained_layout = layout_of(cfg, meta["n_agents"], k)
+    for key, want in (("env", env), ("attention", attention)):
+        if want is not None and want != getattr(cfg, key):
+            asked = describe_layout(env or cfg.env, attention or cfg.attention, n_agents or meta["n_agents"], k)
+            raise LayoutMismatchError(
+                f"checkpoint {out_dir} was trained with {key}={getattr(cfg, key)!r} on {trained_layout}, but "
+                f"{key}={want!r} was asked for, which reads {asked}; run it with {key}={getattr(cfg, key)!r} "
+                f"or train a run for {want!r}")
     check_policy_beliefs(meta, beliefs, out_dir)
+    meta.setdefault("attention", cfg.attention)
+    meta.setdefault("layout", trained_layout)
     if n_agents is not None and n_agents != meta["n_agents"]:
         n_agents = check_n_agents(n_agents)
         if not cfg.share_policy:
             raise ConfigError(f"checkpoint {out_dir} was trained with n_agents={meta['n_agents']!r} and "
                               f"share_policy=False (one network per agent), so it cannot run n_agents={n_agents!r}")
-        e = make_env(meta["env"], n_agents, cfg.max_cycles)
-        obs_dim = int(e.observation_space(e.possible_agents[0]).shape[0]) + meta.get("belief_size", 0)
-        e.close()
-        if obs_dim != meta["obs_dim"]:
-            raise ConfigError(f"{meta['env']} observations have {meta['obs_dim']} numbers with "
-                              f"n_agents={meta['n_agents']!r} but {obs_dim} with n_agents={n_agents!r}, so the "
-                              f"checkpoint {out_dir} cannot run at that team size")
-        meta["trained_n_agents"], meta["n_agents"] = meta["n_agents"], n_agents
-    actor, _ = _build(cfg, state["meta"]["obs_dim"], meta["n_actions"])
-    actor.load_state_dict(state["actor"])
+        if cfg.attention == "entity":
+            from bnrl.envs.batched import obs_dim as flat_dim
+
+            obs_dim = flat_dim(meta["env"], n_agents) + k
+        else:
+            e = make_env(meta["env"], n_agents, cfg.max_cycles)
+            obs_dim = int(e.observation_space(e.possible_agents[0]).shape[0]) + k
+            e.close()
+            if obs_dim != meta["obs_dim"]:
+                raise ConfigError(f"{meta['env']} observations have {meta['obs_dim']} numbers with "
+                                  f"n_agents={meta['n_agents']!r} but {obs_dim} with n_agents={n_agents!r}, so the "
+                                  f"agent-level checkpoint {out_dir} cannot run at that team size (train with "
+                                  f"attention='entity' to transfer)")
+        meta["trained_n_agents"], meta["n_agents"], meta["obs_dim"] = meta["n_agents"], n_agents, obs_dim
+    actor, _ = _build(cfg, state["meta"]["obs_dim"], meta["n_actions"], k)
+    try:
+        actor.load_state_dict(state["actor"])
+    except RuntimeError as err:
+        raise CheckpointError(f"checkpoint {out_dir}'s actor weights do not fit the {trained_layout} network "
+                              f"its config describes ({str(err).splitlines()[0]}); move or delete it") from None
     actor.eval()
 
     @torch.no_grad()

@@ -1,0 +1,105 @@
+"""Entity tokens (bnrl.marl.entities): the split holds mpe2's flat observation exactly, on every task and size,
+for mpe2's own environments and the batched worlds, with beliefs appended too; bad shapes are clear errors."""
+
+import numpy as np
+import pytest
+import torch
+
+from bnrl.envs.batched import BatchedMPE, n_landmarks
+from bnrl.envs.mpe import make_env, stack_obs
+from bnrl.errors import ConfigError
+from bnrl.marl.entities import (
+    TOKEN_TYPES,
+    describe_layout,
+    entity_tokens,
+    flat_observation,
+    n_tokens,
+    token_dim,
+)
+
+F0 = len(TOKEN_TYPES)  # first feature column: x, y, vx, vy, cx, cy follow
+
+
+def _mpe2_obs(task: str, n: int, steps: int = 3, seed: int = 0) -> torch.Tensor:
+    env = make_env(task, n)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, *_ = env.step({a: int(rng.integers(5)) for a in env.possible_agents})
+    out = torch.from_numpy(stack_obs(obs, env.possible_agents))
+    env.close()
+    return out
+
+
+@pytest.mark.parametrize("task", ["spread", "line", "formation"])
+@pytest.mark.parametrize("n", [3, 6])
+def test_tokens_hold_the_flat_observation_exactly(task, n):
+    obs = _mpe2_obs(task, n)  # mpe2's own float32 observations (n, obs_dim)
+    tok = entity_tokens(obs, task)
+    L = n_landmarks(task, n)
+    assert tok.shape == (n, n_tokens(task, n), token_dim()) == (n, 1 + L + n - 1, 9)
+    assert torch.equal(flat_observation(tok, task), obs)  # nothing lost, nothing rounded
+    for i in range(n):
+        types = tok[i, :, :F0].argmax(-1).tolist()
+        assert types == [0] + [1] * L + [2] * (n - 1)
+        assert torch.equal(tok[i, 0, F0:F0 + 4], torch.cat([obs[i, 2:4], obs[i, 0:2]]))  # self: pos, vel
+        for k in range(L):  # landmark k relative to agent i, straight from o_i
+            assert torch.equal(tok[i, 1 + k, F0:F0 + 2], obs[i, 4 + 2 * k:6 + 2 * k])
+            assert not tok[i, 1 + k, F0 + 2:].any()
+        others = [j for j in range(n) if j != i]
+        for m, j in enumerate(others):
+            row = tok[i, 1 + L + m, F0:]
+            assert torch.equal(row[2:4], obs[j, 0:2])  # v_j, from o_j (the global observation)
+            if task == "spread":  # relative position and comm: o_i's own numbers
+                assert torch.equal(row[0:2], obs[i, 4 + 2 * L + 2 * m:6 + 2 * L + 2 * m])
+            else:
+                assert torch.equal(row[0:2], obs[j, 2:4] - obs[i, 2:4])
+                assert not row[4:].any()
+
+
+def test_spread_relative_positions_agree_with_the_team_positions():
+    obs = _mpe2_obs("spread", 4, steps=5)
+    tok = entity_tokens(obs, "spread")
+    pos = obs[:, 2:4]
+    for i in range(4):
+        others = [j for j in range(4) if j != i]
+        torch.testing.assert_close(tok[i, 5:, F0:F0 + 2], pos[others] - pos[i], atol=1e-6, rtol=0)
+
+
+def test_batched_worlds_and_beliefs_and_leading_axes():
+    env = BatchedMPE("spread", 5, 3, seed=1)
+    env.reset()
+    obs, _, _ = env.step(torch.randint(5, (3, 5)))
+    belief = torch.rand(3, 5, 2, dtype=obs.dtype)
+    full = torch.cat([obs, belief], dim=-1)
+    tok = entity_tokens(full.unsqueeze(0), "spread", belief_size=2)  # an extra leading axis
+    assert tok.shape == (1, 3, 5, 10, token_dim(2))
+    assert torch.equal(flat_observation(tok, "spread", belief_size=2), full.unsqueeze(0))
+    assert torch.equal(tok[0, :, :, 0, -2:], belief)  # b_i on the self token
+    assert torch.equal(tok[0, :, 1, 6:, -2:], belief[:, [0, 2, 3, 4]])  # b_j on agent 1's other-agent tokens
+    assert not tok[0, :, :, 1:6, -2:].any()  # landmarks carry no belief
+
+
+def test_bad_shapes_are_clear_errors():
+    obs = _mpe2_obs("spread", 3)
+    with pytest.raises(ConfigError, match=r"spread observations of 3 agents have 18 numbers.*got 20"):
+        entity_tokens(torch.cat([obs, obs[:, :2]], dim=-1), "spread")
+    with pytest.raises(ConfigError, match=r"18 observation \+ 2 belief"):
+        entity_tokens(obs, "spread", belief_size=2)
+    with pytest.raises(ConfigError, match="n_agents >= 2"):
+        entity_tokens(obs[:1], "spread")
+    with pytest.raises(ConfigError, match="tensor"):
+        entity_tokens(obs.numpy(), "spread")
+    with pytest.raises(ConfigError, match="spread, line, formation"):
+        entity_tokens(obs, "tag")
+    with pytest.raises(ConfigError, match="shape"):
+        flat_observation(torch.zeros(3, 5, 9), "spread")
+    with pytest.raises(ConfigError, match="attention"):
+        describe_layout("spread", "token")
+
+
+def test_layout_names():
+    assert describe_layout("spread", "agent", 3) == "spread agent-level observations (18 numbers per agent at N=3)"
+    assert "2 belief" in describe_layout("spread", "agent", 3, belief_size=2)
+    assert describe_layout("line", "entity").startswith("line entity tokens (self, 2 landmarks, N-1 other agents")
+    assert "any N" in describe_layout("formation", "entity")
