@@ -52,11 +52,19 @@ def run_cell(cell: dict) -> dict:
     if cell.get("refit_every"):  # the hierarchical prior's per-episode reference
         opts = {"refit_every": cell["refit_every"], "refit_burn_in": 0, "refit_num_samples": 1}
     start = time.perf_counter()
-    log = run_bayesrl(cell["env"], cell["agent"], cell["episodes"], cell["seed"], size=cell["size"],
-                      agent_options=opts)
+    log, agent = run_bayesrl(cell["env"], cell["agent"], cell["episodes"], cell["seed"], size=cell["size"],
+                             agent_options=opts, return_agent=True)
     seconds = time.perf_counter() - start
     out = {"final_regret": float(log["regret"].iloc[-1]), "final_expected_regret": float(log["expected_regret"].iloc[-1]),
            "seconds": seconds, "seconds_per_episode": seconds / cell["episodes"]}
+    if cell["agent"] == "psrl_hier":  # ArviZ's split R-hat and bulk ESS of every NUTS fit of the run
+        diag = agent.dynamics.diagnostics()
+        first, refits = diag.iloc[0], diag.iloc[1:].dropna()  # NaN: a fit of under 8 draws
+        out.update(fits=len(diag), first_fit_draws=int(first["draws"]), first_fit_max_r_hat=first["max_r_hat"],
+                   first_fit_min_ess=first["min_ess_bulk"], refit_draws=float(refits["draws"].median()),
+                   refit_max_r_hat_median=float(refits["max_r_hat"].median()),
+                   refit_min_ess_median=float(refits["min_ess_bulk"].median()),
+                   fit_seconds=float(diag["seconds"].sum()))
     if cell["env"] == "deepsea":
         solved = solve_episode(log["bad_episode"])
         out["learning_time"] = float("nan") if solved is None else float(solved)
@@ -241,6 +249,16 @@ def main(argv=None) -> pd.DataFrame:
                      "< 1", "PSRL, independent prior"),
                     ("riverswim_hier_ms_per_episode", hi["ms_per_episode"], "reported",
                      f"independent PSRL {pr['ms_per_episode']:.2f} ms")]
+        hc = river[river["agent"] == "psrl_hier"]
+        figures += [
+            ("riverswim_hier_nuts_share_of_time", hc["fit_seconds"].sum() / hc["seconds"].sum(), "reported",
+             f"{hc['fits'].mean():.1f} NUTS fits per run on average"),
+            ("riverswim_hier_first_fit_max_r_hat", hc["first_fit_max_r_hat"].median(), "< 1.1",
+             f"ArviZ split R-hat, worst parameter, median over {len(hc)} runs; {int(hc['first_fit_draws'].iloc[0])} "
+             f"draws, min bulk ESS median {hc['first_fit_min_ess'].median():.1f}"),
+            ("riverswim_hier_refit_max_r_hat", hc["refit_max_r_hat_median"].median(), "< 1.1",
+             f"continued fits, worst parameter, median over fits and runs; {hc['refit_draws'].median():.0f} draws "
+             f"each, min bulk ESS median {hc['refit_min_ess_median'].median():.1f}")]
     if "psrl_hier_every_episode" in per_agent.index:
         ref = per_agent.loc["psrl_hier_every_episode"]
         same = river[(river["agent"] == "psrl_hier") & river["seed"].isin(hier_ref["seed"])]

@@ -219,6 +219,39 @@ def test_move_counts_and_the_river_draws_are_valid_mdps():
         RiverPriorConfig(pool_scale=0.0)
 
 
+def test_the_closed_form_river_potential_is_pyros_potential_value_and_gradient():
+    import math
+
+    import torch
+    from pyro.infer.mcmc.util import initialize_model
+    from pyro.ops.integrator import potential_grad
+
+    from bnrl.models.river_prior import move_counts, river_model, river_potential, split_diagnostics
+
+    counts = np.round(riverswim_mdp().P * 40)
+    counts[1:-1, 0] = np.round(riverswim_mdp().P[1:-1, 1] * 7)  # a "left" with all three moves seen
+    args = (torch.as_tensor(move_counts(counts)[1:-1], dtype=torch.float64), math.log(10.0), 1.5)
+    _, pyro_potential, _, _ = initialize_model(river_model, args, max_plate_nesting=2)
+    fast = river_potential(*args)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):  # including far-out points (a near-degenerate phi, a huge or tiny kappa)
+        z = {"phi": 4 * torch.randn(2, 2, dtype=torch.float64, generator=gen),
+             "kappa": 4 * torch.randn(2, dtype=torch.float64, generator=gen)}
+        grad_ref, value_ref = potential_grad(pyro_potential, z)
+        grad, value = potential_grad(fast, z)
+        assert float(value) == pytest.approx(float(value_ref), rel=1e-12, abs=1e-9)
+        for site in ("phi", "kappa"):
+            torch.testing.assert_close(grad[site], grad_ref[site], rtol=1e-9, atol=1e-9)
+    # the diagnostics: ArviZ's split R-hat and bulk ESS; a chain that never moved is R-hat inf, ESS 0
+    rng = np.random.default_rng(0)
+    mixed = {"x": rng.standard_normal((200, 2))}
+    r_hat, ess = split_diagnostics(mixed)
+    assert r_hat < 1.05 and ess > 100
+    drifting = {"x": np.cumsum(rng.standard_normal(200))}  # a random walk: not one distribution
+    assert split_diagnostics(drifting)[0] > 1.1
+    assert split_diagnostics({"x": np.ones((10, 2)), "y": rng.standard_normal(10)}) == (np.inf, 0.0)
+
+
 def _play(agent, episodes: int, seed: int = 0) -> None:
     env = RiverSwimEnv()
     env.reset(seed=seed)
@@ -260,6 +293,17 @@ def test_hierarchical_psrl_continues_its_nuts_chain_with_an_arviz_summary():
     assert [f["transitions"] for f in every.fits_] == [20, 40, 60]
     with pytest.raises(ConfigError, match="refit_every"):
         RiverPriorConfig(refit_every=0)
+    # refit_warmup: a refit on doubled data re-adapts the mass matrix from the kept one
+    adapted = river_dynamics(6, 2, RiverPriorConfig(**config, refit_warmup=20), seed=0)
+    _play(PSRL(6, 2, 20, seed=0, dynamics=adapted), 2)
+    first_imm = adapted.chain_["inverse_mass_matrix"]  # the first fit's (at 20 transitions)
+    _play(PSRL(6, 2, 20, seed=1, dynamics=adapted), 1)  # the refit at 40 transitions
+    assert adapted.last_mcmc_.warmup_steps == 20
+    (new_imm,) = adapted.chain_["inverse_mass_matrix"].values()
+    (old_imm,) = first_imm.values()
+    assert not torch.allclose(new_imm, old_imm)
+    with pytest.raises(ConfigError, match="refit_warmup"):
+        RiverPriorConfig(refit_warmup=-1)
 
 
 # --- CLI and benchmark smoke tests -------------------------------------------------------------------------

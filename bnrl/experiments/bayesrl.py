@@ -57,7 +57,7 @@ def _check_int(name: str, value, minimum: int) -> int:
 
 def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | Path | None = None,
                 progress: bool = False, size: int = 10, checkpoint_every: int = 50,
-                agent_options: dict | None = None) -> pd.DataFrame:
+                agent_options: dict | None = None, return_agent: bool = False):
     """Play ``episodes`` episodes of ``agent`` on ``env``; see the module docstring for the log's columns.
 
     Parameters
@@ -74,6 +74,8 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
         DeepSea's N.
     agent_options : dict, optional
         Fields of the agent's config dataclass (e.g. ``{"epsilon": 0.05}`` for Q-learning).
+    return_agent : bool
+        Return ``(log, agent)`` instead of the log alone (e.g. for the NUTS fits' diagnostics).
     """
     episodes = _check_int("episodes", episodes, 1)
     seed = _check_int("seed", seed, 0)
@@ -146,7 +148,7 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     frame = pd.DataFrame(rows)
     if out is not None:
         atomic_write_frame(frame, Path(out) / "log.csv", index=False)
-    return frame
+    return (frame, learner) if return_agent else frame
 
 
 def _save(path: Path, meta: dict, env_obj, learner, rows: list[dict]) -> None:

@@ -23,6 +23,10 @@ takes a random draw of the latest stretch, combined with all data seen so far th
 conditional. ``refit_every=1`` continues the chain every episode instead: the benchmark measures what the
 doubling schedule costs in regret against it. Every fit keeps its draws, so ArviZ's R-hat and ESS are
 there for each (:meth:`MCMCDynamics.diagnostics`). Rewards keep the independent Normal-Gamma posterior.
+
+NUTS runs on :func:`river_potential`, the model's potential energy and its gradient in closed form (checked
+against Pyro's own potential of :func:`river_model`), so the chain targets the same posterior without a Pyro
+trace at every leapfrog step.
 """
 
 from __future__ import annotations
@@ -39,13 +43,14 @@ import pyro
 import pyro.distributions as dist
 import torch
 from pyro.infer import MCMC, NUTS
+from scipy.special import digamma, gammaln
 
 from bnrl.errors import ConfigError
 from bnrl.models.dirichlet import sample_dirichlet
 from bnrl.models.dynamics import TabularPosterior, TabularPrior
 
 __all__ = ["MCMCDynamics", "RiverPriorConfig", "arviz_summary", "chain_state", "fit_nuts", "move_counts",
-           "river_dynamics", "river_model"]
+           "river_dynamics", "river_model", "river_potential"]
 
 _DTYPE = torch.float64
 MOVES = np.array([-1, 0, 1])
@@ -87,6 +92,9 @@ class RiverPriorConfig:
     adapted mass matrix and searching the step size again from the last one)"""
     refit_num_samples: int = 10
     """NUTS draws kept per warm refit"""
+    refit_warmup: int = 0
+    """adaptation steps of a refit whose data have doubled: step size and diagonal mass matrix re-estimated
+    from the kept ones, on the continued chain (0: only the step size is searched again)"""
 
     def __post_init__(self) -> None:
         for name in ("pool_scale", "end_concentration", "reward_kappa", "reward_shape", "reward_rate"):
@@ -97,9 +105,10 @@ class RiverPriorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
-        v = self.refit_burn_in
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ConfigError(f"refit_burn_in must be an integer >= 0, got {v!r}")
+        for name in ("refit_burn_in", "refit_warmup"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"{name} must be an integer >= 0, got {v!r}")
         v = self.refit_every
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
             raise ConfigError(f"refit_every must be None (doubling schedule) or an integer >= 1, got {v!r}")
@@ -138,29 +147,98 @@ def river_model(moves: torch.Tensor, pool_loc: float, pool_scale: float) -> None
                         obs=moves)
 
 
+def river_potential(moves: torch.Tensor, pool_loc: float, pool_scale: float) -> Callable[[dict], torch.Tensor]:
+    """The potential energy of :func:`river_model` (same arguments) and its gradient, in closed form.
+
+    Returns ``potential(z) = -log p(phi, kappa, moves) - log|Jacobian|`` at Pyro's unconstrained point
+    ``z = {"phi": [A, 2] (torch's stick-breaking), "kappa": [A] (log kappa)}``: the very function NUTS runs on
+    when given the model (tests check value and gradient against Pyro's), as a torch autograd function whose
+    backward is the analytic gradient (digamma terms). Why: NUTS evaluates it a thousand times per run, and
+    a Pyro trace plus autograd graph is most of each evaluation's cost.
+    """
+    m = moves.detach().cpu().numpy().astype(float)  # [n_interior, A, 3]
+    n_tot = m.sum(-1)
+    A = m.shape[1]
+    # terms free of (phi, kappa): the multinomial coefficients, Dirichlet(1, 1, 1)'s log 2 per action and the
+    # Normal's normaliser (LogNormal(kappa) times |d kappa / d log kappa| is a Normal on log kappa)
+    const = (float(gammaln(n_tot + 1).sum() - gammaln(m + 1).sum()) + A * math.log(2.0)
+             - A * (math.log(pool_scale) + 0.5 * math.log(2 * math.pi)))
+    log_offset = np.log([2.0, 1.0])  # torch's StickBreakingTransform: x - log(K - 1 - k)
+
+    def value_and_grad(z_phi: np.ndarray, log_kappa: np.ndarray):
+        x = z_phi - log_offset
+        s = 0.5 * (1.0 + np.tanh(0.5 * x))  # sigmoid, stable for large |x|
+        s1, s2 = s[:, 0], s[:, 1]
+        phi = np.stack([s1, (1 - s1) * s2, (1 - s1) * (1 - s2)], -1)
+        log_jacobian = (-x + np.log(s)).sum() + np.log(phi[:, :2]).sum()
+        kappa = np.exp(log_kappa)
+        alpha = kappa[:, None] * phi
+        log_lik = (gammaln(kappa) - gammaln(n_tot + kappa)).sum() + (gammaln(m + alpha) - gammaln(alpha)).sum()
+        log_prior = -0.5 * (((log_kappa - pool_loc) / pool_scale) ** 2).sum()
+        dg = (digamma(m + alpha) - digamma(alpha)).sum(0)  # [A, 3]: d log_lik / d alpha
+        g = kappa[:, None] * dg  # d log_lik / d phi
+        d_x1 = 1 - 3 * s1 + s1 * (1 - s1) * (g[:, 0] - s2 * g[:, 1] - (1 - s2) * g[:, 2])
+        d_x2 = 1 - 2 * s2 + (1 - s1) * s2 * (1 - s2) * (g[:, 1] - g[:, 2])
+        d_log_kappa = (kappa * ((digamma(kappa) - digamma(n_tot + kappa)).sum(0) + (phi * dg).sum(-1))
+                       - (log_kappa - pool_loc) / pool_scale**2)
+        value = -(log_jacobian + log_lik + log_prior + const)
+        return value, -np.stack([d_x1, d_x2], -1), -d_log_kappa
+
+    class _Potential(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, z_phi, log_kappa):
+            value, g_phi, g_kappa = value_and_grad(z_phi.detach().numpy(), log_kappa.detach().numpy())
+            ctx.save_for_backward(torch.from_numpy(g_phi), torch.from_numpy(g_kappa))
+            return torch.tensor(value, dtype=z_phi.dtype)
+
+        @staticmethod
+        def backward(ctx, grad_out):
+            g_phi, g_kappa = ctx.saved_tensors
+            return grad_out * g_phi, grad_out * g_kappa
+
+    def potential(z: dict) -> torch.Tensor:
+        return _Potential.apply(z["phi"], z["kappa"])
+
+    return potential
+
+
 def fit_nuts(model: Callable, args: tuple, num_samples: int, warmup_steps: int, seed: int,
              max_tree_depth: int = 10, jit_compile: bool = True, warm_start: dict | None = None,
-             retune_step_size: bool = True):
+             retune_step_size: bool = True, potential: Callable | None = None, adapt_mass_matrix: bool = False):
     """Run NUTS on ``model(*args)`` and return the :class:`pyro.infer.MCMC` object (one chain).
 
     ``warm_start`` (:func:`chain_state` of an earlier run) continues that chain: it starts from its last
     (unconstrained) state with its adapted inverse mass matrix, and Pyro's step-size search runs again from
     the old step size (``retune_step_size=False``: the old one is kept; ``warmup_steps`` > 0 would add dual
-    averaging, which needs tens of steps). A model whose data grew between the runs has a posterior close
-    to the last one, so a short continued chain replaces a fresh warm-up.
+    averaging, which needs tens of steps; with ``adapt_mass_matrix`` they also re-estimate the diagonal mass
+    matrix, from the kept one). A model whose data grew between the runs has a posterior close to the last
+    one, so a short continued chain replaces a fresh warm-up from the prior.
+
+    ``potential(*args)``, if given, returns the model's potential energy as a plain function of the
+    unconstrained sites (:func:`river_potential`): NUTS then runs on it, with the model's own transforms
+    and initial point (``pyro.infer.mcmc.util.initialize_model``), so the draws target the same posterior
+    without tracing the model at every leapfrog step (``jit_compile`` is then unused).
     """
     pyro.set_rng_seed(int(seed))
     options = dict(max_plate_nesting=2, max_tree_depth=max_tree_depth, jit_compile=jit_compile,
                    ignore_jit_warnings=True)
-    if warm_start is None:
-        kernel = NUTS(model, **options)
-        initial = None
+    transforms = None
+    if potential is not None:
+        from pyro.infer.mcmc.util import initialize_model
+
+        initial, _, transforms, _ = initialize_model(model, args, max_plate_nesting=2)
+        options = dict(potential_fn=potential(*args), max_tree_depth=max_tree_depth)
     else:
-        kernel = _ContinuedNUTS(model, warm_start["step_size"], warm_start["inverse_mass_matrix"], retune_step_size,
-                                **options)
+        options["model"] = model
+        initial = None
+    if warm_start is None:
+        kernel = NUTS(**options)
+    else:
+        kernel = _ContinuedNUTS(warm_start["step_size"], warm_start["inverse_mass_matrix"], retune_step_size,
+                                adapt_mass_matrix, **options)
         initial = warm_start["z"]
     mcmc = MCMC(kernel, num_samples=num_samples, warmup_steps=warmup_steps, initial_params=initial,
-                disable_progbar=True)
+                transforms=transforms, disable_progbar=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         mcmc.run(*args)
@@ -171,21 +249,23 @@ def chain_state(mcmc) -> dict:
     """Where an MCMC run ended: its last unconstrained state ``z``, step size and inverse mass matrix."""
     kernel = mcmc.kernel
     last = {k: v[-1] for k, v in mcmc.get_samples().items()}
-    z = {k: kernel.transforms[k](v).detach() for k, v in last.items()}
+    z = {k: mcmc.transforms[k](v).detach() for k, v in last.items()}
     return {"z": z, "step_size": float(kernel.step_size),
             "inverse_mass_matrix": {k: v.detach().clone() for k, v in kernel.inverse_mass_matrix.items()}}
 
 
 class _ContinuedNUTS(NUTS):
-    """NUTS that keeps a given inverse mass matrix and re-tunes only its step size: a chain continued on new data.
+    """NUTS that starts from a given inverse mass matrix and step size: a chain continued on new data.
 
     The posterior of more data is narrower, so the old step size may be too long: Pyro's step-size search
-    (doubling or halving from the old one) runs again under the kept mass matrix.
+    (doubling or halving from the old one) runs again under the kept mass matrix. With
+    ``adapt_mass_matrix`` (and warm-up steps) Pyro's windowed adaptation then re-estimates the matrix, from
+    the kept one, on the chain's own warm-up draws.
     """
 
-    def __init__(self, model, step_size: float, inverse_mass_matrix: dict, retune_step_size: bool = True,
-                 **options):
-        super().__init__(model, step_size=step_size, adapt_step_size=retune_step_size, adapt_mass_matrix=False,
+    def __init__(self, step_size: float, inverse_mass_matrix: dict, retune_step_size: bool = True,
+                 adapt_mass_matrix: bool = False, **options):
+        super().__init__(step_size=step_size, adapt_step_size=retune_step_size, adapt_mass_matrix=adapt_mass_matrix,
                          **options)
         self._continued_imm = inverse_mass_matrix
         self._retune = retune_step_size
@@ -245,13 +325,18 @@ class MCMCDynamics:
         ``prior_draws(n, seed) -> dict of arrays``: draws from the prior, used before the first fit.
     reward_prior : TabularPrior
         Its reward fields give the reward posterior.
+    potential : callable, optional
+        ``potential(*model_args(counts))``: the model's potential energy in plain torch (as
+        :func:`river_potential`), which NUTS then runs on instead of tracing the model (:func:`fit_nuts`).
     """
 
     def __init__(self, n_states: int, n_actions: int, model: Callable, model_args: Callable, draw_mdp: Callable,
                  prior_draws: Callable, reward_prior: TabularPrior, num_samples: int = 100,
                  warmup_steps: int = 100, seed: int = 0, max_tree_depth: int = 10, first_fit: int = 1,
-                 refit_every: int | None = None, refit_burn_in: int = 2, refit_num_samples: int = 10):
+                 refit_every: int | None = None, refit_burn_in: int = 2, refit_num_samples: int = 10,
+                 potential: Callable | None = None, refit_warmup: int = 0):
         self.data = TabularPosterior(reward_prior)
+        self.potential, self.refit_warmup = potential, refit_warmup
         self.model, self.model_args, self.draw_mdp = model, model_args, draw_mdp
         self.num_samples, self.warmup_steps = num_samples, warmup_steps
         self.max_tree_depth, self.first_fit = max_tree_depth, first_fit
@@ -284,13 +369,16 @@ class MCMCDynamics:
         args = self.model_args(self.data.counts_)
         if self.chain_ is None:
             mcmc = fit_nuts(self.model, args, self.num_samples, self.warmup_steps, seed, self.max_tree_depth,
-                            jit_compile=False)
+                            jit_compile=False, potential=self.potential)
             self.searched_at = int(self.data.n_.sum())
         else:
-            # the step size is searched again once the data have doubled since the last search
+            # the step size (and, with refit_warmup, the mass matrix) is tuned again once the data have
+            # doubled since the last tuning
             retune = self.data.n_.sum() >= 2 * self.searched_at
-            mcmc = fit_nuts(self.model, args, self.refit_burn_in + self.refit_num_samples, 0, seed,
-                            self.max_tree_depth, jit_compile=False, warm_start=self.chain_, retune_step_size=retune)
+            warmup = self.refit_warmup if retune else 0
+            mcmc = fit_nuts(self.model, args, self.refit_burn_in + self.refit_num_samples, warmup, seed,
+                            self.max_tree_depth, jit_compile=False, warm_start=self.chain_, retune_step_size=retune,
+                            potential=self.potential, adapt_mass_matrix=warmup > 0)
             if retune:
                 self.searched_at = int(self.data.n_.sum())
         burn = 0 if self.chain_ is None else self.refit_burn_in
@@ -312,8 +400,7 @@ class MCMCDynamics:
             n = len(next(iter(fit["draws"].values())))
             r_hat = ess = float("nan")  # ArviZ needs 4 draws per half-chain
             if n >= 8:
-                summary = _summary_of_draws(fit["draws"])
-                r_hat, ess = float(summary["r_hat"].max()), float(summary["ess_bulk"].min())
+                r_hat, ess = split_diagnostics(fit["draws"])
             rows.append({"transitions": fit["transitions"], "seconds": fit["seconds"], "draws": n,
                          "max_r_hat": r_hat, "min_ess_bulk": ess})
         return pd.DataFrame(rows, columns=["transitions", "seconds", "draws", "max_r_hat", "min_ess_bulk"])
@@ -333,6 +420,32 @@ class MCMCDynamics:
         state = dict(self.__dict__)
         state["last_mcmc_"] = None
         return state
+
+
+def split_diagnostics(draws: dict) -> tuple[float, float]:
+    """``(max R-hat, min bulk ESS)`` over every scalar of one chain's draws ``{site: [n, ...]}`` (ArviZ).
+
+    The chain is split in halves as two chains (so ArviZ's rank-normalised split R-hat is defined): the same
+    numbers as :func:`arviz_summary`'s ``r_hat`` and ``ess_bulk`` columns, at a fraction of its cost.
+    """
+    import arviz as az
+
+    r_hats, esss = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for v in draws.values():
+            v = np.asarray(v)
+            half = len(v) // 2
+            flat = v.reshape(len(v), -1)
+            for j in range(flat.shape[1]):
+                if np.ptp(flat[:2 * half, j]) == 0:  # a scalar that never moved: a stuck chain
+                    r_hats.append(np.inf)
+                    esss.append(0.0)
+                    continue
+                x = np.stack([flat[:half, j], flat[half:2 * half, j]])
+                r_hats.append(float(az.rhat(x)))
+                esss.append(float(az.ess(x, method="bulk")))
+    return float(np.max(r_hats)), float(np.min(esss))
 
 
 def _summary_of_draws(draws: dict) -> pd.DataFrame:
@@ -378,4 +491,5 @@ def river_dynamics(n_states: int, n_actions: int, config: RiverPriorConfig | Non
     reward_prior = TabularPrior(S, A, 1.0, cfg.reward_mean, cfg.reward_kappa, cfg.reward_shape, cfg.reward_rate)
     return MCMCDynamics(S, A, river_model, model_args, draw_mdp, prior_draws, reward_prior,
                         cfg.num_samples, cfg.warmup_steps, seed, cfg.max_tree_depth, cfg.first_fit,
-                        cfg.refit_every, cfg.refit_burn_in, cfg.refit_num_samples)
+                        cfg.refit_every, cfg.refit_burn_in, cfg.refit_num_samples, potential=river_potential,
+                        refit_warmup=cfg.refit_warmup)
