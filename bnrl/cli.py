@@ -429,6 +429,9 @@ def train_cmd(
                                       "every episode from this prior (bimodal or skewed)."),
     beliefs: str = typer.Option("none", "--beliefs", help="With --hidden: none, posterior (the exact posterior's "
                                 "mean and sd appended to each observation) or oracle (the true factors)."),
+    attention: str | None = typer.Option(None, "--attention", help="ATMA only: agent (attention over whole "
+                                         "observations) or entity (over entity tokens: runs at any N, spread "
+                                         "too); default: ATMAConfig's."),
 ) -> None:
     """Train ATMA or MADDPG on an MPE task (Sec 4.3); per-episode returns go to OUT/log.csv.
 
@@ -442,8 +445,14 @@ def train_cmd(
         raise ConfigError(f"--beliefs {beliefs} needs a hidden factor to be about: add --hidden bimodal (or skewed)")
     module = _trainer(algo)
     config_cls = module.ATMAConfig if algo == "atma" else module.MADDPGConfig
+    extra = {}
+    if attention is not None:
+        if algo != "atma":
+            raise ConfigError(f"--attention is ATMA's option; {algo} has no attention (drop --attention)")
+        extra["attention"] = attention
     log = module.train(config_cls(env=env, n_agents=agents, episodes=episodes, seed=seed, out=str(out),
-                                  num_envs=num_envs, progress=progress, hidden_prior=hidden, beliefs=beliefs))
+                                  num_envs=num_envs, progress=progress, hidden_prior=hidden, beliefs=beliefs,
+                                  **extra))
     tail = log["return"].tail(min(500, len(log))).mean()
     typer.echo(f"{algo} on {env} with {agents} agents: {len(log)} episodes, mean return per agent over the "
                f"last {min(500, len(log))}: {tail:.2f}; log in {out / 'log.csv'}")

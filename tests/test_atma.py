@@ -298,14 +298,32 @@ def test_layout_mismatch_is_a_clear_error(tmp_path):
 
 
 def test_cli_evaluates_a_spread_run_at_five_agents(tmp_path):
+    import subprocess
+    import sys
+
     from typer.testing import CliRunner
 
     from bnrl.cli import app
 
-    train(tiny(tmp_path / "run", episodes=2))
-    result = CliRunner().invoke(app, ["evaluate", str(tmp_path / "run"), "--agents", "5", "--episodes", "2"])
+    runner = CliRunner()
+    trained = runner.invoke(app, ["train", "--env", "spread", "--episodes", "2", "--attention", "entity",
+                                  "--out", str(tmp_path / "run"), "--no-progress"])
+    assert trained.exit_code == 0, trained.output
+    result = runner.invoke(app, ["evaluate", str(tmp_path / "run"), "--agents", "5", "--episodes", "2"])
     assert result.exit_code == 0, result.output
     assert "trained on spread with 3 agents, evaluated with 5: mean return per agent" in result.output
     value = float(result.output.split("mean return per agent ")[1].split()[0])
     assert value == pytest.approx(evaluate(tmp_path / "run", n_agents=5, episodes=2, seed=1000)["return"].mean(),
                                   abs=0.006)
+    # an agent-level spread run cannot move, and says so on one line; maddpg has no attention to choose
+    assert runner.invoke(app, ["train", "--env", "spread", "--episodes", "1", "--attention", "agent", "--out",
+                               str(tmp_path / "agent"), "--no-progress"]).exit_code == 0
+    for args, message in ((["evaluate", str(tmp_path / "agent"), "--agents", "5", "--episodes", "1"],
+                           "cannot run at that team size"),
+                          (["train", "--algo", "maddpg", "--attention", "entity", "--episodes", "1", "--out",
+                            str(tmp_path / "m")], "--attention is ATMA's option")):
+        proc = subprocess.run([sys.executable, "-m", "bnrl.cli", *args], capture_output=True, text=True,
+                              timeout=120)
+        errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
+        assert proc.returncode == 2 and len(errors) == 1 and message in errors[0], proc.stderr
+        assert "Traceback" not in proc.stderr

@@ -153,7 +153,7 @@ class ATMAConfig:
     Sec 3.3 reading; it ties spread's networks to N, whose o_i grows with N). ``entity``: o_i is split into
     tokens (self, each landmark, each other agent, bnrl.marl.entities) and agent i's self token queries its
     tokens, so one actor and one critic run at any N on all three tasks (needs share_policy)"""
-    entity_layers: int = 2
+    entity_layers: int = 1
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
     token attend to every other (so a landmark token can see which agents are near it), the last is the self
     token's query of eqs 15-17"""
@@ -349,7 +349,7 @@ class EntityEncoder(nn.Module):
     No positional encoding: permuting the landmark or other-agent tokens leaves ``(u_self, h)`` as it is.
     """
 
-    def __init__(self, d_token: int, embed: int, kappa: float | None = None, layers: int = 2):
+    def __init__(self, d_token: int, embed: int, kappa: float | None = None, layers: int = 1):
         super().__init__()
         self.embed = StackedMLP(1, d_token, embed, ())
         self.mixers = nn.ModuleList(SetAttention(1, embed, embed, embed, kappa) for _ in range(layers - 1))
@@ -374,7 +374,7 @@ class EntityActor(nn.Module):
     """
 
     def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
-                 layers: int = 2, belief_size: int = 0):
+                 layers: int = 1, belief_size: int = 0):
         super().__init__()
         self.task, self.belief_size = task, int(belief_size)
         self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
@@ -399,7 +399,7 @@ class EntityCritic(nn.Module):
     """
 
     def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
-                 layers: int = 2, belief_size: int = 0):
+                 layers: int = 1, belief_size: int = 0):
         super().__init__()
         self.task, self.belief_size = task, int(belief_size)
         self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
