@@ -127,10 +127,14 @@ def test_matching_is_the_optimal_assignment(n, monkeypatch):
     monkeypatch.setattr(batched, "_MATCH_CHUNK", 1000)  # several blocks of worlds
     env = BatchedMPE("formation", n, 300, seed=0)
     d = torch.rand(300, n, n, dtype=torch.float64, generator=torch.Generator().manual_seed(n)) * 3
-    got = env._matched_distances(d.permute(1, 2, 0).contiguous().numpy())  # [agent, slot, world] in
+    got = env._matched_reward(d.permute(1, 2, 0).contiguous().numpy())  # [agent, slot, world] in
+    clipped = 0
     for e in range(300):
         ri, ci = linear_sum_assignment(d[e].numpy())
-        np.testing.assert_allclose(got[e], d[e].numpy()[ri, ci], rtol=0, atol=1e-12)
+        matched = d[e].numpy()[ri, ci]
+        np.testing.assert_allclose(got[e], -np.mean(np.clip(matched, 0, 2)), rtol=0, atol=1e-12)
+        clipped += (matched > 2).any()
+    assert clipped > 10  # the clip at 2 was exercised
 
 
 def test_reset_draws_mpe2s_initial_states_and_seeds_them():

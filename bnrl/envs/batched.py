@@ -69,6 +69,8 @@ AGENT_SIZE = {"spread": 0.15, "line": 0.03, "formation": 0.05}
 LOCAL_RATIO = {"spread": 0.5, "line": 0.0, "formation": 0.0}
 LINE_SEP, FORMATION_RADIUS, MATCH_CLIP = 1.25, 0.5, 2.0
 _MATCH_CHUNK = 2_000_000  # elements of one (envs x assignments x agents) block of the matching
+_TURNS = 72  # line's reset tries this many 5-degree turns per pass (a full circle)
+_SMALL = 256  # arrays up to this size take the few-calls path (per-call overhead beats per-element cost)
 _NP_DTYPE = {torch.float64: np.float64, torch.float32: np.float32}
 
 
@@ -99,23 +101,27 @@ def partner_order(n: int) -> np.ndarray:
     return order
 
 
-def state_rows(n: int, n_lm: int) -> dict[str, np.ndarray]:
-    """Rows of the state array ``[4n + 2 n_lm, num_envs]``: ``pos``/``vel`` ``[2, n]``, ``lm`` ``[2, n_lm]``
-    (x row block, then y)."""
-    rows = np.arange(4 * n + 2 * n_lm)
-    return {"pos": rows[:2 * n].reshape(2, n), "vel": rows[2 * n:4 * n].reshape(2, n),
-            "lm": rows[4 * n:].reshape(2, n_lm)}
+def state_rows(task: str, n: int) -> dict[str, np.ndarray]:
+    """Rows of the state array ``[2K + 2n, num_envs]``: first the ``K`` points (agents, landmarks, and for
+    line and formation the ``n`` target slots) as an x block then a y block, then the agent velocities (x
+    block, y block).
+    Returns the rows of ``pos``/``vel`` ``[2, n]``, ``lm`` ``[2, L]`` and ``points`` ``[2, K]``."""
+    L = n_landmarks(task, n)
+    K = n + L + (0 if task == "spread" else n)
+    points = np.arange(2 * K).reshape(2, K)
+    return {"points": points, "pos": points[:, :n], "lm": points[:, n:n + L],
+            "vel": 2 * K + np.arange(2 * n).reshape(2, n)}
 
 
 def observation_matrix(task: str, n: int) -> np.ndarray:
-    """``W`` ``[4n + 2L, n * obs_dim]`` with ``state.T @ W`` = every agent's mpe2 observation, flattened.
+    """``W`` ``[state rows, n * obs_dim]`` with ``state.T @ W`` = every agent's mpe2 observation, flattened.
 
     Agent i's entries, x and y interleaved as mpe2's: ``vel_i``, ``pos_i``, ``landmark_k - pos_i`` and
     (spread) ``pos_j - pos_i`` for ``j != i`` ascending (mpe2's ``other.p_pos - agent.p_pos``), then the
     silent communication (zeros). Entries are 0, 1 or -1, at most two nonzero per column."""
     L, D = n_landmarks(task, n), obs_dim(task, n)
-    rows = state_rows(n, L)
-    W = np.zeros((4 * n + 2 * L, n * D))
+    rows = state_rows(task, n)
+    W = np.zeros((rows["vel"].max() + 1, n * D))
     for i in range(n):
         terms = [[(rows["vel"][:, i], 1)], [(rows["pos"][:, i], 1)]]
         terms += [[(rows["lm"][:, k], 1), (rows["pos"][:, i], -1)] for k in range(L)]
@@ -126,6 +132,30 @@ def observation_matrix(task: str, n: int) -> np.ndarray:
                 for row, sign in entry:
                     W[row[c], i * D + 2 * q + c] = sign
     return W
+
+
+def point_pairs(task: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The point pairs ``(a, b)`` whose differences ``p_a - p_b`` and distances a step needs, as two index
+    arrays into the points (:func:`state_rows`): the agent pairs ``i < j`` in mpe2's loop order, then for
+    spread every (agent, landmark) landmark-major, for line and formation every (agent, slot) agent-major."""
+    first, second = np.triu_indices(n, 1)
+    L = n_landmarks(task, n)
+    if task == "spread":
+        lm, agent = np.divmod(np.arange(L * n), n)
+        first, second = np.concatenate([first, agent]), np.concatenate([second, n + lm])
+    else:
+        agent, slot = np.divmod(np.arange(n * n), n)
+        first, second = np.concatenate([first, agent]), np.concatenate([second, n + L + slot])
+    return first, second
+
+
+def _cos_sin(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cos`` and ``sin`` of an array: NumPy's (mpe2's own) on small arrays, torch's vectorised ones on
+    large (several times faster there; the two agree to an ulp)."""
+    if theta.size <= _SMALL:
+        return np.cos(theta), np.sin(theta)
+    t = torch.from_numpy(theta)
+    return torch.cos(t).numpy(), torch.sin(t).numpy()
 
 
 class BatchedMPE:
@@ -163,26 +193,31 @@ class BatchedMPE:
         f = self._np = _NP_DTYPE[dtype]
         self._moves = np.ascontiguousarray((np.array(MOVES) * SENSITIVITY).T, f)  # [2, 5]: u of each action
         self._dist_min = f(2 * AGENT_SIZE[task])
-        self._first, self._second = np.triu_indices(n, 1)  # the pairs i < j, in mpe2's loop order
-        n_pairs = len(self._first)
-        self._order = partner_order(n).reshape(-1)
-        incidence = np.zeros((n, n_pairs), f)  # agent <- its pairs
-        incidence[self._first, np.arange(n_pairs)] = 1
-        incidence[self._second, np.arange(n_pairs)] = 1
-        self._incidence = incidence
-        self._obs_matrix = torch.from_numpy(observation_matrix(task, n)).to(dtype)
+        self._lae_zero = f(np.log(np.finfo(f).smallest_subnormal) - 1)  # below it, logaddexp(0, x) is 0.0
+        self._exp_cap = f(-np.log(np.finfo(f).tiny) - 50)  # exp(-cap) and its products here stay normal
+        first, second = np.triu_indices(n, 1)  # the agent pairs i < j, in mpe2's loop order
+        self._n_pairs = n_pairs = len(first)
+        order = partner_order(n).reshape(-1)  # into concat(f, -f): a pair, and whether it is negated
+        self._order, self._sign = order % n_pairs, np.where(order < n_pairs, 1, -1).astype(f)[:, None]
+        self._incidence = np.zeros((n, n_pairs), f)  # agent <- its pairs
+        self._incidence[first, np.arange(n_pairs)] = self._incidence[second, np.arange(n_pairs)] = 1
+        self._point_a, self._point_b = point_pairs(task, n)
+        self._obs_matrix_np = observation_matrix(task, n).astype(f)
+        self._obs_matrix = torch.from_numpy(self._obs_matrix_np)
         if task != "spread":
             perms = np.array(list(itertools.permutations(range(n))), np.intp)  # [P, n]
             self._perm_index = (np.arange(n) * n + perms).reshape(-1)  # flat (agent, slot) of every assignment
             self._n_perms = len(perms)
             self._slot_offsets = np.arange(n, dtype=f)[:, None] * f(
                 LINE_SEP / (n - 1) if task == "line" else 2 * math.pi / n)  # i * ideal_sep, [n, 1]
-        # the whole state, one row per coordinate, the worlds along the row; pos/vel/lm are views of it
-        self._state = np.zeros((4 * n + 2 * L, E), f)
-        rows = state_rows(n, L)
-        self._pos, self._vel, self._lm = (self._state[r[0, 0]:r[-1, -1] + 1].reshape(2, -1, E)
-                                          for r in (rows["pos"], rows["vel"], rows["lm"]))
-        self._slots = np.zeros((2, n, E), f)  # line's target slots (fixed per episode)
+        # the whole state, one row per coordinate, the worlds along the row (see state_rows); views of it:
+        rows = state_rows(task, n)
+        self._state = np.zeros((rows["vel"].max() + 1, E), f)
+        K = rows["points"].shape[1]
+        self._points = self._state[:2 * K].reshape(2, K, E)  # agents, landmarks, (line) slots
+        self._pos, self._lm = self._points[:, :n], self._points[:, n:n + L]
+        self._slots = self._points[:, n + L:]  # target slots: line's fixed per episode, formation's per step
+        self._vel = self._state[2 * K:].reshape(2, n, E)
         self.steps = 0
         """Steps taken in the current episodes (every world is on the same step)."""
         self.final_obs: torch.Tensor | None = None
@@ -194,40 +229,45 @@ class BatchedMPE:
         self._reset_worlds()
         return self.observe()
 
-    def _uniform(self, shape: tuple[int, ...], low: float, high: float) -> torch.Tensor:
-        return torch.rand(shape, generator=self.generator, dtype=torch.float64).mul_(high - low).add_(low)
+    def _uniform(self, shape: tuple[int, ...], low: float, high: float) -> np.ndarray:
+        return torch.rand(shape, generator=self.generator, dtype=torch.float64).mul_(high - low).add_(low).numpy()
 
     def _reset_worlds(self) -> None:
         """Draw new initial states (mpe2's distributions) for every world.
 
         The draws (this object's torch generator, shapes ``[2, num_envs, count]``) are those of the earlier,
-        all-torch version of this class, so a seed still gives the same episodes."""
+        all-torch version of this class, so a seed still gives the same starts."""
         m, n = self.num_envs, self.n_agents
-        self._pos[:] = self._uniform((2, m, n), -1.0, 1.0).numpy().transpose(0, 2, 1)
+        self._pos[:] = self._uniform((2, m, n), -1.0, 1.0).transpose(0, 2, 1)
         self._vel[:] = 0.0
         if self.task == "spread":
-            self._lm[:] = self._uniform((2, m, n), -1.0, 1.0).numpy().transpose(0, 2, 1)
+            self._lm[:] = self._uniform((2, m, n), -1.0, 1.0).transpose(0, 2, 1)
         elif self.task == "formation":
-            self._lm[:] = self._uniform((2, m, 1), -0.5, 0.5).numpy().transpose(0, 2, 1)
+            self._lm[:] = self._uniform((2, m, 1), -0.5, 0.5).transpose(0, 2, 1)
         else:  # line: landmark 1 at 1.25 from landmark 0, turned by 5 degrees until it lies in [-1, 1]^2
             l0 = self._uniform((2, m), -0.25, 0.25)
-            theta = self._uniform((m,), 0.0, 2 * math.pi)
-            while True:
-                direction = torch.stack([torch.cos(theta), torch.sin(theta)])  # [2, m]
-                loc = l0 + LINE_SEP * direction
-                outside = (loc.abs() >= 1.0).any(dim=0)
-                if not outside.any():
-                    break
-                theta = torch.where(outside, theta + math.radians(5), theta)
-            self._lm[:, 0], self._lm[:, 1] = l0.numpy(), loc.numpy()
-            self._slots = self._line_slots(self._lm[:, 0], direction.numpy().astype(self._np))
+            theta = self._uniform((m,), 0.0, 2 * math.pi).copy()
+            turn = np.arange(m)  # the worlds still turning, each by mpe2's repeated `theta += radians(5)`
+            while len(turn):  # try the next _TURNS turns of every such world at once
+                steps = np.full((_TURNS, len(turn)), math.radians(5))
+                steps[0] = theta[turn]
+                tried = np.add.accumulate(steps, axis=0)  # theta, theta + r, (theta + r) + r, ...
+                loc = l0[:, None, turn] + LINE_SEP * np.stack(_cos_sin(tried))  # [2, turns, worlds]
+                inside = (np.abs(loc) < 1.0).all(axis=0)
+                found = inside.any(axis=0)
+                theta[turn[found]] = tried[inside.argmax(axis=0)[found], found]
+                theta[turn[~found]] = tried[-1, ~found] + math.radians(5)
+                turn = turn[~found]
+            direction = np.stack(_cos_sin(theta))  # [2, m]
+            self._lm[:, 0], self._lm[:, 1] = l0, l0 + LINE_SEP * direction
+            self._line_slots(direction.astype(self._np))
         self.steps = 0
         self._pairs()
 
-    def _line_slots(self, l0: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """Line's slots ``l0 + (i * 1.25 / (N - 1)) * direction``, i = 0..N-1, as mpe2 computes them:
-        ``[2, n, E]`` from ``l0`` and ``direction`` ``[2, E]``."""
-        return l0[:, None, :] + self._slot_offsets * direction[:, None, :]
+    def _line_slots(self, direction: np.ndarray) -> None:
+        """Line's slots ``l0 + (i * 1.25 / (N - 1)) * direction``, i = 0..N-1, as mpe2 computes them, from
+        ``direction`` ``[2, E]``."""
+        self._slots[:] = self._lm[:, :1] + self._slot_offsets * direction[:, None, :]
 
     @property
     def agent_pos(self) -> torch.Tensor:
@@ -268,20 +308,23 @@ class BatchedMPE:
         for mine, value in ((self._pos, agent_pos), (self._vel, agent_vel), (self._lm, landmark_pos)):
             mine[:] = value.detach().cpu().to(self.dtype).numpy().transpose(2, 1, 0)
         if self.task == "line":
-            l0, l1 = self._lm[:, 0], self._lm[:, 1]
-            self._slots = self._line_slots(l0, (l1 - l0) / self._np(LINE_SEP))
+            self._line_slots((self._lm[:, 1] - self._lm[:, 0]) / self._np(LINE_SEP))
         self.steps = 0
         self._pairs()
         return self.observe()
 
     def _pairs(self) -> None:
-        """Differences ``p_i - p_j`` ``[2, pairs, E]`` and distances ``[pairs, E]`` of the agent pairs
-        ``i < j`` in the current state (the next step's contact forces and this one's collisions use them).
-        Distances are mpe2's ``sqrt(dx^2 + dy^2)``."""
-        delta = self._pos[:, self._first] - self._pos[:, self._second]
+        """Differences and distances of the :func:`point_pairs` in the current state, all in one pass: the
+        agent pairs' ``p_i - p_j`` ``[2, pairs, E]`` and distances ``[pairs, E]`` (the next step's contact
+        forces and this one's collisions), and the agent-landmark (spread) or agent-slot (line) distances
+        ``[count, E]`` of the rewards. Distances are mpe2's ``sqrt(dx^2 + dy^2)``. Formation's slots, which
+        follow the agents, are placed first."""
+        if self.task == "formation":
+            self._formation_slots()
+        delta = self._points[:, self._point_a] - self._points[:, self._point_b]
         sq = np.square(delta)
-        self._delta = delta
-        self._dist = np.sqrt(sq[0] + sq[1])
+        dist = np.sqrt(sq[0] + sq[1])
+        self._delta, self._dist, self._far = delta[:, :self._n_pairs], dist[:self._n_pairs], dist[self._n_pairs:]
 
     # --- one step ---------------------------------------------------------------------------------------
     def _check_actions(self, actions: Any) -> np.ndarray:
@@ -295,9 +338,10 @@ class BatchedMPE:
         if actions.shape != (self.num_envs, self.n_agents):
             raise ConfigError(f"actions must have shape [num_envs, n_agents] = "
                               f"[{self.num_envs}, {self.n_agents}], got {list(actions.shape)}")
-        if actions.device.type != "cpu":
-            raise ConfigError(f"actions must be on the CPU, got a tensor on {actions.device}; use actions.cpu()")
-        a = actions.numpy()
+        try:
+            a = actions.numpy()
+        except TypeError as err:  # on another device
+            raise ConfigError(f"actions must be a CPU tensor, got one on {actions.device}; use actions.cpu()") from err
         if a.view(np.uint64).max() >= N_ACTIONS:  # one pass checks both ends: a negative is huge unsigned
             raise ConfigError(f"actions must lie in 0..{N_ACTIONS - 1} (no-op, left, right, down, up), "
                               f"got values from {int(a.min())} to {int(a.max())}")
@@ -310,15 +354,18 @@ class BatchedMPE:
         """Apply one joint action per world; return ``(obs, rewards, done)`` (see the class docstring)."""
         a = self._check_actions(actions)
         E, n = self.num_envs, self.n_agents
-        force = self._moves[:, a.T]  # [2, n, E], the action force u_i
+        force = np.take(self._moves, a.T, axis=1)  # [2, n, E], the action force u_i
         # mpe2's contact force of pair (i, j): contact_force * delta / dist * penetration, where
         # penetration = logaddexp(0, -(dist - dist_min) / k) * k and -(dist - dist_min) = dist_min - dist
-        pen = np.logaddexp(0.0, (self._dist_min - self._dist) / CONTACT_MARGIN)
+        pen = (self._dist_min - self._dist) / CONTACT_MARGIN
+        pen = np.logaddexp(0.0, pen) if pen.size <= _SMALL else self._softplus(pen)
         pen *= CONTACT_MARGIN
         f = CONTACT_FORCE * self._delta
         f /= self._dist
         f *= pen  # [2, pairs, E]
-        terms = np.concatenate((f, -f), axis=1)[:, self._order].reshape(2, n - 1, n, E)
+        terms = f[:, self._order]
+        terms *= self._sign
+        terms = terms.reshape(2, n - 1, n, E)
         for k in range(n - 1):  # + f on the first agent of a pair, - f on the second, ascending partner
             force += terms[:, k]
         # integration: p += v dt; v = v (1 - damping) + (F / m) dt (m = 1, and F / 1 is F exactly)
@@ -335,53 +382,70 @@ class BatchedMPE:
         if self.auto_reset and finished:
             self._reset_worlds()
             obs = self.observe()
-        return obs, rewards, torch.full((E,), finished)
+        return obs, rewards, torch.from_numpy(np.full(E, finished))
+
+    def _softplus(self, x: np.ndarray) -> np.ndarray:
+        """``logaddexp(0, x)`` as ``max(x, 0) + log1p(exp(-|x|))`` on NumPy's vectorised ``exp`` and
+        ``log1p`` (``np.logaddexp`` runs a scalar loop, several times slower on large arrays): equal to it
+        within an ulp, and exactly 0 where it is (``x`` below ``log`` of the smallest subnormal). ``|x|`` is
+        capped where ``exp(-|x|)`` stays a normal number, so that no subnormal slows the arithmetic; the
+        penetration there is below 1e-285 either way."""
+        out = np.minimum(np.abs(x), self._exp_cap)
+        np.negative(out, out=out)
+        np.exp(out, out=out)
+        np.log1p(out, out=out)
+        out += np.maximum(x, 0.0)
+        out *= x > self._lae_zero
+        return out
 
     # --- rewards ----------------------------------------------------------------------------------------
     def _rewards(self) -> np.ndarray:
         """mpe2's per-agent rewards of the current state: ``[E, n]``."""
+        E, n = self.num_envs, self.n_agents
+        out = np.empty((E, n), self._np)
         if self.task == "spread":
-            sq = np.square(self._pos[:, None, :, :] - self._lm[:, :, None, :])  # [2, landmark, agent, E]
-            closest = np.sqrt(sq[0] + sq[1]).min(axis=1)  # [landmark, E]
+            closest = self._far.reshape(self.n_landmarks, n, E).min(axis=1)  # [landmark, E]
             total = closest.sum(axis=0)  # mpe2's global 0 - c_0 - c_1 - ... is -(c_0 + c_1 + ...)
             hits = self._incidence @ (self._dist < self._dist_min).astype(self._np)  # [n, E]: others touching i
             ratio = LOCAL_RATIO["spread"]  # local reward -hits: global * (1 - r) + (-hits) * r
-            out = hits.T * -ratio
-            out -= (total * (1 - ratio))[:, None]
+            np.multiply(hits.T, -ratio, out=out)
+            total *= 1 - ratio
+            out -= total[:, None]
             return out
-        slots = self._slots if self.task == "line" else self._formation_slots()
-        sq = np.square(self._pos[:, :, None, :] - slots[:, None, :, :])  # [2, agent, slot, E]
-        matched = self._matched_distances(np.sqrt(sq[0] + sq[1]))
-        joint = np.clip(matched, 0.0, MATCH_CLIP).mean(axis=1)
-        return np.repeat(-joint[:, None], self.n_agents, axis=1)
+        out[:] = self._matched_reward(self._far.reshape(n, n, E))[:, None]
+        return out
 
-    def _formation_slots(self) -> np.ndarray:
-        """Formation's slots ``[2, n, E]``: radius 0.5 around the landmark, from the smallest agent angle in
-        [0, 2 pi), as mpe2's ``_find_angle`` and ``theta_min + i * ideal_sep``."""
-        centre = self._lm[:, :1]  # [2, 1, E]
-        rel = self._pos - centre
+    def _formation_slots(self) -> None:
+        """Formation's slots (into the points): radius 0.5 around the landmark, from the smallest agent angle
+        in [0, 2 pi), as mpe2's ``_find_angle`` and ``landmark + 0.5 * [cos, sin](theta_min + i * ideal_sep)``."""
+        centre = self._lm[:, 0]  # [2, E]
+        rel = self._pos - centre[:, None]
         angle = np.arctan2(rel[1], rel[0])
-        angle = np.where(angle < 0, angle + 2 * np.pi, angle)
-        theta = angle.min(axis=0) + self._slot_offsets  # [n, E]
-        return centre + FORMATION_RADIUS * np.stack([np.cos(theta), np.sin(theta)])
+        angle[angle < 0] += 2 * np.pi
+        for xy, value in zip(self._slots, _cos_sin(angle.min(axis=0) + self._slot_offsets), strict=True):
+            np.multiply(value, FORMATION_RADIUS, out=xy)
+        self._slots += centre[:, None]
 
-    def _matched_distances(self, d: np.ndarray) -> np.ndarray:
-        """Distances ``[E, n]`` (agent order) of the assignment of agents to slots with the least summed
-        distance, from the agent-slot distances ``d`` ``[agent, slot, E]``.
+    def _matched_reward(self, d: np.ndarray) -> np.ndarray:
+        """mpe2's ``-mean(clip(matched distances, 0, 2))`` ``[E]`` from the agent-slot distances ``d``
+        ``[agent, slot, E]``, the matching being the assignment of agents to slots with the least summed
+        distance (mpe2's ``linear_sum_assignment``).
 
-        Exact: every one of the N! assignments is scored in batch (in blocks of worlds to bound memory).
+        Exact: every one of the N! assignments is scored in batch (in blocks of worlds to bound memory), and
+        the best one's clipped distances are summed in agent order and divided by n, as ``np.mean`` does
+        (d >= 0, so the clip is a minimum).
         """
         n, E = d.shape[0], d.shape[2]
         P = self._n_perms
         flat = d.reshape(n * n, E)
         block = max(1, _MATCH_CHUNK // (P * n))
-        out = np.empty((E, n), d.dtype)
+        out = np.empty(E, d.dtype)
         for s in range(0, E, block):
             per = flat[:, s:s + block][self._perm_index].reshape(P, n, -1)  # [P, agent, e]
-            cost = per[:, 0].copy()
-            for a in range(1, n):
-                cost += per[:, a]
-            out[s:s + block] = per[cost.argmin(axis=0), :, np.arange(per.shape[2])]
+            best = per.sum(axis=1).argmin(axis=0)  # [e]
+            clipped = np.minimum(per, MATCH_CLIP).sum(axis=1)  # [P, e], summed over agents in order
+            out[s:s + block] = np.take_along_axis(clipped, best[None], axis=0)[0]
+        out /= -n
         return out
 
     # --- observations -----------------------------------------------------------------------------------
@@ -390,7 +454,11 @@ class BatchedMPE:
 
         spread ``[vel, pos, landmark_k - pos (k = 0..N-1), agent_j - pos (j != i, ascending), comm (zeros)]``;
         line ``[vel, pos, landmark_0 - pos, landmark_1 - pos]``; formation ``[vel, pos, landmark - pos]``.
-        One product with :func:`observation_matrix` (torch's, so it runs on torch's threads).
+        One product with :func:`observation_matrix`: torch's (on torch's threads) for many worlds, NumPy's
+        (less overhead per call) for a few; each entry has one rounding either way, so they are equal.
         """
-        obs = torch.from_numpy(self._state).T @ self._obs_matrix
+        if self.num_envs * self.n_agents <= _SMALL:
+            obs = torch.from_numpy(self._state.T @ self._obs_matrix_np)
+        else:
+            obs = torch.from_numpy(self._state).T @ self._obs_matrix
         return obs.view(self.num_envs, self.n_agents, self.obs_dim)
