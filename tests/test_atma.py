@@ -218,7 +218,7 @@ def test_bad_config(tmp_path):
                       (dict(embed=0), "embed"), (dict(kappa=0.0), "kappa"),
                       (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau"),
                       (dict(attention="token"), "attention must be one of agent, entity"),
-                      (dict(share_policy=False), "needs share_policy=True"),
+                      (dict(attention="entity", share_policy=False), "needs share_policy=True"),
                       (dict(entity_layers=0), "entity_layers")):
         with pytest.raises(ConfigError, match=match):
             train(tiny(tmp_path / "bad", **kw))

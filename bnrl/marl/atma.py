@@ -148,11 +148,14 @@ class ATMAConfig:
     """eq 15's normalisation factor; None = sqrt(embed), the scaled dot product"""
     share_policy: bool = True
     """one set of actor (and critic) weights for all the homogeneous agents: lets a policy run at any N"""
-    attention: str = "entity"
+    attention: str = "agent"
     """what eqs 15-17 attend over. ``agent``: agent i's whole observation o_i queries every o_j (the paper's
     Sec 3.3 reading; it ties spread's networks to N, whose o_i grows with N). ``entity``: o_i is split into
     tokens (self, each landmark, each other agent, bnrl.marl.entities) and agent i's self token queries its
-    tokens, so one actor and one critic run at any N on all three tasks (needs share_policy)"""
+    tokens, so one actor and one critic run at any N on all three tasks (needs share_policy). The default is
+    ``agent``: entity attention costs several times the update time, and every shipped result was made with
+    agent-level ATMA; choose ``entity`` to move a policy across N (``bnrl bench marl --algos
+    atma_entity,atma_agent`` compares the two)"""
     entity_layers: int = 1
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
     token attend to every other (so a landmark token can see which agents are near it), the last is the self
