@@ -8,10 +8,12 @@ For each task (spread, line, formation; N = 3 by default) the same run measures
   random int64 actions drawn beforehand.
 
 ``env_steps_per_s`` counts one world advancing one step; ``us_per_step`` is the wall time of one ``step``
-call (all worlds); ``ratio_vs_mpe2`` divides env steps/s by mpe2's on the same task in the same run.
-Torch runs on ``--threads`` threads (default 1, the trainers' default ``threads=1``: on a shared 2-core
-machine a second intra-op thread mostly waits for the busy core); the 1-minute load average is recorded
-beside each row, since the machine may be shared.
+call (all worlds); ``ratio_vs_mpe2`` divides env steps/s by mpe2's on the same task in the same run. The
+``cpu_`` columns are the same figures in this process's CPU time over the same window: on a shared machine
+the wall figures fall with the load (which the CPU ones mostly do not), so the CPU ones say what the code
+costs and the wall ones what a user saw at that load. Torch runs on ``--threads`` threads (default 1, the
+trainers' default ``threads=1``: on a shared 2-core machine a second intra-op thread mostly waits for the
+busy core); the 1-minute load average is recorded beside each row.
 
 With ``--train-episodes E`` it also trains ATMA (its defaults) on ``--train-task`` for ``E`` episodes per
 ``--train-seeds`` seed, once with ``num_envs=1`` (one mpe2 environment, the single-environment path) and
@@ -69,37 +71,46 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
 
 
 def time_mpe2(task: str, n: int, seconds: float) -> tuple[float, float]:
-    """(env steps/s, us per step) of one mpe2 ParallelEnv under random actions, resets included."""
+    """(env steps per wall second, per CPU second) of one mpe2 ParallelEnv under random actions, resets
+    included."""
     env = make_env(task, n)
     agents, rng = env.possible_agents, np.random.default_rng(0)
     acts = rng.integers(5, size=(4096, n))
     env.reset(seed=0)
-    steps, t0 = 0, time.perf_counter()
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - t0 < seconds:
         for _ in range(25):
             a = acts[steps % 4096]
             env.step({name: int(a[i]) for i, name in enumerate(agents)})
             steps += 1
         env.reset()
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     env.close()
-    return steps / dt, dt / steps * 1e6
+    return steps / dt, steps / cpu
 
 
 def time_batched(task: str, n: int, num_envs: int, seconds: float) -> tuple[float, float]:
-    """(env steps/s, us per step call) of BatchedMPE with ``num_envs`` worlds, auto-reset on."""
+    """(env steps per wall second, per CPU second) of BatchedMPE with ``num_envs`` worlds, auto-reset on."""
     env = BatchedMPE(task, n, num_envs, seed=0, auto_reset=True)
     env.reset()
     acts = torch.randint(5, (64, num_envs, n), generator=torch.Generator().manual_seed(0))
     for t in range(25):  # warm-up: one episode
         env.step(acts[t % 64])
-    calls, t0 = 0, time.perf_counter()
+    calls, t0, c0 = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - t0 < seconds:
         for _ in range(25):
             env.step(acts[calls % 64])
             calls += 1
-    dt = time.perf_counter() - t0
-    return calls * num_envs / dt, dt / calls * 1e6
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return calls * num_envs / dt, calls * num_envs / cpu
+
+
+def row(task: str, n: int, impl: str, num_envs: int, rate: float, cpu_rate: float, base: tuple[float, float]):
+    """One CSV row: the rates, the time per step call, and the ratios to mpe2's ``base`` (wall, CPU)."""
+    return {"task": task, "n_agents": n, "impl": impl, "num_envs": num_envs, "env_steps_per_s": rate,
+            "us_per_step": num_envs / rate * 1e6, "ratio_vs_mpe2": rate / base[0],
+            "cpu_env_steps_per_s": cpu_rate, "cpu_us_per_step": num_envs / cpu_rate * 1e6,
+            "cpu_ratio_vs_mpe2": cpu_rate / base[1]}
 
 
 def main() -> None:
@@ -123,13 +134,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     rows = []
     for task in args.tasks:
-        base, us = time_mpe2(task, args.n_agents, args.seconds)
-        rows.append({"task": task, "n_agents": args.n_agents, "impl": "mpe2", "num_envs": 1,
-                     "env_steps_per_s": base, "us_per_step": us, "ratio_vs_mpe2": 1.0})
+        base = time_mpe2(task, args.n_agents, args.seconds)
+        rows.append(row(task, args.n_agents, "mpe2", 1, *base, base))
         for m in args.num_envs:
-            rate, us = time_batched(task, args.n_agents, m, args.seconds)
-            rows.append({"task": task, "n_agents": args.n_agents, "impl": "batched", "num_envs": m,
-                         "env_steps_per_s": rate, "us_per_step": us, "ratio_vs_mpe2": rate / base})
+            rows.append(row(task, args.n_agents, "batched", m, *time_batched(task, args.n_agents, m, args.seconds),
+                            base))
         for r in rows[-len(args.num_envs) - 1:]:
             r["torch_threads"], r["load_avg_1min"] = torch.get_num_threads(), os.getloadavg()[0]
     frame = pd.DataFrame(rows)

@@ -213,9 +213,12 @@ def test_bench_envs_quick(tmp_path):
                           "--train-episodes", "20"], capture_output=True, text=True, timeout=300, cwd=root)
     assert run.returncode == 0, run.stderr
     frame = pd.read_csv(out)
-    assert {"task", "impl", "num_envs", "env_steps_per_s", "us_per_step", "ratio_vs_mpe2"} <= set(frame.columns)
+    assert {"task", "impl", "num_envs", "env_steps_per_s", "us_per_step", "ratio_vs_mpe2", "cpu_env_steps_per_s",
+            "cpu_us_per_step", "cpu_ratio_vs_mpe2", "torch_threads", "load_avg_1min"} <= set(frame.columns)
     assert set(frame.impl) == {"mpe2", "batched"} and (frame.env_steps_per_s > 0).all()
+    assert (frame.cpu_env_steps_per_s > 0).all()
+    np.testing.assert_allclose(frame.us_per_step, frame.num_envs / frame.env_steps_per_s * 1e6)
     mpe2 = frame[frame.impl == "mpe2"]
-    assert (mpe2.ratio_vs_mpe2 == 1.0).all()
+    assert (mpe2.ratio_vs_mpe2 == 1.0).all() and (mpe2.cpu_ratio_vs_mpe2 == 1.0).all()
     train = pd.read_csv(tmp_path / "envs_train.csv")
     assert sorted(train.num_envs) == [1, 16] and (train.seconds > 0).all() and train.final_return.notna().all()
