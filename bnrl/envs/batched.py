@@ -202,6 +202,7 @@ class BatchedMPE:
         self._incidence = np.zeros((n, n_pairs), f)  # agent <- its pairs
         self._incidence[first, np.arange(n_pairs)] = self._incidence[second, np.arange(n_pairs)] = 1
         self._point_a, self._point_b = point_pairs(task, n)
+        self._worlds = np.arange(E)
         self._obs_matrix_np = observation_matrix(task, n).astype(f)
         self._obs_matrix = torch.from_numpy(self._obs_matrix_np)
         if task != "spread":
@@ -444,7 +445,7 @@ class BatchedMPE:
             per = flat[:, s:s + block][self._perm_index].reshape(P, n, -1)  # [P, agent, e]
             best = per.sum(axis=1).argmin(axis=0)  # [e]
             clipped = np.minimum(per, MATCH_CLIP).sum(axis=1)  # [P, e], summed over agents in order
-            out[s:s + block] = np.take_along_axis(clipped, best[None], axis=0)[0]
+            out[s:s + block] = clipped[best, self._worlds[:len(best)]]
         out /= -n
         return out
 
