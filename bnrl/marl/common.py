@@ -272,6 +272,24 @@ class ParallelEpisodes:
     episodes (``count <= num_envs``) and returns ``obs [count, n, obs_dim]`` float32; ``step(actions
     [count, n])`` returns ``(next_obs, rewards [count, n] float32, terminated [count, n] float32)``. The
     tasks never terminate (mpe2's default), and every episode lasts ``max_cycles`` steps.
+
+    How a trainer's schedule maps onto ``num_envs`` worlds (ATMA's and MADDPG's ``train`` loops):
+
+    * episodes: a *round* is ``count = min(num_envs, episodes left)`` episodes run side by side for
+      ``max_cycles`` steps, so ``episodes`` (and the number of transitions, ``episodes * max_cycles``) is
+      the configured one whatever ``num_envs`` is;
+    * replay: each step adds ``count`` transitions to the buffer, in world order; capacity and
+      ``learning_starts`` count transitions, as with one environment;
+    * updates: after each step, the updates due are those the single-environment schedule does on the
+      transition count (:func:`updates_due`: one per ``update_every`` transitions passed), each on a
+      minibatch of ``batch_size``; so the number of updates, their size, and the replay ratio
+      (``batch_size / update_every`` sampled transitions per stored one) are the single-environment ones.
+
+    What differs from one environment: a round's episodes all run under the policy as it stands at each of
+    their steps (with one environment, episode ``k + 1`` runs under the updates of episode ``k``), and the
+    updates due during a step come together after it. Because the updates are kept, vectorising saves the
+    environment and per-step inference time only; the update time, the larger part of a run once the
+    environment is batched, stays as it was.
     """
 
     def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int):
