@@ -22,7 +22,7 @@ from pathlib import Path
 
 from _results import command_line, results_dir  # benchmarks/_results.py
 
-from bnrl.control.coupled import COUPLED_CONTROLLERS
+from bnrl.control.coupled import COUPLED_CONTROLLERS, DECISIONS
 from bnrl.envs.wirings import WIRINGS
 from bnrl.experiments.wiring import run_wiring_benchmark
 
@@ -32,6 +32,8 @@ def main() -> None:
     parser.add_argument("--controllers", nargs="+", default=list(COUPLED_CONTROLLERS), choices=COUPLED_CONTROLLERS)
     parser.add_argument("--wiring", default="coupled", choices=list(WIRINGS))
     parser.add_argument("--fault", type=float, default=0.1)
+    parser.add_argument("--decision", default="map", choices=list(DECISIONS),
+                        help="Step 8's rule: a MAP query (map) or expected utility (eu)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--relearn-every", type=int, default=5)
@@ -49,7 +51,7 @@ def main() -> None:
             [0], 2, 2, 10, 8, 1
     frames = run_wiring_benchmark(args.out, args.controllers, args.seeds, args.episodes, args.wiring, args.fault,
                                   args.relearn_every, args.n_iterations, args.max_cycles, jobs=args.jobs,
-                                  backend=args.backend)
+                                  backend=args.backend, decision=args.decision)
     shd = frames["shd"].pivot(index="seed", columns="episode", values="shd")
     print("learnt wiring's SHD to the true one, per seed (rows) and episode (columns):")
     print(shd.to_string(float_format=lambda v: f"{v:.0f}"))

@@ -17,8 +17,12 @@ from bnrl.control.coupled import (
     CoupledConfig,
     decision_graph,
     decision_network,
+    episode_surprise,
+    expected_utility_command,
     joint_command,
     learn_coupled_wiring,
+    move_tables,
+    move_utility,
     oracle_cpts,
     run_coupled,
     wiring_shd,
@@ -161,6 +165,100 @@ def test_joint_command_is_the_arg_max_of_the_joint_move_probability_on_a_shared_
         joint_command(model, [1, 2], AGENTS)
 
 
+def test_move_utility_is_the_progress_along_the_wanted_move():
+    assert move_utility(np.arange(5), 1).tolist() == [0, 1, -1, 0, 0]  # wanted left: left +1, right -1
+    assert move_utility(np.arange(5), 0).tolist() == [0, -1, -1, -1, -1]  # a wanted stop spoilt by any move
+    assert move_utility([3, 4], [4, 4]).tolist() == [-1, 1]
+
+
+def test_move_tables_are_the_interventional_cpts():
+    w = named_wiring("shared", 3)
+    cpts = oracle_cpts(w, (0.1, 0.3, 0.2), AGENTS)
+    tables = move_tables(decision_network(decision_graph(wiring_graph(w, AGENTS), AGENTS), cpts), AGENTS)
+    assert [t.shape for t in tables] == [(5, 5, 5, 5)] * 3 and all(np.allclose(t.sum(-1), 1) for t in tables)
+    a = np.array([2, 4, 3])
+    assert np.allclose(tables[0][tuple(a)], cpts["M_agent_0"][a[0]])  # agent 0 and 1 move by agent 0's command
+    assert np.allclose(tables[1][tuple(a)], cpts["M_agent_1"][a[0]])
+    assert np.allclose(tables[1][2, 0, 3], tables[1][2, 4, 1])  # agent 1's own command moves nobody
+
+
+def test_expected_utility_command_maximises_the_team_s_expected_progress():
+    w = named_wiring("shared", 3)
+    cpts = oracle_cpts(w, (0.1, 0.3, 0.2), AGENTS)
+    model = decision_network(decision_graph(wiring_graph(w, AGENTS), AGENTS), cpts)
+    tables = move_tables(model, AGENTS)
+    for wanted in [(1, 4, 3), (1, 1, 4), (3, 3, 0), (0, 2, 2)]:
+        def eu(a, wanted=wanted):
+            return sum(cpts[f"M_agent_{i}"][a[0 if i < 2 else 2]] @ move_utility(np.arange(5), wanted[i])
+                       for i in range(3))
+        got = expected_utility_command(tables, wanted)
+        assert np.isclose(eu(got), max(eu(a) for a in itertools.product(range(5), repeat=3)))
+    # left for agent 0, up for agent 1: no command of agent 0 gives both, MAP finds none likely; EU makes
+    # one of them progress (agent 1 is moved by agent 0's command mirrored)
+    got = expected_utility_command(tables, (1, 4, 0))
+    assert got[0] in (1, 3) and np.isclose(eu(got, (1, 4, 0)), max(0.8, 0.4))
+    # on a wiring every joint move can be reached, EU and MAP agree: both invert it
+    wc = named_wiring("coupled", 3)
+    mc = decision_network(decision_graph(wiring_graph(wc, AGENTS), AGENTS), oracle_cpts(wc, 0.1, AGENTS))
+    tc = move_tables(mc, AGENTS)
+    for wanted in [(1, 2, 3), (4, 0, 2), (0, 0, 0)]:
+        assert expected_utility_command(tc, wanted).tolist() == joint_command(mc, wanted, AGENTS).tolist()
+    with pytest.raises(ConfigError, match="wanted must be 3 moves"):
+        expected_utility_command(tables, [1, 9, 0])
+
+
+def test_wired_env_is_rewired_by_intervention_and_stays_rewired():
+    env = make_wired_env("spread", 3, "coupled", 0.0, 5)
+    env.reset(seed=0, options={"wiring": "mirrored"})
+    assert env.wiring.name == "mirrored"
+    _, _, _, _, infos = env.step({a: 1 for a in env.possible_agents})
+    assert [infos[a]["wired_action"] for a in AGENTS] == named_wiring("mirrored", 3).apply([1, 1, 1]).tolist()
+    env.reset(seed=1)
+    assert env.wiring.name == "mirrored"  # a fixed wiring stays rewired
+    with pytest.raises(ConfigError, match="must be one wiring"):
+        env.reset(seed=2, options={"wiring": ["coupled", "shared"]})
+    with pytest.raises(ConfigError, match="unknown wiring 'tangled'"):
+        env.reset(seed=2, options={"wiring": "tangled"})
+
+
+def test_a_wiring_that_changes_is_detected_forgotten_and_relearnt():
+    kw = dict(controller="learnt", wiring="coupled", switch_at=4, switch_to="mirrored", episodes=9,
+              relearn_every=2, n_iterations=30, max_cycles=20, seed=1)
+    on = run_coupled(detect=True, **kw)
+    f = on.frame
+    assert f.detected.tolist() == [e == 4 for e in range(9)]  # the first episode under the new wiring
+    assert f.surprise.iloc[4] > f.surprise.iloc[2:4].mean() + 1
+    assert f.relearnt.iloc[4] and f.shd.iloc[-1] == 0 and on.truth.edges == wiring_graph(
+        named_wiring("mirrored", 3), AGENTS).edges  # SHD is to the wiring of the time
+    assert len(on.transitions) <= 5 * 20  # what the old wiring made was forgotten
+    off = run_coupled(detect=False, **kw).frame
+    assert not off.detected.any() and off.shd.iloc[4:].mean() > f.shd.iloc[4:].mean()
+    # the oracle knows the new wiring at once
+    assert (run_coupled(**{**kw, "controller": "oracle", "episodes": 6}).frame.shd == 0).all()
+
+
+def test_episode_surprise_is_the_mean_negative_log_likelihood():
+    from bnrl.models.cpt import CPTPosterior
+
+    w = named_wiring("coupled", 3)
+    dag = decision_graph(wiring_graph(w, AGENTS), AGENTS)
+    rng = np.random.default_rng(0)
+    cmd = rng.integers(5, size=(300, 3))
+    mv = np.array([w.apply(c) for c in cmd])
+    states = {v: list(range(5)) for v in dag.nodes}
+    frame = pd.DataFrame({**{f"A_{a}": cmd[:, i] for i, a in enumerate(AGENTS)},
+                          **{f"M_{a}": mv[:, i] for i, a in enumerate(AGENTS)}})
+    post = CPTPosterior(dag, states=states, prior="k2").fit(frame, method="conjugate", show_progress=False)
+    mean = post.posterior_mean()
+    by_hand = -np.mean([sum(np.log(mean[f"M_{AGENTS[i]}"][c[(i + 1) % 3], m[i]]) for i in range(3))
+                        for c, m in zip(cmd[:5], mv[:5], strict=True)])
+    assert np.isclose(episode_surprise(post, cmd[:5], mv[:5], AGENTS), by_hand)
+    other = np.array([named_wiring("mirrored", 3).apply(c) for c in cmd[:20]])
+    assert episode_surprise(post, cmd[:20], other, AGENTS) > episode_surprise(post, cmd[:20], mv[:20], AGENTS) + 3
+    with pytest.raises(ConfigError, match="at least one transition"):
+        episode_surprise(post, [], [], AGENTS)
+
+
 def test_decision_graph_keeps_commands_as_roots_and_drops_move_cycles():
     g = nx.DiGraph([("cmd_x_agent_0", "move_x_agent_1"), ("move_x_agent_1", "cmd_y_agent_0"),
                     ("move_x_agent_0", "move_y_agent_1"), ("move_y_agent_1", "move_x_agent_0")])
@@ -227,6 +325,12 @@ def test_same_seed_same_result_and_resume(tmp_path):
     ({"min_weight": -1}, "min_weight"),
     ({"env": "line"}, "landmark_policy is for spread"),
     ({"colour": "red"}, "unknown option"),
+    ({"decision": "maxent"}, "decision must be one of"),
+    ({"switch_at": 0}, "switch_at must be an episode >= 1"),
+    ({"switch_to": "tangled"}, "switch_to must be one of"),
+    ({"detect": "yes"}, "detect must be True or False"),
+    ({"detect_margin": 0}, "detect_margin must be a number of nats > 0"),
+    ({"detect_window": 1}, "detect_window must be an integer >= 2"),
 ])
 def test_bad_loop_settings(bad, match):
     with pytest.raises(ConfigError, match=match):

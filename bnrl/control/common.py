@@ -17,8 +17,9 @@ def load_loop_checkpoint(cfg, version: int, resumable: tuple[str, ...], what: st
     state = load_torch_checkpoint(cfg.checkpoint, what=f"{what} checkpoint")
     if not isinstance(state, dict) or state.get("version") != version or key not in state:
         raise ConfigError(f"{cfg.checkpoint} is not a {what} checkpoint of this bnrl; remove it")
-    saved, now = json.loads(state["config"]), asdict(cfg)
-    differ = sorted(k for k in now if k not in resumable and saved.get(k) != now[k])
+    saved, now, default = json.loads(state["config"]), asdict(cfg), asdict(type(cfg)())
+    # a setting newer than the checkpoint was written with its default
+    differ = sorted(k for k in now if k not in resumable and saved.get(k, default[k]) != now[k])
     if differ:
         raise ConfigError(f"checkpoint {cfg.checkpoint} was written with other settings ({', '.join(differ)}); "
                           "use another checkpoint file or the same settings")

@@ -21,7 +21,15 @@ reading of the steps here, one episode at a time, top to bottom in :func:`run_co
   the commands as roots given a uniform prior (they are decisions: ``do`` cuts nothing else),
   ``P(A = a | M = m)`` is proportional to ``P(M = m | do(A = a))``, and pgmpy's variable elimination gives
   it for every joint command at once. Thompson sampling, as in the loop: one posterior draw of the CPTs
-  per episode.
+  per episode. ``decision="eu"`` decides by expected utility instead (:func:`expected_utility_command`):
+  ``argmax_a sum_i E[u(M_i, m_i) | do(A = a)]`` with :func:`move_utility` (progress along the wanted move),
+  the interventional move distributions from one pgmpy query per agent (:func:`move_tables`). It differs
+  from MAP where no joint command is likely to give the whole wanted joint move (a shared wiring).
+* A wiring that changes within the run (``switch_at``, ``switch_to``: the env is rewired by intervention):
+  with ``detect``, every episode's surprise under the current network (:func:`episode_surprise`, nats per
+  readable step) is compared with its recent level; a jump of ``detect_margin`` means a new wiring, and the
+  loop forgets the transitions before that episode and re-learns the structure at once (Step 6's
+  "continuously updates the structure"), its K-episode schedule restarting there.
 
 ``controller`` picks the decision network: ``"learnt"`` (the above), ``"uncoupled"`` (the loop's
 ``A_i -> M_i``, never re-learnt: today's decision rule), ``"true_graph"`` (the true wiring's graph, CPTs
@@ -51,11 +59,13 @@ from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob
 from bnrl.envs.wirings import WIRINGS, Wiring, make_wired_env, named_wiring, wiring_graph
 from bnrl.errors import ConfigError
 
-__all__ = ["COUPLED_CONTROLLERS", "CoupledConfig", "CoupledRun", "coupled_summary", "decision_graph",
-           "decision_network", "joint_command", "learn_coupled_wiring", "oracle_cpts", "run_coupled", "wiring_shd"]
+__all__ = ["COUPLED_CONTROLLERS", "DECISIONS", "CoupledConfig", "CoupledRun", "coupled_summary", "decision_graph",
+           "decision_network", "episode_surprise", "expected_utility_command", "joint_command", "learn_coupled_wiring", "move_tables", "move_utility", "oracle_cpts", "run_coupled", "wiring_shd"]
 
 #: ``CoupledConfig.controller`` values (module docstring).
 COUPLED_CONTROLLERS = ("learnt", "uncoupled", "true_graph", "oracle", "none")
+#: ``CoupledConfig.decision`` values: Step 8 as a MAP query or by expected utility.
+DECISIONS = ("map", "eu")
 
 
 @dataclass
@@ -76,6 +86,23 @@ class CoupledConfig:
     """learnt | uncoupled | true_graph | oracle | none (module docstring)"""
     relearn_every: int = 5
     """K: episodes between structure re-learns (learnt only)"""
+    switch_at: int | None = None
+    """the episode (0-based) from which the true wiring is ``switch_to``: a wiring that changes within the run
+    (WiredActuators' rewiring intervention); None = fixed"""
+    switch_to: str = "mirrored"
+    """the wiring from ``switch_at`` on, a name in bnrl.envs.wirings.WIRINGS"""
+    detect: bool = False
+    """watch the surprise of every episode's moves under the current decision network (episode_surprise); a
+    rise of ``detect_margin`` nats per step over the mean of the last ``detect_window`` episodes since the
+    last change is taken as a change of wiring: the transitions before that episode are forgotten and
+    (learnt) the structure is re-learnt at once, the K-episode schedule restarting there"""
+    detect_margin: float = 1.0
+    """nats per readable step that the surprise must rise by to count as a change"""
+    detect_window: int = 5
+    """episodes whose mean surprise is the reference (at least 2 must be in since the last change)"""
+    decision: str = "map"
+    """Step 8's rule: map (the joint command most likely to give the wanted joint move, joint_command) or eu
+    (the one of highest expected utility, expected_utility_command)"""
     method: str = "rlss_p"
     """the structure learner of Steps 2-4 (a bnrl.structure.learn method)"""
     n_iterations: int = 200
@@ -109,8 +136,20 @@ def _check(cfg: CoupledConfig) -> np.ndarray:
             raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
     if cfg.controller not in COUPLED_CONTROLLERS:
         raise ConfigError(f"controller must be one of {COUPLED_CONTROLLERS}, got {cfg.controller!r}")
-    if cfg.wiring not in WIRINGS:
-        raise ConfigError(f"wiring must be one of {', '.join(WIRINGS)}, got {cfg.wiring!r}")
+    if cfg.decision not in DECISIONS:
+        raise ConfigError(f"decision must be one of {DECISIONS}, got {cfg.decision!r}")
+    for name in ("wiring", "switch_to"):
+        if getattr(cfg, name) not in WIRINGS:
+            raise ConfigError(f"{name} must be one of {', '.join(WIRINGS)}, got {getattr(cfg, name)!r}")
+    if cfg.switch_at is not None and (isinstance(cfg.switch_at, bool) or not isinstance(cfg.switch_at, Integral)
+                                      or cfg.switch_at < 1):
+        raise ConfigError(f"switch_at must be an episode >= 1 (or None: a fixed wiring), got {cfg.switch_at!r}")
+    if not isinstance(cfg.detect, bool):
+        raise ConfigError(f"detect must be True or False, got {cfg.detect!r}")
+    if isinstance(cfg.detect_margin, bool) or not isinstance(cfg.detect_margin, Real) or not cfg.detect_margin > 0:
+        raise ConfigError(f"detect_margin must be a number of nats > 0, got {cfg.detect_margin!r}")
+    if isinstance(cfg.detect_window, bool) or not isinstance(cfg.detect_window, Integral) or cfg.detect_window < 2:
+        raise ConfigError(f"detect_window must be an integer >= 2, got {cfg.detect_window!r}")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, Integral):
         raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
     if isinstance(cfg.min_weight, bool) or not isinstance(cfg.min_weight, Real) or not cfg.min_weight >= 0:
@@ -215,6 +254,54 @@ def decision_network(graph: nx.DiGraph, cpts: dict[str, np.ndarray]):
     return model
 
 
+def move_utility(executed, wanted) -> np.ndarray:
+    """The team's utility of Step 8's expected-utility rule, per agent: ``u(m, w) = v(m) . v(w)``, the
+    executed unit acceleration's component along the wanted one (:data:`~bnrl.envs.uncertain.MOVE_VECTORS`):
+    the first-order progress toward where the agent wants to go (1 for the wanted move, 0 for a
+    perpendicular move or a no-op, -1 for the opposite one). A wanted no-op is spoiled by any move:
+    ``u(m, no-op) = -|v(m)|^2`` (0 for the no-op, -1 for a move). Broadcasts over its arguments."""
+    from bnrl.envs.uncertain import MOVE_VECTORS
+
+    v, w = MOVE_VECTORS[np.asarray(executed, dtype=int)], MOVE_VECTORS[np.asarray(wanted, dtype=int)]
+    stop = (w == 0).all(axis=-1)
+    return np.where(stop, -(v ** 2).sum(axis=-1), (v * w).sum(axis=-1))
+
+
+def move_tables(model, agents) -> list[np.ndarray]:
+    """``P(M_i = m | do(A = a))`` for every agent ``i``, each shaped ``(N_MOVES,) * n_agents + (N_MOVES,)``
+    (joint command, then ``i``'s move), from one pgmpy variable-elimination query per agent.
+
+    The commands are roots with a uniform CPD (decisions), so conditioning on them is ``do``:
+    ``P(M_i, A) / P(A)`` with ``P(A) = N_MOVES ** -n``."""
+    from pgmpy.inference import VariableElimination
+
+    agents = list(agents)
+    names = [f"A_{a}" for a in agents]
+    infer = VariableElimination(model)
+    out = []
+    for a in agents:
+        order = [*names, f"M_{a}"]
+        factor = infer.query(order, joint=True, show_progress=False)
+        values = np.transpose(factor.values, [factor.variables.index(v) for v in order])
+        out.append(values / values.sum(axis=-1, keepdims=True))
+    return out
+
+
+def expected_utility_command(tables, wanted) -> np.ndarray:
+    """Step 8 by expected utility: ``argmax_a sum_i E[u(M_i, wanted_i) | do(A = a)]`` (:func:`move_utility`,
+    :func:`move_tables`). Unlike the MAP rule it gives partial credit: where no joint command is likely to
+    make the whole wanted joint move (two agents wired to one command, or an uncertain CPT) it picks the one
+    that brings the team's moves closest in expectation. Ties go to the joint command closest to ``wanted``."""
+    wanted = np.asarray(wanted, dtype=int)
+    n = len(tables)
+    if wanted.shape != (n,) or not np.isin(wanted, np.arange(N_MOVES)).all():
+        raise ConfigError(f"wanted must be {n} moves in 0..{N_MOVES - 1}, got {wanted!r}")
+    score = sum(t @ move_utility(np.arange(N_MOVES), wanted[i]) for i, t in enumerate(tables))
+    grids = np.meshgrid(*[np.arange(N_MOVES)] * n, indexing="ij")
+    score = score + 1e-9 * sum((g == wanted[i]) for i, g in enumerate(grids))
+    return np.array(np.unravel_index(int(score.argmax()), score.shape))
+
+
 def joint_command(model, wanted, agents) -> np.ndarray:
     """Step 8: ``argmax_a P(M = wanted | do(A = a))`` over the joint commands, by a pgmpy query (module
     docstring). ``model``: a pgmpy network over ``A_<agent>, M_<agent>`` whose ``A_`` nodes are roots with
@@ -234,6 +321,21 @@ def joint_command(model, wanted, agents) -> np.ndarray:
     grids = np.meshgrid(*[np.arange(N_MOVES)] * len(agents), indexing="ij")
     score = score + 1e-9 * sum((g == wanted[i]) for i, g in enumerate(grids))
     return np.array(np.unravel_index(int(score.argmax()), score.shape))
+
+
+def episode_surprise(posterior, commands, moves, agents) -> float:
+    """Mean surprise ``-log P(M = m | do(A = a))`` (nats per readable step) of an episode's transitions under
+    a fitted :class:`~bnrl.models.cpt.CPTPosterior` of the decision network (its posterior-mean CPTs; every
+    variable is observed, so it is the sum of each move's log CPT entry). A wiring that changed makes moves
+    the old network thought unlikely, and the surprise jumps."""
+    s = posterior.structure_
+    mean = posterior.posterior_mean()
+    frame = _frame(commands, moves, agents)
+    if frame.empty:
+        raise ConfigError("episode_surprise needs at least one transition")
+    codes = {c: frame[c].to_numpy() for c in frame}
+    logp = sum(np.log(mean[v][s.column_index(v, codes), codes[v]]) for v in s.nodes if v.startswith("M_"))
+    return float(-np.mean(logp))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -314,9 +416,14 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
     policy = team_policy(policy, cfg.env)
 
     wiring = named_wiring(cfg.wiring, cfg.n_agents)
+    after = named_wiring(cfg.switch_to, cfg.n_agents) if cfg.switch_at is not None else wiring
     env = make_wired_env(cfg.env, cfg.n_agents, wiring, cfg.fault_prob, cfg.max_cycles)
     agents = list(env.possible_agents)
     check_policy_fits(policy, cfg, env)
+
+    def wiring_at(ep: int) -> Wiring:
+        return after if cfg.switch_at is not None and ep >= cfg.switch_at else wiring
+
     truth = wiring_graph(wiring, agents)
     nodes = list(truth.nodes)
     identity = wiring_graph(named_wiring("identity", cfg.n_agents), agents)  # Step 1's A_i -> M_i
@@ -331,7 +438,8 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
     start = 0
     if cfg.checkpoint and Path(cfg.checkpoint).exists():
         start, current = _resume(cfg, rng, commands, moves, rows, graphs, nodes)
-    oracle = oracle_cpts(wiring, cfg.fault_prob, agents) if cfg.controller == "oracle" else None
+    # the episode the data (and the K-episode schedule) start from: 0, or the last detected change
+    since = max([0, *(r["episode"] for r in rows if r.get("detected"))])
     states = {f"{k}_{a}": list(range(N_MOVES)) for k in "AM" for a in agents}
     episodes = range(start, cfg.episodes)
     if cfg.progress:
@@ -339,24 +447,31 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
 
         episodes = tqdm(episodes, desc=f"coupled[{cfg.controller}]", initial=start, total=cfg.episodes)
     for ep in episodes:
+        truth = wiring_graph(wiring_at(ep), agents)
+        if cfg.controller in ("true_graph", "oracle"):  # they know the wiring, and when it changes
+            current = truth
         dag = decision_graph(current, agents)
-        model = None
+        model = posterior = None
         if cfg.controller == "oracle":
-            model = decision_network(dag, oracle)
+            model = decision_network(dag, oracle_cpts(wiring_at(ep), cfg.fault_prob, agents))
         elif cfg.controller != "none" and commands:  # Step 7 on all data so far, one Thompson draw (Step 8)
             posterior = CPTPosterior(dag, states=states, prior=cfg.prior).fit(
                 _frame(commands, moves, agents), method="conjugate", show_progress=False)
             draw = posterior.posterior_samples(1, seed=cfg.seed * 100_003 + ep)
             model = decision_network(dag, {v: draw[v][0].numpy() for v in dag.nodes if v.startswith("M_")})
+        tables = move_tables(model, agents) if model is not None and cfg.decision == "eu" else None
         decided: dict[tuple, np.ndarray] = {}  # wanted joint move -> joint command, this episode
-        obs_d, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
+        reset_options = {"wiring": wiring_at(ep)} if cfg.switch_at is not None else None  # do(wiring)
+        obs_d, _ = env.reset(seed=int(rng.integers(2**31 - 1)), options=reset_options)
         total, hits, steps, readable = np.zeros(len(agents)), 0, 0, 0
+        first = len(commands)  # this episode's transitions start here
         while env.agents:
             obs = stack_obs(obs_d, agents)
             wanted = desired_moves(policy, obs, len(agents))
             key = tuple(int(w) for w in wanted)
             if key not in decided:
-                decided[key] = wanted if model is None else joint_command(model, wanted, agents)
+                decided[key] = (wanted if model is None else joint_command(model, wanted, agents)
+                                if tables is None else expected_utility_command(tables, wanted))
             command = decided[key]
             obs_d, rew, hit, seen = team_step(env, agents, obs, command, wanted)  # Step 6
             total, hits, steps = total + rew, hits + hit, steps + len(agents)
@@ -364,8 +479,18 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
                 readable += 1
                 commands.append(np.asarray(command, dtype=int))
                 moves.append(seen)
-        relearn = cfg.controller == "learnt" and (ep + 1) % cfg.relearn_every == 0 and len(commands) > 1
-        if relearn:  # Steps 2-4 on all the loop's data
+        surprise = (episode_surprise(posterior, commands[first:], moves[first:], agents)
+                    if posterior is not None and len(commands) > first else float("nan"))
+        detected = False
+        if cfg.detect and cfg.controller in ("learnt", "uncoupled", "true_graph") and np.isfinite(surprise):
+            recent = [r["surprise"] for r in rows if r["episode"] >= since and np.isfinite(r.get("surprise", np.nan))]
+            recent = recent[-cfg.detect_window:]
+            if len(recent) >= 2 and surprise > np.mean(recent) + cfg.detect_margin:
+                detected, since = True, ep  # a new wiring: forget what was seen under the old one
+                del commands[:first], moves[:first]
+        relearn = cfg.controller == "learnt" and len(commands) > 1 and (
+            detected or (ep + 1 - since) % cfg.relearn_every == 0)
+        if relearn:  # Steps 2-4 on all the loop's data (since the last detected change)
             params = {"n_iterations": cfg.n_iterations} if cfg.method.startswith("rlss") else {}
             try:
                 current = learn_coupled_wiring(_frame(commands, moves, agents), agents, method=cfg.method,
@@ -376,7 +501,8 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
         rows.append({"episode": ep, "return": float(total.mean()), "on_target": hits / max(steps, 1),
                      "readable": readable / cfg.max_cycles,
                      "shd": float("nan") if cfg.controller == "none" else wiring_shd(current, truth),
-                     "arcs": int(decision_graph(current, agents).number_of_edges()), "relearnt": bool(relearn)})
+                     "arcs": int(decision_graph(current, agents).number_of_edges()), "relearnt": bool(relearn),
+                     "surprise": surprise, "detected": detected})
         if cfg.checkpoint and ((ep + 1) % cfg.checkpoint_every == 0 or ep + 1 == cfg.episodes):
             _save(cfg, ep + 1, rng, commands, moves, rows, graphs, current)
     env.close()

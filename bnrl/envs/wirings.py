@@ -249,7 +249,9 @@ class WiredActuators(BaseParallelWrapper):
 
     ``wiring``: a :data:`WIRINGS` name, a :class:`Wiring`, or a list of them; ``draw="fixed"`` (one wiring,
     the first) or ``"episode"`` (one drawn uniformly at every reset). ``env.wiring`` is the current one and
-    ``env.wirings`` the set (the prior, for evaluation).
+    ``env.wirings`` the set (the prior, for evaluation). ``reset(options={"wiring": w})`` rewires the team by
+    intervention (a name or a :class:`Wiring`): with ``draw="fixed"`` it stays from that episode on (a wiring
+    that changes within a run), with ``"episode"`` it holds for that episode.
     """
 
     def __init__(self, env, wiring="coupled", draw: str = "fixed"):
@@ -265,10 +267,19 @@ class WiredActuators(BaseParallelWrapper):
     def reset(self, seed=None, options=None):
         if seed is not None:
             self._rng = np.random.default_rng(int(seed) + 2)  # neither the inner env's nor the fault's stream
+        options = dict(options or {})
+        rewired = options.pop("wiring", None)
         if self.draw == "episode":
             self.wiring = self.wirings[int(self._rng.integers(len(self.wirings)))]
-            self._tables = self.wiring.tables()
-        return self.env.reset(seed=seed, options=options)
+        if rewired is not None:
+            if not isinstance(rewired, str | Wiring):
+                raise ConfigError(f"options['wiring'] must be one wiring (a name in {', '.join(WIRINGS)} or a "
+                                  f"Wiring), got {rewired!r}")
+            self.wiring = _as_wirings(rewired, len(self.env.possible_agents))[0]
+            if self.draw == "fixed":
+                self.wirings = [self.wiring]
+        self._tables = self.wiring.tables()
+        return self.env.reset(seed=seed, options=options or None)
 
     def step(self, actions):
         agents = self.env.possible_agents

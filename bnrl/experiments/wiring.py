@@ -29,7 +29,7 @@ def wiring_cell(cell: dict) -> dict:
     """One run of the coupled loop, reduced (module docstring)."""
     from bnrl.control.coupled import run_coupled
 
-    keys = ("wiring", "fault_prob", "episodes", "relearn_every", "n_iterations", "max_cycles")
+    keys = ("wiring", "fault_prob", "episodes", "relearn_every", "n_iterations", "max_cycles", "decision")
     run = run_coupled(controller=cell["controller"], seed=int(cell["seed"]),
                       **{k: cell[k] for k in keys if k in cell})
     f = run.frame
@@ -48,10 +48,11 @@ def wiring_cell(cell: dict) -> dict:
 def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes: int = 50, wiring: str = "coupled",
                          fault_prob: float = 0.1, relearn_every: int = 5, n_iterations: int = 200,
                          max_cycles: int = 25, tail: int = 10, jobs: int = 2, backend: str = "local",
-                         progress: bool = True) -> dict[str, pd.DataFrame]:
+                         progress: bool = True, decision: str = "map") -> dict[str, pd.DataFrame]:
     """Every controller x seed cell (resumable under ``out``); returns and writes the frames of the module
-    docstring (``results``, ``curves``, ``shd``, ``summary``)."""
-    from bnrl.control.coupled import COUPLED_CONTROLLERS
+    docstring (``results``, ``curves``, ``shd``, ``summary``). ``decision``: Step 8's rule (map or eu,
+    :data:`bnrl.control.coupled.DECISIONS`) of every controller."""
+    from bnrl.control.coupled import COUPLED_CONTROLLERS, DECISIONS
     from bnrl.experiments import grid, run_grid
     from bnrl.io import atomic_write_frame
 
@@ -59,9 +60,11 @@ def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes:
     bad = [c for c in controllers if c not in COUPLED_CONTROLLERS]
     if bad:
         raise ConfigError(f"unknown controller(s) {bad}; choose from {', '.join(COUPLED_CONTROLLERS)}")
+    if decision not in DECISIONS:
+        raise ConfigError(f"unknown decision {decision!r}; choose from {', '.join(DECISIONS)}")
     fixed = {"wiring": wiring, "fault_prob": float(fault_prob), "episodes": int(episodes),
              "relearn_every": int(relearn_every), "n_iterations": int(n_iterations), "max_cycles": int(max_cycles),
-             "tail": int(tail)}
+             "tail": int(tail), **({} if decision == "map" else {"decision": decision})}
     cells = [{**c, **fixed} for c in grid(controller=controllers, seed=list(seeds))]
     results = run_grid(wiring_cell, cells, Path(out), jobs=jobs, backend=backend, progress=progress)
     curves = wiring_curves(results)
