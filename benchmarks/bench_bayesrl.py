@@ -51,12 +51,12 @@ def run_cell(cell: dict) -> dict:
         opts = {"epsilon": cell["epsilon"], "step_size": cell["step_size"]}
     if cell.get("refit_every"):  # the hierarchical prior's per-episode reference
         opts = {"refit_every": cell["refit_every"], "refit_burn_in": 0, "refit_num_samples": 1}
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     log, agent = run_bayesrl(cell["env"], cell["agent"], cell["episodes"], cell["seed"], size=cell["size"],
                              agent_options=opts, return_agent=True)
-    seconds = time.perf_counter() - start
+    seconds, process_seconds = time.perf_counter() - start, time.process_time() - cpu_start
     out = {"final_regret": float(log["regret"].iloc[-1]), "final_expected_regret": float(log["expected_regret"].iloc[-1]),
-           "seconds": seconds, "seconds_per_episode": seconds / cell["episodes"]}
+           "seconds": seconds, "seconds_per_episode": seconds / cell["episodes"], "process_seconds": process_seconds}
     if cell["agent"] == "psrl_hier":  # ArviZ's split R-hat and bulk ESS of every NUTS fit of the run
         diag = agent.dynamics.diagnostics()
         first, refits = diag.iloc[0], diag.iloc[1:].dropna()  # NaN: a fit of under 8 draws
@@ -139,12 +139,12 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--ship", action="store_true",
                         help="also write the summaries to data/results/ (bnrl.experiments.shipped) for the notebook")
     parser.add_argument("--no-hier", action="store_true",
-                        help="leave out PSRL with the hierarchical prior (always left out with --quick)")
+                        help="leave out PSRL with the hierarchical prior")
     args = parser.parse_args(argv)
     q = args.quick
     args.out = args.out or results_dir(q)
     seeds = list(range(2 if q else args.seeds))
-    episodes = 10 if q else 500
+    episodes = 12 if q else 500  # quick: 240 steps, so the hierarchical prior's chain is fitted and continued
     folder = args.out / ("bayesrl_grid_quick" if q else "bayesrl_grid")
     base = {"env": "riverswim", "episodes": episodes, "size": 0, "epsilon": 0.0, "step_size": 0.0}
 
@@ -160,7 +160,7 @@ def main(argv=None) -> pd.DataFrame:
     eps, step = float(best["epsilon"]), float(best["step_size"])
 
     # 2. RiverSwim: every agent x seed, timed as a whole
-    agents = ["oracle", "psrl", "ucrl2", "rlsvi", "qlearning"] + ([] if args.no_hier or q else ["psrl_hier"])
+    agents = ["oracle", "psrl", "ucrl2", "rlsvi", "qlearning"] + ([] if args.no_hier else ["psrl_hier"])
     cells = [dict(base, agent=a, seed=s, **({"epsilon": eps, "step_size": step} if a == "qlearning" else {}))
              for a in agents for s in seeds]
     # cells finished by an earlier call (the tuning grid above shares tuned Q-learning's first seeds: not those)
@@ -239,6 +239,10 @@ def main(argv=None) -> pd.DataFrame:
          + f"; 1-min load average {load_before:.1f} at its start, {load_after:.1f} at its end"),
         ("riverswim_grid_cell_seconds_per_worker", river["seconds"].sum() / args.jobs, "< 60",
          f"sum of the {len(cells)} runs' own times / {args.jobs} workers"),
+        ("riverswim_grid_cpu_seconds_per_worker", river["process_seconds"].sum() / args.jobs, "< 60",
+         f"CPU time of the {len(cells)} runs / {args.jobs} workers: near the wall time on an otherwise idle "
+         f"{args.jobs}-core machine (less pool start-up); the hierarchical prior's share "
+         f"{river.loc[river['agent'] == 'psrl_hier', 'process_seconds'].sum() / river['process_seconds'].sum():.2f}"),
         ("psrl_time_over_numpy_loop", float(np.median(ratios)), "<= 3",
          f"plain NumPy PSRL, {len(reps)} runs per timing, same process, median of {len(ratios)} interleaved "
          f"repeats (range {min(ratios):.2f}-{max(ratios):.2f}; its regret {np.mean(np_regret):.1f})"),
