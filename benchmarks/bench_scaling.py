@@ -1,22 +1,24 @@
-"""Issue 3's scaling study: the Fig 9/10 methods at d = 20, 30, 50 on sparser graphs, each cell under a timeout.
+"""Issue 15, part 5: the RL structure search at d = 20, 50, 100 against DAGMA and random-restart order search.
 
 The generator is Sec 4.2's (linear SEM, weights +-[0.5, 2], n = 5000) with edge probability
-``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 2-4).
+``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 3-4). The
+RL methods run with the defaults a user gets (RLSSConfig: at most 3,000 iterations, patience 500,
+``search="auto"``: graphs below 30 variables, orders from 30 on) under the identifiable score of each noise
+(``bic_equal`` on Gaussian, ``nongauss`` on non-Gaussian data). ``rlss`` is the search's own graph, ``rlss_p``
+adds the polish (for orders: Sec 4.2's 0.3 cut and greedy removal), ``rlss_cp`` the arc judges; the three
+share one search per dataset. ``orders_restart`` is the peer given the same wall time: order search from
+random orders, restarted for as long as ``rlss_p`` took on that dataset, with the same polish
+(:func:`bnrl.experiments.structure.order_restart_cell`; ``shd_search`` is its SHD before the polish).
+
 Every (method, d, noise, seed) cell runs in its own process; one that passes ``--timeout`` seconds is killed
-and recorded as ``status = timeout``, which is how "where each method stops finishing" is measured (the
-issue's limit is 30 minutes, the default). RLSS methods run ``--iterations`` iterations or until
-``--rl-budget`` seconds (then ``stopped_early`` and ``n_iter`` say how far they got), and share one search
-per (d, noise, seed) as in :func:`bnrl.experiments.structure.run_structure_benchmark`. Score gaps are to the
-exact optimum where the DP finishes (d <= 25 non-equal, d <= 18 equal variance), NaN elsewhere.
+and recorded as ``status = timeout``. Finished cells are written atomically to ``OUT/cells/<key>.json`` and
+skipped on a re-run; a timed-out cell is retried only with a larger ``--timeout``, a failed one always.
+Writes ``OUT/results.csv`` and prints SHD (with the empty graph's), seconds, and each method's time as a ratio
+to DAGMA's in the same run.
 
-Finished cells are written atomically to ``OUT/cells/<key>.json`` and skipped on a re-run; a cell that timed
-out is retried only with a larger ``--timeout``; a cell that failed with an error is retried. Writes
-``OUT/results.csv`` and prints SHD and seconds per method and d, with each method's time as a ratio to
-DAGMA's in the same run.
-
-Usage: ``python benchmarks/bench_scaling.py [--d 20 30 50] [--seeds 0] [--noises gaussian nongaussian]
-[--timeout 1800] [--iterations 10000] [--patience default|off|N] [--jobs 2] [--methods rlss_p rlss_hc dagma ...]``.
-Beside each method's SHD the empty graph's (the number of true edges) is printed.
+Usage: ``python benchmarks/bench_scaling.py [--d 20 50 100] [--seeds 0] [--noises gaussian nongaussian]
+[--methods rlss rlss_p rlss_cp dagma orders_restart] [--timeout 1800] [--iterations N] [--patience N|off]
+[--rl-budget S] [--search auto|graphs|orders] [--jobs 2]``; ``--quick`` is the smoke run.
 """
 
 from __future__ import annotations
@@ -31,17 +33,24 @@ import pandas as pd
 from _results import results_dir  # benchmarks/_results.py: quick runs write under results/quick
 
 from bnrl.experiments import cell_key
-from bnrl.experiments.structure import structure_cell
+from bnrl.experiments.structure import order_restart_cell, structure_cell
 from bnrl.io import atomic_write_frame, atomic_write_text
 
-METHODS = ["rlss", "rlss_p", "rlss_hc", "rlss_cp", "pc", "ges", "hc", "k2", "notears", "dagma", "icalingam",
-           "directlingam", "exact", "obs"]
+METHODS = ["rlss", "rlss_p", "rlss_cp", "dagma", "orders_restart"]
+OTHERS = ["rlss_hc", "pc", "ges", "hc", "k2", "notears", "icalingam", "directlingam", "exact", "obs"]
 RL = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
+PEER = "orders_restart"
+
+
+def _key(cell: dict) -> str:
+    """The cell's file name; the peer's time budget (RLSS_P's measured time) is not part of it."""
+    return cell_key({k: v for k, v in cell.items() if k != "budget_s"})
 
 
 def _child(cell: dict, queue) -> None:
     try:
-        queue.put({"status": "ok", **structure_cell(cell)})
+        fn = order_restart_cell if cell["method"] == PEER else structure_cell
+        queue.put({"status": "ok", **fn(cell)})
     except Exception as err:  # recorded, not raised: one failing method must not stop the study
         queue.put({"status": f"error: {type(err).__name__}: {str(err)[:300]}"})
 
@@ -51,7 +60,7 @@ def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int) -> pd.Dat
     folder.mkdir(parents=True, exist_ok=True)
     todo = []
     for cell in cells:
-        path = folder / f"{cell_key(cell)}.json"
+        path = folder / f"{_key(cell)}.json"
         if path.exists():
             old = json.loads(path.read_text())
             if old["status"] == "ok" or (old["status"] == "timeout" and old["timeout"] >= timeout):
@@ -84,68 +93,84 @@ def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int) -> pd.Dat
                 continue
             running.remove(item)
             row = {**cell, **row, "wall_seconds": elapsed, "timeout": timeout}
-            atomic_write_text(folder / f"{cell_key(cell)}.json", json.dumps(row, default=str, indent=1))
+            atomic_write_text(folder / f"{_key(cell)}.json", json.dumps(row, default=str, indent=1))
             print(f"{cell['method']:>12} d={cell['d']} {cell['noise']:<11} seed={cell['seed']}: "
                   f"{row['status']} SHD={row.get('shd', '-')} {elapsed:.0f}s", flush=True)
-    frame = pd.DataFrame([json.loads((folder / f"{cell_key(c)}.json").read_text()) for c in cells])
+    frame = pd.DataFrame([json.loads((folder / f"{_key(c)}.json").read_text()) for c in cells])
     atomic_write_frame(frame, out / "results.csv", index=False)
     return frame
 
 
+def _table(frame: pd.DataFrame, value: str, title: str) -> None:
+    if value in frame and frame[value].notna().any():
+        print(f"{title}:")
+        print(frame.pivot_table(index="method", columns=["d", "noise"], values=value, aggfunc="median").round(2)
+              .to_string())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--d", type=int, nargs="+", default=[20, 30, 50])
+    parser.add_argument("--d", type=int, nargs="+", default=[20, 50, 100])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--noises", nargs="+", default=["gaussian", "nongaussian"])
-    parser.add_argument("--methods", nargs="+", default=METHODS)
+    parser.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS + OTHERS)
     parser.add_argument("--degree", type=float, default=3.0)
+    parser.add_argument("--n", type=int, default=5000)
     parser.add_argument("--timeout", type=float, default=1800.0)
-    parser.add_argument("--iterations", type=int, default=10000)
+    parser.add_argument("--iterations", type=int, default=None, help="RLSS iterations (default: RLSSConfig's)")
     parser.add_argument("--rl-budget", type=float, default=None,
-                        help="seconds of RL search per (d, noise, seed); default 0.8 x --timeout, so the RL "
-                             "cells return the best graph found so far (their n_iter says how far they got)")
+                        help="seconds of RL search per (d, noise, seed) (default: none, the user's default)")
     parser.add_argument("--patience", default="default",
                         help="RLSS early stopping: an integer, 'off' (all --iterations) or 'default' (RLSSConfig's)")
+    parser.add_argument("--search", default="auto", choices=["auto", "graphs", "orders"],
+                        help="RLSSConfig.search (default auto: orders from 30 variables on)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=None, help="default results/scaling (quick: results/quick/)")
-    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_benchmarks.py)")
+    parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_rlss_orders.py)")
     args = parser.parse_args()
     args.out = args.out or results_dir(args.quick) / "scaling"
     if args.quick:
-        args.d, args.noises, args.methods, args.iterations, args.timeout, args.jobs = [6], ["gaussian"], \
-            ["rlss_p", "hc"], 20, 120.0, 1
-    cells = []
+        args.d, args.noises, args.methods, args.iterations, args.timeout, args.jobs, args.n, args.search = \
+            [6], ["gaussian"], ["rlss_p", "dagma", PEER], 20, 200.0, 1, 500, "orders"
+    cells, peers = [], []
     for d in args.d:
         for noise in args.noises:
             for seed in args.seeds:
                 for method in args.methods:
-                    cell = {"method": method, "noise": noise, "seed": seed, "d": d, "n": 5000,
+                    cell = {"method": method, "noise": noise, "seed": seed, "d": d, "n": args.n,
                             "edge_prob": round(args.degree / (d - 1), 6), "optimum_time_limit": 300.0,
                             "optimum_dir": str(args.out / "optima")}
                     if method in RL:
-                        cell |= {"iterations": args.iterations, "search_dir": str(args.out / "searches"),
-                                 "params": {"time_budget_s": args.rl_budget or 0.8 * args.timeout}}
+                        params = {} if args.rl_budget is None else {"time_budget_s": args.rl_budget}
+                        if args.search != "auto":
+                            params["search"] = args.search
+                        cell |= {"search_dir": str(args.out / "searches"), "params": params}
+                        if args.iterations is not None:
+                            cell["iterations"] = args.iterations
                         if args.patience != "default":
                             cell["patience"] = None if args.patience == "off" else int(args.patience)
-                    cells.append(cell)
+                    (peers if method == PEER else cells).append(cell)
     # the searches first (the first RL method of each d/noise/seed saves the one the others resume)
     first_rl = next((m for m in args.methods if m in RL), None)
     cells.sort(key=lambda c: (c["method"] != first_rl, c["method"] not in RL, c["d"]))
-    frame = run_cells(cells, args.out, args.timeout, args.jobs)
+    frame = run_cells(cells, args.out, args.timeout, args.jobs) if cells else pd.DataFrame()
+    if peers:  # the peer's budget: RLSS_P's wall time on the same dataset in this run
+        times = {} if frame.empty else {
+            (r.d, r.noise, r.seed): r.seconds for r in frame[(frame.method == "rlss_p") & (frame.status == "ok")]
+            .itertuples()}
+        for cell in peers:
+            cell["budget_s"] = float(times.get((cell["d"], cell["noise"], cell["seed"]), args.rl_budget or 60.0))
+        frame = pd.concat([frame, run_cells(peers, args.out, args.timeout, args.jobs)], ignore_index=True)
+        atomic_write_frame(frame, args.out / "results.csv", index=False)
     ok = frame[frame.status == "ok"]
     print(frame.pivot_table(index="method", columns=["d", "noise"], values="status",
                             aggfunc=lambda s: f"{(s == 'ok').sum()}/{len(s)}").to_string())
     if len(ok):
-        print("SHD (median):")
-        print(ok.pivot_table(index="method", columns=["d", "noise"], values="shd", aggfunc="median").to_string())
-        if "shd_empty" in ok:
-            print("the empty graph's SHD (median, same datasets):")
-            print(ok.pivot_table(index="method", columns=["d", "noise"], values="shd_empty",
-                                 aggfunc="median").to_string())
-        rl = ok[ok.method.isin(RL)]
-        if len(rl):
-            print("RL iterations done (median):")
-            print(rl.pivot_table(index="method", columns=["d", "noise"], values="n_iter", aggfunc="median").to_string())
+        _table(ok, "shd", "SHD (median)")
+        _table(ok, "shd_empty", "the empty graph's SHD (median, same datasets)")
+        _table(ok[ok.method == PEER], "shd_search", f"{PEER}: SHD before the polish (median)")
+        _table(ok[ok.method == PEER], "climbs", f"{PEER}: climbs from random orders in RLSS_P's time")
+        _table(ok[ok.method.isin(RL)], "n_iter", "RL iterations done (median)")
         secs = ok.pivot_table(index="method", columns=["d", "noise"], values="seconds", aggfunc="median")
         print("seconds (median):")
         print(secs.round(1).to_string())

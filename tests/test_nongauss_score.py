@@ -139,3 +139,20 @@ def test_bad_input(ng5):
     s = NonGaussianScore(ng5.data)
     with pytest.raises(BnrlError, match="own parents"):
         s.local_score("X0", ["X0"])
+
+
+@pytest.mark.parametrize("score", ["nongauss", "bic_equal", "grss"])
+def test_cli_continuous_score_on_a_discrete_table_says_why(monkeypatch, capsys, tmp_path, score):
+    import sys
+
+    from bnrl.cli import main
+
+    table = pd.DataFrame(np.random.default_rng(0).choice(["lo", "hi"], size=(200, 3)), columns=list("abc"))
+    table.to_csv(tmp_path / "t.csv", index=False)
+    monkeypatch.setattr(sys, "argv", ["bnrl", "learn", str(tmp_path / "t.csv"), "--score", score])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("error:") and "for continuous data" in err and "discrete" in err
+    assert "'bic'" not in err and "bic, bdeu" in err  # names the valid discrete scores

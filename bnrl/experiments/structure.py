@@ -56,6 +56,7 @@ def structure_cell(cell: dict) -> dict:
         if cell.get("search_dir"):
             tag = "_".join(str(cell.get(k, v)) for k, v in PAPER_SETTING.items())
             its = f"{params.get('n_iterations', 'default')}" + (f"p{cell['patience']}" if "patience" in cell else "")
+            its += f"_{params['search']}" if params.get("search", "auto") != "auto" else ""
             name = f"{cell['noise']}_{cell['seed']}_{params['score']}_{its}_{tag}.pt"
             Path(cell["search_dir"]).mkdir(parents=True, exist_ok=True)
             params.setdefault("checkpoint", str(Path(cell["search_dir"]) / name))
@@ -74,7 +75,8 @@ def structure_cell(cell: dict) -> dict:
            "search_score": result.params.get("score", "") if rl else "",
            "n_iter": result.params["n_iter"] if rl else float("nan"),
            "stopped_early": bool(result.params["stopped_early"]) if rl else False,
-           "certified_optimal": (result.params.get("certificate") or {}).get("optimal") if rl else None}
+           "certified_optimal": (result.params.get("certificate") or {}).get("optimal") if rl else None,
+           "search": result.params.get("search", "") if rl else ""}
     dag = is_dag(result.graph)
     for variance, tag in (("nonequal", "bic"), ("equal", "bic_equal")):
         score = BICScore(ds.data, variance=variance)
@@ -82,6 +84,28 @@ def structure_cell(cell: dict) -> dict:
         value = score.score(result.graph) if dag else float("nan")
         out[f"{tag}_optimum"], out[tag], out[f"{tag}_gap"] = optimum, value, value - optimum
     return out
+
+
+def order_restart_cell(cell: dict) -> dict:
+    """The peer of the RL search at scale (issue 15, part 5): order search from random orders, restarted for
+    ``cell["budget_s"]`` seconds (the RLSS_P time on the same dataset), under the RL methods' score, then
+    RLSS_P's own Sec 4.2 pruning (0.3 cut, greedy removal), so that only the search differs.
+    ``shd_search`` is the climbs' best DAG before that pruning."""
+    from bnrl.structure.ordering import random_restart_order_search
+    from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
+    from bnrl.structure.rlss import _make_score
+
+    setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}
+    ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
+    name = cell.get("score") or DEFAULT_SCORE[cell["noise"]]
+    score = _make_score(name, ds.data)
+    start = time.perf_counter()
+    found, climbs = random_restart_order_search(score, float(cell["budget_s"]), seed=int(cell["seed"]))
+    g = greedy_edge_removal(prune_by_coefficients(found, ds.data, threshold=0.3), score)
+    seconds = time.perf_counter() - start
+    return {"shd": structure_metrics(g, ds.dag)["shd"], "shd_search": structure_metrics(found, ds.dag)["shd"],
+            "shd_empty": ds.dag.number_of_edges(), "nnz": g.number_of_edges(), "seconds": seconds,
+            "climbs": climbs, "search_score": name, "search": "orders_restart"}
 
 
 #: Seconds the exact optimum (for the score gaps) may take per cell before the gap is reported as NaN.
@@ -182,6 +206,18 @@ def summarize_structure(frame: pd.DataFrame) -> pd.DataFrame:
     out["bic_equal_gap_median"] = g["bic_equal_gap"].median()
     out["runs"] = g.size()
     return out
+
+
+def grid_table(frame: pd.DataFrame) -> pd.DataFrame:
+    """The Fig 9/10 grid's table per noise and method: median SHD beside the empty graph's (the number of true
+    edges of the same shipped datasets, added where the frame lacks it), mean seconds and their ratio to
+    DAGMA's in the same run (:func:`summarize_structure`)."""
+    if "shd_empty" not in frame:
+        edges = {(n, s): benchmark_data(n, int(s)).dag.number_of_edges()
+                 for n, s in frame[["noise", "seed"]].drop_duplicates().itertuples(index=False)}
+        frame = frame.assign(shd_empty=[edges[(n, s)] for n, s in zip(frame.noise, frame.seed, strict=True)])
+    cols = ["shd_50%", "shd_empty_median", "seconds", "time_vs_dagma", "runs"]
+    return summarize_structure(frame)[cols].rename(columns={"shd_50%": "shd_median"})
 
 
 def _labels(frame: pd.DataFrame) -> pd.Series:

@@ -52,6 +52,12 @@ __all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "cpdag_to_dag", "learn_di
 DISCRETE_METHODS: tuple[str, ...] = ("tabu_obs", "obs", "hc", "tabu", "exact", "rlss", "rlss_p", "pc", "pgmpy_hc")
 #: Score names (``score=``).
 DISCRETE_SCORE_NAMES: tuple[str, ...] = ("bic", "bdeu")
+#: Scores of continuous data, each with why a discrete table cannot take it.
+_CONTINUOUS_SCORES = {
+    "nongauss": "is for continuous data (it scores each variable's non-Gaussian residual on its parents)",
+    "bic_equal": "is for continuous data (a linear-Gaussian model with one shared noise variance)",
+    "grss": "is for continuous data (cross-validated linear residuals)",
+}
 
 
 def cpdag_to_dag(graph: nx.DiGraph) -> nx.DiGraph:
@@ -131,6 +137,9 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
 
     if method not in DISCRETE_METHODS:
         raise ConfigError(f"unknown discrete method {method!r}; choose one of {', '.join(DISCRETE_METHODS)}")
+    if score in _CONTINUOUS_SCORES:  # a known score of the other data type: say why it does not apply
+        raise ConfigError(f"score {score!r} {_CONTINUOUS_SCORES[score]}, and this table is discrete; for discrete "
+                          f"data use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     if score not in DISCRETE_SCORE_NAMES:
         raise ConfigError(f"unknown discrete score {score!r}; use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     check_probability("alpha", alpha, strict=True, hint="the CI test's significance level, e.g. 0.05")

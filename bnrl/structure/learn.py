@@ -56,5 +56,9 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
                                "stop_reason": model.stop_reason_, "certificate": model.certificate_,
                                # the RL search's own time (all sessions of a resumed run) and what followed it
                                "search_seconds": model.seconds_,
-                               "post_seconds": getattr(model, "post_seconds_", 0.0)},
+                               "post_seconds": getattr(model, "post_seconds_", 0.0),
+                               # what the policy sampled, and (orders) the best cost of its first batch and its last
+                               "search": model.search_for(frame.shape[1]),
+                               "first_order_cost": getattr(model, "first_order_cost_", None),
+                               "order_cost": getattr(model, "order_cost_", None)},
                        is_cpdag=False, weights=None)

@@ -293,3 +293,33 @@ def order_search_equal(start, score, restarts: int = 20, kick: int = 3, seed: in
             break
         graph, best = trial, value
     return graph
+
+
+def random_restart_order_search(score, time_budget_s: float, seed: int = 0) -> tuple[nx.DiGraph, int]:
+    """Order search from uniformly random orders, restarted until ``time_budget_s`` seconds have passed (at
+    least one climb runs): the peer that the RL search must beat at the same wall time (issue 15, part 5).
+
+    Each climb is :func:`order_search` (``order_search_equal`` for an equal-variance BIC) with no kicks.
+    Returns the best DAG by ``score`` and the number of climbs that finished.
+    """
+    import time
+
+    from bnrl.checks import check_number
+    from bnrl.scores import LinearGaussianScore
+
+    budget = check_number("time_budget_s", time_budget_s, above=0, hint="seconds, e.g. 60")
+    if isinstance(seed, bool) or not isinstance(seed, Integral):
+        raise ConfigError(f"seed must be an integer, got {seed!r}")
+    equal = isinstance(score, LinearGaussianScore) and score.variance == "equal"
+    if not equal:
+        _check_decomposable(score)
+    rng = np.random.default_rng(int(seed))
+    nodes = list(score.nodes)
+    start, best, best_value, climbs = time.perf_counter(), None, np.inf, 0
+    while best is None or time.perf_counter() - start < budget:
+        order = [nodes[i] for i in rng.permutation(len(nodes))]
+        g = order_search_equal(order, score, restarts=0) if equal else order_search(order, score, restarts=0)
+        value, climbs = score.score(g), climbs + 1
+        if value < best_value:
+            best, best_value = g, value
+    return best, climbs

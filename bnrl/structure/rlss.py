@@ -206,6 +206,16 @@ class RLSSConfig:
     default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (issue 15)."""
     order_restarts: int = 20
     """RLSS_P with ``prune_moves="order"``: iterated-local-search restarts of the order search."""
+    search: str = "auto"
+    """What the policy samples: ``"graphs"`` (Sec 3.1: Bernoulli edges, eq. 13's acyclicity penalties),
+    ``"orders"`` (topological orders, CORL-style, :mod:`bnrl.structure.rlss_orders`; scores ``bic_equal`` and
+    ``nongauss`` only) or ``"auto"`` (default): orders from ``orders_from_d`` variables on when the score allows
+    them, else graphs. Reading: at d = 50 the graph policy's samples are almost never acyclic, so its reward is
+    mostly penalty (issue 15, part 5; ``benchmarks/bench_scaling.py`` measures both)."""
+    orders_from_d: int = 30
+    """``search="auto"``: the least number of variables searched over orders."""
+    order_reward_rows: int = 500
+    """``search="orders"`` with ``nongauss``: rows on which the reward's Gaussianity statistic is estimated."""
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
@@ -213,6 +223,13 @@ class RLSSConfig:
 
         check_choice("score", self.score, SCORES)
         check_choice("encoder", self.encoder, _ENCODERS)
+        check_choice("search", self.search, ("auto", "graphs", "orders"))
+        if self.search == "orders":
+            from bnrl.structure.rlss_orders import check_order_score
+
+            check_order_score(self.score)
+        check_int("orders_from_d", self.orders_from_d, minimum=2)
+        check_int("order_reward_rows", self.order_reward_rows, minimum=10)
         check_choice("prune_moves", self.prune_moves, ("auto", *PRUNE_MOVES))
         if self.score in DISCRETE_SCORES and self.prune_moves not in ("auto", "order"):
             raise ConfigError(
@@ -301,6 +318,58 @@ def update_lambdas(
     return float(lambda1), float(lambda2), float(lambda1_upper)
 
 
+def reinforce_step(cfg: RLSSConfig, state: dict, rew: np.ndarray, enc: torch.Tensor, log_prob: torch.Tensor,
+                   entropy: torch.Tensor, actor: nn.Module, critic: nn.Module, opt_actor, opt_critic,
+                   per_input: int) -> float:
+    """One actor-critic update (RL-BIC's): advantage ``reward - moving baseline - critic``, standardised over
+    the batch (``normalize_advantage``), REINFORCE on ``log_prob`` with an entropy bonus, the critic regressed
+    on ``reward - baseline``; both clipped and stepped by Adam. Updates ``state["baseline"]``; returns the
+    batch's mean reward."""
+    rew_t = torch.as_tensor(rew, dtype=torch.float32)
+    mean_r = float(rew.mean())
+    b = mean_r if state["baseline"] is None else state["baseline"]
+    b = cfg.baseline_decay * b + (1 - cfg.baseline_decay) * mean_r
+    state["baseline"] = b
+    value = critic(enc.detach()).repeat_interleave(per_input)
+    adv = (rew_t - b - value).detach()
+    if cfg.normalize_advantage:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    loss_actor = -(adv * log_prob.float()).mean() - cfg.entropy_weight * entropy
+    loss_critic = nn.functional.mse_loss(value, rew_t - b)
+    opt_actor.zero_grad()
+    loss_actor.backward()
+    nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
+    opt_actor.step()
+    opt_critic.zero_grad()
+    loss_critic.backward()
+    nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
+    opt_critic.step()
+    return mean_r
+
+
+def end_iteration(cfg: RLSSConfig, state: dict, it: int, t_start: float, row: tuple, bar, save_checkpoint
+                  ) -> str | None:
+    """An iteration's bookkeeping: the ``history`` row (``row`` plus the seconds so far), the progress bar,
+    the checkpoint; returns ``"time_budget"`` or ``"patience"`` (no better DAG or order for ``patience``
+    iterations) when the search must stop before ``n_iterations``, else None."""
+    state["iteration"] = it
+    elapsed = time.perf_counter() - t_start
+    state["seconds"] = elapsed
+    row = (*row, elapsed)
+    if it % cfg.log_every == 0 or it == cfg.n_iterations:
+        state["history"].append(row)
+    bar.update(1)
+    if it % cfg.checkpoint_every == 0:
+        save_checkpoint()
+    out_of_time = cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s
+    out_of_patience = cfg.patience is not None and it - state["last_improved"] >= cfg.patience
+    if (out_of_time or out_of_patience) and it < cfg.n_iterations:
+        if not state["history"] or state["history"][-1][0] != it:
+            state["history"].append(row)
+        return "time_budget" if out_of_time else "patience"
+    return None
+
+
 def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Non-dominated ``(score, h)`` rows (both lower is better) of ``front`` and ``points``, sorted by ``h``."""
     allp = np.concatenate([front, points]) if len(points) else front
@@ -316,6 +385,18 @@ def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 # networks
 # ----------------------------------------------------------------------------------------------------------
+def make_encoder(cfg: RLSSConfig) -> nn.Module:
+    """The variable-token encoder: a transformer (``encoder="attention"``) or a per-token MLP."""
+    k = cfg.hidden_dim
+    if cfg.encoder == "attention":
+        layer = nn.TransformerEncoderLayer(k, cfg.n_heads, dim_feedforward=2 * k, dropout=0.0, batch_first=True)
+        return nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
+    blocks: list[nn.Module] = []
+    for _ in range(cfg.n_layers):
+        blocks += [nn.Linear(k, k), nn.ReLU()]
+    return nn.Sequential(*blocks, nn.LayerNorm(k))
+
+
 class Actor(nn.Module):
     """Encoder (transformer or MLP over the ``d`` variable tokens) and the eq. 9 single-layer decoder."""
 
@@ -325,16 +406,7 @@ class Actor(nn.Module):
         self.embed = nn.Linear(cfg.input_rows, k)
         # a learned embedding per variable: standardised columns alone do not say which variable a token is
         self.position = nn.Parameter(torch.randn(d, k))
-        if cfg.encoder == "attention":
-            layer = nn.TransformerEncoderLayer(
-                k, cfg.n_heads, dim_feedforward=2 * k, dropout=0.0, batch_first=True
-            )
-            self.encoder = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
-        else:
-            blocks: list[nn.Module] = []
-            for _ in range(cfg.n_layers):
-                blocks += [nn.Linear(k, k), nn.ReLU()]
-            self.encoder = nn.Sequential(*blocks, nn.LayerNorm(k))
+        self.encoder = make_encoder(cfg)
         self.W1 = nn.Parameter(torch.randn(cfg.decoder_hidden, k) / math.sqrt(k))
         self.W2 = nn.Parameter(torch.randn(cfg.decoder_hidden, k) / math.sqrt(k))
         self.u = nn.Parameter(torch.randn(cfg.decoder_hidden) / math.sqrt(cfg.decoder_hidden))
@@ -461,6 +533,15 @@ class RLSS:
         self.certificate_ = self.certify() if self._certify_wanted() else None
         return self
 
+    def search_for(self, d: int) -> str:
+        """``"graphs"`` or ``"orders"``: what ``config.search`` means at ``d`` variables (``"auto"`` resolved)."""
+        from bnrl.structure.rlss_orders import ORDER_SCORES
+
+        cfg = self.config
+        if cfg.search != "auto":
+            return cfg.search
+        return "orders" if d >= cfg.orders_from_d and cfg.score in ORDER_SCORES else "graphs"
+
     def _certify_wanted(self) -> bool:
         cfg, d = self.config, self.score_object_.n_variables
         if cfg.certify == "auto":
@@ -499,9 +580,15 @@ class RLSS:
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
         torch.set_default_dtype(torch.float32)  # the networks are float32 whatever a caller set globally
+        self.order_ = None  # the best order, set by the order search
         try:
             with torch.random.fork_rng(devices=[]):
-                self._search(cfg, frame, score, ckpt_path, resume)
+                if self.search_for(frame.shape[1]) == "orders":
+                    from bnrl.structure.rlss_orders import search_orders
+
+                    search_orders(self, cfg, frame, score, ckpt_path, resume)
+                else:
+                    self._search(cfg, frame, score, ckpt_path, resume)
         finally:
             torch.set_num_threads(old_threads)
             torch.set_default_dtype(old_dtype)
@@ -636,25 +723,8 @@ class RLSS:
                     )
 
                 # 5. REINFORCE with a moving baseline and a critic; entropy bonus; Adam
-                rew_t = torch.as_tensor(rew, dtype=torch.float32)
-                mean_r = float(rew.mean())
-                b = mean_r if state["baseline"] is None else state["baseline"]
-                b = cfg.baseline_decay * b + (1 - cfg.baseline_decay) * mean_r
-                state["baseline"] = b
-                value = critic(enc.detach()).repeat_interleave(per_input)
-                adv = (rew_t - b - value).detach()
-                if cfg.normalize_advantage:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                loss_actor = -(adv * log_prob).mean() - cfg.entropy_weight * entropy
-                loss_critic = nn.functional.mse_loss(value, rew_t - b)
-                opt_actor.zero_grad()
-                loss_actor.backward()
-                nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
-                opt_actor.step()
-                opt_critic.zero_grad()
-                loss_critic.backward()
-                nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
-                opt_critic.step()
+                mean_r = reinforce_step(cfg, state, rew, enc, log_prob, entropy, actor, critic, opt_actor,
+                                        opt_critic, per_input)
 
                 # 6. the penalty schedule (Sec. 3.1, after eq. 14)
                 if it % cfg.lambda_every == 0:
@@ -676,25 +746,12 @@ class RLSS:
                         cfg.lambda2_upper,
                     )
 
-                # 7. bookkeeping: history, checkpoint, time budget
-                state["iteration"] = it
-                elapsed = time.perf_counter() - t_start
-                state["seconds"] = elapsed
+                # 7. bookkeeping: history, checkpoint, time budget, early stopping
                 row = (it, mean_r, state["best_score"], float(h.mean()), state["lambda1"], state["lambda2"],
-                       float(1.0 - cyc.mean()), elapsed)
-                if it % cfg.log_every == 0 or it == cfg.n_iterations:
-                    state["history"].append(row)
-                bar.update(1)
-                if it % cfg.checkpoint_every == 0:
-                    save_checkpoint()
-                out_of_time = cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s
-                # early stopping on no improvement of the best DAG for `patience` iterations
-                out_of_patience = cfg.patience is not None and it - state["last_improved"] >= cfg.patience
-                if (out_of_time or out_of_patience) and it < cfg.n_iterations:
-                    self.stopped_early_ = True
-                    self.stop_reason_ = "time_budget" if out_of_time else "patience"
-                    if not state["history"] or state["history"][-1][0] != it:
-                        state["history"].append(row)
+                       float(1.0 - cyc.mean()))
+                stop = end_iteration(cfg, state, it, t_start, row, bar, save_checkpoint)
+                if stop:
+                    self.stopped_early_, self.stop_reason_ = True, stop
                     break
         finally:
             bar.close()
@@ -761,8 +818,8 @@ class RLSS_P(RLSS):
     def prune_moves_(self) -> str:
         """The greedy step this fit uses: ``config.prune_moves``, with ``"auto"`` resolved by the score."""
         moves = self.config.prune_moves
-        if moves == "auto":
-            return "order"
+        if moves == "auto":  # after an order search: Sec 4.2's cut and greedy removal (the order is searched)
+            return "remove" if getattr(self, "order_", None) is not None else "order"
         return moves
 
     def _fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS_P:
