@@ -40,7 +40,14 @@ from bnrl.models.dynamics_plots import (
     plot_rollout_returns,
     plot_transition_posteriors,
 )
-from bnrl.models.river_prior import RiverPriorConfig, arviz_summary, fit_nuts, move_counts, river_model
+from bnrl.models.river_prior import (
+    RiverPriorConfig,
+    arviz_summary,
+    fit_nuts,
+    move_counts,
+    river_model,
+    river_potential,
+)
 
 torch.set_num_threads(1)
 print("quick mode:", quick_mode())
@@ -124,13 +131,15 @@ display(curves.groupby("agent").last()[["regret", "expected_regret"]])
 #
 # The independent prior learns each state's swim on its own. `bnrl.models.river_prior` says instead that
 # one current acts on every interior state: each action's move distribution $\phi_a$ (left / stay / right)
-# is shared, with a pooling strength $\kappa_a$ learnt from the data. NUTS fits the six hyperparameters; the
-# table is ArviZ's summary (`arviz.from_pyro`, split $\hat R$ and bulk ESS).
+# is shared, with a pooling strength $\kappa_a$ learnt from the data. NUTS fits the six hyperparameters
+# (on `river_potential`, the model's potential and gradient in closed form, which tests check against
+# Pyro's own); the table is ArviZ's summary (`arviz.from_pyro`, split $\hat R$ and bulk ESS).
 
 # %%
 data = snaps[marks[-1]]
 args = (torch.as_tensor(move_counts(data.counts_)[1:-1]), RiverPriorConfig().pool_loc, RiverPriorConfig().pool_scale)
-mcmc = fit_nuts(river_model, args, num_samples=scaled(400, 60), warmup_steps=scaled(300, 60), seed=0)
+mcmc = fit_nuts(river_model, args, num_samples=scaled(400, 60), warmup_steps=scaled(300, 60), seed=0,
+                potential=river_potential)
 display(arviz_summary(mcmc)[["mean", "sd", "hdi_3%", "hdi_97%", "ess_bulk", "r_hat"]].round(3))
 rng = np.random.default_rng(0)
 n_prior = 4000
