@@ -17,13 +17,20 @@ from scipy import stats
 
 from bnrl.control.beliefs import (
     BELIEF_SIZE,
+    SUMMARIES,
+    SUMMARY,
     BeliefEpisodes,
     BeliefObservations,
     BeliefTracker,
+    belief_bounds,
     beta_posterior,
     calibration,
     check_beliefs,
+    check_trained_summary,
     mirror_evidence,
+    mirror_wanted,
+    summarise,
+    summarise_truth,
 )
 from bnrl.envs.hidden import PRIORS, BatchedHiddenFaults, FaultPrior, fault_prior, make_hidden_env
 from bnrl.envs.uncertain import MIRROR
@@ -105,8 +112,11 @@ def test_tracker_reads_moves_from_velocities_and_matches_the_truth():
     mean, sd = tracker.mean_sd()
     assert np.allclose(mean.mean(axis=0), [0.9, 0.1, 0.5], atol=0.05) and np.all(sd < 0.15)
     feats = tracker.features("posterior")
-    assert feats.shape == (64, 3, BELIEF_SIZE) and np.allclose(feats[..., 0], mean)
-    assert np.allclose(tracker.features("oracle", env.factors)[..., 0], env.factors)
+    assert feats.shape == (64, 3, BELIEF_SIZE)
+    assert np.allclose(feats, summarise(tracker.alpha, tracker.beta, tracker.prior), atol=1e-6)
+    assert np.allclose(tracker.features("oracle", env.factors), summarise_truth(env.factors), atol=1e-6)
+    # Step 8 on the belief: mirror agent 0 (p = 0.9) nearly everywhere, agent 1 (p = 0.1) nowhere
+    assert mirror_wanted(feats)[:, 0].mean() > 0.9 and not mirror_wanted(feats)[:, 1].any()
     assert tracker.append(obs, "none").shape == obs.shape
 
 
@@ -114,11 +124,46 @@ def test_belief_observations_carry_mean_and_sd():
     env = BeliefObservations(make_hidden_env("spread", 3, "bimodal"))
     obs, _ = env.reset(seed=0)
     first = obs["agent_0"]
-    assert first.shape == (18 + BELIEF_SIZE,) and np.isclose(first[-2], 0.5)  # the prior's mean
-    assert np.isclose(first[-1], PRIORS["bimodal"].dist().std(), atol=1e-6)
+    prior = PRIORS["bimodal"]
+    assert first.shape == (18 + BELIEF_SIZE,)
+    assert np.allclose(first[-2:], summarise(prior.a, prior.b, prior), atol=1e-6)  # the prior, before evidence
     for _ in range(5):
         obs, *_ = env.step({a: 1 for a in env.possible_agents})
     assert obs["agent_0"][-1] < first[-1]  # evidence shrinks the sd
+    assert env.observation_space("agent_0").contains(obs["agent_0"])
+
+
+@pytest.mark.parametrize("summary", SUMMARIES)
+def test_every_summary_is_a_function_of_the_posterior_that_tells_the_decision(summary):
+    prior = PRIORS["skewed"]
+    a = prior.a + np.array([0, 3, 0, 8, 1])
+    b = prior.b + np.array([0, 0, 3, 1, 1])
+    f = summarise(a, b, prior, summary)
+    mean = a / (a + b)
+    sd = np.sqrt(a * b / ((a + b) ** 2 * (a + b + 1)))
+    first = {"mean_sd": mean, "centred": 2 * mean - 1, "decision": 2 * stats.beta.sf(0.5, a, b) - 1}[summary]
+    scale = 1.0 if summary == "mean_sd" else prior.dist().std()
+    assert np.allclose(f[:, 0], first) and np.allclose(f[:, 1] * scale, sd)
+    # the first number orders the posteriors by how faulty they say the actuator is; Step 8 mirrors above 1/2
+    assert np.all(np.diff(f[[2, 0, 4, 1], 0]) > 0)
+    assert mirror_wanted(f, summary).tolist() == (stats.beta.sf(0.5, a, b) > 0.5).tolist()
+    # the oracle is the limit of ever more evidence about p
+    p = np.array([0.1, 0.8])
+    lots = summarise(1e5 * p, 1e5 * (1 - p), prior, summary)
+    assert np.allclose(summarise_truth(p, summary), lots, atol=0.02)
+    lo, hi = belief_bounds(prior, summary)
+    assert np.all(f >= lo - 1e-6) and np.all(f <= hi + 1e-6)
+    assert np.all(summarise_truth([0.0, 1.0], summary) >= lo) and np.all(summarise_truth([0.0, 1.0], summary) <= hi)
+
+
+def test_a_summary_must_be_known_and_a_checkpoint_must_read_this_one():
+    with pytest.raises(ConfigError, match="unknown belief summary 'median'"):
+        summarise(1.0, 1.0, PRIORS["bimodal"], "median")
+    check_trained_summary({"beliefs": "none"}, "run")  # nothing to read
+    check_trained_summary({"beliefs": "posterior", "belief_summary": SUMMARY}, "run")
+    other = next(s for s in SUMMARIES if s != SUMMARY)
+    with pytest.raises(ConfigError, match=f"summarised as '{other}'.*retrain it"):
+        check_trained_summary({"beliefs": "posterior", "belief_summary": other}, "run")
 
 
 def test_calibration_covers_the_truth_and_sharpens_within_the_episode():
@@ -164,6 +209,7 @@ def test_trainers_with_beliefs_train_resume_and_refuse_mismatches(tmp_path):
         _tiny(atma, tmp_path / "a", hidden_prior="bimodal", beliefs="oracle")
     policy, meta, _ = atma.load_policy(tmp_path / "a", beliefs="posterior")
     assert meta["belief_size"] == BELIEF_SIZE and policy(np.zeros((3, 20))).shape == (3, 5)
+    assert meta["belief_summary"] == SUMMARY  # the checkpoint says how its beliefs were summarised
     with pytest.raises(ConfigError, match="trained with beliefs='posterior'"):
         atma.load_policy(tmp_path / "a", beliefs="none")
     with pytest.raises(ConfigError, match="18 observation \\+ 2 belief"):

@@ -23,6 +23,8 @@ per-episode ``p_i``, per step of the episode, and the intervals' mean width.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 from gymnasium import spaces
@@ -40,6 +42,9 @@ __all__ = ["BELIEF_MODES", "BELIEF_SIZE", "BeliefEpisodes", "BeliefObservations"
 BELIEF_MODES = ("none", "posterior", "oracle")
 #: Numbers per agent in the belief vector.
 BELIEF_SIZE = 2
+#: How the posterior is summarised (:func:`summarise`); ``SUMMARY`` is the one the trainers use.
+SUMMARIES = ("mean_sd", "centred", "decision")
+SUMMARY = "mean_sd"
 
 
 def check_beliefs(mode: str, hidden_prior=None) -> str:
@@ -59,6 +64,73 @@ def belief_size(mode: str) -> int:
 def beta_posterior(a: float, b: float, faults, clean) -> tuple[np.ndarray, np.ndarray]:
     """The conjugate Beta-Bernoulli update: ``Beta(a, b)`` and counts -> ``Beta(a + faults, b + clean)``."""
     return a + np.asarray(faults, dtype=float), b + np.asarray(clean, dtype=float)
+
+
+def check_summary(summary: str) -> str:
+    """``summary`` if it is one of :data:`SUMMARIES`; else ConfigError."""
+    if summary not in SUMMARIES:
+        raise ConfigError(f"unknown belief summary {summary!r}: choose one of {', '.join(SUMMARIES)}")
+    return summary
+
+
+def check_trained_summary(meta: dict, where) -> None:
+    """A checkpoint's policy must read the belief vector as this bnrl summarises it (:data:`SUMMARY`);
+    checkpoints from before the summary was recorded read ``mean_sd``. Else ConfigError."""
+    if meta.get("beliefs", "none") == "none":
+        return
+    trained = meta.get("belief_summary") or "mean_sd"
+    if trained != SUMMARY:
+        raise ConfigError(f"the policy in {where} was trained on beliefs summarised as {trained!r}, but bnrl now "
+                          f"summarises them as {SUMMARY!r} (bnrl.control.beliefs.SUMMARY): the same two numbers "
+                          f"would mean something else; retrain it")
+
+
+def summarise(alpha, beta, prior, summary: str | None = None) -> np.ndarray:
+    """The belief vector ``[..., BELIEF_SIZE]`` of the posteriors ``Beta(alpha, beta)`` of ``p``.
+
+    * ``mean_sd``: the posterior mean and sd (enough to rebuild the Beta by moment matching);
+    * ``centred``: ``(2 mean - 1, sd / sd_prior)``: the same two numbers, centred on the decision boundary
+      ``p = 1/2`` and with the sd in units of the prior's, so both span about [-1, 1] and [0, 1];
+    * ``decision``: ``(2 P(p > 1/2 | data) - 1, sd / sd_prior)``: the posterior mass on the event that decides
+      Step 8's command (mirror or not), which saturates faster than the mean.
+    """
+    a, b = np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float)
+    n = a + b
+    mean, sd = a / n, np.sqrt(a * b / (n * n * (n + 1)))
+    summary = check_summary(SUMMARY if summary is None else summary)
+    if summary == "mean_sd":
+        return np.stack([mean, sd], axis=-1)
+    sd0 = math.sqrt(prior.a * prior.b / ((prior.a + prior.b) ** 2 * (prior.a + prior.b + 1)))
+    if summary == "centred":
+        return np.stack([2 * mean - 1, sd / sd0], axis=-1)
+    from scipy.special import betainc
+
+    return np.stack([2 * betainc(b, a, 0.5) - 1, sd / sd0], axis=-1)  # I_{1/2}(b, a) = P(p > 1/2)
+
+
+def summarise_truth(p, summary: str | None = None) -> np.ndarray:
+    """The oracle's belief vector: the limit of :func:`summarise` with unbounded evidence about ``p``
+    (mean ``p``, sd 0, ``P(p > 1/2)`` the indicator)."""
+    p = np.asarray(p, dtype=float)
+    summary = check_summary(SUMMARY if summary is None else summary)
+    first = {"mean_sd": p, "centred": 2 * p - 1, "decision": np.sign(2 * p - 1)}[summary]
+    return np.stack([first, np.zeros_like(p)], axis=-1)
+
+
+def belief_bounds(prior, summary: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of :func:`summarise`'s two numbers (a Beta's sd is below 1/2)."""
+    prior = fault_prior(prior)
+    if check_summary(SUMMARY if summary is None else summary) == "mean_sd":
+        return np.zeros(BELIEF_SIZE, np.float32), np.array([1.0, 0.5], np.float32)
+    sd0 = math.sqrt(prior.a * prior.b / ((prior.a + prior.b) ** 2 * (prior.a + prior.b + 1)))
+    return np.array([-1.0, 0.0], np.float32), np.array([1.0, 0.5 / sd0], np.float32)
+
+
+def mirror_wanted(features, summary: str | None = None) -> np.ndarray:
+    """Step 8 on the belief vector: whether commanding the mirror is the better bet (``E[p] > 1/2``, or
+    ``P(p > 1/2) > 1/2`` for ``decision``) per agent."""
+    first = np.asarray(features, dtype=float)[..., 0]
+    return first > (0.5 if check_summary(SUMMARY if summary is None else summary) == "mean_sd" else 0.0)
 
 
 def mirror_evidence(commands, moves) -> tuple[np.ndarray, np.ndarray]:
@@ -125,9 +197,9 @@ class BeliefTracker:
             if factors is None:
                 raise ConfigError("oracle beliefs need the true factors")
             p = np.asarray(factors, dtype=float).reshape(self.shape)
-            return np.stack([p, np.zeros_like(p)], axis=-1).astype(np.float32)
+            return summarise_truth(p, SUMMARY).astype(np.float32)
         check_beliefs(mode, self.prior)
-        return np.stack(self.mean_sd(), axis=-1).astype(np.float32)
+        return summarise(self.alpha, self.beta, self.prior, SUMMARY).astype(np.float32)
 
     def append(self, obs, mode: str, factors=None) -> np.ndarray:
         """``obs`` ``[num_envs, n_agents, d]`` with each agent's belief vector appended: ``d + size``."""
@@ -156,8 +228,9 @@ class BeliefObservations(BaseParallelWrapper):
         self._spaces = {}
         for a in self.agents_order:
             space = env.observation_space(a)
-            low = np.concatenate([space.low, np.zeros(BELIEF_SIZE, np.float32)]).astype(np.float32)
-            high = np.concatenate([space.high, np.ones(BELIEF_SIZE, np.float32)]).astype(np.float32)
+            lo, hi = belief_bounds(prior, SUMMARY)
+            low = np.concatenate([space.low, lo]).astype(np.float32)
+            high = np.concatenate([space.high, hi]).astype(np.float32)
             self._spaces[a] = spaces.Box(low=low, high=high, dtype=np.float32)
 
     def observation_space(self, agent):
@@ -311,7 +384,7 @@ def belief_landmark_policy(obs: np.ndarray) -> np.ndarray:
 
     obs = np.asarray(obs, dtype=float)
     wanted = landmark_policy(obs[:, :-BELIEF_SIZE])
-    return np.where(obs[:, -BELIEF_SIZE] > 0.5, MIRROR[wanted], wanted)
+    return np.where(mirror_wanted(obs[:, -BELIEF_SIZE:]), MIRROR[wanted], wanted)
 
 
 def belief_trace(policy="landmark", prior="bimodal", factors=None, seed: int = 0, level: float = 0.9,

@@ -339,11 +339,11 @@ def make_episodes(cfg: Any):
 
 def belief_meta(cfg: Any) -> dict[str, Any]:
     """What a checkpoint's ``meta`` records of the hidden factor and the beliefs its policy reads."""
-    from bnrl.control.beliefs import belief_size
+    from bnrl.control.beliefs import SUMMARY, belief_size
 
     beliefs = getattr(cfg, "beliefs", "none")
     return {"hidden_prior": getattr(cfg, "hidden_prior", None), "beliefs": beliefs,
-            "belief_size": belief_size(beliefs)}
+            "belief_size": belief_size(beliefs), "belief_summary": None if beliefs == "none" else SUMMARY}
 
 
 def check_policy_beliefs(meta: dict[str, Any], beliefs: str | None, where) -> None:
@@ -352,6 +352,9 @@ def check_policy_beliefs(meta: dict[str, Any], beliefs: str | None, where) -> No
     if beliefs is not None and beliefs != trained:
         raise ConfigError(f"the policy in {where} was trained with beliefs={trained!r} but is asked to run with "
                           f"beliefs={beliefs!r}; run it with beliefs={trained!r} or train one with {beliefs!r}")
+    from bnrl.control.beliefs import check_trained_summary
+
+    check_trained_summary(meta, where)
 
 
 def check_policy_input(obs: np.ndarray, meta: dict[str, Any]) -> None:
