@@ -55,9 +55,13 @@ def _child(cell: dict, queue) -> None:
         queue.put({"status": f"error: {type(err).__name__}: {str(err)[:300]}"})
 
 
-def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int) -> pd.DataFrame:
+def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int, report_only: bool = False) -> pd.DataFrame:
     folder = out / "cells"
     folder.mkdir(parents=True, exist_ok=True)
+    if report_only:  # the cells finished so far, nothing run
+        done = [folder / f"{_key(c)}.json" for c in cells]
+        rows = [json.loads(p.read_text()) for p in done if p.exists()]
+        return pd.DataFrame(rows) if rows else pd.DataFrame(columns=["method", "d", "noise", "seed", "status"])
     todo = []
     for cell in cells:
         path = folder / f"{_key(cell)}.json"
@@ -126,6 +130,7 @@ def main() -> None:
                         help="RLSSConfig.search (default auto: orders from 30 variables on)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=None, help="default results/scaling (quick: results/quick/)")
+    parser.add_argument("--report-only", action="store_true", help="print the tables of the cells done so far")
     parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_rlss_orders.py)")
     args = parser.parse_args()
     args.out = args.out or results_dir(args.quick) / "scaling"
@@ -153,15 +158,17 @@ def main() -> None:
     # the searches first (the first RL method of each d/noise/seed saves the one the others resume)
     first_rl = next((m for m in args.methods if m in RL), None)
     cells.sort(key=lambda c: (c["method"] != first_rl, c["method"] not in RL, c["d"]))
-    frame = run_cells(cells, args.out, args.timeout, args.jobs) if cells else pd.DataFrame()
+    frame = run_cells(cells, args.out, args.timeout, args.jobs, args.report_only) if cells else pd.DataFrame()
     if peers:  # the peer's budget: RLSS_P's wall time on the same dataset in this run
         times = {} if frame.empty else {
             (r.d, r.noise, r.seed): r.seconds for r in frame[(frame.method == "rlss_p") & (frame.status == "ok")]
             .itertuples()}
         for cell in peers:
             cell["budget_s"] = float(times.get((cell["d"], cell["noise"], cell["seed"]), args.rl_budget or 60.0))
-        frame = pd.concat([frame, run_cells(peers, args.out, args.timeout, args.jobs)], ignore_index=True)
-        atomic_write_frame(frame, args.out / "results.csv", index=False)
+        frame = pd.concat([frame, run_cells(peers, args.out, args.timeout, args.jobs, args.report_only)],
+                          ignore_index=True)
+        if not args.report_only:
+            atomic_write_frame(frame, args.out / "results.csv", index=False)
     ok = frame[frame.status == "ok"]
     print(frame.pivot_table(index="method", columns=["d", "noise"], values="status",
                             aggfunc=lambda s: f"{(s == 'ok').sum()}/{len(s)}").to_string())

@@ -31,7 +31,13 @@ import pandas as pd
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_benchmark
 from bnrl.experiments.shipped import load_shipped, shipped_label
-from bnrl.experiments.structure import FIGURE, plot_shd_boxes, run_structure_benchmark, summarize_structure
+from bnrl.experiments.structure import (
+    FIGURE,
+    grid_table,
+    plot_shd_boxes,
+    run_structure_benchmark,
+    summarize_structure,
+)
 from bnrl.graphs import structure_metrics, to_adjacency
 from bnrl.plots import draw_network
 from bnrl.report import claim, headline
@@ -179,10 +185,11 @@ plt.show()
 # %% [markdown]
 # ### The full run (shipped)
 #
-# The same grid with every method, five seeds and the default 20,000 RL iterations, as measured by the command
-# in the caption. Under Gaussian noise the RL methods search under the equal-variance BIC (`bic_equal`), under
-# non-Gaussian noise under eq. 11; `exact` is eq. 11's optimum, which on Gaussian data is not the true graph's
-# equivalence class alone.
+# The same grid, five seeds, the RL methods with the defaults a user gets (at most 3,000 iterations, early
+# stopping after 500 without a better DAG) and the baselines of the command in the caption. Under Gaussian
+# noise the RL methods search under the equal-variance BIC (`bic_equal`), under non-Gaussian noise under the
+# non-Gaussian score (`nongauss`, `bnrl.nongaussian_scores`); `exact` is eq. 11's optimum, which on Gaussian
+# data is not the true graph's equivalence class alone.
 
 # %% tags=["main-figure"]
 full, meta = load_shipped("structure_shd")
@@ -193,10 +200,10 @@ fig.text(0.01, -0.12, shipped_label(meta), fontsize=8, wrap=True)
 plt.tight_layout()
 plt.show()
 medians = full.groupby(["noise", "method"]).shd.median().unstack("noise")
-medians.T
+grid_table(full).round(2)  # median SHD beside the empty graph's, and each method's time as a ratio to DAGMA's
 
 # %%
-baselines = ["pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam"]
+baselines = [m for m in ["pc", "ges", "hc", "k2", "notears", "dagma", "icalingam", "directlingam"] if m in medians.index]
 best = {noise: medians.loc[baselines, noise].idxmin() for noise in ("gaussian", "nongaussian")}
 headline(f"Full run: median SHD of RLSS_P {medians.loc['rlss_p', 'gaussian']:g} (Gaussian) and "
          f"{medians.loc['rlss_p', 'nongaussian']:g} (non-Gaussian); the best baseline is "
@@ -207,8 +214,9 @@ for noise, fig_no in (("nongaussian", 9), ("gaussian", 10)):
     claim(f"Fig {fig_no} ({noise} noise): RLSS_P and RLSS_CP have a lower SHD than the traditional methods",
           f"median SHD rlss_p {medians.loc['rlss_p', noise]:g}, rlss_cp {medians.loc['rlss_cp', noise]:g}, "
           f"rlss {medians.loc['rlss', noise]:g}; best baseline {best[noise]} "
-          f"{medians.loc[best[noise], noise]:g}; PC {medians.loc['pc', noise]:g}, GES {medians.loc['ges', noise]:g}, "
-          f"K2 {medians.loc['k2', noise]:g}", where=meta["command"].split(" --out")[0] + " --ship")
+          f"{medians.loc[best[noise], noise]:g}; "
+          + ", ".join(f"{m} {medians.loc[m, noise]:g}" for m in baselines),
+          where=meta["command"].split(" --out")[0] + " --ship")
 
 # %% [markdown]
 # Where RLSS falls short of the exact optimum, the score-gap column of the summary says by how much.

@@ -47,6 +47,9 @@ Readings of what the paper leaves vague
   improved for ``patience`` iterations, or at ``n_iterations``; ``n_iterations=20000, patience=None`` is the
   paper's run. After a fit the exact DP's optimum is computed where it is in reach (``certify``) and
   ``certificate_`` says whether the result attains it (``benchmarks/bench_rlss.py --defaults`` measures both).
+* At d = 50-100 the policy may sample topological orders instead of graphs (``search``; CORL's reading,
+  :mod:`bnrl.structure.rlss_orders`), with the same encoder, critic, update (:func:`reinforce_step`) and
+  stopping rules (:func:`end_iteration`).
 * "The final output is the graph that achieves the highest return among all the graphs generated": the
   best DAG by raw score; the empty graph (always a DAG) seeds it, so a run that never samples a DAG still
   returns one.
@@ -203,7 +206,9 @@ class RLSSConfig:
     order, :mod:`bnrl.structure.ordering`; it replaces the cut; under ``bic_equal``, which is not a sum over
     nodes, majorise-minimise rounds of it, :func:`~bnrl.structure.ordering.order_search_equal`). ``"auto"``
     (default): ``"order"``, for every score: arc moves stall on score plateaus, and with the early-stopped
-    default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (issue 15)."""
+    default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (issue 15); after an
+    order search (``search``) ``"remove"``, Sec 4.2's cut: the order is already searched, and a climb over
+    orders at d = 100 costs minutes."""
     order_restarts: int = 20
     """RLSS_P with ``prune_moves="order"``: iterated-local-search restarts of the order search."""
     search: str = "auto"
@@ -214,7 +219,7 @@ class RLSSConfig:
     mostly penalty (issue 15, part 5; ``benchmarks/bench_scaling.py`` measures both)."""
     orders_from_d: int = 30
     """``search="auto"``: the least number of variables searched over orders."""
-    order_reward_rows: int = 500
+    order_reward_rows: int = 256
     """``search="orders"`` with ``nongauss``: rows on which the reward's Gaussianity statistic is estimated."""
 
     def validate(self) -> RLSSConfig:

@@ -248,11 +248,20 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
                 break
     finally:
         bar.close()
-    save_checkpoint()
 
-    # --- results: the best order's DAG (the RLSS stage) ---------------------------------------------------
+    # --- results: the best order's DAG (the RLSS stage), kept in the checkpoint for the runs that resume it --
     order = [nodes[i] for i in state["best_order"]]
-    g = dag_from_order(order, score, cfg.score)
+    if state.get("graph_order") == [int(i) for i in state["best_order"]]:
+        g = nx.DiGraph()
+        g.add_nodes_from(nodes)
+        g.add_edges_from((nodes[a], nodes[b]) for a, b in state["graph_edges"])
+    else:
+        g = dag_from_order(order, score, cfg.score)
+        rank = {n: i for i, n in enumerate(nodes)}
+        state["graph_order"] = [int(i) for i in state["best_order"]]
+        state["graph_edges"] = [(rank[a], rank[b]) for a, b in g.edges]
+        state["seconds"] = time.perf_counter() - t_start  # the search's time includes reading the graph off
+    save_checkpoint()
     model.order_ = order
     model.order_cost_, model.first_order_cost_ = float(state["best_cost"]), state["first_cost"]
     model.graph_ = g
@@ -261,5 +270,5 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
     model.score_ = float(score.score(model.adjacency_.to_numpy()))
     model.history_ = pd.DataFrame(state["history"], columns=_HISTORY_COLUMNS).astype({"iteration": "int64"})
     model.n_iter_ = int(state["iteration"])
-    model.seconds_ = float(time.perf_counter() - t_start)
+    model.seconds_ = float(state["seconds"])
     model.lambda1_ = model.lambda2_ = model.lambda1_upper_ = 0.0
