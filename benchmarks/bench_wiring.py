@@ -34,6 +34,11 @@ def main() -> None:
     parser.add_argument("--fault", type=float, default=0.1)
     parser.add_argument("--decision", default="map", choices=list(DECISIONS),
                         help="Step 8's rule: a MAP query (map) or expected utility (eu)")
+    parser.add_argument("--switch-at", type=int, default=None,
+                        help="the wiring changes to --switch-to at this episode (a wiring that changes within the run)")
+    parser.add_argument("--switch-to", default="mirrored", choices=list(WIRINGS))
+    parser.add_argument("--detect", action="store_true",
+                        help="the loops watch each episode's surprise for a change of wiring, forget and relearn")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--relearn-every", type=int, default=5)
@@ -51,7 +56,8 @@ def main() -> None:
             [0], 2, 2, 10, 8, 1
     frames = run_wiring_benchmark(args.out, args.controllers, args.seeds, args.episodes, args.wiring, args.fault,
                                   args.relearn_every, args.n_iterations, args.max_cycles, jobs=args.jobs,
-                                  backend=args.backend, decision=args.decision)
+                                  backend=args.backend, decision=args.decision, switch_at=args.switch_at,
+                                  switch_to=args.switch_to, detect=args.detect)
     shd = frames["shd"].pivot(index="seed", columns="episode", values="shd")
     print("learnt wiring's SHD to the true one, per seed (rows) and episode (columns):")
     print(shd.to_string(float_format=lambda v: f"{v:.0f}"))

@@ -354,6 +354,21 @@ def test_bench_wiring_quick_smoke(tmp_path):
     assert {"seed", "episode", "shd"} <= set(curve.columns)
 
 
+def test_wiring_benchmark_reports_the_recovery_from_a_switch(tmp_path):
+    from bnrl.experiments.wiring import run_wiring_benchmark
+
+    frames = run_wiring_benchmark(tmp_path, ["oracle", "uncoupled"], seeds=[0], episodes=4, max_cycles=8,
+                                  wiring="mirrored", switch_at=2, switch_to="coupled", detect=True, jobs=1,
+                                  progress=False)
+    table = frames["summary"].set_index("controller")
+    assert table.loc["oracle", "recover_episodes_per_seed"] == "1"  # the oracle knows the new wiring at once
+    assert table.loc["uncoupled", "recover_episodes_per_seed"] == "-"  # A_i -> M_i is not the coupled wiring
+    assert (table.false_alarms == 0).all() and np.isnan(table.loc["oracle", "detected_at"])
+    assert set(frames["results"].columns) >= {"return_after", "recover_episodes", "detected_at"}
+    with pytest.raises(ConfigError, match="unknown decision"):
+        run_wiring_benchmark(tmp_path / "x", ["oracle"], seeds=[0], episodes=1, decision="best")
+
+
 def test_cli_control_runs_the_coupled_wiring_and_refuses_bad_ones(tmp_path):
     from typer.testing import CliRunner
 

@@ -29,10 +29,20 @@ def wiring_cell(cell: dict) -> dict:
     """One run of the coupled loop, reduced (module docstring)."""
     from bnrl.control.coupled import run_coupled
 
-    keys = ("wiring", "fault_prob", "episodes", "relearn_every", "n_iterations", "max_cycles", "decision")
+    keys = ("wiring", "fault_prob", "episodes", "relearn_every", "n_iterations", "max_cycles", "decision",
+            "switch_at", "switch_to", "detect")
     run = run_coupled(controller=cell["controller"], seed=int(cell["seed"]),
                       **{k: cell[k] for k in keys if k in cell})
     f = run.frame
+    switch = {}
+    if cell.get("switch_at") is not None:  # a wiring that changes: how long until the loop has it again
+        at = int(cell["switch_at"])
+        after = f["shd"].to_numpy(dtype=float)[at:]
+        back = next((int(i) for i in range(len(after)) if np.all(after[i:] == 0)), None)
+        switch = {"return_after": float(f["return"].iloc[at:].mean()),
+                  "detected_at": float(f.episode[f.detected].min() - at + 1) if f.detected.any() else float("nan"),
+                  "false_alarms": int(f.detected.iloc[:at].sum()),
+                  "recover_episodes": float(back + 1) if back is not None else float("nan")}
     tail = f.iloc[-int(cell.get("tail", 10)):]
     shd = f["shd"].to_numpy(dtype=float)
     zero = np.flatnonzero(shd == 0)
@@ -42,16 +52,22 @@ def wiring_cell(cell: dict) -> dict:
             "shd_zero_at": float(zero[0] + 1) if zero.size else float("nan"),
             "shd_zero_from": float(stays + 1) if stays is not None else float("nan"),
             "curve": json.dumps({"shd": [None if np.isnan(v) else v for v in shd.tolist()],
-                                 "return": f["return"].tolist(), "on_target": f["on_target"].tolist()})}
+                                 "return": f["return"].tolist(), "on_target": f["on_target"].tolist()}), **switch}
 
 
 def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes: int = 50, wiring: str = "coupled",
                          fault_prob: float = 0.1, relearn_every: int = 5, n_iterations: int = 200,
                          max_cycles: int = 25, tail: int = 10, jobs: int = 2, backend: str = "local",
-                         progress: bool = True, decision: str = "map") -> dict[str, pd.DataFrame]:
+                         progress: bool = True, decision: str = "map", switch_at: int | None = None,
+                         switch_to: str = "mirrored", detect: bool = False) -> dict[str, pd.DataFrame]:
     """Every controller x seed cell (resumable under ``out``); returns and writes the frames of the module
     docstring (``results``, ``curves``, ``shd``, ``summary``). ``decision``: Step 8's rule (map or eu,
-    :data:`bnrl.control.coupled.DECISIONS`) of every controller."""
+    :data:`bnrl.control.coupled.DECISIONS`) of every controller. ``switch_at``/``switch_to``: the wiring
+    changes to ``switch_to`` at that episode (``detect``: the loops watch for it, see
+    :class:`bnrl.control.coupled.CoupledConfig`); each cell then also reports ``return_after`` (mean return
+    from the switch on), ``detected_at`` (episodes after the switch until it was detected, 1 = the first),
+    ``false_alarms`` (detections before it) and ``recover_episodes`` (episodes from the switch until the SHD to
+    the new wiring is 0 for good, 1 = the switch episode itself; NaN: never within the run)."""
     from bnrl.control.coupled import COUPLED_CONTROLLERS, DECISIONS
     from bnrl.experiments import grid, run_grid
     from bnrl.io import atomic_write_frame
@@ -64,7 +80,9 @@ def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes:
         raise ConfigError(f"unknown decision {decision!r}; choose from {', '.join(DECISIONS)}")
     fixed = {"wiring": wiring, "fault_prob": float(fault_prob), "episodes": int(episodes),
              "relearn_every": int(relearn_every), "n_iterations": int(n_iterations), "max_cycles": int(max_cycles),
-             "tail": int(tail), **({} if decision == "map" else {"decision": decision})}
+             "tail": int(tail), **({} if decision == "map" else {"decision": decision}),
+             **({} if switch_at is None else {"switch_at": int(switch_at), "switch_to": switch_to,
+                                              "detect": bool(detect)})}
     cells = [{**c, **fixed} for c in grid(controller=controllers, seed=list(seeds))]
     results = run_grid(wiring_cell, cells, Path(out), jobs=jobs, backend=backend, progress=progress)
     curves = wiring_curves(results)
@@ -106,4 +124,11 @@ def summarize_wiring(results: pd.DataFrame) -> pd.DataFrame:
         table[f"gap_closed{suffix}"] = [(v - lo) / (hi - lo) if abs(hi - lo) >= MIN_GAP else np.nan for v in table[col]]
     # the price of learning: the oracle's mean return over all episodes minus the controller's
     table["regret_per_episode"] = ret["return_all"].get("oracle", np.nan) - table["return_all"]
+    if "recover_episodes" in results:  # a wiring that changed within the run
+        for col, how in (("return_after", "mean"), ("detected_at", "mean"), ("false_alarms", "sum")):
+            table[col] = [per_seed.get_group(c)[col].agg(how) for c in table.controller]
+        table["recover_episodes_per_seed"] = [" ".join("-" if np.isnan(v) else str(int(v)) for v in per_seed.get_group(
+            c)["recover_episodes"]) for c in table.controller]
+        table["recover_episodes_max"] = [per_seed.get_group(c)["recover_episodes"].max(skipna=False)
+                                         for c in table.controller]
     return table
