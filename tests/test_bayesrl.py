@@ -306,6 +306,17 @@ def test_hierarchical_psrl_continues_its_nuts_chain_with_an_arviz_summary():
         RiverPriorConfig(refit_warmup=-1)
 
 
+def test_hierarchical_psrl_resumes_from_its_checkpoint_to_the_same_log(tmp_path):
+    import pandas as pd
+
+    opts = {"first_fit": 20, "num_samples": 10, "warmup_steps": 10, "refit_num_samples": 8}
+    run_bayesrl("riverswim", "psrl_hier", 3, seed=0, out=tmp_path, checkpoint_every=2, agent_options=opts)
+    resumed = run_bayesrl("riverswim", "psrl_hier", 5, seed=0, out=tmp_path, checkpoint_every=2, agent_options=opts)
+    whole, agent = run_bayesrl("riverswim", "psrl_hier", 5, seed=0, agent_options=opts, return_agent=True)
+    assert [f["transitions"] for f in agent.dynamics.fits_] == [20, 40, 80]  # the chain was continued across it
+    pd.testing.assert_frame_equal(resumed, whole)
+
+
 # --- CLI and benchmark smoke tests -------------------------------------------------------------------------
 def test_cli_resumes_to_the_same_log_and_reports_bad_input(tmp_path):
     import subprocess

@@ -459,37 +459,46 @@ def _summary_of_draws(draws: dict) -> pd.DataFrame:
         return az.summary(az.from_dict(posterior=split), round_to=None)
 
 
+def _river_model_args(counts: np.ndarray, cfg: RiverPriorConfig) -> tuple:
+    return (torch.as_tensor(move_counts(counts)[1:-1], dtype=_DTYPE), cfg.pool_loc, cfg.pool_scale)
+
+
+def _river_prior_draws(n: int, seed: int, n_actions: int, cfg: RiverPriorConfig) -> dict:
+    rng = np.random.default_rng(seed)
+    return {"phi": sample_dirichlet(np.ones((n_actions, 3)), rng, (n,)),
+            "kappa": np.exp(cfg.pool_loc + cfg.pool_scale * rng.standard_normal((n, n_actions)))}
+
+
+def _river_draw_mdp(sites: dict, counts: np.ndarray, rng: np.random.Generator, cfg: RiverPriorConfig) -> np.ndarray:
+    S, A = counts.shape[:2]
+    moves = move_counts(counts)
+    alpha = np.empty((S, A, 3))
+    alpha[1:-1] = sites["kappa"][:, None] * sites["phi"] + moves[1:-1]
+    alpha[[0, -1]] = cfg.end_concentration + moves[[0, -1]]
+    theta = sample_dirichlet(np.maximum(alpha, 1e-12), rng)
+    P = np.zeros((S, A, S))
+    states = np.arange(S)
+    for k, m in enumerate(MOVES):
+        np.add.at(P, (states[:, None], np.arange(A)[None, :], np.clip(states + m, 0, S - 1)[:, None]),
+                  theta[:, :, k])
+    return P
+
+
 def river_dynamics(n_states: int, n_actions: int, config: RiverPriorConfig | None = None,
                    seed: int = 0) -> MCMCDynamics:
-    """:class:`MCMCDynamics` with :func:`river_model`: interior states share each action's move distribution."""
+    """:class:`MCMCDynamics` with :func:`river_model`: interior states share each action's move distribution.
+
+    Its functions are module-level (bound by ``functools.partial``), so a run's checkpoint pickles it.
+    """
+    from functools import partial
+
     cfg = config or RiverPriorConfig()
     if n_states < 3:
         raise ConfigError(f"the river prior needs at least 3 states (two banks and an interior), got {n_states}")
     S, A = n_states, n_actions
-
-    def model_args(counts):
-        return (torch.as_tensor(move_counts(counts)[1:-1], dtype=_DTYPE), cfg.pool_loc, cfg.pool_scale)
-
-    def prior_draws(n, seed_):
-        rng = np.random.default_rng(seed_)
-        return {"phi": sample_dirichlet(np.ones((A, 3)), rng, (n,)),
-                "kappa": np.exp(cfg.pool_loc + cfg.pool_scale * rng.standard_normal((n, A)))}
-
-    def draw_mdp(sites, counts, rng):
-        moves = move_counts(counts)
-        alpha = np.empty((S, A, 3))
-        alpha[1:-1] = sites["kappa"][:, None] * sites["phi"] + moves[1:-1]
-        alpha[[0, -1]] = cfg.end_concentration + moves[[0, -1]]
-        theta = sample_dirichlet(np.maximum(alpha, 1e-12), rng)
-        P = np.zeros((S, A, S))
-        states = np.arange(S)
-        for k, m in enumerate(MOVES):
-            np.add.at(P, (states[:, None], np.arange(A)[None, :], np.clip(states + m, 0, S - 1)[:, None]),
-                      theta[:, :, k])
-        return P
-
     reward_prior = TabularPrior(S, A, 1.0, cfg.reward_mean, cfg.reward_kappa, cfg.reward_shape, cfg.reward_rate)
-    return MCMCDynamics(S, A, river_model, model_args, draw_mdp, prior_draws, reward_prior,
+    return MCMCDynamics(S, A, river_model, partial(_river_model_args, cfg=cfg), partial(_river_draw_mdp, cfg=cfg),
+                        partial(_river_prior_draws, n_actions=A, cfg=cfg), reward_prior,
                         cfg.num_samples, cfg.warmup_steps, seed, cfg.max_tree_depth, cfg.first_fit,
                         cfg.refit_every, cfg.refit_burn_in, cfg.refit_num_samples, potential=river_potential,
                         refit_warmup=cfg.refit_warmup)
