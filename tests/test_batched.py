@@ -1,6 +1,7 @@
 """BatchedMPE against mpe2: the same states and actions give the same trajectories, rewards and observations;
 the PettingZoo ParallelEnvs agree with it; resets, seeds, auto-reset, exact matching; bad input; the benchmark."""
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -135,6 +136,35 @@ def test_matching_is_the_optimal_assignment(n, monkeypatch):
         np.testing.assert_allclose(got[e], -np.mean(np.clip(matched, 0, 2)), rtol=0, atol=1e-12)
         clipped += (matched > 2).any()
     assert clipped > 10  # the clip at 2 was exercised
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_softplus_is_logaddexp(dtype):
+    """The vectorised softplus of large batches equals np.logaddexp(0, x) (mpe2's) within an ulp, and is
+    exactly 0 wherever that is, over contacts, near misses and far pairs (down into the subnormal range)."""
+    env = BatchedMPE("spread", 3, 1, dtype={np.float64: torch.float64, np.float32: torch.float32}[dtype])
+    x = np.concatenate([np.linspace(-2000, 400, 200_001), -np.logspace(-8, 3, 1000), [0.0]]).astype(dtype)
+    got, want = env._softplus(x), np.logaddexp(dtype(0), x)
+    assert got.dtype == dtype and ((got == 0) == (want == 0)).all() and (want == 0).any()
+    tail = float(np.finfo(dtype).tiny) * math.exp(50)  # |x| is capped where exp(-|x|) falls to this
+    normal = want > 2 * tail
+    assert normal.sum() > 30_000 and (~normal & (want > 0)).any()  # both regimes are tested
+    np.testing.assert_allclose(got[normal], want[normal], rtol=2 * np.finfo(dtype).eps, atol=0)
+    assert (got[~normal] <= 2 * tail).all()
+
+
+def test_returned_tensors_are_the_callers_own():
+    env = BatchedMPE("spread", 3, 300, seed=0)  # large enough for the vectorised paths
+    o0 = env.reset()
+    kept = [o0.clone()]
+    p0, v0, l0 = env.state()
+    o1, r1, d1 = env.step(torch.randint(5, (300, 3), generator=torch.Generator().manual_seed(0)))
+    kept += [o1.clone(), r1.clone(), d1.clone()]
+    env.step(torch.randint(5, (300, 3), generator=torch.Generator().manual_seed(1)))
+    for before, after in zip(kept, [o0, o1, r1, d1], strict=True):
+        assert torch.equal(before, after)
+    assert not torch.equal(env.state()[0], p0) and (v0 == 0).all() and torch.equal(env.state()[2], l0)
+    assert o1.is_contiguous() and r1.is_contiguous() and r1.dtype == torch.float64 and d1.dtype == torch.bool
 
 
 def test_reset_draws_mpe2s_initial_states_and_seeds_them():

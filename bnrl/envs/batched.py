@@ -45,6 +45,7 @@ to compare with mpe2, copy its state in with :meth:`BatchedMPE.set_state`.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from typing import Any
@@ -149,6 +150,21 @@ def point_pairs(task: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     return first, second
 
 
+@functools.cache
+def logaddexp_zero(dtype: type) -> Any:
+    """The largest ``x`` of ``dtype`` with ``np.logaddexp(0, x) == 0`` (its ``exp`` underflows): found once
+    by bisection, so that a softplus can be 0 exactly where mpe2's is."""
+    lo, hi = dtype(-2000), dtype(-1)
+    while True:
+        mid = dtype((lo + hi) / 2)
+        if mid in (lo, hi):
+            return lo
+        if np.logaddexp(dtype(0), mid) == 0:
+            lo = mid
+        else:
+            hi = mid
+
+
 def _cos_sin(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``cos`` and ``sin`` of an array: NumPy's (mpe2's own) on small arrays, torch's vectorised ones on
     large (several times faster there; the two agree to an ulp)."""
@@ -193,7 +209,7 @@ class BatchedMPE:
         f = self._np = _NP_DTYPE[dtype]
         self._moves = np.ascontiguousarray((np.array(MOVES) * SENSITIVITY).T, f)  # [2, 5]: u of each action
         self._dist_min = f(2 * AGENT_SIZE[task])
-        self._lae_zero = f(np.log(np.finfo(f).smallest_subnormal) - 1)  # below it, logaddexp(0, x) is 0.0
+        self._lae_zero = logaddexp_zero(f)  # logaddexp(0, x) is 0.0 up to it, > 0 above
         self._exp_cap = f(-np.log(np.finfo(f).tiny) - 50)  # exp(-cap) and its products here stay normal
         first, second = np.triu_indices(n, 1)  # the agent pairs i < j, in mpe2's loop order
         self._n_pairs = n_pairs = len(first)
@@ -388,7 +404,7 @@ class BatchedMPE:
     def _softplus(self, x: np.ndarray) -> np.ndarray:
         """``logaddexp(0, x)`` as ``max(x, 0) + log1p(exp(-|x|))`` on NumPy's vectorised ``exp`` and
         ``log1p`` (``np.logaddexp`` runs a scalar loop, several times slower on large arrays): equal to it
-        within an ulp, and exactly 0 where it is (``x`` below ``log`` of the smallest subnormal). ``|x|`` is
+        within an ulp, and exactly 0 where it is (``x`` up to :func:`logaddexp_zero`). ``|x|`` is
         capped where ``exp(-|x|)`` stays a normal number, so that no subnormal slows the arithmetic; the
         penetration there is below 1e-285 either way."""
         out = np.minimum(np.abs(x), self._exp_cap)
