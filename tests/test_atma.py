@@ -48,6 +48,21 @@ def test_eq15_16_is_scaled_dot_product_attention():
     torch.testing.assert_close(aggregate(attention_weights(q, k, 2.5), v)[0, 0, 0], wj @ v[0, 0])
 
 
+def test_heads_are_eq15_per_part():
+    """heads=2: each half of Q o, K o, V o has its own eq 15 weights; h concatenates the halves."""
+    torch.manual_seed(0)
+    att = atma.SetAttention(1, 8, 8, 8, heads=2)
+    x = torch.randn(1, 5, 4, 8)
+    h, w = att(x[:, :, :1], x)
+    q, k, v = x[:, :, :1] @ att.Wq[0], x @ att.Wk[0], x @ att.Wv[0]
+    parts = [F.scaled_dot_product_attention(q[..., i:i + 4], k[..., i:i + 4], v[..., i:i + 4]) for i in (0, 4)]
+    torch.testing.assert_close(h, torch.cat(parts, dim=-1), atol=1e-6, rtol=0)
+    assert w.shape == (1, 5, 1, 4)
+    torch.testing.assert_close(w.sum(-1), torch.ones(1, 5, 1))
+    with pytest.raises(ConfigError, match="multiple of heads=3"):
+        atma.SetAttention(1, 8, 8, 8, heads=3)
+
+
 @pytest.mark.parametrize("share", [True, False])
 def test_permutation_invariant_in_the_other_agents(share):
     torch.manual_seed(0)
@@ -219,7 +234,8 @@ def test_bad_config(tmp_path):
                       (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau"),
                       (dict(attention="token"), "attention must be one of agent, entity"),
                       (dict(attention="entity", share_policy=False), "needs share_policy=True"),
-                      (dict(entity_layers=0), "entity_layers")):
+                      (dict(entity_layers=0), "entity_layers"),
+                      (dict(entity_heads=3), "multiple of entity_heads=3")):
         with pytest.raises(ConfigError, match=match):
             train(tiny(tmp_path / "bad", **kw))
     with pytest.raises(ConfigError, match="no checkpoint"):
@@ -238,7 +254,7 @@ def _team_obs(task: str, n: int, count: int = 4) -> torch.Tensor:
 @pytest.mark.parametrize("task", ["spread", "line", "formation"])
 def test_one_entity_network_runs_at_n3_and_n6(task):
     torch.manual_seed(0)
-    actor, critic = EntityActor(task, 5, 8, 8), EntityCritic(task, 5, 8, 8)
+    actor, critic = EntityActor(task, 5, 8, 8, heads=2), EntityCritic(task, 5, 8, 8, heads=2)
     n_weights = sum(p.numel() for p in actor.parameters())
     for n in (3, 6):
         obs = _team_obs(task, n)

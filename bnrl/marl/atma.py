@@ -160,6 +160,9 @@ class ATMAConfig:
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
     token attend to every other (so a landmark token can see which agents are near it), the last is the self
     token's query of eqs 15-17"""
+    entity_heads: int = 1
+    """with attention="entity": attention heads of each round (each its own eq 15 weights over the tokens, so
+    the self token can attend to several entities at once); embed must be a multiple of it"""
     shared_minibatch: bool = True
     """with share_policy: one minibatch trains every agent's loss (each agent's eq 8 target, Q and eq 7
     actor loss on the same transitions), so the target and critic passes run once instead of n times;
@@ -198,7 +201,9 @@ class ATMAConfig:
 
 
 def _check_config(cfg: ATMAConfig) -> None:
-    check_trainer_config(cfg, ("embed", "entity_layers"))
+    check_trainer_config(cfg, ("embed", "entity_layers", "entity_heads"))
+    if cfg.embed % cfg.entity_heads:
+        raise ConfigError(f"embed={cfg.embed} must be a multiple of entity_heads={cfg.entity_heads}")
     if cfg.kappa is not None and not cfg.kappa > 0:
         raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
     if cfg.attention not in ATTENTIONS:
@@ -233,13 +238,18 @@ class SetAttention(nn.Module):
 
     ``forward(x_query (M, S, nq, d_in), x_set (M, S, n, d_in))`` -> ``(h (M, S, nq, d_v), w (M, S, nq, n))``;
     model ``m`` only sees slice ``m``. No positional encoding: permuting ``x_set``'s rows leaves ``h`` as it is.
+    ``heads > 1`` splits ``Q o``, ``K o``, ``V o`` into that many equal parts, each with its own eq 15 weights
+    (``kappa = sqrt(d_k / heads)`` by default), and concatenates the parts of ``h``; ``w`` is then their mean.
     """
 
-    def __init__(self, n_models: int, d_in: int, d_k: int, d_v: int, kappa: float | None = None):
+    def __init__(self, n_models: int, d_in: int, d_k: int, d_v: int, kappa: float | None = None, heads: int = 1):
         super().__init__()
+        if d_k % heads or d_v % heads:
+            raise ConfigError(f"the attention width ({d_k}) must be a multiple of heads={heads}")
         self.Wq, self.Wk, self.Wv = _glorot(n_models, d_in, d_k), _glorot(n_models, d_in, d_k), _glorot(
             n_models, d_in, d_v)
-        self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k)
+        self.heads = int(heads)
+        self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k // heads)
 
     def forward(self, x_query: torch.Tensor, x_set: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.Wq.shape[0] == 1:  # one model: plain matrix products (one GEMM each, not a batch of small ones)
@@ -248,6 +258,10 @@ class SetAttention(nn.Module):
             q = torch.einsum("msqd,mdk->msqk", x_query, self.Wq)
             k = torch.einsum("msjd,mdk->msjk", x_set, self.Wk)
             v = torch.einsum("msjd,mdk->msjk", x_set, self.Wv)
+        if self.heads > 1:  # (..., rows, H * d) -> (..., H, rows, d)
+            q, k, v = (x.unflatten(-1, (self.heads, -1)).transpose(-2, -3) for x in (q, k, v))
+            w = attention_weights(q, k, self.kappa)
+            return aggregate(w, v).transpose(-2, -3).flatten(-2), w.mean(dim=-3)
         w = attention_weights(q, k, self.kappa)
         return aggregate(w, v), w
 
@@ -352,12 +366,12 @@ class EntityEncoder(nn.Module):
     No positional encoding: permuting the landmark or other-agent tokens leaves ``(u_self, h)`` as it is.
     """
 
-    def __init__(self, d_token: int, embed: int, kappa: float | None = None, layers: int = 1):
+    def __init__(self, d_token: int, embed: int, kappa: float | None = None, layers: int = 1, heads: int = 1):
         super().__init__()
         self.embed = StackedMLP(1, d_token, embed, ())
-        self.mixers = nn.ModuleList(SetAttention(1, embed, embed, embed, kappa) for _ in range(layers - 1))
+        self.mixers = nn.ModuleList(SetAttention(1, embed, embed, embed, kappa, heads) for _ in range(layers - 1))
         self.mix_out = nn.ModuleList(StackedMLP(1, 2 * embed, embed, ()) for _ in range(layers - 1))
-        self.attention = SetAttention(1, embed, embed, embed, kappa)
+        self.attention = SetAttention(1, embed, embed, embed, kappa, heads)
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         u = torch.relu(_dense(self.embed, tokens)).unsqueeze(0)  # (1, S, T, E)
@@ -377,10 +391,10 @@ class EntityActor(nn.Module):
     """
 
     def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
-                 layers: int = 1, belief_size: int = 0):
+                 layers: int = 1, belief_size: int = 0, heads: int = 1):
         super().__init__()
         self.task, self.belief_size = task, int(belief_size)
-        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
+        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers, heads)
         self.fuse = StackedMLP(1, 2 * embed, n_actions, (hidden, hidden))  # f of eq 18
 
     def forward(self, obs: torch.Tensor, return_weights: bool = False):
@@ -402,10 +416,10 @@ class EntityCritic(nn.Module):
     """
 
     def __init__(self, task: str, n_actions: int, embed: int = 64, hidden: int = 64, kappa: float | None = None,
-                 layers: int = 1, belief_size: int = 0):
+                 layers: int = 1, belief_size: int = 0, heads: int = 1):
         super().__init__()
         self.task, self.belief_size = task, int(belief_size)
-        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers)
+        self.encoder = EntityEncoder(token_dim(belief_size), embed, kappa, layers, heads)
         self.agents = ATMACritic(1, 2 * embed, n_actions, embed, hidden, kappa)
 
     def summarise(self, obs: torch.Tensor) -> torch.Tensor:
@@ -422,7 +436,8 @@ class EntityCritic(nn.Module):
 def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int, belief_size: int = 0):
     """The actor and critic ``cfg`` asks for (agent-level or entity attention)."""
     if cfg.attention == "entity":
-        args = (cfg.env, n_actions, cfg.embed, cfg.hidden, cfg.kappa, cfg.entity_layers, belief_size)
+        args = (cfg.env, n_actions, cfg.embed, cfg.hidden, cfg.kappa, cfg.entity_layers, belief_size,
+                cfg.entity_heads)
         return EntityActor(*args), EntityCritic(*args)
     m = 1 if cfg.share_policy else cfg.n_agents
     actor = ATMAActor(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
@@ -522,7 +537,8 @@ def train(config: ATMAConfig) -> pd.DataFrame:
                 f"{layout_of(trained, n, beliefs['belief_size'])}, but the config asks for "
                 f"attention={cfg.attention!r} on {layout_of(cfg, n, beliefs['belief_size'])}; use a new out "
                 f"folder (or attention={trained.attention!r})")
-        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "entity_layers"):
+        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "entity_layers",
+                    "entity_heads"):
             if getattr(trained, key) != getattr(cfg, key):
                 raise ConfigError(f"checkpoint {ckpt_path} has {key}={getattr(trained, key)!r}, config has "
                                   f"{getattr(cfg, key)!r}; use a new out folder")
@@ -588,6 +604,7 @@ def _saved_config(state: dict) -> ATMAConfig:
     saved = dict(state["config"])
     saved.setdefault("attention", "agent")
     saved.setdefault("entity_layers", ATMAConfig.entity_layers)
+    saved.setdefault("entity_heads", 1)
     return ATMAConfig(**saved)
 
 
