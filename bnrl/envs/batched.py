@@ -22,18 +22,22 @@ operation, so that from the same state and actions the trajectories agree to flo
   :data:`MAX_AGENTS`. Line's slots lie evenly from landmark 0 to landmark 1; formation's on the circle of
   radius 0.5 around the landmark, starting at the smallest agent angle.
 
-How it is computed (the reason is speed; the arithmetic is mpe2's): the physics runs in NumPy, on the
-ufuncs mpe2 itself calls (``logaddexp``, ``arctan2``, ...), over the ``N (N - 1) / 2`` agent pairs only, on
-arrays laid out component-major with the worlds last (``[2, count, num_envs]``), so that every operation
-is one long contiguous loop; every index (pairs, partners in mpe2's summation order, assignments) is
-computed once in the constructor, so a step is a fixed few dozen array operations whatever ``num_envs`` is,
-and torch's per-operation dispatch, which dominated a step of a few worlds, is paid only at the boundary.
-The whole state is one ``[4N + 2L, num_envs]`` array, and every observation entry is a state entry or a
-difference of two (``p_j - p_i``), so all observations are one matrix product with a fixed matrix of
-0 and +-1 (:func:`observation_matrix`): each entry gets at most two nonzero terms, so it is the same
-correctly rounded difference mpe2 computes. The API speaks torch: actions come in as int64 tensors (read
-zero-copy), and observations, rewards and states go out as fresh tensors of ``dtype`` that no later call
-writes to.
+How it is computed (the reason is speed; the arithmetic is mpe2's): the physics runs in NumPy over the
+``N (N - 1) / 2`` agent pairs only, on arrays laid out component-major with the worlds last
+(``[2, count, num_envs]``), so that every operation is one long contiguous loop. Every index (pairs,
+partners in mpe2's summation order, assignments) is computed once in the constructor, so a step is a fixed
+few dozen array operations whatever ``num_envs`` is, and torch's per-operation dispatch, which dominated a
+step of a few worlds, is paid only at the boundary. The whole state is one array with a row per coordinate
+(:func:`state_rows`: agents, landmarks and target slots as points, then velocities); all the distances a
+step needs (agent pairs, agent-landmark, agent-slot) come from one pass over :func:`point_pairs`; and every
+observation entry is a state entry or a difference of two (``p_j - p_i``), so all observations are one
+matrix product with a fixed matrix of 0 and +-1 (:func:`observation_matrix`), whose entries get at most
+two nonzero terms each: the same correctly rounded difference mpe2 computes. On small arrays the
+transcendental functions are mpe2's own NumPy ones (``logaddexp``, ``cos``, ``sin``); on large ones, where
+those scalar loops would dominate, vectorised equivalents that agree with them to an ulp
+(:meth:`BatchedMPE._softplus`, :func:`_cos_sin`). The API speaks torch: actions come in as int64 tensors
+(read zero-copy), and observations, rewards and states go out as fresh tensors of ``dtype`` that no later
+call writes to.
 
 Episodes last ``max_cycles`` steps and are truncated, never terminated (mpe2's default). All worlds start
 together and have the same length, so they finish on the same step; with ``auto_reset=True`` a finished
@@ -105,8 +109,7 @@ def partner_order(n: int) -> np.ndarray:
 def state_rows(task: str, n: int) -> dict[str, np.ndarray]:
     """Rows of the state array ``[2K + 2n, num_envs]``: first the ``K`` points (agents, landmarks, and for
     line and formation the ``n`` target slots) as an x block then a y block, then the agent velocities (x
-    block, y block).
-    Returns the rows of ``pos``/``vel`` ``[2, n]``, ``lm`` ``[2, L]`` and ``points`` ``[2, K]``."""
+    block, y block). Returns the rows of ``pos``/``vel`` ``[2, n]``, ``lm`` ``[2, L]``, ``points`` ``[2, K]``."""
     L = n_landmarks(task, n)
     K = n + L + (0 if task == "spread" else n)
     points = np.arange(2 * K).reshape(2, K)
