@@ -18,8 +18,10 @@ busy core); the 1-minute load average is recorded beside each row.
 With ``--train-episodes E`` it also trains ATMA (its defaults) on ``--train-task`` for ``E`` episodes per
 ``--train-seeds`` seed, once with ``num_envs=1`` (one mpe2 environment, the single-environment path) and
 once with the default ``num_envs``, one after the other for each seed, and writes the wall and CPU seconds
-(CPU time is the fairer figure on a loaded machine) and the final return (mean of the last 500 episodes
-of 5,000, :func:`bnrl.experiments.marl.final_window`) to ``benchmarks/results/envs_train.csv``.
+(CPU time is the fairer figure on a loaded machine), the final return (mean of the last 500 episodes
+of 5,000, :func:`bnrl.experiments.marl.final_window`), and the updates' count and CPU seconds (both runs do
+the same updates, so they bound the speed-up: ``speedup_ceiling_cpu``) to
+``benchmarks/results/envs_train.csv``.
 
 Usage: ``python benchmarks/bench_envs.py [--tasks spread line formation] [--n-agents 3]
 [--num-envs 1 64 1024] [--seconds 2] [--threads 1] [--train-episodes 5000 --train-seeds 0 1 2] [--quick]``;
@@ -43,8 +45,37 @@ from bnrl.envs.mpe import make_env
 from bnrl.io import atomic_write_frame
 
 
+class UpdateTimer:
+    """Counts the calls of ``bnrl.marl.atma.update`` (one update of every learner) made inside the ``with``
+    block and sums their CPU seconds; the module's own function is restored on exit."""
+
+    def __enter__(self):
+        import bnrl.marl.atma as atma
+
+        self.module, self.original, self.calls, self.cpu_seconds = atma, atma.update, 0, 0.0
+
+        def timed(*args, **kwargs):
+            c0 = time.process_time()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.calls += 1
+                self.cpu_seconds += time.process_time() - c0
+
+        atma.update = timed
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.module.update = self.original
+
+
 def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
-    """ATMA with num_envs=1 and with the default num_envs, per seed: wall seconds and final return."""
+    """ATMA with num_envs=1 and with the default num_envs, per seed: wall and CPU seconds, final return,
+    and the number of updates and their CPU seconds.
+
+    Both runs do the same updates (the single-environment schedule, see
+    :class:`bnrl.marl.common.ParallelEpisodes`), so ``speedup_ceiling_cpu`` = the single-environment run's
+    CPU seconds over the default run's update CPU seconds is the most any collection speed-up can give."""
     import tempfile
 
     from bnrl.experiments.marl import final_window
@@ -53,7 +84,7 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
     rows = []
     for seed in seeds:
         for m in (1, ATMAConfig().num_envs):
-            with tempfile.TemporaryDirectory() as tmp:
+            with tempfile.TemporaryDirectory() as tmp, UpdateTimer() as updates:
                 t0, c0 = time.perf_counter(), time.process_time()
                 log = train(ATMAConfig(env=task, episodes=episodes, seed=seed, num_envs=m, out=tmp, progress=False,
                                        checkpoint_every=0))
@@ -61,12 +92,14 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
             rows.append({"task": task, "seed": seed, "episodes": episodes, "num_envs": m, "seconds": seconds,
                          "cpu_seconds": cpu,
                          "final_return": float(log["return"].tail(final_window(episodes)).mean()),
-                         "load_avg_1min": os.getloadavg()[0]})
+                         "updates": updates.calls, "update_cpu_seconds": updates.cpu_seconds,
+                         "update_cpu_share": updates.cpu_seconds / cpu, "load_avg_1min": os.getloadavg()[0]})
             print(rows[-1], flush=True)
     frame = pd.DataFrame(rows)
+    single = frame[frame.num_envs == 1].set_index("seed")
     for col in ("seconds", "cpu_seconds"):
-        single = frame[frame.num_envs == 1].set_index("seed")[col]
-        frame[f"speedup_{col}"] = single.loc[frame.seed].to_numpy() / frame[col].to_numpy()
+        frame[f"speedup_{col}"] = single[col].loc[frame.seed].to_numpy() / frame[col].to_numpy()
+    frame["speedup_ceiling_cpu"] = single["cpu_seconds"].loc[frame.seed].to_numpy() / frame["update_cpu_seconds"]
     return frame
 
 

@@ -252,3 +252,20 @@ def test_bench_envs_quick(tmp_path):
     assert (mpe2.ratio_vs_mpe2 == 1.0).all() and (mpe2.cpu_ratio_vs_mpe2 == 1.0).all()
     train = pd.read_csv(tmp_path / "envs_train.csv")
     assert sorted(train.num_envs) == [1, 16] and (train.seconds > 0).all() and train.final_return.notna().all()
+    # 20 quick episodes store 500 transitions, under ATMA's learning_starts (2,500): no update yet
+    assert (train.updates == 0).all() and (train.update_cpu_seconds == 0).all()
+    assert {"update_cpu_share", "speedup_ceiling_cpu", "speedup_cpu_seconds"} <= set(train.columns)
+
+
+def test_bench_update_timer_counts_atmas_updates(tmp_path, monkeypatch):
+    import bnrl.marl.atma as atma
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_envs
+
+    original = atma.update
+    with bench_envs.UpdateTimer() as timer:
+        atma.train(atma.ATMAConfig(episodes=8, learning_starts=25, num_envs=1, out=str(tmp_path), progress=False,
+                                   checkpoint_every=0))
+    assert timer.calls == 8 and timer.cpu_seconds > 0  # one update per 25-step episode, from the first on
+    assert atma.update is original
