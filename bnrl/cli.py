@@ -640,7 +640,7 @@ def bench_control(
 def bench_beliefs(
     ctx: typer.Context,
     out: Path = typer.Option(Path("benchmarks/results/beliefs"), "--out", help="Results folder."),
-    episodes: int = typer.Option(2000, "--episodes", help="Training episodes of every variant."),
+    episodes: int = typer.Option(3000, "--episodes", help="Training episodes of every variant."),
     seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
     priors: str = typer.Option("bimodal,skewed", "--priors", help="Comma-separated hidden-factor priors."),
     variants: str = typer.Option("beliefs,none,oracle,maddpg_beliefs,thompson_commands", "--variants",
