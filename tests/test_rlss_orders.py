@@ -171,3 +171,14 @@ def test_bench_scaling_smoke(tmp_path):
     assert (out / "results.csv").exists()
     text = (out / "results.csv").read_text()
     assert "shd_empty" in text and np.all([k in text for k in ("rlss_p", "dagma")])
+
+
+def test_checkpoint_of_one_search_kind_is_refused_by_the_other(gauss, tmp_path):
+    ckpt = tmp_path / "graphs.pt"
+    RLSS(score="bic_equal", n_iterations=5, patience=None, seed=0, **{**SMALL, "search": "graphs"}).fit(
+        gauss.data, checkpoint=ckpt)
+    # the order search's options do not alter a graph search: changing them still resumes it
+    RLSS(score="bic_equal", n_iterations=6, patience=None, seed=0, order_reward_rows=99,
+         **{**SMALL, "search": "graphs"}).fit(gauss.data, checkpoint=ckpt)
+    with pytest.raises(ConfigError, match="holds a search over graphs"):
+        RLSS(score="bic_equal", n_iterations=6, patience=None, seed=0, **SMALL).fit(gauss.data, checkpoint=ckpt)

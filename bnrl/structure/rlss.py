@@ -94,6 +94,7 @@ _CHECKPOINT_VERSION = 1
 _RESUMABLE = ("n_iterations", "time_budget_s", "patience", "certify", "checkpoint_every", "progress", "threads",
               "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts")
 # (the prune_* options act after the search, so RLSS, RLSS_P and RLSS_CP can share one search checkpoint)
+_ORDER_OPTIONS = ("search", "orders_from_d", "order_reward_rows")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -783,7 +784,7 @@ class RLSS:
 
     @staticmethod
     def _load_checkpoint(
-        path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
+        path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state, kind: str = "graphs"
     ) -> None:
         ck = load_torch_checkpoint(path, weights_only=False, what="RLSS checkpoint")
         if not isinstance(ck, dict) or ck.get("version") != _CHECKPOINT_VERSION:
@@ -795,7 +796,15 @@ class RLSS:
                 f"checkpoint {path} was made on different data; use another checkpoint path or resume=False"
             )
         now = asdict(cfg)
-        diff = sorted(k for k in now if k not in _RESUMABLE and ck["config"].get(k) != now[k])
+        if ("best_order" in ck["state"]) != (kind == "orders"):
+            raise ConfigError(
+                f"checkpoint {path} holds a search over {'orders' if kind == 'graphs' else 'graphs'}, and this fit "
+                f"searches over {kind} (RLSSConfig.search); use another checkpoint path, or resume=False"
+            )
+        # a graph search's path does not depend on the order search's options (nor did checkpoints made before
+        # those options existed): they are compared for order-search checkpoints only
+        ignore = _RESUMABLE if "best_order" in ck["state"] else (*_RESUMABLE, *_ORDER_OPTIONS)
+        diff = sorted(k for k in now if k not in ignore and ck["config"].get(k) != now[k])
         if diff:
             raise ConfigError(
                 f"checkpoint {path} was made with different options {diff}; use the same options, another "

@@ -195,7 +195,8 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
              "seconds": 0.0, "lambda1": 0.0, "lambda2": 0.0, "lambda1_upper": 0.0}
     fingerprint = _fingerprint(frame)
     if ckpt_path is not None and resume and ckpt_path.is_file():
-        RLSS._load_checkpoint(ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state)
+        RLSS._load_checkpoint(ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state,
+                              kind="orders")
 
     def save_checkpoint() -> None:
         if ckpt_path is not None:
