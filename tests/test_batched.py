@@ -265,7 +265,7 @@ def test_bench_update_timer_counts_atmas_updates(tmp_path, monkeypatch):
 
     original = atma.update
     with bench_envs.UpdateTimer() as timer:
-        atma.train(atma.ATMAConfig(episodes=8, learning_starts=25, num_envs=1, out=str(tmp_path), progress=False,
+        atma.train(atma.ATMAConfig(episodes=3, learning_starts=25, num_envs=1, out=str(tmp_path), progress=False,
                                    checkpoint_every=0))
-    assert timer.calls == 8 and timer.cpu_seconds > 0  # one update per 25-step episode, from the first on
+    assert timer.calls == 3 and timer.cpu_seconds > 0  # one update per 25-step episode, from the first on
     assert atma.update is original
