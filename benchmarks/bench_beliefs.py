@@ -1,17 +1,17 @@
 """Issue 14's beliefs benchmark: ATMA fed the network's posterior of per-episode hidden factors.
 
 Each episode every agent's mirror-fault probability is drawn anew from a prior (bnrl.envs.hidden.PRIORS).
-Variants, same training episodes and seeds: ``beliefs`` (ATMA with the exact posterior mean and sd
-appended to each observation), ``none`` (ATMA without), ``oracle`` (ATMA given the true factors),
+Variants, same training episodes and seeds: ``beliefs`` (ATMA with the summary of the exact posterior,
+bnrl.control.beliefs.SUMMARY, appended to each observation), ``none`` (ATMA without), ``oracle`` (ATMA given the true factors),
 ``maddpg_beliefs`` and ``thompson_commands`` (the control loop's Thompson command correction on a plain
 ATMA). The headline is a ratio against the peers of the same run: the share of the ``none``-to-``oracle``
 gap that ``beliefs`` closes, per prior (target: at least 1/2, with a gap of at least 1 per agent).
 Resumable (bnrl.experiments.run_grid); writes ``OUT/summary.csv``, ``gaps.csv``, ``curves.csv`` and the
 per-prior table to ``benchmarks/results/beliefs.csv`` (``results/quick/`` with ``--quick``) (or ``OUT/beliefs.csv`` with ``--out``). Beside it, with no
 training: the scripted landmark team without beliefs, with them (Step 8 on the belief: command the mirror
-when the posterior mean is above 1/2) and with the true factors (``beliefs_scripted.csv``).
+when the belief says the mirror is the better bet) and with the true factors (``beliefs_scripted.csv``).
 
-Also ``bnrl bench beliefs``. Usage: ``python benchmarks/bench_beliefs.py [--episodes 2000] [--seeds 0 1 2]
+Also ``bnrl bench beliefs``. Usage: ``python benchmarks/bench_beliefs.py [--episodes 3000] [--seeds 0 1 2]
 [--priors bimodal skewed] [--jobs 2] [--backend ray] [--quick]``.
 """
 
@@ -29,7 +29,7 @@ from bnrl.io import atomic_write_frame
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=2000)
+    parser.add_argument("--episodes", type=int, default=3000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--priors", nargs="+", default=list(PRIORS), choices=list(PRIORS))
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))

@@ -256,6 +256,20 @@ def test_benchmark_summary_and_gaps(tmp_path):
         run_beliefs_benchmark(tmp_path, priors=["wide"], episodes=16, seeds=[0])
 
 
+def test_a_run_folder_of_another_belief_summary_is_refused(tmp_path):
+    import json
+
+    from bnrl.experiments.beliefs import beliefs_cell
+
+    run = tmp_path / "runs" / "beliefs_bimodal_s0"
+    run.mkdir(parents=True)
+    other = next(s for s in SUMMARIES if s != SUMMARY)
+    (run / "result.json").write_text(json.dumps({"summary": other, "episodes": 8, "n_agents": 3, "num_envs": 16}))
+    with pytest.raises(ConfigError, match=f"summarised as '{other}'.*another --out"):
+        beliefs_cell({"variant": "beliefs", "prior": "bimodal", "seed": 0, "episodes": 8,
+                      "root": str(tmp_path / "runs")})
+
+
 def test_bench_script_quick(tmp_path):
     env = {**os.environ, "BNRL_QUICK": "1", "MPLBACKEND": "Agg"}
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_beliefs.py"), "--quick", "--out",

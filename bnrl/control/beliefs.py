@@ -11,11 +11,15 @@ truth). A commanded move ``c`` in 1..4 executed as ``c`` is a clean step, execut
 a no-op command says nothing about the fault, and an unreadable move (a collision) or one that is neither
 is left out.
 
-The belief vector (:data:`BELIEF_SIZE` = 2 numbers per agent): the posterior **mean and standard deviation**
-of ``p_i``. The mean says which way to command, the sd how sure that is; the two are enough to rebuild
-the Beta (moment matching), so nothing of the exact posterior is lost. Each agent's own two numbers are
-appended to its observation (:class:`BeliefTracker.append`, :class:`BeliefObservations`). The ``oracle``
-features put the true ``(p_i, 0)`` in their place (same size, so the same networks read them).
+The belief vector (:data:`BELIEF_SIZE` = 2 numbers per agent) summarises the posterior of ``p_i``
+(:func:`summarise`, :data:`SUMMARY`). The default, ``decision``, is ``(2 P(p_i > 1/2 | data) - 1, sd / sd_prior)``:
+the posterior mass on the event that decides Step 8's command (mirror or not), centred so that its sign is
+the decision, and the posterior sd in units of the prior's, how sure that is. ``mean_sd`` (the posterior
+mean and sd, enough to rebuild the Beta by moment matching) and ``centred`` (``2 mean - 1``, scaled sd) are
+the alternatives that were measured against it. Each agent's own two numbers are appended to its
+observation (:class:`BeliefTracker.append`, :class:`BeliefObservations`). The ``oracle`` features are the
+summary's limit under unbounded evidence (:func:`summarise_truth`: ``(sign(2 p_i - 1), 0)`` for
+``decision``), same size, so the same networks read them.
 
 Calibration (:func:`calibration`): the share of agents whose equal-tailed 90% interval holds the true
 per-episode ``p_i``, per step of the episode, and the intervals' mean width.
@@ -38,13 +42,16 @@ __all__ = ["BELIEF_MODES", "BELIEF_SIZE", "BeliefEpisodes", "BeliefObservations"
            "belief_landmark_policy", "belief_trace", "beta_posterior", "calibration", "check_beliefs",
            "mirror_evidence", "run_beliefs_control"]
 
-#: What is appended to each agent's observation: nothing, the posterior's (mean, sd), or the truth (p, 0).
+#: What is appended to each agent's observation: nothing, the posterior's summary, or the truth's.
 BELIEF_MODES = ("none", "posterior", "oracle")
 #: Numbers per agent in the belief vector.
 BELIEF_SIZE = 2
-#: How the posterior is summarised (:func:`summarise`); ``SUMMARY`` is the one the trainers use.
+#: How the posterior is summarised (:func:`summarise`); ``SUMMARY`` is the one the trainers use. ``decision``
+#: is the default because ``bnrl bench beliefs`` measured it against ``mean_sd`` (same peers and seeds; the
+#: numbers are in its results, not here): it is the quantity Step 8 thresholds, it means the same under
+#: every prior, and it swings to +-1 after a few steps where the mean moves little.
 SUMMARIES = ("mean_sd", "centred", "decision")
-SUMMARY = "mean_sd"
+SUMMARY = "decision"
 
 
 def check_beliefs(mode: str, hidden_prior=None) -> str:
@@ -189,8 +196,9 @@ class BeliefTracker:
         return lo, stats.beta.ppf((1 + level) / 2, self.alpha, self.beta)
 
     def features(self, mode: str, factors=None) -> np.ndarray:
-        """The belief vector ``[num_envs, n_agents, BELIEF_SIZE]`` (float32): ``posterior`` = (mean, sd);
-        ``oracle`` = (true ``factors``, 0); ``none`` = an empty last axis."""
+        """The belief vector ``[num_envs, n_agents, BELIEF_SIZE]`` (float32): ``posterior`` = :func:`summarise`
+        of the posteriors; ``oracle`` = :func:`summarise_truth` of the true ``factors``; ``none`` = an empty
+        last axis."""
         if mode == "none":
             return np.zeros((*self.shape, 0), np.float32)
         if mode == "oracle":
@@ -378,8 +386,8 @@ def _toward(obs: np.ndarray, commands: np.ndarray) -> np.ndarray:
 
 def belief_landmark_policy(obs: np.ndarray) -> np.ndarray:
     """A scripted belief-fed spread team: :func:`~bnrl.control.loop.landmark_policy`'s move, commanded as its
-    mirror when the agent's posterior mean fault probability (``obs[:, -2]``) is above 1/2 (Step 8 on the
-    belief: the command most likely to give the wanted move)."""
+    mirror when the agent's belief vector says the mirror is the better bet (:func:`mirror_wanted`: Step 8 on
+    the belief, the command most likely to give the wanted move)."""
     from bnrl.control.loop import landmark_policy
 
     obs = np.asarray(obs, dtype=float)

@@ -3,10 +3,10 @@
 Every episode each agent's mirror-fault probability is drawn anew from a prior (:mod:`bnrl.envs.hidden`).
 Variants, with the same training budget (``episodes``) and seeds, on spread:
 
-* ``beliefs``: ATMA whose observations carry each agent's exact posterior (mean, sd) of its fault
-  probability given the episode so far (:mod:`bnrl.control.beliefs`);
+* ``beliefs``: ATMA whose observations carry the summary (:data:`bnrl.control.beliefs.SUMMARY`) of each
+  agent's exact posterior of its fault probability given the episode so far (:mod:`bnrl.control.beliefs`);
 * ``none``: ATMA on the same task without them;
-* ``oracle``: ATMA given the true factors ``(p, 0)`` in the beliefs' place;
+* ``oracle``: ATMA given the true factors in the beliefs' place (the summary's limit, e.g. ``(sign(2p - 1), 0)``);
 * ``maddpg_beliefs``: MADDPG with the beliefs appended to its observations, on ATMA's update schedule (batch
   size, update interval, learning start), so that it makes as many updates on as many transitions;
 * ``thompson_commands``: the control loop's command correction (:mod:`bnrl.control.loop`: the CPT posterior of
@@ -142,6 +142,8 @@ def beliefs_cell(cell: dict) -> dict:
     """One (variant, prior, seed) run, or the plain ATMA a ``thompson_commands`` run corrects; resumable."""
     import torch
 
+    from bnrl.control.beliefs import SUMMARY
+
     torch.set_num_threads(1)
     variant, prior, seed = cell["variant"], cell.get("prior"), int(cell["seed"])
     episodes, n_agents, num_envs = int(cell["episodes"]), int(cell.get("n_agents", 3)), int(cell.get("num_envs", 16))
@@ -150,8 +152,12 @@ def beliefs_cell(cell: dict) -> dict:
     out = _run_dir(root, name, seed)
     done = out / "result.json"
     keys = ("final_return", "first_return", "coverage", "coverage_last", "seconds")
+    summary = SUMMARY if VARIANT_BELIEFS.get(variant, "none") != "none" else None  # what its beliefs are
     if done.exists():
         result = json.loads(done.read_text())
+        if result.get("summary", "mean_sd" if summary else None) != summary:
+            raise ConfigError(f"{out} holds a run whose beliefs were summarised as {result.get('summary', 'mean_sd')!r}, "
+                              f"not {summary!r} (bnrl.control.beliefs.SUMMARY); use another --out")
         if (result.get("episodes"), result.get("n_agents"), result.get("num_envs")) == (episodes, n_agents, num_envs):
             return {k: result.get(k, float("nan")) for k in keys}
     t0 = time.perf_counter()
@@ -164,7 +170,7 @@ def beliefs_cell(cell: dict) -> dict:
     from bnrl.experiments.marl import final_window
 
     w = final_window(episodes)
-    result = {"variant": variant, "prior": prior, "seed": seed, "episodes": episodes, "n_agents": n_agents,
+    result = {"variant": variant, "prior": prior, "seed": seed, "summary": summary, "episodes": episodes, "n_agents": n_agents,
               "num_envs": num_envs, "final_window": w, "final_return": float(log["return"].tail(w).mean()),
               "first_return": float(log["return"].head(w).mean()), "coverage": float("nan"),
               "coverage_last": float("nan")}
@@ -196,7 +202,7 @@ def _check(variants, priors, seeds, episodes) -> None:
 
 
 def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), seeds=(0, 1, 2),
-                          episodes: int = 2000, n_agents: int = 3, num_envs: int = 16, backend: str = "local",
+                          episodes: int = 3000, n_agents: int = 3, num_envs: int = 16, backend: str = "local",
                           jobs: int = 2, address: str | None = None, progress: bool = True,
                           calibration_episodes: int = 64):
     """Every variant x prior x seed (resumable under ``out``); writes ``out/summary.csv`` (one row per
@@ -208,8 +214,10 @@ def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), 
     variants, priors, seeds = list(variants), list(priors), [int(s) for s in seeds]
     _check(variants, priors, seeds, episodes)
     out, root = Path(out), Path(out) / "runs"
+    from bnrl.control.beliefs import SUMMARY
+
     base = {"episodes": episodes, "n_agents": n_agents, "num_envs": num_envs, "root": str(root),
-            "calibration_episodes": int(calibration_episodes)}
+            "calibration_episodes": int(calibration_episodes), "summary": SUMMARY}
     trained = [v for v in variants if v != "thompson_commands"]
     cells = [{**c, **base} for c in grid(variant=trained, prior=priors, seed=seeds)]
     if "thompson_commands" in variants:  # stage 1 also trains the plain ATMA the command correction sits on
