@@ -3,7 +3,7 @@
 The generator is Sec 4.2's (linear SEM, weights +-[0.5, 2], n = 5000) with edge probability
 ``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 3-4). The
 RL methods run with the defaults a user gets (RLSSConfig: at most 3,000 iterations, patience 500,
-``search="auto"``: graphs below 30 variables, orders from 30 on) under the identifiable score of each noise
+``search="auto"``: graphs below 20 variables, orders from 20 on) under the identifiable score of each noise
 (``bic_equal`` on Gaussian, ``nongauss`` on non-Gaussian data). ``rlss`` is the search's own graph, ``rlss_p``
 adds the polish (for orders: Sec 4.2's 0.3 cut and greedy removal), ``rlss_cp`` the arc judges; the three
 share one search per dataset. ``orders_restart`` is the peer given the same wall time: order search from
@@ -127,7 +127,7 @@ def main() -> None:
     parser.add_argument("--patience", default="default",
                         help="RLSS early stopping: an integer, 'off' (all --iterations) or 'default' (RLSSConfig's)")
     parser.add_argument("--search", default="auto", choices=["auto", "graphs", "orders"],
-                        help="RLSSConfig.search (default auto: orders from 30 variables on)")
+                        help="RLSSConfig.search (default auto: orders from 20 variables on)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=None, help="default results/scaling (quick: results/quick/)")
     parser.add_argument("--report-only", action="store_true", help="print the tables of the cells done so far")

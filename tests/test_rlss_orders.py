@@ -125,6 +125,8 @@ def test_auto_resolves_by_size_and_score():
     assert RLSS(score="bic_equal").search_for(50) == "orders"
     assert RLSS(score="nongauss").search_for(100) == "orders"
     assert RLSS(score="bic_equal").search_for(12) == "graphs"
+    assert RLSS(score="nongauss").search_for(20) == "orders" and RLSS(score="nongauss").search_for(19) == "graphs"
+    assert RLSS(score="bic_equal", search="graphs").search_for(100) == "graphs"
     assert RLSS(score="bic").search_for(100) == "graphs"  # eq. 11 cannot tell orders apart
     assert RLSS(score="bic_equal", orders_from_d=5).search_for(6) == "orders"
 

@@ -216,10 +216,12 @@ class RLSSConfig:
     """What the policy samples: ``"graphs"`` (Sec 3.1: Bernoulli edges, eq. 13's acyclicity penalties),
     ``"orders"`` (topological orders, CORL-style, :mod:`bnrl.structure.rlss_orders`; scores ``bic_equal`` and
     ``nongauss`` only) or ``"auto"`` (default): orders from ``orders_from_d`` variables on when the score allows
-    them, else graphs. Reading: at d = 50 the graph policy's samples are almost never acyclic, so its reward is
-    mostly penalty (issue 15, part 5; ``benchmarks/bench_scaling.py`` measures both)."""
-    orders_from_d: int = 30
-    """``search="auto"``: the least number of variables searched over orders."""
+    them, else graphs. Reading: at d >= 20 the graph policy's samples are almost never acyclic, so its reward is
+    mostly penalty (issue 15, part 5; ``benchmarks/bench_scaling.py --search graphs|orders`` measures both)."""
+    orders_from_d: int = 20
+    """``search="auto"``: the least number of variables searched over orders. Reading: below it the graph
+    search reaches the exact optimum (d = 12, ``bench_rlss.py``); at d = 20 it did not, and the order search
+    matched DAGMA (``bench_scaling.py``)."""
     order_reward_rows: int = 256
     """``search="orders"`` with ``nongauss``: rows on which the reward's Gaussianity statistic is estimated."""
 
