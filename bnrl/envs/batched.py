@@ -441,7 +441,7 @@ class BatchedMPE:
         centre = self._lm[:, 0]  # [2, E]
         rel = self._pos - centre[:, None]
         angle = np.arctan2(rel[1], rel[0])
-        angle[angle < 0] += 2 * np.pi
+        np.add(angle, 2 * np.pi, out=angle, where=angle < 0)
         for xy, value in zip(self._slots, _cos_sin(angle.min(axis=0) + self._slot_offsets), strict=True):
             np.multiply(value, FORMATION_RADIUS, out=xy)
         self._slots += centre[:, None]
