@@ -153,9 +153,9 @@ class ATMAConfig:
     Sec 3.3 reading; it ties spread's networks to N, whose o_i grows with N). ``entity``: o_i is split into
     tokens (self, each landmark, each other agent, bnrl.marl.entities) and agent i's self token queries its
     tokens, so one actor and one critic run at any N on all three tasks (needs share_policy). The default is
-    ``agent``: entity attention costs several times the update time, and every shipped result was made with
-    agent-level ATMA; choose ``entity`` to move a policy across N (``bnrl bench marl --algos
-    atma_entity,atma_agent`` compares the two)"""
+    ``agent``: on spread at the trained size the entity networks learnt less (their curve levels off early)
+    at over twice the CPU time per update, and every shipped result was made with agent-level ATMA; choose
+    ``entity`` to move a policy across N (``bnrl bench marl --algos atma_entity,atma_agent`` compares them)"""
     entity_layers: int = 1
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
     token attend to every other (so a landmark token can see which agents are near it), the last is the self
