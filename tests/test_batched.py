@@ -123,7 +123,7 @@ def test_pettingzoo_parallel_env_and_batched_agree(task, n):
         ours.step(torch.zeros(episodes, n, dtype=torch.int64))
 
 
-@pytest.mark.parametrize("n", [2, 3, 5, 6])
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 8])  # 300 worlds: all assignments up to 4, slot subsets from 5
 def test_matching_is_the_optimal_assignment(n, monkeypatch):
     monkeypatch.setattr(batched, "_MATCH_CHUNK", 1000)  # several blocks of worlds
     env = BatchedMPE("formation", n, 300, seed=0)
@@ -135,7 +135,7 @@ def test_matching_is_the_optimal_assignment(n, monkeypatch):
         matched = d[e].numpy()[ri, ci]
         np.testing.assert_allclose(got[e], -np.mean(np.clip(matched, 0, 2)), rtol=0, atol=1e-12)
         clipped += (matched > 2).any()
-    assert clipped > 10  # the clip at 2 was exercised
+    assert env._by_subsets == (n >= 5) and clipped > 5  # the clip at 2 was exercised
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])

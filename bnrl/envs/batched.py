@@ -62,7 +62,7 @@ from bnrl.envs.mpe import ENV_NAMES, check_env_name, check_n_agents
 from bnrl.errors import ConfigError
 
 MAX_AGENTS = 8
-"""Largest team: line and formation enumerate all N! matchings (40,320 at N = 8)."""
+"""Largest team: line and formation's exact matching costs N 2^N per world (N! N for a few worlds)."""
 
 N_ACTIONS = 5
 MOVES = ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
@@ -74,6 +74,7 @@ AGENT_SIZE = {"spread": 0.15, "line": 0.03, "formation": 0.05}
 LOCAL_RATIO = {"spread": 0.5, "line": 0.0, "formation": 0.0}
 LINE_SEP, FORMATION_RADIUS, MATCH_CLIP = 1.25, 0.5, 2.0
 _MATCH_CHUNK = 2_000_000  # elements of one (envs x assignments x agents) block of the matching
+_PERMS_UP_TO = 40_000  # matchings of up to this many (worlds x N! x N) numbers score every assignment
 _TURNS = 72  # line's reset tries this many 5-degree turns per pass (a full circle)
 _SMALL = 256  # arrays up to this size take the few-calls path (per-call overhead beats per-element cost)
 _NP_DTYPE = {torch.float64: np.float64, torch.float32: np.float32}
@@ -153,6 +154,27 @@ def point_pairs(task: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     return first, second
 
 
+def subset_tables(n: int) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray]:
+    """Tables of the exact matching by slot subsets (dynamic programming over the ``2^n`` sets of slots).
+
+    ``best[S]`` = the least summed distance placing agents ``0 .. |S| - 1`` on the slot set ``S``; level
+    ``k`` (agent ``k - 1`` placed last, on slot ``s`` of ``S``) reads ``best[S - {s}] + d[k - 1, s]``. Per
+    level: the sets ``S`` with ``k`` slots ``[C]``, and for each its ``k`` candidates as the row of
+    ``best`` to read ``[C, k]`` and the row ``(k - 1) * n + s`` of ``d`` ``[C, k]``. Also ``slots[S, j]``,
+    the ``j``-th slot of ``S`` ascending (to read back the chosen one)."""
+    slots = np.zeros((2**n, n), np.intp)
+    levels = []
+    for k in range(1, n + 1):
+        sets = [S for S in range(2**n) if S.bit_count() == k]
+        members = [[t for t in range(n) if S >> t & 1] for S in sets]
+        for S, m in zip(sets, members, strict=True):
+            slots[S, :k] = m
+        levels.append((np.array(sets), np.array([[S ^ (1 << t) for t in m] for S, m in zip(sets, members,
+                                                                                          strict=True)]),
+                       (k - 1) * n + np.array(members)))
+    return levels, slots
+
+
 @functools.cache
 def logaddexp_zero(dtype: type) -> Any:
     """The largest ``x`` of ``dtype`` with ``np.logaddexp(0, x) == 0`` (its ``exp`` underflows): found once
@@ -224,10 +246,14 @@ class BatchedMPE:
         self._worlds = np.arange(E)
         self._obs_matrix_np = observation_matrix(task, n).astype(f)
         self._obs_matrix = torch.from_numpy(self._obs_matrix_np)
-        if task != "spread":
+        self._by_subsets = math.factorial(n) * n * E > _PERMS_UP_TO
+        if task != "spread" and not self._by_subsets:
             perms = np.array(list(itertools.permutations(range(n))), np.intp)  # [P, n]
             self._perm_index = (np.arange(n) * n + perms).reshape(-1)  # flat (agent, slot) of every assignment
             self._n_perms = len(perms)
+        elif task != "spread":
+            self._subset_levels, self._subset_slots = subset_tables(n)
+        if task != "spread":
             self._slot_offsets = np.arange(n, dtype=f)[:, None] * f(
                 LINE_SEP / (n - 1) if task == "line" else 2 * math.pi / n)  # i * ideal_sep, [n, 1]
         # the whole state, one row per coordinate, the worlds along the row (see state_rows); views of it:
@@ -451,11 +477,16 @@ class BatchedMPE:
         ``[agent, slot, E]``, the matching being the assignment of agents to slots with the least summed
         distance (mpe2's ``linear_sum_assignment``).
 
-        Exact: every one of the N! assignments is scored in batch (in blocks of worlds to bound memory), and
-        the best one's clipped distances are summed in agent order and divided by n, as ``np.mean`` does
-        (d >= 0, so the clip is a minimum).
+        Exact: for a few worlds or agents (``num_envs * N! * N`` up to ``_PERMS_UP_TO``) every one of the
+        N! assignments is scored in batch (fewest calls); else the best one is found by dynamic programming
+        over slot subsets (:func:`subset_tables`, far fewer numbers); the sums accumulate in agent order
+        either way. The best assignment's
+        clipped distances are summed in agent order and divided by n, as ``np.mean`` does (d >= 0, so the clip
+        is a minimum).
         """
         n, E = d.shape[0], d.shape[2]
+        if self._by_subsets:
+            return self._matched_reward_subsets(d)
         P = self._n_perms
         flat = d.reshape(n * n, E)
         block = max(1, _MATCH_CHUNK // (P * n))
@@ -467,6 +498,29 @@ class BatchedMPE:
             out[s:s + block] = clipped[best, self._worlds[:len(best)]]
         out /= -n
         return out
+
+    def _matched_reward_subsets(self, d: np.ndarray) -> np.ndarray:
+        """:meth:`_matched_reward` by dynamic programming over slot subsets (see :func:`subset_tables`)."""
+        n, E = d.shape[0], d.shape[2]
+        flat = d.reshape(n * n, E)
+        best = np.zeros((2**n, E), d.dtype)  # best[S]: least sum placing agents 0..|S|-1 on the slots S
+        choice = np.zeros((2**n, E), np.intp)  # which of S's slots (ascending) agent |S| - 1 took
+        for sets, rest, rows in self._subset_levels:
+            cand = best[rest] + flat[rows]  # [C, k, E]
+            pick = cand.argmin(axis=1)  # [C, E]
+            choice[sets] = pick
+            best[sets] = np.take_along_axis(cand, pick[:, None], axis=1)[:, 0]
+        worlds, S = self._worlds[:E], np.full(E, 2**n - 1)
+        total = np.zeros(E, d.dtype)
+        clipped = np.empty((n, E), d.dtype)
+        for a in range(n - 1, -1, -1):  # read the assignment back, last agent first
+            slot = self._subset_slots[S, choice[S, worlds]]
+            clipped[a] = np.minimum(flat[a * n + slot, worlds], MATCH_CLIP)
+            S = S ^ (1 << slot)
+        for a in range(n):  # summed in agent order
+            total += clipped[a]
+        total /= -n
+        return total
 
     # --- observations -----------------------------------------------------------------------------------
     def observe(self) -> torch.Tensor:
