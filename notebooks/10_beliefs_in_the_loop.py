@@ -20,8 +20,11 @@
 # its move is mirrored comes from a Beta prior, so nothing learnt across episodes says what this episode's
 # actuator does. What the agents can do is infer it within the episode: the network $p_i \to F_{i,t}$ (one
 # fault coin per step) has the exact conjugate posterior $p_i \mid \text{data} \sim \mathrm{Beta}(a +
-# \text{faults}, b + \text{clean steps})$, the moves read off the observed velocities. Its mean and standard
-# deviation, the **belief vector**, are appended to each agent's observation.
+# \text{faults}, b + \text{clean steps})$, the moves read off the observed velocities. Its summary, the
+# **belief vector**, is appended to each agent's observation: $(2\,P(p_i > 1/2 \mid \text{data}) - 1,\;
+# \mathrm{sd}/\mathrm{sd}_\text{prior})$ (`bnrl.control.beliefs.SUMMARY = "decision"`). The first number is
+# the posterior mass on the event that decides the command (mirror it or not), centred so that its sign is the
+# decision; the second says how sure that is. The oracle reads the summary's limit, $(\mathrm{sign}(2p_i - 1), 0)$.
 
 # %%
 import tempfile
@@ -128,6 +131,18 @@ gaps.T
 # ### The full run (shipped, when there is one)
 #
 # `bnrl bench beliefs --ship` writes the seed-mean curves (band: min to max over seeds) and the summary.
+#
+# What the belief summary changed (3,000 episodes, seeds 0-2, the same `none` runs as peers): with the
+# posterior's mean and sd as the belief vector, ATMA closed 34% of the none-to-oracle gap on the bimodal prior
+# (per seed 75%, 7%, 33%) and 17% on the skewed one. With the `decision` summary it closes 93% on bimodal
+# (88%, 89%, 106%) and 43% on skewed (23%, 47%, 59%), while the oracle, reading the summary's limit, also
+# gained (the skewed gap grew from 1.49 to 2.50 per agent). The target, half the gap on every prior, is met on
+# bimodal and missed on skewed. On skewed the trained belief-fed policy does not flip its commands under
+# `do(p = 1)` (section 5's test on the trained seed-0 policy: the share of commands toward the landmark stays at
+# 0.63, its return drops to -44), while the oracle's drops to 0.14: mirrored actuators are a quarter of the
+# skewed episodes, and the belief only says so after a few steps. The bimodal-trained belief policy, run on the
+# skewed prior, does flip and returns -21.0 against -22.9 for the skewed-trained one on the same 40 episodes:
+# the decision summary means the same under both priors, so a prior curriculum is the next thing to measure.
 
 # %%
 try:
@@ -160,7 +175,8 @@ else:
 # ### Do the beliefs carry what the decision needs? The scripted team, no training
 #
 # The landmark team without beliefs, with them (Step 8 on the belief: command the mirror of the wanted move
-# when the posterior mean is above 1/2) and with the true factors, on the same episodes. Where this closes
+# when the posterior puts more than half its mass above $p = 1/2$) and with the true factors, on the same
+# episodes. Where this closes
 # most of the gap and trained ATMA does not, the information is in the belief vector and what is missing is
 # the training it takes the attention policy to learn to use it.
 
@@ -177,8 +193,9 @@ scripted
 # `do(p = 0)` (healthy actuators) against `do(p = 1)` (always mirrored), the same episodes otherwise. A
 # belief-fed policy must change its behaviour: once its belief says "mirrored", it commands *away* from the
 # landmark it wants to reach. `toward` is the share of its commands that point toward the nearest landmark.
-# Shown for the scripted belief-fed team (Step 8 on the belief: command the mirror when the posterior mean is
-# above 1/2), the scripted team without beliefs, and the ATMA trained with beliefs above (weak in quick mode).
+# Shown for the scripted belief-fed team (Step 8 on the belief: command the mirror when the posterior says
+# the mirror is the better bet), the scripted team without beliefs, and the ATMA trained with beliefs above
+# (weak in quick mode).
 
 # %%
 policies = {"belief_landmark": "belief_landmark", "landmark": "landmark",
