@@ -40,7 +40,8 @@ def wiring_cell(cell: dict) -> dict:
         after = f["shd"].to_numpy(dtype=float)[at:]
         back = next((int(i) for i in range(len(after)) if np.all(after[i:] == 0)), None)
         switch = {"return_after": float(f["return"].iloc[at:].mean()),
-                  "detected_at": float(f.episode[f.detected].min() - at + 1) if f.detected.any() else float("nan"),
+                  "detected_at": float(f.episode[f.detected & (f.episode >= at)].min() - at + 1)
+                  if (f.detected & (f.episode >= at)).any() else float("nan"),
                   "false_alarms": int(f.detected.iloc[:at].sum()),
                   "recover_episodes": float(back + 1) if back is not None else float("nan")}
     tail = f.iloc[-int(cell.get("tail", 10)):]
