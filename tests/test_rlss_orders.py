@@ -184,3 +184,30 @@ def test_checkpoint_of_one_search_kind_is_refused_by_the_other(gauss, tmp_path):
          **{**SMALL, "search": "graphs"}).fit(gauss.data, checkpoint=ckpt)
     with pytest.raises(ConfigError, match="holds a search over graphs"):
         RLSS(score="bic_equal", n_iterations=6, patience=None, seed=0, **SMALL).fit(gauss.data, checkpoint=ckpt)
+
+
+def test_auto_keeps_graphs_where_the_nongauss_order_reward_has_no_signal():
+    for noise, expected in (("gaussian", "graphs"), ("nongaussian", "orders")):
+        ds = make_benchmark(d=20, n=2000, edge_prob=3 / 19, noise=noise, seed=0)
+        assert RLSS(score="nongauss").search_for(20, NonGaussianScore(ds.data)) == expected
+
+
+def test_bnrl_learn_defaults_to_the_nongauss_score(monkeypatch, tmp_path):
+    import bnrl.whatif
+    from bnrl.cli import main
+    from bnrl.structure.learn import DEFAULT_LEARN_SCORE
+
+    seen = {}
+
+    def fake(kind, table, method=None, score=None, **kw):
+        seen.update(kind=kind, score=score)
+        raise ConfigError("stop here")
+
+    monkeypatch.setattr(bnrl.whatif, "learn_table", fake)
+    make_benchmark(d=4, n=100, seed=0).data.to_csv(tmp_path / "x.csv", index=False)
+    for extra, want in (([], DEFAULT_LEARN_SCORE), (["--score", "bic"], "bic"), (["--method", "dagma"], None)):
+        monkeypatch.setattr(sys, "argv", ["bnrl", "learn", str(tmp_path / "x.csv"), *extra])
+        with pytest.raises(SystemExit):
+            main()
+        assert seen == {"kind": "continuous", "score": want}
+    assert DEFAULT_LEARN_SCORE == "nongauss"

@@ -541,14 +541,23 @@ class RLSS:
         self.certificate_ = self.certify() if self._certify_wanted() else None
         return self
 
-    def search_for(self, d: int) -> str:
-        """``"graphs"`` or ``"orders"``: what ``config.search`` means at ``d`` variables (``"auto"`` resolved)."""
-        from bnrl.structure.rlss_orders import ORDER_SCORES
+    def search_for(self, d: int, score=None) -> str:
+        """``"graphs"`` or ``"orders"``: what ``config.search`` means at ``d`` variables (``"auto"`` resolved).
+
+        Under ``nongauss`` with its fitted ``score`` given, ``"auto"`` also asks whether the order reward has a
+        signal: on Gaussian-looking residuals it is eq. 11's tie (:mod:`bnrl.structure.rlss_orders`), so the
+        graph search runs unless at least two nodes' residuals on all their predecessors (in the columns'
+        order) fail the Gaussianity test (:func:`bnrl.structure.rlss_orders.non_gaussian_nodes`)."""
+        from bnrl.structure.rlss_orders import ORDER_SCORES, non_gaussian_nodes
 
         cfg = self.config
         if cfg.search != "auto":
             return cfg.search
-        return "orders" if d >= cfg.orders_from_d and cfg.score in ORDER_SCORES else "graphs"
+        if d < cfg.orders_from_d or cfg.score not in ORDER_SCORES:
+            return "graphs"
+        if cfg.score == "nongauss" and score is not None and non_gaussian_nodes(score) < min(2, d):
+            return "graphs"
+        return "orders"
 
     def _certify_wanted(self) -> bool:
         cfg, d = self.config, self.score_object_.n_variables
@@ -591,7 +600,8 @@ class RLSS:
         self.order_ = None  # the best order, set by the order search
         try:
             with torch.random.fork_rng(devices=[]):
-                if self.search_for(frame.shape[1]) == "orders":
+                self.search_ = self.search_for(frame.shape[1], score)
+                if self.search_ == "orders":
                     from bnrl.structure.rlss_orders import search_orders
 
                     search_orders(self, cfg, frame, score, ckpt_path, resume)

@@ -66,6 +66,22 @@ def check_order_score(score: str) -> None:
         )
 
 
+def non_gaussian_nodes(score, rows: int = 2000) -> int:
+    """How many nodes' residuals on ALL the nodes before them (the columns' order) fail the Gaussianity test
+    of a :class:`~bnrl.nongaussian_scores.NonGaussianScore` (``T > tau``, on at most ``rows`` rows): zero or
+    one on Gaussian data (alpha per node), most nodes on a LiNGAM whatever the order."""
+    x = score._xc
+    m, d = x.shape
+    cov = torch.as_tensor(x.T @ x / m)
+    chol = torch.linalg.cholesky(cov)
+    sub = torch.as_tensor(x[:: max(1, m // rows)])
+    u = torch.linalg.solve_triangular(chol, sub.T, upper=False)
+    u = u / u.square().mean(-1, keepdim=True).sqrt().clamp_min(1e-150)
+    from bnrl.nongaussian_scores import negentropy_maxent
+
+    return int((2.0 * sub.shape[0] * negentropy_maxent(u.numpy()) > score.tau).sum())  # T on the rows used
+
+
 def sample_orders(logits: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """Plackett-Luce draws: ``argsort(s + Gumbel, descending)`` per row of ``logits`` ``(B, d)``; the first
     entry of each order is its source."""
