@@ -216,8 +216,8 @@ def learn_cmd(
     data_type: DataType = typer.Option(DataType.auto, "--data-type", help="auto (by the columns), discrete or "
                                        "continuous."),
     max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
-    score: str | None = typer.Option(None, "--score", help="Continuous, RLSS methods: bic (eq. 11), bic_equal, grss or "
-                                     "nongauss (non-Gaussian noise); RLSS, obs or exact: additive or additive_cv "
+    score: str | None = typer.Option(None, "--score", help="Continuous, RLSS methods: nongauss (default; eq. 11 where "
+                                     "residuals look Gaussian), bic (eq. 11), bic_equal or grss; RLSS, obs or exact: additive or additive_cv "
                                      "(nonlinear mechanisms). Discrete, every score-based method: bic (default) or "
                                      "bdeu."),
     ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size (score and CPT prior)."),
@@ -248,6 +248,10 @@ def learn_cmd(
     bif_out = out is not None and out.name.lower().endswith(".bif")
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
         _check_kind(path, kind)
+    from bnrl.structure.learn import DEFAULT_LEARN_SCORE, RL_METHODS
+
+    if kind == "continuous" and score is None and (method or "rlss_p") in RL_METHODS:
+        score = DEFAULT_LEARN_SCORE  # the non-Gaussian score (eq. 11 where residuals look Gaussian)
     result = learn_table(kind, table, method=method, seed=seed, score=score, equivalent_sample_size=ess,
                          progress=sys.stderr.isatty() if progress is None else progress, n_iterations=iterations, time_budget_s=time_budget,
                          patience=_patience(patience),

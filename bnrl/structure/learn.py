@@ -18,6 +18,10 @@ RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
 _RL_DEFAULTS = {"rlss_hc": {"prune_moves": "hill_climb"}}
 METHODS = (*RL_METHODS, *BASELINES)
+#: ``bnrl learn``'s score for the RL methods on a continuous table. Decision (issue 15, measured by
+#: ``bnrl bench structure --methods rlss_p --scores bic,nongauss``): same SHD as eq. 11 on Gaussian data, lower on
+#: non-Gaussian data, no slower; and where its residuals look Gaussian it is eq. 11 (bnrl.nongaussian_scores).
+DEFAULT_LEARN_SCORE = "nongauss"
 
 
 def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
@@ -58,7 +62,7 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
                                "search_seconds": model.seconds_,
                                "post_seconds": getattr(model, "post_seconds_", 0.0),
                                # what the policy sampled, and (orders) the best cost of its first batch and its last
-                               "search": model.search_for(frame.shape[1]),
+                               "search": model.search_,
                                "first_order_cost": getattr(model, "first_order_cost_", None),
                                "order_cost": getattr(model, "order_cost_", None)},
                        is_cpdag=False, weights=None)
