@@ -305,6 +305,51 @@ claim("Sec 3.4 Step 6: the agents continuously update the structure of the Bayes
       where=wiring_meta["command"] + " --ship")
 
 # %% [markdown]
+# ## 7. A wiring that changes within the run
+#
+# At episode `switch_at` the team is rewired by intervention (`reset(options={"wiring": ...})`): here from
+# `coupled` to `mirrored`, so the cross-agent arcs vanish and every agent is moved by its own command again.
+# With `detect=True` the loop scores every episode's moves under its current decision network (the surprise,
+# nats per readable step: `episode_surprise`); a jump of `detect_margin` (1 nat) over the recent level is taken
+# as a new wiring, the transitions from before are forgotten and the structure is re-learnt at once. Without
+# it the loop keeps re-learning on old and new data mixed.
+
+# %%
+switch_kw = dict(wiring="coupled", switch_to="mirrored", switch_at=scaled(full=20, quick=4),
+                 episodes=scaled(full=40, quick=9), relearn_every=scaled(full=5, quick=2),
+                 n_iterations=scaled(full=200, quick=30), max_cycles=scaled(full=25, quick=20), seed=1)
+switched = {f"learnt, detect={d}": run_coupled(controller="learnt", detect=d, **switch_kw).frame
+            for d in (True, False)}
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.5))
+for label, f in switched.items():
+    axes[0].plot(f.episode + 1, f.shd, marker=".", label=label)
+    axes[1].plot(f.episode + 1, f.surprise, marker=".", label=label)
+on = switched["learnt, detect=True"]
+for ax in axes:
+    ax.axvline(switch_kw["switch_at"] + 1, color="grey", ls=":", label="rewired")
+axes[1].scatter(on.episode[on.detected] + 1, on.surprise[on.detected], s=120, facecolors="none",
+                edgecolors="red", label="change detected")
+axes[0].set(xlabel="episode", ylabel="SHD to the wiring of the time")
+axes[1].set(xlabel="episode", ylabel="surprise (nats per readable step)")
+axes[1].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# Measured (`python benchmarks/bench_wiring.py --wiring coupled --switch-at 20 --switch-to mirrored
+# --episodes 40 --seeds 0 1 2 --controllers learnt oracle --detect`, against the same command without
+# `--detect`, `--out benchmarks/results/wiring_switch_nodetect`), 3 seeds, 40 episodes, rewired at episode 20,
+# a re-learn every 5 episodes: with detection the change was caught in the first episode after it on every
+# seed (one false alarm before it, on seed 2, cost nothing: the wiring was relearnt to SHD 0), and the SHD to
+# the new wiring was 0 for good after 5, 10 and 5 episodes. The mean return per agent from the switch on was
+# -19.7, against -16.2 for the oracle and -37.3 without detection, which never had the new wiring again
+# within the run (final SHD 8, 7 and 6).
+#
+# Step 8 can also decide by expected utility (`decision="eu"`: the joint command of highest expected progress
+# along every agent's wanted move, `expected_utility_command`) instead of the MAP joint move. On the `shared`
+# wiring (agent 0's command moves agents 0 and 1), where the wanted joint move is often out of reach, it cut
+# the learnt loop's regret to the oracle over 50 episodes from 1.35 to 0.98 per agent and episode (3 seeds),
+# and changed nothing once the CPTs were learnt (last 10 episodes -20.19 against -20.18) or for the oracle.
+#
 # Not in this loop yet: updating the policy itself from the network (Step 6's "according to the reward" is
-# read as the network's structure and parameters; the team policy is fixed), and a wiring that changes
-# within a run (`WiredActuators(draw="episode")` draws one per episode; this loop learns one fixed wiring).
+# read as the network's structure and parameters; the team policy is fixed).
