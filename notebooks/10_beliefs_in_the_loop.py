@@ -140,9 +140,10 @@ gaps.T
 # bimodal and missed on skewed. On skewed the trained belief-fed policy does not flip its commands under
 # `do(p = 1)` (section 5's test on the trained seed-0 policy: the share of commands toward the landmark stays at
 # 0.63, its return drops to -44), while the oracle's drops to 0.14: mirrored actuators are a quarter of the
-# skewed episodes, and the belief only says so after a few steps. The bimodal-trained belief policy, run on the
-# skewed prior, does flip and returns -21.0 against -22.9 for the skewed-trained one on the same 40 episodes:
-# the decision summary means the same under both priors, so a prior curriculum is the next thing to measure.
+# skewed episodes, and the belief only says so after a few steps, so the flip is rarely worth learning. The
+# bimodal-trained belief policy does flip, but run on the same 48 skewed episodes it did no better than the
+# skewed-trained one (-23.0 against -22.6 per agent, mean of 3 seeds; none -24.7, oracle -21.3): training on
+# the other prior is not a fix by itself.
 
 # %%
 try:
