@@ -196,7 +196,8 @@ gcp.arc_optimisation_.undone[["action", "parent", "child", "reason"]]
 # ## 5. The full run (shipped): do the judges earn their place?
 #
 # The cells above are one dataset, and in quick mode a 200-iteration search. The full Figs 9-10 grid
-# (`bnrl bench structure --ship`, five seeds, 20,000 iterations) has RLSS_P and RLSS_CP on the same search
+# (`bnrl bench structure --ship`, five seeds, the RL defaults a user gets: at most 3,000 iterations with early
+# stopping, `bic_equal` on Gaussian and `nongauss` on non-Gaussian data) has RLSS_P and RLSS_CP on the same search
 # per seed, beside order search from a random order (`obs`, no RL and no judges), the exact eq. 11 optimum
 # and DirectLiNGAM. Each line below is one seed.
 
