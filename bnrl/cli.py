@@ -575,7 +575,7 @@ def control_cmd(
 def bench_marl(
     ctx: typer.Context,
     out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),
-    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random."),
+    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random, atma_agent, atma_entity (ATMA with agent-level or entity-wise attention; atma is the default attention)."),
     envs: str = typer.Option("spread,line,formation", "--envs", help="Comma-separated tasks."),
     seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
     episodes: int = typer.Option(5000, "--episodes", help="Training episodes per run."),

@@ -43,7 +43,9 @@ def test_results_helpers_doctests():
     import doctest
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("_results", BENCHMARKS / "_results.py")
+    # its own module name: a bench imported in-process by another test leaves the real ``_results`` in
+    # sys.modules, and doctest then finds no examples in this copy
+    spec = importlib.util.spec_from_file_location("_results_doctested", BENCHMARKS / "_results.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.results_dir(True) == module.results_dir(False) / "quick"
