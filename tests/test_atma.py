@@ -48,6 +48,38 @@ def test_eq15_16_is_scaled_dot_product_attention():
     torch.testing.assert_close(aggregate(attention_weights(q, k, 2.5), v)[0, 0, 0], wj @ v[0, 0])
 
 
+def test_attend_is_eqs15_17_and_skipping_the_weights_keeps_h():
+    torch.manual_seed(0)
+    q, k, v = torch.randn(2, 6, 3, 8), torch.randn(2, 6, 4, 8), torch.randn(2, 6, 4, 5)
+    torch.testing.assert_close(atma.attend(q, k, v, 1.7), aggregate(attention_weights(q, k, 1.7), v))
+    for heads in (1, 2):
+        att = atma.SetAttention(1, 8, 8, 8, heads=heads)
+        x = torch.randn(1, 5, 3, 8)
+        h, w = att(x, x)
+        h_fast, none = att(x, x, need_weights=False)
+        assert none is None and w.shape == (1, 5, 3, 3)
+        torch.testing.assert_close(h_fast, h)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_own_action_q_is_the_n_critic_passes_of_eq7(n):
+    """Q_i with agent i's action replaced (eq 7's pass i) for every i in one call equals n critic passes."""
+    torch.manual_seed(n)
+    S, d, A = 7, 6, 5
+    critic = ATMACritic(1, d, A, 8, 8)
+    obs, act = torch.randn(S, n, d), F.one_hot(torch.randint(A, (S, n)), A).float()
+    own = F.one_hot(torch.randint(A, (S, n)), A).float().requires_grad_()
+    fast = critic.own_action_q(obs, act, own)
+    agent = torch.arange(n).reshape(1, n, 1)
+    passes = torch.stack([critic(obs, torch.where(agent == i, own, act))[:, i] for i in range(n)], dim=-1)
+    torch.testing.assert_close(fast, passes, atol=1e-6, rtol=1e-5)
+    g_fast = torch.autograd.grad(fast.sum(), own)[0]
+    g_ref = torch.autograd.grad(passes.sum(), own)[0]
+    torch.testing.assert_close(g_fast, g_ref, atol=1e-6, rtol=1e-5)
+    with pytest.raises(ConfigError, match="shared critic"):
+        ATMACritic(n, d, A, 8, 8).own_action_q(obs, act, own)
+
+
 def test_heads_are_eq15_per_part():
     """heads=2: each half of Q o, K o, V o has its own eq 15 weights; h concatenates the halves."""
     torch.manual_seed(0)

@@ -156,6 +156,27 @@ def test_stacked_mlp_models_are_independent():
     torch.testing.assert_close(y[1], _mlp(net, 1, x[1]))
 
 
+def test_per_model_clip_and_polyak():
+    """Each stacked model's gradient is clipped on its own (one model: the whole tensor); Polyak is a lerp."""
+    from bnrl.marl.common import clip_grad_norm_per_model_, soft_update
+
+    for n_models in (1, 3):
+        net = StackedMLP(n_models, 4, 2, (5,))
+        grads = [torch.randn_like(p) * 3 for p in net.parameters()]
+        for p, g in zip(net.parameters(), grads, strict=True):
+            p.grad = g.clone()
+        clip_grad_norm_per_model_(net, 0.5)
+        for p, g in zip(net.parameters(), grads, strict=True):
+            for m in range(n_models):
+                norm = g[m].norm()
+                torch.testing.assert_close(p.grad[m], g[m] * min(1.0, 0.5 / float(norm)))
+    target, source = StackedMLP(2, 3, 2), StackedMLP(2, 3, 2)
+    before = [p.detach().clone() for p in target.parameters()]
+    soft_update(target, source, 0.25)
+    for t, b, s in zip(target.parameters(), before, source.parameters(), strict=True):
+        torch.testing.assert_close(t, 0.75 * b + 0.25 * s)
+
+
 def test_checkpoint_from_another_env_or_team_size(tmp_path):
     out = tmp_path / "run"
     train(tiny(out, episodes=2))

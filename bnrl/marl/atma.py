@@ -102,6 +102,7 @@ from bnrl.marl.common import (
     gumbel_softmax_action,
     load_checkpoint,
     log_round,
+    make_adam,
     make_episodes,
     make_eval_env,
     rng_state,
@@ -228,6 +229,13 @@ def aggregate(w: torch.Tensor, V_all: torch.Tensor) -> torch.Tensor:
     return w @ V_all
 
 
+def attend(q: torch.Tensor, K_all: torch.Tensor, V_all: torch.Tensor, kappa: float) -> torch.Tensor:
+    """Eqs 15-17 in one call, ``aggregate(attention_weights(q, K, kappa), V)``, through torch's fused
+    scaled-dot-product kernel (``scale = 1 / kappa``): the same function (tested equal), without building the
+    weights, for the training passes that never read them."""
+    return F.scaled_dot_product_attention(q, K_all, V_all, scale=1.0 / kappa)
+
+
 def _glorot(m: int, a: int, b: int) -> nn.Parameter:
     bound = math.sqrt(6.0 / (a + b))
     return nn.Parameter(torch.empty(m, a, b).uniform_(-bound, bound))
@@ -240,6 +248,7 @@ class SetAttention(nn.Module):
     model ``m`` only sees slice ``m``. No positional encoding: permuting ``x_set``'s rows leaves ``h`` as it is.
     ``heads > 1`` splits ``Q o``, ``K o``, ``V o`` into that many equal parts, each with its own eq 15 weights
     (``kappa = sqrt(d_k / heads)`` by default), and concatenates the parts of ``h``; ``w`` is then their mean.
+    ``need_weights=False`` returns ``w = None`` and computes ``h`` by :func:`attend`.
     """
 
     def __init__(self, n_models: int, d_in: int, d_k: int, d_v: int, kappa: float | None = None, heads: int = 1):
@@ -251,7 +260,8 @@ class SetAttention(nn.Module):
         self.heads = int(heads)
         self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k // heads)
 
-    def forward(self, x_query: torch.Tensor, x_set: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x_query: torch.Tensor, x_set: torch.Tensor,
+                need_weights: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         if self.Wq.shape[0] == 1:  # one model: plain matrix products (one GEMM each, not a batch of small ones)
             q, k, v = x_query @ self.Wq[0], x_set @ self.Wk[0], x_set @ self.Wv[0]
         else:
@@ -260,8 +270,12 @@ class SetAttention(nn.Module):
             v = torch.einsum("msjd,mdk->msjk", x_set, self.Wv)
         if self.heads > 1:  # (..., rows, H * d) -> (..., H, rows, d)
             q, k, v = (x.unflatten(-1, (self.heads, -1)).transpose(-2, -3) for x in (q, k, v))
+            if not need_weights:
+                return attend(q, k, v, self.kappa).transpose(-2, -3).flatten(-2), None
             w = attention_weights(q, k, self.kappa)
             return aggregate(w, v).transpose(-2, -3).flatten(-2), w.mean(dim=-3)
+        if not need_weights:
+            return attend(q, k, v, self.kappa), None
         w = attention_weights(q, k, self.kappa)
         return aggregate(w, v), w
 
@@ -309,7 +323,7 @@ class ATMAActor(nn.Module):
         lead, (n, d) = obs.shape[:-2], obs.shape[-2:]
         x = obs.reshape(-1, n, d)
         xq = _queries(x, self.n_models)
-        h, w = self.attention(xq, _sets(x, self.n_models))
+        h, w = self.attention(xq, _sets(x, self.n_models), need_weights=return_weights)
         logits = _unlayout(_mlp(self.fuse, torch.cat([xq, h], dim=-1)), self.n_models)
         logits = logits.reshape(*lead, n, -1)
         if return_weights:
@@ -338,9 +352,33 @@ class ATMACritic(nn.Module):
         M, S = self.n_models, x.shape[0]
         e = torch.relu(self.encode(_sets(x, M).reshape(M, S * n, -1))).reshape(M, S, n, -1)  # (M, S, n, E)
         eq = e if M == 1 else e[torch.arange(M), :, torch.arange(M)].unsqueeze(2)  # model i queries with e_i
-        c, _ = self.attention(eq, e)
+        c, _ = self.attention(eq, e, need_weights=False)
         q = _unlayout(_mlp(self.head, torch.cat([eq, c], dim=-1)), M)  # (S, n, 1)
         return q.reshape(*lead, n)
+
+    def own_action_q(self, obs: torch.Tensor, act: torch.Tensor, own_act: torch.Tensor) -> torch.Tensor:
+        """``Q_i(o, a_1..a'_i..a_n)`` for every i at once: agent i's action replaced by ``own_act[..., i, :]``,
+        every other agent's kept from ``act``; ``(S, n, d)``, ``(S, n, A)``, ``(S, n, A)`` -> ``(S, n)``.
+
+        Eq 7's n critic passes (one per learner, :func:`~bnrl.marl.common.actor_loss_eq7`) as one: in pass i
+        only ``e_i`` changes, so the other agents' embeddings, keys and values are computed once, and agent
+        i's key and value in its own pass are its replaced ones. The same function as ``forward`` on the n
+        joint actions (tested equal); shared weights only (``n_models == 1``).
+        """
+        if self.n_models != 1:
+            raise ConfigError("own_action_q needs shared critic weights (n_models == 1)")
+        n, att = obs.shape[-2], self.attention
+        e = torch.relu(_dense(self.encode, torch.cat([obs, act], dim=-1)))  # (S, n, E): buffer actions
+        e_own = torch.relu(_dense(self.encode, torch.cat([obs, own_act], dim=-1)))  # (S, n, E): a'_i
+        q = e_own @ att.Wq[0]  # (S, n, E): pass i's query is agent i's replaced embedding
+        mine = torch.eye(n, dtype=torch.bool)  # (n, n): in pass i, agent j == i is the replaced one
+        # eq 15's logits q_i . k_j with k_i = K e'_i in pass i (elementwise: faster than batches of 3x3 GEMMs)
+        s = torch.where(mine, (q * (e_own @ att.Wk[0])).sum(-1).unsqueeze(-1),
+                        (q.unsqueeze(-2) * (e @ att.Wk[0]).unsqueeze(-3)).sum(-1))  # (S, n, n)
+        w = torch.softmax(s / att.kappa, dim=-1)
+        c = ((w.masked_fill(mine, 0.0).unsqueeze(-1) * (e @ att.Wv[0]).unsqueeze(-3)).sum(-2)
+             + w.diagonal(dim1=-2, dim2=-1).unsqueeze(-1) * (e_own @ att.Wv[0]))  # eqs 16-17, (S, n, E)
+        return _dense(self.head, torch.cat([e_own, c], dim=-1)).squeeze(-1)
 
 
 def _dense(net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
@@ -492,6 +530,9 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
 
         def q_of(acts):
             return _own(critic.agents(summary, acts))
+    elif critic.n_models == 1 and batch["obs"].shape[0] == 1:  # shared critic, one minibatch for all learners
+        def q_of(acts):  # acts differ from the buffer's only in learner i's own slot: n passes in one
+            return critic.own_action_q(batch["obs"][0], batch["act"][0], _own(acts).transpose(0, 1)).T
     else:
         obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
 
@@ -522,8 +563,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     beliefs = belief_meta(cfg)
     actor, critic = _build(cfg, obs_dim, n_actions, beliefs["belief_size"])
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
+    actor_opt, critic_opt = make_adam(actor, cfg.lr), make_adam(critic, cfg.lr)
     buffer = ReplayBuffer(cfg.buffer_size, n, obs_dim, n_actions)
     log = EpisodeLog()
     start_episode, global_step, seconds = 0, 0, 0.0
@@ -571,7 +611,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
         ep_return = np.zeros((count, n))
         critic_losses, actor_losses = [], []
         for _ in range(cfg.max_cycles):
-            with torch.no_grad():
+            with torch.inference_mode():
                 act = sample_actions(actor(torch.from_numpy(obs))).numpy()  # every agent sees all o_j
             next_obs, rew, done = worlds.step(act)
             buffer.add_batch(obs, act, rew, next_obs, done)

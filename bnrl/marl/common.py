@@ -167,20 +167,27 @@ def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
     The original MADDPG clips each variable's gradient on its own (``tf.clip_by_norm`` per variable), not
     the global norm; for a :class:`StackedMLP` parameter ``(n_models, ...)`` that is one norm per slice.
     """
-    for p in module.parameters():
-        if p.grad is None:
-            continue
-        g = p.grad
-        norms = g.reshape(g.shape[0], -1).norm(dim=1)
-        scale = (max_norm / torch.clamp(norms, min=max_norm)).reshape(-1, *([1] * (g.dim() - 1)))
-        g.mul_(scale)
+    grads = [p.grad for p in module.parameters() if p.grad is not None]
+    single = [g for g in grads if g.shape[0] == 1]  # one model: the slice is the tensor, one fused call for all
+    if single:
+        norms = torch.stack(torch._foreach_norm(single))
+        torch._foreach_mul_(single, list((max_norm / torch.clamp(norms, min=max_norm)).unbind()))
+    for g in grads:
+        if g.shape[0] > 1:
+            norms = g.reshape(g.shape[0], -1).norm(dim=1)
+            g.mul_((max_norm / torch.clamp(norms, min=max_norm)).reshape(-1, *([1] * (g.dim() - 1))))
 
 
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """Polyak averaging: ``target <- (1 - tau) * target + tau * source``."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.lerp_(s, tau)
+    """Polyak averaging: ``target <- (1 - tau) * target + tau * source`` (one fused call for every tensor)."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam with torch's default settings, stepping every parameter tensor in one multi-tensor (``foreach``)
+    call rather than a Python loop over them: the same update rule, a fraction of the per-step overhead."""
+    return torch.optim.Adam(module.parameters(), lr=lr, foreach=True)
 
 
 def set_requires_grad(module: nn.Module, flag: bool) -> None:

@@ -71,6 +71,7 @@ from bnrl.marl.common import (
     gumbel_softmax_action,
     load_checkpoint,
     log_round,
+    make_adam,
     make_episodes,
     make_eval_env,
     rng_state,
@@ -239,8 +240,7 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
 
     actor, critic = _build(cfg, obs_dim, n_actions)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
+    actor_opt, critic_opt = make_adam(actor, cfg.lr), make_adam(critic, cfg.lr)
     buffer = ReplayBuffer(cfg.buffer_size, n, obs_dim, n_actions)
     log = EpisodeLog()
     start_episode, global_step, seconds = 0, 0, 0.0
@@ -280,7 +280,7 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
         ep_return = np.zeros((count, n))
         critic_losses, actor_losses = [], []
         for _ in range(cfg.max_cycles):
-            with torch.no_grad():  # actor j acts on agent j's input in every world: (n, count, in)
+            with torch.inference_mode():  # actor j acts on agent j's input in every world: (n, count, in)
                 x = torch.from_numpy(policy_inputs(obs, cfg.actor_obs)).transpose(0, 1)
                 act = sample_actions(actor(x)).T.numpy()
             next_obs, rew, done = worlds.step(act)
