@@ -340,3 +340,29 @@ def test_cli_train_with_beliefs_then_control_runs_it(tmp_path):
                            "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--hidden" in proc.stderr, proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_a_curriculum_draws_from_the_warm_up_prior_first_and_resumes_where_it_was(tmp_path):
+    from bnrl.envs.hidden import WARMUP_PRIOR
+    from bnrl.marl import atma
+
+    worlds = BeliefEpisodes("spread", 3, 25, 16, "skewed", "posterior", warmup=32)
+    drawn = []
+    for _ in range(3):
+        worlds.reset(16, seed=len(drawn))
+        drawn.append((worlds.prior, worlds.tracker.prior))
+    assert drawn == [(PRIORS[WARMUP_PRIOR],) * 2] * 2 + [(PRIORS["skewed"],) * 2]  # the posterior's prior too
+    same = BeliefEpisodes("spread", 3, 25, 16, WARMUP_PRIOR, "posterior", warmup=32)
+    same.reset(16, seed=0)
+    assert same.prior is PRIORS[WARMUP_PRIOR]
+    kw = dict(hidden_prior="skewed", beliefs="posterior", hidden_warmup=16, checkpoint_every=16)
+    whole = _tiny(atma, tmp_path / "whole", **kw)
+    atma.train(atma.ATMAConfig(**{**vars(atma.ATMAConfig(episodes=32, num_envs=16, out=str(tmp_path / "cut"),
+               progress=False, learning_starts=200, batch_size=32, update_every=25, hidden=16, **kw)),
+               "episodes": 16}))
+    resumed = _tiny(atma, tmp_path / "cut", **kw)  # the second half on the target prior, as in one go
+    pd.testing.assert_frame_equal(whole, resumed)
+    with pytest.raises(ConfigError, match="hidden_warmup must be an integer >= 0"):
+        _tiny(atma, tmp_path / "bad", hidden_prior="skewed", hidden_warmup=-1)
+    with pytest.raises(ConfigError, match="set hidden_prior too"):
+        _tiny(atma, tmp_path / "bad", hidden_warmup=16)

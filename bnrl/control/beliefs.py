@@ -322,13 +322,23 @@ class BeliefEpisodes:
     :class:`~bnrl.envs.hidden.BatchedHiddenFaults`, one seed per round. The posteriors restart with every
     episode (the factors are drawn anew) and are updated after every step from the raw observations and the
     commanded actions. ``factors`` is the current round's truth ``[count, n]`` (the oracle's features).
+
+    ``warmup``: a curriculum over the hidden factor's prior. The first ``warmup`` episodes draw the factors
+    from :data:`bnrl.envs.hidden.WARMUP_PRIOR` (bimodal: the factor decides the command in half of them, so
+    that reading the belief is worth learning), the later ones from ``prior``; the posteriors always use the
+    prior the episode was drawn from, so the beliefs stay exact. ``episodes_done`` counts the episodes
+    started (a resumed trainer sets it); a round of ``num_envs`` episodes draws from one prior, the one of its
+    first episode. A target that is the warm-up prior itself is not changed.
     """
 
-    def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int, prior, mode: str = "posterior"):
+    def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int, prior, mode: str = "posterior",
+                 warmup: int = 0):
         from bnrl.envs.batched import N_ACTIONS, obs_dim
+        from bnrl.envs.hidden import check_warmup
 
         self.task, self.n_agents, self.max_cycles, self.num_envs = task, n_agents, max_cycles, num_envs
         self.prior, self.mode = fault_prior(prior), check_beliefs(mode, prior)
+        self.target, self.warmup, self.episodes_done = self.prior, check_warmup(warmup), 0
         self.obs_dim, self.n_actions = obs_dim(task, n_agents) + belief_size(mode), N_ACTIONS
         self._env = None
         if num_envs == 1:
@@ -338,10 +348,13 @@ class BeliefEpisodes:
             self.agents = self._env.possible_agents
 
     def reset(self, count: int, seed: int) -> np.ndarray:
-        from bnrl.envs.hidden import BatchedHiddenFaults
+        from bnrl.envs.hidden import BatchedHiddenFaults, warmup_prior
         from bnrl.envs.mpe import stack_obs
 
+        self.prior = warmup_prior(self.target, self.episodes_done, self.warmup)
+        self.episodes_done += int(count)
         if self.num_envs == 1:
+            self._env.prior = self.prior
             raw = stack_obs(self._env.reset(seed=int(seed))[0], self.agents)[None]
             self.factors = self._env.factors[None]
         else:

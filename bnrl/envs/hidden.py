@@ -29,7 +29,8 @@ from bnrl.envs.mpe import check_env_name, make_env
 from bnrl.envs.uncertain import MIRROR, FaultyActuators
 from bnrl.errors import ConfigError
 
-__all__ = ["PRIORS", "BatchedHiddenFaults", "FaultPrior", "HiddenFaults", "fault_prior", "make_hidden_env"]
+__all__ = ["PRIORS", "WARMUP_PRIOR", "BatchedHiddenFaults", "FaultPrior", "HiddenFaults", "check_warmup", "fault_prior",
+           "make_hidden_env", "warmup_prior"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,25 @@ PRIORS: dict[str, FaultPrior] = {
                                    "actuators are mirrored more often than not; commanding straight pays on "
                                    "average, inferring the factor pays in the faulty episodes"),
 }
+
+
+#: The prior a training curriculum starts from (``warmup`` of the trainers' hidden-factor episodes,
+#: :class:`bnrl.control.beliefs.BeliefEpisodes`): the one on which the factor decides the command most often.
+WARMUP_PRIOR = "bimodal"
+
+
+def check_warmup(warmup) -> int:
+    """``warmup`` (episodes drawn from :data:`WARMUP_PRIOR` first) if it is an integer >= 0; else ConfigError."""
+    if isinstance(warmup, bool) or not isinstance(warmup, int | np.integer) or warmup < 0:
+        raise ConfigError(f"hidden_warmup must be an integer >= 0 (episodes drawn from the {WARMUP_PRIOR} prior "
+                          f"before the target prior), got {warmup!r}")
+    return int(warmup)
+
+
+def warmup_prior(target, episode: int, warmup: int) -> FaultPrior:
+    """The prior episode ``episode`` (0-based) draws its factors from under a ``warmup``-episode curriculum:
+    :data:`WARMUP_PRIOR` before ``warmup``, ``target`` from then on."""
+    return fault_prior(WARMUP_PRIOR) if episode < warmup else fault_prior(target)
 
 
 def fault_prior(prior) -> FaultPrior:

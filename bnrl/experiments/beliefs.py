@@ -13,6 +13,14 @@ Variants, with the same training budget (``episodes``) and seeds, on spread:
   ``A_i -> M_i`` learnt across episodes, one Thompson draw per episode, ``command_table``) on top of plain
   ATMA trained for ``episodes`` on the fault-free task, run for ``episodes`` on the hidden-factor task.
 
+Curriculum (``warmup``, default the first third of ``episodes``): every trained variant on a prior other than
+bimodal first trains on episodes whose factors are drawn from the bimodal prior (where the factor decides the
+command in half of them, so that reading it is worth learning), then on its own prior; its final window lies
+wholly on its own prior. Why: on the skewed prior, mirrored actuators are rare and the belief says so only
+after a few steps, and the belief-fed policy trained on skewed alone learnt to ignore its belief (under
+``do(p = 1)`` it kept commanding toward the landmark), where the oracle, whose feature is clean from the first
+step, did not. On bimodal the curriculum is nothing (:func:`cell_warmup`).
+
 The final return is the mean per-agent return of the last ``final_window(episodes)`` episodes (500 of
 5,000, or the last tenth), as in the MARL benchmark. All variants act by sampling from their policy, as
 while training. ``gap_closed = (R_beliefs - R_none) / (R_oracle - R_none)``, peers of the same prior and run;
@@ -52,7 +60,16 @@ def _atma_config(**kw):
     return ATMAConfig(threads=1, progress=False, **kw)
 
 
-def _train_variant(variant: str, prior: str, seed: int, episodes: int, n_agents: int, num_envs: int, out: Path):
+def cell_warmup(prior, warmup: int) -> int:
+    """The curriculum a cell on ``prior`` gets: ``warmup`` episodes from the warm-up prior first, none where
+    ``prior`` is the warm-up prior itself (the curriculum would change nothing, and the runs stay the same)."""
+    from bnrl.envs.hidden import WARMUP_PRIOR
+
+    return 0 if prior is None or prior == WARMUP_PRIOR else int(warmup)
+
+
+def _train_variant(variant: str, prior: str, seed: int, episodes: int, n_agents: int, num_envs: int, out: Path,
+                   warmup: int = 0):
     common = dict(env="spread", n_agents=n_agents, seed=seed, episodes=episodes, num_envs=num_envs, out=str(out))
     if variant == "maddpg_beliefs":
         from dataclasses import asdict
@@ -61,12 +78,12 @@ def _train_variant(variant: str, prior: str, seed: int, episodes: int, n_agents:
 
         schedule = {k: asdict(_atma_config())[k] for k in SCHEDULE_FIELDS}
         return train(MADDPGConfig(**common, hidden_prior=prior, beliefs="posterior", threads=1, progress=False,
-                                  **schedule))
+                                  hidden_warmup=warmup, **schedule))
     from bnrl.marl.atma import train
 
     if variant == "atma_plain":
         return train(_atma_config(**common))
-    return train(_atma_config(**common, hidden_prior=prior, beliefs=VARIANT_BELIEFS[variant]))
+    return train(_atma_config(**common, hidden_prior=prior, beliefs=VARIANT_BELIEFS[variant], hidden_warmup=warmup))
 
 
 def thompson_commands(policy_run, prior, episodes: int, seed: int = 0, num_envs: int = 16,
@@ -153,12 +170,14 @@ def beliefs_cell(cell: dict) -> dict:
     done = out / "result.json"
     keys = ("final_return", "first_return", "coverage", "coverage_last", "seconds")
     summary = SUMMARY if VARIANT_BELIEFS.get(variant, "none") != "none" else None  # what its beliefs are
+    warmup = cell_warmup(prior, int(cell.get("warmup", 0))) if variant in VARIANT_BELIEFS else 0
     if done.exists():
         result = json.loads(done.read_text())
         if result.get("summary", "mean_sd" if summary else None) != summary:
             raise ConfigError(f"{out} holds a run whose beliefs were summarised as {result.get('summary', 'mean_sd')!r}, "
                               f"not {summary!r} (bnrl.control.beliefs.SUMMARY); use another --out")
-        if (result.get("episodes"), result.get("n_agents"), result.get("num_envs")) == (episodes, n_agents, num_envs):
+        if (result.get("episodes"), result.get("n_agents"), result.get("num_envs"), result.get("warmup", 0)) == (
+                episodes, n_agents, num_envs, warmup):
             return {k: result.get(k, float("nan")) for k in keys}
     t0 = time.perf_counter()
     if variant == "thompson_commands":
@@ -166,12 +185,12 @@ def beliefs_cell(cell: dict) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_frame(log, out / "log.csv", index=False)
     else:
-        log = _train_variant(variant, prior, seed, episodes, n_agents, num_envs, out)
+        log = _train_variant(variant, prior, seed, episodes, n_agents, num_envs, out, warmup)
     from bnrl.experiments.marl import final_window
 
     w = final_window(episodes)
     result = {"variant": variant, "prior": prior, "seed": seed, "summary": summary, "episodes": episodes, "n_agents": n_agents,
-              "num_envs": num_envs, "final_window": w, "final_return": float(log["return"].tail(w).mean()),
+              "num_envs": num_envs, "warmup": warmup, "final_window": w, "final_return": float(log["return"].tail(w).mean()),
               "first_return": float(log["return"].head(w).mean()), "coverage": float("nan"),
               "coverage_last": float("nan")}
     if variant in VARIANT_BELIEFS:  # the command correction's own commands are not a policy's: no calibration
@@ -204,20 +223,25 @@ def _check(variants, priors, seeds, episodes) -> None:
 def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), seeds=(0, 1, 2),
                           episodes: int = 3000, n_agents: int = 3, num_envs: int = 16, backend: str = "local",
                           jobs: int = 2, address: str | None = None, progress: bool = True,
-                          calibration_episodes: int = 64):
+                          calibration_episodes: int = 64, warmup: int | None = None):
     """Every variant x prior x seed (resumable under ``out``); writes ``out/summary.csv`` (one row per
     variant, prior and seed), ``out/gaps.csv`` (per prior: the gap and the share each variant closes) and
     ``out/curves.csv``; returns ``(summary, gaps)``. ``calibration_episodes``: episodes behind each trained
-    variant's belief coverage."""
+    variant's belief coverage. ``warmup`` (default a third of ``episodes``): the curriculum of every trained
+    variant on a prior other than the warm-up one (:func:`cell_warmup`; the plain ATMA under
+    ``thompson_commands`` trains on the fault-free task and gets none)."""
     from bnrl.experiments.grid import grid, run_grid
 
     variants, priors, seeds = list(variants), list(priors), [int(s) for s in seeds]
     _check(variants, priors, seeds, episodes)
+    from bnrl.envs.hidden import check_warmup
+
+    warmup = episodes // 3 if warmup is None else check_warmup(warmup)
     out, root = Path(out), Path(out) / "runs"
     from bnrl.control.beliefs import SUMMARY
 
     base = {"episodes": episodes, "n_agents": n_agents, "num_envs": num_envs, "root": str(root),
-            "calibration_episodes": int(calibration_episodes), "summary": SUMMARY}
+            "calibration_episodes": int(calibration_episodes), "summary": SUMMARY, "warmup": warmup}
     trained = [v for v in variants if v != "thompson_commands"]
     cells = [{**c, **base} for c in grid(variant=trained, prior=priors, seed=seeds)]
     if "thompson_commands" in variants:  # stage 1 also trains the plain ATMA the command correction sits on

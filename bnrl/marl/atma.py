@@ -193,6 +193,9 @@ class ATMAConfig:
     beliefs: str = "none"
     """what is appended to each agent's observation: none, posterior (the exact posterior's mean and sd of
     its fault probability, bnrl.control.beliefs) or oracle (the true factor and 0)"""
+    hidden_warmup: int = 0
+    """a curriculum: the first hidden_warmup episodes draw the factors from bnrl.envs.hidden.WARMUP_PRIOR
+    (bimodal), the rest from hidden_prior (bnrl.control.beliefs.BeliefEpisodes)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/atma"
@@ -577,7 +580,8 @@ def train(config: ATMAConfig) -> pd.DataFrame:
                 f"{layout_of(trained, n, beliefs['belief_size'])}, but the config asks for "
                 f"attention={cfg.attention!r} on {layout_of(cfg, n, beliefs['belief_size'])}; use a new out "
                 f"folder (or attention={trained.attention!r})")
-        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "entity_layers",
+        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "hidden_warmup",
+                    "entity_layers",
                     "entity_heads"):
             if getattr(trained, key) != getattr(cfg, key):
                 raise ConfigError(f"checkpoint {ckpt_path} has {key}={getattr(trained, key)!r}, config has "
@@ -588,6 +592,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
             module.load_state_dict(state[key])
         set_rng_state(rng, state["rng"])
         start_episode, global_step, seconds = state["episode"], state["global_step"], state["seconds"]
+        worlds.episodes_done = start_episode  # where a hidden-factor curriculum resumes (BeliefEpisodes)
 
     def checkpoint(episode: int) -> None:
         save_checkpoint(ckpt_path, {

@@ -65,7 +65,7 @@ class ReplayBuffer:
     def __init__(self, capacity: int, n_agents: int, obs_dim: int, n_actions: int):
         self.capacity, self.n_agents, self.obs_dim, self.n_actions = int(capacity), n_agents, obs_dim, n_actions
         self.obs = np.zeros((self.capacity, n_agents, obs_dim), np.float32)
-        self.next_obs = np.zeros_like(self.obs)
+        self.next_obs = np.zeros((self.capacity, n_agents, obs_dim), np.float32)  # lazily paged, as obs
         self.act = np.zeros((self.capacity, n_agents), np.int64)
         self.rew = np.zeros((self.capacity, n_agents), np.float32)
         self.done = np.zeros((self.capacity, n_agents), np.float32)
@@ -267,6 +267,12 @@ def check_trainer_config(cfg: Any, int_fields: tuple[str, ...]) -> None:
         if cfg.hidden_prior is not None:
             fault_prior(cfg.hidden_prior)
         check_beliefs(cfg.beliefs, cfg.hidden_prior)
+    if getattr(cfg, "hidden_warmup", 0):
+        from bnrl.envs.hidden import check_warmup
+
+        check_warmup(cfg.hidden_warmup)
+        if cfg.hidden_prior is None:
+            raise ConfigError("hidden_warmup is a curriculum over the hidden factor's prior: set hidden_prior too")
 
 
 # --- collecting episodes ----------------------------------------------------------------------------------
@@ -341,7 +347,8 @@ def make_episodes(cfg: Any):
         return ParallelEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs)
     from bnrl.control.beliefs import BeliefEpisodes
 
-    return BeliefEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs, cfg.hidden_prior, cfg.beliefs)
+    return BeliefEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs, cfg.hidden_prior, cfg.beliefs,
+                          getattr(cfg, "hidden_warmup", 0))
 
 
 def belief_meta(cfg: Any) -> dict[str, Any]:

@@ -136,6 +136,9 @@ class MADDPGConfig:
     beliefs: str = "none"
     """what is appended to each agent's observation: none, posterior (the exact posterior's mean and sd of
     its fault probability, bnrl.control.beliefs) or oracle (the true factor and 0)"""
+    hidden_warmup: int = 0
+    """a curriculum: the first hidden_warmup episodes draw the factors from bnrl.envs.hidden.WARMUP_PRIOR
+    (bimodal), the rest from hidden_prior (bnrl.control.beliefs.BeliefEpisodes)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/maddpg"
@@ -247,7 +250,7 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
 
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
-        for key in ("actor_obs", "hidden", "hidden_prior", "beliefs"):
+        for key in ("actor_obs", "hidden", "hidden_prior", "beliefs", "hidden_warmup"):
             if state["config"].get(key, getattr(MADDPGConfig(), key)) != getattr(cfg, key):
                 raise ConfigError(f"checkpoint {ckpt_path} has {key}={state['config'][key]!r}, config has "
                                   f"{getattr(cfg, key)!r}; use a new out folder")
@@ -257,6 +260,7 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
             module.load_state_dict(state[key])
         set_rng_state(rng, state["rng"])
         start_episode, global_step, seconds = state["episode"], state["global_step"], state["seconds"]
+        worlds.episodes_done = start_episode  # where a hidden-factor curriculum resumes (BeliefEpisodes)
 
     def checkpoint(episode: int) -> None:
         save_checkpoint(ckpt_path, {
