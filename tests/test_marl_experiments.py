@@ -66,3 +66,52 @@ def test_grid_passes_num_envs_to_the_trainers(tmp_path):
     assert load_checkpoint(tmp_path / "cli")["config"]["num_envs"] == 3
     bad = CliRunner().invoke(app, ["train", "--episodes", "3", "--num-envs", "0", "--out", str(tmp_path / "bad")])
     assert bad.exit_code != 0 and "num_envs" in (bad.output + str(bad.exception))
+
+
+def test_interval_and_claims_table():
+    import numpy as np
+    from scipy import stats
+
+    from bnrl.experiments.marl import claims_table, mean_interval
+
+    x = [1.0, 2.0, 4.0]
+    low, high = mean_interval(x)
+    half = stats.t.ppf(0.975, 2) * np.std(x, ddof=1) / np.sqrt(3)
+    assert np.isclose(low, np.mean(x) - half) and np.isclose(high, np.mean(x) + half)
+    assert all(v != v for v in mean_interval([1.0]))  # NaN: one seed has no interval
+    rows = [{"env": "line", "algo": a, "seed": s, "final_return": base + 0.1 * s}
+            for a, base in (("atma", -8.0), ("maddpg", -10.0), ("maddpg_sched", -8.05), ("random", -22.0))
+            for s in range(4)]
+    table = claims_table(pd.DataFrame(rows)).set_index("better").loc[["atma"]].set_index("worse")
+    assert table.loc["maddpg", "holds"] and not table.loc["maddpg", "reversed"]
+    assert np.isclose(table.loc["maddpg", "difference"], 2.0)
+    assert not table.loc["maddpg_sched", "holds"]  # 0.05 apart with the same spread: not shown
+    assert claims_table(pd.DataFrame(rows[:4] + rows[4:5])).empty  # MADDPG with one seed: no test
+
+
+def test_random_floor_is_batched_and_seeded():
+    import numpy as np
+
+    from bnrl.envs.mpe import random_policy_episode_returns
+    from bnrl.experiments.marl import random_returns
+
+    a, b = random_returns("spread", 1500, seed=0, chunk=700), random_returns("spread", 1500, seed=0, chunk=700)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (1500,) and not np.array_equal(a, random_returns("spread", 1500, seed=1, chunk=700))
+    mpe2 = random_policy_episode_returns("spread", 200, seed=0)  # the same quantity, one mpe2 world at a time
+    assert abs(a.mean() - mpe2.mean()) < 4 * np.hypot(a.std() / np.sqrt(1500), mpe2.std() / np.sqrt(200))
+
+
+def test_a_finished_cell_of_another_schedule_is_retrained(tmp_path):
+    import json
+
+    from bnrl.experiments.marl import marl_cell, run_dir, schedule_of
+
+    cell = {"algo": "maddpg_sched", "env": "line", "seed": 0, "episodes": 2, "n_agents": 3, "root": str(tmp_path)}
+    marl_cell(cell)
+    done = run_dir(tmp_path, "maddpg_sched", "line", 3, 0) / "result.json"
+    result = json.loads(done.read_text())
+    assert result["schedule"] == schedule_of("atma") and schedule_of("random") == {}
+    result["schedule"], result["final_return"] = {"batch_size": 1}, 123.0  # as if trained on another schedule
+    done.write_text(json.dumps(result))
+    assert marl_cell(cell)["final_return"] != 123.0

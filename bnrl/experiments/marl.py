@@ -13,6 +13,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from bnrl.io import atomic_write_frame, atomic_write_text
@@ -37,12 +38,32 @@ def run_dir(root, algo: str, env: str, n_agents: int, seed: int) -> Path:
     return Path(root) / (f"{algo}_{env}_s{seed}" if n_agents == 3 else f"{algo}_{env}_n{n_agents}_s{seed}")
 
 
+def random_returns(env: str, episodes: int, seed: int, n_agents: int = 3, max_cycles: int = 25,
+                   chunk: int = 1000) -> np.ndarray:
+    """Per-episode return (mean over agents) of uniformly random actions, ``chunk`` episodes at a time in
+    :class:`bnrl.envs.batched.BatchedMPE` (mpe2's physics and rewards, tested equal): the grid's ``random``
+    floor, the same quantity as :func:`bnrl.envs.mpe.random_policy_episode_returns` (which steps one mpe2 world
+    at a time) from another random stream."""
+    import torch
+
+    from bnrl.envs.batched import N_ACTIONS, BatchedMPE
+
+    rng, out = np.random.default_rng(seed), []
+    for first in range(0, episodes, chunk):
+        count = min(chunk, episodes - first)
+        worlds = BatchedMPE(env, n_agents, count, seed=int(rng.integers(2**31 - 1)), max_cycles=max_cycles)
+        worlds.reset()
+        total = np.zeros(count)
+        for _ in range(max_cycles):
+            acts = torch.from_numpy(rng.integers(N_ACTIONS, size=(count, n_agents)))
+            total += worlds.step(acts)[1].numpy().mean(axis=1)
+        out.append(total)
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Path, num_envs: int) -> pd.DataFrame:
     if algo == "random":
-        from bnrl.envs.mpe import random_policy_episode_returns
-
-        frame = pd.DataFrame({"episode": range(episodes),
-                              "return": random_policy_episode_returns(env, episodes, seed, n_agents)})
+        frame = pd.DataFrame({"episode": range(episodes), "return": random_returns(env, episodes, seed, n_agents)})
         atomic_write_frame(frame, out / "log.csv", index=False)
         return frame
     extra = dict(ATMA_VARIANTS.get(algo, {}))
@@ -62,6 +83,20 @@ def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Pa
                         num_envs=num_envs, progress=False, **extra))
 
 
+def schedule_of(algo: str) -> dict:
+    """The update schedule a grid cell of ``algo`` trains with (empty for ``random``): a finished cell is reused
+    only if its schedule is the one the trainers' defaults give now."""
+    from dataclasses import asdict
+
+    if algo == "random":
+        return {}
+    from bnrl.marl.atma import ATMAConfig
+    from bnrl.marl.maddpg import MADDPGConfig
+
+    cfg = asdict(ATMAConfig() if algo in ATMA_VARIANTS or algo == "maddpg_sched" else MADDPGConfig())
+    return {k: cfg[k] for k in SCHEDULE_FIELDS}
+
+
 def marl_cell(cell: dict) -> dict:
     """Train (or resume, or reuse) one run and return its final and first-window returns and its cost."""
     import torch
@@ -73,13 +108,14 @@ def marl_cell(cell: dict) -> dict:
     done = out / "result.json"
     if done.exists():
         result = json.loads(done.read_text())
-        if (result.get("episodes"), result.get("n_agents"), result.get("num_envs", 1)) == (episodes, n, num_envs):
+        if ((result.get("episodes"), result.get("n_agents"), result.get("num_envs", 1)) == (episodes, n, num_envs)
+                and result.get("schedule", schedule_of(algo)) == schedule_of(algo)):
             return {k: result.get(k, float("nan")) for k in ("final_return", "first_return", "seconds", "cpu_seconds")}
     t0, c0 = time.perf_counter(), time.process_time()
     log = _train(algo, env, n, seed, episodes, out, num_envs)
     w = final_window(episodes)
     result = {"algo": algo, "env": env, "n_agents": n, "seed": seed, "episodes": episodes, "num_envs": num_envs,
-              "final_window": w,
+              "final_window": w, "schedule": schedule_of(algo),
               "final_return": float(log["return"].tail(w).mean()), "first_return": float(log["return"].head(w).mean()),
               "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
     atomic_write_text(done, json.dumps(result, indent=1))
@@ -104,18 +140,61 @@ def episodes_to_threshold(curve: pd.Series, threshold: float) -> float:
     return float(hit[0]) if len(hit) else float("nan")
 
 
+def mean_interval(values, level: float = 0.95) -> tuple[float, float]:
+    """Student-t interval of the mean of ``values`` (seeds): ``mean -+ t_{(1+level)/2, n-1} sd / sqrt(n)``;
+    NaN with fewer than two values."""
+    from scipy import stats
+
+    x = np.asarray(values, float)
+    if len(x) < 2:
+        return float("nan"), float("nan")
+    half = stats.t.ppf((1 + level) / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    return float(x.mean() - half), float(x.mean() + half)
+
+
 def summarize_marl(root, frame: pd.DataFrame) -> pd.DataFrame:
-    """Per (env, algo): final return mean/sd over seeds, wall and CPU seconds, and episodes until the
-    seed-mean curve reaches MADDPG's final return on that task (the paper's convergence-speed claim)."""
+    """Per (env, algo): final return mean, sd and 95% t-interval over seeds, wall and CPU seconds, and episodes
+    until the seed-mean curve reaches MADDPG's final return on that task (the paper's convergence-speed claim)."""
     rows = []
     cur = curves(root, frame)
     for (env, algo), runs in frame.groupby(["env", "algo"]):
         maddpg = frame[(frame.env == env) & (frame.algo == "maddpg")]
         threshold = maddpg.final_return.mean() if len(maddpg) else float("nan")
+        low, high = mean_interval(runs.final_return)
         rows.append({"env": env, "algo": algo, "seeds": len(runs), "final_return": runs.final_return.mean(),
                      "final_return_sd": runs.final_return.std(ddof=1) if len(runs) > 1 else 0.0,
+                     "final_return_ci_low": low, "final_return_ci_high": high,
                      "seconds": runs.seconds.mean(), "cpu_seconds": runs.cpu_seconds.mean(),
                      "episodes_to_maddpg_final": episodes_to_threshold(cur[(env, algo)].mean(axis=1), threshold)})
+    return pd.DataFrame(rows)
+
+
+CLAIMS = (("atma", "maddpg", "Figs 11-13: ATMA ends above MADDPG"),
+          ("atma", "maddpg_sched", "ATMA's attention beats MADDPG's networks on the same schedule"),
+          ("maddpg_sched", "maddpg", "ATMA's schedule alone lifts MADDPG"),
+          ("atma", "random", "ATMA learns (beats random)"))
+"""(better, worse, what it says): the comparisons :func:`claims_table` tests on every task."""
+
+
+def claims_table(frame: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Each of :data:`CLAIMS` on each task: the difference of seed-mean final returns ``better - worse``, its
+    Welch t-interval at ``level`` and ``holds`` = the interval lies above 0 (``reversed``: below 0). Pairs
+    with an algorithm missing from ``frame`` or fewer than two seeds of either are left out."""
+    from scipy import stats
+
+    rows = []
+    for env, part in frame.groupby("env"):
+        for better, worse, claim in CLAIMS:
+            a = part.loc[part.algo == better, "final_return"].to_numpy(float)
+            b = part.loc[part.algo == worse, "final_return"].to_numpy(float)
+            if len(a) < 2 or len(b) < 2:
+                continue
+            test = stats.ttest_ind(a, b, equal_var=False)
+            ci = test.confidence_interval(level)
+            rows.append({"env": env, "claim": claim, "better": better, "worse": worse, "seeds": min(len(a), len(b)),
+                         "difference": float(a.mean() - b.mean()), "ci_low": float(ci.low),
+                         "ci_high": float(ci.high), "p_value": float(test.pvalue), "holds": bool(ci.low > 0),
+                         "reversed": bool(ci.high < 0)})
     return pd.DataFrame(rows)
 
 
@@ -161,7 +240,8 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
                        n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
                        progress: bool = True, transfer_sizes=(), num_envs: int = NUM_ENVS
                        ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv`` and ``returns_<env>.png`` under ``out``.
+    """The Figs 11-13 grid; writes ``results.csv``, ``summary.csv``, ``claims.csv`` (:func:`claims_table`) and
+    ``returns_<env>.png`` under ``out``.
 
     ``transfer_sizes`` (e.g. ``(4, 5, 6)``): every ATMA algorithm of ``algos`` is also trained at each of
     these team sizes (first seed, every task), in the same grid, and ``transfer.csv`` compares the N-agent
@@ -190,6 +270,7 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
     frame = frame[frame.n_agents == n_agents]
     summary = summarize_marl(root, frame)
     atomic_write_frame(summary, out / "summary.csv", index=False)
+    atomic_write_frame(claims_table(frame), out / "claims.csv", index=False)
     for env in envs:
         ax = plot_returns(root, frame, env)
         ax.figure.savefig(out / f"returns_{env}.png", dpi=120, bbox_inches="tight")
