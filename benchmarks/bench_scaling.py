@@ -14,7 +14,10 @@ Every (method, d, noise, seed) cell runs in its own process; one that passes ``-
 and recorded as ``status = timeout``. Finished cells are written atomically to ``OUT/cells/<key>.json`` and
 skipped on a re-run; a timed-out cell is retried only with a larger ``--timeout``, a failed one always.
 Writes ``OUT/results.csv`` and prints SHD (with the empty graph's), seconds, and each method's time as a ratio
-to DAGMA's in the same run.
+to DAGMA's in the same run. For the order search it also writes ``OUT/attribution.csv``, which part finds
+what (:func:`attribution`): the SHD of the RL policy's best sampled order's DAG (``shd_order``), after the
+polish's climb (``shd_polish``, RLSS's output), after the 0.3 cut (RLSS_P) and the judges (RLSS_CP), with the
+search's and the polish's seconds; the peer's ``shd_search`` / ``shd`` / ``climbs`` sit beside them.
 
 Usage: ``python benchmarks/bench_scaling.py [--d 20 50 100] [--seeds 0] [--noises gaussian nongaussian]
 [--methods rlss rlss_p rlss_cp dagma orders_restart] [--timeout 1800] [--iterations N] [--patience N|off]
@@ -105,6 +108,45 @@ def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int, report_on
     return frame
 
 
+def attribution(out: Path, frame: pd.DataFrame) -> pd.DataFrame:
+    """Which part finds what, per (d, noise, seed) searched over orders: read from the shared search checkpoint
+    (``OUT/searches``) the policy's best order's DAG before and after the polish, scored against the truth."""
+    import networkx as nx
+    import torch
+
+    from bnrl.experiments.structure import benchmark_data
+    from bnrl.graphs import structure_metrics
+
+    rows = []
+    ok = frame[frame.status == "ok"] if len(frame) else frame
+    for (d, noise, seed, n, p), _ in ok[ok.method.isin(RL)].groupby(["d", "noise", "seed", "n", "edge_prob"]):
+        for path in sorted((out / "searches").glob(f"{noise}_{seed}_*_{d}_{n}_{p}.pt")):
+            state = torch.load(path, weights_only=False)["state"]
+            if "order_edges" not in state:
+                continue  # a graph search, or one made before the polish existed
+            truth = benchmark_data(noise, int(seed), d=int(d), n=int(n), edge_prob=float(p)).dag
+            nodes = list(truth.nodes)
+
+            def shd(edges, nodes=nodes, truth=truth) -> int:
+                g = nx.DiGraph([(nodes[a], nodes[b]) for a, b in edges])
+                g.add_nodes_from(nodes)
+                return int(structure_metrics(g, truth)["shd"])
+
+            cell = ok[(ok.d == d) & (ok.noise == noise) & (ok.seed == seed)].set_index("method")
+            get = lambda m, col, cell=cell: cell.at[m, col] if m in cell.index and col in cell else None  # noqa: E731
+            rows.append({"d": d, "noise": noise, "seed": seed, "n_iter": state["iteration"],
+                         "shd_order": shd(state["order_edges"]), "shd_polish": shd(state["graph_edges"]),
+                         "shd_rlss_p": get("rlss_p", "shd"), "shd_rlss_cp": get("rlss_cp", "shd"),
+                         "search_seconds": state["seconds"] - state.get("polish_seconds", 0.0),
+                         "polish_seconds": state.get("polish_seconds"),
+                         "peer_shd_search": get(PEER, "shd_search"), "peer_shd": get(PEER, "shd"),
+                         "peer_climbs": get(PEER, "climbs"), "shd_empty": truth.number_of_edges()})
+    table = pd.DataFrame(rows)
+    if len(table):
+        atomic_write_frame(table, out / "attribution.csv", index=False)
+    return table
+
+
 def _table(frame: pd.DataFrame, value: str, title: str) -> None:
     if value in frame and frame[value].notna().any():
         print(f"{title}:")
@@ -184,6 +226,10 @@ def main() -> None:
         if "dagma" in secs.index:
             print("seconds / DAGMA's (same run):")
             print((secs / secs.loc["dagma"]).round(2).to_string())
+        parts = attribution(args.out, frame)
+        if len(parts):
+            print("which part finds what (SHD: the policy's best order, + polish, + 0.3 cut, + judges; the peer):")
+            print(parts.round(1).to_string(index=False))
 
 
 if __name__ == "__main__":

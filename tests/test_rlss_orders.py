@@ -114,6 +114,26 @@ def test_order_search_finds_the_generating_graph_and_resumes(gauss, tmp_path):
     assert resumed.order_ == again.order_ and resumed.n_iter_ == 120
 
 
+def test_the_polish_climbs_the_best_order(tmp_path):
+    # one iteration: the sampled order is poor, so the climb has work to do
+    ds = make_benchmark(d=8, n=1000, edge_prob=0.4, noise="nongaussian", seed=1)
+    opts = dict(score="nongauss", n_iterations=1, patience=None, seed=0, **SMALL)
+    ckpt = tmp_path / "polish.pt"
+    raw = RLSS(order_polish=False, **opts).fit(ds.data)
+    assert set(raw.graph_.edges) == set(raw.order_graph_.edges)
+    polished = RLSS(**opts).fit(ds.data, checkpoint=ckpt)
+    assert set(polished.order_graph_.edges) == set(raw.graph_.edges) and polished.order_ == raw.order_
+    assert polished.score_ < polished.score_object_.score(polished.order_graph_) - 1.0
+    assert shd(polished.graph_, ds.dag) < shd(polished.order_graph_, ds.dag)
+    assert polished.polish_seconds_ > 0
+    # the shared checkpoint keeps the polished graph; a run without the polish reads its own graph off
+    assert set(RLSS(**opts).fit(ds.data, checkpoint=ckpt).graph_.edges) == set(polished.graph_.edges)
+    assert set(RLSS(order_polish=False, **opts).fit(ds.data, checkpoint=ckpt).graph_.edges) == \
+        set(raw.graph_.edges)
+    with pytest.raises(ConfigError, match="order_polish"):
+        RLSSConfig(order_polish="yes").validate()
+
+
 def test_patience_and_time_budget_stop_the_order_search(gauss):
     m = RLSS(score="bic_equal", n_iterations=5000, patience=20, seed=0, **SMALL).fit(gauss.data)
     assert m.stop_reason_ == "patience" and m.n_iter_ < 5000
@@ -173,6 +193,8 @@ def test_bench_scaling_smoke(tmp_path):
     assert (out / "results.csv").exists()
     text = (out / "results.csv").read_text()
     assert "shd_empty" in text and np.all([k in text for k in ("rlss_p", "dagma")])
+    parts = (out / "attribution.csv").read_text()  # which part finds what: the search, the polish, the peer
+    assert np.all([k in parts for k in ("shd_order", "shd_polish", "shd_rlss_p", "peer_shd", "polish_seconds")])
 
 
 def test_checkpoint_of_one_search_kind_is_refused_by_the_other(gauss, tmp_path):

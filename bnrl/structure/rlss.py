@@ -92,7 +92,8 @@ _ENCODERS = ("attention", "mlp")
 _CHECKPOINT_VERSION = 1
 # Options that may change between an interrupted run and its resumption (they do not alter the search path).
 _RESUMABLE = ("n_iterations", "time_budget_s", "patience", "certify", "checkpoint_every", "progress", "threads",
-              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts")
+              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts",
+              "order_polish")
 # (the prune_* options act after the search, so RLSS, RLSS_P and RLSS_CP can share one search checkpoint)
 _ORDER_OPTIONS = ("search", "orders_from_d", "order_reward_rows")
 
@@ -208,8 +209,8 @@ class RLSSConfig:
     nodes, majorise-minimise rounds of it, :func:`~bnrl.structure.ordering.order_search_equal`). ``"auto"``
     (default): ``"order"``, for every score: arc moves stall on score plateaus, and with the early-stopped
     default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (issue 15); after an
-    order search (``search``) ``"remove"``, Sec 4.2's cut: the order is already searched, and a climb over
-    orders at d = 100 costs minutes."""
+    order search (``search``) ``"remove"``, Sec 4.2's cut: the order is already searched and climbed
+    (``order_polish``), and the 20 restarts' climbs over orders at d = 100 cost many minutes."""
     order_restarts: int = 20
     """RLSS_P with ``prune_moves="order"``: iterated-local-search restarts of the order search."""
     search: str = "auto"
@@ -224,6 +225,11 @@ class RLSSConfig:
     matched DAGMA (``bench_scaling.py``)."""
     order_reward_rows: int = 256
     """``search="orders"`` with ``nongauss``: rows on which the reward's Gaussianity statistic is estimated."""
+    order_polish: bool = True
+    """``search="orders"``: climb the best sampled order by the order search's insertion moves before the
+    graph is read off (CORL's polish, :func:`~bnrl.structure.rlss_orders.polish_order`); ``False``: the best
+    sampled order's DAG as it is. Reading: at d = 100 the unpolished orders left errors that the 0.3 cut could
+    not repair, and the random-restart peer's climbs did better (``benchmarks/bench_scaling.py``)."""
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
@@ -275,7 +281,7 @@ class RLSSConfig:
             raise ConfigError(f"certify must be True, False or 'auto', got {self.certify!r}")
         check_int("certify_max_d", self.certify_max_d, minimum=2)
         check_number("certify_time_s", self.certify_time_s, above=0, optional=True)
-        for name in ("normalize_advantage", "progress", "prune_standardize", "prune_greedy"):
+        for name in ("normalize_advantage", "progress", "prune_standardize", "prune_greedy", "order_polish"):
             check_bool(name, getattr(self, name))
         return self
 

@@ -30,6 +30,12 @@ Readings
 * The output (the RLSS stage): the best order's DAG, each node's parents chosen among its predecessors by the
   order search's stepwise selection (:func:`dag_from_order`); under ``bic_equal``, which is not a sum over
   nodes, by majorise-minimise rounds on the order (as :func:`~bnrl.structure.ordering.order_search_equal`).
+* The polish (CORL's, ``order_polish``): the best sampled order is then climbed by the order search's
+  insertion moves (:func:`polish_order`, no kicks) and the climbed order's DAG is the output. Reading: the
+  policy's best order is near a good one but not at a local optimum of the score (at d = 100 its DAG kept
+  misplaced nodes that the 0.3 cut cannot repair), and one climb from it is shorter than one from a random
+  order, the peer's. ``order_graph_`` keeps the unpolished DAG, so the search's and the polish's shares are
+  measurable (``benchmarks/bench_scaling.py``).
 * Early stopping, time budget, checkpoints and resumption: as the graph search (patience counts iterations
   without a lower best cost).
 """
@@ -49,8 +55,8 @@ from torch import nn
 
 from bnrl.errors import ConfigError
 
-__all__ = ["ORDER_SCORES", "dag_from_order", "order_costs", "plackett_luce_log_prob", "sample_orders",
-           "search_orders"]
+__all__ = ["ORDER_SCORES", "dag_from_order", "order_costs", "plackett_luce_log_prob", "polish_order",
+           "sample_orders", "search_orders"]
 
 #: Scores whose complete-DAG fit tells orders apart (module docstring).
 ORDER_SCORES = ("bic_equal", "nongauss")
@@ -149,6 +155,17 @@ def dag_from_order(order, score, score_name: str) -> nx.DiGraph:
             break
         graph, best = trial, value
     return graph
+
+
+def polish_order(order, score, score_name: str, seed: int = 0) -> nx.DiGraph:
+    """CORL's polish: the order search's insertion climb from ``order`` (node names), no kicks; under
+    ``bic_equal`` its majorise-minimise rounds (:func:`~bnrl.structure.ordering.order_search_equal`). Its DAG's
+    score is never above ``dag_from_order(order, ...)``'s: the climb starts from that DAG's order."""
+    from bnrl.structure.ordering import order_search_equal, order_search_result
+
+    if score_name == "bic_equal":
+        return order_search_equal(list(order), score, restarts=0, seed=seed)
+    return order_search_result(list(order), score, restarts=0, seed=seed).graph
 
 
 class OrderActor(nn.Module):
@@ -266,19 +283,33 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
     finally:
         bar.close()
 
-    # --- results: the best order's DAG (the RLSS stage), kept in the checkpoint for the runs that resume it --
+    # --- results: the best order's DAG (the RLSS stage) and its polish, kept in the checkpoint for the runs
+    # that resume it ---------------------------------------------------------------------------------------
     order = [nodes[i] for i in state["best_order"]]
-    if state.get("graph_order") == [int(i) for i in state["best_order"]]:
+    rank = {n: i for i, n in enumerate(nodes)}
+
+    def graph_of(edges) -> nx.DiGraph:
         g = nx.DiGraph()
         g.add_nodes_from(nodes)
-        g.add_edges_from((nodes[a], nodes[b]) for a, b in state["graph_edges"])
-    else:
-        g = dag_from_order(order, score, cfg.score)
-        rank = {n: i for i, n in enumerate(nodes)}
+        g.add_edges_from((nodes[a], nodes[b]) for a, b in edges)
+        return g
+
+    done = (state.get("graph_order") == [int(i) for i in state["best_order"]]
+            and state.get("graph_polish", False) == cfg.order_polish and "order_edges" in state)
+    if not done:
+        t_polish = time.perf_counter()
+        raw = dag_from_order(order, score, cfg.score)
+        state["order_edges"] = [(rank[a], rank[b]) for a, b in raw.edges]
+        g = polish_order(order, score, cfg.score, cfg.seed) if cfg.order_polish else raw
         state["graph_order"] = [int(i) for i in state["best_order"]]
+        state["graph_polish"] = cfg.order_polish
         state["graph_edges"] = [(rank[a], rank[b]) for a, b in g.edges]
-        state["seconds"] = time.perf_counter() - t_start  # the search's time includes reading the graph off
+        state["polish_seconds"] = time.perf_counter() - t_polish
+        state["seconds"] = time.perf_counter() - t_start  # the search's time includes the read-off and polish
     save_checkpoint()
+    g = graph_of(state["graph_edges"])
+    model.order_graph_ = graph_of(state["order_edges"])
+    model.polish_seconds_ = float(state["polish_seconds"])
     model.order_ = order
     model.order_cost_, model.first_order_cost_ = float(state["best_cost"]), state["first_cost"]
     model.graph_ = g
