@@ -602,7 +602,9 @@ def bench_marl(
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if sizes and (out / "transfer.csv").exists():
         typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    typer.echo(f"wrote {out}/results.csv, summary.csv and returns_*.png")
+    if (out / "claims.csv").exists() and len(claims := pd.read_csv(out / "claims.csv")):
+        typer.echo(claims.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    typer.echo(f"wrote {out}/results.csv, summary.csv, claims.csv and returns_*.png")
     if ship:
         from bnrl.experiments.shipped import ship_marl
 
