@@ -33,9 +33,12 @@ Entity attention (``attention="entity"``): the networks above attend over agents
 observation ``o_j``, whose length on spread grows with N. With entity attention each agent's view is split into
 tokens, one per entity (itself, each landmark, each other agent, each with its type one-hot;
 :mod:`bnrl.marl.entities`), and eqs 15-17 run over agent i's tokens with its self token as the query
-(:class:`EntityEncoder`; eq 18's ``o_i`` is the self token's embedding). The critic summarises each agent's
-tokens the same way (its own encoder) and then attends over the agents as above. No weight depends on N or
-on the number of landmarks, so one actor and one critic run at any team size on all three tasks.
+(:class:`EntityEncoder`; eq 18's ``o_i`` is the self token's embedding). No actor weight depends on N or on
+the number of landmarks, so one actor runs at any team size on all three tasks. The critic is only used in
+training: by default (``entity_critic="agent"``) it is the agent-level critic above on the flat observations,
+tied to the trained N; ``entity_critic="entity"`` summarises each agent's tokens the same way (its own
+encoder) and then attends over the agents, so it too runs at any N, but that per-agent summary loses which
+landmark in one agent's view is which in another's, and it learnt less on spread.
 
 Training is MADDPG's: eq 8's target ``y_i = r_i + gamma (1 - done) Q'_i(o', a')`` with ``a'_j`` drawn from
 the target actor, eq 7's actor loss with agent i's buffer action replaced by its Gumbel-softmax action,
@@ -164,6 +167,12 @@ class ATMAConfig:
     entity_heads: int = 1
     """with attention="entity": attention heads of each round (each its own eq 15 weights over the tokens, so
     the self token can attend to several entities at once); embed must be a multiple of it"""
+    entity_critic: str = "agent"
+    """with attention="entity": the centralised critic. ``agent``: agent-level ATMACritic on the flat
+    observations (tied to the trained N; only the actor moves across N); ``entity``: EntityCritic over entity
+    tokens (runs at any N). Default agent: the entity critic summarises each agent's tokens separately, so it
+    loses which landmark in one agent's view is which in another's (spread's reward needs that), and its runs
+    learnt less (benchmarks/results/marl_transfer_spread); checkpoints from before this option are entity"""
     shared_minibatch: bool = True
     """with share_policy: one minibatch trains every agent's loss (each agent's eq 8 target, Q and eq 7
     actor loss on the same transitions), so the target and critic passes run once instead of n times;
@@ -212,6 +221,8 @@ def _check_config(cfg: ATMAConfig) -> None:
         raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
     if cfg.attention not in ATTENTIONS:
         raise ConfigError(f"attention must be one of {', '.join(ATTENTIONS)}, got {cfg.attention!r}")
+    if cfg.entity_critic not in ATTENTIONS:
+        raise ConfigError(f"entity_critic must be one of {', '.join(ATTENTIONS)}, got {cfg.entity_critic!r}")
     if cfg.attention == "entity" and not cfg.share_policy:
         raise ConfigError("attention='entity' runs one shared network at any team size: it needs "
                           "share_policy=True (or use attention='agent' for one network per agent)")
@@ -479,7 +490,9 @@ def _build(cfg: ATMAConfig, obs_dim: int, n_actions: int, belief_size: int = 0):
     if cfg.attention == "entity":
         args = (cfg.env, n_actions, cfg.embed, cfg.hidden, cfg.kappa, cfg.entity_layers, belief_size,
                 cfg.entity_heads)
-        return EntityActor(*args), EntityCritic(*args)
+        if cfg.entity_critic == "entity":
+            return EntityActor(*args), EntityCritic(*args)
+        return EntityActor(*args), ATMACritic(1, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
     m = 1 if cfg.share_policy else cfg.n_agents
     actor = ATMAActor(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
     critic = ATMACritic(m, obs_dim, n_actions, cfg.embed, cfg.hidden, cfg.kappa)
@@ -582,7 +595,7 @@ def train(config: ATMAConfig) -> pd.DataFrame:
                 f"folder (or attention={trained.attention!r})")
         for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "hidden_warmup",
                     "entity_layers",
-                    "entity_heads"):
+                    "entity_heads", "entity_critic"):
             if getattr(trained, key) != getattr(cfg, key):
                 raise ConfigError(f"checkpoint {ckpt_path} has {key}={getattr(trained, key)!r}, config has "
                                   f"{getattr(cfg, key)!r}; use a new out folder")
@@ -650,6 +663,8 @@ def _saved_config(state: dict) -> ATMAConfig:
     saved.setdefault("attention", "agent")
     saved.setdefault("entity_layers", ATMAConfig.entity_layers)
     saved.setdefault("entity_heads", 1)
+    # before the option existed an entity run's critic was the entity one (agent-level runs: unused)
+    saved.setdefault("entity_critic", "entity" if saved["attention"] == "entity" else ATMAConfig.entity_critic)
     return ATMAConfig(**saved)
 
 
