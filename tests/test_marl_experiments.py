@@ -13,7 +13,8 @@ def test_grid_curves_summary_and_transfer(tmp_path):
                                         progress=False, transfer_sizes=(4,))
     assert set(frame.algo) == set(algos) and len(frame) == 4 and set(frame.n_agents) == {3}
     assert (tmp_path / "returns_line.png").exists() and (tmp_path / "summary.csv").exists()
-    assert set(summary.columns) >= {"final_return", "episodes_to_maddpg_final", "cpu_seconds"}
+    assert set(summary.columns) >= {"final_return", "final_return_ci_low", "episodes_to_maddpg_final", "cpu_seconds"}
+    assert "holds" in pd.read_csv(tmp_path / "claims.csv").columns  # one seed: no claim tested, the file readable
     # a re-run reuses the finished runs (the result files are the source of truth)
     again, _ = run_marl_benchmark(tmp_path, algos=algos, envs=["line"], seeds=[0], episodes=4, jobs=1,
                                   progress=False, transfer_sizes=(4,))
@@ -86,7 +87,8 @@ def test_interval_and_claims_table():
     assert table.loc["maddpg", "holds"] and not table.loc["maddpg", "reversed"]
     assert np.isclose(table.loc["maddpg", "difference"], 2.0)
     assert not table.loc["maddpg_sched", "holds"]  # 0.05 apart with the same spread: not shown
-    assert claims_table(pd.DataFrame(rows[:4] + rows[4:5])).empty  # MADDPG with one seed: no test
+    one = claims_table(pd.DataFrame(rows[:4] + rows[4:5]))  # MADDPG with one seed: no test, the columns kept
+    assert one.empty and "holds" in one.columns
 
 
 def test_random_floor_is_batched_and_seeded():

@@ -174,6 +174,8 @@ CLAIMS = (("atma", "maddpg", "Figs 11-13: ATMA ends above MADDPG"),
           ("maddpg_sched", "maddpg", "ATMA's schedule alone lifts MADDPG"),
           ("atma", "random", "ATMA learns (beats random)"))
 """(better, worse, what it says): the comparisons :func:`claims_table` tests on every task."""
+CLAIM_COLUMNS = ("env", "claim", "better", "worse", "seeds", "difference", "ci_low", "ci_high", "p_value", "holds",
+                 "reversed")
 
 
 def claims_table(frame: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
@@ -195,7 +197,7 @@ def claims_table(frame: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
                          "difference": float(a.mean() - b.mean()), "ci_low": float(ci.low),
                          "ci_high": float(ci.high), "p_value": float(test.pvalue), "holds": bool(ci.low > 0),
                          "reversed": bool(ci.high < 0)})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=CLAIM_COLUMNS)
 
 
 def plot_returns(root, frame: pd.DataFrame, env: str, ax=None):
