@@ -103,3 +103,106 @@ def test_layout_names():
     assert "2 belief" in describe_layout("spread", "agent", 3, belief_size=2)
     assert describe_layout("line", "entity").startswith("line entity tokens (self, 2 landmarks, N-1 other agents")
     assert "any N" in describe_layout("formation", "entity")
+
+
+# --- the entity run's critic (ATMAConfig.entity_critic) ----------------------------------------------------
+def _tiny(out, **kw):
+    from bnrl.marl.atma import ATMAConfig
+
+    base = dict(env="spread", n_agents=3, episodes=2, max_cycles=5, batch_size=8, hidden=8, embed=8,
+                buffer_size=200, update_every=2, learning_starts=8, checkpoint_every=0, out=str(out),
+                progress=False, num_envs=2, attention="entity")
+    return ATMAConfig(**(base | kw))
+
+
+def test_entity_run_trains_the_agent_level_critic_by_default_and_its_actor_still_moves(tmp_path):
+    from bnrl.marl import atma
+    from bnrl.marl.common import load_checkpoint
+
+    actor, critic = atma._build(_tiny(tmp_path), 18, 5)
+    assert isinstance(actor, atma.EntityActor) and type(critic) is atma.ATMACritic
+    actor, critic = atma._build(_tiny(tmp_path, entity_critic="entity"), 18, 5)
+    assert isinstance(critic, atma.EntityCritic)
+    atma.train(_tiny(tmp_path / "run"))
+    state = load_checkpoint(tmp_path / "run")
+    assert state["config"]["entity_critic"] == "agent"
+    assert any(k.startswith("encode.") for k in state["critic"])  # ATMACritic's (o_j, a_j) embedding
+    for n in (3, 5):  # the actor is the entity one: it runs at another team size
+        assert np.isfinite(atma.evaluate(tmp_path / "run", n_agents=n, episodes=1)["return"]).all()
+    with pytest.raises(ConfigError, match=r"entity_critic='agent'.*'entity'.*new out folder"):
+        atma.train(_tiny(tmp_path / "run", episodes=3, entity_critic="entity"))
+    with pytest.raises(ConfigError, match="entity_critic must be one of agent, entity"):
+        atma.train(_tiny(tmp_path / "bad", entity_critic="token"))
+
+
+def test_an_entity_checkpoint_from_before_the_option_keeps_its_entity_critic(tmp_path):
+    from bnrl.io import atomic_torch_save
+    from bnrl.marl import atma
+    from bnrl.marl.common import load_checkpoint
+
+    out = tmp_path / "old"
+    atma.train(_tiny(out, entity_critic="entity"))
+    state = load_checkpoint(out)
+    del state["config"]["entity_critic"]  # as written before entity_critic existed
+    atomic_torch_save(state, out / "checkpoint.pt")
+    assert atma._saved_config(load_checkpoint(out)).entity_critic == "entity"
+    log = atma.train(_tiny(out, episodes=4, entity_critic="entity"))  # resumes with the same networks
+    assert len(log) == 4
+    with pytest.raises(ConfigError, match=r"entity_critic='entity'.*'agent'"):
+        atma.train(_tiny(out, episodes=6))  # today's default would be another critic: refused, not mixed
+    agent_state = dict(state, config={k: v for k, v in state["config"].items() if k != "attention"})
+    assert atma._saved_config(agent_state).entity_critic == "agent"  # agent-level runs: the default, unused
+
+
+# --- the transfer study over seeds (bnrl.experiments.marl_transfer) ----------------------------------------
+def _fake_study(root, seeds=(0, 1)):
+    import pandas as pd
+
+    from bnrl.experiments.marl_transfer import seed_dir
+
+    for s in seeds:
+        rows = [{"env": "spread", "n_agents": n, "atma_entity_transferred": -10.0 * n - s,
+                 "atma_entity_trained_at_n": -9.0 * n - s, "atma_agent_transferred": float("nan"),
+                 "atma_agent_trained_at_n": -8.0 * n, "random": -12.0 * n} for n in (3, 4)]
+        seed_dir(root, s).mkdir(parents=True)
+        pd.DataFrame(rows).to_csv(seed_dir(root, s) / "transfer.csv", index=False)
+
+
+def test_transfer_frames_over_seeds(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from bnrl.errors import FileFormatError
+    from bnrl.experiments.marl_transfer import (
+        COLUMNS,
+        collect_transfer,
+        plot_transfer,
+        ship_transfer,
+        summarize_transfer,
+        wide_transfer,
+    )
+    from bnrl.experiments.shipped import load_shipped
+
+    _fake_study(tmp_path)
+    long = collect_transfer(tmp_path, [0, 1])
+    assert list(long.columns) == ["env", "n_agents", "column", "seed", "return"]
+    assert len(long) == 2 * 2 * len(COLUMNS)  # the agent-level transferred NaNs are dropped
+    summary = summarize_transfer(long).set_index(["n_agents", "column"])
+    row = summary.loc[(4, "atma_entity_transferred")]
+    assert row["mean"] == -40.5 and row["min"] == -41 and row["max"] == -40 and row["seeds"] == 2
+    assert abs(row["sd"] - 0.5**0.5) < 1e-12
+    assert row["closed"] == (-40.5 + 48) / (-36.5 + 48)  # share of the random-to-trained-at-N gap
+    wide = wide_transfer(long)
+    assert list(wide.columns) == ["env", "n_agents", *COLUMNS] and wide.loc[1, "random"] == -48
+    ax = plot_transfer(long)
+    assert len(ax.get_lines()) >= len(COLUMNS) and "N=3" in ax.get_title()
+    path = ship_transfer(tmp_path, [0, 1], "python benchmarks/bench_marl_transfer.py", root=tmp_path / "data")
+    shipped, meta = load_shipped("marl_transfer_spread", root=tmp_path / "data")
+    assert meta["command"].startswith("python benchmarks/") and path.exists()
+    assert len(shipped) == len(long) and set(shipped.column) == set(COLUMNS)
+    with pytest.raises(FileFormatError, match="seed 2"):
+        collect_transfer(tmp_path, [0, 2])
+    with pytest.raises(ConfigError, match="no rows for env='line'"):
+        plot_transfer(long, env="line")
+    with pytest.raises(ConfigError, match="long frame"):
+        summarize_transfer(wide)
