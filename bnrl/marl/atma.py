@@ -180,7 +180,8 @@ class ATMAConfig:
     buffer_size: int = 1_000_000
     """replay buffer capacity, in environment steps"""
     update_every: int = 25
-    """environment steps between two updates (one per 25-step episode; MADDPG: 100)"""
+    """transitions between two updates (one per 25-step episode; MADDPG: 100), whatever num_envs is: fewer
+    updates, even larger ones at the same replay ratio, learnt less (bnrl.marl.common.ParallelEpisodes)"""
     learning_starts: int = 100 * 25
     """stored transitions before the first update (100 episodes; MADDPG: 1,024 episodes)"""
     grad_clip: float = 0.5
