@@ -305,11 +305,11 @@ class ParallelEpisodes:
     environment is batched, stays as it was.
 
     Why the updates stay tied to transitions, not to steps of the batched env (as Stable-Baselines3's
-    ``train_freq`` is): what the learner gets from a run is set by its replay ratio, and a lower one learnt
-    less per episode (ATMA on spread with ``update_every`` 4x longer ended lower on every seed tried; the
-    numbers are in issue 13's report). On CPU the updates' arithmetic, not Python, dominates at these batch
-    sizes, so fewer but larger updates at the same ratio save little. To trade returns for time, raise
-    ``update_every`` (or lower ``batch_size``) explicitly.
+    ``train_freq`` is): fewer updates per transition learnt less per episode (ATMA on spread with
+    ``update_every`` 4x longer ended lower on every seed tried, whether each update drew 256 transitions or
+    512; the numbers are in issue 13's report). On CPU the updates' arithmetic, not Python, dominates at
+    these batch sizes, so fewer but larger updates save little time either. To trade returns for time,
+    raise ``update_every`` explicitly.
     """
 
     def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int):
