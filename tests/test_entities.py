@@ -206,3 +206,24 @@ def test_transfer_frames_over_seeds(tmp_path):
         plot_transfer(long, env="line")
     with pytest.raises(ConfigError, match="long frame"):
         summarize_transfer(wide)
+
+
+def test_transfer_cells_and_a_study_cut_short(tmp_path):
+    import json
+
+    from bnrl.experiments.marl_transfer import finished, seed_dir, seed_table, transfer_cells
+
+    cells = transfer_cells(tmp_path, seeds=(0, 1), episodes=10, sizes=(4, 6))
+    order = [(c["n_agents"], c["algo"], c["seed"]) for c in cells]
+    assert order[:6] == [(3, "atma_entity", 0), (3, "atma_entity", 1), (3, "atma_agent", 0), (3, "atma_agent", 1),
+                         (3, "random", 0), (3, "random", 1)]  # smallest N first, the seeds side by side
+    assert [n for n, *_ in order[6:]] == [4] * 4 + [6] * 4 and all(a != "random" for _, a, _ in order[6:])
+    assert all(c["root"] == str(seed_dir(tmp_path, c["seed"]) / "runs") for c in cells)
+    run = seed_dir(tmp_path, 0) / "runs" / "atma_entity_spread_s0"
+    run.mkdir(parents=True)
+    assert not finished(run, 10)
+    (run / "result.json").write_text(json.dumps({"episodes": 5}))
+    assert not finished(run, 10)  # a shorter run is not this study's
+    table = seed_table(tmp_path, 0, episodes=10, sizes=(4,), eval_episodes=2)
+    assert list(table.n_agents) == [3, 4] and table.random.notna().all()
+    assert table.drop(columns=["env", "n_agents", "random"]).isna().all().all()  # nothing trained: all missing

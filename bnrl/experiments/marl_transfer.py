@@ -2,20 +2,22 @@
 retraining, beside entity and agent-level ATMA trained at that N and beside a random policy (issue 13).
 
 :func:`bnrl.experiments.marl.transfer_table` makes that table for one seed (the grid trains its transfer sizes
-for its first seed only), so :func:`run_transfer` runs one grid per seed, ``out/seed<S>/``, and
-:func:`collect_transfer` stacks their ``transfer.csv`` files into one long frame, one row per (N, column,
-seed). :func:`summarize_transfer` gives the mean, sd and range over seeds and :func:`plot_transfer` draws the
-return per agent against N, one line per column. ``bnrl bench marl-transfer`` / ``benchmarks/bench_marl_transfer.py``
-run it; ``--ship`` writes the long frame to ``data/results/marl_transfer_spread.csv`` for notebook 06.
+for its first seed only), so :func:`run_transfer` trains every seed's runs in one grid (``out/seed<S>/runs``,
+smallest N first), writes each seed's table (:func:`seed_table`: a run not trained to the end counts as
+missing) and :func:`collect_transfer` stacks them into one long frame, one row per (N, column, seed). :func:`summarize_transfer` gives the mean, sd and range over seeds and :func:`plot_transfer` draws the
+return per agent against N, one line per column. ``benchmarks/bench_marl_transfer.py`` runs it; ``--ship``
+writes the long frame to ``data/results/marl_transfer_spread.csv`` for notebook 06.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
 
 from bnrl.errors import ConfigError, FileFormatError
+from bnrl.io import atomic_write_frame
 
 COLUMNS = {"atma_entity_transferred": "entity ATMA trained at N=3",
            "atma_entity_trained_at_n": "entity ATMA trained at N",
@@ -32,20 +34,68 @@ def seed_dir(out, seed: int) -> Path:
     return Path(out) / f"seed{int(seed)}"
 
 
+def transfer_cells(out, seeds=(0, 1), episodes: int = 3000, sizes=(4, 5, 6), env: str = "spread",
+                   num_envs: int = 16) -> list[dict]:
+    """The study's training cells (:func:`bnrl.experiments.marl.marl_cell`), cheapest team size first and the
+    seeds side by side, so that a study cut short has every seed at the small sizes rather than one seed at all."""
+    cells = []
+    for n in (3, *[int(m) for m in sizes if int(m) != 3]):
+        for algo in ALGOS if n == 3 else ALGOS[:-1]:  # the random floor is evaluated, not trained, at N
+            cells += [{"algo": algo, "env": env, "seed": int(s), "episodes": int(episodes), "n_agents": n,
+                       "root": str(seed_dir(out, s) / "runs"), "num_envs": int(num_envs)} for s in seeds]
+    return cells
+
+
 def run_transfer(out, seeds=(0, 1), episodes: int = 3000, sizes=(4, 5, 6), env: str = "spread", jobs: int = 2,
                  num_envs: int = 16, progress: bool = True) -> pd.DataFrame:
-    """Train every cell (``ALGOS`` at N = 3 and at each of ``sizes``, one grid per seed) and return
-    :func:`collect_transfer`'s long frame. Finished runs are reused and unfinished ones resume (the grid's)."""
-    from bnrl.experiments.marl import run_marl_benchmark
+    """Train every cell of :func:`transfer_cells` in one grid (finished runs are reused, unfinished ones
+    resume), write each seed's table to ``out/seed<S>/transfer.csv`` (:func:`seed_table`) and return
+    :func:`collect_transfer`'s long frame."""
+    from bnrl.experiments.grid import run_grid
+    from bnrl.experiments.marl import marl_cell
 
     seeds = [int(s) for s in seeds]
     if not seeds or not sizes:
         raise ConfigError("the transfer study needs at least one seed and one team size to transfer to")
+    run_grid(marl_cell, transfer_cells(out, seeds, episodes, sizes, env, num_envs), out, jobs=jobs,
+             progress=progress)
     for seed in seeds:
-        run_marl_benchmark(seed_dir(out, seed), algos=ALGOS, envs=(env,), seeds=(seed,), episodes=episodes,
-                           jobs=jobs, progress=progress, transfer_sizes=tuple(int(m) for m in sizes),
-                           num_envs=num_envs)
+        atomic_write_frame(seed_table(out, seed, episodes, sizes, env), seed_dir(out, seed) / "transfer.csv",
+                           index=False)
     return collect_transfer(out, seeds)
+
+
+def finished(run: Path, episodes: int) -> bool:
+    """Whether a run folder holds a run that trained all ``episodes`` (its ``result.json`` says so)."""
+    done = Path(run) / "result.json"
+    return done.exists() and json.loads(done.read_text()).get("episodes") == int(episodes)
+
+
+def seed_table(out, seed: int, episodes: int, sizes=(4, 5, 6), env: str = "spread", eval_episodes: int = 100,
+               eval_seed: int = 1000) -> pd.DataFrame:
+    """One seed's table (:func:`bnrl.experiments.marl.transfer_table`'s columns): entity ATMA trained at N=3
+    run at each N, each ATMA trained at that N, random. A run that has not trained all ``episodes`` counts as
+    missing (NaN), never as trained, so a study cut short says what it lacks."""
+    from bnrl.envs.mpe import random_policy_return
+    from bnrl.experiments.marl import run_dir
+    from bnrl.marl.atma import evaluate
+
+    root = seed_dir(out, seed) / "runs"
+
+    def score(run: Path, n: int) -> float:
+        if not finished(run, episodes):
+            return float("nan")
+        return float(evaluate(run, n_agents=n, episodes=eval_episodes, seed=eval_seed)["return"].mean())
+
+    rows = []
+    for n in (3, *[int(m) for m in sizes if int(m) != 3]):
+        row = {"env": env, "n_agents": n,
+               "atma_entity_transferred": score(run_dir(root, "atma_entity", env, 3, seed), n)}
+        for algo in ALGOS[:-1]:
+            row[f"{algo}_trained_at_n"] = score(run_dir(root, algo, env, n, seed), n)
+        row["random"] = float(random_policy_return(env, eval_episodes, eval_seed, n))
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def collect_transfer(out, seeds) -> pd.DataFrame:
@@ -56,17 +106,19 @@ def collect_transfer(out, seeds) -> pd.DataFrame:
         path = seed_dir(out, seed) / "transfer.csv"
         if not path.exists():
             raise FileFormatError(f"no {path}: run the transfer study for seed {seed} first (run_transfer)")
-        table = pd.read_csv(path)
-        missing = [c for c in COLUMNS if c not in table]
-        if missing:
-            raise FileFormatError(f"{path} lacks the columns {missing}; it was made with other --algos than "
-                                  f"{','.join(ALGOS)}")
-        long = table.melt(id_vars=["env", "n_agents"], value_vars=list(COLUMNS), var_name="column",
-                          value_name="return")
-        parts.append(long.assign(seed=int(seed)))
-    frame = pd.concat(parts, ignore_index=True).dropna(subset=["return"])
-    return frame[["env", "n_agents", "column", "seed", "return"]].sort_values(["env", "n_agents", "column", "seed"],
-                                                                               ignore_index=True)
+        parts.append(transfer_long(pd.read_csv(path), seed, str(path)))
+    return pd.concat(parts, ignore_index=True).sort_values(["env", "n_agents", "column", "seed"], ignore_index=True)
+
+
+def transfer_long(table: pd.DataFrame, seed: int = 0, name: str = "the transfer table") -> pd.DataFrame:
+    """One seed's :func:`bnrl.experiments.marl.transfer_table` (with ``algos=("atma_entity", "atma_agent")``)
+    as :func:`collect_transfer`'s long frame."""
+    missing = [c for c in ("env", "n_agents", *COLUMNS) if c not in table]
+    if missing:
+        raise FileFormatError(f"{name} lacks the columns {missing}; it was made with other algorithms than "
+                              f"{','.join(ALGOS)}")
+    long = table.melt(id_vars=["env", "n_agents"], value_vars=list(COLUMNS), var_name="column", value_name="return")
+    return long.assign(seed=int(seed)).dropna(subset=["return"])[["env", "n_agents", "column", "seed", "return"]]
 
 
 def summarize_transfer(long: pd.DataFrame) -> pd.DataFrame:
