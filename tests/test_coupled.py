@@ -222,11 +222,13 @@ def test_wired_env_is_rewired_by_intervention_and_stays_rewired():
 
 
 def test_a_wiring_that_changes_is_detected_forgotten_and_relearnt():
-    kw = dict(controller="learnt", wiring="coupled", switch_at=4, switch_to="mirrored", episodes=9,
-              relearn_every=2, n_iterations=30, max_cycles=20, seed=1)
+    # 10 RL iterations per re-learn find the same graphs here as 30 (the pruning's order search does most of
+    # the work), and the last re-learn is at episode 7: 8 episodes, in under half the time
+    kw = dict(controller="learnt", wiring="coupled", switch_at=4, switch_to="mirrored", episodes=8,
+              relearn_every=2, n_iterations=10, max_cycles=20, seed=1)
     on = run_coupled(detect=True, **kw)
     f = on.frame
-    assert f.detected.tolist() == [e == 4 for e in range(9)]  # the first episode under the new wiring
+    assert f.detected.tolist() == [e == 4 for e in range(8)]  # the first episode under the new wiring
     assert f.surprise.iloc[4] > f.surprise.iloc[2:4].mean() + 1
     assert f.relearnt.iloc[4] and f.shd.iloc[-1] == 0 and on.truth.edges == wiring_graph(
         named_wiring("mirrored", 3), AGENTS).edges  # SHD is to the wiring of the time
