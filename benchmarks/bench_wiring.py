@@ -9,7 +9,8 @@ true graph, CPTs learnt), ``oracle`` (true graph and CPTs) and ``none``. Reports
 the true one per episode and seed, the episode it reaches 0 (target: within 50), and the returns, with the
 share of the uncoupled-to-oracle gap closed. Resumable (bnrl.experiments.run_grid); writes
 ``benchmarks/results/wiring/{results,curves,shd,summary}.csv``; ``--ship`` also writes the shipped summaries
-``data/results/wiring_summary.csv`` and ``wiring_curves.csv``.
+``data/results/wiring_summary.csv`` and ``wiring_curves.csv`` (another wiring, decision or a switch adds a
+suffix, e.g. ``wiring_eu_summary.csv``: bnrl.experiments.wiring.shipped_stem).
 
 Usage: ``python benchmarks/bench_wiring.py [--seeds 0 1 2 3 4] [--episodes 50] [--relearn-every 5]
 [--n-iterations 200] [--jobs 2] [--backend ray] [--ship]``.
@@ -24,7 +25,7 @@ from _results import command_line, results_dir  # benchmarks/_results.py
 
 from bnrl.control.coupled import COUPLED_CONTROLLERS, DECISIONS
 from bnrl.envs.wirings import WIRINGS
-from bnrl.experiments.wiring import run_wiring_benchmark
+from bnrl.experiments.wiring import run_wiring_benchmark, shipped_stem
 
 
 def main() -> None:
@@ -67,8 +68,9 @@ def main() -> None:
         from bnrl.experiments.shipped import write_shipped
 
         command = command_line(__file__, parser, args)
-        print("wrote", write_shipped(summary, "wiring_summary", command))
-        print("wrote", write_shipped(frames["curves"], "wiring_curves", command))
+        stem = shipped_stem(args.wiring, args.decision, args.switch_at, args.detect)
+        print("wrote", write_shipped(summary, f"{stem}_summary", command))
+        print("wrote", write_shipped(frames["curves"], f"{stem}_curves", command))
 
 
 if __name__ == "__main__":

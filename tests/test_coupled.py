@@ -417,3 +417,12 @@ def test_draw_wiring_marks_right_extra_and_missing_arcs():
     assert draw_wiring(g, truth).get_title() == "5 right, 1 extra, 1 missing"
     ax = plot_shd_curves(pd.DataFrame({"seed": [0, 0, 1, 1], "episode": [1, 2, 1, 2], "shd": [12, 0, 12, 1]}))
     assert len(ax.get_lines()) == 2
+
+
+def test_a_run_with_other_settings_ships_under_its_own_name():
+    from bnrl.experiments.wiring import shipped_stem
+
+    assert shipped_stem() == "wiring"  # the default run, the one notebook 05 reads
+    assert shipped_stem(decision="eu") == "wiring_eu"
+    assert shipped_stem("shared", "eu") == "wiring_shared_eu"
+    assert shipped_stem(switch_at=20, detect=True) == "wiring_switch_detect"

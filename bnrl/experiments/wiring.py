@@ -95,6 +95,17 @@ def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes:
     return frames
 
 
+def shipped_stem(wiring: str = "coupled", decision: str = "map", switch_at: int | None = None,
+                 detect: bool = False) -> str:
+    """The stem ``bench_wiring.py --ship`` writes its summaries under (``<stem>_summary``, ``<stem>_curves``):
+    ``wiring`` for the default run (coupled wiring, MAP), with a suffix per setting that differs, so that a run
+    with other settings does not overwrite the one notebook 05 reads."""
+    parts = ["wiring"] + ([wiring] if wiring != "coupled" else []) + ([decision] if decision != "map" else [])
+    if switch_at is not None:
+        parts.append("switch_detect" if detect else "switch")
+    return "_".join(parts)
+
+
 def wiring_curves(results: pd.DataFrame) -> pd.DataFrame:
     """The cells' curves as one long frame: ``controller, seed, episode`` (1-based), ``shd, return, on_target``."""
     rows = []
