@@ -265,7 +265,8 @@ def test_many_worlds_keep_the_single_environment_replay_ratio(tmp_path, monkeypa
 
 def test_bad_config_values_match_atma():
     for kw, match in ((dict(batch_size=8.0), "batch_size"), (dict(num_envs=0), "num_envs"),
-                      (dict(hidden=True), "hidden"), (dict(checkpoint_every=-1), "checkpoint_every")):
+                      (dict(hidden=True), "hidden"), (dict(checkpoint_every=-1), "checkpoint_every"),
+                      (dict(update_every=0), "update_every"), (dict(learning_starts=2.5), "learning_starts")):
         with pytest.raises(ConfigError, match=match):
             train(MADDPGConfig(progress=False, **kw))
         with pytest.raises(ConfigError, match=match):
