@@ -655,6 +655,8 @@ def bench_beliefs(
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
     num_envs: int = typer.Option(16, "--num-envs", help="Episodes each trainer collects at once."),
+    warmup: int | None = typer.Option(None, "--warmup", help="Curriculum: episodes drawn from the bimodal prior "
+                                      "first, on the other priors (default: a third of --episodes; 0: none)."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary and curves to data/results/."),
 ) -> None:
     """Beliefs as policy inputs (issue 14): ATMA with/without/oracle factors, MADDPG, Thompson commands."""
@@ -663,7 +665,7 @@ def bench_beliefs(
     summary, gaps = run_beliefs_benchmark(out, _choices(variants, VARIANTS, "variant"),
                                           [p.strip() for p in priors.split(",") if p.strip()],
                                           _integers(seeds, "--seeds"), episodes, num_envs=num_envs,
-                                          backend=backend, jobs=jobs, address=address)
+                                          backend=backend, jobs=jobs, address=address, warmup=warmup)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(gaps.T.to_string(header=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(f"wrote {out}/summary.csv, gaps.csv and curves.csv")
