@@ -291,6 +291,8 @@ def test_cli_bench_beliefs_and_control_hidden(tmp_path):
     assert list(frame.columns[:3]) == ["variant", "seed", "final_return"]
     res = runner.invoke(app, ["bench", "beliefs", "--priors", "Beta(0,1)", "--out", str(tmp_path / "c")])
     assert res.exit_code != 0 and "unknown hidden-factor prior" in str(res.exception)
+    res = runner.invoke(app, ["bench", "beliefs", "--warmup", "-1", "--out", str(tmp_path / "c")])
+    assert res.exit_code != 0 and "hidden_warmup must be an integer >= 0" in str(res.exception)
     run = tmp_path / "b" / "runs" / "beliefs_bimodal_s0"
     res = runner.invoke(app, ["control", "--hidden", "bimodal", "--policy", str(run), "--beliefs", "--episodes", "2",
                               "--no-progress"])
