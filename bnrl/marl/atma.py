@@ -156,10 +156,11 @@ class ATMAConfig:
     """what eqs 15-17 attend over. ``agent``: agent i's whole observation o_i queries every o_j (the paper's
     Sec 3.3 reading; it ties spread's networks to N, whose o_i grows with N). ``entity``: o_i is split into
     tokens (self, each landmark, each other agent, bnrl.marl.entities) and agent i's self token queries its
-    tokens, so one actor and one critic run at any N on all three tasks (needs share_policy). The default is
-    ``agent``: on spread at the trained size the entity networks learnt less (their curve levels off early)
-    at over twice the CPU time per update, and every shipped result was made with agent-level ATMA; choose
-    ``entity`` to move a policy across N (``bnrl bench marl --algos atma_entity,atma_agent`` compares them)"""
+    tokens, so one actor runs at any N on all three tasks (needs share_policy; the critic: entity_critic).
+    The default is ``agent`` because every shipped Figs 11-13 result was made with it; with the agent-level
+    critic (entity_critic's default) the entity actor learnt more on spread at the trained size, at about
+    the same CPU time (benchmarks/bench_marl_transfer.py, seeds 0-1, measures both); choose ``entity`` to move
+    a policy across N (``bnrl bench marl --algos atma_entity,atma_agent`` compares them on every task)"""
     entity_layers: int = 1
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
     token attend to every other (so a landmark token can see which agents are near it), the last is the self
