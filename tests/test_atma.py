@@ -80,6 +80,42 @@ def test_own_action_q_is_the_n_critic_passes_of_eq7(n):
         ATMACritic(n, d, A, 8, 8).own_action_q(obs, act, own)
 
 
+def test_shared_update_takes_the_one_pass_eq7(monkeypatch):
+    """With shared weights and one minibatch, eq 7's actor loss goes through own_action_q, and it gives the
+    same update as the n expanded critic passes it replaces."""
+    import copy
+
+    from bnrl.marl.atma import update
+
+    rng = np.random.default_rng(2)
+    batch = _random_buffer(rng, 3, 4, 5).sample(rng, 6, 1)
+    cfg = ATMAConfig(env="spread")
+    results = {}
+    for fast in (True, False):
+        torch.manual_seed(0)
+        actor, critic = ATMAActor(1, 4, 5, 8, 8), ATMACritic(1, 4, 5, 8, 8)
+        calls = []
+        real = ATMACritic.own_action_q
+        if fast:
+            def counted(self, *a, calls=calls, real=real):
+                calls.append(1)
+                return real(self, *a)
+            monkeypatch.setattr(ATMACritic, "own_action_q", counted)
+        else:  # the reference: learner i's critic pass on the joint actions, for every i
+            def slow(self, obs, act, own):
+                mine = torch.arange(obs.shape[1]).reshape(1, -1, 1)
+                return torch.stack([self(obs, torch.where(mine == i, own, act))[:, i] for i in range(obs.shape[1])], -1)
+            monkeypatch.setattr(ATMACritic, "own_action_q", slow)
+        opts = torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters())
+        torch.manual_seed(1)
+        update(batch, actor, critic, copy.deepcopy(actor), copy.deepcopy(critic), *opts, cfg)
+        results[fast] = [p.detach().clone() for p in actor.parameters()]
+        assert calls == ([1] if fast else [])
+        monkeypatch.setattr(ATMACritic, "own_action_q", real)
+    for a, b in zip(results[True], results[False], strict=True):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+
+
 def test_heads_are_eq15_per_part():
     """heads=2: each half of Q o, K o, V o has its own eq 15 weights; h concatenates the halves."""
     torch.manual_seed(0)
