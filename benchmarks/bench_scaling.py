@@ -4,15 +4,17 @@ The generator is Sec 4.2's (linear SEM, weights +-[0.5, 2], n = 5000) with edge 
 ``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 3-4). The
 RL methods run with the defaults a user gets (RLSSConfig: at most 3,000 iterations, patience 500,
 ``search="auto"``: graphs below 20 variables, orders from 20 on) under the identifiable score of each noise
-(``bic_equal`` on Gaussian, ``nongauss`` on non-Gaussian data). ``rlss`` is the search's own graph, ``rlss_p``
-adds the polish (for orders: Sec 4.2's 0.3 cut and greedy removal), ``rlss_cp`` the arc judges; the three
-share one search per dataset. ``orders_restart`` is the peer given the same wall time: order search from
-random orders, restarted for as long as ``rlss_p`` took on that dataset, with the same polish
-(:func:`bnrl.experiments.structure.order_restart_cell`; ``shd_search`` is its SHD before the polish).
+(``bic_equal`` on Gaussian, ``nongauss`` on non-Gaussian data). ``rlss`` is the search's own graph (for
+orders: the best sampled order climbed by the order search, ``RLSSConfig.order_polish``), ``rlss_p`` adds
+Sec 4.2's cut (0.3 threshold and greedy removal), ``rlss_cp`` the arc judges; the three share one search per
+dataset. ``orders_restart`` is the peer given the same wall time: order search from random orders, restarted
+for as long as ``rlss_p`` took on that dataset, with the same cut
+(:func:`bnrl.experiments.structure.order_restart_cell`; ``shd_search`` is its SHD before the cut).
 
-Every (method, d, noise, seed) cell runs in its own process; one that passes ``--timeout`` seconds is killed
-and recorded as ``status = timeout``. Finished cells are written atomically to ``OUT/cells/<key>.json`` and
-skipped on a re-run; a timed-out cell is retried only with a larger ``--timeout``, a failed one always.
+Every (method, d, noise, seed) cell runs in its own process, never two RL cells of one dataset at once (they
+share its search checkpoint); one that passes ``--timeout`` seconds is killed and recorded as ``status =
+timeout``. Finished cells are written atomically to ``OUT/cells/<key>.json`` and skipped on a re-run; a
+timed-out cell is retried only with a larger ``--timeout``, a failed one always.
 Writes ``OUT/results.csv`` and prints SHD (with the empty graph's), seconds, and each method's time as a ratio
 to DAGMA's in the same run. For the order search it also writes ``OUT/attribution.csv``, which part finds
 what (:func:`attribution`): the SHD of the RL policy's best sampled order's DAG (``shd_order``), after the
@@ -21,7 +23,9 @@ search's and the polish's seconds; the peer's ``shd_search`` / ``shd`` / ``climb
 
 Usage: ``python benchmarks/bench_scaling.py [--d 20 50 100] [--seeds 0] [--noises gaussian nongaussian]
 [--methods rlss rlss_p rlss_cp dagma orders_restart] [--timeout 1800] [--iterations N] [--patience N|off]
-[--rl-budget S] [--search auto|graphs|orders] [--jobs 2]``; ``--quick`` is the smoke run.
+[--rl-budget S] [--search auto|graphs|orders] [--jobs 2] [--ship [--note TEXT]]``; ``--quick`` is the smoke run.
+``--ship`` also writes ``data/results/scaling_summary.csv`` (one row per cell) and
+``data/results/scaling_attribution.csv`` with the command, date and machine (:mod:`bnrl.experiments.shipped`).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
-from _results import results_dir  # benchmarks/_results.py: quick runs write under results/quick
+from _results import command_line, results_dir  # benchmarks/_results.py: quick runs write under results/quick
 
 from bnrl.experiments import cell_key
 from bnrl.experiments.structure import order_restart_cell, structure_cell
@@ -43,11 +47,18 @@ METHODS = ["rlss", "rlss_p", "rlss_cp", "dagma", "orders_restart"]
 OTHERS = ["rlss_hc", "pc", "ges", "hc", "k2", "notears", "icalingam", "directlingam", "exact", "obs"]
 RL = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 PEER = "orders_restart"
+#: Columns of results.csv kept in the shipped summary (``--ship``).
+SHIPPED_COLUMNS = ("method", "d", "noise", "seed", "n", "edge_prob", "status", "shd", "shd_empty", "nnz", "seconds",
+                   "n_iter", "stopped_early", "search", "search_score", "shd_search", "climbs", "budget_s", "params")
 
 
 def _key(cell: dict) -> str:
     """The cell's file name; the peer's time budget (RLSS_P's measured time) is not part of it."""
     return cell_key({k: v for k, v in cell.items() if k != "budget_s"})
+
+
+def _dataset(cell: dict) -> tuple:
+    return cell["d"], cell["noise"], cell["seed"], cell["n"], cell["edge_prob"]
 
 
 def _child(cell: dict, queue) -> None:
@@ -77,7 +88,12 @@ def run_cells(cells: list[dict], out: Path, timeout: float, jobs: int, report_on
     running: list[tuple[dict, mp.Process, mp.Queue, float]] = []
     while todo or running:
         while todo and len(running) < jobs:
-            cell = todo.pop(0)
+            # one RL cell per dataset at a time: the later ones resume the first one's search checkpoint
+            busy = {_dataset(c) for c, *_ in running if c["method"] in RL}
+            cell = next((c for c in todo if c["method"] not in RL or _dataset(c) not in busy), None)
+            if cell is None:
+                break
+            todo.remove(cell)
             queue = ctx.Queue()
             proc = ctx.Process(target=_child, args=(cell, queue), daemon=True)
             proc.start()
@@ -120,7 +136,7 @@ def attribution(out: Path, frame: pd.DataFrame) -> pd.DataFrame:
     rows = []
     ok = frame[frame.status == "ok"] if len(frame) else frame
     for (d, noise, seed, n, p), _ in ok[ok.method.isin(RL)].groupby(["d", "noise", "seed", "n", "edge_prob"]):
-        for path in sorted((out / "searches").glob(f"{noise}_{seed}_*_{d}_{n}_{p}.pt")):
+        for path in sorted((out / "searches").glob(f"{noise}_{int(seed)}_*_{int(d)}_{int(n)}_{float(p)}.pt")):
             state = torch.load(path, weights_only=False)["state"]
             if "order_edges" not in state:
                 continue  # a graph search, or one made before the polish existed
@@ -174,6 +190,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="default results/scaling (quick: results/quick/)")
     parser.add_argument("--report-only", action="store_true", help="print the tables of the cells done so far")
     parser.add_argument("--quick", action="store_true", help="a tiny run, for the smoke test (tests/test_rlss_orders.py)")
+    parser.add_argument("--ship", action="store_true",
+                        help="also write data/results/scaling_summary.csv and scaling_attribution.csv")
+    parser.add_argument("--note", default=None, help="--ship: a note kept in the shipped files' header (e.g. the load)")
     args = parser.parse_args()
     args.out = args.out or results_dir(args.quick) / "scaling"
     if args.quick:
@@ -230,6 +249,14 @@ def main() -> None:
         if len(parts):
             print("which part finds what (SHD: the policy's best order, + polish, + 0.3 cut, + judges; the peer):")
             print(parts.round(1).to_string(index=False))
+        if args.ship and not args.quick:
+            from bnrl.experiments.shipped import write_shipped
+
+            cols = [c for c in SHIPPED_COLUMNS if c in frame]
+            command = command_line(__file__, parser, args)
+            print("shipped:", write_shipped(frame[cols], "scaling_summary", command, note=args.note))
+            if len(parts):
+                print("shipped:", write_shipped(parts, "scaling_attribution", command, note=args.note))
 
 
 if __name__ == "__main__":
