@@ -350,6 +350,15 @@ plt.show()
 # wiring (agent 0's command moves agents 0 and 1), where the wanted joint move is often out of reach, it cut
 # the learnt loop's regret to the oracle over 50 episodes from 1.35 to 0.98 per agent and episode (3 seeds),
 # and changed nothing once the CPTs were learnt (last 10 episodes -20.19 against -20.18) or for the oracle.
+# On the `coupled` wiring (`python benchmarks/bench_wiring.py --wiring coupled --seeds 0 1 2 --decision eu`,
+# shipped as `data/results/wiring_eu_summary.csv`, against the same command with `--decision map`), the learnt
+# wiring reached SHD 0 after 5, 5 and 10 episodes (MAP: 5, 10 and 5; target within 50), the learnt loop's
+# regret was 1.94 per agent and episode against 2.38 under MAP (mean return -18.0 against -18.4), the
+# true-graph loop's 0.91 against 0.73, and the last 10 episodes were the same under both rules (-15.47, as the
+# oracle's): once the graph and its CPTs are learnt the two rules pick the same joint commands. The learnt
+# loop's lower regret comes from seed 1 alone (mean return -18.3 against -20.3; on seeds 0 and 2 MAP was ahead
+# by 0.2 and 0.4), where its graph was right after 5 episodes under EU and 10 under MAP: with 3 seeds, no
+# difference between the rules is established on this wiring.
 #
 # Not in this loop yet: updating the policy itself from the network (Step 6's "according to the reward" is
 # read as the network's structure and parameters; the team policy is fixed).
