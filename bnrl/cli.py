@@ -670,7 +670,7 @@ def bench_beliefs(
     typer.echo(gaps.T.to_string(header=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(f"wrote {out}/summary.csv, gaps.csv and curves.csv")
     if ship:
-        for path in ship_beliefs(out, _command_line(ctx)):
+        for path in ship_beliefs(out, _command_line(ctx), stem="beliefs_nowarmup" if warmup == 0 else "beliefs"):
             typer.echo(f"wrote {path}")
 
 
