@@ -312,9 +312,35 @@ def gap_table(summary: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def ship_beliefs(out, command: str, root=None) -> list[Path]:
-    """Ship a finished run's ``summary.csv`` (as ``beliefs_summary``) and its seed-mean curves, every 10th
-    episode (as ``beliefs_curves``), under ``data/results/`` for notebook 10 (:mod:`bnrl.experiments.shipped`)."""
+def schedule_gaps(curriculum: pd.DataFrame, plain: pd.DataFrame) -> pd.DataFrame:
+    """Did the curriculum help the beliefs, or only hurt their peers? Two benchmark summaries of the same
+    seeds, one trained with the curriculum (``warmup > 0``), one without (``--warmup 0``); per prior in both,
+    one row per comparison: ``curriculum`` (every variant with it), ``plain`` (none with it) and
+    ``beliefs_curriculum_peers_plain`` (the beliefs with it, ``none`` and ``oracle`` without): the seed-mean
+    returns, the gap, the share closed and the share closed per seed (seed-matched peers)."""
+    rows = []
+    for prior in [p for p in curriculum.prior.unique() if p in set(plain.prior)]:
+        runs = {k: f[f.prior == prior].set_index(["variant", "seed"])["final_return"]
+                for k, f in (("curriculum", curriculum), ("plain", plain))}
+        for name, (b, peers) in {"curriculum": ("curriculum", "curriculum"), "plain": ("plain", "plain"),
+                                 "beliefs_curriculum_peers_plain": ("curriculum", "plain")}.items():
+            beliefs, none, oracle = runs[b]["beliefs"], runs[peers]["none"], runs[peers]["oracle"]
+            seeds = sorted(set(beliefs.index) & set(none.index) & set(oracle.index))
+            if not seeds:
+                continue
+            r = {v: float(x[seeds].mean()) for v, x in (("beliefs", beliefs), ("none", none), ("oracle", oracle))}
+            per_seed = (beliefs[seeds] - none[seeds]) / (oracle[seeds] - none[seeds])
+            gap = r["oracle"] - r["none"]
+            rows.append({"prior": prior, "comparison": name, **{f"return_{k}": v for k, v in r.items()}, "gap": gap,
+                         "closed": (r["beliefs"] - r["none"]) / gap if abs(gap) > 1e-9 else np.nan,
+                         "closed_per_seed": " ".join(f"{v:.0%}" for v in per_seed), "seeds": len(seeds)})
+    return pd.DataFrame(rows)
+
+
+def ship_beliefs(out, command: str, root=None, stem: str = "beliefs") -> list[Path]:
+    """Ship a finished run's ``summary.csv`` (as ``<stem>_summary``) and its seed-mean curves, every 10th
+    episode (as ``<stem>_curves``), under ``data/results/`` for notebook 10 (:mod:`bnrl.experiments.shipped`);
+    the CLI ships a run without the curriculum (``--warmup 0``) as ``beliefs_nowarmup``."""
     from bnrl.experiments.shipped import write_shipped
 
     out = Path(out)
@@ -325,8 +351,8 @@ def ship_beliefs(out, command: str, root=None) -> list[Path]:
     curve = pd.read_csv(out / "curves.csv")
     curve = curve[curve.episode % 10 == 9].groupby(["prior", "variant", "episode"])["return"].agg(
         ["mean", "min", "max"]).reset_index()
-    return [write_shipped(summary, "beliefs_summary", command, root),
-            write_shipped(curve, "beliefs_curves", command, root)]
+    return [write_shipped(summary, f"{stem}_summary", command, root),
+            write_shipped(curve, f"{stem}_curves", command, root)]
 
 
 def scripted_gaps(priors=("bimodal", "skewed"), episodes: int = 200, seed: int = 0) -> pd.DataFrame:
