@@ -368,3 +368,18 @@ def test_a_curriculum_draws_from_the_warm_up_prior_first_and_resumes_where_it_wa
         _tiny(atma, tmp_path / "bad", hidden_prior="skewed", hidden_warmup=-1)
     with pytest.raises(ConfigError, match="set hidden_prior too"):
         _tiny(atma, tmp_path / "bad", hidden_warmup=16)
+
+
+def test_schedule_gaps_tell_a_curriculum_that_helps_the_beliefs_from_one_that_hurts_the_peers():
+    from bnrl.experiments.beliefs import schedule_gaps
+
+    def runs(beliefs, none, oracle):
+        return pd.DataFrame([{"prior": "skewed", "variant": v, "seed": s, "final_return": r + s / 10}
+                             for v, r in (("beliefs", beliefs), ("none", none), ("oracle", oracle)) for s in (0, 1)])
+
+    table = schedule_gaps(runs(-21.5, -24.0, -22.0), runs(-22.0, -23.0, -20.0)).set_index("comparison")
+    assert np.isclose(table.loc["curriculum", "closed"], 1.25)  # the peers got worse: more than all of it
+    assert np.isclose(table.loc["plain", "closed"], 1 / 3)
+    assert np.isclose(table.loc["beliefs_curriculum_peers_plain", "closed"], 0.5)  # against the better peers
+    assert table.loc["beliefs_curriculum_peers_plain", "closed_per_seed"] == "50% 50%"
+    assert (table.seeds == 2).all() and np.isclose(table.loc["plain", "gap"], 3)
