@@ -227,3 +227,16 @@ def test_transfer_cells_and_a_study_cut_short(tmp_path):
     table = seed_table(tmp_path, 0, episodes=10, sizes=(4,), eval_episodes=2)
     assert list(table.n_agents) == [3, 4] and table.random.notna().all()
     assert table.drop(columns=["env", "n_agents", "random"]).isna().all().all()  # nothing trained: all missing
+
+
+def test_batched_returns_run_a_trained_actor_at_another_size(tmp_path):
+    from bnrl.experiments.marl_transfer import batched_returns
+    from bnrl.marl import atma
+
+    atma.train(_tiny(tmp_path / "run"))
+    r4 = batched_returns(tmp_path / "run", 4, episodes=6, seed=3)
+    assert r4.shape == (6,) and np.isfinite(r4).all()
+    np.testing.assert_array_equal(r4, batched_returns(tmp_path / "run", 4, episodes=6, seed=3))  # same seed
+    atma.train(_tiny(tmp_path / "agent", attention="agent"))
+    with pytest.raises(ConfigError, match="cannot run at that team size"):
+        batched_returns(tmp_path / "agent", 4)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError, FileFormatError
@@ -71,21 +72,42 @@ def finished(run: Path, episodes: int) -> bool:
     return done.exists() and json.loads(done.read_text()).get("episodes") == int(episodes)
 
 
+def batched_returns(run, n_agents: int, episodes: int = 100, seed: int = 1000) -> np.ndarray:
+    """Per-episode return (mean per agent) of a trained ATMA run's actor with ``n_agents`` agents, actions
+    sampled as :func:`bnrl.marl.atma.evaluate` does, all ``episodes`` side by side in
+    :class:`bnrl.envs.batched.BatchedMPE` (mpe2's physics and rewards, tested equal; its own draw of start
+    states): seconds where mpe2 one world at a time takes minutes under load. No learning."""
+    import torch
+
+    from bnrl.envs.batched import BatchedMPE
+    from bnrl.marl.atma import load_policy
+    from bnrl.marl.common import sample_actions
+
+    policy, meta, cfg = load_policy(run, n_agents=n_agents)
+    if cfg.hidden_prior is not None:
+        raise ConfigError(f"{run} was trained with hidden factors; evaluate it with bnrl.marl.atma.evaluate")
+    torch.manual_seed(seed)
+    worlds = BatchedMPE(meta["env"], meta["n_agents"], int(episodes), seed=int(seed), max_cycles=cfg.max_cycles)
+    obs, total = worlds.reset(), np.zeros(int(episodes))
+    for _ in range(cfg.max_cycles):
+        obs, rew, _ = worlds.step(sample_actions(policy(obs.numpy())))
+        total += rew.numpy().mean(axis=1)
+    return total
+
+
 def seed_table(out, seed: int, episodes: int, sizes=(4, 5, 6), env: str = "spread", eval_episodes: int = 100,
                eval_seed: int = 1000) -> pd.DataFrame:
     """One seed's table (:func:`bnrl.experiments.marl.transfer_table`'s columns): entity ATMA trained at N=3
     run at each N, each ATMA trained at that N, random. A run that has not trained all ``episodes`` counts as
     missing (NaN), never as trained, so a study cut short says what it lacks."""
-    from bnrl.envs.mpe import random_policy_return
-    from bnrl.experiments.marl import run_dir
-    from bnrl.marl.atma import evaluate
+    from bnrl.experiments.marl import random_returns, run_dir
 
     root = seed_dir(out, seed) / "runs"
 
     def score(run: Path, n: int) -> float:
         if not finished(run, episodes):
             return float("nan")
-        return float(evaluate(run, n_agents=n, episodes=eval_episodes, seed=eval_seed)["return"].mean())
+        return float(batched_returns(run, n, eval_episodes, eval_seed).mean())
 
     rows = []
     for n in (3, *[int(m) for m in sizes if int(m) != 3]):
@@ -93,7 +115,7 @@ def seed_table(out, seed: int, episodes: int, sizes=(4, 5, 6), env: str = "sprea
                "atma_entity_transferred": score(run_dir(root, "atma_entity", env, 3, seed), n)}
         for algo in ALGOS[:-1]:
             row[f"{algo}_trained_at_n"] = score(run_dir(root, algo, env, n, seed), n)
-        row["random"] = float(random_policy_return(env, eval_episodes, eval_seed, n))
+        row["random"] = float(random_returns(env, eval_episodes, eval_seed, n).mean())
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -169,11 +191,12 @@ def plot_transfer(long: pd.DataFrame, env: str = "spread", ax=None, title: str |
     return ax
 
 
-def ship_transfer(out, seeds, command: str, root=None) -> Path:
-    """Write :func:`collect_transfer`'s frame to ``data/results/marl_transfer_spread.csv`` with its command."""
+def ship_transfer(out, seeds, command: str, root=None, note: str | None = None) -> Path:
+    """Write :func:`collect_transfer`'s frame to ``data/results/marl_transfer_spread.csv`` with its command
+    (and ``note``, e.g. which runs a study cut short lacks)."""
     from bnrl.experiments.shipped import write_shipped
 
-    return write_shipped(collect_transfer(out, seeds), SHIPPED, command, root)
+    return write_shipped(collect_transfer(out, seeds), SHIPPED, command, root, note=note)
 
 
 def _check_long(long: pd.DataFrame) -> None:
