@@ -383,3 +383,11 @@ def test_schedule_gaps_tell_a_curriculum_that_helps_the_beliefs_from_one_that_hu
     assert np.isclose(table.loc["beliefs_curriculum_peers_plain", "closed"], 0.5)  # against the better peers
     assert table.loc["beliefs_curriculum_peers_plain", "closed_per_seed"] == "50% 50%"
     assert (table.seeds == 2).all() and np.isclose(table.loc["plain", "gap"], 3)
+    from bnrl.experiments.beliefs import reported_gaps
+
+    other = runs(-22.0, -24.0, -22.0).assign(prior="bimodal")
+    reported = reported_gaps(pd.concat([runs(-21.5, -24.0, -22.0), other]), runs(-22.0, -23.0, -20.0))
+    reported = reported.set_index("prior")
+    assert reported.loc["skewed", "peers"] == "plain" and np.isclose(reported.loc["skewed", "closed"], 0.5)
+    assert reported.loc["bimodal", "peers"] == "same run" and np.isclose(reported.loc["bimodal", "closed"], 1)
+    assert reported.target_met.all()

@@ -337,6 +337,28 @@ def schedule_gaps(curriculum: pd.DataFrame, plain: pd.DataFrame) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
+def reported_gaps(curriculum: pd.DataFrame, plain: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The share of the gap the beliefs close per prior, as reported: against ``none`` and ``oracle`` trained
+    without the curriculum where ``plain`` has them (the curriculum lowered those peers, so its own run would
+    flatter the beliefs), else against the peers of the same run. Columns ``prior, peers`` (``plain`` or
+    ``same run``), ``gap, closed, closed_per_seed, target_met`` (gap >= 1 and closed >= 1/2)."""
+    rows = []
+    cross = schedule_gaps(curriculum, plain).set_index("prior") if plain is not None else pd.DataFrame()
+    for prior, part in curriculum.groupby("prior", sort=False):
+        if prior in cross.index:
+            r = cross[cross.comparison == "beliefs_curriculum_peers_plain"].loc[prior]
+            row = {"prior": prior, "peers": "plain", "gap": r.gap, "closed": r.closed,
+                   "closed_per_seed": r.closed_per_seed}
+        else:
+            g = gap_table(part).iloc[0]
+            m = part.set_index(["variant", "seed"])["final_return"]
+            per_seed = (m["beliefs"] - m["none"]) / (m["oracle"] - m["none"])
+            row = {"prior": prior, "peers": "same run", "gap": g.gap, "closed": g.closed_beliefs,
+                   "closed_per_seed": " ".join(f"{v:.0%}" for v in per_seed.dropna())}
+        rows.append({**row, "target_met": bool(row["gap"] >= 1 and row["closed"] >= 0.5)})
+    return pd.DataFrame(rows)
+
+
 def ship_beliefs(out, command: str, root=None, stem: str = "beliefs") -> list[Path]:
     """Ship a finished run's ``summary.csv`` (as ``<stem>_summary``) and its seed-mean curves, every 10th
     episode (as ``<stem>_curves``), under ``data/results/`` for notebook 10 (:mod:`bnrl.experiments.shipped`);
