@@ -176,6 +176,7 @@ def test_transfer_frames_over_seeds(tmp_path):
     from bnrl.experiments.marl_transfer import (
         COLUMNS,
         collect_transfer,
+        describe_transfer,
         plot_transfer,
         ship_transfer,
         summarize_transfer,
@@ -194,6 +195,11 @@ def test_transfer_frames_over_seeds(tmp_path):
     assert row["closed"] == (-40.5 + 48) / (-36.5 + 48)  # share of the random-to-trained-at-N gap
     wide = wide_transfer(long)
     assert list(wide.columns) == ["env", "n_agents", *COLUMNS] and wide.loc[1, "random"] == -48
+    text = describe_transfer(long)
+    assert text.startswith("N=4: trained at N=3 -40.50 (2 seeds), entity trained at N -36.50 (2 seeds)")
+    assert "agent-level trained at N -32.00 (2 seeds), random -48.00 (2 seeds)" in text
+    cut = long[~((long.column == "atma_entity_trained_at_n") & (long.n_agents == 4))]
+    assert "entity trained at N not trained" in describe_transfer(cut)  # a study cut short says so
     ax = plot_transfer(long)
     assert len(ax.get_lines()) >= len(COLUMNS) and "N=3" in ax.get_title()
     path = ship_transfer(tmp_path, [0, 1], "python benchmarks/bench_marl_transfer.py", root=tmp_path / "data")

@@ -165,6 +165,25 @@ def wide_transfer(long: pd.DataFrame) -> pd.DataFrame:
     return table[[c for c in COLUMNS if c in table]].reset_index().rename_axis(columns=None)
 
 
+def describe_transfer(long: pd.DataFrame, env: str = "spread") -> str:
+    """One sentence per moved size: the transferred policy's seed-mean return beside each policy trained at that
+    N and random ("not trained" where a study cut short lacks the run), for a notebook's claim."""
+    summary = summarize_transfer(long)
+    means = summary[summary.env == env].pivot_table(index="n_agents", columns="column", values="mean")
+    seeds = summary[summary.env == env].pivot_table(index="n_agents", columns="column", values="seeds")
+
+    def value(n: int, column: str) -> str:
+        if column not in means or pd.isna(means.loc[n, column]):
+            return "not trained"
+        k = int(seeds.loc[n, column])
+        return f"{means.loc[n, column]:.2f} ({k} seed{'s' * (k > 1)})"
+
+    moved = [n for n in means.index if n != 3 and "atma_entity_transferred" in means]
+    return "; ".join(f"N={n}: trained at N=3 {value(n, 'atma_entity_transferred')}, entity trained at N "
+                     f"{value(n, 'atma_entity_trained_at_n')}, agent-level trained at N "
+                     f"{value(n, 'atma_agent_trained_at_n')}, random {value(n, 'random')}" for n in moved)
+
+
 def plot_transfer(long: pd.DataFrame, env: str = "spread", ax=None, title: str | None = None):
     """Return per agent against team size N, one line per column (seed mean; the bars span the seeds' min
     to max). Returns the Axes."""
