@@ -39,7 +39,14 @@ from bnrl.config import quick_mode, scaled
 from bnrl.control.beliefs import belief_trace, calibration, run_beliefs_control
 from bnrl.envs.hidden import PRIORS
 from bnrl.errors import BnrlError
-from bnrl.experiments.beliefs import VARIANTS, gap_table, run_beliefs_benchmark, scripted_gaps
+from bnrl.experiments.beliefs import (
+    VARIANTS,
+    gap_table,
+    reported_gaps,
+    run_beliefs_benchmark,
+    schedule_gaps,
+    scripted_gaps,
+)
 from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.report import claim, headline
 
@@ -134,16 +141,26 @@ gaps.T
 #
 # What the belief summary changed (3,000 episodes, seeds 0-2, the same `none` runs as peers): with the
 # posterior's mean and sd as the belief vector, ATMA closed 34% of the none-to-oracle gap on the bimodal prior
-# (per seed 75%, 7%, 33%) and 17% on the skewed one. With the `decision` summary it closes 93% on bimodal
-# (88%, 89%, 106%) and 43% on skewed (23%, 47%, 59%), while the oracle, reading the summary's limit, also
-# gained (the skewed gap grew from 1.49 to 2.50 per agent). The target, half the gap on every prior, is met on
-# bimodal and missed on skewed. On skewed the trained belief-fed policy does not flip its commands under
-# `do(p = 1)` (section 5's test on the trained seed-0 policy: the share of commands toward the landmark stays at
-# 0.63, its return drops to -44), while the oracle's drops to 0.14: mirrored actuators are a quarter of the
-# skewed episodes, and the belief only says so after a few steps, so the flip is rarely worth learning. The
-# bimodal-trained belief policy does flip, but run on the same 48 skewed episodes it did no better than the
-# skewed-trained one (-23.0 against -22.6 per agent, mean of 3 seeds; none -24.7, oracle -21.3): training on
-# the other prior is not a fix by itself.
+# and 17% on the skewed one; with the `decision` summary 93% on bimodal (88%, 89%, 106%) and 43% on skewed.
+#
+# **The skewed prior, and the curriculum.** Trained on skewed episodes alone, the belief-fed policy did not use
+# its belief: under `do(p = 1)` (every actuator always mirrored, 50 episodes) the seed-0 policy's return fell
+# to -38 per agent (-44 in the earlier run), the oracle's to -25.5 only. Mirrored actuators are a quarter of
+# the skewed episodes and the belief says so only after a few steps, so reading it is rarely worth learning;
+# the oracle's feature is clean from the first step. A policy trained on bimodal alone does flip, but run on
+# skewed episodes it did no better than the skewed-trained one. The fix is a curriculum over the hidden factor's
+# prior (`hidden_warmup` of ATMA and MADDPG, `bnrl bench beliefs --warmup`, default the first third of the
+# episodes): every trained variant first trains on bimodal episodes, where the factor decides the command in
+# half of them, then on its own prior, on which the whole final window lies. On bimodal it changes nothing. The
+# seed-0 belief policy so trained keeps a return of -22.3 under `do(p = 1)`.
+#
+# The curriculum also changed the peers, for the worse: on skewed, `none` fell from -22.8 to -24.0 and the
+# oracle from -20.9 to -21.9 (same code, same seeds, a run with `--warmup 0` beside it), so the curriculum's own
+# run would flatter the beliefs (115% of its gap). The figure reported is therefore the curriculum's beliefs
+# against the peers trained without it: 65% of the gap (53%, 79%, 59% per seed; gap 1.91 per agent), against
+# 42% for the beliefs trained without it (34%, 45%, 46%). The curriculum's beliefs were ahead of the plain ones
+# on every seed (-21.5 against -22.0 per agent). The 90% belief intervals cover 90% of the true factors on
+# skewed, as on bimodal.
 
 # %%
 try:
@@ -161,9 +178,19 @@ else:
     fig.text(0.01, -0.1, shipped_label(meta), fontsize=8, wrap=True)
     plt.tight_layout()
     plt.show()
-    full_gaps = gap_table(load_shipped("beliefs_summary")[0])
-    display(full_gaps.T)
-    parts = [f"{r.prior}: gap {r.gap:.2f}, beliefs close {r.closed_beliefs:.0%}" for r in full_gaps.itertuples()]
+    full_summary = load_shipped("beliefs_summary")[0]
+    display(gap_table(full_summary).T)
+    try:  # the same benchmark without the curriculum: the peers the beliefs are measured against
+        plain = load_shipped("beliefs_nowarmup_summary")[0]
+    except BnrlError as err:
+        print(f"no shipped run without the curriculum: {err}")
+        plain = None
+    else:
+        display(schedule_gaps(full_summary, plain))
+    full_gaps = reported_gaps(full_summary, plain)
+    display(full_gaps)
+    parts = [f"{r.prior}: gap {r.gap:.2f}, beliefs close {r.closed:.0%} ({r.closed_per_seed}; peers: {r.peers})"
+             for r in full_gaps.itertuples()]
     headline(f"Full run: ATMA reading the exact posterior of per-episode hidden faults, against ATMA without it "
              f"and ATMA given the truth ({'; '.join(parts)}); target 50% met on "
              f"{int(full_gaps.target_met.sum())} of {len(full_gaps)} priors")
