@@ -223,7 +223,7 @@ def test_wired_env_is_rewired_by_intervention_and_stays_rewired():
 
 def test_a_wiring_that_changes_is_detected_forgotten_and_relearnt():
     # 10 RL iterations per re-learn find the same graphs here as 30 (the pruning's order search does most of
-    # the work), and the last re-learn is at episode 7: 8 episodes, in under half the time
+    # the work), and the last re-learn is at episode 7: 8 episodes, in about two thirds of the time
     kw = dict(controller="learnt", wiring="coupled", switch_at=4, switch_to="mirrored", episodes=8,
               relearn_every=2, n_iterations=10, max_cycles=20, seed=1)
     on = run_coupled(detect=True, **kw)
