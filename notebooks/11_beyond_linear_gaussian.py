@@ -137,3 +137,50 @@ plt.show()
 # %%
 print("chosen multiplier:", selection.penalty, "| rule:", selection.rule)
 selection.table
+
+# %% [markdown]
+# ## 4. The RL search at d = 50 and 100
+#
+# Issue 15, part 5: at d = 50-100 RLSS samples topological orders (CORL's reading,
+# `bnrl.structure.rlss_orders`), rewards each by its complete DAG's score, and climbs the best sampled order
+# by the order search's insertion moves (its polish, `RLSSConfig.order_polish`); RLSS_P then cuts at 0.3 and
+# RLSS_CP runs the judges. The peer is order search from random orders, restarted for as long as RLSS_P took
+# on the same dataset, with the same cut. A run takes tens of minutes, so the notebook plots the shipped run
+# of `benchmarks/bench_scaling.py`: SHD beside the empty graph's, each method's time as a ratio to DAGMA's
+# in that run, and which part found what (the SHD of the policy's best order's DAG, after the polish, after
+# the cut and the judges, and the peer's before and after its cut).
+
+# %%
+scale, scale_meta = load_shipped("scaling_summary")
+parts, _ = load_shipped("scaling_attribution")
+ok = scale[scale["status"] == "ok"]
+cols = ["rlss", "rlss_p", "rlss_cp", "dagma", "orders_restart"]
+shd_table = ok.pivot_table(index=["d", "noise"], columns="method", values="shd", aggfunc="median")[cols]
+shd_table["empty graph"] = ok.groupby(["d", "noise"])["shd_empty"].median()
+secs = ok.pivot_table(index=["d", "noise"], columns="method", values="seconds", aggfunc="median")[cols]
+fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+shd_table.plot.bar(ax=axes[0], rot=0)
+axes[0].set_yscale("symlog")
+axes[0].set_ylabel("SHD (median over seeds; symlog)")
+axes[0].set_title("SHD beside the empty graph's")
+(secs.div(secs["dagma"], axis=0)).drop(columns="dagma").plot.bar(ax=axes[1], rot=0)
+axes[1].axhline(1.0, color="grey", lw=1)
+axes[1].set_ylabel("seconds / DAGMA's (same run)")
+axes[1].set_title("time as a ratio to DAGMA's")
+fig.suptitle(shipped_label(scale_meta), fontsize=8)
+plt.tight_layout()
+plt.show()
+print(parts.to_string(index=False))
+
+# %%
+rl = shd_table[["rlss_p", "rlss_cp"]].max(axis=1)
+meets = bool(((rl <= shd_table["dagma"]) & (rl <= shd_table["orders_restart"])).all())
+seeds = ok.groupby(["d", "noise"])["seed"].nunique()
+beats = bool((rl < shd_table["orders_restart"]).any())
+measured = "; ".join(f"d={d} {noise} ({seeds[(d, noise)]} seed(s)): RLSS_P {row.rlss_p:g}, RLSS_CP "
+                     f"{row.rlss_cp:g}, DAGMA {row.dagma:g}, peer {row.orders_restart:g} (empty {row['empty graph']:g})"
+                     for (d, noise), row in shd_table.iterrows())
+measured += "; the RL search " + ("beats the peer somewhere" if beats else "never beats the peer (ties at best)")
+headline(f"RL over orders + polish at d = 50-100, SHD: {measured}")
+claim("(issue 15) at d = 50 and 100 RLSS_P and RLSS_CP at or below DAGMA's SHD and the random-restart peer's "
+      "at the same wall time", f"{'met' if meets else 'missed'}: {measured}", "data/results/scaling_summary.csv")
