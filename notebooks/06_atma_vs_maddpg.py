@@ -43,6 +43,8 @@ from bnrl.experiments.marl import (
     run_marl_benchmark,
     transfer_table,
 )
+from bnrl.experiments.marl_transfer import SHIPPED as TRANSFER_SPREAD
+from bnrl.experiments.marl_transfer import describe_transfer, plot_transfer, summarize_transfer, transfer_long
 from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.marl.atma import ATMAActor, attention_weights
 from bnrl.marl.atma import load_policy as load_atma_policy
@@ -201,7 +203,8 @@ plt.show()
 #
 # The paper motivates attention by team-size independence but does not test it. ATMA trained with three
 # agents runs unchanged with four, five and six on line and formation (their observations have the same
-# length at every size; spread's grow with N, so a spread policy cannot be reused as it is). The grid above
+# length at every size; spread's grow with N, so an agent-level spread policy cannot be reused as it is:
+# section 7 moves spread with entity-wise attention). The grid above
 # also trained ATMA at each of those sizes, the column to compare with. The table drawn is the shipped one
 # (`bnrl bench marl --transfer 4,5,6 --ship`: 5,000 training episodes at every size, 100 evaluation
 # episodes); a full run of this notebook draws its own beside it.
@@ -229,3 +232,38 @@ claim("Sec 3.3: concatenation 'can only be applied in an environment with a fixe
       "trained at that N: " + "; ".join(f"{r.env} N={r.n_agents} {r.closed:.0%}" for r in gap.itertuples()),
       where=transfer_meta["command"].split(" --out")[0] + " --ship")
 shipped_transfer.round(2)
+
+# %% [markdown]
+# ## 7. Spread at other team sizes: entity-wise attention (issue 13)
+#
+# With `ATMAConfig(attention="entity")` each agent's observation is split into entity tokens (itself, every
+# landmark, every other agent, each with its type; `bnrl.marl.entities`) and eqs. 15-17 run over agent $i$'s
+# tokens with its self token as the query, so no actor weight depends on N and a spread policy trained with
+# three agents runs with four, five or six. The critic, used only in training, is by default the agent-level
+# one on the flat observations (`entity_critic="agent"`): an entity critic that summarises each agent's
+# tokens on its own cannot tell which landmark in one agent's view is which in another's, and on spread runs
+# with it learnt less (`entity_critic="entity"` keeps it, a critic that also runs at any N). The plot is the
+# shipped study (`benchmarks/bench_marl_transfer.py --ship`: every run 3,000 training episodes, each point
+# 100 evaluation episodes in the batched worlds): entity ATMA trained at N=3 and run at N, beside entity and
+# agent-level ATMA trained at that N, and random; bars span the seeds. Runs a study cut short lacks are left
+# out, and the caption's note names them. A full run of this notebook adds its own one-seed study from the
+# grid above.
+
+# %%
+spread_transfer, spread_meta = load_shipped(TRANSFER_SPREAD)
+studies = {"shipped full run": spread_transfer}
+if sizes:
+    studies["this run"] = transfer_long(transfer_table(out / "runs", "spread", sizes,
+                                                       algos=("atma_entity", "atma_agent")), seed=0)
+fig, axes = plt.subplots(1, len(studies), figsize=(6.5 * len(studies), 4.2), squeeze=False)
+for ax, (label, study) in zip(axes[0], studies.items(), strict=True):
+    plot_transfer(study, ax=ax, title=f"{label}: spread, entity ATMA trained at N=3, run at N")
+fig.text(0.01, -0.1, shipped_label(spread_meta) + (f"; {spread_meta['note']}" if "note" in spread_meta else ""),
+         fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+claim("Sec 3.3: attention without positional encoding lets one policy serve any team size (spread, whose "
+      "observations grow with N, needs entity tokens for it)",
+      "return per agent on spread, seed mean: " + describe_transfer(spread_transfer),
+      where=spread_meta["command"])
+summarize_transfer(spread_transfer).round(2)
