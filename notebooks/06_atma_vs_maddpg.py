@@ -21,8 +21,8 @@
 # trains both on the MPE tasks spread, line and formation, renders a rollout, and tests transfer to larger
 # teams. `BNRL_QUICK=1` trains ATMA on spread alone for 600 episodes (enough for it to pull away from the
 # random policy; MADDPG starts learning only once 1,024 episodes are stored, so it is left to the full run);
-# `make bench` / `bnrl bench marl` runs the full 5,000-episode, 3-seed benchmark, whose shipped results are
-# drawn beside this run.
+# `make bench` / `bnrl bench marl` runs the full 5,000-episode benchmark; its shipped results (10 seeds, with
+# MADDPG on ATMA's update schedule as a second peer) are drawn beside this run.
 
 # %%
 import tempfile
@@ -159,8 +159,9 @@ summary.round(2)
 # ### The full run (shipped)
 #
 # The grid above is this notebook's own run (in quick mode a smoke run, too short for any learning). The full
-# Figs 11-13 grid, 5,000 episodes and three seeds per algorithm and task, was measured by the command in the
-# caption and shipped by `bnrl bench marl --ship` (`data/results/marl_curves.csv` and `marl_summary.csv`).
+# Figs 11-13 grid, 5,000 episodes and ten seeds per algorithm and task, was measured by the command in the
+# caption. `maddpg_sched` is MADDPG on ATMA's update schedule (one shared minibatch, ATMA's batch size), so the
+# grid separates what the schedule gives from what the attention gives and shipped by `bnrl bench marl --ship` (`data/results/marl_curves.csv` and `marl_summary.csv`).
 
 # %% tags=["main-figure"]
 full_curves, meta = load_shipped("marl_curves")
@@ -176,7 +177,8 @@ full_summary.round(2)
 # %%
 final = full_summary.set_index(["env", "algo"])
 faster = {env: final.loc[(env, "atma"), "episodes_to_maddpg_final"] for env in ("spread", "line", "formation")}
-headline("Full run (5,000 episodes, 3 seeds): final return ATMA vs MADDPG "
+seeds = int(final["seeds"].min())
+headline(f"Full run (5,000 episodes, {seeds} seeds): final return ATMA vs MADDPG "
          + ", ".join(f"{env} {final.loc[(env, 'atma'), 'final_return']:.2f} vs "
                      f"{final.loc[(env, 'maddpg'), 'final_return']:.2f}" for env in ("spread", "line", "formation")))
 for env, fig_no in (("spread", 11), ("line", 12), ("formation", 13)):
@@ -187,6 +189,13 @@ for env, fig_no in (("spread", 11), ("line", 12), ("formation", 13)):
           f"return at episode {faster[env]:.0f}" if faster[env] == faster[env] else
           f"final return ATMA {final.loc[(env, 'atma'), 'final_return']:.2f} vs MADDPG "
           f"{final.loc[(env, 'maddpg'), 'final_return']:.2f}; ATMA's curve never reaches MADDPG's final return",
+          where=meta["command"].split(" --out")[0] + " --ship")
+for env in ("spread", "line", "formation"):
+    atma, sched = final.loc[(env, "atma")], final.loc[(env, "maddpg_sched")]
+    claim(f"Sec 3.3: the attention, not only the training schedule, is what lifts ATMA on {env}",
+          f"ATMA {atma['final_return']:.2f} [{atma['final_return_ci_low']:.2f}, {atma['final_return_ci_high']:.2f}]"
+          f" vs MADDPG on ATMA's schedule {sched['final_return']:.2f} [{sched['final_return_ci_low']:.2f}, "
+          f"{sched['final_return_ci_high']:.2f}] (95% intervals over {seeds} seeds)",
           where=meta["command"].split(" --out")[0] + " --ship")
 
 # %% [markdown]
