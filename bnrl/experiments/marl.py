@@ -47,17 +47,14 @@ def random_returns(env: str, episodes: int, seed: int, n_agents: int = 3, max_cy
     import torch
 
     from bnrl.envs.batched import N_ACTIONS, BatchedMPE
+    from bnrl.marl.common import batched_rollout
 
     rng, out = np.random.default_rng(seed), []
     for first in range(0, episodes, chunk):
         count = min(chunk, episodes - first)
         worlds = BatchedMPE(env, n_agents, count, seed=int(rng.integers(2**31 - 1)), max_cycles=max_cycles)
-        worlds.reset()
-        total = np.zeros(count)
-        for _ in range(max_cycles):
-            acts = torch.from_numpy(rng.integers(N_ACTIONS, size=(count, n_agents)))
-            total += worlds.step(acts)[1].numpy().mean(axis=1)
-        out.append(total)
+        out.append(batched_rollout(worlds, lambda obs: torch.from_numpy(rng.integers(N_ACTIONS, size=obs.shape[:2])),
+                                   max_cycles))
     return np.concatenate(out) if out else np.zeros(0)
 
 

@@ -81,18 +81,14 @@ def batched_returns(run, n_agents: int, episodes: int = 100, seed: int = 1000) -
 
     from bnrl.envs.batched import BatchedMPE
     from bnrl.marl.atma import load_policy
-    from bnrl.marl.common import sample_actions
+    from bnrl.marl.common import batched_rollout, sample_actions
 
     policy, meta, cfg = load_policy(run, n_agents=n_agents)
     if cfg.hidden_prior is not None:
         raise ConfigError(f"{run} was trained with hidden factors; evaluate it with bnrl.marl.atma.evaluate")
     torch.manual_seed(seed)
     worlds = BatchedMPE(meta["env"], meta["n_agents"], int(episodes), seed=int(seed), max_cycles=cfg.max_cycles)
-    obs, total = worlds.reset(), np.zeros(int(episodes))
-    for _ in range(cfg.max_cycles):
-        obs, rew, _ = worlds.step(sample_actions(policy(obs.numpy())))
-        total += rew.numpy().mean(axis=1)
-    return total
+    return batched_rollout(worlds, lambda obs: sample_actions(policy(obs.numpy())), cfg.max_cycles)
 
 
 def seed_table(out, seed: int, episodes: int, sizes=(4, 5, 6), env: str = "spread", eval_episodes: int = 100,

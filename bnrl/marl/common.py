@@ -519,3 +519,15 @@ def rollout(env, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed
                 frames.append(env.render())
         rows.append({"episode": ep, "return": float(total.mean())})
     return pd.DataFrame(rows)
+
+
+def batched_rollout(worlds, policy: Callable, max_cycles: int) -> np.ndarray:
+    """One episode in each of ``worlds``' environments side by side (:class:`bnrl.envs.batched.BatchedMPE`):
+    reset, then ``max_cycles`` steps of ``policy`` (observations ``[num_envs, n_agents, obs_dim]`` to int64
+    actions ``[num_envs, n_agents]``). Returns each episode's summed reward averaged over agents, the quantity
+    :func:`rollout` gives one mpe2 world at a time."""
+    obs, total = worlds.reset(), np.zeros(worlds.num_envs)
+    for _ in range(max_cycles):
+        obs, rew, _ = worlds.step(policy(obs))
+        total += rew.numpy().mean(axis=1)
+    return total
