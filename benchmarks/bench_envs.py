@@ -20,7 +20,8 @@ With ``--train-episodes E`` it also trains ATMA (its defaults) on ``--train-task
 once with the default ``num_envs``, one after the other for each seed, and writes the wall and CPU seconds
 (CPU time is the fairer figure on a loaded machine), the final return (mean of the last 500 episodes
 of 5,000, :func:`bnrl.experiments.marl.final_window`), and the updates' count and CPU seconds (both runs do
-the same updates, so they bound the speed-up: ``speedup_ceiling_cpu``) to
+the same updates, so they bound the speed-up: ``speedup_ceiling_cpu``), and what one update may cost for
+issue 13's 8x (:func:`eightfold_budget`: ``update_ms_budget`` beside the measured ``update_cpu_ms``) to
 ``benchmarks/results/envs_train.csv``.
 
 Usage: ``python benchmarks/bench_envs.py [--tasks spread line formation] [--n-agents 3]
@@ -100,6 +101,25 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
     for col in ("seconds", "cpu_seconds"):
         frame[f"speedup_{col}"] = single[col].loc[frame.seed].to_numpy() / frame[col].to_numpy()
     frame["speedup_ceiling_cpu"] = single["cpu_seconds"].loc[frame.seed].to_numpy() / frame["update_cpu_seconds"]
+    return eightfold_budget(frame)
+
+
+def eightfold_budget(frame: pd.DataFrame, target: float = 8.0) -> pd.DataFrame:
+    """Add what issue 13's ``target``-fold speed-up would need of one update, from the measured runs.
+
+    Both runs do the same ``updates`` at ``u`` CPU seconds each; the rest of a run (``C1`` with one mpe2
+    environment, ``C`` with the default worlds: stepping, inference, the buffer) is measured as the run's CPU
+    minus its updates'. ``(C1 + N u) / (C + N u) >= target`` holds iff ``u <= (C1 - target * C) /
+    ((target - 1) N)``: ``update_ms_budget`` is that bound in ms (negative: unreachable even with free
+    updates), beside ``update_cpu_ms``, the update's measured cost."""
+    frame = frame.copy()
+    frame["other_cpu_seconds"] = frame["cpu_seconds"] - frame["update_cpu_seconds"]
+    frame["update_cpu_ms"] = 1e3 * frame["update_cpu_seconds"] / frame["updates"].clip(lower=1)
+    single = frame[frame.num_envs == 1].set_index("seed")["other_cpu_seconds"]
+    c1 = single.loc[frame.seed].to_numpy()
+    frame["update_ms_budget"] = 1e3 * (c1 - target * frame["other_cpu_seconds"]) / (
+        (target - 1.0) * frame["updates"].clip(lower=1))
+    frame.loc[frame.num_envs == 1, "update_ms_budget"] = np.nan
     return frame
 
 

@@ -254,7 +254,8 @@ def test_bench_envs_quick(tmp_path):
     assert sorted(train.num_envs) == [1, 16] and (train.seconds > 0).all() and train.final_return.notna().all()
     # 20 quick episodes store 500 transitions, under ATMA's learning_starts (2,500): no update yet
     assert (train.updates == 0).all() and (train.update_cpu_seconds == 0).all()
-    assert {"update_cpu_share", "speedup_ceiling_cpu", "speedup_cpu_seconds"} <= set(train.columns)
+    assert {"update_cpu_share", "speedup_ceiling_cpu", "speedup_cpu_seconds", "update_ms_budget",
+            "update_cpu_ms", "other_cpu_seconds"} <= set(train.columns)
 
 
 def test_bench_update_timer_counts_atmas_updates(tmp_path, monkeypatch):
@@ -269,3 +270,20 @@ def test_bench_update_timer_counts_atmas_updates(tmp_path, monkeypatch):
                                    checkpoint_every=0))
     assert timer.calls == 3 and timer.cpu_seconds > 0  # one update per 25-step episode, from the first on
     assert atma.update is original
+
+
+def test_eightfold_budget_is_the_bound_on_one_updates_cost(monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_envs
+
+    # single env: 100 s of which 40 s in 1,000 updates (other 60 s); default: 50 s of which 40 s in updates
+    frame = pd.DataFrame({"seed": [0, 0], "num_envs": [1, 16], "cpu_seconds": [100.0, 50.0],
+                          "update_cpu_seconds": [40.0, 40.0], "updates": [1000, 1000]})
+    out = bench_envs.eightfold_budget(frame, target=2.0)
+    np.testing.assert_allclose(out.other_cpu_seconds, [60.0, 10.0])
+    np.testing.assert_allclose(out.update_cpu_ms, [40.0, 40.0])
+    u = out.update_ms_budget.iloc[1] / 1e3  # (60 - 2 * 10) / (1 * 1000) s = 40 ms: exactly 2x at 40 ms
+    assert np.isnan(out.update_ms_budget.iloc[0]) and u == pytest.approx(0.040)
+    assert (60 + 1000 * u) / (10 + 1000 * u) == pytest.approx(2.0)
+    # 8x with these collection costs is out of reach even with free updates: the budget is negative
+    assert bench_envs.eightfold_budget(frame).update_ms_budget.iloc[1] < 0
