@@ -271,3 +271,154 @@ def test_bad_config_values_match_atma():
             train(MADDPGConfig(progress=False, **kw))
         with pytest.raises(ConfigError, match=match):
             atma_train(ATMAConfig(progress=False, **kw))
+
+
+# --- the fast implementations against the plain ones they replace ----------------------------------------
+def _reference_clip(module, max_norm):
+    """Per-tensor, per-model clipping written plainly (the original MADDPG's tf.clip_by_norm per variable)."""
+    for p in module.parameters():
+        for g in p.grad:
+            g.mul_(max_norm / torch.clamp(g.norm(), min=max_norm))
+
+
+def _reference_update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg):
+    """MADDPG's update as first written: torch's F.gumbel_softmax, the spliced critic input in every pass,
+    eq 7 by masking the buffer actions, plain per-slice clipping (the optimisers are the caller's)."""
+    n = batch["obs"].shape[0]
+    i = torch.arange(n)
+    with torch.no_grad():
+        x = actor_input(batch["next_obs"], cfg.actor_obs).permute(2, 0, 1, 3).reshape(n, n * batch["obs"].shape[1], -1)
+        logits = target_actor(x).reshape(n, n, -1, 5).permute(1, 2, 0, 3)
+        a_next = (F.one_hot(logits.argmax(-1), 5).float() if cfg.target_action == "greedy"
+                  else F.gumbel_softmax(logits, hard=True))
+        y = batch["rew"][i, :, i] + cfg.gamma * (1 - batch["done"][i, :, i]) * \
+            target_critic(critic_input(batch["next_obs"], a_next)).squeeze(-1)
+    critic_loss = ((critic(critic_input(batch["obs"], batch["act"])).squeeze(-1) - y) ** 2).mean(dim=1)
+    critic_opt.zero_grad()
+    critic_loss.sum().backward()
+    _reference_clip(critic, cfg.grad_clip)
+    critic_opt.step()
+    logits = actor(actor_input(batch["obs"], cfg.actor_obs)[i, :, i])
+    mine = torch.eye(n).reshape(n, 1, n, 1)
+    acts = mine * F.gumbel_softmax(logits, hard=True).unsqueeze(2) + (1 - mine) * batch["act"]
+    for p in critic.parameters():
+        p.requires_grad_(False)
+    q = critic(critic_input(batch["obs"], acts)).squeeze(-1)
+    for p in critic.parameters():
+        p.requires_grad_(True)
+    actor_loss = -q.mean(dim=1) + cfg.actor_reg * (logits**2).mean(dim=(1, 2))
+    actor_opt.zero_grad()
+    actor_loss.sum().backward()
+    _reference_clip(actor, cfg.grad_clip)
+    actor_opt.step()
+    for t, s in ((target_actor, actor), (target_critic, critic)):
+        for pt, ps in zip(t.parameters(), s.parameters(), strict=True):
+            pt.data.mul_(1 - cfg.tau).add_(cfg.tau * ps.data)
+    return float(critic_loss.detach().mean()), float(actor_loss.detach().mean())
+
+
+@pytest.mark.parametrize("actor_obs,target_action", [("local", "sample"), ("global", "sample"), ("local", "greedy")])
+def test_update_matches_the_plain_reference(actor_obs, target_action):
+    """Same start, same batch, same seed: the update agrees with the plain one to float rounding."""
+    import copy
+
+    cfg = MADDPGConfig(actor_obs=actor_obs, target_action=target_action)
+    torch.manual_seed(0)
+    batch = _toy_batch(n=3, d=4, A=5, B=64)
+    nets = maddpg._build(dataclasses.replace(cfg, hidden=16), 4, 5)
+    ours = [copy.deepcopy(m) for m in (*nets, *nets)]
+    ref = copy.deepcopy(ours)
+    our_opts = [maddpg.make_adam(m, cfg.lr) for m in ours[:2]]
+    ref_opts = [torch.optim.Adam(m.parameters(), lr=cfg.lr, foreach=False) for m in ref[:2]]
+    for k in range(3):
+        torch.manual_seed(10 + k)
+        mine = maddpg.update(batch, *ours, *our_opts, cfg)
+        torch.manual_seed(10 + k)
+        theirs = _reference_update(batch, *ref, *ref_opts, cfg)
+        np.testing.assert_allclose(mine, theirs, rtol=1e-5)
+    for a, b in zip(ours, ref, strict=True):
+        for p, q in zip(a.parameters(), b.parameters(), strict=True):
+            torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+
+
+def test_own_action_q_is_the_critic_on_the_spliced_input():
+    from bnrl.marl.maddpg import own_action_q
+
+    torch.manual_seed(0)
+    n, B, d, A = 3, 7, 4, 5
+    critic = StackedMLP(n, n * (d + A), 1, (6, 6))
+    obs, buf_act = torch.randn(n, B, n, d), F.one_hot(torch.randint(A, (n, B, n)), A).float()
+    own = torch.softmax(torch.randn(n, B, A), -1).requires_grad_()
+    mine = torch.eye(n).reshape(n, 1, n, 1)
+    plain = critic(critic_input(obs, mine * own.unsqueeze(2) + (1 - mine) * buf_act)).squeeze(-1)
+    fast = own_action_q(critic, critic_input(obs, buf_act), own)
+    torch.testing.assert_close(fast, plain)
+    w = torch.randn(n, B)
+    torch.testing.assert_close(torch.autograd.grad((fast * w).sum(), own)[0],
+                               torch.autograd.grad((plain * w).sum(), own)[0])
+
+
+def test_gumbel_noise_is_torchs_draws():
+    from bnrl.marl.common import gumbel_noise
+
+    like = torch.empty(3, 64, 3, 5).permute(1, 0, 2, 3)  # a non-contiguous view: drawn in logical order
+    torch.manual_seed(5)
+    theirs, after = -torch.empty_like(like, memory_format=torch.contiguous_format).exponential_().log(), torch.rand(4)
+    torch.manual_seed(5)
+    assert torch.equal(gumbel_noise(like), theirs) and torch.equal(torch.rand(4), after)
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.5])
+def test_gumbel_softmax_action_is_torchs(tau):
+    """Forward: torch's one-hot sample from the same noise; backward: its gradient (softmax's) to rounding."""
+    from bnrl.marl.common import sample_actions
+
+    for shape in ((6, 5), (3, 50, 5), (2, 40, 3, 5)):
+        logits = (2 * torch.randn(*shape)).requires_grad_()
+        w = torch.randn(*shape)
+        torch.manual_seed(1)
+        ref = F.gumbel_softmax(logits, tau=tau, hard=True)
+        (g_ref,) = torch.autograd.grad((ref * w).sum(), logits)
+        torch.manual_seed(1)
+        ours = gumbel_softmax_action(logits, tau)
+        (g_ours,) = torch.autograd.grad((ours * w).sum(), logits)
+        torch.testing.assert_close(ours, ref.detach(), rtol=0, atol=1e-6)
+        torch.testing.assert_close(g_ours, g_ref, rtol=1e-5, atol=1e-6)
+        torch.manual_seed(2)
+        ref_idx = F.gumbel_softmax(logits.detach(), hard=True).argmax(-1)
+        torch.manual_seed(2)
+        assert torch.equal(sample_actions(logits.detach()), ref_idx)
+    tied = torch.tensor([[1e30, 1e30, 0.0, 0.0, 0.0], [0.0, 0.0, 5e30, 5e30, 0.0]])  # the noise cannot split them
+    assert torch.equal(gumbel_softmax_action(tied), F.one_hot(torch.tensor([0, 2]), 5).float())
+
+
+def test_fused_adam_is_torchs_fused_adam_and_loads_foreach_state():
+    import copy
+
+    from bnrl.marl.common import make_adam
+
+    torch.manual_seed(0)
+    a = StackedMLP(3, 7, 2, (5,))
+    b = copy.deepcopy(a)
+    opt_a, opt_b = torch.optim.Adam(a.parameters(), lr=1e-2, fused=True), make_adam(b, 1e-2)
+    for _ in range(4):
+        opt_a.zero_grad()
+        opt_b.zero_grad()
+        for p, q in zip(a.parameters(), b.parameters(), strict=True):
+            p.grad = torch.randn_like(p)
+            q.grad = p.grad.clone()
+        opt_a.step()
+        opt_b.step()
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert opt_a.state_dict()["param_groups"] == opt_b.state_dict()["param_groups"]
+    old = torch.optim.Adam(copy.deepcopy(a).parameters(), lr=1e-2, foreach=True)
+    for p in old.param_groups[0]["params"]:
+        p.grad = torch.ones_like(p)
+    old.step()
+    resumed = make_adam(copy.deepcopy(a), 1e-2)
+    resumed.load_state_dict(old.state_dict())  # a checkpoint written before the fused optimiser
+    for p in resumed.param_groups[0]["params"]:
+        p.grad = torch.ones_like(p)
+    resumed.step()
+    assert all(float(s["step"]) == 2 for s in resumed.state.values())

@@ -152,12 +152,13 @@ class StackedMLP(nn.Module):
             self.weights.append(nn.Parameter(torch.empty(n_models, a, b).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(torch.zeros(n_models, 1, b)))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, start: int = 0) -> torch.Tensor:
+        """``start`` > 0: apply the layers from ``start`` on, ``x`` being layer ``start - 1``'s activated output."""
         last = len(self.weights) - 1
-        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if k < last:
-                x = torch.relu(x)
+        for k in range(start, last + 1):
+            x = torch.baddbmm(self.biases[k], x, self.weights[k])
+            if k < last:  # in place: baddbmm's backward does not need its output, relu's keeps it
+                x = x.relu_()
         return x
 
 
@@ -166,16 +167,14 @@ def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
 
     The original MADDPG clips each variable's gradient on its own (``tf.clip_by_norm`` per variable), not
     the global norm; for a :class:`StackedMLP` parameter ``(n_models, ...)`` that is one norm per slice.
+    The factors of all slices are computed at once and applied in one multi-tensor call.
     """
-    grads = [p.grad for p in module.parameters() if p.grad is not None]
-    single = [g for g in grads if g.shape[0] == 1]  # one model: the slice is the tensor, one fused call for all
-    if single:
-        norms = torch.stack(torch._foreach_norm(single))
-        torch._foreach_mul_(single, list((max_norm / torch.clamp(norms, min=max_norm)).unbind()))
-    for g in grads:
-        if g.shape[0] > 1:
-            norms = g.reshape(g.shape[0], -1).norm(dim=1)
-            g.mul_((max_norm / torch.clamp(norms, min=max_norm)).reshape(-1, *([1] * (g.dim() - 1))))
+    rows = [p.grad.reshape(p.grad.shape[0], -1) for p in module.parameters() if p.grad is not None]
+    if not rows:
+        return
+    norms = torch.cat([torch.linalg.vector_norm(r, dim=1) for r in rows])  # one per (tensor, model)
+    scale = (max_norm / torch.clamp(norms, min=max_norm)).unsqueeze(1)
+    torch._foreach_mul_(rows, list(scale.split([len(r) for r in rows])))  # rows are views: grads scale in place
 
 
 @torch.no_grad()
@@ -184,10 +183,48 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
 
 
+class FusedAdam(torch.optim.Adam):
+    """``torch.optim.Adam(fused=True)`` with its per-step Python overhead cut: once every parameter has its
+    state, :meth:`step` calls the fused kernel itself (what ``Adam.step`` ends in, so bit-identical; tested),
+    and :meth:`zero_grad` sets the gradients to None directly. Anything else (a closure, amsgrad, several
+    groups, the first step) goes through ``Adam.step``. The optimizer-step hooks and the profiler label
+    that torch wraps around ``step`` are left out (nothing here registers any)."""
+
+    def step(self, closure=None):
+        group = self.param_groups[0] if len(self.param_groups) == 1 else None
+        if (closure is not None or group is None or not group["fused"] or group["amsgrad"] or group["maximize"]
+                or group["capturable"] or group["differentiable"] or group["decoupled_weight_decay"]
+                or isinstance(group["lr"], torch.Tensor)):
+            return super().step(closure)
+        params = group["params"]
+        states = [self.state.get(p) for p in params]
+        if any(not s or p.grad is None for p, s in zip(params, states, strict=True)):
+            return super().step()
+        steps = [s["step"] for s in states]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
+                           [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"],
+                           beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
+                           maximize=False, grad_scale=None, found_inf=None)
+        return None
+
+    step.hooked = True  # keep torch.optim.Optimizer from wrapping it in its profiling/hook layer
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        if not set_to_none:
+            return super().zero_grad(False)
+        for group in self.param_groups:
+            for p in group["params"]:
+                p.grad = None
+
+
 def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
-    """Adam with torch's default settings, stepping every parameter tensor in one multi-tensor (``foreach``)
-    call rather than a Python loop over them: the same update rule, a fraction of the per-step overhead."""
-    return torch.optim.Adam(module.parameters(), lr=lr, foreach=True)
+    """Adam with torch's default settings, stepping every parameter tensor in one fused kernel
+    (:class:`FusedAdam`) rather than a Python loop or a chain of multi-tensor calls: the same update rule
+    (equal to the ``foreach`` one up to float rounding), a fraction of the per-step overhead. The state_dict
+    is Adam's usual one, so checkpoints written with ``foreach`` load (and then step with ``foreach``)."""
+    return FusedAdam(module.parameters(), lr=lr, fused=True)
 
 
 def set_requires_grad(module: nn.Module, flag: bool) -> None:
@@ -196,13 +233,69 @@ def set_requires_grad(module: nn.Module, flag: bool) -> None:
 
 
 # --- actions ----------------------------------------------------------------------------------------------
+def gumbel_noise(like: torch.Tensor) -> torch.Tensor:
+    """Gumbel(0, 1) noise shaped as ``like`` (contiguous): the very draws ``F.gumbel_softmax`` takes,
+    ``-log(E)`` with ``E = -torch.empty_like(like).exponential_()``, from the same generator in the same order.
+
+    torch's CPU ``exponential_`` draws, element by element, a 53-bit uniform ``U`` (``random64``) and returns
+    ``-log1p(-U)`` in float64 cast to the tensor's dtype; a float64 ``uniform_`` consumes the generator the
+    same way, so ``-log1p(-U)`` vectorised gives the same numbers at a third of the cost (tested equal).
+    """
+    u = torch.empty(like.shape, dtype=torch.float64).uniform_()
+    return u.neg_().log1p_().neg_().to(like.dtype).log_().neg_()
+
+
+def _one_hot_argmax(z_t: torch.Tensor, top: torch.Tensor) -> torch.Tensor:
+    """One-hot of ``argmax`` over the leading (action) axis of ``z_t``, whose maxima are ``top``, as floats:
+    ``z_t == top`` where every column has one maximum; columns with tied maxima (or a NaN) get the first
+    maximal index, as ``argmax`` gives it (torch's short-axis argmax is slow, so only then)."""
+    hot = z_t == top
+    if int(hot.sum()) != top.numel():
+        idx = z_t.argmax(0)
+        hot = idx == torch.arange(len(z_t)).reshape(-1, *([1] * idx.dim()))
+    return hot.to(z_t.dtype)
+
+
+class _StraightThroughGumbel(torch.autograd.Function):
+    """``F.gumbel_softmax(logits, tau, hard=True)``: forward the one-hot of ``argmax(logits + g)``, backward
+    the gradient of the relaxed sample ``softmax((logits + g) / tau)``, with the same noise ``g``.
+
+    The reductions over the action axis run action-major (a short last axis makes torch's softmax and
+    argmax kernels slow); softmax's backward is written out, ``s * (grad - sum(grad * s))``. The forward
+    value is the exact one-hot (torch's ``y_hard - y_soft.detach() + y_soft`` is within a rounding of it).
+    """
+
+    @staticmethod
+    def forward(ctx, logits: torch.Tensor, tau: float) -> torch.Tensor:
+        z = logits + gumbel_noise(logits)
+        if tau != 1.0:
+            z = z / tau
+        z_t = z.movedim(-1, 0).contiguous()  # (A, ...)
+        top = z_t.amax(0)
+        if ctx.needs_input_grad[0]:
+            e_t = (z_t - top).exp_()
+            ctx.save_for_backward(e_t.div_(e_t.sum(0)))
+            ctx.tau = tau
+        return _one_hot_argmax(z_t, top).movedim(0, -1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (s_t,) = ctx.saved_tensors
+        g_t = grad.movedim(-1, 0)
+        grad_z = s_t * (g_t - (g_t * s_t).sum(0))
+        if ctx.tau != 1.0:
+            grad_z = grad_z / ctx.tau
+        return grad_z.movedim(0, -1), None
+
+
 def gumbel_softmax_action(logits: torch.Tensor, tau: float = 1.0) -> torch.Tensor:
-    """Differentiable discrete action for the policy gradient (eq 7): torch's straight-through Gumbel-softmax.
+    """Differentiable discrete action for the policy gradient (eq 7): straight-through Gumbel-softmax.
 
     The forward value is a one-hot sample from ``softmax(logits)``; the backward pass uses the gradient of
-    the relaxed sample ``softmax((logits + g) / tau)``.
+    the relaxed sample ``softmax((logits + g) / tau)``. The same function (and the same noise draws) as
+    ``F.gumbel_softmax(logits, tau, hard=True)``, in fewer and faster ops (:class:`_StraightThroughGumbel`).
     """
-    return F.gumbel_softmax(logits, tau=tau, hard=True)
+    return _StraightThroughGumbel.apply(logits, tau)
 
 
 def actor_loss_eq7(logits: torch.Tensor, buffer_act: torch.Tensor, q_of: Callable[[torch.Tensor], torch.Tensor],
@@ -212,13 +305,18 @@ def actor_loss_eq7(logits: torch.Tensor, buffer_act: torch.Tensor, q_of: Callabl
     Learner i's loss is ``-mean_B Q_i(o, a_1..a_i..a_n) + actor_reg * mean(logits_i^2)`` where ``a_i`` is
     :func:`gumbel_softmax_action` of its own ``logits[i]`` ``(n, B, A)`` (so the gradient reaches agent i's
     policy) and every other ``a_j`` is the replay buffer's, ``buffer_act`` ``(n or 1, B, n, A)``. ``q_of``
-    maps the joint actions ``(n, B, n, A)`` to ``Q_i`` ``(n, B)``; the ``critic`` it uses is frozen meanwhile,
-    so only the actors receive gradients. The ``1e-3 * mean(logits^2)`` term is the original MADDPG code's.
+    maps the joint actions ``(n, B, n, A)`` to ``Q_i`` ``(n, B)``; with ``buffer_act=None`` it gets the own
+    actions ``a_i`` ``(n, B, A)`` alone and takes the others from the buffer itself. The ``critic`` it uses is
+    frozen meanwhile, so only the actors receive gradients. The ``1e-3 * mean(logits^2)`` term is the
+    original MADDPG code's.
     """
     n = logits.shape[0]
     a_new = gumbel_softmax_action(logits)
-    mine = torch.eye(n).reshape(n, 1, n, 1)
-    acts = mine * a_new.unsqueeze(2) + (1.0 - mine) * buffer_act
+    if buffer_act is None:  # q_of splices learner i's own action into its input itself
+        acts = a_new
+    else:
+        mine = torch.eye(n, dtype=torch.bool).reshape(n, 1, n, 1)
+        acts = torch.where(mine, a_new.unsqueeze(2), buffer_act)
     set_requires_grad(critic, False)
     q_pi = q_of(acts)
     set_requires_grad(critic, True)
@@ -228,7 +326,7 @@ def actor_loss_eq7(logits: torch.Tensor, buffer_act: torch.Tensor, q_of: Callabl
 @torch.no_grad()
 def sample_actions(logits: torch.Tensor) -> torch.Tensor:
     """Integer actions sampled from ``softmax(logits)`` (Gumbel-max, same noise source as eq 7's)."""
-    return F.gumbel_softmax(logits, hard=True).argmax(dim=-1)
+    return (logits + gumbel_noise(logits)).argmax(dim=-1)  # F.gumbel_softmax(logits, hard=True)'s sample
 
 
 @torch.no_grad()

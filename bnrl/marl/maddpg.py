@@ -164,14 +164,36 @@ def actor_input(obs: torch.Tensor, mode: str) -> torch.Tensor:
 
 def own_actor_input(obs: torch.Tensor, mode: str) -> torch.Tensor:
     """Learner ``i``'s actor input on its own minibatch: ``obs`` ``(n, B, n, d)`` -> ``(n, B, in_dim)``."""
-    x = actor_input(obs, mode)  # (n, B, n, in)
-    i = torch.arange(x.shape[0])
-    return x[i, :, i]
+    return _own(actor_input(obs, mode))  # (n, B, n, in) -> (n, B, in)
+
+
+def _own(x: torch.Tensor) -> torch.Tensor:
+    """Learner ``i``'s entry for agent ``i``: ``(n, B, n, ...)`` -> ``(n, B, ...)`` (a view)."""
+    return x.diagonal(0, 0, 2).movedim(-1, 0)
 
 
 def critic_input(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
     """Centralised critic input ``[o_1..o_n, a_1..a_n]``: ``(..., n, d)``, ``(..., n, A)`` -> ``(..., n*(d+A))``."""
     return torch.cat([obs.flatten(-2), act.flatten(-2)], dim=-1)
+
+
+def own_action_q(critic: StackedMLP, x: torch.Tensor, a_own: torch.Tensor) -> torch.Tensor:
+    """Eq 7's ``Q_i(o, a_1..a_i..a_n)`` of every learner ``i``: its own action ``a_i = a_own[i]`` ``(n, B, A)``,
+    the others those of the critic input ``x`` ``(n, B, n*(d+A))`` (the buffer's): ``(n, B)``.
+
+    The first layer is taken as two products, ``[o, a with slot i zeroed] W + a_i W[slot i]``: the same sum
+    as on the spliced input :func:`critic_input`, with the (straight-through) gradient reaching ``a_i``
+    through the ``A`` rows of its slot instead of all ``n*(d+A)`` inputs.
+    """
+    n, _, width = x.shape
+    n_actions = a_own.shape[-1]
+    learner = torch.arange(n).unsqueeze(1)
+    slot = width - n * n_actions + learner * n_actions + torch.arange(n_actions)  # (n, A): learner i's own columns
+    keep = torch.ones(n, 1, width)
+    keep[learner, 0, slot] = 0.0
+    w, b = critic.weights[0], critic.biases[0]
+    h = torch.baddbmm(b, x * keep, w) + torch.bmm(a_own, w[learner, slot])
+    return critic(h.relu_(), start=1).squeeze(-1)
 
 
 def target_actions(target_actor: StackedMLP, next_obs: torch.Tensor, mode: str, how: str) -> torch.Tensor:
@@ -191,17 +213,16 @@ def critic_target(batch: dict[str, torch.Tensor], target_actor: StackedMLP, targ
     """Eq 8's ``y_i = r_i + gamma (1 - done_i) Q'_i(o', a')`` for every learner ``i``: shape ``(n, B)``."""
     a_next = target_actions(target_actor, batch["next_obs"], mode, how)
     q_next = target_critic(critic_input(batch["next_obs"], a_next)).squeeze(-1)  # (n, B)
-    i = torch.arange(q_next.shape[0])
-    rew = batch["rew"][i, :, i]  # learner i's own reward on its own minibatch: (n, B)
-    done = batch["done"][i, :, i]
-    return rew + gamma * (1.0 - done) * q_next
+    # learner i's own reward on its own minibatch: (n, B)
+    return _own(batch["rew"]) + gamma * (1.0 - _own(batch["done"])) * q_next
 
 
 def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_opt, cfg: MADDPGConfig):
     """One MADDPG update of every agent (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
     # critic, eq 8
     y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.actor_obs, cfg.target_action)
-    q = critic(critic_input(batch["obs"], batch["act"])).squeeze(-1)
+    x = critic_input(batch["obs"], batch["act"])
+    q = critic(x).squeeze(-1)
     critic_loss = ((q - y) ** 2).mean(dim=1)  # (n,)
     critic_opt.zero_grad()
     critic_loss.sum().backward()
@@ -210,8 +231,7 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
 
     # actor, eq 7: replace agent i's buffer action by a_i = gumbel_softmax(mu_i(o_i)) in critic i's input
     logits = actor(own_actor_input(batch["obs"], cfg.actor_obs))  # (n, B, A)
-    actor_loss = actor_loss_eq7(logits, batch["act"], lambda acts: critic(critic_input(batch["obs"], acts)).squeeze(-1),
-                                critic, cfg.actor_reg)
+    actor_loss = actor_loss_eq7(logits, None, lambda a_own: own_action_q(critic, x, a_own), critic, cfg.actor_reg)
     actor_opt.zero_grad()
     actor_loss.sum().backward()
     clip_grad_norm_per_model_(actor, cfg.grad_clip)
