@@ -116,6 +116,121 @@ def test_shared_update_takes_the_one_pass_eq7(monkeypatch):
         torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
 
 
+# --- the fast paths against the plain formulas (same function to float rounding, values and gradients) ---
+def _plain_attention(xq, xs, att):
+    """Eqs 15-17 spelled out on one model's matrices: softmax over the last axis, then the weighted sum."""
+    q, k, v = xq @ att.Wq[0], xs @ att.Wk[0], xs @ att.Wv[0]
+    return torch.softmax(q @ k.transpose(-1, -2) / att.kappa, dim=-1) @ v
+
+
+def _plain_mlp(net, x):
+    last = len(net.weights) - 1
+    for k, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+        x = x @ w[0] + b[0]
+        x = torch.relu(x) if k < last else x
+    return x
+
+
+def _plain_actor(actor, obs):
+    return _plain_mlp(actor.fuse, torch.cat([obs, _plain_attention(obs, obs, actor.attention)], dim=-1))
+
+
+def _plain_critic(critic, obs, act):
+    e = torch.relu(_plain_mlp(critic.encode, torch.cat([obs, act], dim=-1)))
+    return _plain_mlp(critic.head, torch.cat([e, _plain_attention(e, e, critic.attention)], dim=-1)).squeeze(-1)
+
+
+def _plain_own_action_q(critic, obs, act, own):
+    mine = torch.arange(obs.shape[-2]).reshape(-1, 1)
+    return torch.stack([_plain_critic(critic, obs, torch.where(mine == i, own, act))[..., i]
+                        for i in range(obs.shape[-2])], dim=-1)
+
+
+def _grads(out, tensors):
+    return torch.autograd.grad(out.square().sum(), tensors, allow_unused=True)
+
+
+def _close(fast, plain):
+    """Equal to float32 rounding: 1e-5 relative to the tensor's own scale (sums reordered may differ so much)."""
+    torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5 * float(plain.detach().abs().max()))
+
+
+@pytest.mark.parametrize(("lead", "nq", "n"), [((2, 6), 3, 3), ((2, 6), 1, 4), ((2, 3), 12, 12), ((2, 2, 4), 5, 5),
+                                              ((7,), 3, 2)])
+def test_attend_is_the_plain_softmax_sum(lead, nq, n):
+    """attend (explicit products for small sets, the fused kernel otherwise) = softmax_j(q.k_j/kappa) v_j."""
+    torch.manual_seed(0)
+    q = torch.randn(*lead, nq, 16, requires_grad=True)
+    k, v = torch.randn(*lead, n, 16, requires_grad=True), torch.randn(*lead, n, 8, requires_grad=True)
+    plain = torch.softmax(q @ k.transpose(-1, -2) / 1.3, dim=-1) @ v
+    fast = atma.attend(q, k, v, 1.3)
+    _close(fast, plain)
+    _close(attention_weights(q, k, 1.3), torch.softmax(q @ k.transpose(-1, -2) / 1.3, dim=-1))
+    for g_fast, g_plain in zip(_grads(fast, (q, k, v)), _grads(plain, (q, k, v)), strict=True):
+        _close(g_fast, g_plain)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_shared_networks_are_the_plain_formulas(n):
+    """With shared weights the actor, the critic and own_action_q take their fast paths; each equals the plain
+    formulas (cat, softmax over the last axis, one matmul per step) in value and in every gradient."""
+    torch.manual_seed(n)
+    S, d, A = 9, 6, 5
+    actor, critic = ATMAActor(1, d, A, 16, 8), ATMACritic(1, d, A, 16, 8)
+    obs = torch.randn(2, S, n, d)
+    act = F.one_hot(torch.randint(A, (2, S, n)), A).float()
+    own = torch.softmax(torch.randn(S, n, A), -1).requires_grad_()
+    pa, pc = list(actor.parameters()), list(critic.parameters())
+    cases = [(actor(obs), _plain_actor(actor, obs), pa), (critic(obs, act), _plain_critic(critic, obs, act), pc),
+             (critic.own_action_q(obs[0], act[0], own), _plain_own_action_q(critic, obs[0], act[0], own), [own, *pc])]
+    _close(actor(obs, return_weights=True)[0], cases[0][1])
+    for fast, plain, params in cases:
+        _close(fast, plain)
+        for g_fast, g_plain in zip(_grads(fast, params), _grads(plain, params), strict=True):
+            _close(g_fast, g_plain)
+
+
+def test_update_is_the_update_of_the_plain_networks(monkeypatch):
+    """Three default updates (shared weights, one minibatch) with the fast networks end at the same weights as
+    with the plain formulas in their place (the same noise draws: the same seed), to float rounding."""
+    import copy
+
+    from bnrl.marl.atma import update
+
+    rng = np.random.default_rng(3)
+    batch = _random_buffer(rng, 3, 6, 5, steps=40).sample(rng, 16, 1)
+    cfg = ATMAConfig(env="spread")
+    ends = {}
+    for plain in (False, True):
+        if plain:
+            monkeypatch.setattr(ATMAActor, "forward", lambda self, obs, return_weights=False: _plain_actor(self, obs))
+            monkeypatch.setattr(ATMACritic, "forward", _plain_critic)
+            monkeypatch.setattr(ATMACritic, "own_action_q", _plain_own_action_q)
+        torch.manual_seed(0)
+        actor, critic = ATMAActor(1, 6, 5, 16, 16), ATMACritic(1, 6, 5, 16, 16)
+        nets = (actor, critic, copy.deepcopy(actor), copy.deepcopy(critic))
+        opts = torch.optim.Adam(actor.parameters(), lr=cfg.lr), torch.optim.Adam(critic.parameters(), lr=cfg.lr)
+        torch.manual_seed(1)
+        losses = [update(batch, *nets, *opts, cfg) for _ in range(3)]
+        ends[plain] = losses, [p.detach().clone() for net in nets for p in net.parameters()]
+    np.testing.assert_allclose(ends[False][0], ends[True][0], rtol=1e-5)
+    for fast, plain in zip(ends[False][1], ends[True][1], strict=True):
+        _close(fast, plain)
+
+
+def test_state_dict_layout_is_unchanged():
+    """The fast paths read the stored parameters as they are: the keys and shapes checkpoints hold stay."""
+    want_actor = {"attention.Wq": (1, 18, 64), "attention.Wk": (1, 18, 64), "attention.Wv": (1, 18, 64),
+                  "fuse.weights.0": (1, 82, 64), "fuse.weights.1": (1, 64, 64), "fuse.weights.2": (1, 64, 5),
+                  "fuse.biases.0": (1, 1, 64), "fuse.biases.1": (1, 1, 64), "fuse.biases.2": (1, 1, 5)}
+    want_critic = {"encode.weights.0": (1, 23, 64), "encode.biases.0": (1, 1, 64), "attention.Wq": (1, 64, 64),
+                   "attention.Wk": (1, 64, 64), "attention.Wv": (1, 64, 64), "head.weights.0": (1, 128, 64),
+                   "head.weights.1": (1, 64, 64), "head.weights.2": (1, 64, 1), "head.biases.0": (1, 1, 64),
+                   "head.biases.1": (1, 1, 64), "head.biases.2": (1, 1, 1)}
+    for net, want in ((ATMAActor(1, 18, 5), want_actor), (ATMACritic(1, 18, 5), want_critic)):
+        assert {k: tuple(v.shape) for k, v in net.state_dict().items()} == want
+
+
 def test_heads_are_eq15_per_part():
     """heads=2: each half of Q o, K o, V o has its own eq 15 weights; h concatenates the halves."""
     torch.manual_seed(0)

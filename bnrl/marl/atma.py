@@ -231,13 +231,22 @@ def _check_config(cfg: ATMAConfig) -> None:
 
 
 # --- eqs 15-18 -------------------------------------------------------------------------------------------
+SMALL_SET = 8
+"""Largest set :func:`attend` runs by its explicit products (more than one query); larger sets, and a single
+query, go through torch's fused scaled-dot-product kernel, whose fixed cost per call dominates at a few
+agents (``benchmarks/bench_update.py`` measures the update both ways)."""
+
+
 def attention_weights(q_i: torch.Tensor, K_all: torch.Tensor, kappa: float) -> torch.Tensor:
     """Eq 15: ``w_ij = softmax_j(q_i . k_j / kappa)`` with ``q_i = Q o_i`` and ``k_j = K o_j``.
 
     ``q_i``: ``(..., n_queries, d_k)``; ``K_all``: ``(..., n, d_k)`` (one row per agent j) -> ``w``:
     ``(..., n_queries, n)``, each row summing to 1. With ``kappa = sqrt(d_k)`` it is the scaled dot product.
+    The scores are formed as ``(..., n, n_queries)`` and normalised over their second-to-last axis, so ``w``
+    is a transposed view: the same numbers, and torch's softmax over a last axis of a few agents is
+    several times slower than over an outer one.
     """
-    return torch.softmax(q_i @ K_all.transpose(-1, -2) / kappa, dim=-1)
+    return torch.softmax((K_all @ q_i.transpose(-1, -2)) * (1.0 / kappa), dim=-2).transpose(-1, -2)
 
 
 def aggregate(w: torch.Tensor, V_all: torch.Tensor) -> torch.Tensor:
@@ -246,10 +255,18 @@ def aggregate(w: torch.Tensor, V_all: torch.Tensor) -> torch.Tensor:
 
 
 def attend(q: torch.Tensor, K_all: torch.Tensor, V_all: torch.Tensor, kappa: float) -> torch.Tensor:
-    """Eqs 15-17 in one call, ``aggregate(attention_weights(q, K, kappa), V)``, through torch's fused
-    scaled-dot-product kernel (``scale = 1 / kappa``): the same function (tested equal), without building the
-    weights, for the training passes that never read them."""
+    """Eqs 15-17 in one call, ``aggregate(attention_weights(q, K, kappa), V)`` (tested equal), for the training
+    passes that never read the weights: by exactly those two products for small sets (``SMALL_SET``), else
+    through torch's fused scaled-dot-product kernel (``scale = 1 / kappa``), which does not build ``w``."""
+    if q.shape[-2] > 1 and K_all.shape[-2] <= SMALL_SET:
+        return aggregate(attention_weights(q, K_all, kappa), V_all)
     return F.scaled_dot_product_attention(q, K_all, V_all, scale=1.0 / kappa)
+
+
+def _one(p: torch.Tensor) -> torch.Tensor:
+    """A one-model stacked parameter ``(1, ...)`` as ``(...)``: a view, whose gradient is a reshape (indexing
+    ``p[0]`` would scatter it into a fresh zero tensor)."""
+    return p.squeeze(0)
 
 
 def _glorot(m: int, a: int, b: int) -> nn.Parameter:
@@ -276,10 +293,14 @@ class SetAttention(nn.Module):
         self.heads = int(heads)
         self.kappa = float(kappa) if kappa is not None else math.sqrt(d_k // heads)
 
+    def project(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(x Q, x K, x V)`` of one model (``n_models == 1``): ``(..., d_in)`` -> three ``(..., d)``."""
+        return x @ _one(self.Wq), x @ _one(self.Wk), x @ _one(self.Wv)
+
     def forward(self, x_query: torch.Tensor, x_set: torch.Tensor,
                 need_weights: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         if self.Wq.shape[0] == 1:  # one model: plain matrix products (one GEMM each, not a batch of small ones)
-            q, k, v = x_query @ self.Wq[0], x_set @ self.Wk[0], x_set @ self.Wv[0]
+            q, k, v = x_query @ _one(self.Wq), x_set @ _one(self.Wk), x_set @ _one(self.Wv)
         else:
             q = torch.einsum("msqd,mdk->msqk", x_query, self.Wq)
             k = torch.einsum("msjd,mdk->msjk", x_set, self.Wk)
@@ -338,6 +359,10 @@ class ATMAActor(nn.Module):
     def forward(self, obs: torch.Tensor, return_weights: bool = False):
         lead, (n, d) = obs.shape[:-2], obs.shape[-2:]
         x = obs.reshape(-1, n, d)
+        if self.n_models == 1 and self.attention.heads == 1 and not return_weights:  # shared weights, as below
+            q, k, v = self.attention.project(x)  # every agent's query, key and value
+            h = attend(q, k, v, self.attention.kappa)
+            return _dense(self.fuse, torch.cat([x, h], dim=-1)).reshape(*lead, n, -1)
         xq = _queries(x, self.n_models)
         h, w = self.attention(xq, _sets(x, self.n_models), need_weights=return_weights)
         logits = _unlayout(_mlp(self.fuse, torch.cat([xq, h], dim=-1)), self.n_models)
@@ -362,8 +387,28 @@ class ATMACritic(nn.Module):
         self.attention = SetAttention(n_models, embed, embed, embed, kappa)
         self.head = StackedMLP(n_models, 2 * embed, 1, (hidden, hidden))  # g
 
+    def embed(self, obs: torch.Tensor, act: torch.Tensor, obs_part: torch.Tensor | None = None) -> torch.Tensor:
+        """``e_j = relu(W_e [o_j, a_j] + b_e)`` of one model (``n_models == 1``): ``(..., d)``, ``(..., A)`` ->
+        ``(..., E)``, as ``(W_o o_j + b_e) + W_a a_j`` on the two row blocks of ``W_e`` (no concatenated copy);
+        ``obs_part``: the first term, :meth:`embed_obs`, when it is already at hand."""
+        W = _one(self.encode.weights[0])
+        if obs_part is None:
+            obs_part = self.embed_obs(obs)
+        e = torch.addmm(obs_part.reshape(-1, W.shape[1]), act.reshape(-1, act.shape[-1]), W[obs.shape[-1]:])
+        return e.relu_().reshape(*act.shape[:-1], -1)
+
+    def embed_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        """``W_o o_j + b_e``: the observation's share of :meth:`embed` (no action, no relu)."""
+        W = _one(self.encode.weights[0])
+        return torch.addmm(_one(self.encode.biases[0]), obs.reshape(-1, obs.shape[-1]), W[:obs.shape[-1]])
+
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         lead, n = obs.shape[:-2], obs.shape[-2]
+        if self.n_models == 1:  # shared weights: the same steps as below, as plain products on (S, n, .)
+            e = self.embed(obs, act)
+            q, k, v = self.attention.project(e)
+            c = attend(q, k, v, self.attention.kappa)
+            return _dense(self.head, torch.cat([e, c], dim=-1)).squeeze(-1)
         x = torch.cat([obs, act], dim=-1).reshape(-1, n, obs.shape[-1] + act.shape[-1])
         M, S = self.n_models, x.shape[0]
         e = torch.relu(self.encode(_sets(x, M).reshape(M, S * n, -1))).reshape(M, S, n, -1)  # (M, S, n, E)
@@ -384,16 +429,17 @@ class ATMACritic(nn.Module):
         if self.n_models != 1:
             raise ConfigError("own_action_q needs shared critic weights (n_models == 1)")
         n, att = obs.shape[-2], self.attention
-        e = torch.relu(_dense(self.encode, torch.cat([obs, act], dim=-1)))  # (S, n, E): buffer actions
-        e_own = torch.relu(_dense(self.encode, torch.cat([obs, own_act], dim=-1)))  # (S, n, E): a'_i
-        q = e_own @ att.Wq[0]  # (S, n, E): pass i's query is agent i's replaced embedding
+        base = self.embed_obs(obs)  # W_o o_j + b_e: the same in every pass
+        e = self.embed(obs, act, base)  # (S, n, E): buffer actions
+        e_own = self.embed(obs, own_act, base)  # (S, n, E): a'_i
+        k, v = e @ _one(att.Wk), e @ _one(att.Wv)
+        q, k_own, v_own = att.project(e_own)  # pass i's query is agent i's replaced embedding
         mine = torch.eye(n, dtype=torch.bool)  # (n, n): in pass i, agent j == i is the replaced one
-        # eq 15's logits q_i . k_j with k_i = K e'_i in pass i (elementwise: faster than batches of 3x3 GEMMs)
-        s = torch.where(mine, (q * (e_own @ att.Wk[0])).sum(-1).unsqueeze(-1),
-                        (q.unsqueeze(-2) * (e @ att.Wk[0]).unsqueeze(-3)).sum(-1))  # (S, n, n)
-        w = torch.softmax(s / att.kappa, dim=-1)
-        c = ((w.masked_fill(mine, 0.0).unsqueeze(-1) * (e @ att.Wv[0]).unsqueeze(-3)).sum(-2)
-             + w.diagonal(dim1=-2, dim2=-1).unsqueeze(-1) * (e_own @ att.Wv[0]))  # eqs 16-17, (S, n, E)
+        # eq 15's scores, laid out (S, j, i) as in attention_weights: q_i . k_j, and q_i . k'_i for j == i
+        s = torch.where(mine, (q * k_own).sum(-1).unsqueeze(-2), k @ q.transpose(-1, -2))
+        w = torch.softmax(s * (1.0 / att.kappa), dim=-2)  # (S, j, i)
+        c = (w.masked_fill(mine, 0.0).transpose(-1, -2) @ v  # eqs 16-17: sum_{j != i} w_ij v_j + w_ii v'_i
+             + w.diagonal(dim1=-2, dim2=-1).unsqueeze(-1) * v_own)  # (S, n, E)
         return _dense(self.head, torch.cat([e_own, c], dim=-1)).squeeze(-1)
 
 
@@ -404,9 +450,9 @@ def _dense(net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
     x = x.reshape(-1, x.shape[-1])
     last = len(net.weights) - 1
     for k, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
-        x = torch.addmm(b[0], x, w[0])
-        if k < last:
-            x = torch.relu(x)
+        x = torch.addmm(_one(b), x, _one(w))
+        if k < last:  # in place: addmm's backward does not read its output, relu's does
+            x = x.relu_()
     return x.reshape(*lead, -1)
 
 
@@ -550,7 +596,8 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
             return _own(critic.agents(summary, acts))
     elif critic.n_models == 1 and batch["obs"].shape[0] == 1:  # shared critic, one minibatch for all learners
         def q_of(acts):  # acts differ from the buffer's only in learner i's own slot: n passes in one
-            return critic.own_action_q(batch["obs"][0], batch["act"][0], _own(acts).transpose(0, 1)).T
+            own = acts.diagonal(dim1=0, dim2=2).permute(0, 2, 1)  # (B, n, A): acts[i, :, i], as a view
+            return critic.own_action_q(batch["obs"][0], batch["act"][0], own).T
     else:
         obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
 
