@@ -422,3 +422,26 @@ def test_fused_adam_is_torchs_fused_adam_and_loads_foreach_state():
         p.grad = torch.ones_like(p)
     resumed.step()
     assert all(float(s["step"]) == 2 for s in resumed.state.values())
+
+
+def test_replay_batch_is_the_plain_gather_and_round_trips():
+    rng = np.random.default_rng(3)
+    buf = ReplayBuffer(30, 3, 4, 5)
+    for _ in range(3):  # wraps around the ring
+        k = 13
+        buf.add_batch(rng.normal(size=(k, 3, 4)), rng.integers(5, size=(k, 3)), rng.normal(size=(k, 3)),
+                      rng.normal(size=(k, 3, 4)), rng.integers(2, size=(k, 3)))
+    idx = rng.integers(0, len(buf), size=(2, 7))
+    got = buf.batch(idx)
+    assert torch.equal(got["act"], F.one_hot(torch.from_numpy(buf.act[idx]), 5).float())
+    for k in ("obs", "next_obs", "rew", "done"):
+        assert got[k].is_contiguous() and torch.equal(got[k], torch.from_numpy(getattr(buf, k)[idx]))
+    assert torch.equal(got["obs_act"], critic_input(got["obs"], got["act"]))
+    state = buf.state_dict()
+    assert {k: (v.dtype, tuple(v.shape)) for k, v in state.items() if torch.is_tensor(v)} == {
+        "obs": (torch.float32, (30, 3, 4)), "next_obs": (torch.float32, (30, 3, 4)), "act": (torch.int64, (30, 3)),
+        "rew": (torch.float32, (30, 3)), "done": (torch.float32, (30, 3))}
+    again = ReplayBuffer(30, 3, 4, 5)
+    again.load_state_dict(state)
+    for k, v in buf.batch(idx).items():
+        assert torch.equal(again.batch(idx)[k], v)

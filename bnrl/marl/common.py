@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
@@ -60,25 +59,43 @@ class ReplayBuffer:
     ``obs``/``next_obs``: ``(capacity, n_agents, obs_dim)`` float32; ``act``: ``(capacity, n_agents)`` int64
     (discrete actions; one-hot on the way out); ``rew``/``done``: ``(capacity, n_agents)`` float32. ``done``
     is mpe2's *termination* (never set by these tasks); the time-limit truncation is not a terminal state.
+
+    Storage: one float32 row per transition, ``[o (n*d), one-hot a (n*A), o' (n*d), r (n), done (n)]``, so a
+    minibatch is one gather of whole rows (few cache lines each) rather than one per field, and the one-hot
+    actions are stored, not built per sample; ``obs``, ``next_obs``, ``rew`` and ``done`` are views of it.
     """
 
     def __init__(self, capacity: int, n_agents: int, obs_dim: int, n_actions: int):
         self.capacity, self.n_agents, self.obs_dim, self.n_actions = int(capacity), n_agents, obs_dim, n_actions
-        self.obs = np.zeros((self.capacity, n_agents, obs_dim), np.float32)
-        self.next_obs = np.zeros((self.capacity, n_agents, obs_dim), np.float32)  # lazily paged, as obs
+        nd, na = n_agents * obs_dim, n_agents * n_actions
+        widths = {"obs": nd, "act": na, "next_obs": nd, "rew": n_agents, "done": n_agents}
+        ends = np.cumsum(list(widths.values()))
+        self._cols = {k: slice(int(e - w), int(e)) for (k, w), e in zip(widths.items(), ends, strict=True)}
+        self._rows = np.zeros((self.capacity, int(ends[-1])), np.float32)  # lazily paged: untouched rows cost nothing
+        self.obs = self._field("obs").reshape(self.capacity, n_agents, obs_dim)
+        self.next_obs = self._field("next_obs").reshape(self.capacity, n_agents, obs_dim)
+        self._one_hot = self._field("act").reshape(self.capacity, n_agents, n_actions)
+        self.rew, self.done = self._field("rew"), self._field("done")
         self.act = np.zeros((self.capacity, n_agents), np.int64)
-        self.rew = np.zeros((self.capacity, n_agents), np.float32)
-        self.done = np.zeros((self.capacity, n_agents), np.float32)
+        self._eye = np.eye(n_actions, dtype=np.float32)
         self.pos = 0
         self.size = 0
+
+    def _field(self, key: str) -> np.ndarray:
+        return self._rows[:, self._cols[key]]
 
     def __len__(self) -> int:
         return self.size
 
+    def _write(self, rows, obs, act, rew, next_obs, done) -> None:
+        act = np.asarray(act)
+        self.obs[rows], self.act[rows], self.rew[rows] = obs, act, rew
+        self.next_obs[rows], self.done[rows] = next_obs, done
+        self._one_hot[rows] = self._eye[act]
+
     def add(self, obs, act, rew, next_obs, done) -> None:
-        i = self.pos
-        self.obs[i], self.act[i], self.rew[i], self.next_obs[i], self.done[i] = obs, act, rew, next_obs, done
-        self.pos = (i + 1) % self.capacity
+        self._write(self.pos, obs, act, rew, next_obs, done)
+        self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def add_batch(self, obs, act, rew, next_obs, done) -> None:
@@ -88,30 +105,34 @@ class ReplayBuffer:
             obs, act, rew, next_obs, done = (x[-self.capacity:] for x in (obs, act, rew, next_obs, done))
             self.pos = (self.pos + k - self.capacity) % self.capacity
             k = self.capacity
-        rows = (self.pos + np.arange(k)) % self.capacity
-        self.obs[rows], self.act[rows], self.rew[rows] = obs, act, rew
-        self.next_obs[rows], self.done[rows] = next_obs, done
-        self.pos = (self.pos + k) % self.capacity
+        end = self.pos + k
+        rows = slice(self.pos, end) if end <= self.capacity else np.arange(self.pos, end) % self.capacity
+        self._write(rows, obs, act, rew, next_obs, done)
+        self.pos = end % self.capacity
         self.size = min(self.size + k, self.capacity)
 
     def sample(self, rng: np.random.Generator, batch_size: int, n_learners: int) -> dict[str, torch.Tensor]:
         """``n_learners`` independent minibatches (with replacement), stacked on a leading axis.
 
         Returns tensors ``obs``/``next_obs`` ``(L, B, n, obs_dim)``, ``act`` ``(L, B, n, n_actions)``
-        one-hot, ``rew``/``done`` ``(L, B, n)``.
+        one-hot, ``rew``/``done`` ``(L, B, n)``, and ``obs_act`` ``(L, B, n*obs_dim + n*n_actions)``, the
+        centralised critic's input ``[o_1..o_n, a_1..a_n]`` (a view of the gathered rows).
         """
         idx = rng.integers(0, self.size, size=(n_learners, batch_size))
         return self.batch(idx)
 
     def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
-        """The rows ``idx`` (any integer array shape ``S``) as tensors with leading shape ``S``."""
-        act = torch.from_numpy(self.act[idx])
+        """The rows ``idx`` (any integer array shape ``S``) as tensors with leading shape ``S`` (see :meth:`sample`)."""
+        rows = torch.from_numpy(self._rows[idx])
+        shape, c = tuple(np.shape(idx)), self._cols
+        n = self.n_agents
         return {
-            "obs": torch.from_numpy(self.obs[idx]),
-            "act": F.one_hot(act, self.n_actions).float(),
-            "rew": torch.from_numpy(self.rew[idx]),
-            "next_obs": torch.from_numpy(self.next_obs[idx]),
-            "done": torch.from_numpy(self.done[idx]),
+            "obs": rows[..., c["obs"]].reshape(*shape, n, self.obs_dim).contiguous(),
+            "act": rows[..., c["act"]].reshape(*shape, n, self.n_actions).contiguous(),
+            "rew": rows[..., c["rew"]].contiguous(),
+            "next_obs": rows[..., c["next_obs"]].reshape(*shape, n, self.obs_dim).contiguous(),
+            "done": rows[..., c["done"]].contiguous(),
+            "obs_act": rows[..., c["obs"].start:c["act"].stop],
         }
 
     def state_dict(self) -> dict[str, Any]:
@@ -119,7 +140,7 @@ class ReplayBuffer:
         n = self.size
         return {
             "capacity": self.capacity, "pos": self.pos, "size": n,
-            **{k: torch.from_numpy(getattr(self, k)[:n].copy())
+            **{k: torch.from_numpy(np.array(getattr(self, k)[:n], order="C"))
                for k in ("obs", "next_obs", "act", "rew", "done")},
         }
 
@@ -127,8 +148,7 @@ class ReplayBuffer:
         if int(state["capacity"]) != self.capacity:
             raise ConfigError(f"checkpoint buffer capacity {state['capacity']} != configured {self.capacity}")
         n = int(state["size"])
-        for k in ("obs", "next_obs", "act", "rew", "done"):
-            getattr(self, k)[:n] = state[k].numpy()
+        self._write(slice(0, n), *(state[k].numpy() for k in ("obs", "act", "rew", "next_obs", "done")))
         self.pos, self.size = int(state["pos"]), n
 
 

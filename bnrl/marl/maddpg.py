@@ -221,7 +221,7 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
     """One MADDPG update of every agent (critic by eq 8, actor by eq 7, then Polyak). Returns mean losses."""
     # critic, eq 8
     y = critic_target(batch, target_actor, target_critic, cfg.gamma, cfg.actor_obs, cfg.target_action)
-    x = critic_input(batch["obs"], batch["act"])
+    x = batch["obs_act"] if "obs_act" in batch else critic_input(batch["obs"], batch["act"])  # (n, B, n*(d+A))
     q = critic(x).squeeze(-1)
     critic_loss = ((q - y) ** 2).mean(dim=1)  # (n,)
     critic_opt.zero_grad()
