@@ -104,3 +104,19 @@ def test_structure_benchmark_shares_one_search_per_score(tmp_path):
     assert labels == {"rlss[bic]", "rlss[bic_equal]", "rlss_p[bic]", "rlss_p[bic_equal]", "exact"}
     with pytest.raises(ConfigError, match="scores"):
         run_structure_benchmark(tmp_path / "bad", ["rlss"], scores=["aic"], progress=False)
+
+
+_STARTED: list[int] = []
+
+
+def _record_cell(cell):
+    _STARTED.append(cell["seed"])
+    return {"value": cell["seed"]}
+
+
+def test_priority_starts_the_costliest_cells_first_and_keeps_grid_order(tmp_path):
+    _STARTED.clear()
+    cells = grid(seed=[0, 1, 2, 3])
+    frame = run_grid(_record_cell, cells, tmp_path, jobs=1, progress=False, priority=lambda c: c["seed"] % 3)
+    assert _STARTED == [2, 1, 0, 3]  # highest first, ties in grid order
+    assert frame["seed"].tolist() == [0, 1, 2, 3] and frame["value"].tolist() == [0, 1, 2, 3]

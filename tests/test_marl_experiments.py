@@ -117,3 +117,12 @@ def test_a_finished_cell_of_another_schedule_is_retrained(tmp_path):
     result["schedule"], result["final_return"] = {"batch_size": 1}, 123.0  # as if trained on another schedule
     done.write_text(json.dumps(result))
     assert marl_cell(cell)["final_return"] != 123.0
+
+
+def test_expected_cost_orders_the_grid_longest_first():
+    from bnrl.experiments.marl import expected_cost
+
+    cost = {a: expected_cost({"algo": a, "episodes": 5000, "n_agents": 3})
+            for a in ("atma", "maddpg_sched", "maddpg", "random")}
+    assert cost["atma"] > cost["maddpg_sched"] > cost["maddpg"] > cost["random"] > 0
+    assert expected_cost({"algo": "atma", "episodes": 5000, "n_agents": 6}) > cost["atma"]

@@ -50,7 +50,8 @@ def _run_one(fn: Callable[[dict], dict], cell: dict) -> dict:
 
 
 def run_grid(fn: Callable[[dict], dict], cells: list[Mapping], out: str | os.PathLike, backend: str = "local",
-             jobs: int = 2, address: str | None = None, progress: bool = True) -> pd.DataFrame:
+             jobs: int = 2, address: str | None = None, progress: bool = True,
+             priority: Callable[[dict], float] | None = None) -> pd.DataFrame:
     """Run ``fn`` on every cell not already finished under ``out``; return all cells' rows in grid order.
 
     Parameters
@@ -65,6 +66,10 @@ def run_grid(fn: Callable[[dict], dict], cells: list[Mapping], out: str | os.Pat
         ``"local"``: a process pool of ``jobs`` workers (``jobs=1`` runs in this process). ``"ray"``: Ray
         tasks; ``address`` joins an existing cluster (e.g. ``"ray://head:10001"`` or ``"auto"``), otherwise
         a local Ray instance with ``jobs`` CPUs is started and shut down afterwards.
+    priority : callable, optional
+        ``cell -> number``: cells are started highest first (ties in grid order). Give the expected cost so
+        the longest cells start first and no worker is left alone with a long one at the end of the sweep;
+        the results keep grid order whatever it is.
     """
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
@@ -76,6 +81,8 @@ def run_grid(fn: Callable[[dict], dict], cells: list[Mapping], out: str | os.Pat
     folder = Path(out) / "cells"
     folder.mkdir(parents=True, exist_ok=True)
     todo = [(k, c) for k, c in zip(keys, cells, strict=True) if not (folder / f"{k}.json").exists()]
+    if priority is not None:
+        todo.sort(key=lambda item: -float(priority(item[1])))  # stable: ties keep grid order
 
     def save(key: str, row: dict) -> None:
         atomic_write_text(folder / f"{key}.json", json.dumps(row, default=str, indent=1))

@@ -94,6 +94,17 @@ def schedule_of(algo: str) -> dict:
     return {k: cfg[k] for k in SCHEDULE_FIELDS}
 
 
+RELATIVE_COST = {"atma": 3.0, "atma_agent": 3.0, "atma_entity": 3.5, "maddpg_sched": 1.5, "maddpg": 1.0,
+                 "random": 0.05}
+"""Rough CPU cost of a cell per algorithm, relative to MADDPG (only the order matters: the grid starts the
+longest cells first)."""
+
+
+def expected_cost(cell: dict) -> float:
+    """A cell's rough relative CPU cost (:data:`RELATIVE_COST`, times episodes and team size), for ordering."""
+    return RELATIVE_COST.get(cell["algo"], 1.0) * int(cell["episodes"]) * int(cell.get("n_agents", 3))
+
+
 def marl_cell(cell: dict) -> dict:
     """Train (or resume, or reuse) one run and return its final and first-window returns and its cost."""
     import torch
@@ -261,7 +272,8 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
     cells += [{"algo": a, "env": e, "seed": seeds[0], "episodes": episodes, "n_agents": int(m), "root": str(root),
                "num_envs": int(num_envs)}
               for m in transfer_sizes if int(m) != n_agents for e in envs for a in variants]
-    frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
+    frame = run_grid(marl_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress,
+                     priority=expected_cost)
     if len(transfer_sizes) and variants:
         table = pd.concat([transfer_table(root, e, [int(m) for m in transfer_sizes], seed=seeds[0],
                                           trained_at=n_agents, algos=variants) for e in envs], ignore_index=True)

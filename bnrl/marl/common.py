@@ -174,9 +174,11 @@ class StackedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor, start: int = 0) -> torch.Tensor:
         """``start`` > 0: apply the layers from ``start`` on, ``x`` being layer ``start - 1``'s activated output."""
-        last = len(self.weights) - 1
+        # the ParameterLists' own dicts: indexing a ParameterList costs microseconds per item in Python
+        weights, biases = tuple(self.weights._parameters.values()), tuple(self.biases._parameters.values())
+        last = len(weights) - 1
         for k in range(start, last + 1):
-            x = torch.baddbmm(self.biases[k], x, self.weights[k])
+            x = torch.baddbmm(biases[k], x, weights[k])
             if k < last:  # in place: baddbmm's backward does not need its output, relu's keeps it
                 x = x.relu_()
         return x

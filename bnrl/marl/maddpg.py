@@ -44,6 +44,7 @@ interrupted-and-resumed run logs exactly what an uninterrupted one does.
 from __future__ import annotations
 
 import copy
+import functools
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -177,6 +178,17 @@ def critic_input(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
     return torch.cat([obs.flatten(-2), act.flatten(-2)], dim=-1)
 
 
+@functools.lru_cache(maxsize=8)
+def _own_slots(n: int, width: int, n_actions: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Learner ``i``'s own-action columns of the critic input ``(n, A)`` (with the learner index ``(n, 1)``
+    beside them) and the 0/1 mask ``(n, 1, width)`` that zeroes them (read only)."""
+    learner = torch.arange(n).unsqueeze(1)
+    slot = width - n * n_actions + learner * n_actions + torch.arange(n_actions)
+    keep = torch.ones(n, 1, width)
+    keep[learner, 0, slot] = 0.0
+    return learner, slot, keep
+
+
 def own_action_q(critic: StackedMLP, x: torch.Tensor, a_own: torch.Tensor) -> torch.Tensor:
     """Eq 7's ``Q_i(o, a_1..a_i..a_n)`` of every learner ``i``: its own action ``a_i = a_own[i]`` ``(n, B, A)``,
     the others those of the critic input ``x`` ``(n, B, n*(d+A))`` (the buffer's): ``(n, B)``.
@@ -186,12 +198,8 @@ def own_action_q(critic: StackedMLP, x: torch.Tensor, a_own: torch.Tensor) -> to
     through the ``A`` rows of its slot instead of all ``n*(d+A)`` inputs.
     """
     n, _, width = x.shape
-    n_actions = a_own.shape[-1]
-    learner = torch.arange(n).unsqueeze(1)
-    slot = width - n * n_actions + learner * n_actions + torch.arange(n_actions)  # (n, A): learner i's own columns
-    keep = torch.ones(n, 1, width)
-    keep[learner, 0, slot] = 0.0
-    w, b = critic.weights[0], critic.biases[0]
+    learner, slot, keep = _own_slots(n, width, a_own.shape[-1])
+    w, b = critic.weights._parameters["0"], critic.biases._parameters["0"]
     h = torch.baddbmm(b, x * keep, w) + torch.bmm(a_own, w[learner, slot])
     return critic(h.relu_(), start=1).squeeze(-1)
 
