@@ -587,6 +587,7 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
     critic_opt.step()
 
     logits = _own(actor(batch["obs"]))  # (n, B, A): agent i's logits on learner i's minibatch
+    buffer_act = batch["act"]
     if isinstance(critic, EntityCritic):  # the token summaries do not depend on the actions: once, not n times
         with torch.no_grad():
             summary = critic.summarise(batch["obs"])
@@ -595,15 +596,16 @@ def update(batch, actor, critic, target_actor, target_critic, actor_opt, critic_
         def q_of(acts):
             return _own(critic.agents(summary, acts))
     elif critic.n_models == 1 and batch["obs"].shape[0] == 1:  # shared critic, one minibatch for all learners
-        def q_of(acts):  # acts differ from the buffer's only in learner i's own slot: n passes in one
-            own = acts.diagonal(dim1=0, dim2=2).permute(0, 2, 1)  # (B, n, A): acts[i, :, i], as a view
-            return critic.own_action_q(batch["obs"][0], batch["act"][0], own).T
+        buffer_act = None  # q_of gets learner i's own action a_i alone; the others' are the buffer's
+
+        def q_of(own):  # (n, B, A) -> Q_i (n, B): the n passes in one
+            return critic.own_action_q(batch["obs"][0], batch["act"][0], own.transpose(0, 1)).T
     else:
         obs = batch["obs"].expand(n, *batch["obs"].shape[1:])  # a shared minibatch serves each agent's loss
 
         def q_of(acts):
             return _own(critic(obs, acts))
-    actor_loss = actor_loss_eq7(logits, batch["act"], q_of, critic, cfg.actor_reg)
+    actor_loss = actor_loss_eq7(logits, buffer_act, q_of, critic, cfg.actor_reg)
     actor_opt.zero_grad()
     actor_loss.sum().backward()
     clip_grad_norm_per_model_(actor, cfg.grad_clip)
