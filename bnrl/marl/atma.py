@@ -405,7 +405,7 @@ class ATMACritic(nn.Module):
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         lead, n = obs.shape[:-2], obs.shape[-2]
         if self.n_models == 1:  # shared weights: the same steps as below, as plain products on (S, n, .)
-            e = self.embed(obs, act)
+            e = torch.relu(_dense(self.encode, torch.cat([obs, act], dim=-1)))
             q, k, v = self.attention.project(e)
             c = attend(q, k, v, self.attention.kappa)
             return _dense(self.head, torch.cat([e, c], dim=-1)).squeeze(-1)
