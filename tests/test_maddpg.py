@@ -170,6 +170,9 @@ def test_per_model_clip_and_polyak():
             for m in range(n_models):
                 norm = g[m].norm()
                 torch.testing.assert_close(p.grad[m], g[m] * min(1.0, 0.5 / float(norm)))
+    from bnrl.marl.common import parameters_of
+
+    assert [id(p) for p in parameters_of(net)] == [id(p) for p in net.parameters()]
     target, source = StackedMLP(2, 3, 2), StackedMLP(2, 3, 2)
     before = [p.detach().clone() for p in target.parameters()]
     soft_update(target, source, 0.25)

@@ -184,6 +184,14 @@ class StackedMLP(nn.Module):
         return x
 
 
+def parameters_of(module: nn.Module) -> list[nn.Parameter]:
+    """``list(module.parameters())``, in that order; for a :class:`StackedMLP` read off its ParameterLists'
+    dicts (the recursive ``parameters()`` walk costs tens of microseconds a call in the training step)."""
+    if type(module) is StackedMLP:
+        return [*module.weights._parameters.values(), *module.biases._parameters.values()]
+    return list(module.parameters())
+
+
 def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
     """Clip every parameter tensor's gradient to norm ``max_norm``, separately for each stacked model.
 
@@ -191,7 +199,7 @@ def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
     the global norm; for a :class:`StackedMLP` parameter ``(n_models, ...)`` that is one norm per slice.
     The factors of all slices are computed at once and applied in one multi-tensor call.
     """
-    rows = [p.grad.reshape(p.grad.shape[0], -1) for p in module.parameters() if p.grad is not None]
+    rows = [p.grad.view(p.grad.shape[0], -1) for p in parameters_of(module) if p.grad is not None]
     if not rows:
         return
     norms = torch.cat([torch.linalg.vector_norm(r, dim=1) for r in rows])  # one per (tensor, model)
@@ -202,7 +210,7 @@ def clip_grad_norm_per_model_(module: nn.Module, max_norm: float) -> None:
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """Polyak averaging: ``target <- (1 - tau) * target + tau * source`` (one fused call for every tensor)."""
-    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+    torch._foreach_lerp_(parameters_of(target), parameters_of(source), tau)
 
 
 class FusedAdam(torch.optim.Adam):
@@ -250,7 +258,7 @@ def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
 
 
 def set_requires_grad(module: nn.Module, flag: bool) -> None:
-    for p in module.parameters():
+    for p in parameters_of(module):
         p.requires_grad_(flag)
 
 
