@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from enum import StrEnum
 from pathlib import Path
 
 import typer
 
-from bnrl.errors import BnrlError, ConfigError
+from bnrl.errors import BnrlError, BnrlWarning, ConfigError
 
 app = typer.Typer(help="bnrl: Bayesian networks and reinforcement learning workbench.",
                   no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
@@ -17,6 +18,10 @@ data_app = typer.Typer(help="Generate, validate and summarise data tables.", no_
 app.add_typer(data_app, name="data")
 bench_app = typer.Typer(help="Benchmarks that reproduce the paper's figures.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
+
+
+NA_HELP = ("Tokens, besides an empty cell, that mark a missing cell (comma-separated, e.g. NA,?). By "
+           "default every other cell is a value as written: TRUE, None, NA and 01 are states.")
 
 
 class Noise(StrEnum):
@@ -60,12 +65,13 @@ def data_inspect(
     file: Path = typer.Argument(..., help="A CSV or Parquet table, one column per variable."),
     on_invalid: OnInvalid = typer.Option(OnInvalid.raise_, "--on-invalid",
                                          help="NaN/inf cells: raise (default), drop their rows, or impute column means."),
+    na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Validate a user's table and summarise each column (moments and a Gaussianity test)."""
     from bnrl.data import load_table, summarize
 
-    df = load_table(file, on_invalid=on_invalid.value)
+    df = load_table(file, on_invalid=on_invalid.value, na_values=na_values)
     summary = summarize(df)
     notes = {k: v for k, v in df.attrs.items() if k.startswith("bnrl_")}
     if as_json:
@@ -76,20 +82,6 @@ def data_inspect(
     for k, v in notes.items():
         typer.echo(f"  {k.removeprefix('bnrl_').replace('_', ' ')}: {v}")
     typer.echo(summary.to_string(float_format=lambda v: f"{v:.4g}"))
-
-
-def parse_assignments(text: str | None, option: str) -> dict[str, str]:
-    """``"A=a,B=b"`` as ``{"A": "a", "B": "b"}``; a malformed item raises :class:`ConfigError`."""
-    out: dict[str, str] = {}
-    for item in filter(None, (part.strip() for part in (text or "").split(","))):
-        name, sep, state = item.partition("=")
-        if not sep or not name.strip() or not state.strip():
-            raise ConfigError(f"{option}: cannot read {item!r}; write NAME=STATE items separated by commas, "
-                              "e.g. --evidence xray=yes,smoke=no")
-        if name.strip() in out:
-            raise ConfigError(f"{option}: {name.strip()!r} is given twice")
-        out[name.strip()] = state.strip()
-    return out
 
 
 def _choices(text: str, allowed, what: str) -> list[str]:
@@ -141,12 +133,19 @@ class DataType(StrEnum):
 def query_cmd(
     model: Path = typer.Argument(..., help="A model file: a discrete network (.bif, e.g. from `bnrl learn "
                                            "--out model.bif`) or a linear-Gaussian one (.json, `--model m.json`)."),
-    target: list[str] = typer.Option(..., "--target", "-t", help="Query variable (repeat for a joint query)."),
-    evidence: str | None = typer.Option(None, "--evidence", "-e", help="Observed states (or values): A=a,B=b."),
+    target: list[str] | None = typer.Option(None, "--target", "-t", help="Query variable (repeat for a joint "
+                                            "query); or --batch."),
+    evidence: str | None = typer.Option(None, "--evidence", "-e", help="Observed states (or values): A=a,B=b, "
+                                        "spelt as in the table."),
     do: str | None = typer.Option(None, "--do", help="Interventions: C=c (what-if)."),
+    batch: Path | None = typer.Option(None, "--batch", help="A CSV of queries, one per row: columns target (a "
+                                      "variable, or several separated by commas), evidence and do (A=a,B=b; "
+                                      "empty for none). Answers them all in one run, as CSV (or --json)."),
     data: Path | None = typer.Option(None, "--data", help="A table (CSV/Parquet, one column per node): fit the "
-                                     "parameter posterior on the model's graph from it and report credible "
-                                     "intervals (.bif models; a .json model holds its posterior already)."),
+                                     "parameter posterior on the model's graph from it (a model written by "
+                                     "`bnrl learn`/`bnrl fit` holds its posterior already: model.posterior.json "
+                                     "beside the .bif, or the .json model itself)."),
+    na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
     samples: int = typer.Option(1000, "--samples", help="Posterior parameter draws."),
     level: float = typer.Option(0.9, "--level", help="Credible level of the interval."),
     ess: float = typer.Option(1.0, "--ess", help="BDeu equivalent sample size of the Dirichlet prior (.bif with --data)."),
@@ -155,18 +154,34 @@ def query_cmd(
     seed: int = typer.Option(0, "--seed", help="Seed of the posterior draws."),
     as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
 ) -> None:
-    """P(target | evidence, do(...)) on a .bif network (with --data: under the CPT posterior, with intervals),
-    or E[target | evidence, do(...)] on a linear-Gaussian .json model, with point, mean, sd, lower, upper."""
-    from bnrl.data import load_discrete_table
-    from bnrl.whatif import model_kind, query_model
+    """P(target | evidence, do(...)) on a .bif network (with its stored posterior or --data: with credible
+    intervals), or E[target | evidence, do(...)] on a linear-Gaussian .json model, with point, mean, sd, lower,
+    upper."""
+    from bnrl.whatif import model_kind, parse_assignments, query_batch, query_model
 
-    ev, interventions = parse_assignments(evidence, "--evidence"), parse_assignments(do, "--do")
     kind = model_kind(model)
     table = None
     if data is not None:
-        table = load_discrete_table(data) if kind == "discrete" else _continuous_table(data)
-    answer, how = query_model(model, target, evidence=ev, do=interventions, data=table, samples=samples,
-                              level=level, equivalent_sample_size=ess, threshold=threshold, seed=seed)
+        from bnrl.data import load_discrete_table
+
+        table = load_discrete_table(data, na_values=na_values) if kind == "discrete" else \
+            _continuous_table(data, na_values)
+    options = dict(data=table, samples=samples, level=level, equivalent_sample_size=ess, threshold=threshold,
+                   seed=seed)
+    if batch is not None:
+        if target or evidence or do:
+            raise ConfigError("--batch takes its targets, evidence and interventions from the file; drop "
+                              "--target, --evidence and --do")
+        from bnrl.data import load_discrete_table
+
+        answers = query_batch(model, load_discrete_table(batch), **options)
+        typer.echo(answers.to_json(orient="records", indent=2) if as_json else
+                   answers.to_csv(index=False, float_format="%.6g"), nl=not as_json)
+        return
+    if not target:
+        raise ConfigError("name the query's target with --target/-t (or pass a file of queries with --batch)")
+    ev, interventions = parse_assignments(evidence, "--evidence"), parse_assignments(do, "--do")
+    answer, how = query_model(model, target, evidence=ev, do=interventions, **options)
     if data is not None and kind == "discrete":
         how = how.replace(" rows ", f" rows of {data.name} ", 1)
     if as_json:
@@ -180,11 +195,11 @@ def query_cmd(
     typer.echo(answer.to_string(float_format=lambda v: f"{v:.4f}"))
 
 
-def _continuous_table(path: Path):
+def _continuous_table(path: Path, na_values: str | None = None):
     """A table for a linear-Gaussian model: continuous, else one line saying that it is discrete."""
     from bnrl.data.discrete import load_typed_table
 
-    kind, table = load_typed_table(path, "continuous")
+    kind, table = load_typed_table(path, "continuous", na_values=na_values)
     return table
 
 
@@ -216,6 +231,7 @@ def learn_cmd(
     data_type: DataType = typer.Option(DataType.auto, "--data-type", help="auto (by the columns), discrete or "
                                        "continuous."),
     max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
+    na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
     score: str | None = typer.Option(None, "--score", help="Continuous, RLSS methods: nongauss (default; eq. 11 where "
                                      "residuals look Gaussian), bic (eq. 11), bic_equal or grss; RLSS, obs or exact: additive or additive_cv "
                                      "(nonlinear mechanisms). Discrete, every score-based method: bic (default) or "
@@ -243,7 +259,7 @@ def learn_cmd(
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(dict.fromkeys((*METHODS, *DISCRETE_METHODS)))}")
     if data is not None and true is not None and not true.exists():
         raise ConfigError(f"--true {true}: no such file")
-    kind, table = load_typed_table(data, data_type.value, max_states)
+    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values)
     truth = _read_any_graph(true) if true is not None else None
     bif_out = out is not None and out.name.lower().endswith(".bif")
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
@@ -315,21 +331,24 @@ def _read_any_graph(path: Path):
 
 @app.command("fit")
 def fit_cmd(
-    graph: Path = typer.Argument(..., help="The DAG: .json (node-link), .csv (adjacency) or a .bif network's structure."),
+    graph: Path = typer.Argument(..., help="The DAG: .json (node-link, 'edges' or 'links'), .csv (adjacency) or a "
+                                           ".bif network's structure."),
     data: Path = typer.Argument(..., help="The table (CSV/Parquet), one column per node of the graph."),
-    out: Path = typer.Option(..., "--out", "-o", help="The model file: .bif (discrete data: posterior-mean CPTs) "
-                             "or .json (continuous data: the linear-Gaussian NIG posterior)."),
+    out: Path = typer.Option(..., "--out", "-o", help="The model file: .bif (discrete data: posterior-mean CPTs, "
+                             "and the posterior in model.posterior.json beside it) or .json (continuous data: the linear-Gaussian NIG posterior)."),
     data_type: DataType = typer.Option(DataType.auto, "--data-type", help="auto (by the columns), discrete or continuous."),
     max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
+    na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
     ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size of the Dirichlet prior."),
 ) -> None:
-    """Fit the parameter posterior of a graph you supply to a table and write the model file."""
+    """Fit the parameter posterior of a graph you supply to a table and write the model file (.bif: with its
+    posterior beside it, model.posterior.json)."""
     from bnrl.data.discrete import load_typed_table
     from bnrl.whatif import _check_kind, fit_model, model_kind, save_model
 
     model_kind(out)
     dag = _read_any_graph(graph)
-    kind, table = load_typed_table(data, data_type.value, max_states)
+    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values)
     _check_kind(out, kind)
     posterior = fit_model(dag, table, kind, equivalent_sample_size=ess)
     save_model(posterior, out)
@@ -749,8 +768,20 @@ def report(
         raise typer.Exit(1)
 
 
+_SHOW_WARNING = warnings.showwarning
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    if issubclass(category, BnrlWarning):
+        typer.echo(f"warning: {message}", err=True)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
 def main() -> None:
-    """Console entry point: run the app, turning any :class:`BnrlError` into one line on stderr."""
+    """Console entry point: run the app, turning any :class:`BnrlError` into one line on stderr (and each of
+    bnrl's warnings into one ``warning:`` line)."""
+    warnings.showwarning = _warning_line
     try:
         app()
     except BnrlError as err:

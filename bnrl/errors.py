@@ -86,3 +86,12 @@ class CheckpointError(ConfigError):
 class LayoutMismatchError(ConfigError):
     """A trained network is asked to read observations laid out otherwise than those it was trained on
     (agent-level vs entity tokens, or another task's layout)."""
+
+
+# --- warnings ---------------------------------------------------------------------------------------------
+class BnrlWarning(UserWarning):
+    """Base class of the warnings bnrl gives; the CLI prints each as one ``warning: ...`` line."""
+
+
+class OneStateColumnWarning(BnrlWarning):
+    """A discrete column holds a single state; it is kept as a node with a one-state CPT."""

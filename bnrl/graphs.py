@@ -385,13 +385,20 @@ def write_graph(graph: GraphLike, path) -> Path:
 
 
 def read_graph(path) -> nx.DiGraph:
-    """Read a graph written by :func:`write_graph` (node-link ``.json`` or adjacency ``.csv``)."""
+    """Read a graph written by :func:`write_graph` (node-link ``.json``, its arcs under ``edges`` or, as networkx
+    before 3.4 and D3 write them, ``links``; or an adjacency ``.csv``)."""
     path = Path(path)
     if not path.is_file():
         raise GraphError(f"{path}: no such graph file")
     try:
         if path.suffix == ".json":
-            return to_digraph(nx.node_link_graph(json.loads(path.read_text()), directed=True, edges="edges"))
+            doc = json.loads(path.read_text())
+            # networkx >= 3.4 writes the arcs under "edges"; older networkx, D3 and other tools under "links"
+            key = "links" if isinstance(doc, dict) and "links" in doc and "edges" not in doc else "edges"
+            if isinstance(doc, dict) and key not in doc:
+                raise GraphError(f"{path}: node-link JSON without an 'edges' or 'links' list; write the arcs as "
+                                 '"edges": [{"source": ..., "target": ...}, ...]')
+            return to_digraph(nx.node_link_graph(doc, directed=True, edges=key))
         if path.suffix == ".csv":
             frame = pd.read_csv(path, index_col=0)
             frame.index = frame.index.astype(str)

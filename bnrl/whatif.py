@@ -8,9 +8,16 @@ of table (:mod:`bnrl.data.discrete` decides which a table is):
   equivalent sample size) on the learnt DAG. Model file: BIF (``.bif``) holding the DAG and the
   posterior-mean CPTs, readable by pgmpy's ``BIFReader``; a query with ``data`` refits the posterior on the
   file's DAG to report credible intervals.
+  ``save_model`` also writes the posterior itself beside it, ``model.posterior.json`` (the Dirichlet
+  concentrations of every CPT column, :mod:`bnrl.models.posterior_file`), so a query of the BIF alone answers
+  with credible intervals; copy the two files together.
 * **continuous** (real numbers): a learner of :mod:`bnrl.structure.learn`, then the linear-Gaussian network
   with the conjugate Normal-Inverse-Gamma posterior (:class:`~bnrl.models.lgbn.LinearGaussianPosterior`).
   Model file: its JSON (``.json``), which stores the posterior itself.
+
+Tables come through :func:`read_table` (the reader of every command): cells are kept as written, and
+only an empty cell (or one of ``na_values``) is missing. :func:`query_batch` answers a table of queries on
+one model, loading it once.
 
 File kinds go by extension: ``.bif`` (also ``.bif.gz`` to read) is a discrete model, ``.json`` a
 linear-Gaussian one. A model of the wrong kind for the table, a table whose columns or states do not match the
@@ -32,7 +39,8 @@ from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable
 from bnrl.errors import ConfigError, DataError, ModelError, QueryError
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "compare_graphs", "draw_comparison", "fit_model", "learn_table",
-           "load_model", "model_kind", "query_model", "save_model", "to_dag", "width_by_rows"]
+           "load_model", "model_kind", "parse_assignments", "query_batch", "query_model", "read_table", "save_model", "stored_posterior",
+           "to_dag", "width_by_rows"]
 
 #: Model file endings and the table kind each holds.
 MODEL_KINDS: dict[str, str] = {".bif": "discrete", ".json": "continuous"}
@@ -107,7 +115,12 @@ def save_model(posterior, path) -> Path:
         if not isinstance(posterior, CPTPosterior):
             raise ConfigError(f"{path}: a .bif file holds a discrete network; this model is linear-Gaussian, "
                               "write it to a .json file")
-        return _write_bif(posterior.posterior_mean_model(), path)
+        _write_bif(posterior.posterior_mean_model(), path)
+        if posterior.alpha_post_ is not None:  # the posterior travels beside the BIF (bnrl.models.posterior_file)
+            from bnrl.models.posterior_file import DirichletNetwork
+
+            DirichletNetwork.from_posterior(posterior).save(path)
+        return path
     if isinstance(posterior, CPTPosterior):
         raise ConfigError(f"{path}: a .json model file holds a linear-Gaussian network; this model is "
                           "discrete, write it to a .bif file")
@@ -147,6 +160,20 @@ def load_model(path):
     return kind, LinearGaussianPosterior.load(path)
 
 
+def parse_assignments(text: str | None, option: str) -> dict[str, str]:
+    """``"A=a,B=b"`` as ``{"A": "a", "B": "b"}``; a malformed item raises :class:`ConfigError`."""
+    out: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in (text or "").split(","))):
+        name, sep, state = item.partition("=")
+        if not sep or not name.strip() or not state.strip():
+            raise ConfigError(f"{option}: cannot read {item!r}; write NAME=STATE items separated by commas, "
+                              "e.g. --evidence xray=yes,smoke=no")
+        if name.strip() in out:
+            raise ConfigError(f"{option}: {name.strip()!r} is given twice")
+        out[name.strip()] = state.strip()
+    return out
+
+
 def _floats(values: Mapping[str, str] | None, option: str) -> dict[str, float]:
     out = {}
     for k, v in (values or {}).items():
@@ -169,13 +196,18 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
     :func:`bnrl.inference.query`); with ``data`` (a frame of states) the CPT posterior from it on the file's
     DAG. Continuous: the stored posterior, or with ``data`` the posterior refitted on it.
     """
+    if model_kind(path) == "discrete":
+        if threshold is not None:
+            raise ConfigError("--threshold applies to linear-Gaussian (.json) models; a discrete query asks for "
+                              "the target's states")
+        if data is None:
+            answer, how = _stored_posterior_answer(path, targets, evidence, do, samples, level, seed)
+            if answer is not None:
+                return answer, how
     kind, model = load_model(path)
     if kind == "discrete":
         from bnrl.inference import posterior_query, query
 
-        if threshold is not None:
-            raise ConfigError("--threshold applies to linear-Gaussian (.json) models; a discrete query asks for "
-                              "the target's states")
         if data is None:
             return query(model, targets, evidence=evidence, do=do).to_frame(), "exact, on the network's own CPTs"
         from bnrl.models.cpt import CPTPosterior
@@ -199,6 +231,95 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
     what = f"P({targets[0]} > {threshold})" if threshold is not None else f"E[{targets[0]}]"
     frame = pd.DataFrame([ans], index=pd.Index([what], name="answer"))
     return frame, f"{how}, {samples} draws, {level:.0%} interval"
+
+
+_STORED: dict = {}  # model path -> (sidecar's mtime, DirichletNetwork): a batch loads it once
+
+
+def stored_posterior(path):
+    """The :class:`~bnrl.models.posterior_file.DirichletNetwork` stored beside a ``.bif`` model, or None when
+    there is none (a BIF written elsewhere: its CPTs are all there is)."""
+    from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
+
+    side = sidecar_path(path)
+    if not side.is_file():
+        return None
+    if not Path(path).is_file():
+        raise ModelError(f"{path}: no such model file; check the path")
+    key, stamp = str(Path(path).resolve()), side.stat().st_mtime_ns
+    if key not in _STORED or _STORED[key][0] != stamp:
+        _STORED[key] = (stamp, DirichletNetwork.load(path))
+    return _STORED[key][1]
+
+
+def _stored_posterior_answer(path, targets, evidence, do, samples, level, seed):
+    post = stored_posterior(path)
+    if post is None:
+        return None, None
+    answer = post.query(targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
+    return answer, f"{post.describe()}, {samples} draws, {level:.0%} interval"
+
+
+def read_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None):
+    """A user's table file as ``(kind, table)``: the reader every ``bnrl`` command uses
+    (:func:`bnrl.data.discrete.load_typed_table`). Cells are kept as written (``TRUE``, ``None``, ``01`` are
+    states, not booleans, missing cells or numbers); only an empty cell, or one of ``na_values`` (a list, or
+    comma-separated tokens), is missing. ``kind`` is ``"discrete"`` (a :class:`DiscreteTable`) or
+    ``"continuous"`` (a float frame); pass ``table`` on to :func:`learn_table` and :func:`fit_model`."""
+    from bnrl.data.discrete import load_typed_table
+
+    return load_typed_table(path, data_type, max_states, na_values=na_values)
+
+
+def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, level: float = 0.9,
+                equivalent_sample_size: float = 1.0, threshold: float | None = None, seed: int = 0) -> pd.DataFrame:
+    """Answer many queries on one model, loading it (and fitting its posterior) once.
+
+    ``queries`` has a ``target`` column (one variable, or several separated by commas for a joint query) and
+    optional ``evidence`` and ``do`` columns written as on the command line (``A=a,B=b``; an empty cell for
+    none). Returns one row per answer: ``query`` (the queries' row, from 1), ``target``, ``state`` (the
+    target's state; ``a|b`` for a joint one), ``evidence``, ``do``, then ``point, mean, sd, lower, upper``.
+    A bad query is a :class:`QueryError` naming its row.
+    """
+    if not isinstance(queries, pd.DataFrame) or "target" not in queries.columns:
+        raise QueryError("the queries table needs a 'target' column (and optional 'evidence' and 'do' columns: "
+                         "NAME=STATE items separated by commas)")
+    extra = [c for c in queries.columns if c not in ("target", "evidence", "do")]
+    if extra:
+        raise QueryError(f"the queries table has unknown column(s) {extra}; use target, evidence and do")
+    if data is not None and model_kind(path) == "discrete":
+        from bnrl.inference import posterior_query
+        from bnrl.models.cpt import CPTPosterior
+
+        _, net = load_model(path)
+        post = CPTPosterior(net, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
+                                                                                  seed=seed)
+
+        def ask(t, ev, dd):
+            return posterior_query(post, t, evidence=ev, do=dd, samples=samples, level=level, seed=seed)
+    else:
+        def ask(t, ev, dd):
+            return query_model(path, t, evidence=ev, do=dd, data=data, samples=samples, level=level,
+                               equivalent_sample_size=equivalent_sample_size, threshold=threshold, seed=seed)[0]
+    frames = []
+    for k, row in enumerate(queries.itertuples(index=False), start=1):
+        cell = row._asdict()
+        text = {c: "" if pd.isna(cell.get(c)) else str(cell.get(c)) for c in ("target", "evidence", "do")}
+        targets = [t.strip() for t in text["target"].split(",") if t.strip()]
+        try:
+            ev, dd = parse_assignments(text["evidence"], "evidence"), parse_assignments(text["do"], "do")
+            if not targets:
+                raise QueryError("no target")
+            ans = ask(targets, ev, dd)
+        except (QueryError, ConfigError) as err:
+            raise QueryError(f"query {k} (target {text['target']!r}): {err}") from None
+        states = ["|".join(map(str, i)) if isinstance(i, tuple) else str(i) for i in ans.index]
+        frames.append(pd.DataFrame({"query": k, "target": ",".join(targets), "state": states,
+                                    "evidence": text["evidence"], "do": text["do"]}).join(
+            ans.reset_index(drop=True)))
+    if not frames:
+        raise QueryError("the queries table has no rows")
+    return pd.concat(frames, ignore_index=True)
 
 
 def learn_table(kind: str, table, method: str | None = None, seed: int = 0, score: str | None = None,

@@ -34,8 +34,7 @@ def files(tmp_path_factory):
     ds = make_benchmark(d=5, n=400, seed=2)
     ds.data.to_csv(folder / "x.csv", index=False)
     write_graph(ds.dag, folder / "true.json")
-    (folder / "mixed.csv").write_text("a,b\n1,x\nyes,y\n2,x\n3,y\n")
-    (folder / "single.csv").write_text("a,b\nk,x\nk,y\nk,x\n")
+    (folder / "mixed.csv").write_text("a,b\n1.5,2.25\nn/a,0.5\n2.5,0.75\n3.5,1.125\n")
     (folder / "empty.csv").write_text("a,b\n,x\n,y\n,x\n")
     (folder / "bad.bif").write_text("this is not a network\n")
     (folder / "bad.json").write_text("{ not json")
@@ -98,8 +97,7 @@ def test_bad_inputs_one_line_and_nothing_written(monkeypatch, capsys, files):
     cases = [
         (("query", bif, "-t", "lung", "-e", "xray=maybe"), "unknown state 'maybe'"),
         (("query", bif, "-t", "lung", "--data", x), "differ"),
-        (("learn", files / "mixed.csv", "--out", out), "mixes numbers"),
-        (("learn", files / "single.csv", "--out", out), "single state"),
+        (("learn", files / "mixed.csv", "--out", out), "mixes numbers and text (e.g. 'n/a' at data row 2)"),
         (("learn", files / "empty.csv", "--out", out), "no value"),
         (("learn", asia, "-m", "notears", "--out", out), "does not take a discrete table"),
         (("learn", x, "-m", "tabu_obs", "--out", files / "never.json"), "does not take a continuous table"),

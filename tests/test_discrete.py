@@ -11,12 +11,12 @@ from bnrl.data.discrete import column_kind, encode_discrete, infer_data_type
 from bnrl.discrete_scores import BDeuScore, DiscreteBICScore, discrete_score
 from bnrl.errors import (
     ConfigError,
-    ConstantColumnError,
     DataError,
     EmptyDataError,
     MissingValueError,
     MixedTypeColumnError,
     NodeMismatchError,
+    OneStateColumnWarning,
     TooManyStatesError,
 )
 from bnrl.graphs import structure_metrics
@@ -52,9 +52,11 @@ def test_encode_states_from_data_and_errors():
     assert t.codes.tolist() == [[1, 1], [0, 0], [1, 0]]
     assert t.state_frame()["b"].tolist() == [2, 1, 1]
     with pytest.raises(MixedTypeColumnError, match="column 'a' mixes numbers"):
-        encode_discrete(pd.DataFrame({"a": ["1", "yes", "2"], "b": [0, 1, 0]}))
-    with pytest.raises(ConstantColumnError, match="column 'a'"):
-        encode_discrete(pd.DataFrame({"a": ["x", "x"], "b": [0, 1]}))
+        encode_discrete(pd.DataFrame({"a": [1, "yes", 2], "b": [0, 1, 0]}))
+    # text cells are states as written, also where some name numbers (as a CSV is read)
+    assert encode_discrete(pd.DataFrame({"a": ["1", "yes", "2"], "b": [0, 1, 0]})).states["a"] == ["1", "2", "yes"]
+    with pytest.warns(OneStateColumnWarning, match="'a' \\(only 'x'\\)"):
+        assert encode_discrete(pd.DataFrame({"a": ["x", "x"], "b": [0, 1]})).one_state == ["a"]
     with pytest.raises(EmptyDataError, match="column 'a'"):
         encode_discrete(pd.DataFrame({"a": [None, None], "b": [0, 1]}))
     with pytest.raises(MissingValueError, match="column 'a'"):

@@ -9,18 +9,23 @@ of every cell (its state's position in that list), which is what the discrete sc
 Reading of "small integer": an integer-valued numeric column with at most ``max_states`` distinct values is a
 discrete column; with more it is a continuous one. So a table of counts 0..200 is continuous under the
 default ``max_states=50``, while a table mixing such a column with text columns is refused as mixed (the error
-names the columns and the ``data_type`` option that settles it). ``data_type="discrete"`` treats every value as
+names the columns and the ``data_type`` option that settles it). A column read from a file is text: its cells
+are states exactly as written (``TRUE``, ``None``, ``01``), also where some of them name numbers and others do
+not; a column of mostly numbers with some text in an otherwise numeric table is an error that suggests
+``na_values`` (the text may mark missing cells). A column with a single state is kept (a one-state node) with
+an :class:`~bnrl.errors.OneStateColumnWarning` naming it. ``data_type="discrete"`` treats every value as
 a state (then a column with more than ``max_states`` states is an error that names it);
 ``data_type="continuous"`` leaves the table to :func:`bnrl.data.validate_frame`.
 
 Every problem raises a :mod:`bnrl.errors` class naming the column: a column mixing numbers and text
 (:class:`~bnrl.errors.MixedTypeColumnError`), no observed value or a single state
-(:class:`~bnrl.errors.EmptyDataError`, :class:`~bnrl.errors.ConstantColumnError`), too many states
+(:class:`~bnrl.errors.EmptyDataError`), too many states
 (:class:`~bnrl.errors.TooManyStatesError`), missing cells (:class:`~bnrl.errors.MissingValueError`).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Hashable, Mapping
 from dataclasses import dataclass
 
@@ -30,12 +35,12 @@ import pandas as pd
 from bnrl.checks import check_int
 from bnrl.errors import (
     ConfigError,
-    ConstantColumnError,
     DataError,
     DuplicateColumnError,
     EmptyDataError,
     MissingValueError,
     MixedTypeColumnError,
+    OneStateColumnWarning,
     TooManyStatesError,
 )
 
@@ -62,7 +67,9 @@ def _check_max_states(max_states) -> int:
 def _numeric_view(col: pd.Series) -> tuple[np.ndarray | None, bool]:
     """``(distinct float values, is_text)`` of a column's observed cells: floats if every one is a number.
 
-    Raises :class:`MixedTypeColumnError` when some cells are numbers and others text.
+    A column of text cells (as a CSV is read) in which some cells name numbers and others do not is text:
+    its values are states as written. Raises :class:`MixedTypeColumnError` when some cells are numbers
+    (Python or numpy numbers) and others text.
     """
     dtype = col.dtype
     if isinstance(dtype, pd.CategoricalDtype) or pd.api.types.is_bool_dtype(dtype):
@@ -74,13 +81,24 @@ def _numeric_view(col: pd.Series) -> tuple[np.ndarray | None, bool]:
     numeric = as_num.notna().to_numpy() & ~uniques.map(lambda v: isinstance(v, bool)).to_numpy(dtype=bool)
     if numeric.all() and len(uniques):
         return as_num.to_numpy(dtype="float64"), False
-    if numeric.any():
+    typed = uniques.map(lambda v: isinstance(v, int | float | np.number) and not isinstance(v, bool)).to_numpy(dtype=bool)
+    if numeric.any() and typed.any():
         raise MixedTypeColumnError(
             f"column {col.name!r} mixes numbers (e.g. {uniques[numeric].iloc[0]!r}) and text (e.g. "
             f"{uniques[~numeric].iloc[0]!r}); a column must hold one kind of value. Recode it (e.g. every "
             "state as text, or every value as a number)"
         )
     return None, True
+
+
+def _first_text(col: pd.Series):
+    """``(row position, cell)`` of the first observed cell of ``col`` that is not a number, or None."""
+    observed = col.dropna()
+    bad = pd.to_numeric(observed.astype(str), errors="coerce").isna().to_numpy()
+    if not bad.any():
+        return None
+    k = int(np.flatnonzero(bad)[0])
+    return col.index.get_loc(observed.index[k]), observed.iloc[k]
 
 
 def column_kind(col: pd.Series, max_states: int = DEFAULT_MAX_STATES) -> str:
@@ -107,6 +125,16 @@ def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -
     kinds = {c: column_kind(frame[c], max_states) for c in frame.columns}
     disc = [c for c, k in kinds.items() if k == "discrete"]
     cont = [c for c, k in kinds.items() if k == "continuous"]
+    mostly_numbers = [c for c in disc if _first_text(frame[c]) is not None
+                      and pd.to_numeric(frame[c].dropna().astype(str), errors="coerce").notna().mean() >= 0.5]
+    if cont and mostly_numbers:
+        c = mostly_numbers[0]
+        pos, cell = _first_text(frame[c])
+        raise MixedTypeColumnError(
+            f"column {c!r} mixes numbers and text (e.g. {cell!r} at data row {pos + 1}) in a table of numbers; "
+            f"if {cell!r} marks a missing cell, pass --na-values {cell} (na_values= in Python); to read every "
+            "value as a state, pass --data-type discrete; else fix the cell"
+        )
     if disc and cont:
         raise MixedTypeColumnError(
             f"the table mixes discrete columns {disc[:5]} and continuous columns {cont[:5]} (integer columns "
@@ -117,9 +145,16 @@ def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -
 
 
 def _states(col: pd.Series) -> list:
+    """The distinct observed values of ``col``, sorted: numbers by value (integer-valued floats as ints);
+    text as written, those naming numbers by their value first (``"01"`` before ``"2"`` before ``"10"``)."""
     values = [v.item() if isinstance(v, np.generic) else v for v in pd.unique(col.dropna())]
     if all(isinstance(v, float) and v.is_integer() for v in values):
         values = [int(v) for v in values]
+    if all(isinstance(v, str) for v in values):
+        nums = pd.to_numeric(pd.Series(values, dtype=object), errors="coerce").to_numpy(dtype=float)
+        order = sorted(range(len(values)), key=lambda k: (np.isnan(nums[k]), 0.0 if np.isnan(nums[k]) else nums[k],
+                                                          values[k]))
+        return [values[k] for k in order]
     try:
         return sorted(values)
     except TypeError:
@@ -144,6 +179,18 @@ class DiscreteTable:
     def cardinalities(self) -> np.ndarray:
         """Number of states of each column, in column order."""
         return np.asarray([len(self.states[c]) for c in self.columns], dtype=np.int64)
+
+    @property
+    def one_state(self) -> list[Hashable]:
+        """The columns that hold a single state (kept as nodes with a one-state CPT)."""
+        return [c for c in self.columns if len(self.states[c]) == 1]
+
+    def subset(self, columns) -> DiscreteTable:
+        """The same table restricted to ``columns`` (in that order)."""
+        columns = list(columns)
+        pos = [self.columns.index(c) for c in columns]
+        return DiscreteTable(data=self.data[columns], codes=self.codes[:, pos],
+                             states={c: self.states[c] for c in columns})
 
     def codes_frame(self) -> pd.DataFrame:
         """The codes as a float frame over the same columns (what a numeric learner's input needs)."""
@@ -206,9 +253,6 @@ def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping 
                                 f"are {st}")
         else:
             st = _states(col)
-            if len(st) < 2:
-                raise ConstantColumnError(
-                    f"column {c!r} holds a single state ({st[0]!r}), so it carries no information; remove it")
             if len(st) > max_states:
                 raise TooManyStatesError(
                     f"column {c!r} has {len(st)} distinct states, more than max_states={max_states}; it looks "
@@ -217,7 +261,15 @@ def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping 
             mapped = _codes(col, st)
         codes[:, j] = mapped
         out_states[c] = st
-    return DiscreteTable(data=data, codes=codes, states=out_states)
+    table = DiscreteTable(data=data, codes=codes, states=out_states)
+    single = [c for c in table.one_state if c not in fixed]
+    if single:
+        warnings.warn(OneStateColumnWarning(
+            f"column(s) {', '.join(f'{c!r} (only {out_states[c][0]!r})' for c in single[:10])}"
+            f"{f' and {len(single) - 10} more' if len(single) > 10 else ''} hold a single state in this table; "
+            "kept as node(s) with a one-state CPT, with no arcs (the table says nothing about how they depend "
+            "on the others)"), stacklevel=2)
+    return table
 
 
 def _codes(col: pd.Series, states: list) -> np.ndarray:
@@ -239,25 +291,27 @@ def _key(value):
     return str(value).strip()
 
 
-def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES):
+def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None):
     """Read a table file and decide its kind: ``(kind, table)`` with ``kind`` ``"discrete"`` (``table`` a
-    :class:`DiscreteTable`) or ``"continuous"`` (``table`` the validated float frame of
-    :func:`bnrl.data.validate_frame`). ``data_type`` forces the kind (``"auto"``: :func:`infer_data_type`)."""
-    from bnrl.data.loading import _read_file, validate_frame
+    :class:`DiscreteTable` whose states are the cells as the file spells them) or ``"continuous"`` (``table``
+    the validated float frame of :func:`bnrl.data.validate_frame`). ``data_type`` forces the kind
+    (``"auto"``: :func:`infer_data_type`); ``na_values``: the tokens besides an empty cell that mark a
+    missing cell (:func:`bnrl.data.loading.read_cells`, the reader of every entry point)."""
+    from bnrl.data.loading import _validate, read_cells
 
     if data_type not in DATA_TYPES:
         raise ConfigError(f"data_type={data_type!r} is not a data type; use one of {', '.join(DATA_TYPES)}")
-    frame, source = _read_file(path)
+    frame, source = read_cells(path, na_values=na_values)
     if frame.shape[0] == 0 or frame.shape[1] == 0:
         raise EmptyDataError(f"{source}: the table has {frame.shape[0]} rows and {frame.shape[1]} columns; "
                              "it needs a header and at least one data row")
-    kind = infer_data_type(frame, max_states) if data_type == "auto" else data_type
-    if kind == "discrete":
-        try:
+    try:
+        kind = infer_data_type(frame, max_states) if data_type == "auto" else data_type
+        if kind == "discrete":
             return kind, encode_discrete(frame, max_states=max_states)
-        except DataError as err:
-            raise type(err)(f"{source}: {err}") from None
+    except DataError as err:
+        raise type(err)(f"{source}: {err}") from None
     if data_type == "continuous":
         for c in frame.columns:
             _numeric_view(frame[c])
-    return kind, validate_frame(frame, source=source)
+    return kind, _validate(frame, on_invalid="raise", source=source, row_label=lambda pos: f"data row {pos + 1}")

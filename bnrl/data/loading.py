@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import gzip
+import io
 import warnings
 from collections import Counter
 from collections.abc import Callable
@@ -37,7 +38,10 @@ __all__ = [
     "ACCEPTED_EXTENSIONS",
     "ON_INVALID",
     "as_data_frame",
+    "load_discrete_table",
     "load_table",
+    "na_tokens",
+    "read_cells",
     "summarize",
     "validate_frame",
 ]
@@ -82,16 +86,6 @@ def _extension(path: Path) -> str:
     return suffixes.lower()
 
 
-def _raw_csv_header(path: Path, compressed: bool) -> list[str] | None:
-    """The header row exactly as written (pandas renames duplicates to ``a.1``, so read it ourselves)."""
-    opener = gzip.open if compressed else open
-    with opener(path, "rt", newline="", encoding="utf-8") as fh:
-        for row in csv.reader(fh):
-            if row:  # pandas skips leading blank lines too
-                return row
-    return None
-
-
 def _duplicates(names) -> list:
     counts = Counter(names)
     return [name for name, c in counts.items() if c > 1]
@@ -107,19 +101,49 @@ def _duplicate_error(dups, source: str) -> DuplicateColumnError:
 # ----------------------------------------------------------------------------------------------------------
 # loading
 # ----------------------------------------------------------------------------------------------------------
-def load_table(path, *, on_invalid: str = "raise") -> pd.DataFrame:
+def load_table(path, *, on_invalid: str = "raise", na_values=None) -> pd.DataFrame:
     """Read a ``.csv``, ``.csv.gz`` or ``.parquet`` file and return it validated (see :func:`validate_frame`).
 
-    Raises :class:`~bnrl.errors.FileFormatError` for a missing file, an unknown extension or contents that do
-    not parse, and the errors of :func:`validate_frame` for tables that parse but cannot be used.
+    The file is read by :func:`read_cells` (``na_values``: the tokens, besides an empty cell, that mark a
+    missing cell). Raises :class:`~bnrl.errors.FileFormatError` for a missing file, an unknown extension or
+    contents that do not parse, and the errors of :func:`validate_frame` for tables that parse but cannot be
+    used.
     """
     _check_on_invalid(on_invalid)
-    df, source = _read_file(path)
+    df, source = read_cells(path, na_values=na_values)
     return _validate(df, on_invalid=on_invalid, source=source, row_label=lambda pos: f"data row {pos + 1}")
 
 
-def _read_file(path, dtype=None) -> tuple[pd.DataFrame, str]:
-    """Read a table file after checking its extension, existence and size; return it and its name."""
+def na_tokens(na_values) -> frozenset[str]:
+    """The cells read as missing: the empty cell, plus ``na_values`` (a token, a comma-separated string of
+    tokens as ``--na-values`` takes them, or a list)."""
+    if na_values is None:
+        return frozenset({""})
+    if isinstance(na_values, str):
+        na_values = na_values.split(",")
+    try:
+        tokens = {str(t) for t in na_values}
+    except TypeError:
+        raise ConfigError(f"na_values must be a string of comma-separated tokens or a list of strings, got "
+                          f"{type(na_values).__name__}") from None
+    return frozenset(tokens | {""})
+
+
+def read_cells(path, *, na_values=None) -> tuple[pd.DataFrame, str]:
+    """Read a table file as its cells are written; return it and its name (for messages).
+
+    The one reader behind every command and :mod:`bnrl.whatif`. A CSV cell stays the text it is in the file
+    (``TRUE``, ``None``, ``NA`` and ``01`` are kept as written; callers decide types from the text): the frame
+    holds ``str`` cells, and NaN where a cell is missing, which is an empty cell or one of ``na_values``
+    (:func:`na_tokens`). A UTF-8 byte-order mark is skipped; the delimiter is sniffed from the header line
+    (comma, semicolon, tab or ``|``). A first column with no name holding 0, 1, 2, ... is the index that
+    ``DataFrame.to_csv`` writes by default, and is dropped. A Parquet file keeps its stored types.
+
+    Raises :class:`~bnrl.errors.FileFormatError` (no such file, unknown extension, a row with another number
+    of fields than the header, a nameless column), :class:`~bnrl.errors.DuplicateColumnError` and
+    :class:`~bnrl.errors.EmptyDataError`.
+    """
+    tokens = na_tokens(na_values)
     path = Path(path)
     source = str(path)
     ext = _extension(path)
@@ -140,46 +164,77 @@ def _read_file(path, dtype=None) -> tuple[pd.DataFrame, str]:
         raise EmptyDataError(f"{source}: the file is empty (0 bytes); it must hold a header and data rows.")
     if ext == ".parquet":
         df = _read_parquet(path, source)
-        return (df if dtype is None else df.astype(dtype).where(df.notna())), source
-    return _read_csv(path, source, compressed=(ext == ".csv.gz"), dtype=dtype), source
+        for name in df.columns:  # text columns: the same missing cells as a CSV's
+            col = df[name]
+            if col.dtype == object or pd.api.types.is_string_dtype(col.dtype):
+                df[name] = col.mask(col.notna() & col.astype(str).isin(tokens))
+        return df, source
+    return _read_csv(path, source, compressed=(ext == ".csv.gz"), tokens=tokens), source
 
 
-def load_discrete_table(path) -> pd.DataFrame:
+def load_discrete_table(path, na_values=None) -> pd.DataFrame:
     """Read a table of discrete states (one column per variable) for a Bayesian network.
 
-    Every cell is read as text (``"1"`` and ``"yes"`` alike), so states match a BIF file's state names;
-    empty cells stay missing (NaN) for :class:`bnrl.models.cpt.CPTPosterior` to handle. The file checks are
-    those of :func:`load_table`; the numeric checks do not apply.
+    Every cell is kept as the text it is in the file (:func:`read_cells`), so states match a BIF file's
+    state names as the table spells them; missing cells (empty, or ``na_values``) stay NaN for
+    :class:`bnrl.models.cpt.CPTPosterior` to handle. The file checks are those of :func:`load_table`; the
+    numeric checks do not apply.
     """
-    df, source = _read_file(path, dtype=str)
+    df, source = read_cells(path, na_values=na_values)
     if df.shape[0] == 0 or df.shape[1] == 0:
         raise EmptyDataError(f"{source}: the table has {df.shape[0]} rows and {df.shape[1]} columns; "
                              "it needs a header and at least one data row.")
     return df
 
 
-def _read_csv(path: Path, source: str, compressed: bool, dtype=None) -> pd.DataFrame:
+_DELIMITERS = {",": "comma", ";": "semicolon", "\t": "tab", "|": "'|'"}
+
+
+def _sniff_delimiter(header_line: str) -> str:
+    """The delimiter of a CSV file from its header line: a comma unless another one occurs more often."""
+    counts = {d: header_line.count(d) for d in _DELIMITERS}
+    best = max(counts, key=lambda d: (counts[d], d == ","))
+    return best if counts[best] else ","
+
+
+def _read_csv(path: Path, source: str, compressed: bool, tokens: frozenset[str]) -> pd.DataFrame:
+    opener = gzip.open if compressed else open
     try:
-        header = _raw_csv_header(path, compressed)
-    except (OSError, EOFError, UnicodeDecodeError, csv.Error) as err:
+        with opener(path, "rt", newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except (OSError, EOFError, UnicodeDecodeError) as err:
         raise FileFormatError(
             f"{source}: cannot be read as {'gzip-compressed ' if compressed else ''}UTF-8 CSV ({err}); "
-            "check the file's format and encoding."
+            "check the file's format and encoding (save it as UTF-8)."
         ) from err
-    if not header:
+    first = next((line for line in text.splitlines() if line.strip()), None)
+    if first is None:
         raise EmptyDataError(f"{source}: the file holds no header and no data; it must hold a table.")
+    delimiter = _sniff_delimiter(first)
+    try:
+        rows = [r for r in csv.reader(io.StringIO(text), delimiter=delimiter) if r]
+    except csv.Error as err:
+        raise FileFormatError(f"{source}: does not parse as CSV ({err}); check the file's quoting.") from err
+    header, body = rows[0], rows[1:]
     dups = _duplicates(header)
     if dups:
         raise _duplicate_error(dups, source)
-    try:
-        return pd.read_csv(path, compression="gzip" if compressed else None, dtype=dtype)
-    except pd.errors.EmptyDataError as err:
-        raise EmptyDataError(f"{source}: the file holds no columns to read; it must hold a table.") from err
-    except (pd.errors.ParserError, UnicodeDecodeError, OSError, EOFError, ValueError) as err:
-        raise FileFormatError(
-            f"{source}: does not parse as CSV ({str(err).strip()}); check that every row has the same number "
-            "of comma-separated fields as the header."
-        ) from err
+    for i, row in enumerate(body):
+        if len(row) != len(header):
+            raise FileFormatError(
+                f"{source}: does not parse as CSV: data row {i + 1} has {len(row)} field(s) but the header has "
+                f"{len(header)} ({_DELIMITERS[delimiter]}-separated); every row must have the same number of "
+                "fields as the header (leave a field empty for a missing cell)."
+            )
+    frame = pd.DataFrame(body, columns=pd.Index(header, dtype=object), dtype=object) if body else \
+        pd.DataFrame(columns=pd.Index(header, dtype=object), dtype=object)
+    if header and header[0] == "" and frame.iloc[:, 0].tolist() == [str(i) for i in range(len(frame))]:
+        frame = frame.iloc[:, 1:]  # the index DataFrame.to_csv writes by default
+    nameless = [k + 1 for k, name in enumerate(frame.columns) if not str(name).strip()]
+    if nameless:
+        raise FileFormatError(f"{source}: column(s) {nameless} (counting from 1) have no name in the header; "
+                              "give every column a name.")
+    return frame.mask(frame.isin(tokens)) if len(frame) else frame
 
 
 def _read_parquet(path: Path, source: str) -> pd.DataFrame:
@@ -253,7 +308,8 @@ def _first_bad(mask: np.ndarray) -> int:
 
 def _to_float(col: pd.Series, name, source: str, row_label: Callable[[int], str]) -> np.ndarray:
     dtype = col.dtype
-    fix = "Remove the column, or encode it as numbers (e.g. one-hot or category codes)."
+    fix = ("Remove the column, or encode it as numbers (e.g. one-hot or category codes); if the text marks a "
+           "missing cell, pass --na-values TOKEN (na_values= in Python).")
     if pd.api.types.is_bool_dtype(dtype) and not isinstance(dtype, pd.CategoricalDtype):
         return col.to_numpy(dtype="float64", na_value=np.nan)
     if (

@@ -5,16 +5,11 @@
 - :mod:`bnrl.inference.posterior`: queries under the CPT posterior, with credible intervals.
 """
 
-from bnrl.inference.exact import (
-    bayes_rule,
-    enumerate_query,
-    factor_to_series,
-    joint_table,
-    map_query,
-    query,
-    rejection_estimate,
-)
-from bnrl.inference.posterior import answer_draws, posterior_query
+from bnrl._lazy import lazy_getattr
+
+_LAZY = {**dict.fromkeys(("bayes_rule", "enumerate_query", "factor_to_series", "joint_table", "map_query", "query",
+                           "rejection_estimate"), "bnrl.inference.exact"),
+         **dict.fromkeys(("answer_draws", "posterior_query"), "bnrl.inference.posterior")}
 
 __all__ = [
     "answer_draws",
@@ -27,3 +22,6 @@ __all__ = [
     "query",
     "rejection_estimate",
 ]
+
+
+__getattr__ = lazy_getattr(__name__, _LAZY)

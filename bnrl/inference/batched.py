@@ -21,7 +21,6 @@ from collections.abc import Hashable, Mapping
 
 import networkx as nx
 import opt_einsum
-import torch
 
 from bnrl.errors import QueryError
 from bnrl.inference.exact import as_targets, check_assignment
@@ -38,7 +37,7 @@ def relevant_nodes(parents: Mapping[Hashable, list], targets, evidence, do) -> s
     return keep
 
 
-def batched_query(structure, cpts: Mapping[Hashable, torch.Tensor], targets, evidence=None, do=None) -> torch.Tensor:
+def batched_query(structure, cpts: Mapping, targets, evidence=None, do=None):
     """P(targets | evidence, do(interventions)) for each of S CPT sets.
 
     Parameters
@@ -47,13 +46,14 @@ def batched_query(structure, cpts: Mapping[Hashable, torch.Tensor], targets, evi
         Nodes, states and parents (each CPT's column order: the last parent varies fastest).
     cpts : dict
         ``node -> tensor (S, n_cols, card)``, rows summing to one (as
-        :meth:`bnrl.models.cpt.CPTPosterior.posterior_samples` returns them).
+        :meth:`bnrl.models.cpt.CPTPosterior.posterior_samples` returns them), torch tensors or numpy arrays
+        (the answer is of the same kind; only the nodes the query needs are read).
     targets, evidence, do
         As in :func:`bnrl.inference.query`.
 
     Returns
     -------
-    torch.Tensor
+    torch.Tensor or numpy.ndarray
         Shape ``(S, card(t1), card(t2), ...)``; each draw's answer sums to one.
     """
     targets = as_targets(targets)
@@ -77,13 +77,13 @@ def batched_query(structure, cpts: Mapping[Hashable, torch.Tensor], targets, evi
         axes = [0]
         for u in family:
             if u in code:
-                factor = factor.select(len(axes), code[u])
+                factor = factor[(slice(None),) * len(axes) + (code[u],)]
             else:
                 axes.append(axis[u])
         operands += [factor, axes]
     out_axes = [0] + [axis[t] for t in targets]
-    joint = opt_einsum.contract(*operands, out_axes, backend="torch")
-    total = joint.reshape(n_draws, -1).sum(dim=1)
+    joint = opt_einsum.contract(*operands, out_axes)  # the backend follows the arrays (torch or numpy)
+    total = joint.reshape(n_draws, -1).sum(1)
     if not bool((total > 0).all()):
         bad = int((total <= 0).sum())
         raise QueryError(f"the evidence {evidence} has probability zero under {bad} of {n_draws} CPT draws; "

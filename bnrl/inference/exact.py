@@ -218,8 +218,10 @@ def check_assignment(nodes, states: Mapping, targets: list, evidence: Mapping, d
     for role, assignment in (("evidence", evidence), ("intervention", do)):
         for var, state in assignment.items():
             if state not in list(states[var]):
-                raise QueryError(f"unknown state {state!r} for {role} variable {var!r}; "
-                                 f"its states are {list(states[var])}")
+                from bnrl.models.cpt_structure import case_hint
+
+                raise QueryError(f"unknown state {state!r} for {role} variable {var!r}"
+                                 f"{case_hint(state, states[var])}; its states are {list(states[var])}")
     both = sorted(set(evidence) & set(do))
     if both:
         raise QueryError(f"{both} appear both as evidence and as intervention; condition on a variable or "

@@ -14,13 +14,17 @@ so a query's answer is uncertain too. :func:`posterior_query` reports
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
-import torch
 
 from bnrl.checks import check_int, check_probability
 from bnrl.inference.batched import batched_query
 from bnrl.inference.exact import as_targets, query
+
+if TYPE_CHECKING:
+    import torch
 
 
 def answer_draws(posterior, targets, evidence=None, do=None, samples: int = 1000, seed: int = 0) -> torch.Tensor:
@@ -51,17 +55,25 @@ def posterior_query(posterior, targets, evidence=None, do=None, samples: int = 1
     targets = as_targets(targets)
     draws = answer_draws(posterior, targets, evidence, do, samples, seed).reshape(samples, -1).numpy()
     point = query(posterior.posterior_mean_model(), targets, evidence=evidence, do=do)
+    return answer_frame(draws, point.to_numpy(), point.index, level, targets, evidence, do)
+
+
+def answer_frame(draws: np.ndarray, point: np.ndarray, index: pd.Index, level: float, targets, evidence=None,
+                 do=None) -> pd.DataFrame:
+    """The answer's frame from its ``(samples, n_states)`` posterior draws and its ``point`` value: columns
+    ``point, mean, sd, lower, upper`` (the equal-tailed ``level`` interval), indexed by ``index``."""
+    samples = draws.shape[0]
     tail = (1 - float(level)) / 2
     frame = pd.DataFrame(
         {
-            "point": point.to_numpy(),
+            "point": np.asarray(point, dtype=float).reshape(-1),
             "mean": draws.mean(axis=0),
             "sd": draws.std(axis=0, ddof=1) if samples > 1 else np.zeros(draws.shape[1]),
             "lower": np.quantile(draws, tail, axis=0),
             "upper": np.quantile(draws, 1 - tail, axis=0),
         },
-        index=point.index,
+        index=index,
     )
-    frame.attrs.update(samples=samples, level=float(level), targets=targets, evidence=dict(evidence or {}),
+    frame.attrs.update(samples=samples, level=float(level), targets=list(targets), evidence=dict(evidence or {}),
                        do=dict(do or {}))
     return frame

@@ -143,8 +143,17 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
     if score not in DISCRETE_SCORE_NAMES:
         raise ConfigError(f"unknown discrete score {score!r}; use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     check_probability("alpha", alpha, strict=True, hint="the CI test's significance level, e.g. 0.05")
-    table = encode_discrete(data, max_states=max_states, min_columns=2)
-    nodes = table.columns
+    full = encode_discrete(data, max_states=max_states, min_columns=2)
+    nodes = full.columns
+    # one-state columns add nothing to any score: learn on the others, keep them as arc-less nodes
+    informative = [c for c in nodes if c not in set(full.one_state)]
+    table = full.subset(informative) if len(informative) < len(nodes) else full
+    if len(informative) < 2:
+        graph = nx.DiGraph()
+        graph.add_nodes_from(nodes)
+        return LearnResult(graph=graph, adjacency=to_adjacency(graph, nodes=nodes), seconds=0.0, method=method,
+                           params={"score": score, "seed": seed, "one_state": full.one_state}, is_cpdag=False,
+                           weights=None)
     scorer = discrete_score(score, table, equivalent_sample_size=equivalent_sample_size)
     params: dict = {"score": score, "seed": seed}
     if score == "bdeu":
@@ -167,7 +176,7 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
                 bar.set_postfix_str(stages[1])
                 graph = order_search_result(tb.graph, scorer, restarts=restarts, seed=seed).graph
         elif method == "obs":
-            start = random_orders(nodes, 1, seed=seed)[0]
+            start = random_orders(table.columns, 1, seed=seed)[0]
             graph = order_search_result(start, scorer, restarts=restarts, seed=seed).graph
             params["start_order"] = list(start)
         elif method == "exact":
@@ -202,6 +211,9 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
     seconds = time.perf_counter() - t0
     if not is_cpdag:
         params["score_value"] = scorer.score(graph)
+    if table is not full:
+        graph.add_nodes_from(nodes)
+        params["one_state"] = full.one_state
     return LearnResult(graph=graph, adjacency=to_adjacency(graph, nodes=nodes), seconds=float(seconds),
                        method=method, params=params, is_cpdag=is_cpdag, weights=None)
 
