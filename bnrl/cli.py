@@ -781,9 +781,11 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
 def main() -> None:
     """Console entry point: run the app, turning any :class:`BnrlError` into one line on stderr (and each of
     bnrl's warnings into one ``warning:`` line)."""
-    warnings.showwarning = _warning_line
     try:
-        app()
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", BnrlWarning)
+            warnings.showwarning = _warning_line
+            app()
     except BnrlError as err:
         typer.echo(f"error: {err}", err=True)
         sys.exit(2)

@@ -183,3 +183,38 @@ def sample_network(model, n: int, seed: int | None = 0) -> pd.DataFrame:
     check_int("n", n, minimum=1, hint="the number of rows to sample")
     frame = BayesianModelSampling(model).forward_sample(size=n, seed=seed, show_progress=False)
     return frame[list(model.nodes())]
+
+
+def forward_sample(model, n: int, seed: int = 0) -> pd.DataFrame:
+    """``n`` rows of forward samples from a discrete network by numpy alone, the same in every process.
+
+    (pgmpy's samplers iterate over sets, so their rows depend on ``PYTHONHASHSEED``; this one draws the nodes
+    in a fixed topological order, each from its CPD column given its parents' states.) Columns in the
+    network's node order, values its state names.
+    """
+    import networkx as nx
+    import numpy as np
+    from pgmpy.models import DiscreteBayesianNetwork
+
+    if not isinstance(model, DiscreteBayesianNetwork):
+        raise ModelError(f"expected a pgmpy DiscreteBayesianNetwork, got {type(model).__name__}")
+    check_int("n", n, minimum=1, hint="the number of rows to sample")
+    rng = np.random.default_rng(seed)
+    nodes = list(model.nodes())
+    g = nx.DiGraph(model.edges())
+    g.add_nodes_from(nodes)
+    names = {v: list(model.get_cpds(v).state_names[v]) for v in nodes}
+    codes: dict = {}
+    for v in nx.lexicographical_topological_sort(g, key=str):
+        cpd = model.get_cpds(v)
+        column = np.zeros(n, dtype=np.int64)
+        for k, p in enumerate(cpd.variables[1:], start=1):
+            own = {s: j for j, s in enumerate(cpd.state_names[p])}
+            remap = np.asarray([own[s] for s in names[p]], dtype=np.int64)
+            column = column * cpd.cardinality[k] + remap[codes[p]]
+        cdf = np.cumsum(cpd.get_values().T, axis=1)[column]
+        u = rng.random(n)[:, None] * cdf[:, -1:]
+        drawn = np.minimum((u >= cdf).sum(axis=1), len(cpd.state_names[v]) - 1)
+        own = {s: j for j, s in enumerate(names[v])}
+        codes[v] = np.asarray([own[s] for s in cpd.state_names[v]], dtype=np.int64)[drawn]
+    return pd.DataFrame({v: np.asarray(names[v], dtype=object)[codes[v]] for v in nodes})

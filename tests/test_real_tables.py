@@ -1,0 +1,253 @@
+"""Users' tables through files: cells kept as written (TRUE, None, NA, 01), one-state columns kept, the model
+file holding its posterior (queries without the table, and in batches), node-link JSON with 'links', and bad
+input as one `error:` line. Every table is written with `DataFrame.to_csv`, as users' files arrive."""
+
+import contextlib
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+import pytest
+
+from bnrl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.filterwarnings("ignore::bnrl.errors.OneStateColumnWarning")
+
+
+def bnrl(*args) -> tuple[int, str, str]:
+    """``bnrl ARGS`` in-process through the console entry point: (exit status, stdout, stderr)."""
+    out, err, argv = io.StringIO(), io.StringIO(), sys.argv
+    sys.argv = ["bnrl", *map(str, args)]
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main()
+                code = 0
+            except SystemExit as stop:
+                code = stop.code or 0
+    finally:
+        sys.argv = argv
+    return code, out.getvalue(), err.getvalue()
+
+
+def _every_kind(n: int = 400, seed: int = 0) -> pd.DataFrame:
+    """One column of every kind pandas infers from a CSV: booleans, TRUE/FALSE text, None/NA text, numbers
+    written with a leading zero, small integers, a one-state column; B depends on A, C on B."""
+    rng = np.random.default_rng(seed)
+    a = rng.random(n) < 0.5
+    b = np.where(a, rng.choice(["None", "NA", "low"], n, p=[0.6, 0.3, 0.1]),
+                 rng.choice(["None", "NA", "low"], n, p=[0.1, 0.3, 0.6]))
+    c = np.where(b == "None", rng.choice(["01", "02", "10"], n, p=[0.7, 0.2, 0.1]),
+                 rng.choice(["01", "02", "10"], n, p=[0.1, 0.3, 0.6]))
+    return pd.DataFrame({"A": a, "T": np.where(rng.random(n) < 0.4, "TRUE", "FALSE"), "B": b, "C": c,
+                         "I": rng.integers(0, 3, n), "K": "only"})
+
+
+SPELLING = {"A": ["False", "True"], "T": ["FALSE", "TRUE"], "B": ["NA", "None", "low"], "C": ["01", "02", "10"],
+            "I": ["0", "1", "2"], "K": ["only"]}
+
+
+@pytest.fixture(scope="module")
+def learnt(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tables")
+    table = folder / "table.csv"
+    _every_kind().to_csv(table)  # with pandas' default index column, as users' files arrive
+    model = folder / "model.bif"
+    code, out, err = bnrl("learn", table, "--out", model, "--json")
+    assert code == 0, err
+    return folder, table, model, json.loads(out), err
+
+
+def test_states_kept_as_written_in_the_model_files(learnt):
+    from pgmpy.readwrite import BIFReader
+
+    folder, _, model, report, err = learnt
+    net = BIFReader(path=str(model)).get_model()
+    assert {v: sorted(net.states[v]) for v in net.nodes()} == {v: sorted(s) for v, s in SPELLING.items()}
+    side = json.loads((folder / "model.posterior.json").read_text())
+    assert {n["name"]: sorted(n["states"]) for n in side["nodes"]} == {v: sorted(s) for v, s in SPELLING.items()}
+    # the BIF holds the posterior means of the stored concentrations
+    for node in side["nodes"]:
+        alpha = np.asarray(node["alpha"])
+        cpd = net.get_cpds(node["name"])
+        assert list(cpd.variables[1:]) == node["parents"]
+        order = [cpd.state_names[node["name"]].index(s) for s in node["states"]]
+        np.testing.assert_allclose(cpd.get_values()[order].T, alpha / alpha.sum(1, keepdims=True), atol=1e-9)
+    assert ("B", "A") in net.edges() or ("A", "B") in net.edges()
+
+
+def test_one_state_column_is_a_node_with_one_warning_line(learnt):
+    _, _, model, report, err = learnt
+    lines = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(lines) == 1 and "'K'" in lines[0] and "one-state CPT" in lines[0]
+    code, out, err = bnrl("query", model, "-t", "K", "--do", "A=True", "--json")
+    assert code == 0, err
+    (row,) = json.loads(out)["answer"]
+    assert row["K"] == "only" and row["point"] == pytest.approx(1.0) and row["lower"] == pytest.approx(1.0)
+    code, out, err = bnrl("query", model, "-t", "B", "-e", "K=only", "--json")
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("column", list(SPELLING))
+def test_round_trip_every_column_in_its_spelling(learnt, column):
+    """table -> model -> query (stored posterior, and refitted on the same table), evidence as the table
+    spells it; both answers agree, and their intervals hold the point."""
+    _, table, model, _, _ = learnt
+    other = "B" if column != "B" else "C"
+    state = SPELLING[column][-1]
+    answers = []
+    for extra in ([], ["--data", table]):
+        code, out, err = bnrl("query", model, "-t", other, "-e", f"{column}={state}", "--samples", "300", "--json",
+                              *extra)
+        assert code == 0, err
+        rows = json.loads(out)["answer"]
+        assert [r[other] for r in rows] == SPELLING[other]
+        for r in rows:
+            assert r["lower"] - 1e-9 <= r["point"] <= r["upper"] + 1e-9
+        answers.append(rows)
+    for stored, refit in zip(*answers, strict=True):
+        assert stored["point"] == pytest.approx(refit["point"], abs=1e-9)  # same posterior, same mean network
+        assert abs(stored["lower"] - refit["lower"]) < 0.05 and abs(stored["upper"] - refit["upper"]) < 0.05
+
+
+def test_case_only_difference_suggests_the_spelling(learnt):
+    _, table, model, _, _ = learnt
+    for extra in ([], ["--data", table]):
+        code, _, err = bnrl("query", model, "-t", "B", "-e", "T=true", *extra)
+        assert code == 2 and err.startswith("error:") and "did you mean 'TRUE'" in err and len(err.splitlines()) == 1
+
+
+def test_evidence_the_column_never_holds(learnt):
+    _, _, model, _, _ = learnt
+    code, _, err = bnrl("query", model, "-t", "B", "-e", "C=03")
+    assert code == 2 and "unknown state '03'" in err and "'01', '02', '10'" in err and len(err.splitlines()) == 1
+
+
+def test_batch_equals_single_queries(learnt, tmp_path):
+    _, _, model, _, _ = learnt
+    queries = pd.DataFrame({"target": ["B", "K", "B,C"], "evidence": ["A=True", "", ""], "do": ["", "A=False", ""]})
+    queries.to_csv(tmp_path / "q.csv", index=False)
+    code, out, err = bnrl("query", model, "--batch", tmp_path / "q.csv", "--samples", "200")
+    assert code == 0, err
+    answers = pd.read_csv(io.StringIO(out), dtype={"state": str}, keep_default_na=False)
+    assert answers["query"].tolist() == [1, 1, 1, 2] + [3] * 9
+    code, out, err = bnrl("query", model, "-t", "B", "-e", "A=True", "--samples", "200", "--json")
+    single = json.loads(out)["answer"]
+    first = answers[answers["query"] == 1]
+    assert first["state"].tolist() == [r["B"] for r in single]
+    np.testing.assert_allclose(first["point"], [r["point"] for r in single], atol=1e-5)
+    np.testing.assert_allclose(first["lower"], [r["lower"] for r in single], atol=1e-5)
+    assert answers[answers["query"] == 3]["point"].sum() == pytest.approx(1.0, abs=1e-4)
+    bad = tmp_path / "bad.csv"
+    pd.DataFrame({"target": ["B", "nope"]}).to_csv(bad, index=False)
+    code, _, err = bnrl("query", model, "--batch", bad)
+    assert code == 2 and "query 2" in err and "unknown target" in err
+
+
+def test_stale_posterior_is_an_error_naming_the_fix(learnt, tmp_path):
+    folder, _, model, _, _ = learnt
+    copy = tmp_path / "m.bif"
+    copy.write_text(model.read_text().replace("network unknown", "network edited"))
+    (tmp_path / "m.posterior.json").write_text((folder / "model.posterior.json").read_text())
+    code, _, err = bnrl("query", copy, "-t", "B")
+    assert code == 2 and "BIF changed" in err and "delete m.posterior.json" in err
+    (tmp_path / "m.posterior.json").unlink()
+    code, out, err = bnrl("query", copy, "-t", "B")  # a BIF alone: exact on its CPTs
+    assert code == 0 and "exact" in out
+
+
+def test_fit_takes_node_link_json_with_links(learnt, tmp_path):
+    _, table, _, _, _ = learnt
+    g = nx.DiGraph([("A", "B"), ("B", "C")])
+    g.add_nodes_from(["T", "I", "K"])
+    doc = nx.node_link_data(g, edges="links")
+    assert "links" in doc and "edges" not in doc
+    (tmp_path / "g.json").write_text(json.dumps(doc))
+    code, out, err = bnrl("fit", tmp_path / "g.json", table, "--out", tmp_path / "fit.bif")
+    assert code == 0, err
+    assert (tmp_path / "fit.posterior.json").is_file()
+    code, out, err = bnrl("query", tmp_path / "fit.bif", "-t", "C", "--do", "B=None", "--json")
+    assert code == 0, err
+    assert "stored beside the model" in json.loads(out)["method"]
+
+
+def test_na_values_token_marks_missing_cells(tmp_path):
+    frame = _every_kind(60)
+    frame.loc[3, "B"] = "?"
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    code, out, err = bnrl("learn", tmp_path / "t.csv", "--out", tmp_path / "m.bif")
+    assert code == 0, err  # '?' is a state as written
+    assert "?" in (tmp_path / "m.posterior.json").read_text()
+    code, _, err = bnrl("learn", tmp_path / "t.csv", "--out", tmp_path / "m2.bif", "--na-values", "?")
+    assert code == 2 and "column 'B' has 1 empty cell" in err  # now missing: structure learning needs full rows
+    from bnrl.whatif import read_table
+
+    kind, table = read_table(tmp_path / "t.csv")
+    assert kind == "discrete" and "?" in table.states["B"] and table.states["T"] == ["FALSE", "TRUE"]
+    from bnrl.data import load_discrete_table
+
+    cells = load_discrete_table(tmp_path / "t.csv", na_values=["?", "NA"])["B"]
+    assert cells.isna().sum() == 1 + (frame["B"] == "NA").sum() and set(cells.dropna()) == {"None", "low"}
+
+
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_bom_and_other_delimiters_are_read(tmp_path, sep):
+    frame = _every_kind(80)
+    path = tmp_path / "t.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + frame.to_csv(index=False, sep=sep).encode())
+    from bnrl.whatif import read_table
+
+    kind, table = read_table(path)
+    assert kind == "discrete" and table.columns == list(frame.columns)
+    assert table.states == {v: SPELLING[v] for v in frame.columns}
+
+
+def test_continuous_table_still_parses_as_floats(tmp_path):
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=200)
+    pd.DataFrame({"x": x, "y": 2 * x + rng.normal(size=200)}).to_csv(tmp_path / "c.csv")
+    from bnrl.whatif import read_table
+
+    kind, table = read_table(tmp_path / "c.csv")
+    assert kind == "continuous" and (table.dtypes == "float64").all() and list(table.columns) == ["x", "y"]
+    code, out, err = bnrl("data", "inspect", tmp_path / "c.csv", "--json")
+    assert code == 0 and json.loads(out)["columns"] == ["x", "y"]
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ("a,b,c\nx,y,z\nx,y\nx,y,z\n", "data row 2 has 2 field(s) but the header has 3"),
+    ("a,b,c\nx,y,z\nx,y,z,w\n", "data row 2 has 4 field(s) but the header has 3"),
+    ("a;b;c\nx;y;z\nx;y\n", "(semicolon-separated)"),
+    ("a,b,a\nx,y,z\nu,v,w\n", "'a' appear more than once"),
+    ("a,b\n1.5,2.25\nn/a,0.5\n2.5,0.75\n3.5,1.125\n", "--na-values n/a"),
+])
+def test_bad_tables_are_one_error_line(tmp_path, text, needle):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    for args in (["learn", path, "--out", tmp_path / "m.bif"], ["data", "inspect", path]):
+        code, out, err = bnrl(*args)
+        if "n/a" in text and args[0] == "data":
+            needle_here = "--na-values"
+        else:
+            needle_here = needle
+        assert code == 2 and err.startswith("error:") and needle_here in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "m.bif").exists()
+
+
+def test_query_from_a_model_file_imports_neither_pgmpy_nor_torch(learnt):
+    """One real process: the stored posterior answers without importing pgmpy or torch."""
+    _, _, model, _, _ = learnt
+    code = ("import sys; from bnrl.cli import main; sys.argv = ['bnrl', 'query', sys.argv[1], '-t', 'C', '-e', "
+            "'A=True', '--json']\ntry:\n    main()\nfinally:\n    print('HEAVY', sorted(m for m in ('pgmpy', 'torch', "
+            "'pyro') if m in sys.modules), file=sys.stderr)")
+    done = subprocess.run([sys.executable, "-c", code, str(model)], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert "HEAVY []" in done.stderr
+    assert [r["C"] for r in json.loads(done.stdout)["answer"]] == SPELLING["C"]
