@@ -791,5 +791,25 @@ def main() -> None:
         sys.exit(2)
 
 
+def run_cli(*args) -> tuple[int, str, str]:
+    """``bnrl ARGS`` in this process, through :func:`main` as the console runs it: ``(exit status, stdout,
+    stderr)``. Many commands in one process pay Python's and the libraries' start-up once (tests, benchmarks)."""
+    import contextlib
+    import io
+
+    out, err, argv = io.StringIO(), io.StringIO(), sys.argv
+    sys.argv = ["bnrl", *map(str, args)]
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main()
+                code = 0
+            except SystemExit as stop:
+                code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        sys.argv = argv
+    return code, out.getvalue(), err.getvalue()
+
+
 if __name__ == "__main__":
     main()

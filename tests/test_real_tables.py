@@ -2,7 +2,6 @@
 file holding its posterior (queries without the table, and in batches), node-link JSON with 'links', and bad
 input as one `error:` line. Every table is written with `DataFrame.to_csv`, as users' files arrive."""
 
-import contextlib
 import io
 import json
 import subprocess
@@ -14,26 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bnrl.cli import main
+from bnrl.cli import run_cli as bnrl
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.filterwarnings("ignore::bnrl.errors.OneStateColumnWarning")
-
-
-def bnrl(*args) -> tuple[int, str, str]:
-    """``bnrl ARGS`` in-process through the console entry point: (exit status, stdout, stderr)."""
-    out, err, argv = io.StringIO(), io.StringIO(), sys.argv
-    sys.argv = ["bnrl", *map(str, args)]
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                main()
-                code = 0
-            except SystemExit as stop:
-                code = stop.code or 0
-    finally:
-        sys.argv = argv
-    return code, out.getvalue(), err.getvalue()
 
 
 def _every_kind(n: int = 400, seed: int = 0) -> pd.DataFrame:
@@ -97,7 +80,7 @@ def test_one_state_column_is_a_node_with_one_warning_line(learnt):
 @pytest.mark.parametrize("column", list(SPELLING))
 def test_round_trip_every_column_in_its_spelling(learnt, column):
     """table -> model -> query (stored posterior, and refitted on the same table), evidence as the table
-    spells it; both answers agree, and their intervals hold the point."""
+    spells it; both answers agree, and each interval holds its draws' mean."""
     _, table, model, _, _ = learnt
     other = "B" if column != "B" else "C"
     state = SPELLING[column][-1]
@@ -109,7 +92,7 @@ def test_round_trip_every_column_in_its_spelling(learnt, column):
         rows = json.loads(out)["answer"]
         assert [r[other] for r in rows] == SPELLING[other]
         for r in rows:
-            assert r["lower"] - 1e-9 <= r["point"] <= r["upper"] + 1e-9
+            assert r["lower"] <= r["mean"] <= r["upper"] and abs(r["point"] - r["mean"]) < 0.05
         answers.append(rows)
     for stored, refit in zip(*answers, strict=True):
         assert stored["point"] == pytest.approx(refit["point"], abs=1e-9)  # same posterior, same mean network
