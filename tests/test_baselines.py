@@ -14,7 +14,8 @@ import pytest
 
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError, DataError, GraphError, MissingValueError
-from bnrl.graphs import is_dag, structure_metrics
+from bnrl.graphs import is_dag, structure_metrics, to_pgmpy_dag
+from bnrl.scores import BICScore
 from bnrl.structure.baselines import BASELINES, LearnResult, general_graph_to_digraph, learn_baseline
 from bnrl.structure.k2 import (
     K2MaxParentsChoice,
@@ -80,11 +81,27 @@ def test_every_method_runs_and_is_deterministic(method, noise, gauss, nongauss):
     pd.testing.assert_frame_equal(again.adjacency, res.adjacency)
 
 
+def _reversible_arcs(dag: nx.DiGraph) -> int:
+    """Arcs of ``dag`` that its CPDAG leaves undirected: the most SHD a member of its class can be off by."""
+    return len({frozenset(e) for e in to_pgmpy_dag(dag).to_pdag().undirected_edges})
+
+
 def test_recoverability(gauss, nongauss):
     assert structure_metrics(_run("directlingam", nongauss).graph, nongauss.dag)["shd"] <= 2
     exact = _run("exact", gauss)
-    assert structure_metrics(exact.graph, gauss.dag)["shd"] <= 2
+    # BIC is score-equivalent: the optimum's Markov equivalence class is determined, but which member the DP
+    # returns is decided by rounding-level ties (SHD 2 under one BLAS kernel, 3 under another on this
+    # benchmark). So assert what survives rounding: the optimum scores no worse than the truth and than the
+    # other score-based searches, it lies in the truth's equivalence class, and its SHD is at most the number
+    # of arcs that class leaves unoriented.
+    bic = BICScore(gauss.data, variance="nonequal")
+    tol = 1e-9 * abs(bic.score(gauss.dag))  # the tie between class members is ~1e-12 relative
+    assert exact.params["score"] <= bic.score(gauss.dag) + tol
+    for peer in ("hc", "obs"):
+        assert exact.params["score"] <= bic.score(_run(peer, gauss).graph) + tol
+    assert to_pgmpy_dag(exact.graph).is_iequivalent(to_pgmpy_dag(gauss.dag))
     assert _skeleton_diff(exact.graph, gauss.dag) == 0
+    assert structure_metrics(exact.graph, gauss.dag)["shd"] <= _reversible_arcs(gauss.dag)
     assert structure_metrics(_run("notears", gauss).graph, gauss.dag)["tpr"] >= 0.7
     # undirected CPDAG edges: lenient scoring forgives them, strict counts them as orientation errors
     pc = _run("pc", gauss)

@@ -47,3 +47,60 @@ def test_ci_runs_the_readme_test_command():
 
 def test_console_script_points_at_cli():
     assert PYPROJECT["project"]["scripts"]["bnrl"] == "bnrl.cli:main"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the lock: `make install` installs exactly requirements.lock, and the lock answers pyproject.toml
+# ----------------------------------------------------------------------------------------------------------
+LOCK = ROOT / "requirements.lock"
+
+
+def _canonical(name: str) -> str:
+    import re
+
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _locked() -> dict[str, str]:
+    import re
+
+    pins = {}
+    for line in LOCK.read_text().splitlines():
+        if m := re.match(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s\\;]+)", line):
+            pins[_canonical(m.group(1))] = m.group(2)
+    return pins
+
+
+def test_lock_pins_every_requirement_of_pyproject_with_hashes():
+    from packaging.requirements import Requirement
+
+    pins = _locked()
+    text = LOCK.read_text()
+    assert "--hash=sha256:" in text and "--index-url" not in text and "--find-links" not in text
+    project = PYPROJECT["project"]
+    reqs = list(project["dependencies"]) + list(project["optional-dependencies"]["notebooks"]) + list(
+        project["optional-dependencies"]["dev"]
+    )
+    for raw in reqs:
+        req = Requirement(raw)
+        name = _canonical(req.name)
+        assert name in pins, f"{req.name} is in pyproject.toml but not in requirements.lock: run `make lock`"
+        assert req.specifier.contains(pins[name], prereleases=True), (
+            f"requirements.lock pins {req.name}=={pins[name]}, outside pyproject.toml's {req.specifier}: "
+            "run `make lock`"
+        )
+    assert pins["torch"].startswith("2.13.0"), "the lock must keep the CPU build of torch 2.13.0"
+
+
+def test_installed_set_is_exactly_the_lock():
+    """What `make install` put in this interpreter's environment is the lock, version for version: no
+    package missing, none at another version, none extra (bnrl itself aside)."""
+    from importlib.metadata import distributions
+
+    pins = _locked()
+    installed = {_canonical(d.metadata["Name"]): d.version for d in distributions()}
+    installed.pop("bnrl", None)
+    wrong = {n: (v, installed.get(n)) for n, v in pins.items() if installed.get(n) != v}
+    extra = sorted(set(installed) - set(pins))
+    assert not wrong, f"installed versions differ from requirements.lock (locked, installed): {wrong}"
+    assert not extra, f"installed but not in requirements.lock: {extra}; install with `make install`"
