@@ -26,42 +26,63 @@
 #    (`LinearGaussianPosterior`);
 # 3. **queries** (eq. 6) answered under posterior draws: a point answer and a credible interval.
 #
-# The same path is `bnrl learn table.csv --out model.bif` then `bnrl query model.bif -t T --do X=x --data
-# table.csv`. `BNRL_QUICK=1` shrinks the sample sizes.
+# A user's table arrives as a file, so this notebook reads its tables through CSV files, with the reader every
+# `bnrl` command uses (`bnrl.whatif.read_table`): cells are kept as written (`TRUE`, `None`, `01` are states),
+# and only an empty cell is missing. The same path on the command line is `bnrl learn table.csv --out
+# model.bif`, then `bnrl query model.bif -t T --do X=x`: the model file holds its posterior (beside the BIF,
+# `model.posterior.json`), so the query answers with an interval without the table. `BNRL_QUICK=1` shrinks
+# the sample sizes.
 
 # %%
+import json
+import tempfile
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import networkx as nx
 from IPython.display import display
 
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_network, make_benchmark, sample_network
-from bnrl.data.discrete import encode_discrete, infer_data_type
+from bnrl.data.discrete import encode_discrete
 from bnrl.discrete_scores import DiscreteBICScore
 from bnrl.graphs import structure_metrics
 from bnrl.inference import posterior_query, query
 from bnrl.plots import plot_interval_answer
 from bnrl.report import claim, headline
-from bnrl.whatif import compare_graphs, draw_comparison, fit_model, learn_table, width_by_rows
+from bnrl.whatif import (
+    compare_graphs,
+    draw_comparison,
+    fit_model,
+    learn_table,
+    query_model,
+    read_table,
+    save_model,
+    width_by_rows,
+)
 from bnrl.widgets import GaussianWhatIfPanel, WhatIfPanel
 
 print("quick mode:", quick_mode())
+work = Path(tempfile.mkdtemp(prefix="bnrl08_"))  # the user's folder: the table and the model files
 
 # %% [markdown]
 # ## 1. A table sampled from alarm
 #
 # alarm (37 variables, 46 arcs; `data/networks/alarm.bif`) plays the real system. We keep only a sample of
-# its rows, as a user would have, and forget the network. The column types come from the data: text columns
-# are discrete, and their states are the distinct values seen.
+# its rows, as a user would have, write them to a CSV file with pandas' defaults (as users' files arrive) and
+# forget the network. `read_table` reads the file back and decides the column types from the text: text
+# columns are discrete, and their states are the distinct values seen, spelt as in the file (alarm's
+# `TRUE`/`FALSE` stay `TRUE`/`FALSE`).
 
 # %%
 alarm = load_network("alarm")
 true_dag = nx.DiGraph(alarm.edges())
 true_dag.add_nodes_from(alarm.nodes())
 n_rows = scaled(full=5000, quick=1000)
-table = sample_network(alarm, n_rows, seed=0)
-print(f"{n_rows} rows x {table.shape[1]} columns, data type: {infer_data_type(table)}")
-discrete = encode_discrete(table)
+sample_network(alarm, n_rows, seed=0).to_csv(work / "alarm.csv")
+kind, discrete = read_table(work / "alarm.csv")
+table = discrete.data
+print(f"{work / 'alarm.csv'}: {n_rows} rows x {table.shape[1]} columns, data type: {kind}")
 display(table.head())
 print({c: discrete.states[c] for c in list(discrete.columns)[:4]})
 
@@ -86,13 +107,20 @@ print(f"SHD {metrics['shd']} in {result.seconds:.1f} s; score {result.params['sc
 # %% [markdown]
 # ## 3. A what-if query with its interval
 #
-# The CPT posterior on the learnt DAG (BDeu prior, ESS 1). Intervene on the heart rate and ask for the blood
-# pressure: $P(BP \mid do(HR = \text{HIGH}))$, the true network's exact answer beside it.
+# The CPT posterior on the learnt DAG (BDeu prior, ESS 1), saved as a model file: `model.bif` holds the DAG
+# with the posterior-mean CPTs (any BIF reader, pgmpy's included, reads it) and `model.posterior.json`
+# beside it the posterior itself, the Dirichlet concentrations of every CPT column. Intervene on the heart
+# rate and ask the model file for the blood pressure, $P(BP \mid do(HR = \text{HIGH}))$, as `bnrl query
+# model.bif -t BP --do HR=HIGH` does, the true network's exact answer beside it.
 
 # %%
 post = fit_model(result.graph, discrete, "discrete")
+save_model(post, work / "model.bif")
+stored = json.loads((work / "model.posterior.json").read_text())
+print(sorted(p.name for p in work.iterdir()), "| stored:", {k: stored[k] for k in ("n_rows", "equivalent_sample_size")})
 samples = scaled(full=1000, quick=200)
-answer = posterior_query(post, "BP", do={"HR": "HIGH"}, samples=samples)
+answer, how = query_model(work / "model.bif", ["BP"], do={"HR": "HIGH"}, samples=samples)
+print(how)
 truth = query(alarm, "BP", do={"HR": "HIGH"}).to_frame()
 answer["true network"] = truth.iloc[:, 0].reindex(answer.index.map(str)).to_numpy()
 display(answer)
@@ -114,8 +142,9 @@ claim("Sec 2.1 eqs. 4-6: a BN <G, P> answers P(X | E = e) once G and its CPTs ar
 #
 # Each size is a fresh sample, a fresh structure and a fresh posterior; the interval narrows roughly like
 # $1/\sqrt{n}$ once the structure is right. Small samples of alarm miss rare states (ANAPHYLAXIS is TRUE
-# in 1% of rows), and a column with one observed state is refused unless its states are known: here we pass
-# alarm's state lists (`states=`), as a user who knows the sensor's possible readings would.
+# in 1% of rows); a column with one observed state is kept as a one-state node (with a warning), and here we
+# pass alarm's state lists (`states=`), as a user who knows the sensor's possible readings would, so that
+# every state keeps its place in the CPTs.
 
 # %%
 sizes = [250, 1000] if quick_mode() else [250, 1000, 4000, 16000]
@@ -159,12 +188,14 @@ display(panel.answer)
 
 # %%
 sem = make_benchmark(d=12, n=scaled(full=2000, quick=500), seed=0)
-print("data type:", infer_data_type(sem.data))
-cont = learn_table("continuous", sem.data, method="obs")
+sem.data.to_csv(work / "sem.csv", index=False)
+kind, sem_table = read_table(work / "sem.csv")
+print("data type:", kind, "| column dtypes:", set(map(str, sem_table.dtypes)))
+cont = learn_table("continuous", sem_table, method="obs")
 draw_comparison(cont.graph, sem.dag, titles=("linear SEM: true DAG", "learnt (order search, eq. 11)"))
 plt.tight_layout()
 plt.show()
-lg = fit_model(cont.graph, sem.data, "continuous")
+lg = fit_model(cont.graph, sem_table, "continuous")
 order = list(nx.topological_sort(sem.dag))
 cause, effect = order[0], order[-1]
 ans = lg.query(effect, do={cause: 1.0}, samples=samples)
