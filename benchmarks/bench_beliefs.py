@@ -2,7 +2,7 @@
 
 Each episode every agent's mirror-fault probability is drawn anew from a prior (bnrl.envs.hidden.PRIORS).
 Variants, same training episodes and seeds: ``beliefs`` (ATMA with the summary of the exact posterior,
-bnrl.control.beliefs.SUMMARY, appended to each observation), ``none`` (ATMA without), ``oracle`` (ATMA given the true factors),
+bnrl.envs.beliefs.SUMMARY, appended to each observation), ``none`` (ATMA without), ``oracle`` (ATMA given the true factors),
 ``maddpg_beliefs`` and ``thompson_commands`` (the control loop's Thompson command correction on a plain
 ATMA). The headline is a ratio against the peers of the same run: the share of the ``none``-to-``oracle``
 gap that ``beliefs`` closes, per prior (target: at least 1/2, with a gap of at least 1 per agent).

@@ -22,7 +22,7 @@
 # fault coin per step) has the exact conjugate posterior $p_i \mid \text{data} \sim \mathrm{Beta}(a +
 # \text{faults}, b + \text{clean steps})$, the moves read off the observed velocities. Its summary, the
 # **belief vector**, is appended to each agent's observation: $(2\,P(p_i > 1/2 \mid \text{data}) - 1,\;
-# \mathrm{sd}/\mathrm{sd}_\text{prior})$ (`bnrl.control.beliefs.SUMMARY = "decision"`). The first number is
+# \mathrm{sd}/\mathrm{sd}_\text{prior})$ (`bnrl.envs.beliefs.SUMMARY = "decision"`). The first number is
 # the posterior mass on the event that decides the command (mirror it or not), centred so that its sign is the
 # decision; the second says how sure that is. The oracle reads the summary's limit, $(\mathrm{sign}(2p_i - 1), 0)$.
 

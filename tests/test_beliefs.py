@@ -15,7 +15,8 @@ import torch
 from pettingzoo.test import parallel_api_test
 from scipy import stats
 
-from bnrl.control.beliefs import (
+from bnrl.control.beliefs import calibration
+from bnrl.envs.beliefs import (
     BELIEF_SIZE,
     SUMMARIES,
     SUMMARY,
@@ -24,7 +25,6 @@ from bnrl.control.beliefs import (
     BeliefTracker,
     belief_bounds,
     beta_posterior,
-    calibration,
     check_beliefs,
     check_trained_summary,
     mirror_evidence,

@@ -13,11 +13,10 @@ from bnrl.control import (
     actuator_network,
     atma_policy,
     command_table,
-    landmark_policy,
     run_control,
 )
 from bnrl.envs.mpe import stack_obs
-from bnrl.envs.uncertain import MIRROR, make_faulty_env, observed_moves
+from bnrl.envs.uncertain import MIRROR, landmark_policy, make_faulty_env, observed_moves
 from bnrl.errors import ConfigError
 
 

@@ -6,7 +6,7 @@
 * :func:`run_beliefs_control`: faults redrawn every episode, the exact posterior as the policy's belief input.
 """
 
-from bnrl.control.beliefs import BELIEF_MODES, BeliefTracker, calibration, run_beliefs_control
+from bnrl.control.beliefs import calibration, run_beliefs_control
 from bnrl.control.coupled import COUPLED_CONTROLLERS, CoupledConfig, CoupledRun, run_coupled
 from bnrl.control.loop import (
     CONTROLLERS,
@@ -16,13 +16,11 @@ from bnrl.control.loop import (
     atma_policy,
     command_table,
     fault_estimates,
-    landmark_policy,
     run_control,
     run_control_result,
 )
 from bnrl.control.wiring import learn_wiring, wiring_frame
 
-__all__ = ["BELIEF_MODES", "CONTROLLERS", "COUPLED_CONTROLLERS", "BeliefTracker", "ControlConfig", "ControlRun",
-           "CoupledConfig", "CoupledRun", "actuator_network", "atma_policy", "calibration", "command_table",
-           "fault_estimates", "landmark_policy", "learn_wiring", "run_beliefs_control", "run_control",
-           "run_control_result", "run_coupled", "wiring_frame"]
+__all__ = ["CONTROLLERS", "COUPLED_CONTROLLERS", "ControlConfig", "ControlRun", "CoupledConfig", "CoupledRun",
+           "actuator_network", "atma_policy", "calibration", "command_table", "fault_estimates", "learn_wiring",
+           "run_beliefs_control", "run_control", "run_control_result", "run_coupled", "wiring_frame"]

@@ -7,6 +7,7 @@ import json
 from collections.abc import Callable
 from dataclasses import asdict
 
+from bnrl.envs.uncertain import landmark_policy
 from bnrl.errors import ConfigError
 from bnrl.io import load_torch_checkpoint
 
@@ -42,9 +43,7 @@ def merged_config(cls, config, overrides: dict):
 
 
 def team_policy(policy: Callable | None, env: str) -> Callable:
-    """``policy``, or :func:`~bnrl.control.loop.landmark_policy` on spread when it is None."""
-    from bnrl.control.loop import landmark_policy
-
+    """``policy``, or :func:`~bnrl.envs.uncertain.landmark_policy` on spread when it is None."""
     if policy is None:
         if env != "spread":
             raise ConfigError(f"the default landmark_policy is for spread; pass a policy for {env!r}")

@@ -404,7 +404,7 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
     """Run the loop with structure updates (module docstring) and return a :class:`CoupledRun`.
 
     ``policy`` maps stacked observations ``(n_agents, obs_dim)`` to desired moves (default
-    :func:`~bnrl.control.loop.landmark_policy`, spread only). ``frame`` columns: ``episode, return`` (mean
+    :func:`~bnrl.envs.uncertain.landmark_policy`, spread only). ``frame`` columns: ``episode, return`` (mean
     per agent), ``on_target`` (share of agent-steps whose executed move was the desired one: ground truth, for
     evaluation), ``readable``, ``shd`` (the current wiring graph's SHD to the truth, after the episode's
     update; NaN for ``none``), ``arcs`` (arcs of the current decision network) and ``relearnt``.

@@ -52,7 +52,7 @@ from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_e
 from bnrl.errors import ConfigError
 
 __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
-           "fault_estimates", "landmark_policy", "run_control", "run_control_result"]
+           "fault_estimates", "run_control", "run_control_result"]
 
 #: ``ControlConfig.controller`` values: the network's two decision rules and the two peers.
 CONTROLLERS = ("thompson", "posterior", "none", "oracle")
@@ -154,20 +154,6 @@ def fault_estimates(posterior, agents, level: float = 0.9, draws: int = 400, see
     return pd.DataFrame(rows)
 
 
-def landmark_policy(obs: np.ndarray) -> np.ndarray:
-    """A scripted spread policy: agent ``i`` moves along the larger axis towards landmark ``i``.
-
-    spread's observation is ``[vel, pos, landmark rel. positions, ...]``, so landmark ``i`` is at
-    ``obs[i, 4 + 2i : 6 + 2i]`` relative to agent ``i``. A cheap team policy for tests and tutorials.
-    """
-    obs = np.asarray(obs, dtype=float)
-    n = obs.shape[0]
-    rel = np.stack([obs[i, 4 + 2 * i : 6 + 2 * i] for i in range(n)])
-    horizontal = np.abs(rel[:, 0]) >= np.abs(rel[:, 1])
-    moves = np.where(horizontal, np.where(rel[:, 0] < 0, 1, 2), np.where(rel[:, 1] < 0, 3, 4))
-    return np.where(np.abs(rel).max(axis=1) < 0.05, 0, moves)
-
-
 def atma_policy(run_dir, deterministic: bool = True) -> Callable[[np.ndarray], np.ndarray]:
     """A trained ATMA actor (:func:`bnrl.marl.atma.load_policy`) as a desired-move policy (arg-max moves)."""
     import torch
@@ -245,8 +231,8 @@ def run_control(config: ControlConfig | None = None, policy: Callable | None = N
     """Run the Sec 3.4 loop (module docstring); one row per episode.
 
     ``policy`` maps stacked observations ``(n_agents, obs_dim)`` to desired moves ``(n_agents,)``; default
-    :func:`landmark_policy` (spread only). Columns: ``episode, return`` (summed reward, mean per agent),
-    ``on_target`` (share of agent-steps whose executed move was the desired one), ``readable`` (share of
+    :func:`~bnrl.envs.uncertain.landmark_policy` (spread only). Columns: ``episode, return`` (summed reward,
+    mean per agent), ``on_target`` (share of agent-steps whose executed move was the desired one), ``readable`` (share of
     the episode's steps whose moves could all be read, hence used by Step 7), and per agent
     ``fault_mean_<agent>, fault_lower_<agent>, fault_upper_<agent>`` after the episode's update (NaN for
     the peers, which learn nothing). ``frame.attrs["config"]`` is the config used.

@@ -76,7 +76,7 @@ PRIORS: dict[str, FaultPrior] = {
 
 
 #: The prior a training curriculum starts from (``warmup`` of the trainers' hidden-factor episodes,
-#: :class:`bnrl.control.beliefs.BeliefEpisodes`): the one on which the factor decides the command most often.
+#: :class:`bnrl.envs.beliefs.BeliefEpisodes`): the one on which the factor decides the command most often.
 WARMUP_PRIOR = "bimodal"
 
 

@@ -25,7 +25,7 @@ from bnrl.envs.mpe import check_env_name, make_env
 from bnrl.errors import ConfigError
 
 __all__ = ["MIRROR", "MOVE_VECTORS", "N_MOVES", "READ_TOLERANCE", "FaultyActuators", "check_fault_prob",
-           "make_faulty_env", "observed_moves"]
+           "landmark_policy", "make_faulty_env", "observed_moves"]
 
 #: mpe2's discrete moves: 0 no-op, 1 left, 2 right, 3 down, 4 up.
 N_MOVES = 5
@@ -107,3 +107,17 @@ def observed_moves(obs_before: np.ndarray, obs_after: np.ndarray) -> np.ndarray:
     dist = ((dv[:, None, :] - MOVE_VECTORS[None]) ** 2).sum(axis=2)
     move = dist.argmin(axis=1)
     return np.where(dist.min(axis=1) <= READ_TOLERANCE**2, move, -1)
+
+
+def landmark_policy(obs: np.ndarray) -> np.ndarray:
+    """A scripted spread policy: agent ``i`` moves along the larger axis towards landmark ``i``.
+
+    spread's observation is ``[vel, pos, landmark rel. positions, ...]``, so landmark ``i`` is at
+    ``obs[i, 4 + 2i : 6 + 2i]`` relative to agent ``i``. A cheap team policy for tests and tutorials.
+    """
+    obs = np.asarray(obs, dtype=float)
+    n = obs.shape[0]
+    rel = np.stack([obs[i, 4 + 2 * i : 6 + 2 * i] for i in range(n)])
+    horizontal = np.abs(rel[:, 0]) >= np.abs(rel[:, 1])
+    moves = np.where(horizontal, np.where(rel[:, 0] < 0, 1, 2), np.where(rel[:, 1] < 0, 3, 4))
+    return np.where(np.abs(rel).max(axis=1) < 0.05, 0, moves)

@@ -3,8 +3,8 @@
 Every episode each agent's mirror-fault probability is drawn anew from a prior (:mod:`bnrl.envs.hidden`).
 Variants, with the same training budget (``episodes``) and seeds, on spread:
 
-* ``beliefs``: ATMA whose observations carry the summary (:data:`bnrl.control.beliefs.SUMMARY`) of each
-  agent's exact posterior of its fault probability given the episode so far (:mod:`bnrl.control.beliefs`);
+* ``beliefs``: ATMA whose observations carry the summary (:data:`bnrl.envs.beliefs.SUMMARY`) of each
+  agent's exact posterior of its fault probability given the episode so far (:mod:`bnrl.envs.beliefs`);
 * ``none``: ATMA on the same task without them;
 * ``oracle``: ATMA given the true factors in the beliefs' place (the summary's limit, e.g. ``(sign(2p - 1), 0)``);
 * ``maddpg_beliefs``: MADDPG with the beliefs appended to its observations, on ATMA's update schedule (batch
@@ -159,7 +159,7 @@ def beliefs_cell(cell: dict) -> dict:
     """One (variant, prior, seed) run, or the plain ATMA a ``thompson_commands`` run corrects; resumable."""
     import torch
 
-    from bnrl.control.beliefs import SUMMARY
+    from bnrl.envs.beliefs import SUMMARY
 
     torch.set_num_threads(1)
     variant, prior, seed = cell["variant"], cell.get("prior"), int(cell["seed"])
@@ -175,7 +175,7 @@ def beliefs_cell(cell: dict) -> dict:
         result = json.loads(done.read_text())
         if result.get("summary", "mean_sd" if summary else None) != summary:
             raise ConfigError(f"{out} holds a run whose beliefs were summarised as {result.get('summary', 'mean_sd')!r}, "
-                              f"not {summary!r} (bnrl.control.beliefs.SUMMARY); use another --out")
+                              f"not {summary!r} (bnrl.envs.beliefs.SUMMARY); use another --out")
         if (result.get("episodes"), result.get("n_agents"), result.get("num_envs"), result.get("warmup", 0)) == (
                 episodes, n_agents, num_envs, warmup):
             return {k: result.get(k, float("nan")) for k in keys}
@@ -238,7 +238,7 @@ def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), 
 
     warmup = episodes // 3 if warmup is None else check_warmup(warmup)
     out, root = Path(out), Path(out) / "runs"
-    from bnrl.control.beliefs import SUMMARY
+    from bnrl.envs.beliefs import SUMMARY
 
     base = {"episodes": episodes, "n_agents": n_agents, "num_envs": num_envs, "root": str(root),
             "calibration_episodes": int(calibration_episodes), "summary": SUMMARY, "warmup": warmup}
@@ -379,7 +379,7 @@ def ship_beliefs(out, command: str, root=None, stem: str = "beliefs") -> list[Pa
 
 def scripted_gaps(priors=("bimodal", "skewed"), episodes: int = 200, seed: int = 0) -> pd.DataFrame:
     """The gap without training: per prior, the scripted landmark team without beliefs (``none``), with the
-    posterior (``beliefs``: Step 8 on the belief, :func:`~bnrl.control.beliefs.belief_landmark_policy`) and
+    posterior (``beliefs``: Step 8 on the belief, :func:`~bnrl.envs.beliefs.belief_landmark_policy`) and
     with the true factors (``oracle``), on the same episodes; ``closed`` = (beliefs - none) / (oracle - none)."""
     from bnrl.control.beliefs import run_beliefs_control
 

@@ -57,7 +57,7 @@ Episodes are collected ``num_envs`` at a time, with MADDPG's semantics (see :mod
 Beliefs (Sec 3.4 Steps 5 and 8, issue 14): with ``hidden_prior`` set, each agent's fault probability is drawn
 anew every episode (:mod:`bnrl.envs.hidden`), and ``beliefs="posterior"`` appends agent j's belief vector
 ``b_j`` (the exact posterior's mean and sd of its fault probability given the episode so far,
-:mod:`bnrl.control.beliefs`) to its observation. Each agent's token in the attention is then ``[o_j, b_j]``:
+:mod:`bnrl.envs.beliefs`) to its observation. Each agent's token in the attention is then ``[o_j, b_j]``:
 agent i's query carries its own belief, and the keys and values carry every agent's, so eq 15's weights and
 eq 17's ``h_i`` aggregate the beliefs with the rest of the observations, and the critic's ``e_j`` embed them
 with ``(o_j, a_j)``. The networks are unchanged but for their input width; the checkpoint records the
@@ -203,10 +203,10 @@ class ATMAConfig:
     anew every episode; None = the plain task"""
     beliefs: str = "none"
     """what is appended to each agent's observation: none, posterior (the exact posterior's mean and sd of
-    its fault probability, bnrl.control.beliefs) or oracle (the true factor and 0)"""
+    its fault probability, bnrl.envs.beliefs) or oracle (the true factor and 0)"""
     hidden_warmup: int = 0
     """a curriculum: the first hidden_warmup episodes draw the factors from bnrl.envs.hidden.WARMUP_PRIOR
-    (bimodal), the rest from hidden_prior (bnrl.control.beliefs.BeliefEpisodes)"""
+    (bimodal), the rest from hidden_prior (bnrl.envs.beliefs.BeliefEpisodes)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/atma"

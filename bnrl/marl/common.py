@@ -23,6 +23,14 @@ import pandas as pd
 import torch
 from torch import nn
 
+from bnrl.envs.beliefs import (
+    SUMMARY,
+    BeliefEpisodes,
+    BeliefObservations,
+    belief_size,
+    check_beliefs,
+    check_trained_summary,
+)
 from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
 from bnrl.errors import CheckpointError, ConfigError
 from bnrl.io import atomic_torch_save, atomic_write_frame, load_torch_checkpoint
@@ -389,7 +397,6 @@ def check_trainer_config(cfg: Any, int_fields: tuple[str, ...]) -> None:
     if isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 0:
         raise ConfigError(f"checkpoint_every must be an integer >= 0, got {c!r}")
     if getattr(cfg, "hidden_prior", None) is not None or getattr(cfg, "beliefs", "none") != "none":
-        from bnrl.control.beliefs import check_beliefs
         from bnrl.envs.hidden import fault_prior
 
         if cfg.hidden_prior is not None:
@@ -476,20 +483,16 @@ class ParallelEpisodes:
 
 def make_episodes(cfg: Any):
     """The episodes a trainer's config asks for: :class:`ParallelEpisodes` on the plain task, or, with
-    ``cfg.hidden_prior`` set, :class:`bnrl.control.beliefs.BeliefEpisodes` (hidden factors drawn per
+    ``cfg.hidden_prior`` set, :class:`bnrl.envs.beliefs.BeliefEpisodes` (hidden factors drawn per
     episode, ``cfg.beliefs`` appended to every observation)."""
     if getattr(cfg, "hidden_prior", None) is None:
         return ParallelEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs)
-    from bnrl.control.beliefs import BeliefEpisodes
-
     return BeliefEpisodes(cfg.env, cfg.n_agents, cfg.max_cycles, cfg.num_envs, cfg.hidden_prior, cfg.beliefs,
                           getattr(cfg, "hidden_warmup", 0))
 
 
 def belief_meta(cfg: Any) -> dict[str, Any]:
     """What a checkpoint's ``meta`` records of the hidden factor and the beliefs its policy reads."""
-    from bnrl.control.beliefs import SUMMARY, belief_size
-
     beliefs = getattr(cfg, "beliefs", "none")
     return {"hidden_prior": getattr(cfg, "hidden_prior", None), "beliefs": beliefs,
             "belief_size": belief_size(beliefs), "belief_summary": None if beliefs == "none" else SUMMARY}
@@ -501,8 +504,6 @@ def check_policy_beliefs(meta: dict[str, Any], beliefs: str | None, where) -> No
     if beliefs is not None and beliefs != trained:
         raise ConfigError(f"the policy in {where} was trained with beliefs={trained!r} but is asked to run with "
                           f"beliefs={beliefs!r}; run it with beliefs={trained!r} or train one with {beliefs!r}")
-    from bnrl.control.beliefs import check_trained_summary
-
     check_trained_summary(meta, where)
 
 
@@ -518,10 +519,9 @@ def check_policy_input(obs: np.ndarray, meta: dict[str, Any]) -> None:
 
 def make_eval_env(env: str, n_agents: int, cfg: Any, render_mode: str | None = None):
     """The ParallelEnv a trained policy runs in: mpe2's task, or its hidden-factor version with the beliefs
-    the policy reads appended (:class:`bnrl.control.beliefs.BeliefObservations`)."""
+    the policy reads appended (:class:`bnrl.envs.beliefs.BeliefObservations`)."""
     if getattr(cfg, "hidden_prior", None) is None:
         return make_env(env, n_agents, cfg.max_cycles, render_mode=render_mode)
-    from bnrl.control.beliefs import BeliefObservations
     from bnrl.envs.hidden import make_hidden_env
 
     e = make_hidden_env(env, n_agents, cfg.hidden_prior, cfg.max_cycles, render_mode=render_mode)

@@ -136,10 +136,10 @@ class MADDPGConfig:
     anew every episode; None = the plain task"""
     beliefs: str = "none"
     """what is appended to each agent's observation: none, posterior (the exact posterior's mean and sd of
-    its fault probability, bnrl.control.beliefs) or oracle (the true factor and 0)"""
+    its fault probability, bnrl.envs.beliefs) or oracle (the true factor and 0)"""
     hidden_warmup: int = 0
     """a curriculum: the first hidden_warmup episodes draw the factors from bnrl.envs.hidden.WARMUP_PRIOR
-    (bimodal), the rest from hidden_prior (bnrl.control.beliefs.BeliefEpisodes)"""
+    (bimodal), the rest from hidden_prior (bnrl.envs.beliefs.BeliefEpisodes)"""
     checkpoint_every: int = 500
     """episodes between checkpoints (and log.csv writes); 0 = only at the end"""
     out: str = "runs/maddpg"
