@@ -29,6 +29,12 @@ class Noise(StrEnum):
     nongaussian = "nongaussian"
 
 
+class DataType(StrEnum):
+    auto = "auto"
+    discrete = "discrete"
+    continuous = "continuous"
+
+
 class OnInvalid(StrEnum):
     raise_ = "raise"
     drop = "drop"
@@ -66,11 +72,29 @@ def data_inspect(
     on_invalid: OnInvalid = typer.Option(OnInvalid.raise_, "--on-invalid",
                                          help="NaN/inf cells: raise (default), drop their rows, or impute column means."),
     na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
+    data_type: DataType = typer.Option(DataType.continuous, "--data-type", help="continuous (default: every "
+                                       "column numeric, moments), discrete (states as written, counted) or auto."),
+    max_states: int = typer.Option(50, "--max-states", help="Most states a discrete column may have."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    """Validate a user's table and summarise each column (moments and a Gaussianity test)."""
+    """Validate a user's table and summarise each column (moments and a Gaussianity test; for a discrete table
+    its states as the table spells them)."""
     from bnrl.data import load_table, summarize
 
+    if data_type != DataType.continuous:
+        from bnrl.data.discrete import load_typed_table, summarize_states
+
+        kind, table = load_typed_table(file, data_type.value, max_states, na_values=na_values)
+        if kind == "discrete":
+            summary = summarize_states(table)
+            if as_json:
+                typer.echo(json.dumps({"file": str(file), "rows": len(table.codes), "columns": table.columns,
+                                       "data_type": kind, "summary": json.loads(summary.to_json(orient="index"))},
+                                      indent=2, default=str))
+                return
+            typer.echo(f"{file}: {len(table.codes)} rows x {len(table.columns)} columns, discrete (states as written)")
+            typer.echo(summary.to_string(float_format=lambda v: f"{v:.3g}"))
+            return
     df = load_table(file, on_invalid=on_invalid.value, na_values=na_values)
     summary = summarize(df)
     notes = {k: v for k, v in df.attrs.items() if k.startswith("bnrl_")}
@@ -121,12 +145,6 @@ def _integers(text: str, option: str) -> list[int]:
         return [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
         raise ConfigError(f"{option} must be comma-separated integers, got {text!r}") from None
-
-
-class DataType(StrEnum):
-    auto = "auto"
-    discrete = "discrete"
-    continuous = "continuous"
 
 
 @app.command("query")

@@ -234,3 +234,12 @@ def test_query_from_a_model_file_imports_neither_pgmpy_nor_torch(learnt):
     assert done.returncode == 0, done.stderr
     assert "HEAVY []" in done.stderr
     assert [r["C"] for r in json.loads(done.stdout)["answer"]] == SPELLING["C"]
+
+
+def test_inspect_a_discrete_table_lists_states_as_written(learnt):
+    _, table, _, _, _ = learnt
+    code, out, err = bnrl("data", "inspect", table, "--data-type", "auto", "--json")
+    assert code == 0, err
+    summary = json.loads(out)["summary"]
+    assert json.loads(out)["data_type"] == "discrete" and summary["K"]["one_state"]
+    assert summary["T"]["states"] == "FALSE, TRUE" and summary["C"]["states"] == "01, 02, 10"

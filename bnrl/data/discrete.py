@@ -52,6 +52,7 @@ __all__ = [
     "encode_discrete",
     "infer_data_type",
     "load_typed_table",
+    "summarize_states",
 ]
 
 #: Values of the ``data_type`` option.
@@ -315,3 +316,19 @@ def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MA
         for c in frame.columns:
             _numeric_view(frame[c])
     return kind, _validate(frame, on_invalid="raise", source=source, row_label=lambda pos: f"data row {pos + 1}")
+
+
+def summarize_states(table: DiscreteTable, shown: int = 6) -> pd.DataFrame:
+    """One row per column of a discrete table: ``n_states``, ``states`` (the first ``shown``, as spelt in the
+    table), ``most_common`` and its ``share`` of the rows, and ``one_state`` (kept as a one-state node)."""
+    rows = {}
+    for j, c in enumerate(table.columns):
+        states = table.states[c]
+        counts = np.bincount(table.codes[:, j], minlength=len(states))
+        top = int(np.argmax(counts))
+        listed = ", ".join(map(str, states[:shown])) + (f", ... ({len(states) - shown} more)" if len(states) > shown else "")
+        rows[c] = {"n_states": len(states), "states": listed, "most_common": states[top],
+                   "share": counts[top] / max(1, counts.sum()), "one_state": len(states) == 1}
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "column"
+    return out
