@@ -2,6 +2,9 @@
 
 Every Bayesian RL agent of :mod:`bnrl.bayesrl` ends in the same step: given one MDP (the truth, a posterior
 draw, an optimistic member of a confidence set), compute the optimal finite-horizon values and act greedily.
+The tabular environments (:mod:`bnrl.envs.riverswim`, :mod:`bnrl.envs.deepsea`) and the dynamics priors
+(:mod:`bnrl.models.dynamics`) build on :class:`TabularMDP` too, so this module sits below all three and
+imports only numpy and :mod:`bnrl.errors`.
 Eq. 2 defines V_pi(s) as the expected sum of rewards over the horizon H; eq. 1 takes V*(s) = max_pi V_pi(s).
 For a tabular MDP with transition tensor P[s, a, s'] and mean rewards R[s, a] that maximum is reached by the
 backward recursion

@@ -56,7 +56,7 @@ print("quick mode:", quick_mode())
 # ## The environment and its exact optimal value
 #
 # Eq. 2 defines $V_\pi(s) = E[\sum_{t=0}^H r_t \mid \pi, s_0 = s]$ and eq. 1 $V^*(s) = \max_\pi V_\pi(s)$.
-# With the true RiverSwim MDP both are exact by backward induction (`bnrl.bayesrl.planning.value_iteration`);
+# With the true RiverSwim MDP both are exact by backward induction (`bnrl.mdp.value_iteration`);
 # $V^*_0$ of the leftmost state is the reference of every regret below.
 
 # %%

@@ -6,12 +6,12 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from bnrl.bayesrl.agents import make_agent
-from bnrl.bayesrl.planning import TabularMDP, policy_value, value_iteration
 from bnrl.bayesrl.ucrl2 import optimistic_transitions
 from bnrl.envs.deepsea import DeepSeaEnv, solve_episode
 from bnrl.envs.riverswim import RiverSwimEnv, riverswim_mdp
 from bnrl.errors import ConfigError
 from bnrl.experiments.bayesrl import run_bayesrl
+from bnrl.mdp import TabularMDP, policy_value, value_iteration
 
 
 # --- environments ------------------------------------------------------------------------------------------

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from bnrl.bayesrl.planning import check_horizon
 from bnrl.errors import ConfigError
+from bnrl.mdp import check_horizon
 
 __all__ = ["tabular_sizes"]
 

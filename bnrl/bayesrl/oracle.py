@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bnrl.bayesrl.planning import TabularMDP
+from bnrl.mdp import TabularMDP
 
 
 @dataclass
@@ -17,7 +17,7 @@ class OracleConfig:
 
 
 class Oracle:
-    """Act optimally in ``mdp`` (a :class:`bnrl.bayesrl.planning.TabularMDP`)."""
+    """Act optimally in ``mdp`` (a :class:`bnrl.mdp.TabularMDP`)."""
 
     def __init__(self, mdp: TabularMDP, config: OracleConfig | None = None, seed: int = 0):
         self.config = config or OracleConfig()

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bnrl.bayesrl.planning import greedy_policy, value_iteration
+from bnrl.mdp import greedy_policy, value_iteration
 from bnrl.models.dynamics import TabularPosterior, TabularPrior
 
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bnrl.bayesrl.planning import check_horizon
 from bnrl.errors import ConfigError
+from bnrl.mdp import check_horizon
 
 
 @dataclass

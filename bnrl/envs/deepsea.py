@@ -14,8 +14,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from bnrl.bayesrl.planning import TabularMDP
 from bnrl.errors import ConfigError
+from bnrl.mdp import TabularMDP
 
 __all__ = ["DeepSeaEnv", "deepsea_mdp", "solve_episode"]
 

@@ -16,7 +16,7 @@ from bisect import bisect_right
 import gymnasium as gym
 import numpy as np
 
-from bnrl.bayesrl.planning import TabularMDP, check_horizon
+from bnrl.mdp import TabularMDP, check_horizon
 
 __all__ = ["LEFT", "RIGHT", "RiverSwimEnv", "riverswim_mdp"]
 

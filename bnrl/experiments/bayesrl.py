@@ -26,9 +26,9 @@ import torch
 from tqdm.auto import tqdm
 
 from bnrl.bayesrl.agents import AGENTS, make_agent
-from bnrl.bayesrl.planning import policy_value
 from bnrl.errors import ConfigError
 from bnrl.io import atomic_torch_save, atomic_write_frame
+from bnrl.mdp import policy_value
 
 __all__ = ["AGENTS", "ENVS", "make_tabular_env", "posterior_snapshots", "regret_curves", "run_bayesrl"]
 

@@ -30,6 +30,7 @@ import pyro.distributions as dist
 import torch
 
 from bnrl.errors import ConfigError, DataError
+from bnrl.mdp import check_horizon
 from bnrl.models.dirichlet import (
     check_concentration,
     dirichlet_marginals,
@@ -306,8 +307,6 @@ class TabularPosterior:
         ``policy`` is an int array ``[horizon, S]`` (time-dependent deterministic policy). Returns one row per
         step: ``rollout, t, state, action, reward, next_state`` (rewards drawn from the drawn N(mu, 1/tau)).
         """
-        from bnrl.bayesrl.planning import check_horizon
-
         horizon = check_horizon(horizon)
         n = _count("n", n)
         policy = np.asarray(policy)
