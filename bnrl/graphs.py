@@ -32,16 +32,19 @@ Conventions
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import networkx as nx
 import numpy as np
 import pandas as pd
-from pgmpy.base import DAG, PDAG
 
 from bnrl.errors import CyclicGraphError, GraphError, NodeMismatchError
+
+if TYPE_CHECKING:
+    from pgmpy.base import DAG, PDAG
 
 GraphLike = np.ndarray | pd.DataFrame | nx.DiGraph
 UndirectedMode = Literal["strict", "lenient"]
@@ -50,6 +53,12 @@ _ACCEPTED = (
     "a square numpy array, a square pandas DataFrame (index == columns), a networkx.DiGraph, "
     "a pgmpy DAG / DiscreteBayesianNetwork or a pgmpy PDAG"
 )
+
+
+def _is_pdag(graph) -> bool:
+    """Whether ``graph`` is a pgmpy PDAG (without importing pgmpy: if it is not imported, nothing is one)."""
+    base = sys.modules.get("pgmpy.base")
+    return base is not None and isinstance(graph, base.PDAG)
 
 
 def _check_nodes(expected: Sequence[Hashable], actual: Sequence[Hashable], what: str) -> None:
@@ -123,7 +132,7 @@ def to_digraph(graph: GraphLike, nodes: Sequence[Hashable] | None = None) -> nx.
         g.add_nodes_from(graph.nodes)
         for u, v, data in graph.edges(data=True):
             g.add_edge(u, v, **{k: x for k, x in data.items() if not (k == "weight" and x is None)})
-        if isinstance(graph, PDAG):  # PDAG stores undirected edges as both arcs; make sure of it
+        if _is_pdag(graph):  # PDAG stores undirected edges as both arcs; make sure of it
             g.add_edges_from(e for u, v in graph.undirected_edges for e in ((u, v), (v, u)))
         loops = list(nx.nodes_with_selfloops(g))
         if loops:
@@ -213,6 +222,8 @@ def to_pgmpy_dag(graph: GraphLike) -> DAG:
     [('X0', 'X1')]
     """
     g = check_dag(graph)
+    from pgmpy.base import DAG
+
     dag = DAG()
     dag.add_nodes_from(g.nodes)
     for u, v, data in g.edges(data=True):
@@ -231,6 +242,8 @@ def to_pgmpy_pdag(graph: GraphLike) -> PDAG:
     g = to_digraph(graph)
     und = _undirected_pairs(g)
     und_set = {frozenset(p) for p in und}
+    from pgmpy.base import PDAG
+
     pdag = PDAG()
     pdag.add_nodes_from(g.nodes)
     pdag.add_edges_from(g.edges)
