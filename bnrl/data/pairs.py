@@ -12,7 +12,10 @@ import numpy as np
 
 from bnrl.checks import check_choice, check_int
 
-__all__ = ["PAIR_KINDS", "simulate_pairs"]
+__all__ = ["MIN_SAMPLES", "PAIR_KINDS", "simulate_pairs"]
+
+#: The fewest samples a direction judge accepts (:mod:`bnrl.structure.judges`), so the shortest pair drawn.
+MIN_SAMPLES = 10
 
 #: Kinds of simulated cause-effect pairs (:func:`simulate_pairs`).
 PAIR_KINDS: tuple[str, ...] = ("linear_nongaussian", "nonlinear_anm", "multiplicative")
@@ -60,8 +63,6 @@ def simulate_pairs(kind: str, n_pairs: int = 50, n: int = 1000, seed: int = 0):
       ``exp(b c / 2)``, ``1 + tanh(2 c)`` (``b ~ U[0.5, 2]``), ``z ~ N(0, 1)``, ``sigma ~ U[0.2, 0.6]``: the
       noise scales with the signal (an additive noise model holds only after ``log``).
     """
-    from bnrl.structure.judges import MIN_SAMPLES  # a pair must be long enough to judge
-
     check_choice("kind", kind, PAIR_KINDS)
     n_pairs, n = check_int("n_pairs", n_pairs, minimum=1), check_int("n", n, minimum=MIN_SAMPLES)
     rng = np.random.default_rng(seed)

@@ -34,13 +34,13 @@ import numpy as np
 from scipy.special import digamma
 
 from bnrl.checks import check_choice, check_int
+from bnrl.data.pairs import MIN_SAMPLES  # the fewest samples a judge accepts
 from bnrl.errors import ConstantColumnError, DataError
 
 __all__ = [
     "DEFAULT_JUDGES",
     "JUDGES",
     "LINEAR_JUDGES",
-    "MIN_SAMPLES",
     "anm_hsic",
     "as_sample",
     "igci",
@@ -49,9 +49,6 @@ __all__ = [
 ]
 
 Judge = Callable[[np.ndarray, np.ndarray], float]
-
-#: The fewest samples a judge accepts.
-MIN_SAMPLES = 10
 
 
 # ----------------------------------------------------------------------------------------------------------
