@@ -14,7 +14,6 @@ import ipywidgets as w
 import matplotlib.pyplot as plt
 
 from bnrl.errors import BnrlError
-from bnrl.inference.posterior import posterior_query
 from bnrl.plots import plot_interval_answer
 
 ANY = "(any)"
@@ -51,6 +50,9 @@ class WhatIfPanel:
         The answer as a table (or the error, for an impossible query); CSS class ``bnrl-summary``.
     answer : pandas.DataFrame or None
         The last answer (``posterior_query``'s frame); ``error`` holds the last error message.
+
+    The posterior is a fitted :class:`~bnrl.models.cpt.CPTPosterior`, or the one a model file holds
+    (:func:`bnrl.whatif.stored_posterior`, a :class:`~bnrl.models.posterior_file.DirichletNetwork`).
     """
 
     def __init__(self, posterior, target: str | None = None, variables=None, samples: int = 500,
@@ -103,8 +105,8 @@ class WhatIfPanel:
         cond = ", ".join([f"{k}={v}" for k, v in evidence.items()] + [f"do({k}={v})" for k, v in do.items()])
         title = f"P({self.target.value}{' | ' + cond if cond else ''})"
         try:
-            self.answer = posterior_query(self.posterior, self.target.value, evidence=evidence, do=do,
-                                          samples=self.samples, level=self.level, seed=self.seed)
+            self.answer = self.posterior.query(self.target.value, evidence=evidence, do=do, samples=self.samples,
+                                               level=self.level, seed=self.seed)
             self.error = ""
         except BnrlError as err:
             _show_error(self, title, err)

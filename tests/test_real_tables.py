@@ -243,3 +243,16 @@ def test_inspect_a_discrete_table_lists_states_as_written(learnt):
     summary = json.loads(out)["summary"]
     assert json.loads(out)["data_type"] == "discrete" and summary["K"]["one_state"]
     assert summary["T"]["states"] == "FALSE, TRUE" and summary["C"]["states"] == "01, 02, 10"
+
+
+def test_panel_answers_from_a_model_file(learnt):
+    from bnrl.whatif import stored_posterior
+    from bnrl.widgets import WhatIfPanel
+
+    _, _, model, _, _ = learnt
+    post = stored_posterior(model)
+    panel = WhatIfPanel(post, target="B", samples=100, plot=False)
+    panel.states["A"].value = "True"
+    panel.modes["A"].value = "do"
+    assert panel.error == "" and list(panel.answer.index) == SPELLING["B"]
+    assert panel.answer["point"].sum() == pytest.approx(1.0)
