@@ -24,7 +24,7 @@ run: DAG SHD to the true DAG (strict), CPDAG SHD (bnlearn's: both DAGs' equivale
 pair of nodes that differs) and wall time.
 
 Usage: ``python benchmarks/bench_query.py [--quick] [--network hepar2] [--rows 5000] [--samples 1000]
-[--repeats 5] [--batch-size 100] [--speed/--no-speed] [--conformance/--no-conformance] [--n 5000]
+[--repeats 5] [--batch-size 100] [--no-speed] [--no-conformance] [--n 5000]
 [--networks asia,...]``.
 """
 
@@ -201,8 +201,9 @@ def main(argv=None) -> None:
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=100)
-    parser.add_argument("--speed", action=argparse.BooleanOptionalAction, default=True)
-    parser.add_argument("--conformance", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--no-speed", dest="speed", action="store_false", help="skip the query-speed part")
+    parser.add_argument("--no-conformance", dest="conformance", action="store_false",
+                        help="skip the bundled networks at --n rows")
     parser.add_argument("--n", type=int, default=5000)
     parser.add_argument("--networks", type=lambda s: [x for x in s.split(",") if x], default=NETWORKS)
     args = parser.parse_args(argv)
