@@ -3,7 +3,7 @@
 Data: :func:`bnrl.data.nonlinear.make_nonlinear` (ER-1 DAGs, ``n`` samples) with CAM's additive GP and
 GraN-DAG's random-MLP mechanisms, at d = 10 and 20. Methods: :data:`bnrl.experiments.nonlinear.NONLINEAR_METHODS`
 -- bnrl's order search / exact DP / RLSS_P under the additive score (BIC penalty, or the held-out multiplier
-of :mod:`bnrl.sparsity`), the linear eq. 11 order search, and the peers DAGMA-MLP (a tenth of its default
+of :mod:`bnrl.structure.sparsity`), the linear eq. 11 order search, and the peers DAGMA-MLP (a tenth of its default
 iterations, see ``DAGMA_BENCH_ITERS``), linear NOTEARS, PC with the KCI test on 300 sampled rows, and
 DirectLiNGAM. The exact DP runs at d <= 12 only, PC-KCI at d <= 10; DAGMA-MLP and RLSS_P (20-s budget) on ``--slow-seeds`` at
 d <= ``--slow-max-d`` only. Every row carries the empty graph's SHD and the ratio of the

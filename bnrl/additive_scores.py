@@ -11,7 +11,7 @@ the eq. 10 BIC with ``-2 log p`` of the Gaussian residuals and ``d_theta`` repla
 effective degrees of freedom ``df = trace(Z (Z^T Z + alpha I)^{-1} Z^T) = sum_k s_k / (s_k + alpha)``
 (Hastie & Tibshirani's definition for linear smoothers; ``s_k`` the eigenvalues of ``Z^T Z``). With
 ``penalty=1`` and a linear basis this is eq. 11. ``penalty`` is the multiplier that
-:mod:`bnrl.sparsity` chooses.
+:mod:`bnrl.structure.sparsity` chooses.
 
 Why splines + ridge, not a backfitted GAM (pygam) or a GP per node: with a FIXED basis the fit is linear in
 the basis columns, so after one pass over the samples (the Gram matrix of all ``d * k`` basis columns) every
@@ -42,13 +42,13 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_int, check_number
-from bnrl.errors import ConfigError, DataError
+from bnrl.errors import DataError
 from bnrl.scores import LinearGaussianScore, _as_matrix
 
-__all__ = ["ADDITIVE_SCORES", "AdditiveScore", "additive_local_cost", "check_continuous", "make_additive_score"]
+__all__ = ["ADDITIVE_SCORES", "AdditiveScore", "additive_local_cost", "check_continuous"]
 
 #: ``--score`` names of this module: the spline score with BIC's penalty, and with the held-out-chosen
-#: multiplier of :func:`bnrl.sparsity.select_penalty`.
+#: multiplier of :func:`bnrl.structure.sparsity.select_penalty`.
 ADDITIVE_SCORES: tuple[str, ...] = ("additive", "additive_cv")
 #: Fewest distinct values a column needs to be treated as continuous by the spline score.
 MIN_DISTINCT = 10
@@ -217,16 +217,3 @@ class AdditiveScore(LinearGaussianScore):
     def __repr__(self) -> str:
         return (f"AdditiveScore(m={self.n_samples}, d={self.n_variables}, n_knots={self.n_knots}, "
                 f"degree={self.degree}, ridge={self.ridge:g}, penalty={self.penalty:g}, cache={self.cache_enabled})")
-
-
-def make_additive_score(name: str, frame: pd.DataFrame, seed: int = 0, **options) -> AdditiveScore:
-    """The score object of a ``--score`` name in :data:`ADDITIVE_SCORES`: ``"additive"`` is
-    ``AdditiveScore(frame, **options)`` (BIC's penalty); ``"additive_cv"`` takes the penalty multiplier
-    chosen on held-out likelihood by :func:`bnrl.sparsity.select_penalty`."""
-    if name not in ADDITIVE_SCORES:
-        raise ConfigError(f"unknown additive score {name!r}; use one of {', '.join(ADDITIVE_SCORES)}")
-    if name == "additive":
-        return AdditiveScore(frame, **options)
-    from bnrl.sparsity import select_penalty
-
-    return AdditiveScore(frame, **{**options, "penalty": select_penalty(frame, seed=seed, **options).penalty})

@@ -19,7 +19,7 @@
 # additive spline model -- ridge B-splines per parent, Gaussian residuals, BIC's penalty on the smoother's
 # effective degrees of freedom (`bnrl.additive_scores`) -- and compares it with eq. 11 and the peers, and
 # (3) shows what happens to BIC's sparsity when the model is misspecified and `n` is large, and the held-out
-# penalty multiplier of `bnrl.sparsity`.
+# penalty multiplier of `bnrl.structure.sparsity`.
 
 # %%
 import matplotlib.pyplot as plt
@@ -113,7 +113,7 @@ claim("(issue 15) SHD at or below the best nonlinear peer's", ratio, "data/resul
 # BIC charges `log m` per parameter; a misspecified model gains likelihood from extra parents at a rate
 # that grows like `m`. Below, eq. 11's linear model on CAM-style GP data at `n = 50,000` (quick mode: 3,000):
 # BIC's graph, the graph under the penalty multiplier chosen on held-out likelihood (one-standard-error
-# rule, `bnrl.sparsity.select_penalty`), the additive spline score's graph and the empty graph, with their
+# rule, `bnrl.structure.sparsity.select_penalty`), the additive spline score's graph and the empty graph, with their
 # edges and SHD; then the held-out curve that made the choice. The held-out rule only removes edges that do
 # not help prediction: under misspecification some wrong edges do help, and only a better model (the
 # spline score) removes those.

@@ -14,15 +14,16 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from bnrl.additive_scores import AdditiveScore, additive_local_cost, make_additive_score
+from bnrl.additive_scores import AdditiveScore, additive_local_cost
 from bnrl.data.nonlinear import MECHANISMS, make_nonlinear, simulate_nonlinear_sem
 from bnrl.errors import ConfigError, DataError, GraphError
 from bnrl.graphs import structure_metrics
 from bnrl.scores import BICScore
-from bnrl.sparsity import heldout_loglik, select_penalty
+from bnrl.structure.additive import make_additive_score
 from bnrl.structure.exact import exact_search
 from bnrl.structure.learn import METHODS, learn
 from bnrl.structure.ordering import order_search
+from bnrl.structure.sparsity import heldout_loglik, select_penalty
 
 ROOT = Path(__file__).resolve().parents[1]
 

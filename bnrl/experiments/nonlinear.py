@@ -84,16 +84,16 @@ def sparsity_case(d: int = 10, n: int = 50000, mechanism: str = "gp", edges_per_
 
     ``linear=True`` scores with eq. 11's linear model (:data:`LINEAR_BASIS`), else with the spline score.
     Returns ``(table, selection)``: the table has one row per graph -- ``"BIC (penalty 1)"``, ``"held-out
-    penalty"`` (:func:`bnrl.sparsity.select_penalty`, refitted on all rows), with ``linear=True`` also
+    penalty"`` (:func:`bnrl.structure.sparsity.select_penalty`, refitted on all rows), with ``linear=True`` also
     ``"additive spline score (BIC)"``, and ``"empty graph"`` -- with ``penalty, edges, shd``; ``selection`` is
-    the :class:`~bnrl.sparsity.PenaltySelection`.
+    the :class:`~bnrl.structure.sparsity.PenaltySelection`.
     """
     from bnrl.additive_scores import AdditiveScore
     from bnrl.data.nonlinear import make_nonlinear
     from bnrl.graphs import structure_metrics
-    from bnrl.sparsity import DEFAULT_GRID, select_penalty
     from bnrl.structure.k2 import random_orders
     from bnrl.structure.ordering import order_search
+    from bnrl.structure.sparsity import DEFAULT_GRID, select_penalty
 
     ds = make_nonlinear(d=d, n=n, mechanism=mechanism, edges_per_node=edges_per_node, seed=seed)
     opts = LINEAR_BASIS if linear else {}

@@ -18,16 +18,30 @@ from __future__ import annotations
 
 import time
 
-from bnrl.additive_scores import ADDITIVE_SCORES, make_additive_score
+import pandas as pd
+
+from bnrl.additive_scores import ADDITIVE_SCORES, AdditiveScore
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
+from bnrl.structure.sparsity import select_penalty
 
-__all__ = ["ADDITIVE_METHODS", "learn_additive"]
+__all__ = ["ADDITIVE_METHODS", "learn_additive", "make_additive_score"]
 
 #: Methods :func:`learn_additive` runs.
 ADDITIVE_METHODS: tuple[str, ...] = ("obs", "exact", "rlss", "rlss_p", "rlss_cp")
 #: Options of the additive score itself (:class:`~bnrl.additive_scores.AdditiveScore`).
 SCORE_OPTIONS: tuple[str, ...] = ("n_knots", "degree", "ridge", "penalty")
+
+
+def make_additive_score(name: str, frame: pd.DataFrame, seed: int = 0, **options) -> AdditiveScore:
+    """The score object of a ``--score`` name in :data:`~bnrl.additive_scores.ADDITIVE_SCORES`: ``"additive"`` is
+    ``AdditiveScore(frame, **options)`` (BIC's penalty); ``"additive_cv"`` takes the penalty multiplier
+    chosen on held-out likelihood by :func:`bnrl.structure.sparsity.select_penalty`."""
+    if name not in ADDITIVE_SCORES:
+        raise ConfigError(f"unknown additive score {name!r}; use one of {', '.join(ADDITIVE_SCORES)}")
+    if name == "additive":
+        return AdditiveScore(frame, **options)
+    return AdditiveScore(frame, **{**options, "penalty": select_penalty(frame, seed=seed, **options).penalty})
 
 
 def learn_additive(method: str, data, seed: int = 0, score: str = "additive", **params):

@@ -33,8 +33,12 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.additive_scores import AdditiveScore
 from bnrl.checks import check_choice, check_int, check_number
+from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConfigError
+from bnrl.structure.k2 import random_orders
+from bnrl.structure.ordering import order_search
 
 __all__ = ["DEFAULT_GRID", "PenaltySelection", "heldout_loglik", "select_penalty"]
 
@@ -79,11 +83,6 @@ def select_penalty(data, grid=DEFAULT_GRID, test_fraction: float = 0.3, rule: st
     (default) or ``"best"`` (the argmax); ``restarts``: the order search's restarts per multiplier;
     ``score_options``: ``n_knots``, ``degree``, ``ridge`` of :class:`~bnrl.additive_scores.AdditiveScore`.
     """
-    from bnrl.additive_scores import AdditiveScore
-    from bnrl.data.loading import as_data_frame
-    from bnrl.structure.k2 import random_orders
-    from bnrl.structure.ordering import order_search
-
     frame = as_data_frame(data, name="data", purpose="penalty selection", source="penalty data")
     try:
         grid = [float(c) for c in grid]
