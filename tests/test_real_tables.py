@@ -256,3 +256,16 @@ def test_panel_answers_from_a_model_file(learnt):
     panel.modes["A"].value = "do"
     assert panel.error == "" and list(panel.answer.index) == SPELLING["B"]
     assert panel.answer["point"].sum() == pytest.approx(1.0)
+
+
+def test_large_tables_draw_in_chunks_with_the_same_answer(learnt, monkeypatch):
+    import bnrl.models.posterior_file as pf
+    from bnrl.whatif import stored_posterior
+
+    _, _, model, _, _ = learnt
+    post = stored_posterior(model)
+    whole = post.query("C", evidence={"A": "True"}, samples=2000, seed=3)
+    monkeypatch.setattr(pf, "DRAW_BUDGET", 500)  # a few draws per chunk
+    chunked = post.query("C", evidence={"A": "True"}, samples=2000, seed=3)
+    np.testing.assert_allclose(chunked["point"], whole["point"], atol=1e-12)
+    np.testing.assert_allclose(chunked[["mean", "lower", "upper"]], whole[["mean", "lower", "upper"]], atol=0.03)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Hashable, Mapping
 from pathlib import Path
 
@@ -39,6 +40,8 @@ __all__ = ["FILE_FORMAT", "SIDECAR_SUFFIX", "DirichletNetwork", "dirichlet_draws
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
 _VERSION = 1
+#: Most CPT entries drawn at once (draws x entries); a query needing more draws them in chunks (~160 MB).
+DRAW_BUDGET = 20_000_000
 #: What replaces ``.bif`` (or ``.bif.gz``) in the posterior's file name.
 SIDECAR_SUFFIX = ".posterior.json"
 
@@ -77,6 +80,8 @@ class DirichletNetwork:
 
     Draws are made per node from a generator seeded by ``(seed, node position)``, so a node's draws do not
     depend on which other nodes a query needs, and they are kept: a batch of queries pays for each node once.
+    A query whose CPTs x draws exceed :data:`DRAW_BUDGET` entries draws them in chunks instead (not kept), so
+    memory stays bounded on networks with large tables.
     """
 
     def __init__(self, structure: CPTStructure, alpha_post: Mapping[Hashable, np.ndarray],
@@ -185,7 +190,19 @@ class DirichletNetwork:
         needed = [v for v in relevant_nodes(s.parents, targets, evidence, do) if v not in do]
         means = self.posterior_mean()
         point = batched_query(s, {v: means[v][None] for v in needed}, targets, evidence, do)
-        draws = batched_query(s, self.posterior_samples(samples, seed, nodes=needed), targets, evidence, do)
+        size = sum(math.prod(s.shape(v)) for v in needed)
+        if samples * size <= DRAW_BUDGET:
+            draws = batched_query(s, self.posterior_samples(samples, seed, nodes=needed), targets, evidence, do)
+        else:  # large CPTs: the draws in chunks that fit the budget, none kept
+            position = {v: k for k, v in enumerate(s.nodes)}
+            step, parts = max(1, DRAW_BUDGET // size), []
+            for k, start in enumerate(range(0, samples, step)):
+                m = min(step, samples - start)
+                chunk = {v: dirichlet_draws(self.alpha_post_[v], m, np.random.default_rng([int(seed), position[v],
+                                                                                           k + 1]))
+                         for v in needed}
+                parts.append(batched_query(s, chunk, targets, evidence, do))
+            draws = np.concatenate(parts)
         levels = [list(s.states[t]) for t in targets]
         index = pd.Index(levels[0], name=targets[0]) if len(targets) == 1 else \
             pd.MultiIndex.from_product(levels, names=targets)
