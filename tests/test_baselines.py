@@ -53,7 +53,7 @@ def _skeleton_diff(g: nx.DiGraph, truth: nx.DiGraph) -> int:
 
 
 def test_registry_names():
-    from bnrl.structure.nonlinear_baselines import NONLINEAR_BASELINES
+    from bnrl.structure.baselines import NONLINEAR_BASELINES
 
     assert sorted(BASELINES) == sorted(METHODS + list(NONLINEAR_BASELINES))
 

@@ -12,7 +12,6 @@ from bnrl.additive_scores import ADDITIVE_SCORES
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
-from bnrl.structure.nonlinear_baselines import NONLINEAR_BASELINES  # noqa: F401 (registers dagma_mlp, pc_kci)
 
 RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
