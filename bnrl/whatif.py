@@ -116,10 +116,12 @@ def save_model(posterior, path) -> Path:
             raise ConfigError(f"{path}: a .bif file holds a discrete network; this model is linear-Gaussian, "
                               "write it to a .json file")
         _write_bif(posterior.posterior_mean_model(), path)
-        if posterior.alpha_post_ is not None:  # the posterior travels beside the BIF (bnrl.models.posterior_file)
-            from bnrl.models.posterior_file import DirichletNetwork
+        from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
 
+        if posterior.alpha_post_ is not None:  # the posterior travels beside the BIF (bnrl.models.posterior_file)
             DirichletNetwork.from_posterior(posterior).save(path)
+        else:  # NUTS draws: no concentrations to store, and an older file's posterior must not answer for it
+            sidecar_path(path).unlink(missing_ok=True)
         return path
     if isinstance(posterior, CPTPosterior):
         raise ConfigError(f"{path}: a .json model file holds a linear-Gaussian network; this model is "
@@ -133,6 +135,12 @@ def _write_bif(model, path: Path) -> Path:
     bad = [v for v in model.nodes if not str(v).replace("_", "").replace("-", "").replace(".", "").isalnum()]
     if bad:
         raise DataError(f"BIF names must be letters, digits, '_', '-' or '.': rename the column(s) {bad[:5]}")
+    for v in model.nodes:  # a BIF state list is '{ a, b }': these would not read back as written
+        unwritable = [st for st in model.states[v]
+                      if any(ch in str(st) for ch in ',{}"\n') or str(st) != str(st).strip() or not str(st)]
+        if unwritable:
+            raise DataError(f"column {v!r} has state(s) {unwritable[:5]} that a BIF file cannot hold (a comma, brace, "
+                            "double quote, or leading/trailing space); recode them in the table (e.g. ',' -> '_')")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".bif")
     os.close(fd)

@@ -269,3 +269,11 @@ def test_large_tables_draw_in_chunks_with_the_same_answer(learnt, monkeypatch):
     chunked = post.query("C", evidence={"A": "True"}, samples=2000, seed=3)
     np.testing.assert_allclose(chunked["point"], whole["point"], atol=1e-12)
     np.testing.assert_allclose(chunked[["mean", "lower", "upper"]], whole[["mean", "lower", "upper"]], atol=0.03)
+
+
+def test_states_a_bif_cannot_hold_are_one_error_line(tmp_path):
+    frame = pd.DataFrame({"A": ["x,y", "z"] * 20, "B": ["1", "2", "2", "1"] * 10})
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    code, _, err = bnrl("learn", tmp_path / "t.csv", "--out", tmp_path / "m.bif")
+    assert code == 2 and "'x,y'" in err and "cannot hold" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "m.bif").exists() and not (tmp_path / "m.posterior.json").exists()
