@@ -21,7 +21,8 @@ pytestmark = pytest.mark.filterwarnings("ignore::bnrl.errors.OneStateColumnWarni
 
 def _every_kind(n: int = 400, seed: int = 0) -> pd.DataFrame:
     """One column of every kind pandas infers from a CSV: booleans, TRUE/FALSE text, None/NA text, numbers
-    written with a leading zero, small integers, a one-state column; B depends on A, C on B."""
+    written with a leading zero, small integers, floats with few values, a one-state column; B depends on A,
+    C on B."""
     rng = np.random.default_rng(seed)
     a = rng.random(n) < 0.5
     b = np.where(a, rng.choice(["None", "NA", "low"], n, p=[0.6, 0.3, 0.1]),
@@ -29,11 +30,11 @@ def _every_kind(n: int = 400, seed: int = 0) -> pd.DataFrame:
     c = np.where(b == "None", rng.choice(["01", "02", "10"], n, p=[0.7, 0.2, 0.1]),
                  rng.choice(["01", "02", "10"], n, p=[0.1, 0.3, 0.6]))
     return pd.DataFrame({"A": a, "T": np.where(rng.random(n) < 0.4, "TRUE", "FALSE"), "B": b, "C": c,
-                         "I": rng.integers(0, 3, n), "K": "only"})
+                         "I": rng.integers(0, 3, n), "F": rng.choice([0.5, 1.5, 2.0], n), "K": "only"})
 
 
 SPELLING = {"A": ["False", "True"], "T": ["FALSE", "TRUE"], "B": ["NA", "None", "low"], "C": ["01", "02", "10"],
-            "I": ["0", "1", "2"], "K": ["only"]}
+            "I": ["0", "1", "2"], "F": ["0.5", "1.5", "2.0"], "K": ["only"]}
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +149,7 @@ def test_stale_posterior_is_an_error_naming_the_fix(learnt, tmp_path):
 def test_fit_takes_node_link_json_with_links(learnt, tmp_path):
     _, table, _, _, _ = learnt
     g = nx.DiGraph([("A", "B"), ("B", "C")])
-    g.add_nodes_from(["T", "I", "K"])
+    g.add_nodes_from(["T", "I", "F", "K"])
     doc = nx.node_link_data(g, edges="links")
     assert "links" in doc and "edges" not in doc
     (tmp_path / "g.json").write_text(json.dumps(doc))

@@ -12,7 +12,8 @@ default ``max_states=50``, while a table mixing such a column with text columns 
 names the columns and the ``data_type`` option that settles it). A column read from a file is text: its cells
 are states exactly as written (``TRUE``, ``None``, ``01``), also where some of them name numbers and others do
 not; a column of mostly numbers with some text in an otherwise numeric table is an error that suggests
-``na_values`` (the text may mark missing cells). A column with a single state is kept (a one-state node) with
+``na_values`` (the text may mark missing cells). Beside text columns, a numeric column with at most
+``max_states`` distinct values, each repeated (``0.5``, ``1.5``), is discrete too, its states as written. A column with a single state is kept (a one-state node) with
 an :class:`~bnrl.errors.OneStateColumnWarning` naming it. ``data_type="discrete"`` treats every value as
 a state (then a column with more than ``max_states`` states is an error that names it);
 ``data_type="continuous"`` leaves the table to :func:`bnrl.data.validate_frame`.
@@ -114,6 +115,13 @@ def column_kind(col: pd.Series, max_states: int = DEFAULT_MAX_STATES) -> str:
     return "continuous"
 
 
+def _few_values(col: pd.Series, max_states: int) -> bool:
+    """At most ``max_states`` distinct values, each seen more than twice on average (codes, not measurements)."""
+    observed = col.dropna()
+    k = observed.nunique()
+    return k <= max_states and 2 * k < len(observed)
+
+
 def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -> str:
     """``"discrete"`` or ``"continuous"`` for a whole table; a table that mixes the two is an error."""
     if not isinstance(frame, pd.DataFrame):
@@ -136,6 +144,9 @@ def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -
             f"if {cell!r} marks a missing cell, pass --na-values {cell} (na_values= in Python); to read every "
             "value as a state, pass --data-type discrete; else fix the cell"
         )
+    text = [c for c in disc if _numeric_view(frame[c])[1]]
+    if text and cont and all(_few_values(frame[c], max_states) for c in cont):
+        return "discrete"  # beside text columns, numbers with few, repeated values (0.5, 1.5) are states too
     if disc and cont:
         raise MixedTypeColumnError(
             f"the table mixes discrete columns {disc[:5]} and continuous columns {cont[:5]} (integer columns "
