@@ -278,3 +278,18 @@ def test_states_a_bif_cannot_hold_are_one_error_line(tmp_path):
     code, _, err = bnrl("learn", tmp_path / "t.csv", "--out", tmp_path / "m.bif")
     assert code == 2 and "'x,y'" in err and "cannot hold" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "m.bif").exists() and not (tmp_path / "m.posterior.json").exists()
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_four_rows_with_true_false_round_trip(tmp_path, fmt):
+    frame = pd.DataFrame({"DISCONNECT": ["TRUE", "FALSE", "FALSE", "TRUE"], "flag": [True, False, True, True],
+                          "X": ["a", "b", "a", "b"]})
+    path = tmp_path / f"t.{fmt}"
+    frame.to_csv(path) if fmt == "csv" else frame.to_parquet(path)
+    code, _, err = bnrl("learn", path, "--out", tmp_path / "m.bif")
+    assert code == 0, err
+    for extra in ([], ["--data", path]):
+        code, out, err = bnrl("query", tmp_path / "m.bif", "-t", "X", "-e", "DISCONNECT=TRUE,flag=True", "--json",
+                              "--samples", "50", *extra)
+        assert code == 0, err
+        assert [r["X"] for r in json.loads(out)["answer"]] == ["a", "b"]
