@@ -48,8 +48,9 @@ Readings of what the paper leaves vague
   paper's run. After a fit the exact DP's optimum is computed where it is in reach (``certify``) and
   ``certificate_`` says whether the result attains it (``benchmarks/bench_rlss.py --defaults`` measures both).
 * At d = 50-100 the policy may sample topological orders instead of graphs (``search``; CORL's reading,
-  :mod:`bnrl.structure.rlss_orders`), with the same encoder, critic, update (:func:`reinforce_step`) and
-  stopping rules (:func:`end_iteration`).
+  :mod:`bnrl.structure.rlss_orders`), with the same encoder, critic, update and stopping rules
+  (:mod:`bnrl.structure.rlss_core`: :func:`~bnrl.structure.rlss_core.reinforce_step`,
+  :func:`~bnrl.structure.rlss_core.end_iteration`), which both searches import.
 * "The final output is the graph that achieves the highest return among all the graphs generated": the
   best DAG by raw score; the empty graph (always a DAG) seeds it, so a run that never samples a DAG still
   returns one.
@@ -57,7 +58,6 @@ Readings of what the paper leaves vague
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import time
@@ -72,8 +72,19 @@ from torch import nn
 
 from bnrl.checks import check_bool, check_choice, check_int, check_number, check_probability
 from bnrl.errors import ConfigError
-from bnrl.io import load_torch_checkpoint
+from bnrl.io import atomic_torch_save
 from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
+from bnrl.structure.rlss_core import (
+    CHECKPOINT_VERSION,
+    HISTORY_COLUMNS,
+    Critic,
+    data_fingerprint,
+    end_iteration,
+    load_checkpoint,
+    make_encoder,
+    reinforce_step,
+)
+from bnrl.structure.rlss_orders import ORDER_SCORES, non_gaussian_nodes, search_orders
 
 __all__ = [
     "SCORES",
@@ -89,13 +100,6 @@ SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss", "nongauss", "discrete_bic
 #: The scores of discrete data (:mod:`bnrl.discrete_scores`): the columns hold states, not numbers.
 DISCRETE_SCORES: tuple[str, ...] = ("discrete_bic", "bdeu")
 _ENCODERS = ("attention", "mlp")
-_CHECKPOINT_VERSION = 1
-# Options that may change between an interrupted run and its resumption (they do not alter the search path).
-_RESUMABLE = ("n_iterations", "time_budget_s", "patience", "certify", "checkpoint_every", "progress", "threads",
-              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts",
-              "order_polish")
-# (the prune_* options act after the search, so RLSS, RLSS_P and RLSS_CP can share one search checkpoint)
-_ORDER_OPTIONS = ("search", "orders_from_d", "order_reward_rows")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -332,58 +336,6 @@ def update_lambdas(
     return float(lambda1), float(lambda2), float(lambda1_upper)
 
 
-def reinforce_step(cfg: RLSSConfig, state: dict, rew: np.ndarray, enc: torch.Tensor, log_prob: torch.Tensor,
-                   entropy: torch.Tensor, actor: nn.Module, critic: nn.Module, opt_actor, opt_critic,
-                   per_input: int) -> float:
-    """One actor-critic update (RL-BIC's): advantage ``reward - moving baseline - critic``, standardised over
-    the batch (``normalize_advantage``), REINFORCE on ``log_prob`` with an entropy bonus, the critic regressed
-    on ``reward - baseline``; both clipped and stepped by Adam. Updates ``state["baseline"]``; returns the
-    batch's mean reward."""
-    rew_t = torch.as_tensor(rew, dtype=torch.float32)
-    mean_r = float(rew.mean())
-    b = mean_r if state["baseline"] is None else state["baseline"]
-    b = cfg.baseline_decay * b + (1 - cfg.baseline_decay) * mean_r
-    state["baseline"] = b
-    value = critic(enc.detach()).repeat_interleave(per_input)
-    adv = (rew_t - b - value).detach()
-    if cfg.normalize_advantage:
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    loss_actor = -(adv * log_prob.float()).mean() - cfg.entropy_weight * entropy
-    loss_critic = nn.functional.mse_loss(value, rew_t - b)
-    opt_actor.zero_grad()
-    loss_actor.backward()
-    nn.utils.clip_grad_norm_(actor.parameters(), cfg.max_grad_norm)
-    opt_actor.step()
-    opt_critic.zero_grad()
-    loss_critic.backward()
-    nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
-    opt_critic.step()
-    return mean_r
-
-
-def end_iteration(cfg: RLSSConfig, state: dict, it: int, t_start: float, row: tuple, bar, save_checkpoint
-                  ) -> str | None:
-    """An iteration's bookkeeping: the ``history`` row (``row`` plus the seconds so far), the progress bar,
-    the checkpoint; returns ``"time_budget"`` or ``"patience"`` (no better DAG or order for ``patience``
-    iterations) when the search must stop before ``n_iterations``, else None."""
-    state["iteration"] = it
-    elapsed = time.perf_counter() - t_start
-    state["seconds"] = elapsed
-    row = (*row, elapsed)
-    if it % cfg.log_every == 0 or it == cfg.n_iterations:
-        state["history"].append(row)
-    bar.update(1)
-    if it % cfg.checkpoint_every == 0:
-        save_checkpoint()
-    out_of_time = cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s
-    out_of_patience = cfg.patience is not None and it - state["last_improved"] >= cfg.patience
-    if (out_of_time or out_of_patience) and it < cfg.n_iterations:
-        if not state["history"] or state["history"][-1][0] != it:
-            state["history"].append(row)
-        return "time_budget" if out_of_time else "patience"
-    return None
-
-
 def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Non-dominated ``(score, h)`` rows (both lower is better) of ``front`` and ``points``, sorted by ``h``."""
     allp = np.concatenate([front, points]) if len(points) else front
@@ -399,18 +351,6 @@ def _pareto_merge(front: np.ndarray, points: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 # networks
 # ----------------------------------------------------------------------------------------------------------
-def make_encoder(cfg: RLSSConfig) -> nn.Module:
-    """The variable-token encoder: a transformer (``encoder="attention"``) or a per-token MLP."""
-    k = cfg.hidden_dim
-    if cfg.encoder == "attention":
-        layer = nn.TransformerEncoderLayer(k, cfg.n_heads, dim_feedforward=2 * k, dropout=0.0, batch_first=True)
-        return nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
-    blocks: list[nn.Module] = []
-    for _ in range(cfg.n_layers):
-        blocks += [nn.Linear(k, k), nn.ReLU()]
-    return nn.Sequential(*blocks, nn.LayerNorm(k))
-
-
 class Actor(nn.Module):
     """Encoder (transformer or MLP over the ``d`` variable tokens) and the eq. 9 single-layer decoder."""
 
@@ -440,21 +380,8 @@ class Actor(nn.Module):
         return enc, logits
 
 
-class Critic(nn.Module):
-    """Predicts the reward (minus the moving baseline) from the mean-pooled encoding (RL-BIC)."""
-
-    def __init__(self, cfg: RLSSConfig):
-        super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(cfg.hidden_dim, cfg.critic_hidden), nn.ReLU(), nn.Linear(cfg.critic_hidden, 1)
-        )
-
-    def forward(self, enc: torch.Tensor) -> torch.Tensor:
-        return self.net(enc.mean(dim=-2)).squeeze(-1)
-
-
 # ----------------------------------------------------------------------------------------------------------
-# helpers: data, score, checkpoints
+# helpers: data, score
 # ----------------------------------------------------------------------------------------------------------
 def _as_frame(X, score: str = "bic") -> pd.DataFrame:
     from bnrl.data.loading import as_data_frame
@@ -480,31 +407,6 @@ def _make_score(name: str, frame: pd.DataFrame, equivalent_sample_size: float = 
 
         return NonGaussianScore(frame)
     return GRSSScore(frame, variance="nonequal")
-
-
-def _fingerprint(frame: pd.DataFrame) -> str:
-    h = hashlib.sha256(np.ascontiguousarray(frame.to_numpy(dtype="float64")).tobytes())
-    h.update(repr(list(frame.columns)).encode())
-    return h.hexdigest()
-
-
-def _save_atomic(obj, path: Path) -> None:
-    """``torch.save`` atomically (readers see the old checkpoint or the new one, never half of one)."""
-    from bnrl.io import atomic_torch_save
-
-    atomic_torch_save(obj, path)
-
-
-_HISTORY_COLUMNS = [
-    "iteration",
-    "mean_reward",
-    "best_score",
-    "mean_h",
-    "lambda1",
-    "lambda2",
-    "dag_fraction",
-    "seconds",
-]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -554,8 +456,6 @@ class RLSS:
         signal: on Gaussian-looking residuals it is eq. 11's tie (:mod:`bnrl.structure.rlss_orders`), so the
         graph search runs unless at least two nodes' residuals on all their predecessors (in the columns'
         order) fail the Gaussianity test (:func:`bnrl.structure.rlss_orders.non_gaussian_nodes`)."""
-        from bnrl.structure.rlss_orders import ORDER_SCORES, non_gaussian_nodes
-
         cfg = self.config
         if cfg.search != "auto":
             return cfg.search
@@ -608,8 +508,6 @@ class RLSS:
             with torch.random.fork_rng(devices=[]):
                 self.search_ = self.search_for(frame.shape[1], score)
                 if self.search_ == "orders":
-                    from bnrl.structure.rlss_orders import search_orders
-
                     search_orders(self, cfg, frame, score, ckpt_path, resume)
                 else:
                     self._search(cfg, frame, score, ckpt_path, resume)
@@ -661,18 +559,18 @@ class RLSS:
             "history": [],
             "seconds": 0.0,
         }
-        fingerprint = _fingerprint(frame)
+        fingerprint = data_fingerprint(frame)
         if ckpt_path is not None and resume and ckpt_path.is_file():
-            self._load_checkpoint(
+            load_checkpoint(
                 ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
             )
 
         def save_checkpoint() -> None:
             if ckpt_path is None:
                 return
-            _save_atomic(
+            atomic_torch_save(
                 {
-                    "version": _CHECKPOINT_VERSION,
+                    "version": CHECKPOINT_VERSION,
                     "config": asdict(cfg),
                     "fingerprint": fingerprint,
                     "actor": actor.state_dict(),
@@ -789,7 +687,7 @@ class RLSS:
         g.add_edges_from((nodes[i], nodes[j]) for i, j in zip(*np.nonzero(best), strict=True))
         self.graph_ = g
         self.score_ = float(state["best_score"])
-        self.history_ = pd.DataFrame(state["history"], columns=_HISTORY_COLUMNS).astype(
+        self.history_ = pd.DataFrame(state["history"], columns=HISTORY_COLUMNS).astype(
             {"iteration": "int64"}
         )
         self.n_iter_ = int(state["iteration"])
@@ -799,43 +697,6 @@ class RLSS:
             state["lambda2"],
             state["lambda1_upper"],
         )
-
-    @staticmethod
-    def _load_checkpoint(
-        path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state, kind: str = "graphs"
-    ) -> None:
-        ck = load_torch_checkpoint(path, weights_only=False, what="RLSS checkpoint")
-        if not isinstance(ck, dict) or ck.get("version") != _CHECKPOINT_VERSION:
-            raise ConfigError(
-                f"{path} is not an RLSS checkpoint of this version; delete it or pass resume=False"
-            )
-        if ck["fingerprint"] != fingerprint:
-            raise ConfigError(
-                f"checkpoint {path} was made on different data; use another checkpoint path or resume=False"
-            )
-        now = asdict(cfg)
-        if ("best_order" in ck["state"]) != (kind == "orders"):
-            raise ConfigError(
-                f"checkpoint {path} holds a search over {'orders' if kind == 'graphs' else 'graphs'}, and this fit "
-                f"searches over {kind} (RLSSConfig.search); use another checkpoint path, or resume=False"
-            )
-        # a graph search's path does not depend on the order search's options (nor did checkpoints made before
-        # those options existed): they are compared for order-search checkpoints only
-        ignore = _RESUMABLE if "best_order" in ck["state"] else (*_RESUMABLE, *_ORDER_OPTIONS)
-        diff = sorted(k for k in now if k not in ignore and ck["config"].get(k) != now[k])
-        if diff:
-            raise ConfigError(
-                f"checkpoint {path} was made with different options {diff}; use the same options, another "
-                "checkpoint path, or resume=False"
-            )
-        actor.load_state_dict(ck["actor"])
-        critic.load_state_dict(ck["critic"])
-        opt_actor.load_state_dict(ck["opt_actor"])
-        opt_critic.load_state_dict(ck["opt_critic"])
-        gen.set_state(ck["torch_rng"])
-        rng.bit_generator.state = ck["numpy_rng"]
-        state.update(ck["state"])
-
 
 class RLSS_P(RLSS):
     """RLSS followed by Sec. 4.2's pruning: refit-and-threshold (0.3), then greedy score-lowering moves.

@@ -54,6 +54,16 @@ import torch
 from torch import nn
 
 from bnrl.errors import ConfigError
+from bnrl.io import atomic_torch_save
+from bnrl.structure.rlss_core import (
+    HISTORY_COLUMNS,
+    Critic,
+    data_fingerprint,
+    end_iteration,
+    load_checkpoint,
+    make_encoder,
+    reinforce_step,
+)
 
 __all__ = ["ORDER_SCORES", "dag_from_order", "order_costs", "plackett_luce_log_prob", "polish_order",
            "sample_orders", "search_orders"]
@@ -172,8 +182,6 @@ class OrderActor(nn.Module):
     """The encoder of :class:`~bnrl.structure.rlss.Actor` and a linear head: one Plackett-Luce logit per variable."""
 
     def __init__(self, cfg, d: int):
-        from bnrl.structure.rlss import make_encoder
-
         super().__init__()
         k = cfg.hidden_dim
         self.embed = nn.Linear(cfg.input_rows, k)
@@ -190,16 +198,6 @@ class OrderActor(nn.Module):
 def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None, resume: bool) -> None:
     """Train the order policy and set ``model``'s RLSS attributes (``graph_``, ``score_``, ``order_`` ...)."""
     from tqdm.auto import tqdm
-
-    from bnrl.structure.rlss import (
-        _HISTORY_COLUMNS,
-        RLSS,
-        Critic,
-        _fingerprint,
-        _save_atomic,
-        end_iteration,
-        reinforce_step,
-    )
 
     check_order_score(cfg.score)
     nodes = list(frame.columns)
@@ -226,14 +224,14 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
     state = {"iteration": 0, "baseline": None, "best_order": identity[0].numpy().copy(),
              "best_cost": float(costs(identity)[0]), "first_cost": None, "last_improved": 0, "history": [],
              "seconds": 0.0, "lambda1": 0.0, "lambda2": 0.0, "lambda1_upper": 0.0}
-    fingerprint = _fingerprint(frame)
+    fingerprint = data_fingerprint(frame)
     if ckpt_path is not None and resume and ckpt_path.is_file():
-        RLSS._load_checkpoint(ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state,
+        load_checkpoint(ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state,
                               kind="orders")
 
     def save_checkpoint() -> None:
         if ckpt_path is not None:
-            _save_atomic({"version": 1, "config": asdict(cfg), "fingerprint": fingerprint,
+            atomic_torch_save({"version": 1, "config": asdict(cfg), "fingerprint": fingerprint,
                           "actor": actor.state_dict(), "critic": critic.state_dict(),
                           "opt_actor": opt_actor.state_dict(), "opt_critic": opt_critic.state_dict(),
                           "torch_rng": gen.get_state(), "numpy_rng": rng.bit_generator.state,
@@ -316,7 +314,7 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
     model.adjacency_ = pd.DataFrame(nx.to_numpy_array(g, nodelist=nodes, weight=None).astype("int64"),
                                     index=pd.Index(nodes), columns=pd.Index(nodes))
     model.score_ = float(score.score(model.adjacency_.to_numpy()))
-    model.history_ = pd.DataFrame(state["history"], columns=_HISTORY_COLUMNS).astype({"iteration": "int64"})
+    model.history_ = pd.DataFrame(state["history"], columns=HISTORY_COLUMNS).astype({"iteration": "int64"})
     model.n_iter_ = int(state["iteration"])
     model.seconds_ = float(state["seconds"])
     model.lambda1_ = model.lambda2_ = model.lambda1_upper_ = 0.0
