@@ -302,6 +302,8 @@ def learn_cmd(
 
     if kind == "discrete":
         report["score"] = f"{result.params['score']} (lower is better)"
+        if result.params.get("one_state"):
+            report["one_state_columns"] = list(map(str, result.params["one_state"]))
         if "score_value" in result.params:
             report["score_value"] = result.params["score_value"]
     elif is_dag(result.graph):

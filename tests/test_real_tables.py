@@ -70,6 +70,7 @@ def test_one_state_column_is_a_node_with_one_warning_line(learnt):
     _, _, model, report, err = learnt
     lines = [ln for ln in err.splitlines() if ln.startswith("warning:")]
     assert len(lines) == 1 and "'K'" in lines[0] and "one-state CPT" in lines[0]
+    assert report["one_state_columns"] == ["K"]
     code, out, err = bnrl("query", model, "-t", "K", "--do", "A=True", "--json")
     assert code == 0, err
     (row,) = json.loads(out)["answer"]
@@ -293,3 +294,18 @@ def test_four_rows_with_true_false_round_trip(tmp_path, fmt):
                               "--samples", "50", *extra)
         assert code == 0, err
         assert [r["X"] for r in json.loads(out)["answer"]] == ["a", "b"]
+
+
+def test_linear_gaussian_batch(tmp_path):
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=300)
+    pd.DataFrame({"x": x, "y": 2 * x + rng.normal(size=300)}).to_csv(tmp_path / "c.csv", index=False)
+    code, _, err = bnrl("learn", tmp_path / "c.csv", "-m", "exact", "--model", tmp_path / "m.json")
+    assert code == 0, err
+    pd.DataFrame({"target": ["y", "x"], "do": ["x=1", ""], "evidence": ["", "y=2"]}).to_csv(tmp_path / "q.csv",
+                                                                                          index=False)
+    code, out, err = bnrl("query", tmp_path / "m.json", "--batch", tmp_path / "q.csv", "--samples", "200", "--json")
+    assert code == 0, err
+    rows = json.loads(out)
+    assert [r["state"] for r in rows] == ["E[y]", "E[x]"]
+    assert rows[0]["lower"] < rows[0]["point"] < rows[0]["upper"] and 0 < rows[1]["point"] < 2
