@@ -95,7 +95,13 @@ def data_inspect(
             typer.echo(f"{file}: {len(table.codes)} rows x {len(table.columns)} columns, discrete (states as written)")
             typer.echo(summary.to_string(float_format=lambda v: f"{v:.3g}"))
             return
-    df = load_table(file, on_invalid=on_invalid.value, na_values=na_values)
+    from bnrl.errors import NonNumericColumnError
+
+    try:
+        df = load_table(file, on_invalid=on_invalid.value, na_values=na_values)
+    except NonNumericColumnError as err:
+        raise NonNumericColumnError(f"{err} A table of states (discrete) is summarised with --data-type auto "
+                                    "or --data-type discrete.") from None
     summary = summarize(df)
     notes = {k: v for k, v in df.attrs.items() if k.startswith("bnrl_")}
     if as_json:
