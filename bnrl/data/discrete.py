@@ -93,6 +93,15 @@ def _numeric_view(col: pd.Series) -> tuple[np.ndarray | None, bool]:
     return None, True
 
 
+def _number_share(col: pd.Series) -> float:
+    """The share of a column's observed cells that name numbers (counted over its distinct values)."""
+    counts = col.value_counts(dropna=True)
+    if not len(counts):
+        return 0.0
+    numbers = pd.to_numeric(pd.Series(counts.index.map(str), dtype=object), errors="coerce").notna().to_numpy()
+    return float(counts.to_numpy()[numbers].sum() / counts.sum())
+
+
 def _first_text(col: pd.Series):
     """``(row position, cell)`` of the first observed cell of ``col`` that is not a number, or None."""
     observed = col.dropna()
@@ -134,8 +143,7 @@ def infer_data_type(frame: pd.DataFrame, max_states: int = DEFAULT_MAX_STATES) -
     kinds = {c: column_kind(frame[c], max_states) for c in frame.columns}
     disc = [c for c, k in kinds.items() if k == "discrete"]
     cont = [c for c, k in kinds.items() if k == "continuous"]
-    mostly_numbers = [c for c in disc if _first_text(frame[c]) is not None
-                      and pd.to_numeric(frame[c].dropna().astype(str), errors="coerce").notna().mean() >= 0.5]
+    mostly_numbers = [c for c in disc if 0.5 <= _number_share(frame[c]) < 1]
     if cont and mostly_numbers:
         c = mostly_numbers[0]
         pos, cell = _first_text(frame[c])
