@@ -330,6 +330,11 @@ def learn_cmd(
     if model_out is not None:
         save_model(posterior, model_out)
         report["model"] = str(model_out)
+    side = [p for p in (out if bif_out else None, model_out) if p is not None and kind == "discrete"]
+    if side:  # the posterior written beside each BIF
+        from bnrl.models.posterior_file import sidecar_path
+
+        report["posterior"] = ", ".join(str(sidecar_path(p)) for p in side)
     if as_json:
         report["edge_list"] = [list(map(str, e)) for e in result.graph.edges()]
         typer.echo(json.dumps(report, indent=2, default=str))
@@ -380,6 +385,11 @@ def fit_cmd(
     save_model(posterior, out)
     typer.echo(f"wrote {out} ({kind} network: {dag.number_of_nodes()} nodes, {dag.number_of_edges()} edges, "
                f"fitted on {len(table.codes) if kind == 'discrete' else len(table)} rows)")
+    if kind == "discrete":
+        from bnrl.models.posterior_file import sidecar_path
+
+        typer.echo(f"wrote {sidecar_path(out)} (its Dirichlet posterior: `bnrl query {out.name}` answers with "
+                   "intervals; keep the two files together)")
 
 
 @app.command("orient")
