@@ -39,8 +39,8 @@ from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable
 from bnrl.errors import ConfigError, DataError, ModelError, QueryError
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "compare_graphs", "draw_comparison", "fit_model", "learn_table",
-           "load_model", "model_kind", "parse_assignments", "query_batch", "query_model", "read_table", "save_model", "stored_posterior",
-           "to_dag", "width_by_rows"]
+           "load_model", "model_kind", "parse_assignments", "query_batch", "query_model", "read_table",
+           "save_model", "stored_posterior", "to_dag", "width_by_rows"]
 
 #: Model file endings and the table kind each holds.
 MODEL_KINDS: dict[str, str] = {".bif": "discrete", ".json": "continuous"}
