@@ -1,5 +1,11 @@
 """Read a user's table from disk and check that it can be used for structure learning.
 
+:func:`read_cells` is the one reader behind every command (``learn``, ``fit``, ``query --data``, ``data
+inspect``) and :mod:`bnrl.whatif`: a CSV cell stays the text it is in the file (``TRUE``, ``None``, ``NA``,
+``01``), only an empty cell (or a token of ``na_values`` / ``--na-values``) is missing, a UTF-8 BOM is skipped,
+the delimiter is sniffed, and a row with another number of fields than the header is an error naming it.
+Types are decided afterwards from the text (:mod:`bnrl.data.discrete`; :func:`load_table` for numbers).
+
 Every check raises a specific :mod:`bnrl.errors` class whose message names the column (and the row, where
 there is one) and says how to fix the table. Nothing is dropped or filled in silently: ``on_invalid="raise"``
 is the default, and ``"drop"`` / ``"impute"`` record what they did in ``DataFrame.attrs``.
