@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import fields
 
 from bnrl.bayesrl.common import tabular_sizes
+from bnrl.bayesrl.oracle import Oracle, OracleConfig
+from bnrl.bayesrl.qlearning import QLearning, QLearningConfig
+from bnrl.bayesrl.ucrl2 import UCRL2, UCRL2Config
 from bnrl.errors import ConfigError
 
 __all__ = ["AGENTS", "config_class", "make_agent"]
@@ -19,17 +22,17 @@ def config_class(name: str):
     if name not in AGENTS:
         raise ConfigError(f"unknown agent {name!r}; choose one of {', '.join(AGENTS)}")
     if name == "psrl":
-        from bnrl.bayesrl.psrl import PSRLConfig as cls
+        from bnrl.bayesrl.psrl import PSRLConfig as cls  # deferred: loads pyro and torch
     elif name == "psrl_hier":
-        from bnrl.models.river_prior import RiverPriorConfig as cls
+        from bnrl.models.river_prior import RiverPriorConfig as cls  # deferred: loads pyro and torch
     elif name == "rlsvi":
-        from bnrl.bayesrl.rlsvi import RLSVIConfig as cls
+        from bnrl.bayesrl.rlsvi import RLSVIConfig as cls  # deferred: loads pyro and torch
     elif name == "ucrl2":
-        from bnrl.bayesrl.ucrl2 import UCRL2Config as cls
+        cls = UCRL2Config
     elif name == "qlearning":
-        from bnrl.bayesrl.qlearning import QLearningConfig as cls
+        cls = QLearningConfig
     else:
-        from bnrl.bayesrl.oracle import OracleConfig as cls
+        cls = OracleConfig
     return cls
 
 
@@ -47,28 +50,22 @@ def make_agent(name: str, env, seed: int = 0, **options):
         raise ConfigError(f"agent {name!r} has no option(s) {unknown}; its options are {allowed or 'none'}")
     config = cls(**options)
     if name == "psrl":
-        from bnrl.bayesrl.psrl import PSRL
+        from bnrl.bayesrl.psrl import PSRL  # deferred: loads pyro and torch
 
         return PSRL(S, A, H, config, seed=seed)
     if name == "psrl_hier":
-        from bnrl.bayesrl.psrl import PSRL
-        from bnrl.models.river_prior import river_dynamics
+        from bnrl.bayesrl.psrl import PSRL  # deferred: loads pyro and torch
+        from bnrl.models.river_prior import river_dynamics  # deferred: loads pyro and torch
 
         return PSRL(S, A, H, seed=seed, dynamics=river_dynamics(S, A, config, seed=seed))
     if name == "rlsvi":
-        from bnrl.bayesrl.rlsvi import RLSVI
+        from bnrl.bayesrl.rlsvi import RLSVI  # deferred: loads pyro and torch
 
         return RLSVI(S, A, H, config, seed=seed)
     if name == "ucrl2":
-        from bnrl.bayesrl.ucrl2 import UCRL2
-
         return UCRL2(S, A, H, config, seed=seed)
     if name == "qlearning":
-        from bnrl.bayesrl.qlearning import QLearning
-
         return QLearning(S, A, H, config, seed=seed)
-    from bnrl.bayesrl.oracle import Oracle
-
     if not callable(getattr(env, "mdp", None)):
         raise ConfigError("the oracle needs an env that exposes its true model as env.mdp()")
     return Oracle(env.mdp(), config, seed=seed)

@@ -13,9 +13,11 @@ import numpy as np
 import pandas as pd
 
 from bnrl.envs.beliefs import BeliefTracker, belief_landmark_policy
-from bnrl.envs.hidden import fault_prior
-from bnrl.envs.uncertain import landmark_policy
+from bnrl.envs.hidden import BatchedHiddenFaults, fault_prior, make_hidden_env
+from bnrl.envs.mpe import stack_obs
+from bnrl.envs.uncertain import MOVE_VECTORS, landmark_policy
 from bnrl.errors import ConfigError
+from bnrl.marl.common import load_checkpoint, sample_actions
 
 __all__ = ["belief_trace", "calibration", "run_beliefs_control"]
 
@@ -31,8 +33,6 @@ def calibration(prior, task: str = "spread", n_agents: int = 3, episodes: int = 
     ``|posterior mean - p|``) and ``evidence`` (mean informative steps per agent so far).
     """
     import torch
-
-    from bnrl.envs.hidden import BatchedHiddenFaults
 
     prior = fault_prior(prior)
     rng = np.random.default_rng(seed)
@@ -67,8 +67,6 @@ def calibration(prior, task: str = "spread", n_agents: int = 3, episodes: int = 
 
 def _toward(obs: np.ndarray, commands: np.ndarray) -> np.ndarray:
     """Whether each spread agent's command points toward its nearest landmark (``obs`` raw, ``(n, d)``)."""
-    from bnrl.envs.uncertain import MOVE_VECTORS
-
     n = obs.shape[0]
     rel = obs[:, 4:4 + 2 * n].reshape(n, n, 2)
     nearest = rel[np.arange(n), np.linalg.norm(rel, axis=2).argmin(axis=1)]
@@ -103,9 +101,6 @@ def run_beliefs_control(policy="landmark", prior="bimodal", beliefs: str | None 
 
     import torch
 
-    from bnrl.envs.hidden import make_hidden_env
-    from bnrl.envs.mpe import stack_obs
-
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
     if policy in ("landmark", "belief_landmark"):
@@ -118,8 +113,6 @@ def run_beliefs_control(policy="landmark", prior="bimodal", beliefs: str | None 
         def act(x):
             return landmark_policy(x) if own == "none" else belief_landmark_policy(x)
     else:
-        from bnrl.marl.common import load_checkpoint, sample_actions
-
         algo = load_checkpoint(policy)["meta"]["algo"]
         fn, meta, cfg = importlib.import_module(f"bnrl.marl.{algo}").load_policy(policy, beliefs=beliefs)
         mode, task, n, max_cycles = meta.get("beliefs", "none"), meta["env"], meta["n_agents"], cfg.max_cycles

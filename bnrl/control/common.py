@@ -7,7 +7,8 @@ import json
 from collections.abc import Callable
 from dataclasses import asdict
 
-from bnrl.envs.uncertain import landmark_policy
+from bnrl.envs.mpe import stack_obs
+from bnrl.envs.uncertain import N_MOVES, landmark_policy, observed_moves
 from bnrl.errors import ConfigError
 from bnrl.io import load_torch_checkpoint
 
@@ -57,8 +58,6 @@ def desired_moves(policy: Callable, obs, n_agents: int):
     """The team policy's desired moves for stacked observations, checked: ``n_agents`` moves in 0..4."""
     import numpy as np
 
-    from bnrl.envs.uncertain import N_MOVES
-
     wanted = np.asarray(policy(obs), dtype=int)
     if wanted.shape != (n_agents,) or wanted.min() < 0 or wanted.max() >= N_MOVES:
         raise ConfigError(f"the policy must return {n_agents} moves in 0..{N_MOVES - 1}, got {wanted!r}")
@@ -71,9 +70,6 @@ def team_step(env, agents, obs, command, wanted):
     and the moves read off the velocities (:func:`~bnrl.envs.uncertain.observed_moves`; None after the
     last step)."""
     import numpy as np
-
-    from bnrl.envs.mpe import stack_obs
-    from bnrl.envs.uncertain import observed_moves
 
     obs_d, rew, _, _, infos = env.step({a: int(command[i]) for i, a in enumerate(agents)})
     hits = sum(infos[a]["executed_action"] == wanted[i] for i, a in enumerate(agents))

@@ -53,11 +53,22 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.control.common import check_policy_fits, desired_moves, merged_config, team_policy, team_step
+from bnrl.control.common import (
+    check_policy_fits,
+    desired_moves,
+    load_loop_checkpoint,
+    merged_config,
+    team_policy,
+    team_step,
+)
+from bnrl.control.wiring import learn_wiring
 from bnrl.envs.mpe import check_env_name, stack_obs
-from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob
-from bnrl.envs.wirings import WIRINGS, Wiring, make_wired_env, named_wiring, wiring_graph
+from bnrl.envs.uncertain import MIRROR, MOVE_VECTORS, N_MOVES, check_fault_prob
+from bnrl.envs.wirings import WIRINGS, Wiring, describe, make_wired_env, named_wiring, wiring_graph
 from bnrl.errors import ConfigError
+from bnrl.graphs import shd
+from bnrl.io import atomic_torch_save
+from bnrl.structure.learn import METHODS
 
 __all__ = ["COUPLED_CONTROLLERS", "DECISIONS", "CoupledConfig", "CoupledRun", "coupled_summary", "decision_graph",
            "decision_network", "episode_surprise", "expected_utility_command", "joint_command", "learn_coupled_wiring", "move_tables", "move_utility", "oracle_cpts", "run_coupled", "wiring_shd"]
@@ -154,7 +165,6 @@ def _check(cfg: CoupledConfig) -> np.ndarray:
         raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
     if isinstance(cfg.min_weight, bool) or not isinstance(cfg.min_weight, Real) or not cfg.min_weight >= 0:
         raise ConfigError(f"min_weight must be a number >= 0, got {cfg.min_weight!r}")
-    from bnrl.structure.learn import METHODS
 
     if cfg.method not in METHODS:
         raise ConfigError(f"method must be a structure learner, one of {', '.join(METHODS)}; got {cfg.method!r}")
@@ -168,8 +178,6 @@ def learn_coupled_wiring(transitions: pd.DataFrame, agents, method: str = "rlss_
                          min_weight: float = 0.3, **params) -> nx.DiGraph:
     """Steps 2-4: :func:`~bnrl.control.wiring.learn_wiring` with the arcs between commands dropped (module
     docstring), over all four nodes of every agent (a column that never varied keeps its node, no arcs)."""
-    from bnrl.control.wiring import learn_wiring
-
     graph = learn_wiring(transitions, method=method, seed=seed, min_weight=min_weight, **params)
     policy_arcs = [(u, v) for u, v in graph.edges if u.startswith("cmd_") and v.startswith("cmd_")]
     graph.remove_edges_from(policy_arcs)
@@ -180,8 +188,6 @@ def learn_coupled_wiring(transitions: pd.DataFrame, agents, method: str = "rlss_
 
 def wiring_shd(graph: nx.DiGraph, truth: nx.DiGraph) -> int:
     """Structural Hamming distance of a wiring graph to the true one (:func:`bnrl.graphs.shd`)."""
-    from bnrl.graphs import shd
-
     g = nx.DiGraph(graph)
     g.add_nodes_from(truth.nodes)
     extra = [v for v in g.nodes if v not in truth]
@@ -260,8 +266,6 @@ def move_utility(executed, wanted) -> np.ndarray:
     the first-order progress toward where the agent wants to go (1 for the wanted move, 0 for a
     perpendicular move or a no-op, -1 for the opposite one). A wanted no-op is spoiled by any move:
     ``u(m, no-op) = -|v(m)|^2`` (0 for the no-op, -1 for a move). Broadcasts over its arguments."""
-    from bnrl.envs.uncertain import MOVE_VECTORS
-
     v, w = MOVE_VECTORS[np.asarray(executed, dtype=int)], MOVE_VECTORS[np.asarray(wanted, dtype=int)]
     stop = (w == 0).all(axis=-1)
     return np.where(stop, -(v ** 2).sum(axis=-1), (v * w).sum(axis=-1))
@@ -376,8 +380,6 @@ def _graph_from(text: str, nodes) -> nx.DiGraph:
 def _save(cfg, done, rng, commands, moves, rows, graphs, current) -> None:
     import torch
 
-    from bnrl.io import atomic_torch_save
-
     n = cfg.n_agents
     atomic_torch_save({
         "version": _CHECKPOINT_VERSION, "config": json.dumps(asdict(cfg)), "episodes_done": done,
@@ -389,8 +391,6 @@ def _save(cfg, done, rng, commands, moves, rows, graphs, current) -> None:
 
 
 def _resume(cfg, rng, commands, moves, rows, graphs, nodes) -> tuple[int, nx.DiGraph]:
-    from bnrl.control.common import load_loop_checkpoint
-
     state = load_loop_checkpoint(cfg, _CHECKPOINT_VERSION, _RESUMABLE, "coupled-loop", key="graphs")
     rng.bit_generator.state = json.loads(state["rng"])
     commands.extend(state["commands"].numpy())
@@ -409,7 +409,7 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
     evaluation), ``readable``, ``shd`` (the current wiring graph's SHD to the truth, after the episode's
     update; NaN for ``none``), ``arcs`` (arcs of the current decision network) and ``relearnt``.
     """
-    from bnrl.models.cpt import CPTPosterior
+    from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro
 
     cfg = merged_config(CoupledConfig, config, overrides)
     _check(cfg)
@@ -515,8 +515,6 @@ def run_coupled(config: CoupledConfig | None = None, policy: Callable | None = N
 def coupled_summary(run: CoupledRun, tail: int = 50) -> list[str]:
     """Lines that say how a :func:`run_coupled` run went (for the CLI): the return and on-target rate of the
     last ``tail`` episodes, the true wiring, the decision network's arcs and when the learnt SHD reached 0."""
-    from bnrl.envs.wirings import describe
-
     cfg, f = run.frame.attrs["config"], run.frame
     last = f.tail(min(tail, len(f)))
     agents = [f"agent_{i}" for i in range(cfg["n_agents"])]

@@ -46,10 +46,20 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.control.common import check_policy_fits, desired_moves, merged_config, team_policy, team_step
+from bnrl.control.common import (
+    check_policy_fits,
+    desired_moves,
+    load_loop_checkpoint,
+    merged_config,
+    team_policy,
+    team_step,
+)
 from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env
 from bnrl.errors import ConfigError
+from bnrl.io import atomic_torch_save
+from bnrl.marl.atma import load_policy
+from bnrl.marl.common import greedy_actions, sample_actions
 
 __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
            "fault_estimates", "run_control", "run_control_result"]
@@ -158,9 +168,6 @@ def atma_policy(run_dir, deterministic: bool = True) -> Callable[[np.ndarray], n
     """A trained ATMA actor (:func:`bnrl.marl.atma.load_policy`) as a desired-move policy (arg-max moves)."""
     import torch
 
-    from bnrl.marl.atma import load_policy
-    from bnrl.marl.common import greedy_actions, sample_actions
-
     policy, meta, _ = load_policy(run_dir)
     choose = greedy_actions if deterministic else sample_actions
 
@@ -195,8 +202,6 @@ def _save(cfg: ControlConfig, done: int, rng, table, alpha, prior_alpha, command
 
     import torch
 
-    from bnrl.io import atomic_torch_save
-
     def tensors(d):
         return None if d is None else {k: torch.as_tensor(v) for k, v in d.items()}
 
@@ -212,8 +217,6 @@ def _save(cfg: ControlConfig, done: int, rng, table, alpha, prior_alpha, command
 def _resume(cfg: ControlConfig, rng, commands, moves, rows):
     """Load ``cfg.checkpoint`` into the loop's state; refuse one written with other settings."""
     import json
-
-    from bnrl.control.common import load_loop_checkpoint
 
     state = load_loop_checkpoint(cfg, _CHECKPOINT_VERSION, _RESUMABLE, "control-loop")
     rng.bit_generator.state = json.loads(state["rng"])
@@ -243,7 +246,7 @@ def run_control(config: ControlConfig | None = None, policy: Callable | None = N
 def run_control_result(config: ControlConfig | None = None, policy: Callable | None = None,
                        **overrides) -> ControlRun:
     """:func:`run_control` that also returns the transitions and the final CPT posterior (:class:`ControlRun`)."""
-    from bnrl.models.cpt import CPTPosterior
+    from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro
 
     cfg = merged_config(ControlConfig, config, overrides)
     true_fault = _check(cfg)

@@ -22,6 +22,8 @@ import pandas as pd
 
 from bnrl.envs.uncertain import MOVE_VECTORS, N_MOVES
 from bnrl.errors import ConfigError
+from bnrl.structure.learn import RL_METHODS, learn
+from bnrl.structure.pruning import regression_coefficients
 
 __all__ = ["learn_wiring", "wiring_frame"]
 
@@ -65,8 +67,6 @@ def learn_wiring(transitions: pd.DataFrame, method: str = "rlss_p", seed: int = 
     """
     if isinstance(min_weight, bool) or not isinstance(min_weight, int | float) or not min_weight >= 0:
         raise ConfigError(f"min_weight must be a number >= 0 (the paper's threshold is 0.3), got {min_weight!r}")
-    from bnrl.structure.learn import RL_METHODS, learn
-    from bnrl.structure.pruning import regression_coefficients
 
     frame = wiring_frame(transitions)
     constant = [c for c in frame.columns if frame[c].nunique() < 2]

@@ -33,7 +33,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from bnrl.envs.hidden import fault_prior
+from bnrl.envs.batched import N_ACTIONS, obs_dim
+from bnrl.envs.hidden import BatchedHiddenFaults, check_warmup, fault_prior, make_hidden_env, warmup_prior
+from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import MIRROR, landmark_policy, observed_moves
 from bnrl.errors import ConfigError
 
@@ -286,24 +288,16 @@ class BeliefEpisodes:
 
     def __init__(self, task: str, n_agents: int, max_cycles: int, num_envs: int, prior, mode: str = "posterior",
                  warmup: int = 0):
-        from bnrl.envs.batched import N_ACTIONS, obs_dim
-        from bnrl.envs.hidden import check_warmup
-
         self.task, self.n_agents, self.max_cycles, self.num_envs = task, n_agents, max_cycles, num_envs
         self.prior, self.mode = fault_prior(prior), check_beliefs(mode, prior)
         self.target, self.warmup, self.episodes_done = self.prior, check_warmup(warmup), 0
         self.obs_dim, self.n_actions = obs_dim(task, n_agents) + belief_size(mode), N_ACTIONS
         self._env = None
         if num_envs == 1:
-            from bnrl.envs.hidden import make_hidden_env
-
             self._env = make_hidden_env(task, n_agents, self.prior, max_cycles)
             self.agents = self._env.possible_agents
 
     def reset(self, count: int, seed: int) -> np.ndarray:
-        from bnrl.envs.hidden import BatchedHiddenFaults, warmup_prior
-        from bnrl.envs.mpe import stack_obs
-
         self.prior = warmup_prior(self.target, self.episodes_done, self.warmup)
         self.episodes_done += int(count)
         if self.num_envs == 1:
@@ -321,8 +315,6 @@ class BeliefEpisodes:
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         import torch
-
-        from bnrl.envs.mpe import stack_obs
 
         if self.num_envs == 1:
             next_d, rew_d, _, _, _ = self._env.step({a: int(actions[0, i]) for i, a in enumerate(self.agents)})

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from bnrl.envs.batched import BatchedMPE
 from bnrl.envs.mpe import check_env_name, make_env
 from bnrl.envs.uncertain import MIRROR, FaultyActuators
 from bnrl.errors import ConfigError
@@ -162,8 +163,6 @@ class BatchedHiddenFaults:
 
     def __init__(self, task: str, n_agents: int, num_envs: int, prior="bimodal", seed: int | None = None,
                  max_cycles: int = 25, dtype: torch.dtype = torch.float64):
-        from bnrl.envs.batched import BatchedMPE
-
         self.prior = fault_prior(prior)
         self.world = BatchedMPE(task, n_agents, num_envs, seed=seed, max_cycles=max_cycles, dtype=dtype)
         self.num_envs, self.n_agents, self.obs_dim = num_envs, n_agents, self.world.obs_dim

@@ -16,6 +16,7 @@ from bisect import bisect_right
 import gymnasium as gym
 import numpy as np
 
+from bnrl.errors import ConfigError
 from bnrl.mdp import TabularMDP, check_horizon
 
 __all__ = ["LEFT", "RIGHT", "RiverSwimEnv", "riverswim_mdp"]
@@ -32,8 +33,6 @@ def riverswim_mdp(n_states: int = 6, horizon: int = 20) -> TabularMDP:
     1 for right in the rightmost.
     """
     if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 3:
-        from bnrl.errors import ConfigError
-
         raise ConfigError(f"n_states must be an integer >= 3, got {n_states!r}")
     S = n_states
     P = np.zeros((S, 2, S))
@@ -83,8 +82,6 @@ class RiverSwimEnv(gym.Env):
 
     def step(self, action):
         if not (action.__class__ is int and 0 <= action < 2) and not self.action_space.contains(action):
-            from bnrl.errors import ConfigError
-
             raise ConfigError(f"action {action!r} is not in the action space {self.action_space}")
         s, a = self._state, int(action)
         reward = self._rewards[s][a]

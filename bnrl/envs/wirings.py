@@ -35,7 +35,7 @@ import networkx as nx
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from bnrl.envs.uncertain import MOVE_VECTORS, N_MOVES, FaultyActuators
+from bnrl.envs.uncertain import MOVE_VECTORS, N_MOVES, FaultyActuators, make_faulty_env
 from bnrl.errors import ConfigError
 
 __all__ = ["DRAWS", "TRANSFORMS", "WIRINGS", "WiredActuators", "Wiring", "describe", "make_wired_env", "named_wiring",
@@ -302,8 +302,6 @@ def make_wired_env(name: str = "spread", n_agents: int = 3, wiring="coupled", fa
                    max_cycles: int = 25, draw: str = "fixed", render_mode: str | None = None) -> WiredActuators:
     """``make_faulty_env(name, n_agents, fault_prob, max_cycles)`` with :class:`WiredActuators` around it:
     the wiring routes the commands, then each wired move is mirrored with probability ``fault_prob[i]``."""
-    from bnrl.envs.uncertain import make_faulty_env
-
     inner: FaultyActuators = make_faulty_env(name, n_agents, fault_prob, max_cycles, render_mode=render_mode)
     return WiredActuators(inner, wiring, draw)
 

@@ -88,6 +88,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
+from bnrl.envs.batched import obs_dim as flat_dim
 from bnrl.envs.mpe import check_n_agents, make_env
 from bnrl.errors import CheckpointError, ConfigError, LayoutMismatchError
 from bnrl.marl.common import (
@@ -750,8 +751,6 @@ def load_policy(out_dir: str | Path, env: str | None = None, n_agents: int | Non
             raise ConfigError(f"checkpoint {out_dir} was trained with n_agents={meta['n_agents']!r} and "
                               f"share_policy=False (one network per agent), so it cannot run n_agents={n_agents!r}")
         if cfg.attention == "entity":
-            from bnrl.envs.batched import obs_dim as flat_dim
-
             obs_dim = flat_dim(meta["env"], n_agents) + k
         else:
             e = make_env(meta["env"], n_agents, cfg.max_cycles)

@@ -23,6 +23,7 @@ import pandas as pd
 import torch
 from torch import nn
 
+from bnrl.envs.batched import N_ACTIONS, BatchedMPE, obs_dim
 from bnrl.envs.beliefs import (
     SUMMARY,
     BeliefEpisodes,
@@ -31,6 +32,7 @@ from bnrl.envs.beliefs import (
     check_beliefs,
     check_trained_summary,
 )
+from bnrl.envs.hidden import check_warmup, fault_prior, make_hidden_env
 from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
 from bnrl.errors import CheckpointError, ConfigError
 from bnrl.io import atomic_torch_save, atomic_write_frame, load_torch_checkpoint
@@ -397,14 +399,10 @@ def check_trainer_config(cfg: Any, int_fields: tuple[str, ...]) -> None:
     if isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 0:
         raise ConfigError(f"checkpoint_every must be an integer >= 0, got {c!r}")
     if getattr(cfg, "hidden_prior", None) is not None or getattr(cfg, "beliefs", "none") != "none":
-        from bnrl.envs.hidden import fault_prior
-
         if cfg.hidden_prior is not None:
             fault_prior(cfg.hidden_prior)
         check_beliefs(cfg.beliefs, cfg.hidden_prior)
     if getattr(cfg, "hidden_warmup", 0):
-        from bnrl.envs.hidden import check_warmup
-
         check_warmup(cfg.hidden_warmup)
         if cfg.hidden_prior is None:
             raise ConfigError("hidden_warmup is a curriculum over the hidden factor's prior: set hidden_prior too")
@@ -455,15 +453,12 @@ class ParallelEpisodes:
             self.obs_dim = int(self._env.observation_space(self.agents[0]).shape[0])
             self.n_actions = int(self._env.action_space(self.agents[0]).n)
         else:
-            from bnrl.envs.batched import N_ACTIONS, obs_dim
-
             self._env = None
             self.obs_dim, self.n_actions = obs_dim(task, n_agents), N_ACTIONS
 
     def reset(self, count: int, seed: int) -> np.ndarray:
         if self.num_envs == 1:
             return stack_obs(self._env.reset(seed=int(seed))[0], self.agents)[None]
-        from bnrl.envs.batched import BatchedMPE
 
         self._env = BatchedMPE(self.task, self.n_agents, count, seed=int(seed), max_cycles=self.max_cycles)
         return self._env.reset().numpy().astype(np.float32)
@@ -522,7 +517,6 @@ def make_eval_env(env: str, n_agents: int, cfg: Any, render_mode: str | None = N
     the policy reads appended (:class:`bnrl.envs.beliefs.BeliefObservations`)."""
     if getattr(cfg, "hidden_prior", None) is None:
         return make_env(env, n_agents, cfg.max_cycles, render_mode=render_mode)
-    from bnrl.envs.hidden import make_hidden_env
 
     e = make_hidden_env(env, n_agents, cfg.hidden_prior, cfg.max_cycles, render_mode=render_mode)
     return e if cfg.beliefs == "none" else BeliefObservations(e, cfg.beliefs)
