@@ -179,8 +179,8 @@ def query_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
 ) -> None:
     """P(target | evidence, do(...)) on a .bif network (with its stored posterior or --data: with credible
-    intervals), or E[target | evidence, do(...)] on a linear-Gaussian .json model, with point, mean, sd, lower,
-    upper."""
+    intervals), or the mean E(target | evidence, do(...)) on a linear-Gaussian .json model, with point, mean, sd,
+    lower, upper."""
     from bnrl.whatif import model_kind, parse_assignments, query_batch, query_model
 
     kind = model_kind(model)
