@@ -309,3 +309,18 @@ def test_linear_gaussian_batch(tmp_path):
     rows = json.loads(out)
     assert [r["state"] for r in rows] == ["E[y]", "E[x]"]
     assert rows[0]["lower"] < rows[0]["point"] < rows[0]["upper"] and 0 < rows[1]["point"] < 2
+
+
+def test_forward_sample_matches_the_network_and_the_seed():
+    from bnrl.data import forward_sample, load_network
+    from bnrl.inference import query
+
+    net = load_network("asia")
+    a, b = forward_sample(net, 20000, seed=5), forward_sample(net, 20000, seed=5)
+    pd.testing.assert_frame_equal(a, b)
+    assert list(a.columns) == list(net.nodes())
+    for target in ("lung", "either", "dysp"):
+        exact = query(net, target)
+        np.testing.assert_allclose(a[target].value_counts(normalize=True).reindex(exact.index), exact, atol=0.015)
+    xray = a[a.smoke == "yes"]
+    assert abs((xray.lung == "yes").mean() - float(query(net, "lung", evidence={"smoke": "yes"})["yes"])) < 0.02
