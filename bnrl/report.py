@@ -21,7 +21,7 @@ import os
 import shutil
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -120,6 +120,7 @@ def execute_notebook(source: str | os.PathLike, quick: bool = True, timeout: int
     import jupytext
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
+    from traitlets.config import Config
 
     source = Path(source)
     nb = jupytext.read(source)
@@ -127,10 +128,18 @@ def execute_notebook(source: str | os.PathLike, quick: bool = True, timeout: int
     # The kernel logs at ERROR only: ipykernel otherwise prints "Kernel is running over TCP without encryption"
     # for every notebook, noise in `make demo` that says nothing about the notebook (the kernel listens on
     # 127.0.0.1 with a per-kernel HMAC key). Errors in cells still arrive as cell outputs.
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+    # Over TCP, kernels started at the same moment by different processes (pytest-xdist workers, two
+    # `bnrl report` runs) can be handed the same free ports; a client then waits for ever on a reply that went
+    # to the other kernel. IPC sockets under a folder of this call's own cannot clash (the path is absolute:
+    # the kernel runs in the notebook's folder, the client here).
+    sockets = tempfile.TemporaryDirectory(prefix="bnrl-kernel-") if os.name == "posix" else None
+    config = Config({"KernelManager": {"transport": "ipc", "ip": os.path.join(sockets.name, "k")}}) if sockets \
+        else Config()
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=config,
                             extra_arguments=["--IPKernelApp.log_level=ERROR"],
                             resources={"metadata": {"path": str(source.parent.resolve())}})
-    with _env(**{QUICK_ENV: "1" if quick else "0", "MPLBACKEND": "module://matplotlib_inline.backend_inline"}):
+    with sockets or nullcontext(), _env(**{QUICK_ENV: "1" if quick else "0",
+                                           "MPLBACKEND": "module://matplotlib_inline.backend_inline"}):
         try:
             client.execute()
         except CellExecutionError as err:

@@ -39,3 +39,12 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+# The longest tests (each notebook in a kernel of its own, JupyterLab in a browser) go first, so that
+# pytest-xdist's workers do not end the run waiting on one of them while the other sits idle.
+_LONG_FIRST = ("test_notebook_runs_in_quick_mode_and_plots", "test_browser.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: not any(mark in item.nodeid for mark in _LONG_FIRST))
