@@ -36,6 +36,7 @@ from bnrl.checks import check_bool, check_number
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
 from bnrl.errors import ConfigError, GraphError, NodeMismatchError
 from bnrl.graphs import GraphLike, to_adjacency
+from bnrl.scores import _mask_keys as _linear_mask_keys
 
 __all__ = ["DISCRETE_SCORES", "BDeuScore", "DiscreteBICScore", "bdeu_local", "discrete_bic_local",
            "discrete_score", "is_discrete_score"]
@@ -71,9 +72,7 @@ def bdeu_local(counts: np.ndarray, q: float, ess: float) -> float:
 
 
 def _mask_keys(masks: np.ndarray) -> list:
-    from bnrl.scores import _mask_keys as keys
-
-    return keys(masks).tolist()
+    return _linear_mask_keys(masks).tolist()
 
 
 class _DiscreteScore:

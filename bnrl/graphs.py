@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import CyclicGraphError, GraphError, NodeMismatchError
+from bnrl.io import atomic_write_frame, atomic_write_text
 
 if TYPE_CHECKING:
     from pgmpy.base import DAG, PDAG
@@ -385,8 +386,6 @@ def random_dag(
 # ----------------------------------------------------------------------------------------------------------
 def write_graph(graph: GraphLike, path) -> Path:
     """Write a graph as networkx node-link JSON (``.json``) or a 0/1 adjacency CSV (``.csv``), atomically."""
-    from bnrl.io import atomic_write_frame, atomic_write_text
-
     path = Path(path)
     g = to_digraph(graph)
     if path.suffix == ".json":

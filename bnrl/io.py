@@ -6,6 +6,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from bnrl.errors import CheckpointError, FileFormatError
+
 
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` so that readers see the old file or the new one, never half of one."""
@@ -26,8 +28,6 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
 
 def atomic_write_frame(frame, path: str | os.PathLike, **kwargs) -> Path:
     """Write a pandas frame to ``.csv`` or ``.parquet`` (chosen by extension) atomically."""
-    from bnrl.errors import FileFormatError
-
     path = Path(path)
     suffix = "".join(path.suffixes[-2:]) if path.name.endswith(".csv.gz") else path.suffix
     if suffix not in (".csv", ".csv.gz", ".parquet"):
@@ -74,8 +74,6 @@ def load_torch_checkpoint(path: str | os.PathLike, *, weights_only: bool = True,
     import zipfile
 
     import torch
-
-    from bnrl.errors import CheckpointError
 
     path = Path(path)
     try:

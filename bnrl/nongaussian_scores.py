@@ -63,6 +63,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_number
+from bnrl.data.discrete import infer_data_type
 from bnrl.errors import ConfigError
 from bnrl.graphs import GraphLike
 from bnrl.scores import BICScore, _mask_keys, _solve_stack, through_cache
@@ -265,8 +266,6 @@ class NonGaussianScore(BICScore):
 
 def _refuse_discrete(data, max_states: int) -> None:
     """A table of discrete states has no additive residual: a :class:`ConfigError` naming the scores that fit."""
-    from bnrl.data.discrete import infer_data_type
-
     frame = pd.DataFrame(data) if isinstance(data, np.ndarray) and data.ndim == 2 else data
     if not isinstance(frame, pd.DataFrame):
         return  # BICScore's validation names the problem

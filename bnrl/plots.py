@@ -9,6 +9,9 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.errors import ConfigError, QueryError
+from bnrl.graphs import to_digraph
+
 
 def _axes(ax=None, figsize=(5, 3)):
     if ax is None:
@@ -52,8 +55,6 @@ def plot_distributions(dists: Mapping[str, pd.Series], ax=None, title: str | Non
 
 def draw_network(graph, ax=None, title: str | None = None, highlight: set | None = None):
     """Draw a DAG (networkx, pgmpy or anything :func:`bnrl.graphs.to_digraph` accepts) in layered layout."""
-    from bnrl.graphs import to_digraph
-
     g = to_digraph(graph)
     ax = _axes(ax, figsize=(5, 3.5))
     try:
@@ -96,8 +97,6 @@ def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None
     """Draw a DAG with each arc coloured by its direction-ensemble score (``parent, child, score`` columns):
     blue = direction supported, red = judged inverse, pale = weak; ``label`` names the colour bar (any signed
     arc score, e.g. a regression coefficient). Returns the Axes."""
-    from bnrl.graphs import to_digraph
-
     g = to_digraph(graph)
     ax = _axes(ax, figsize=(6, 4.5))
     scores = {(r.parent, r.child): float(r.score) for r in arc_scores.itertuples()}
@@ -122,8 +121,6 @@ def draw_scored_arcs(graph, arc_scores: pd.DataFrame, ax=None, title: str | None
 def save_gif(frames, path, fps: int = 10):
     """Write RGB frames (H x W x 3 uint8 arrays, e.g. an environment's ``render()``) as an animated GIF."""
     from PIL import Image
-
-    from bnrl.errors import ConfigError
 
     if not frames:
         raise ConfigError("no frames to write: the rollout recorded none (render_mode must be 'rgb_array')")
@@ -189,8 +186,6 @@ def plot_cpt(posterior, node, ax=None, level: float = 0.9):
     ``posterior.plot_cpt(node)``); the intervals are its :meth:`~bnrl.models.cpt.CPTPosterior.credible_intervals`
     at ``level``. Raises :class:`~bnrl.errors.QueryError` for a node the network lacks.
     """
-    from bnrl.errors import QueryError
-
     table = posterior.credible_intervals(level)
     nodes = list(dict.fromkeys(table["node"]))
     if node not in nodes:

@@ -48,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_bool, check_int, check_number
+from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConfigError, GraphError, NodeMismatchError
 from bnrl.graphs import GraphLike, to_adjacency
 
@@ -107,8 +108,6 @@ def bic_equal_variance(rss: np.ndarray, n_edges, m: int) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 def _as_matrix(data) -> tuple[np.ndarray, list[Hashable]]:
     """Validated float64 ``(m, d)`` array and column names from a DataFrame or a 2-D array."""
-    from bnrl.data.loading import as_data_frame
-
     frame = as_data_frame(data, name="data", purpose="a structure score", source="score data")
     return frame.to_numpy(dtype="float64"), list(frame.columns)
 

@@ -2,14 +2,15 @@
 
 Every ``bnrl/**/*.py`` file is parsed (never imported) and EVERY import of a bnrl module is read: module level,
 inside functions, under ``if TYPE_CHECKING:``, relative ones, and ``importlib.import_module("bnrl....")``
-with a literal prefix. From them:
+with a literal prefix; an attribute of a lazy package (its ``_LAZY`` map) counts as an import of the module
+that holds it. From them:
 
 * no import circle between the units of the contract (a package under ``bnrl/`` or a top-level module), nor
   between two modules;
 * no import that runs upward against :data:`LAYERS` (a unit may import its own layer and the layers below);
-* a function-local import of a bnrl module, in the packages that :data:`LOCAL_IMPORT_RULE` names, defers a
-  heavy dependency (its target loads one of :data:`HEAVY` that the importing module does not load already)
-  and says so in a comment containing "defer" on its line or the line above.
+* a function-local import of a bnrl module defers a heavy dependency (its target loads one of :data:`HEAVY`
+  that the importing module does not load already) and says so in a comment containing "defer" on its line
+  or the line above (outside the files of :data:`LOCAL_IMPORT_RULE_NOT_YET`).
 
 :data:`KNOWN_VIOLATIONS` lists the violations that remain, each with the file, the module it imports and why;
 the test fails on any violation not in it and on any entry of it that no longer happens.
@@ -22,7 +23,6 @@ import functools
 from pathlib import Path
 
 import networkx as nx
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "bnrl"
@@ -59,11 +59,20 @@ HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "
                    "gymnasium", "pettingzoo", "mpe2", "ray", "ipywidgets", "nbclient", "nbformat", "jupytext",
                    "arviz", "typer", "playwright"})
 
-#: Where the rule on function-local imports is checked (paths relative to the repository). The other
-#: packages still hold function-local imports of bnrl modules that defer nothing heavy (they hid circles that
-#: are gone); each joins this tuple once its imports are moved to module level or commented.
-LOCAL_IMPORT_RULE: tuple[str, ...] = ("bnrl/bayesrl/", "bnrl/control/", "bnrl/envs/", "bnrl/marl/", "bnrl/mdp.py")
-
+#: Files the rule on function-local imports does not reach yet, each with why. They are being edited by
+#: other changes now; their function-local imports of bnrl modules (some of which defer nothing heavy) get
+#: the same treatment as the rest of the package once those land. An entry whose file keeps the rule is
+#: refused, so the list only shrinks.
+LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
+    "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
+    "bnrl/whatif.py": "the what-if pipeline is being reworked with the data readers",
+    "bnrl/data/discrete.py": "the table readers are being reworked",
+    "bnrl/inference/exact.py": "the query code is being reworked",
+    "bnrl/models/cpt.py": "the CPT posterior is being reworked with the queries",
+    "bnrl/models/posterior_file.py": "the stored-posterior query is being reworked with the queries",
+    "bnrl/structure/discrete.py": "the discrete learner is being reworked with the data readers",
+    "bnrl/widgets.py": "the panels are being reworked with the what-if pipeline",
+}
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
@@ -97,6 +106,18 @@ class _Import:
         return f"{self.file}:{self.line}"
 
 
+@functools.cache
+def _lazy_attributes(package: str) -> dict[str, str]:
+    """A package's ``_LAZY`` map (attribute -> the module :func:`bnrl._lazy.lazy_getattr` imports it from)."""
+    path = MODULES.get(package)
+    if path is None or path.name != "__init__.py":
+        return {}
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_LAZY" for t in node.targets):
+            return eval(compile(ast.Expression(node.value), str(path), "eval"), {"__builtins__": {}, "dict": dict})
+    return {}
+
+
 def _targets(module: str, is_package: bool, node: ast.AST) -> list[str]:
     if isinstance(node, ast.Import):
         names = [a.name for a in node.names]
@@ -107,7 +128,9 @@ def _targets(module: str, is_package: bool, node: ast.AST) -> list[str]:
             source = ".".join(base + ([node.module] if node.module else []))
         else:
             source = node.module or ""
-        names = [f"{source}.{a.name}" if f"{source}.{a.name}" in MODULES else source for a in node.names]
+        lazy = _lazy_attributes(source)
+        names = [f"{source}.{a.name}" if f"{source}.{a.name}" in MODULES else lazy.get(a.name, source)
+                 for a in node.names]
     else:  # importlib.import_module("bnrl.x...") with a literal (or f-string) prefix
         arg = node.args[0] if node.args else None
         if isinstance(arg, ast.JoinedStr) and arg.values and isinstance(arg.values[0], ast.Constant):
@@ -256,25 +279,30 @@ def _loads(module: str) -> frozenset[str]:
     return frozenset(heavy)
 
 
-def test_function_local_imports_defer_a_heavy_dependency_and_say_so():
-    bad = []
+def _local_import_faults() -> dict[str, list[str]]:
+    """file -> what its function-local imports of bnrl modules get wrong."""
+    faults: dict[str, list[str]] = {}
     for imp in bnrl_imports():
-        if not imp.local or not imp.file.startswith(LOCAL_IMPORT_RULE) or not isinstance(
-                imp.node, ast.Import | ast.ImportFrom):
+        if not imp.local or not isinstance(imp.node, ast.Import | ast.ImportFrom):
             continue
         source = _module_name(imp.path)
         deferred = set().union(*(_loads(t) for t in imp.targets)) - _loads(source)
         lines = imp.path.read_text(encoding="utf-8").splitlines()
-        said = any("defer" in text.partition("#")[2].lower() for text in lines[imp.line - 2: imp.line])
+        said = any("defer" in text.partition("#")[2].lower() for text in lines[max(imp.line - 2, 0): imp.line])
         if not deferred:
-            bad.append(f"{imp.where}: imports {', '.join(imp.targets)} inside a function but defers nothing "
-                       f"heavy ({source} loads all it needs already); import it at module level")
+            faults.setdefault(imp.file, []).append(
+                f"{imp.where}: imports {', '.join(imp.targets)} inside a function but defers nothing heavy "
+                f"({source} loads all it needs already); import it at module level")
         elif not said:
-            bad.append(f"{imp.where}: a function-local import that defers {', '.join(sorted(deferred))} needs a "
-                       "comment saying so ('# deferred: ...') on its line or the line above")
+            faults.setdefault(imp.file, []).append(
+                f"{imp.where}: a function-local import that defers {', '.join(sorted(deferred))} needs a "
+                "comment saying so ('# deferred: ...') on its line or the line above")
+    return faults
+
+
+def test_function_local_imports_defer_a_heavy_dependency_and_say_so():
+    faults = _local_import_faults()
+    bad = [line for file, lines in sorted(faults.items()) if file not in LOCAL_IMPORT_RULE_NOT_YET for line in lines]
     assert not bad, "\n".join(bad)
-
-
-@pytest.mark.parametrize("rel", LOCAL_IMPORT_RULE)
-def test_local_import_rule_names_real_paths(rel):
-    assert (ROOT / rel).exists(), rel
+    clean = sorted(set(LOCAL_IMPORT_RULE_NOT_YET) - set(faults))
+    assert not clean, f"these files keep the rule now; remove them from LOCAL_IMPORT_RULE_NOT_YET: {clean}"

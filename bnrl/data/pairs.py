@@ -11,6 +11,7 @@ from collections.abc import Callable
 import numpy as np
 
 from bnrl.checks import check_choice, check_int
+from bnrl.data.synthetic import NONGAUSSIAN_Q_RANGES
 
 __all__ = ["MIN_SAMPLES", "PAIR_KINDS", "simulate_pairs"]
 
@@ -23,8 +24,6 @@ PAIR_KINDS: tuple[str, ...] = ("linear_nongaussian", "nonlinear_anm", "multiplic
 
 def _nongaussian(rng: np.random.Generator, n: int) -> np.ndarray:
     """``sign(e)|e|^q`` noise, ``q`` uniform on ``[0.5, 0.8] U [1.2, 2.0]`` by length (as bnrl's benchmark)."""
-    from bnrl.data.synthetic import NONGAUSSIAN_Q_RANGES
-
     ranges = np.asarray(NONGAUSSIAN_Q_RANGES)
     lengths = ranges[:, 1] - ranges[:, 0]
     k = rng.choice(len(ranges), p=lengths / lengths.sum())

@@ -39,11 +39,11 @@ _FORMAT = "bnrl-bayesrl-checkpoint-1"
 def make_tabular_env(name: str, size: int = 10, mapping_seed: int = 0):
     """``RiverSwimEnv()`` or ``DeepSeaEnv(size, mapping_seed)`` by name."""
     if name == "riverswim":
-        from bnrl.envs.riverswim import RiverSwimEnv
+        from bnrl.envs.riverswim import RiverSwimEnv  # deferred: loads scipy
 
         return RiverSwimEnv()
     if name == "deepsea":
-        from bnrl.envs.deepsea import DeepSeaEnv
+        from bnrl.envs.deepsea import DeepSeaEnv  # deferred: loads scipy
 
         return DeepSeaEnv(size, mapping_seed)
     raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENVS)}")

@@ -41,6 +41,9 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError
+from bnrl.experiments.grid import grid, run_grid
+from bnrl.experiments.marl import episodes_to_threshold, final_window
+from bnrl.experiments.shipped import write_shipped
 from bnrl.io import atomic_write_frame, atomic_write_text
 
 VARIANTS = ("beliefs", "none", "oracle", "maddpg_beliefs", "thompson_commands")
@@ -55,7 +58,7 @@ def _run_dir(root, name: str, seed: int) -> Path:
 
 
 def _atma_config(**kw):
-    from bnrl.marl.atma import ATMAConfig
+    from bnrl.marl.atma import ATMAConfig  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     return ATMAConfig(threads=1, progress=False, **kw)
 
@@ -63,7 +66,7 @@ def _atma_config(**kw):
 def cell_warmup(prior, warmup: int) -> int:
     """The curriculum a cell on ``prior`` gets: ``warmup`` episodes from the warm-up prior first, none where
     ``prior`` is the warm-up prior itself (the curriculum would change nothing, and the runs stay the same)."""
-    from bnrl.envs.hidden import WARMUP_PRIOR
+    from bnrl.envs.hidden import WARMUP_PRIOR  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     return 0 if prior is None or prior == WARMUP_PRIOR else int(warmup)
 
@@ -74,12 +77,15 @@ def _train_variant(variant: str, prior: str, seed: int, episodes: int, n_agents:
     if variant == "maddpg_beliefs":
         from dataclasses import asdict
 
-        from bnrl.marl.maddpg import MADDPGConfig, train
+        from bnrl.marl.maddpg import (  # deferred: loads gymnasium, pettingzoo, scipy and torch
+            MADDPGConfig,
+            train,
+        )
 
         schedule = {k: asdict(_atma_config())[k] for k in SCHEDULE_FIELDS}
         return train(MADDPGConfig(**common, hidden_prior=prior, beliefs="posterior", threads=1, progress=False,
                                   hidden_warmup=warmup, **schedule))
-    from bnrl.marl.atma import train
+    from bnrl.marl.atma import train  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     if variant == "atma_plain":
         return train(_atma_config(**common))
@@ -98,11 +104,11 @@ def thompson_commands(policy_run, prior, episodes: int, seed: int = 0, num_envs:
     """
     import torch
 
-    from bnrl.control.loop import command_table
-    from bnrl.envs.hidden import BatchedHiddenFaults
-    from bnrl.envs.uncertain import N_MOVES, observed_moves
-    from bnrl.marl.atma import load_policy
-    from bnrl.marl.common import sample_actions
+    from bnrl.control.loop import command_table  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.envs.hidden import BatchedHiddenFaults  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.envs.uncertain import N_MOVES, observed_moves  # deferred: loads gymnasium, pettingzoo and scipy
+    from bnrl.marl.atma import load_policy  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.common import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     policy, meta, _ = load_policy(policy_run, beliefs="none")
     n = meta["n_agents"]
@@ -137,8 +143,8 @@ def policy_calibration(run, variant: str, prior, seed: int, episodes: int = 64) 
     """:func:`bnrl.control.beliefs.calibration` under a trained variant's own (sampled) policy."""
     import torch
 
-    from bnrl.control.beliefs import calibration
-    from bnrl.marl.common import sample_actions
+    from bnrl.control.beliefs import calibration  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.common import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     policy_run, mode = run, VARIANT_BELIEFS[variant]
     module = "maddpg" if variant == "maddpg_beliefs" else "atma"
@@ -159,7 +165,7 @@ def beliefs_cell(cell: dict) -> dict:
     """One (variant, prior, seed) run, or the plain ATMA a ``thompson_commands`` run corrects; resumable."""
     import torch
 
-    from bnrl.envs.beliefs import SUMMARY
+    from bnrl.envs.beliefs import SUMMARY  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     torch.set_num_threads(1)
     variant, prior, seed = cell["variant"], cell.get("prior"), int(cell["seed"])
@@ -186,7 +192,6 @@ def beliefs_cell(cell: dict) -> dict:
         atomic_write_frame(log, out / "log.csv", index=False)
     else:
         log = _train_variant(variant, prior, seed, episodes, n_agents, num_envs, out, warmup)
-    from bnrl.experiments.marl import final_window
 
     w = final_window(episodes)
     result = {"variant": variant, "prior": prior, "seed": seed, "summary": summary, "episodes": episodes, "n_agents": n_agents,
@@ -203,7 +208,7 @@ def beliefs_cell(cell: dict) -> dict:
 
 
 def _check(variants, priors, seeds, episodes) -> None:
-    from bnrl.envs.hidden import fault_prior
+    from bnrl.envs.hidden import fault_prior  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
@@ -230,15 +235,13 @@ def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), 
     variant's belief coverage. ``warmup`` (default a third of ``episodes``): the curriculum of every trained
     variant on a prior other than the warm-up one (:func:`cell_warmup`; the plain ATMA under
     ``thompson_commands`` trains on the fault-free task and gets none)."""
-    from bnrl.experiments.grid import grid, run_grid
-
     variants, priors, seeds = list(variants), list(priors), [int(s) for s in seeds]
     _check(variants, priors, seeds, episodes)
-    from bnrl.envs.hidden import check_warmup
+    from bnrl.envs.hidden import check_warmup  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     warmup = episodes // 3 if warmup is None else check_warmup(warmup)
     out, root = Path(out), Path(out) / "runs"
-    from bnrl.envs.beliefs import SUMMARY
+    from bnrl.envs.beliefs import SUMMARY  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     base = {"episodes": episodes, "n_agents": n_agents, "num_envs": num_envs, "root": str(root),
             "calibration_episodes": int(calibration_episodes), "summary": SUMMARY, "warmup": warmup}
@@ -279,8 +282,6 @@ def summarize_beliefs(frame: pd.DataFrame, curve: pd.DataFrame) -> pd.DataFrame:
     """One row per (variant, prior, seed): ``final_return``, ``episodes_to_threshold`` (first episode the run's
     rolling mean reaches halfway from ``none`` to ``oracle``, their seed means on that prior; NaN if never or
     without both peers), belief ``coverage`` (mean over steps) and ``coverage_last`` (last step)."""
-    from bnrl.experiments.marl import episodes_to_threshold
-
     rows = []
     means = frame.groupby(["prior", "variant"])["final_return"].mean()
     for r in frame.itertuples(index=False):
@@ -363,8 +364,6 @@ def ship_beliefs(out, command: str, root=None, stem: str = "beliefs") -> list[Pa
     """Ship a finished run's ``summary.csv`` (as ``<stem>_summary``) and its seed-mean curves, every 10th
     episode (as ``<stem>_curves``), under ``data/results/`` for notebook 10 (:mod:`bnrl.experiments.shipped`);
     the CLI ships a run without the curriculum (``--warmup 0``) as ``beliefs_nowarmup``."""
-    from bnrl.experiments.shipped import write_shipped
-
     out = Path(out)
     for name in ("summary.csv", "curves.csv"):
         if not (out / name).exists():
@@ -381,6 +380,7 @@ def scripted_gaps(priors=("bimodal", "skewed"), episodes: int = 200, seed: int =
     """The gap without training: per prior, the scripted landmark team without beliefs (``none``), with the
     posterior (``beliefs``: Step 8 on the belief, :func:`~bnrl.envs.beliefs.belief_landmark_policy`) and
     with the true factors (``oracle``), on the same episodes; ``closed`` = (beliefs - none) / (oracle - none)."""
+    # deferred: loads gymnasium, pettingzoo, scipy and torch
     from bnrl.control.beliefs import run_beliefs_control
 
     rows = []

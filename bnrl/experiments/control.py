@@ -18,6 +18,8 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError
+from bnrl.experiments import grid, run_grid
+from bnrl.io import atomic_write_frame
 
 #: Fault settings of the benchmark: one probability for every agent, or one per agent ("mixed").
 FAULTS: dict[str, tuple[float, ...]] = {
@@ -34,7 +36,10 @@ def control_cell(cell: dict) -> dict:
     episode, learning included), ``on_target_tail, readable`` and, for the learning
     controllers, ``fault_abs_error`` (mean over agents) and ``fault_covered`` (share of agents whose final
     credible interval holds the true probability)."""
-    from bnrl.control import atma_policy, run_control
+    from bnrl.control import (  # deferred: loads gymnasium, pettingzoo, scipy and torch
+        atma_policy,
+        run_control,
+    )
 
     if cell["fault"] not in FAULTS:
         raise ConfigError(f"unknown fault setting {cell['fault']!r}; choose one of {sorted(FAULTS)}")
@@ -63,7 +68,7 @@ POLICIES = ("landmark", "atma")
 def benchmark_policies(names, out, atma_episodes: int = 5000, progress: bool = True) -> list[str]:
     """The grid's ``policy`` values for ``names``: ``"landmark"`` as is; ``"atma"`` trained on the fault-free
     spread for ``atma_episodes`` into ``out/atma_spread_<episodes>`` (resumed if a run is there)."""
-    from bnrl.marl.atma import ATMAConfig, train
+    from bnrl.marl.atma import ATMAConfig, train  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     unknown = [n for n in names if n not in POLICIES]
     if unknown:
@@ -82,9 +87,7 @@ def benchmark_policies(names, out, atma_episodes: int = 5000, progress: bool = T
 def run_control_benchmark(out, policies, faults=tuple(FAULTS), controllers=None, seeds=(0, 1, 2),
                           episodes: int = 200, jobs: int = 2, backend: str = "local", progress: bool = True):
     """Every policy x fault x controller x seed cell (resumable under ``out``); returns (results, summary)."""
-    from bnrl.control import CONTROLLERS
-    from bnrl.experiments import grid, run_grid
-    from bnrl.io import atomic_write_frame
+    from bnrl.control import CONTROLLERS  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     controllers = list(controllers or CONTROLLERS)
     cells = [{**c, "episodes": episodes} for c in grid(policy=[str(p) for p in policies], fault=list(faults),

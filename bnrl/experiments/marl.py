@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bnrl.errors import ConfigError
+from bnrl.experiments.grid import grid, run_grid
 from bnrl.io import atomic_write_frame, atomic_write_text
 
 ALGOS = ("atma", "maddpg", "maddpg_sched", "random", "atma_agent", "atma_entity")
@@ -46,8 +48,8 @@ def random_returns(env: str, episodes: int, seed: int, n_agents: int = 3, max_cy
     at a time) from another random stream."""
     import torch
 
-    from bnrl.envs.batched import N_ACTIONS, BatchedMPE
-    from bnrl.marl.common import batched_rollout
+    from bnrl.envs.batched import N_ACTIONS, BatchedMPE  # deferred: loads gymnasium, scipy and torch
+    from bnrl.marl.common import batched_rollout  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     rng, out = np.random.default_rng(seed), []
     for first in range(0, episodes, chunk):
@@ -65,15 +67,17 @@ def _train(algo: str, env: str, n_agents: int, seed: int, episodes: int, out: Pa
         return frame
     extra = dict(ATMA_VARIANTS.get(algo, {}))
     if algo in ATMA_VARIANTS:
+        # deferred: loads gymnasium, pettingzoo, scipy and torch
         from bnrl.marl.atma import ATMAConfig as Config
-        from bnrl.marl.atma import train
+        from bnrl.marl.atma import train  # deferred: loads gymnasium, pettingzoo, scipy and torch
     else:
+        # deferred: loads gymnasium, pettingzoo, scipy and torch
         from bnrl.marl.maddpg import MADDPGConfig as Config
-        from bnrl.marl.maddpg import train
+        from bnrl.marl.maddpg import train  # deferred: loads gymnasium, pettingzoo, scipy and torch
     if algo == "maddpg_sched":
         from dataclasses import asdict
 
-        from bnrl.marl.atma import ATMAConfig
+        from bnrl.marl.atma import ATMAConfig  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
         extra = {k: asdict(ATMAConfig())[k] for k in SCHEDULE_FIELDS}
     return train(Config(env=env, n_agents=n_agents, seed=seed, episodes=episodes, out=str(out), threads=1,
@@ -87,8 +91,8 @@ def schedule_of(algo: str) -> dict:
 
     if algo == "random":
         return {}
-    from bnrl.marl.atma import ATMAConfig
-    from bnrl.marl.maddpg import MADDPGConfig
+    from bnrl.marl.atma import ATMAConfig  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.maddpg import MADDPGConfig  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     cfg = asdict(ATMAConfig() if algo in ATMA_VARIANTS or algo == "maddpg_sched" else MADDPGConfig())
     return {k: cfg[k] for k in SCHEDULE_FIELDS}
@@ -262,8 +266,6 @@ def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), s
     """
     import matplotlib.pyplot as plt
 
-    from bnrl.experiments.grid import grid, run_grid
-
     out = Path(out)
     root = out / "runs"
     cells = [{**c, "episodes": episodes, "n_agents": n_agents, "root": str(root), "num_envs": int(num_envs)}
@@ -295,9 +297,8 @@ def transfer_table(root, env: str, sizes=(4, 5, 6), seed: int = 0, trained_at: i
     each size (``<algo>_transferred``; NaN where its networks cannot run at that size: agent-level attention
     on spread), beside a random policy and (where such a run exists under ``root``) the same algorithm
     trained at that size (``<algo>_trained_at_n``)."""
-    from bnrl.envs.mpe import random_policy_return
-    from bnrl.errors import ConfigError
-    from bnrl.marl.atma import evaluate
+    from bnrl.envs.mpe import random_policy_return  # deferred: loads gymnasium and scipy
+    from bnrl.marl.atma import evaluate  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     rows = []
     for n in (trained_at, *sizes):

@@ -18,6 +18,9 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError, FileFormatError
+from bnrl.experiments.grid import run_grid
+from bnrl.experiments.marl import marl_cell, random_returns, run_dir
+from bnrl.experiments.shipped import write_shipped
 from bnrl.io import atomic_write_frame
 
 COLUMNS = {"atma_entity_transferred": "entity ATMA trained at N=3",
@@ -52,9 +55,6 @@ def run_transfer(out, seeds=(0, 1), episodes: int = 3000, sizes=(4, 5, 6), env: 
     """Train every cell of :func:`transfer_cells` in one grid (finished runs are reused, unfinished ones
     resume), write each seed's table to ``out/seed<S>/transfer.csv`` (:func:`seed_table`) and return
     :func:`collect_transfer`'s long frame."""
-    from bnrl.experiments.grid import run_grid
-    from bnrl.experiments.marl import marl_cell
-
     seeds = [int(s) for s in seeds]
     if not seeds or not sizes:
         raise ConfigError("the transfer study needs at least one seed and one team size to transfer to")
@@ -79,9 +79,12 @@ def batched_returns(run, n_agents: int, episodes: int = 100, seed: int = 1000) -
     states): seconds where mpe2 one world at a time takes minutes under load. No learning."""
     import torch
 
-    from bnrl.envs.batched import BatchedMPE
-    from bnrl.marl.atma import load_policy
-    from bnrl.marl.common import batched_rollout, sample_actions
+    from bnrl.envs.batched import BatchedMPE  # deferred: loads gymnasium, scipy and torch
+    from bnrl.marl.atma import load_policy  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.common import (  # deferred: loads gymnasium, pettingzoo, scipy and torch
+        batched_rollout,
+        sample_actions,
+    )
 
     policy, meta, cfg = load_policy(run, n_agents=n_agents)
     if cfg.hidden_prior is not None:
@@ -96,8 +99,6 @@ def seed_table(out, seed: int, episodes: int, sizes=(4, 5, 6), env: str = "sprea
     """One seed's table (:func:`bnrl.experiments.marl.transfer_table`'s columns): entity ATMA trained at N=3
     run at each N, each ATMA trained at that N, random. A run that has not trained all ``episodes`` counts as
     missing (NaN), never as trained, so a study cut short says what it lacks."""
-    from bnrl.experiments.marl import random_returns, run_dir
-
     root = seed_dir(out, seed) / "runs"
 
     def score(run: Path, n: int) -> float:
@@ -209,8 +210,6 @@ def plot_transfer(long: pd.DataFrame, env: str = "spread", ax=None, title: str |
 def ship_transfer(out, seeds, command: str, root=None, note: str | None = None) -> Path:
     """Write :func:`collect_transfer`'s frame to ``data/results/marl_transfer_spread.csv`` with its command
     (and ``note``, e.g. which runs a study cut short lacks)."""
-    from bnrl.experiments.shipped import write_shipped
-
     return write_shipped(collect_transfer(out, seeds), SHIPPED, command, root, note=note)
 
 

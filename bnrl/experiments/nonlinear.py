@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import pandas as pd
 
+from bnrl.additive_scores import AdditiveScore
 from bnrl.checks import check_choice
+from bnrl.data.nonlinear import make_nonlinear
+from bnrl.graphs import structure_metrics
 
 __all__ = ["NONLINEAR_METHODS", "PEERS", "SLOW_METHODS", "nonlinear_cell", "summarise_nonlinear"]
 
@@ -45,9 +48,7 @@ PEERS: tuple[str, ...] = ("dagma_mlp", "notears", "pc_kci", "directlingam")
 
 def nonlinear_cell(cell: dict) -> dict:
     """One grid cell: ``method``, ``d``, ``mechanism``, ``n``, ``seed`` (and optional ``edges_per_node``)."""
-    from bnrl.data.nonlinear import make_nonlinear
-    from bnrl.graphs import structure_metrics
-    from bnrl.structure.learn import learn
+    from bnrl.structure.learn import learn  # deferred: loads scipy and torch
 
     check_choice("method", cell["method"], tuple(NONLINEAR_METHODS))
     ds = make_nonlinear(d=cell["d"], n=cell["n"], mechanism=cell["mechanism"],
@@ -88,12 +89,9 @@ def sparsity_case(d: int = 10, n: int = 50000, mechanism: str = "gp", edges_per_
     ``"additive spline score (BIC)"``, and ``"empty graph"`` -- with ``penalty, edges, shd``; ``selection`` is
     the :class:`~bnrl.structure.sparsity.PenaltySelection`.
     """
-    from bnrl.additive_scores import AdditiveScore
-    from bnrl.data.nonlinear import make_nonlinear
-    from bnrl.graphs import structure_metrics
-    from bnrl.structure.k2 import random_orders
-    from bnrl.structure.ordering import order_search
-    from bnrl.structure.sparsity import DEFAULT_GRID, select_penalty
+    from bnrl.structure.k2 import random_orders  # deferred: loads scipy and torch
+    from bnrl.structure.ordering import order_search  # deferred: loads scipy and torch
+    from bnrl.structure.sparsity import DEFAULT_GRID, select_penalty  # deferred: loads scipy and torch
 
     ds = make_nonlinear(d=d, n=n, mechanism=mechanism, edges_per_node=edges_per_node, seed=seed)
     opts = LINEAR_BASIS if linear else {}

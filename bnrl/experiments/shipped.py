@@ -21,6 +21,7 @@ import pandas as pd
 
 from bnrl.data.repository import data_dir
 from bnrl.errors import ConfigError, FileFormatError
+from bnrl.experiments.marl import curves
 from bnrl.io import atomic_write_text
 
 __all__ = ["load_shipped", "machine_description", "ship_marl", "ship_structure", "shipped_label", "shipped_path",
@@ -115,8 +116,6 @@ def ship_marl(out, command: str, transfer: bool = False, every: int = 50, root=N
 
     ``results.csv`` also lists the ATMA runs trained at the transfer sizes (seed 0 at N = 4, 5, 6); they are
     left out of the curves, whose columns are seeds at one team size."""
-    from bnrl.experiments.marl import curves
-
     out = Path(out)
     frame = pd.read_csv(out / "results.csv")
     frame = frame[frame.n_agents == n_agents]

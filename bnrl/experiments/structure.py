@@ -20,12 +20,21 @@ from pathlib import Path
 
 import pandas as pd
 
+from bnrl.checks import check_int
 from bnrl.data import BENCHMARK_SEEDS, load_benchmark, make_benchmark
 from bnrl.errors import ConfigError
+from bnrl.experiments.grid import grid, run_grid
 from bnrl.graphs import is_dag, structure_metrics
+from bnrl.io import atomic_write_frame, atomic_write_text
 from bnrl.scores import BICScore
 from bnrl.structure import exact_search
+from bnrl.structure.arcs import optimise_arcs
+from bnrl.structure.exact import ExactSearchTimeout
 from bnrl.structure.learn import RL_METHODS, learn
+from bnrl.structure.ordering import random_restart_order_search
+from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
+from bnrl.structure.rlss import SCORES, _make_score
+from bnrl.structure.rlss_cp import PRESETS, preset_options
 
 PAPER_SETTING = {"d": 12, "n": 5000, "edge_prob": 0.5}
 #: The RL methods' score per noise unless a cell names one: the identifiable score of each setting (the
@@ -91,10 +100,6 @@ def order_restart_cell(cell: dict) -> dict:
     ``cell["budget_s"]`` seconds (the RLSS_P time on the same dataset), under the RL methods' score, then
     RLSS_P's own Sec 4.2 pruning (0.3 cut, greedy removal), so that only the search differs.
     ``shd_search`` is the climbs' best DAG before that pruning."""
-    from bnrl.structure.ordering import random_restart_order_search
-    from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
-    from bnrl.structure.rlss import _make_score
-
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     name = cell.get("score") or DEFAULT_SCORE[cell["noise"]]
@@ -119,8 +124,6 @@ def _cached_optimum(cell: dict, variance: str, score: BICScore) -> float:
         return exact_optimum(score, limit)
     import json
 
-    from bnrl.io import atomic_write_text
-
     tag = "_".join(str(cell.get(k, v)) for k, v in PAPER_SETTING.items())
     path = Path(cell["optimum_dir"]) / f"{cell['noise']}_{cell['seed']}_{tag}_{variance}.json"
     if path.exists():
@@ -133,8 +136,6 @@ def _cached_optimum(cell: dict, variance: str, score: BICScore) -> float:
 
 def exact_optimum(score: BICScore, time_limit: float | None = OPTIMUM_TIME_LIMIT) -> float:
     """The exact optimum's score, or NaN where the DP is out of reach (too many variables or too slow)."""
-    from bnrl.structure.exact import ExactSearchTimeout
-
     try:
         return exact_search(score, time_limit=time_limit).score
     except (ConfigError, ExactSearchTimeout):
@@ -151,9 +152,6 @@ def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), se
     ``patience``: the RL searches' early stopping (``"default"``: RLSSConfig's; ``None``: off, so that
     ``iterations`` are all run, the paper's setting).
     """
-    from bnrl.experiments.grid import grid, run_grid
-    from bnrl.structure.rlss import SCORES
-
     if scores is not None:
         bad = [s for s in scores if s not in SCORES]
         if bad or not scores:
@@ -171,14 +169,11 @@ def run_structure_benchmark(out, methods, noises=("gaussian", "nongaussian"), se
                               c.get("score", ""), c["seed"], rank[c["method"]]))
     extra = {k: v for k, v in {"iterations": iterations, **setting}.items() if v is not None}
     if patience != "default":
-        from bnrl.checks import check_int
-
         check_int("patience", patience, minimum=1, optional=True, hint="None runs all iterations")
     rl_extra = {"search_dir": str(Path(out) / "searches"), **({} if patience == "default" else {"patience": patience})}
     cells = [{**c, **extra, **(rl_extra if c["method"] in RL_METHODS else {})} for c in cells]
     frame = run_grid(structure_cell, cells, out, backend=backend, jobs=jobs, address=address, progress=progress)
     summary = summarize_structure(frame)
-    from bnrl.io import atomic_write_frame
 
     atomic_write_frame(summary, Path(out) / "summary.csv")
     import matplotlib.pyplot as plt
@@ -245,9 +240,6 @@ def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD", ax=None):
 def orient_cell(cell: dict) -> dict:
     """Issue 4's check beyond RLSS: :func:`~bnrl.structure.arcs.optimise_arcs` on a baseline's DAG, under
     both readings (``guarded`` and ``paper``); SHD before and after. CPDAG outputs (PC, GES) are skipped."""
-    from bnrl.structure.arcs import optimise_arcs
-    from bnrl.structure.rlss_cp import PRESETS, preset_options
-
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}  # as structure_cell: d, n, edge_prob
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     result = learn(cell["method"], ds.data, seed=int(cell["seed"]))
@@ -268,8 +260,6 @@ def optimum_by_score(noise: str = "nongaussian", seeds=BENCHMARK_SEEDS, scores=(
     One row per (seed, score): ``shd``, ``shd_empty`` (the empty graph's), ``edges``, ``optimum`` (its cost) and
     ``gaussian_nodes`` (nodes whose residual on their true parents passes as Gaussian; NaN for other scores).
     """
-    from bnrl.structure.rlss import SCORES, _make_score
-
     bad = [s for s in scores if s not in SCORES or s == "bic_equal"]
     if bad or not scores:
         raise ConfigError(f"scores must name decomposable scores among bic, grss, nongauss; got {list(scores)!r}")

@@ -32,6 +32,7 @@ from bnrl.graphs import structure_metrics
 from bnrl.inference.gaussian import LinearGaussianParams, answer, condition, intervene, joint_gaussian
 from bnrl.models.lgbn import LinearGaussianPosterior
 from bnrl.models.nig import NIG
+from bnrl.whatif import width_by_rows
 
 __all__ = ["KINDS", "bootstrap_params", "interval_width_by_rows", "random_query", "summarize_cells", "whatif_cell"]
 
@@ -108,7 +109,7 @@ def _bagged_answers(cell: dict, data: pd.DataFrame, queries: list[dict]) -> list
     """Structure uncertainty too: ``cell["bags"]`` times, learn a DAG on rows drawn with replacement (seed
     ``seed * 1000 + bag``), fit the posterior on those rows and answer every query under ``draws // bags``
     posterior draws; each query's answers over all bags pooled (bootstrap model averaging over DAGs)."""
-    from bnrl.structure.learn import learn
+    from bnrl.structure.learn import learn  # deferred: loads scipy
 
     rng = np.random.default_rng([cell["seed"], cell["n"], 7])
     per_bag = max(cell["draws"] // cell["bags"], 1)
@@ -132,7 +133,7 @@ def whatif_cell(cell: dict) -> dict:
     if cell["dag"] == "true":
         dag = ds.dag
     else:
-        from bnrl.structure.learn import learn
+        from bnrl.structure.learn import learn  # deferred: loads scipy
 
         dag = learn(cell["method"], ds.data, seed=cell["seed"]).graph
     shd = structure_metrics(dag, ds.dag)["shd"]
@@ -204,8 +205,6 @@ def interval_width_by_rows(sizes: Sequence[int], target: Hashable | None = None,
     ``n, edges, point, lower, upper, width, truth``. By default the target is the last node (in topological
     order) with an ancestor, set by ``do(first ancestor = 1)``."""
     import networkx as nx
-
-    from bnrl.whatif import width_by_rows
 
     ds = make_benchmark(d=d, n=int(max(sizes)), edge_prob=edge_prob, seed=seed)
     if target is None:

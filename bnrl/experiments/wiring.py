@@ -20,6 +20,8 @@ import numpy as np
 import pandas as pd
 
 from bnrl.errors import ConfigError
+from bnrl.experiments import grid, run_grid
+from bnrl.io import atomic_write_frame
 
 #: The smallest uncoupled-to-oracle return gap (per agent) that ``gap_closed`` is reported for.
 MIN_GAP = 0.5
@@ -27,7 +29,7 @@ MIN_GAP = 0.5
 
 def wiring_cell(cell: dict) -> dict:
     """One run of the coupled loop, reduced (module docstring)."""
-    from bnrl.control.coupled import run_coupled
+    from bnrl.control.coupled import run_coupled  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     keys = ("wiring", "fault_prob", "episodes", "relearn_every", "n_iterations", "max_cycles", "decision",
             "switch_at", "switch_to", "detect")
@@ -69,9 +71,10 @@ def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes:
     from the switch on), ``detected_at`` (episodes after the switch until it was detected, 1 = the first),
     ``false_alarms`` (detections before it) and ``recover_episodes`` (episodes from the switch until the SHD to
     the new wiring is 0 for good, 1 = the switch episode itself; NaN: never within the run)."""
-    from bnrl.control.coupled import COUPLED_CONTROLLERS, DECISIONS
-    from bnrl.experiments import grid, run_grid
-    from bnrl.io import atomic_write_frame
+    from bnrl.control.coupled import (  # deferred: loads gymnasium, pettingzoo, scipy and torch
+        COUPLED_CONTROLLERS,
+        DECISIONS,
+    )
 
     controllers = list(controllers or COUPLED_CONTROLLERS)
     bad = [c for c in controllers if c not in COUPLED_CONTROLLERS]

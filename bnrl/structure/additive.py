@@ -21,8 +21,14 @@ import time
 import pandas as pd
 
 from bnrl.additive_scores import ADDITIVE_SCORES, AdditiveScore
+from bnrl.data import validate_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
+from bnrl.structure.additive_rl import AdditiveRLSS, AdditiveRLSS_CP, AdditiveRLSS_P
+from bnrl.structure.baselines import LearnResult, _check_seed
+from bnrl.structure.exact import exact_search
+from bnrl.structure.k2 import random_orders
+from bnrl.structure.ordering import order_search
 from bnrl.structure.sparsity import select_penalty
 
 __all__ = ["ADDITIVE_METHODS", "learn_additive", "make_additive_score"]
@@ -54,9 +60,6 @@ def learn_additive(method: str, data, seed: int = 0, score: str = "additive", **
     :class:`~bnrl.structure.baselines.LearnResult` whose ``params`` hold ``score``, ``score_value`` (the
     additive cost) and ``penalty`` (the multiplier used).
     """
-    from bnrl.data import validate_frame
-    from bnrl.structure.baselines import LearnResult, _check_seed
-
     if method not in ADDITIVE_METHODS:
         raise ConfigError(f"method {method!r} does not take the additive score; with score={score!r} choose one "
                           f"of {', '.join(ADDITIVE_METHODS)}")
@@ -90,16 +93,11 @@ def _run(method: str, frame, s, seed: int, params: dict):
     if method in ("obs", "exact"):
         params.pop("progress", None)  # they run without a progress bar
     if method == "obs":
-        from bnrl.structure.k2 import random_orders
-        from bnrl.structure.ordering import order_search
-
         opts = _only(method, params, ("restarts", "kick"))
         start = random_orders(list(frame.columns), 1, seed=seed)[0]
         g = order_search(start, s, restarts=opts.get("restarts", 20), kick=opts.get("kick", 3), seed=seed)
         return g, {"start_order": list(start)}
     if method == "exact":
-        from bnrl.structure.exact import exact_search
-
         opts = _only(method, params, ("max_parents", "time_limit"))
         return exact_search(s, **opts).graph.copy(), {}
     if "checkpoint" in params:
@@ -107,7 +105,6 @@ def _run(method: str, frame, s, seed: int, params: dict):
             raise ConfigError("checkpoints are not supported with the additive score; drop --checkpoint")
     if "score" in params:
         raise ConfigError("pass the additive score as score=..., once")
-    from bnrl.structure.additive_rl import AdditiveRLSS, AdditiveRLSS_CP, AdditiveRLSS_P
 
     cls = {"rlss": AdditiveRLSS, "rlss_p": AdditiveRLSS_P, "rlss_cp": AdditiveRLSS_CP}[method]
     params.setdefault("progress", False)

@@ -14,7 +14,9 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConstantColumnError, DataError, NodeMismatchError
+from bnrl.graphs import check_dag, to_digraph
 from bnrl.structure.judges import as_sample
 
 __all__ = ["arc_pair", "check_graph_data", "residualise"]
@@ -24,9 +26,6 @@ def check_graph_data(graph, data) -> tuple[nx.DiGraph, pd.DataFrame]:
     """Validate ``data`` (bnrl rules: numeric, finite, no constant column) and ``graph`` (a DAG over exactly
     its columns). Returns ``(DiGraph, float frame)``. Raises DataError / ConstantColumnError, GraphError /
     CyclicGraphError or NodeMismatchError (naming the missing and extra nodes)."""
-    from bnrl.data.loading import as_data_frame
-    from bnrl.graphs import check_dag, to_digraph
-
     frame = as_data_frame(data, purpose="judging arcs", min_columns=1, source="direction data")
     g = to_digraph(graph, nodes=None) if not isinstance(graph, nx.DiGraph) else graph
     nodes, columns = list(g.nodes), list(frame.columns)

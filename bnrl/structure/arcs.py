@@ -53,8 +53,10 @@ import pandas as pd
 from bnrl.checks import check_bool, check_choice, check_number
 from bnrl.errors import ConfigError, NodeMismatchError
 from bnrl.graphs import to_adjacency
-from bnrl.structure.arc_pairs import check_graph_data
+from bnrl.scores import BICScore, LinearGaussianScore
+from bnrl.structure.arc_pairs import arc_pair, check_graph_data
 from bnrl.structure.direction import DirectionEnsemble
+from bnrl.structure.pruning import greedy_edge_removal
 
 __all__ = ["INVERSE_MODES", "ArcOptimisation", "optimise_arcs"]
 
@@ -100,8 +102,6 @@ class ArcOptimisation:
 
 
 def _check_score(score, frame: pd.DataFrame):
-    from bnrl.scores import BICScore, LinearGaussianScore
-
     if score is None:
         return BICScore(frame, variance="nonequal")
     if not isinstance(score, LinearGaussianScore):
@@ -330,8 +330,6 @@ def _handle_inverse(state: _ArcEdits, g: nx.DiGraph, frame: pd.DataFrame, edge_s
 def _greedy_delete(state: _ArcEdits) -> None:
     """Step 3: greedy deletion by the penalised score, never splitting the graph
     (:func:`bnrl.structure.pruning.greedy_edge_removal` with ``keep_connected=True``)."""
-    from bnrl.structure.pruning import greedy_edge_removal
-
     log: list[dict] = []
     out = greedy_edge_removal(state.graph, state.score, keep_connected=True, log=log)
     for m in log:
@@ -344,8 +342,6 @@ def _greedy_delete(state: _ArcEdits) -> None:
 def _gaussian_pair(g: nx.DiGraph, frame: pd.DataFrame, u, v, alpha: float) -> str:
     """The reason to leave an inverse arc alone when both members of its judged pair look Gaussian, else ''."""
     from scipy.stats import normaltest
-
-    from bnrl.structure.arc_pairs import arc_pair
 
     pvalues = [float(normaltest(r).pvalue) for r in arc_pair(g, frame, u, v)]
     if min(pvalues) <= alpha:

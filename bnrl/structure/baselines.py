@@ -62,8 +62,14 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_int, check_number
+from bnrl.data import validate_frame
 from bnrl.errors import ConfigError, DataError, GraphError
+from bnrl.graphs import to_adjacency
+from bnrl.scores import BICScore
+from bnrl.structure.exact import exact_search
 from bnrl.structure.k2 import K2_DEFAULT_MAX_PARENTS, check_order, k2_search, random_orders
+from bnrl.structure.notears import notears_linear, single_thread_blas
+from bnrl.structure.ordering import order_search
 
 __all__ = [
     "BASELINES",
@@ -107,8 +113,6 @@ def _check_seed(seed) -> int:
 
 
 def _check_data(data) -> pd.DataFrame:
-    from bnrl.data import validate_frame
-
     if not isinstance(data, pd.DataFrame):
         raise ConfigError(
             f"data must be a pandas DataFrame (samples x variables), got {type(data).__name__}; "
@@ -236,7 +240,6 @@ def _baseline(name: str, is_cpdag: bool = False):
             graph, weights, extra = fit(frame, seed, clock, **used)
             seconds = clock.seconds if clock.used else time.perf_counter() - t0
             nodes = list(frame.columns)
-            from bnrl.graphs import to_adjacency
 
             return LearnResult(
                 graph=graph,
@@ -392,8 +395,6 @@ def _k2(frame, seed, clock, max_parents: int | None = K2_DEFAULT_MAX_PARENTS, or
 def _notears(frame, seed, clock, lambda1: float = 0.1, w_threshold: float = W_THRESHOLD, max_iter: int = 100):
     """Linear NOTEARS (:func:`bnrl.structure.notears.notears_linear`); options ``lambda1`` (0.1),
     ``w_threshold`` (0.3), ``max_iter`` (100)."""
-    from bnrl.structure.notears import notears_linear
-
     w_threshold = check_number("w_threshold", w_threshold, minimum=0)
     with clock:
         w = notears_linear(
@@ -427,8 +428,6 @@ def _dagma(frame, seed, clock, lambda1: float = 0.02, w_threshold: float = W_THR
 
     import dagma.linear
     from tqdm.auto import tqdm
-
-    from bnrl.structure.notears import single_thread_blas
 
     x = frame.to_numpy(dtype="float64").copy()  # DagmaLinear centres X in place
     quiet = functools.partial(tqdm, disable=True)
@@ -498,9 +497,6 @@ def _exact(
 ):
     """:func:`bnrl.structure.exact.exact_search` on ``BICScore(data, variance)``; options ``variance``
     (``"nonequal"``), ``max_parents`` (None), ``time_limit`` (None)."""
-    from bnrl.scores import BICScore
-    from bnrl.structure.exact import exact_search
-
     with clock:
         res = exact_search(BICScore(frame, variance=variance), max_parents=max_parents, time_limit=time_limit)
     return res.graph.copy(), None, {"score": res.score}
@@ -514,9 +510,6 @@ def _obs(frame, seed, clock, restarts: int = 20, kick: int = 3):
     """Order-based search (Teyssier & Koller 2005; :func:`bnrl.structure.ordering.order_search`) under eq. 11
     from ``random_orders(columns, 1, seed)[0]``: the peer that says what RLSS's start order is worth. Options
     ``restarts`` (20), ``kick`` (3)."""
-    from bnrl.scores import BICScore
-    from bnrl.structure.ordering import order_search
-
     start = random_orders(list(frame.columns), 1, seed=seed)[0]
     with clock:
         graph = order_search(start, BICScore(frame, variance="nonequal"), restarts=restarts, kick=kick, seed=seed)

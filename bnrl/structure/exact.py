@@ -42,6 +42,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.discrete_scores import is_discrete_score
 from bnrl.errors import BnrlError, ConfigError
 from bnrl.scores import LinearGaussianScore
 
@@ -144,7 +145,6 @@ def exact_search(
         The search ran past ``time_limit``.
     """
     t0 = time.perf_counter()
-    from bnrl.discrete_scores import is_discrete_score
 
     discrete = is_discrete_score(score)  # its local terms are costs already (bnrl.discrete_scores)
     # scores with their own local costs (discrete ones, bnrl.nongaussian_scores.NonGaussianScore)

@@ -27,7 +27,10 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_int, check_number
+from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConfigError
+from bnrl.graphs import shd
+from bnrl.scores import BICScore
 
 __all__ = [
     "K2_DEFAULT_MAX_PARENTS",
@@ -44,8 +47,6 @@ K2_DEFAULT_MAX_PARENTS = 4
 
 
 def _frame(data) -> pd.DataFrame:
-    from bnrl.data.loading import as_data_frame
-
     return as_data_frame(data, purpose="K2", source="K2 data")
 
 
@@ -83,8 +84,6 @@ def k2_search(
 
     ``score``: an existing ``BICScore(data)`` to reuse (its cache makes many orders cheap); built if None.
     """
-    from bnrl.scores import BICScore
-
     if score is None:
         score = BICScore(data)
     elif not isinstance(score, BICScore) or score.variance != "nonequal":
@@ -120,8 +119,6 @@ def k2_random_orders(
 ) -> list[nx.DiGraph]:
     """K2 graphs for ``n_orders`` random node orders (:func:`random_orders` with ``seed``), sharing one score
     cache. Each graph records its order in ``graph.graph["order"]``."""
-    from bnrl.scores import BICScore
-
     frame = _frame(data)
     score = BICScore(frame)
     return [
@@ -159,9 +156,6 @@ def choose_k2_max_parents(
     (strict) to the truth, the paper's "maximum number of parent nodes set as the optimal value" read as an
     oracle (it needs the true graph, so it is not available on real data); ties go to the smaller cap.
     """
-    from bnrl.graphs import shd
-    from bnrl.scores import BICScore
-
     frame = _frame(data)
     if isinstance(candidates, str | bytes) or not isinstance(candidates, Sequence) or not candidates:
         raise ConfigError(f"candidates must be a non-empty sequence of integers >= 0, got {candidates!r}")

@@ -9,9 +9,13 @@ from __future__ import annotations
 import time
 
 from bnrl.additive_scores import ADDITIVE_SCORES
+from bnrl.data import validate_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
+from bnrl.structure.additive import learn_additive
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
+from bnrl.structure.rlss import RLSS, RLSS_P
+from bnrl.structure.rlss_cp import RLSS_CP
 
 RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
@@ -34,14 +38,10 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if params.get("score") in ADDITIVE_SCORES:  # the spline score of bnrl.additive_scores: obs, exact, RL methods
-        from bnrl.structure.additive import learn_additive
 
         return learn_additive(method, data, seed=seed, **params)
     if method not in RL_METHODS:
         return learn_baseline(method, data, seed=seed, **params)
-    from bnrl.data import validate_frame
-    from bnrl.structure.rlss import RLSS, RLSS_P
-    from bnrl.structure.rlss_cp import RLSS_CP
 
     frame = validate_frame(data)
     checkpoint = params.pop("checkpoint", None)

@@ -21,6 +21,7 @@ import numpy as np
 
 from bnrl.checks import check_int, check_number
 from bnrl.errors import ConfigError
+from bnrl.scores import h_acyclicity
 
 __all__ = ["notears_linear", "single_thread_blas"]
 
@@ -55,8 +56,6 @@ def notears_linear(
         A non-2-D ``X`` or an out-of-range option.
     """
     import scipy.optimize as sopt
-
-    from bnrl.scores import h_acyclicity
 
     X = np.asarray(X, dtype="float64")
     if X.ndim != 2 or X.shape[1] < 2 or X.shape[0] < 1:

@@ -29,8 +29,11 @@ from numbers import Integral
 import networkx as nx
 import numpy as np
 
+from bnrl.checks import check_number
+from bnrl.discrete_scores import is_discrete_score
 from bnrl.errors import ConfigError, NodeMismatchError
 from bnrl.graphs import check_dag
+from bnrl.scores import LinearGaussianScore, bic_nonequal_variance
 
 __all__ = ["OrderSearchResult", "best_parents", "order_search", "order_search_equal"]
 
@@ -50,9 +53,6 @@ class OrderSearchResult:
 
 
 def _check_decomposable(score):
-    from bnrl.discrete_scores import is_discrete_score
-    from bnrl.scores import LinearGaussianScore
-
     if not isinstance(score, LinearGaussianScore) and not is_discrete_score(score):
         raise ConfigError(
             f"score must be a bnrl BICScore, GRSSScore, DiscreteBICScore or BDeuScore (lower is better), got "
@@ -83,8 +83,6 @@ class _Selector:
     def local(self, v: int, masks: np.ndarray) -> np.ndarray:
         """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node); a discrete
         score's own local terms (:mod:`bnrl.discrete_scores`)."""
-        from bnrl.scores import bic_nonequal_variance
-
         if hasattr(self.score, "batch_local_scores"):
             return self.score.batch_local_scores(v, masks)
         return bic_nonequal_variance(self.score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), self.m)
@@ -265,8 +263,6 @@ def order_search_equal(start, score, restarts: int = 20, kick: int = 3, seed: in
     never rises. Rounds stop when ``S`` stops falling (or after ``max_rounds``). ``score`` is a bnrl
     ``BICScore(variance="equal")``; ``start`` a DAG or an order, as for :func:`order_search`.
     """
-    from bnrl.scores import LinearGaussianScore
-
     if not isinstance(score, LinearGaussianScore) or score.variance != "equal":
         raise ConfigError(
             f"order_search_equal needs a bnrl score with variance='equal', got {score!r}; for scores that are "
@@ -303,9 +299,6 @@ def random_restart_order_search(score, time_budget_s: float, seed: int = 0) -> t
     Returns the best DAG by ``score`` and the number of climbs that finished.
     """
     import time
-
-    from bnrl.checks import check_number
-    from bnrl.scores import LinearGaussianScore
 
     budget = check_number("time_budget_s", time_budget_s, above=0, hint="seconds, e.g. 60")
     if isinstance(seed, bool) or not isinstance(seed, Integral):

@@ -32,8 +32,10 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_int, check_number
+from bnrl.data.loading import validate_frame
 from bnrl.errors import ConfigError, DataError, NodeMismatchError
 from bnrl.graphs import check_dag, to_adjacency
+from bnrl.scores import LinearGaussianScore
 
 __all__ = ["PRUNE_MOVES", "greedy_edge_removal", "hill_climb", "prune_by_coefficients", "regression_coefficients"]
 
@@ -43,8 +45,6 @@ PRUNE_MOVES = ("remove", "remove_restore", "hill_climb", "order")
 
 
 def _frame(X, nodes: list[Hashable] | None = None) -> pd.DataFrame:
-    from bnrl.data.loading import validate_frame
-
     if isinstance(X, np.ndarray):
         if X.ndim != 2:
             raise DataError(f"X must be a 2-D (samples x variables) array, got shape {X.shape}")
@@ -109,8 +109,6 @@ def prune_by_coefficients(graph, X, threshold: float = 0.3, standardize: bool = 
 
 
 def _check_score(score):
-    from bnrl.scores import LinearGaussianScore
-
     if not isinstance(score, LinearGaussianScore):
         raise ConfigError(
             f"score must be a bnrl BICScore or GRSSScore (lower is better), got {type(score).__name__}"

@@ -71,9 +71,16 @@ import torch
 from torch import nn
 
 from bnrl.checks import check_bool, check_choice, check_int, check_number, check_probability
+from bnrl.data.discrete import encode_discrete
+from bnrl.data.loading import as_data_frame
+from bnrl.discrete_scores import discrete_score
 from bnrl.errors import ConfigError
 from bnrl.io import atomic_torch_save
+from bnrl.nongaussian_scores import NonGaussianScore
 from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
+from bnrl.structure.exact import ExactSearchTimeout, exact_search
+from bnrl.structure.ordering import order_search, order_search_equal
+from bnrl.structure.pruning import PRUNE_MOVES, greedy_edge_removal, hill_climb, prune_by_coefficients
 from bnrl.structure.rlss_core import (
     CHECKPOINT_VERSION,
     HISTORY_COLUMNS,
@@ -84,7 +91,7 @@ from bnrl.structure.rlss_core import (
     make_encoder,
     reinforce_step,
 )
-from bnrl.structure.rlss_orders import ORDER_SCORES, non_gaussian_nodes, search_orders
+from bnrl.structure.rlss_orders import ORDER_SCORES, check_order_score, non_gaussian_nodes, search_orders
 
 __all__ = [
     "SCORES",
@@ -237,14 +244,10 @@ class RLSSConfig:
 
     def validate(self) -> RLSSConfig:
         """Check every field; raise :class:`~bnrl.errors.ConfigError` naming the fix."""
-        from bnrl.structure.pruning import PRUNE_MOVES
-
         check_choice("score", self.score, SCORES)
         check_choice("encoder", self.encoder, _ENCODERS)
         check_choice("search", self.search, ("auto", "graphs", "orders"))
         if self.search == "orders":
-            from bnrl.structure.rlss_orders import check_order_score
-
             check_order_score(self.score)
         check_int("orders_from_d", self.orders_from_d, minimum=2)
         check_int("order_reward_rows", self.order_reward_rows, minimum=10)
@@ -384,10 +387,7 @@ class Actor(nn.Module):
 # helpers: data, score
 # ----------------------------------------------------------------------------------------------------------
 def _as_frame(X, score: str = "bic") -> pd.DataFrame:
-    from bnrl.data.loading import as_data_frame
-
     if score in DISCRETE_SCORES:  # the states' integer codes, as floats (the encoder's input)
-        from bnrl.data.discrete import encode_discrete
 
         return encode_discrete(X, min_columns=2).codes_frame()
     return as_data_frame(X, name="X", purpose="structure search", source="RLSS data")
@@ -395,16 +395,12 @@ def _as_frame(X, score: str = "bic") -> pd.DataFrame:
 
 def _make_score(name: str, frame: pd.DataFrame, equivalent_sample_size: float = 1.0):
     if name in DISCRETE_SCORES:
-        from bnrl.discrete_scores import discrete_score
-
         return discrete_score(name.removeprefix("discrete_"), frame, equivalent_sample_size=equivalent_sample_size)
     if name == "bic":
         return BICScore(frame, variance="nonequal")
     if name == "bic_equal":
         return BICScore(frame, variance="equal")
     if name == "nongauss":
-        from bnrl.nongaussian_scores import NonGaussianScore
-
         return NonGaussianScore(frame)
     return GRSSScore(frame, variance="nonequal")
 
@@ -477,8 +473,6 @@ class RLSS:
         ``optimal`` says whether ``score_`` attains it, to ``1e-6`` relative), ``"timeout"`` or
         ``"out_of_reach"`` (too many variables; ``optimum``, ``gap`` and ``optimal`` are then None).
         ``time_limit`` defaults to ``certify_time_s``."""
-        from bnrl.structure.exact import ExactSearchTimeout, exact_search
-
         limit = self.config.certify_time_s if time_limit is None else time_limit
         start = time.perf_counter()
         out = {"status": "ok", "optimum": None, "score": float(self.score_), "gap": None, "optimal": None}
@@ -716,9 +710,6 @@ class RLSS_P(RLSS):
         return moves
 
     def _fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS_P:
-        from bnrl.structure.ordering import order_search, order_search_equal
-        from bnrl.structure.pruning import greedy_edge_removal, hill_climb, prune_by_coefficients
-
         super()._fit(X, checkpoint=checkpoint, resume=resume)
         start = time.perf_counter()
         cfg = self.config

@@ -23,6 +23,7 @@ judges start from the eq. 11 optimum's equivalence class rather than from a grap
 from __future__ import annotations
 
 from bnrl.errors import ConfigError
+from bnrl.graphs import to_adjacency
 from bnrl.structure.arcs import INVERSE_MODES, optimise_arcs
 from bnrl.structure.direction import DirectionEnsemble
 from bnrl.structure.judges import DEFAULT_JUDGES, LINEAR_JUDGES
@@ -74,7 +75,6 @@ class RLSS_CP(RLSS_P):  # noqa: N801 (the paper's name)
                                score=self.score_object_, **preset_options(self.preset, self.n_jobs))
         self.arc_optimisation_ = result
         self.graph_ = result.graph
-        from bnrl.graphs import to_adjacency
 
         self.adjacency_ = to_adjacency(self.graph_, list(self.adjacency_.columns))
         self.score_ = self.score_object_.score(self.graph_)

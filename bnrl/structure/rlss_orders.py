@@ -55,6 +55,15 @@ from torch import nn
 
 from bnrl.errors import ConfigError
 from bnrl.io import atomic_torch_save
+from bnrl.nongaussian_scores import negentropy_maxent
+from bnrl.structure.ordering import (
+    _EqualVarianceMajoriser,
+    _graph,
+    _locals,
+    _Selector,
+    order_search_equal,
+    order_search_result,
+)
 from bnrl.structure.rlss_core import (
     HISTORY_COLUMNS,
     Critic,
@@ -93,7 +102,6 @@ def non_gaussian_nodes(score, rows: int = 2000) -> int:
     sub = torch.as_tensor(x[:: max(1, m // rows)])
     u = torch.linalg.solve_triangular(chol, sub.T, upper=False)
     u = u / u.square().mean(-1, keepdim=True).sqrt().clamp_min(1e-150)
-    from bnrl.nongaussian_scores import negentropy_maxent
 
     return int((2.0 * sub.shape[0] * negentropy_maxent(u.numpy()) > score.tau).sum())  # T on the rows used
 
@@ -131,7 +139,6 @@ def order_costs(score_name: str, cov: torch.Tensor, orders: torch.Tensor, m: int
         return (d * m * torch.log(var.sum(-1) / d)).numpy()
     if score_name != "nongauss":
         check_order_score(score_name)
-    from bnrl.nongaussian_scores import negentropy_maxent
 
     xr = rows.T[idx]  # (B, d, r): the rows' values, in each order
     u = torch.linalg.solve_triangular(chol, xr, upper=False)  # standardised residuals on all predecessors
@@ -144,8 +151,6 @@ def order_costs(score_name: str, cov: torch.Tensor, orders: torch.Tensor, m: int
 def dag_from_order(order, score, score_name: str) -> nx.DiGraph:
     """The DAG consistent with ``order`` (node names) whose parents are chosen by stepwise selection under
     ``score``; for ``bic_equal`` by majorise-minimise rounds (at most 20) from the order's complete DAG."""
-    from bnrl.structure.ordering import _EqualVarianceMajoriser, _graph, _locals, _Selector
-
     nodes = list(score.nodes)
     idx = [score._node(n) for n in order]
     if score_name != "bic_equal":
@@ -171,8 +176,6 @@ def polish_order(order, score, score_name: str, seed: int = 0) -> nx.DiGraph:
     """CORL's polish: the order search's insertion climb from ``order`` (node names), no kicks; under
     ``bic_equal`` its majorise-minimise rounds (:func:`~bnrl.structure.ordering.order_search_equal`). Its DAG's
     score is never above ``dag_from_order(order, ...)``'s: the climb starts from that DAG's order."""
-    from bnrl.structure.ordering import order_search_equal, order_search_result
-
     if score_name == "bic_equal":
         return order_search_equal(list(order), score, restarts=0, seed=seed)
     return order_search_result(list(order), score, restarts=0, seed=seed).graph

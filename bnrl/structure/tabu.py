@@ -25,6 +25,8 @@ import numpy as np
 
 from bnrl.checks import check_int
 from bnrl.graphs import check_dag, to_adjacency
+from bnrl.scores import bic_nonequal_variance
+from bnrl.structure.ordering import _check_decomposable
 
 __all__ = ["TabuResult", "tabu_search"]
 
@@ -44,7 +46,6 @@ class TabuResult:
 def _local(score, v: int, masks: np.ndarray) -> np.ndarray:
     if hasattr(score, "batch_local_scores"):
         return score.batch_local_scores(v, masks)
-    from bnrl.scores import bic_nonequal_variance
 
     return bic_nonequal_variance(score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), score.n_samples)
 
@@ -70,8 +71,6 @@ def tabu_search(score, start=None, tabu_length: int = 20, patience: int = 30, ma
     ``tabu_length``: steps an arc stays untouchable after a move changes it; ``patience``: non-improving
     steps allowed in a row (0: hill climbing); ``max_steps``: cap on moves; ``max_parents``: in-degree cap.
     """
-    from bnrl.structure.ordering import _check_decomposable
-
     _check_decomposable(score)
     tabu_length, patience = _count("tabu_length", tabu_length, 0), _count("patience", patience, 0)
     max_steps = _count("max_steps", max_steps, 0, allow_none=True)
