@@ -95,10 +95,14 @@ def test_lock_pins_every_requirement_of_pyproject_with_hashes():
 def test_installed_set_is_exactly_the_lock():
     """What `make install` put in this interpreter's environment is the lock, version for version: no
     package missing, none at another version, none extra (bnrl itself aside)."""
+    import sysconfig
     from importlib.metadata import distributions
 
     pins = _locked()
-    installed = {_canonical(d.metadata["Name"]): d.version for d in distributions()}
+    # The environment's own site-packages, not sys.path: ray puts its vendored packages (colorama among them)
+    # on sys.path once a test has imported it, and those are ray's files, not installs.
+    site = sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
+    installed = {_canonical(d.metadata["Name"]): d.version for d in distributions(path=site)}
     installed.pop("bnrl", None)
     wrong = {n: (v, installed.get(n)) for n, v in pins.items() if installed.get(n) != v}
     extra = sorted(set(installed) - set(pins))
