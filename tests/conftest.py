@@ -48,3 +48,14 @@ _LONG_FIRST = ("test_notebook_runs_in_quick_mode_and_plots", "test_browser.py")
 
 def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: not any(mark in item.nodeid for mark in _LONG_FIRST))
+
+
+def pytest_report_header(config):
+    """Which BLAS kernels and how many threads this run uses: the tests must hold under any of them."""
+    import numpy  # noqa: F401  (loads OpenBLAS, so threadpoolctl sees it)
+    import torch
+    from threadpoolctl import threadpool_info
+
+    blas = sorted({f"{i['internal_api']}:{i.get('architecture')}:{i['num_threads']}" for i in threadpool_info()})
+    return [f"bnrl: BLAS {', '.join(blas)}; torch threads {torch.get_num_threads()}; "
+            f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}"]
