@@ -3,7 +3,7 @@
 ``bnrl learn --out model.bif`` and ``bnrl fit ... --out model.bif`` write two files:
 
 * ``model.bif``: the DAG with the posterior-mean CPTs, a plain BIF file that pgmpy's ``BIFReader`` (and
-  bnlearn, GeNIe, ...) read as any network;
+  bnlearn's ``read.bif``) read as any network;
 * ``model.posterior.json`` (:func:`sidecar_path`): the posterior itself, i.e. every node's states (as the
   table spells them), its parents in the CPT's column order and the Dirichlet concentrations
   ``alpha + counts`` of every CPT column, with the BDeu equivalent sample size, the number of rows, and the
