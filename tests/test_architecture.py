@@ -74,6 +74,7 @@ LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
     "bnrl/widgets.py": "the panels are being reworked with the what-if pipeline",
 }
 
+
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
