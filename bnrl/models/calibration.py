@@ -30,6 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+import networkx as nx
 import numpy as np
 import pandas as pd
 import pyro
@@ -39,6 +40,8 @@ from scipy import stats
 
 from bnrl.checks import check_choice, check_int
 from bnrl.errors import ConfigError
+from bnrl.models.cpt import CPTPosterior, cpt_model
+from bnrl.models.cpt_structure import CPTStructure
 from bnrl.models.dynamics import TabularPosterior, TabularPrior, tabular_mdp_model
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 from bnrl.models.nig import NIG, nig_regression_model
@@ -292,7 +295,39 @@ def tabular_dynamics_case(n_transitions: int = 20) -> SBCCase:
     return SBCCase("tabular_dynamics", "exact", simulate, posterior)
 
 
+def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, svi_steps: int = 300
+             ) -> SBCCase:
+    """The CPT posterior (:class:`~bnrl.models.cpt.CPTPosterior`) on a -> b -> c with 2-3 states: every
+    CPT drawn from its Dirichlet prior by :func:`~bnrl.models.cpt.cpt_model`'s own prior predictive, rows
+    sampled, a share ``missing`` of the cells blanked completely at random, then ``fit(method=...)`` and
+    ``posterior_samples``. ``conjugate`` is exact; ``svi`` (the method for missing cells) is mean-field and
+    may fail, which is then reported, not hidden."""
+    graph = nx.DiGraph([("a", "b"), ("b", "c")])
+    states = {"a": ["a0", "a1"], "b": ["b0", "b1", "b2"], "c": ["c0", "c1"]}
+    structure = CPTStructure(["a", "b", "c"], states, {"a": [], "b": ["a"], "c": ["b"]})
+    alpha = {v: torch.full(structure.shape(v), 1.5, dtype=_DTYPE) for v in structure.nodes}
+
+    def simulate(seed):
+        d = _predictive(cpt_model, seed, None, structure, alpha, num_rows=n_rows)
+        frame = pd.DataFrame({v: np.asarray(states[v], dtype=object)[d[f"x_{v}"].numpy().astype(int)]
+                              for v in structure.nodes})
+        if missing:
+            holes = np.random.default_rng([seed, 2]).random(frame.shape) < missing
+            frame = frame.mask(holes)
+        return {f"theta_{v}": d[f"theta_{v}"].numpy() for v in structure.nodes}, frame
+
+    def posterior(frame, draws, seed):
+        post = CPTPosterior(graph, states=states, prior={v: a.numpy() for v, a in alpha.items()})
+        post.fit(frame, method=method, seed=seed, num_steps=svi_steps, show_progress=False)
+        d = post.posterior_samples(draws, seed=seed)
+        return {f"theta_{v}": d[v].numpy() for v in structure.nodes}
+
+    name = "cpt_" + method + (f"_missing{missing:g}" if missing else "")
+    return SBCCase(name, "exact" if method == "conjugate" else method.upper(), simulate, posterior)
+
+
 SBC_CASES: dict[str, Callable[[], SBCCase]] = {
+    "cpt_conjugate": cpt_case,
     "nig_regression": nig_case,
     "linear_q": linear_q_case,
     "linear_dynamics": linear_dynamics_case,
