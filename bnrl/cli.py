@@ -714,7 +714,7 @@ def bench_beliefs(
                                       "first, on the other priors (default: a third of --episodes; 0: none)."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary and curves to data/results/."),
 ) -> None:
-    """Beliefs as policy inputs (issue 14): ATMA with/without/oracle factors, MADDPG, Thompson commands."""
+    """Beliefs as policy inputs: ATMA with/without/oracle factors, MADDPG, Thompson commands."""
     from bnrl.experiments.beliefs import VARIANTS, run_beliefs_benchmark, ship_beliefs
 
     summary, gaps = run_beliefs_benchmark(out, _choices(variants, VARIANTS, "variant"),
@@ -727,6 +727,27 @@ def bench_beliefs(
     if ship:
         for path in ship_beliefs(out, _command_line(ctx), stem="beliefs_nowarmup" if warmup == 0 else "beliefs"):
             typer.echo(f"wrote {path}")
+
+
+@bench_app.command("calibration")
+def bench_calibration(
+    out: Path = typer.Option(Path("benchmarks/results/calibration"), "--out", help="Results folder."),
+    models: str | None = typer.Option(None, "--models", help="Comma-separated SBC models (default: all)."),
+    replications: int = typer.Option(200, "--replications", help="SBC replications per model."),
+    draws: int = typer.Option(99, "--draws", help="Posterior draws per replication (ranks 0..draws)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the replications."),
+    jobs: int = typer.Option(1, "--jobs", help="Parallel workers."),
+) -> None:
+    """Simulation-based calibration of every posterior the library offers: sbc.csv, ranks.csv, plots."""
+    from bnrl.experiments.calibration import run_calibration  # deferred: loads torch and pyro
+    from bnrl.models.calibration import SBC_CASES  # deferred: loads torch and pyro
+
+    chosen = None if models is None else _choices(models, list(SBC_CASES), "SBC model")
+    _, result = run_calibration(out, chosen, replications=replications, draws=draws, seed=seed, jobs=jobs)
+    typer.echo(result.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    failed = sorted(result.loc[~result["passed"], "model"].unique())
+    typer.echo(f"models failing SBC: {', '.join(failed)}" if failed else "every model passes SBC")
+    typer.echo(f"wrote {out}/sbc.csv, ranks.csv and sbc_<model>.png")
 
 
 BAYESRL_AGENTS = ("psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle")

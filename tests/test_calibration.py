@@ -11,7 +11,17 @@ from bnrl.models.calibration import SBC_CASES, SBCCase, nig_case, plot_ecdf_diff
 REPS = 40  # a few dozen replications: seconds per model, and still power against the breaks below
 
 
-@pytest.fixture(scope="module", params=sorted(SBC_CASES))
+# The exact posteriors: each must pass. The approximate one (SVI with missing cells, seconds per replication)
+# is measured by `bnrl bench calibration`, where it is reported whether it passes or not.
+EXACT = sorted(name for name, make in SBC_CASES.items() if make().method == "exact")
+
+
+def test_every_library_posterior_has_a_case():
+    assert {"cpt_conjugate", "cpt_svi_missing", "nig_regression", "linear_q", "linear_dynamics",
+            "tabular_dynamics"} <= set(SBC_CASES)
+
+
+@pytest.fixture(scope="module", params=EXACT)
 def ranks(request):
     return sbc_ranks(SBC_CASES[request.param](), REPS, draws=99, seed=0)
 
@@ -86,3 +96,23 @@ def test_bad_cases_and_arguments():
         sbc_ranks(nig_case(), 0)
     with pytest.raises(ConfigError, match="alpha"):
         sbc_test(pd.DataFrame(columns=["model", "method", "parameter", "rank", "draws"]), alpha=2)
+
+
+def test_bench_calibration_command_writes_sbc_and_resumes(tmp_path):
+    from bnrl.cli import run_cli
+
+    out = tmp_path / "sbc"
+    args = ["bench", "calibration", "--out", str(out), "--models", "nig_regression,linear_q",
+            "--replications", "12", "--draws", "19"]
+    code, stdout, stderr = run_cli(*args)
+    assert code == 0, stderr
+    sbc = pd.read_csv(out / "sbc.csv")
+    assert list(sbc.columns[:5]) == ["model", "parameter", "replications", "pvalue", "method"]
+    assert set(sbc["model"]) == {"nig_regression", "linear_q"} and sbc["replications"].eq(12).all()
+    assert (out / "sbc_linear_q.png").stat().st_size > 0
+    first = pd.read_csv(out / "ranks.csv")
+    (out / "cells" / sorted(p.name for p in (out / "cells").iterdir())[0]).unlink()  # a killed run's state
+    assert run_cli(*args)[0] == 0
+    pd.testing.assert_frame_equal(first, pd.read_csv(out / "ranks.csv"))
+    code, _, stderr = run_cli("bench", "calibration", "--out", str(out), "--models", "nope")
+    assert code == 2 and "error:" in stderr and "nig_regression" in stderr

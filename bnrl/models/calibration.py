@@ -80,18 +80,20 @@ def _scalars(name: str, value) -> dict[str, float]:
 
 
 def sbc_ranks(case: SBCCase, replications: int, draws: int = 99, seed: int = 0,
-              progress: bool = False) -> pd.DataFrame:
+              progress: bool = False, start: int = 0) -> pd.DataFrame:
     """The rank of every scalar parameter in each of ``replications`` SBC replications.
 
     Returns a frame with columns ``model, method, replication, parameter, rank, draws`` (``rank`` in
-    ``0..draws``). Replication ``r`` uses seed ``seed * 1_000_003 + r`` for the prior draw, the data and the
-    posterior, so a run can be extended or resumed replication by replication with the same result.
+    ``0..draws``). Replication ``r`` (numbered from ``start``) uses seed ``seed * 1_000_003 + r`` for the
+    prior draw, the data and the posterior, so a run can be split into blocks, extended or resumed
+    replication by replication with the same result.
     """
     replications = check_int("replications", replications, minimum=1)
     draws = check_int("draws", draws, minimum=1)
     seed = check_int("seed", seed, minimum=0)
+    start = check_int("start", start, minimum=0)
     rows = []
-    reps = range(replications)
+    reps = range(start, start + replications)
     if progress:
         from tqdm.auto import tqdm
 
@@ -150,15 +152,18 @@ def ecdf_band(replications: int, level: float = 0.95, grid: int = 100, simulatio
               seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """A simultaneous ``level`` band for ECDF(u) - u of ``replications`` uniform draws, on ``grid`` points.
 
-    Found by simulation (the band of Säilynoja et al. 2022 by Monte Carlo): the ``level`` quantile of the
-    largest absolute deviation over the grid. Returns ``(z, half_width)``, the grid and the band's half-width.
+    Found by simulation, in the spirit of Säilynoja et al. (2022): the deviation at ``z`` is standardised by
+    its binomial standard deviation ``sqrt(z (1 - z) / R)``, and the band is the ``level`` quantile of the
+    largest standardised deviation over the grid, so it is narrow near 0 and 1 and wide in the middle, and
+    covers a whole uniform ECDF with probability ``level``. Returns ``(z, half_width)``.
     """
     rng = np.random.default_rng(seed)
     z = np.linspace(0, 1, grid + 1)[1:-1]
+    sd = np.sqrt(z * (1 - z) / replications)
     u = np.sort(rng.random((simulations, replications)), axis=1)
     ecdf = np.stack([np.searchsorted(row, z, side="right") / replications for row in u])
-    dev = np.abs(ecdf - z).max(axis=1)
-    return z, np.full(z.shape, np.quantile(dev, level))
+    dev = (np.abs(ecdf - z) / sd).max(axis=1)
+    return z, np.quantile(dev, level) * sd
 
 
 def plot_ecdf_difference(ranks: pd.DataFrame, model: str | None = None, ax=None, level: float = 0.95):
@@ -328,6 +333,7 @@ def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, 
 
 SBC_CASES: dict[str, Callable[[], SBCCase]] = {
     "cpt_conjugate": cpt_case,
+    "cpt_svi_missing": lambda: cpt_case(method="svi", missing=0.2),
     "nig_regression": nig_case,
     "linear_q": linear_q_case,
     "linear_dynamics": linear_dynamics_case,
