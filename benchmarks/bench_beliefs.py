@@ -1,4 +1,4 @@
-"""Issue 14's beliefs benchmark: ATMA fed the network's posterior of per-episode hidden factors.
+"""The beliefs benchmark: ATMA fed the network's posterior of per-episode hidden factors.
 
 Each episode every agent's mirror-fault probability is drawn anew from a prior (bnrl.envs.hidden.PRIORS).
 Variants, same training episodes and seeds: ``beliefs`` (ATMA with the summary of the exact posterior,

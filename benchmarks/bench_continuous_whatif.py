@@ -1,4 +1,4 @@
-"""Calibration of linear-Gaussian what-if intervals (issue 12, continuous data), true DAG and learnt DAG.
+"""Calibration of linear-Gaussian what-if intervals (continuous data), true DAG and learnt DAG.
 
 On random linear-Gaussian SEMs (``bnrl.data.synthetic.make_benchmark``: d = 8, edge probability 0.4, unit
 Gaussian noise) with n = 100, 1,000 and 10,000 rows, ``LinearGaussianPosterior`` (default prior) is fitted on

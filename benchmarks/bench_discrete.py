@@ -1,4 +1,4 @@
-"""Discrete structure learning and what-if calibration on samples of asia, sachs and alarm (issue 12).
+"""Discrete structure learning and what-if calibration on samples of asia, sachs and alarm.
 
 For every network (``data/networks/*.bif``) and sample size n (500, 5,000, 50,000; forward samples, seed 0):
 

@@ -21,7 +21,7 @@ once with the default ``num_envs``, one after the other for each seed, and write
 (CPU time is the fairer figure on a loaded machine), the final return (mean of the last 500 episodes
 of 5,000, :func:`bnrl.experiments.marl.final_window`), and the updates' count and CPU seconds (both runs do
 the same updates, so they bound the speed-up: ``speedup_ceiling_cpu``), and what one update may cost for
-issue 13's 8x (:func:`eightfold_budget`: ``update_ms_budget`` beside the measured ``update_cpu_ms``) to
+an 8x speed-up (:func:`eightfold_budget`: ``update_ms_budget`` beside the measured ``update_cpu_ms``) to
 ``benchmarks/results/envs_train.csv``.
 
 Usage: ``python benchmarks/bench_envs.py [--tasks spread line formation] [--n-agents 3]
@@ -105,7 +105,7 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
 
 
 def eightfold_budget(frame: pd.DataFrame, target: float = 8.0) -> pd.DataFrame:
-    """Add what issue 13's ``target``-fold speed-up would need of one update, from the measured runs.
+    """Add what a ``target``-fold speed-up would need of one update, from the measured runs.
 
     Both runs do the same ``updates`` at ``u`` CPU seconds each; the rest of a run (``C1`` with one mpe2
     environment, ``C`` with the default worlds: stepping, inference, the buffer) is measured as the run's CPU

@@ -1,4 +1,4 @@
-"""LQ control of the DC servo motor with an unknown gain (issue 11): regret over T steps, Thompson sampling
+"""LQ control of the DC servo motor with an unknown gain: regret over T steps, Thompson sampling
 against certainty equivalence, both against the oracle, on the same seeds in one run.
 
 For each seed, ``run_lq`` with the defaults a user gets (episodes of 50 steps, one warm-up episode of the

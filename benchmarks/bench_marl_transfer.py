@@ -1,4 +1,4 @@
-"""Spread transfer across team sizes over seeds (issue 13): entity ATMA trained at N=3, run at N=4, 5, 6.
+"""Spread transfer across team sizes over seeds: entity ATMA trained at N=3, run at N=4, 5, 6.
 
 Beside it, in the same run: entity and agent-level ATMA trained at each N, and a random policy. Thin wrapper of
 :func:`bnrl.experiments.marl_transfer.run_transfer` (one ``bnrl bench marl`` grid per seed under

@@ -1,4 +1,4 @@
-"""Nonlinear structure benchmark (issue 15, part 2): the additive spline score beside the nonlinear peers.
+"""Nonlinear structure benchmark: the additive spline score beside the nonlinear peers.
 
 Data: :func:`bnrl.data.nonlinear.make_nonlinear` (ER-1 DAGs, ``n`` samples) with CAM's additive GP and
 GraN-DAG's random-MLP mechanisms, at d = 10 and 20. Methods: :data:`bnrl.experiments.nonlinear.NONLINEAR_METHODS`

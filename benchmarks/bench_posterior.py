@@ -1,4 +1,4 @@
-"""Posterior what-if queries (issue 5 targets): speed on alarm, and calibration of the credible intervals.
+"""Posterior what-if queries: speed on alarm, and calibration of the credible intervals.
 
 Speed: one query with 1,000 posterior CPT draws on alarm (37 nodes), bnrl's batched contraction against
 the peer a user would write with pgmpy alone (rebuild the network for each draw and run variable

@@ -10,7 +10,7 @@ Peer (``--peer-iterations N``, default 100; 0 skips it): gCastle's ``RL`` (RL-BI
 used; a benchmark-only dependency, ``pip install -e .[bench]``) and RLSS run the same number of iterations
 on gaussian seed 0 in the same process: seconds per iteration and SHD, as a ratio.
 
-Defaults against the paper (issue 15, part 4; ``--defaults``): on the 10 benchmark datasets (both noises,
+Defaults against the paper (``--defaults``): on the 10 benchmark datasets (both noises,
 seeds 0-4) ``learn("rlss_p")`` and ``learn("rlss_cp")`` with the defaults a user gets (``bnrl learn
 --method rlss_p|rlss_cp``: eq. 11, ``n_iterations=3000, patience=500``) beside the paper's 20,000 iterations
 without early stopping (``--paper-seeds`` limits those), in the same run: wall seconds (search + post-processing,

@@ -1,4 +1,4 @@
-"""Issue 15, part 5: the RL structure search at d = 20, 50, 100 against DAGMA and random-restart order search.
+"""Scaling: the RL structure search at d = 20, 50, 100 against DAGMA and random-restart order search.
 
 The generator is Sec 4.2's (linear SEM, weights +-[0.5, 2], n = 5000) with edge probability
 ``degree / (d - 1)``, so the expected degree (in + out) is ``degree`` (default 3, inside the issue's 3-4). The

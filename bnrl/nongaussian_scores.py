@@ -1,4 +1,4 @@
-"""An identifiable, decomposable score for linear SEMs with non-Gaussian noise (issue 15, part 1).
+"""An identifiable, decomposable score for linear SEMs with non-Gaussian noise.
 
 .. warning:: LOWER IS BETTER, as every bnrl score (:mod:`bnrl.scores`).
 

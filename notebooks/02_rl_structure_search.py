@@ -227,7 +227,7 @@ print("one K2 run (random order):", {k: round(v, 3) for k, v in structure_metric
                                      if k in ("shd", "tpr", "fdr")})
 
 # %% [markdown]
-# ## 6. A score for non-Gaussian noise (bnrl's extension, issue 15)
+# ## 6. A score for non-Gaussian noise (bnrl's extension)
 #
 # Eq. 11 gives every member of a Markov equivalence class the same score, so on non-Gaussian data its
 # optimum is only right up to the class, and at $n = 5000$ it is sometimes a wrong DAG. A linear SEM with

@@ -297,7 +297,7 @@ row = wiring_summary.set_index("controller").loc["learnt"]
 headline(f"Full run, coupled wiring: the learnt wiring's SHD reached 0 on {int(row.seeds_reaching_0)} of "
          f"{int(row.seeds)} seeds (after episodes {row.shd_zero_at_per_seed}); the joint decision over it closes "
          f"{row.gap_closed:.0%} of the gap from the uncoupled rule to the oracle over the last episodes")
-claim("Sec 3.4 Step 6: the agents continuously update the structure of the Bayesian network (issue 14 target: "
+claim("Sec 3.4 Step 6: the agents continuously update the structure of the Bayesian network (bnrl's target: "
       "SHD 0 within 50 episodes on a coupled wiring)",
       f"SHD 0 after episodes {row.shd_zero_at_per_seed} (seeds {wiring_summary.seeds.max()}); final SHD "
       f"{row.final_shd:.1f}; return closes {row.gap_closed:.0%} of the uncoupled-to-oracle gap (last episodes), "

@@ -243,7 +243,7 @@ claim("Sec 3.3: concatenation 'can only be applied in an environment with a fixe
 shipped_transfer.round(2)
 
 # %% [markdown]
-# ## 7. Spread at other team sizes: entity-wise attention (issue 13)
+# ## 7. Spread at other team sizes: entity-wise attention
 #
 # With `ATMAConfig(attention="entity")` each agent's observation is split into entity tokens (itself, every
 # landmark, every other agent, each with its type; `bnrl.marl.entities`) and eqs. 15-17 run over agent $i$'s

@@ -105,7 +105,7 @@ ours = full[full["method"] == "additive_obs"].set_index(["d", "mechanism"])
 peer = full.set_index(["d", "mechanism"])["best_peer_shd"].groupby(level=[0, 1]).first()
 ratio = ", ".join(f"d={d} {m}: {ours.loc[(d, m), 'shd']:.1f} vs {peer.loc[(d, m)]:.1f}" for d, m in ours.index)
 headline(f"Additive spline score + order search, mean SHD vs the best peer's: {ratio}")
-claim("(issue 15) SHD at or below the best nonlinear peer's", ratio, "data/results/nonlinear_summary.csv")
+claim("(bnrl's target) SHD at or below the best nonlinear peer's", ratio, "data/results/nonlinear_summary.csv")
 
 # %% [markdown]
 # ## 3. Sparsity under misspecification at large n
@@ -141,7 +141,7 @@ selection.table
 # %% [markdown]
 # ## 4. The RL search at d = 50 and 100
 #
-# Issue 15, part 5: at d = 50-100 RLSS samples topological orders (CORL's reading,
+# At d = 50-100 RLSS samples topological orders (CORL's reading,
 # `bnrl.structure.rlss_orders`), rewards each by its complete DAG's score, and climbs the best sampled order
 # by the order search's insertion moves (its polish, `RLSSConfig.order_polish`); RLSS_P then cuts at 0.3 and
 # RLSS_CP runs the judges. The peer is order search from random orders, restarted for as long as RLSS_P took
@@ -182,5 +182,5 @@ measured = "; ".join(f"d={d} {noise} ({seeds[(d, noise)]} seed(s)): RLSS_P {row.
                      for (d, noise), row in shd_table.iterrows())
 measured += "; the RL search " + ("beats the peer somewhere" if beats else "never beats the peer (ties at best)")
 headline(f"RL over orders + polish at d = 50-100, SHD: {measured}")
-claim("(issue 15) at d = 50 and 100 RLSS_P and RLSS_CP at or below DAGMA's SHD and the random-restart peer's "
+claim("(bnrl's target) at d = 50 and 100 RLSS_P and RLSS_CP at or below DAGMA's SHD and the random-restart peer's "
       "at the same wall time", f"{'met' if meets else 'missed'}: {measured}", "data/results/scaling_summary.csv")

@@ -1,4 +1,4 @@
-"""Issue 14, the beliefs half: hidden per-episode factors, their exact posterior as a policy input, the
+"""The beliefs half of Sec 3.4: hidden per-episode factors, their exact posterior as a policy input, the
 belief-fed trainers, the benchmark and the CLI."""
 
 from __future__ import annotations

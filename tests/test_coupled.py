@@ -1,4 +1,4 @@
-"""Issue 14, structure half: actuator wirings, the online structure loop and its joint Step 8 decision."""
+"""The structure half of Sec 3.4: actuator wirings, the online structure loop and its joint Step 8 decision."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Nonlinear additive-noise data, the additive spline score, the held-out penalty choice, the nonlinear
-peers and their benchmark (issue 15, parts 2-3)."""
+peers and their benchmark (``benchmarks/bench_nonlinear.py``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""RLSS over orders (issue 15, part 5): the Plackett-Luce policy, the complete-DAG reward, the search's
+"""RLSS over orders: the Plackett-Luce policy, the complete-DAG reward, the search's
 resolution and resumption, the random-restart peer, bad input, and the bench_scaling smoke run."""
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ __all__ = [
     "stack_obs",
 ]
 
-# The linear control task (issue 11): a DC servo motor with an unknown gain, registered with Gymnasium.
+# The linear control task: a DC servo motor with an unknown gain, registered with Gymnasium.
 import gymnasium as _gym  # noqa: E402
 
 from bnrl.envs.linear_control import DCMotorEnv, motor_matrices, motor_prior  # noqa: E402
@@ -34,7 +34,7 @@ if LINEAR_ENV_ID not in _gym.registry:
     _gym.register(id=LINEAR_ENV_ID, entry_point="bnrl.envs.linear_control:DCMotorEnv")
 __all__ += ["LINEAR_ENV_ID", "DCMotorEnv", "motor_matrices", "motor_prior"]
 
-# The tabular Bayesian RL envs (issue 11): RiverSwim and DeepSea, registered with Gymnasium.
+# The tabular Bayesian RL envs: RiverSwim and DeepSea, registered with Gymnasium.
 from bnrl.envs.deepsea import DeepSeaEnv  # noqa: E402
 from bnrl.envs.riverswim import RiverSwimEnv  # noqa: E402
 

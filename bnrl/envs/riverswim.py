@@ -25,7 +25,7 @@ LEFT, RIGHT = 0, 1
 
 
 def riverswim_mdp(n_states: int = 6, horizon: int = 20) -> TabularMDP:
-    """The true RiverSwim MDP (issue 11 / Osband et al. 2013 Fig. 2).
+    """The true RiverSwim MDP (Osband et al. 2013 Fig. 2).
 
     "Right" in the interior moves right w.p. 0.35, stays w.p. 0.6 and slips left w.p. 0.05; in the leftmost
     state it moves right w.p. 0.6 and stays w.p. 0.4; in the rightmost it stays w.p. 0.6 and slips left w.p.

@@ -1,4 +1,4 @@
-"""The beliefs benchmark (issue 14): does feeding the network's posterior to the policy pay on hidden factors?
+"""The beliefs benchmark: does feeding the network's posterior to the policy pay on hidden factors?
 
 Every episode each agent's mirror-fault probability is drawn anew from a prior (:mod:`bnrl.envs.hidden`).
 Variants, with the same training budget (``episodes``) and seeds, on spread:

@@ -1,5 +1,5 @@
 """Spread at other team sizes, over several seeds: entity ATMA trained at N = 3 and run at N = 4, 5, 6 without
-retraining, beside entity and agent-level ATMA trained at that N and beside a random policy (issue 13).
+retraining, beside entity and agent-level ATMA trained at that N and beside a random policy.
 
 :func:`bnrl.experiments.marl.transfer_table` makes that table for one seed (the grid trains its transfer sizes
 for its first seed only), so :func:`run_transfer` trains every seed's runs in one grid (``out/seed<S>/runs``,

@@ -96,7 +96,7 @@ def structure_cell(cell: dict) -> dict:
 
 
 def order_restart_cell(cell: dict) -> dict:
-    """The peer of the RL search at scale (issue 15, part 5): order search from random orders, restarted for
+    """The peer of the RL search at scale: order search from random orders, restarted for
     ``cell["budget_s"]`` seconds (the RLSS_P time on the same dataset), under the RL methods' score, then
     RLSS_P's own Sec 4.2 pruning (0.3 cut, greedy removal), so that only the search differs.
     ``shd_search`` is the climbs' best DAG before that pruning."""
@@ -238,7 +238,7 @@ def plot_shd_boxes(frame: pd.DataFrame, title: str = "SHD", ax=None):
 
 
 def orient_cell(cell: dict) -> dict:
-    """Issue 4's check beyond RLSS: :func:`~bnrl.structure.arcs.optimise_arcs` on a baseline's DAG, under
+    """The arc-optimisation check beyond RLSS: :func:`~bnrl.structure.arcs.optimise_arcs` on a baseline's DAG, under
     both readings (``guarded`` and ``paper``); SHD before and after. CPDAG outputs (PC, GES) are skipped."""
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}  # as structure_cell: d, n, edge_prob
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)

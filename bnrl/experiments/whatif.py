@@ -1,4 +1,4 @@
-"""Calibration of linear-Gaussian what-if answers against the true network (issue 12, continuous data).
+"""Calibration of linear-Gaussian what-if answers against the true network (continuous data).
 
 One cell of :func:`whatif_cell` draws a random linear-Gaussian SEM (:func:`bnrl.data.synthetic.make_benchmark`,
 unit noise, zero intercepts), samples ``n`` rows, fits :class:`~bnrl.models.lgbn.LinearGaussianPosterior` on

@@ -1,4 +1,4 @@
-"""The structure-update benchmark of Sec 3.4 (issue 14): one cell, the grid, and its summaries.
+"""The structure-update benchmark of Sec 3.4: one cell, the grid, and its summaries.
 
 ``wiring_cell({"controller", "seed", "wiring", "episodes", ...})`` runs :func:`bnrl.control.coupled.run_coupled`
 and keeps its per-episode SHD and return curves (as JSON text, so the cell stays one row).

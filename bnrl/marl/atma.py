@@ -54,7 +54,7 @@ separates the schedule's share of the gain from the attention's.
 
 Episodes are collected ``num_envs`` at a time, with MADDPG's semantics (see :mod:`bnrl.marl.maddpg`).
 
-Beliefs (Sec 3.4 Steps 5 and 8, issue 14): with ``hidden_prior`` set, each agent's fault probability is drawn
+Beliefs (Sec 3.4 Steps 5 and 8): with ``hidden_prior`` set, each agent's fault probability is drawn
 anew every episode (:mod:`bnrl.envs.hidden`), and ``beliefs="posterior"`` appends agent j's belief vector
 ``b_j`` (the exact posterior's mean and sd of its fault probability given the episode so far,
 :mod:`bnrl.envs.beliefs`) to its observation. Each agent's token in the attention is then ``[o_j, b_j]``:

@@ -440,7 +440,7 @@ class ParallelEpisodes:
     Why the updates stay tied to transitions, not to steps of the batched env (as Stable-Baselines3's
     ``train_freq`` is): fewer updates per transition learnt less per episode (ATMA on spread with
     ``update_every`` 4x longer ended lower on every seed tried, whether each update drew 256 transitions or
-    512; the numbers are in issue 13's report). On CPU the updates' arithmetic, not Python, dominates at
+    512; runs of 2026-12-16, not shipped). On CPU the updates' arithmetic, not Python, dominates at
     these batch sizes, so fewer but larger updates save little time either. To trade returns for time,
     raise ``update_every`` explicitly.
     """

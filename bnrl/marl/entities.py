@@ -2,7 +2,8 @@
 other agent), so that one attention network runs at any team size (ATMA's ``attention="entity"``).
 
 The flat observation layouts are mpe2's (:mod:`bnrl.envs.mpe`, :meth:`bnrl.envs.batched.BatchedMPE.observe`),
-with ``L`` landmarks and the belief vector ``b_i`` (``belief_size`` numbers, issue 14) appended when present:
+with ``L`` landmarks and the belief vector ``b_i`` (``belief_size`` numbers, :mod:`bnrl.envs.beliefs`) appended
+when present:
 
 * spread: ``[vel, pos, landmark_k - pos (k < L = N), agent_j - pos (j != i, ascending), comm_j (j != i), b_i]``;
 * line: ``[vel, pos, landmark_0 - pos, landmark_1 - pos, b_i]``;

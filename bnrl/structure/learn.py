@@ -21,7 +21,7 @@ RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
 _RL_DEFAULTS = {"rlss_hc": {"prune_moves": "hill_climb"}}
 METHODS = (*RL_METHODS, *BASELINES)
-#: ``bnrl learn``'s score for the RL methods on a continuous table. Decision (issue 15, measured by
+#: ``bnrl learn``'s score for the RL methods on a continuous table. Decision (2026-12-16, measured by
 #: ``bnrl bench structure --methods rlss_p --scores bic,nongauss``): same SHD as eq. 11 on Gaussian data, lower on
 #: non-Gaussian data, no slower; and where its residuals look Gaussian it is eq. 11 (bnrl.nongaussian_scores).
 DEFAULT_LEARN_SCORE = "nongauss"

@@ -293,7 +293,8 @@ def order_search_equal(start, score, restarts: int = 20, kick: int = 3, seed: in
 
 def random_restart_order_search(score, time_budget_s: float, seed: int = 0) -> tuple[nx.DiGraph, int]:
     """Order search from uniformly random orders, restarted until ``time_budget_s`` seconds have passed (at
-    least one climb runs): the peer that the RL search must beat at the same wall time (issue 15, part 5).
+    least one climb runs): the peer that the RL search must beat at the same wall time
+    (``benchmarks/bench_scaling.py``).
 
     Each climb is :func:`order_search` (``order_search_equal`` for an equal-variance BIC) with no kicks.
     Returns the best DAG by ``score`` and the number of climbs that finished.

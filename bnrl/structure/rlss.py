@@ -219,7 +219,7 @@ class RLSSConfig:
     order, :mod:`bnrl.structure.ordering`; it replaces the cut; under ``bic_equal``, which is not a sum over
     nodes, majorise-minimise rounds of it, :func:`~bnrl.structure.ordering.order_search_equal`). ``"auto"``
     (default): ``"order"``, for every score: arc moves stall on score plateaus, and with the early-stopped
-    default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (issue 15); after an
+    default search ``"remove_restore"`` left ``bic_equal`` fits far above the optimum (2026-12-16); after an
     order search (``search``) ``"remove"``, Sec 4.2's cut: the order is already searched and climbed
     (``order_polish``), and the 20 restarts' climbs over orders at d = 100 cost many minutes."""
     order_restarts: int = 20
@@ -229,7 +229,7 @@ class RLSSConfig:
     ``"orders"`` (topological orders, CORL-style, :mod:`bnrl.structure.rlss_orders`; scores ``bic_equal`` and
     ``nongauss`` only) or ``"auto"`` (default): orders from ``orders_from_d`` variables on when the score allows
     them, else graphs. Reading: at d >= 20 the graph policy's samples are almost never acyclic, so its reward is
-    mostly penalty (issue 15, part 5; ``benchmarks/bench_scaling.py --search graphs|orders`` measures both)."""
+    mostly penalty (``benchmarks/bench_scaling.py --search graphs|orders`` measures both, 2026-12-16)."""
     orders_from_d: int = 20
     """``search="auto"``: the least number of variables searched over orders. Reading: below it the graph
     search reaches the exact optimum (d = 12, ``bench_rlss.py``); at d = 20 it did not, and the order search

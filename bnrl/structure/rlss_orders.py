@@ -1,4 +1,4 @@
-"""RLSS over topological orders (issue 15, part 5): Sec 3.1's actor-critic search with an ORDER as the action.
+"""RLSS over topological orders: Sec 3.1's actor-critic search with an ORDER as the action.
 
 Why: at d = 50-100 the graph-space search of :mod:`bnrl.structure.rlss` samples ``d (d - 1)`` Bernoulli
 edges per graph, almost none of them acyclic, and eq. 13's penalties then dominate the reward. CORL (Wang et
