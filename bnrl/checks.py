@@ -30,7 +30,7 @@ from numbers import Integral, Real
 
 from bnrl.errors import ConfigError
 
-__all__ = ["check_bool", "check_choice", "check_int", "check_number", "check_probability"]
+__all__ = ["case_hint", "check_bool", "check_choice", "check_int", "check_number", "check_probability"]
 
 
 def _fail(name: str, value, what: str, optional: bool, hint: str):
@@ -115,3 +115,10 @@ def check_choice(name: str, value, choices: Iterable, hint: str = ""):
         listed = ", ".join(map(repr, choices))
         raise ConfigError(f"{name}={value!r} is not supported; use one of {listed}" + (f"; {hint}" if hint else ""))
     return value
+
+
+def case_hint(value, states) -> str:
+    """``" (did you mean 'TRUE'?)"`` when ``value`` differs from one of ``states`` only in case, else ``""``."""
+    text = str(value).strip().casefold()
+    near = [s for s in states if str(s).casefold() == text and str(s) != str(value)]
+    return f" (did you mean {near[0]!r}? states are matched as the table spells them)" if near else ""

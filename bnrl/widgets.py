@@ -14,7 +14,7 @@ import ipywidgets as w
 import matplotlib.pyplot as plt
 
 from bnrl.errors import BnrlError
-from bnrl.plots import plot_interval_answer
+from bnrl.plots import plot_answer_draws, plot_interval_answer
 
 ANY = "(any)"
 
@@ -194,8 +194,6 @@ class GaussianWhatIfPanel:
                               f"<td>{a['mean']:.3f}</td><td>{a['sd']:.3f}</td>"
                               f"<td>[{a['lower']:.3f}, {a['upper']:.3f}]</td></tr></table>")
         if self.plot:
-            from bnrl.plots import plot_answer_draws
-
             draws = self.posterior.answer_draws(target, evidence=evidence, do=do, threshold=threshold,
                                                 samples=self.samples, seed=self.seed)
             _draw(self.figure, lambda ax: plot_answer_draws(draws.numpy(), a, ax=ax, title=title))

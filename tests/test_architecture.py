@@ -48,11 +48,7 @@ LAYER_OF = {unit: i for i, (_, units) in enumerate(LAYERS) for unit in units}
 #: Violations that remain, as (importing file, imported module) -> why. Each runs through code another
 #: change is editing now; each entry must still happen (the test fails once it is gone, so the list cannot
 #: go stale), and nothing outside this list may break the contract.
-KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
-    # inference sits below models (models answer queries through it), but the state check of a query borrows
-    # the case hint of the CPT skeleton; the query code is being rewritten, so case_hint moves below both then.
-    ("bnrl/inference/exact.py", "bnrl.models.cpt_structure"): "upward (inference -> models) for case_hint",
-}
+KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {}
 
 #: Third-party packages whose import a function-local bnrl import may defer.
 HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "causallearn", "lingam", "dagma",
@@ -66,12 +62,8 @@ HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "
 LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
     "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
     "bnrl/whatif.py": "the what-if pipeline is being reworked with the data readers",
-    "bnrl/data/discrete.py": "the table readers are being reworked",
-    "bnrl/inference/exact.py": "the query code is being reworked",
-    "bnrl/models/cpt.py": "the CPT posterior is being reworked with the queries",
     "bnrl/models/posterior_file.py": "the stored-posterior query is being reworked with the queries",
     "bnrl/structure/discrete.py": "the discrete learner is being reworked with the data readers",
-    "bnrl/widgets.py": "the panels are being reworked with the what-if pipeline",
 }
 
 

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl.checks import check_int
+from bnrl.data.loading import _validate, read_cells
 from bnrl.errors import (
     ConfigError,
     DataError,
@@ -317,8 +318,6 @@ def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MA
     the validated float frame of :func:`bnrl.data.validate_frame`). ``data_type`` forces the kind
     (``"auto"``: :func:`infer_data_type`); ``na_values``: the tokens besides an empty cell that mark a
     missing cell (:func:`bnrl.data.loading.read_cells`, the reader of every entry point)."""
-    from bnrl.data.loading import _validate, read_cells
-
     if data_type not in DATA_TYPES:
         raise ConfigError(f"data_type={data_type!r} is not a data type; use one of {', '.join(DATA_TYPES)}")
     frame, source = read_cells(path, na_values=na_values)

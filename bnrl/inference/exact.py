@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from bnrl import _quiet  # noqa: F401
+from bnrl.checks import case_hint
 from bnrl.errors import ModelError, QueryError
 
 
@@ -218,8 +219,6 @@ def check_assignment(nodes, states: Mapping, targets: list, evidence: Mapping, d
     for role, assignment in (("evidence", evidence), ("intervention", do)):
         for var, state in assignment.items():
             if state not in list(states[var]):
-                from bnrl.models.cpt_structure import case_hint
-
                 raise QueryError(f"unknown state {state!r} for {role} variable {var!r}"
                                  f"{case_hint(state, states[var])}; its states are {list(states[var])}")
     both = sorted(set(evidence) & set(do))

@@ -57,6 +57,7 @@ from bnrl.errors import (
     NodeMismatchError,
 )
 from bnrl.graphs import check_dag
+from bnrl.inference.posterior import posterior_query
 from bnrl.models.cpt_structure import CPTStructure, _plain
 from bnrl.models.dirichlet import dirichlet_marginals, dirichlet_posterior
 
@@ -674,14 +675,12 @@ class CPTPosterior:
 
         See :func:`bnrl.inference.posterior_query` (columns ``point, mean, sd, lower, upper``).
         """
-        from bnrl.inference.posterior import posterior_query
-
         self._fitted()
         return posterior_query(self, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
 
     def plot_cpt(self, node: Hashable, ax=None, level: float = 0.9):
         """Draw ``node``'s CPT, prior against posterior: :func:`bnrl.plots.plot_cpt` (returns its ``Axes``)."""
-        from bnrl.plots import plot_cpt
+        from bnrl.plots import plot_cpt  # deferred: loads matplotlib
 
         return plot_cpt(self, node, ax=ax, level=level)
 

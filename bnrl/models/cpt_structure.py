@@ -17,16 +17,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import case_hint
 from bnrl.errors import DataError, ModelError, NodeMismatchError
 
-__all__ = ["CPTStructure", "case_hint"]
-
-
-def case_hint(value, states) -> str:
-    """``" (did you mean 'TRUE'?)"`` when ``value`` differs from one of ``states`` only in case, else ``""``."""
-    text = str(value).strip().casefold()
-    near = [s for s in states if str(s).casefold() == text and str(s) != str(value)]
-    return f" (did you mean {near[0]!r}? states are matched as the table spells them)" if near else ""
+__all__ = ["CPTStructure"]
 
 
 # ----------------------------------------------------------------------------------------------------------
