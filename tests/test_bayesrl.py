@@ -269,12 +269,18 @@ def test_hierarchical_psrl_continues_its_nuts_chain_with_an_arviz_summary():
     import torch
 
     from bnrl.bayesrl.psrl import PSRL
+    from bnrl.models.diagnostics import ConvergenceWarning
     from bnrl.models.river_prior import RiverPriorConfig, arviz_summary, river_dynamics
 
     torch.set_num_threads(1)
     config = dict(num_samples=30, warmup_steps=50, first_fit=20, refit_num_samples=8)
     dyn = river_dynamics(6, 2, RiverPriorConfig(**config), seed=0)
-    _play(PSRL(6, 2, 20, seed=0, dynamics=dyn), 4)
+    with pytest.warns(ConvergenceWarning, match="PSRL's MCMC posterior, fit at 20 transitions") as caught:
+        _play(PSRL(6, 2, 20, seed=0, dynamics=dyn), 4)  # 30 draws: far below 100 effective ones
+    assert sum(issubclass(w.category, ConvergenceWarning) for w in caught) == 1  # once per posterior
+    per = dyn.diagnostics(per_parameter=True)
+    assert list(per.columns) == ["transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences", "draws"]
+    assert set(per["transitions"]) == {20, 40} and (per["divergences"] >= 0).all()
     assert [f["transitions"] for f in dyn.fits_] == [20, 40]  # refits when the data doubled (60 < 80)
     # the refit continued the first chain: no new warm-up, the first fit's adapted mass matrix, its own draws
     assert dyn.last_mcmc_.warmup_steps == 0

@@ -59,6 +59,7 @@ from bnrl.errors import (
 from bnrl.graphs import check_dag
 from bnrl.inference.posterior import posterior_query
 from bnrl.models.cpt_structure import CPTStructure, _plain
+from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
 from bnrl.models.dirichlet import dirichlet_marginals, dirichlet_posterior
 
 __all__ = [
@@ -235,6 +236,9 @@ class CPTPosterior:
         missing data). None after ``"nuts"``.
     samples_ : dict of numpy.ndarray or None
         NUTS draws, ``(num_samples, n_cols, card)`` per node; None otherwise.
+    diagnostics_ : pandas.DataFrame or None
+        After ``"nuts"``: split R-hat, bulk and tail ESS and divergences per parameter
+        (:func:`bnrl.models.diagnostics.fit_diagnostics`); a fit past the thresholds also warned.
     counts_ : dict of numpy.ndarray
         Counts of each (parent configuration, state) over the rows where the node and its parents are observed.
     method_ : str
@@ -271,6 +275,7 @@ class CPTPosterior:
         self.alpha_: dict[Hashable, np.ndarray] | None = None
         self.alpha_post_: dict[Hashable, np.ndarray] | None = None
         self.samples_: dict[Hashable, np.ndarray] | None = None
+        self.diagnostics_: pd.DataFrame | None = None
         self.counts_: dict[Hashable, np.ndarray] | None = None
         self.method_: str | None = None
         self.losses_: list[float] = []
@@ -475,7 +480,7 @@ class CPTPosterior:
 
         self.structure_, self.alpha_ = structure, alpha
         self.counts_ = _family_counts(structure, codes)
-        self.alpha_post_, self.samples_, self.losses_ = None, None, []
+        self.alpha_post_, self.samples_, self.losses_, self.diagnostics_ = None, None, [], None
         self.n_rows_, self.n_missing_ = len(frame), n_missing
         pyro.set_rng_seed(int(seed))
         if method == "conjugate":
@@ -536,6 +541,8 @@ class CPTPosterior:
             mcmc.run(codes, s, _tensors(self.alpha_))
         draws = mcmc.get_samples()
         self.samples_ = {v: draws[f"theta_{v}"].detach().cpu().numpy().astype(float) for v in s.nodes}
+        self.diagnostics_ = mcmc_diagnostics(mcmc)
+        warn_unconverged(self.diagnostics_, "CPTPosterior.fit(method='nuts')")
 
     # --- reading the posterior -----------------------------------------------------------------------------
     def _fitted(self) -> CPTStructure:

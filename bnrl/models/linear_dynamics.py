@@ -33,6 +33,7 @@ import scipy.stats
 import torch
 
 from bnrl.errors import ConfigError, DataError
+from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
 from bnrl.models.nig import NIG
 
 __all__ = ["LinearGaussianDynamics", "fit_nuts", "linear_dynamics_model", "plot_rollout_bands",
@@ -266,6 +267,7 @@ def fit_nuts(dynamics: LinearGaussianDynamics, states, controls, next_states, nu
                 warmup_steps=num_samples if warmup_steps is None else _dim("warmup_steps", warmup_steps),
                 num_chains=_dim("num_chains", num_chains), disable_progbar=not progress)
     mcmc.run(x, u, y, prior=dynamics.prior_)
+    warn_unconverged(mcmc_diagnostics(mcmc), "linear dynamics fit_nuts")
     return mcmc
 
 

@@ -46,6 +46,7 @@ from pyro.infer import MCMC, NUTS
 from scipy.special import digamma, gammaln
 
 from bnrl.errors import ConfigError
+from bnrl.models.diagnostics import count_divergences, fit_diagnostics, warn_unconverged
 from bnrl.models.dirichlet import sample_dirichlet
 from bnrl.models.dynamics import TabularPosterior, TabularPrior
 
@@ -349,6 +350,7 @@ class MCMCDynamics:
         self.searched_at = 0  # transitions when the step size was last tuned
         self.fits_: list[dict] = []
         self.last_mcmc_ = None
+        self.warned_ = False
 
     def update_one(self, s: int, a: int, r: float, s_next: int) -> None:
         self.data.update_one(s, a, r, s_next)
@@ -386,24 +388,38 @@ class MCMCDynamics:
         self.draws = {k: v.detach().cpu().numpy()[burn:] for k, v in mcmc.get_samples().items()}
         self.fitted_at = int(self.data.n_.sum())
         self.episodes_since_fit = 0
-        self.fits_.append({"transitions": self.fitted_at, "seconds": time.perf_counter() - start,
-                           "step_size": self.chain_["step_size"], "draws": self.draws})
+        seconds = time.perf_counter() - start
+        diag = fit_diagnostics(self.draws, divergences=count_divergences(mcmc))
+        self.fits_.append({"transitions": self.fitted_at, "seconds": seconds, "step_size": self.chain_["step_size"],
+                           "draws": self.draws, "diagnostics": diag})
         self.last_mcmc_ = mcmc
+        # one warning per posterior, at its first fit past the thresholds; diagnostics() lists every fit
+        if not self.warned_ and len(diag) and diag["draws"].iloc[0] >= 8:
+            self.warned_ = warn_unconverged(diag, f"PSRL's MCMC posterior, fit at {self.fitted_at} transitions "
+                                                  "(every fit: MCMCDynamics.diagnostics())")
 
-    def diagnostics(self) -> pd.DataFrame:
-        """One row per fit: ``transitions, seconds, draws, max_r_hat, min_ess_bulk`` (ArviZ, split R-hat; NaN for
-        a fit of fewer than 8 draws). Computed on demand from the kept draws: ArviZ's summary costs more than a
-        continued fit itself.
+    def diagnostics(self, per_parameter: bool = False) -> pd.DataFrame:
+        """One row per fit: ``transitions, seconds, draws, max_r_hat, min_ess_bulk, min_ess_tail, divergences``
+        (ArviZ, split R-hat of the kept draws; NaN for a fit of fewer than 8 draws, too few to split). With
+        ``per_parameter``: one row per fit and parameter, ``transitions, parameter, rhat, ess_bulk, ess_tail,
+        divergences, draws`` (:func:`bnrl.models.diagnostics.fit_diagnostics`), recorded at each fit.
         """
+        if per_parameter:
+            parts = [f["diagnostics"].assign(transitions=f["transitions"]) for f in self.fits_]
+            cols = ["transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences", "draws"]
+            return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
         rows = []
         for fit in self.fits_:
+            diag = fit["diagnostics"]
             n = len(next(iter(fit["draws"].values())))
-            r_hat = ess = float("nan")  # ArviZ needs 4 draws per half-chain
-            if n >= 8:
-                r_hat, ess = split_diagnostics(fit["draws"])
+            enough = n >= 8  # ArviZ needs 4 draws per half-chain
             rows.append({"transitions": fit["transitions"], "seconds": fit["seconds"], "draws": n,
-                         "max_r_hat": r_hat, "min_ess_bulk": ess})
-        return pd.DataFrame(rows, columns=["transitions", "seconds", "draws", "max_r_hat", "min_ess_bulk"])
+                         "max_r_hat": float(diag["rhat"].max()) if enough else float("nan"),
+                         "min_ess_bulk": float(diag["ess_bulk"].min()) if enough else float("nan"),
+                         "min_ess_tail": float(diag["ess_tail"].min()) if enough else float("nan"),
+                         "divergences": int(diag["divergences"].iloc[0]) if len(diag) else 0})
+        return pd.DataFrame(rows, columns=["transitions", "seconds", "draws", "max_r_hat", "min_ess_bulk",
+                                           "min_ess_tail", "divergences"])
 
     def sample_mdp(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """One MDP for this episode: refit if due, then a random draw of the last fit through ``draw_mdp``."""
@@ -421,31 +437,21 @@ class MCMCDynamics:
         state["last_mcmc_"] = None
         return state
 
+    def __setstate__(self, state):  # checkpoints written before the diagnostics were recorded at each fit
+        state.setdefault("warned_", False)
+        for fit in state.get("fits_", []):
+            if "diagnostics" not in fit:
+                fit["diagnostics"] = fit_diagnostics(fit["draws"])
+        self.__dict__.update(state)
+
 
 def split_diagnostics(draws: dict) -> tuple[float, float]:
-    """``(max R-hat, min bulk ESS)`` over every scalar of one chain's draws ``{site: [n, ...]}`` (ArviZ).
-
-    The chain is split in halves as two chains (so ArviZ's rank-normalised split R-hat is defined): the same
-    numbers as :func:`arviz_summary`'s ``r_hat`` and ``ess_bulk`` columns, at a fraction of its cost.
-    """
-    import arviz as az
-
-    r_hats, esss = [], []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for v in draws.values():
-            v = np.asarray(v)
-            half = len(v) // 2
-            flat = v.reshape(len(v), -1)
-            for j in range(flat.shape[1]):
-                if np.ptp(flat[:2 * half, j]) == 0:  # a scalar that never moved: a stuck chain
-                    r_hats.append(np.inf)
-                    esss.append(0.0)
-                    continue
-                x = np.stack([flat[:half, j], flat[half:2 * half, j]])
-                r_hats.append(float(az.rhat(x)))
-                esss.append(float(az.ess(x, method="bulk")))
-    return float(np.max(r_hats)), float(np.min(esss))
+    """``(max R-hat, min bulk ESS)`` over every scalar of one chain's draws ``{site: [n, ...]}``: the chain
+    split in halves (:func:`bnrl.models.diagnostics.fit_diagnostics`), the same numbers as
+    :func:`arviz_summary`'s ``r_hat`` and ``ess_bulk`` columns at a fraction of its cost. A scalar that never
+    moved (a stuck chain) gives ``(inf, 0)``."""
+    diag = fit_diagnostics(draws)
+    return float(diag["rhat"].max()), float(diag["ess_bulk"].min())
 
 
 def _summary_of_draws(draws: dict) -> pd.DataFrame:
