@@ -63,7 +63,6 @@ LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
     "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
     "bnrl/whatif.py": "the what-if pipeline is being reworked with the data readers",
     "bnrl/models/posterior_file.py": "the stored-posterior query is being reworked with the queries",
-    "bnrl/structure/discrete.py": "the discrete learner is being reworked with the data readers",
 }
 
 

@@ -37,6 +37,7 @@ import networkx as nx
 
 from bnrl.checks import check_probability
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
+from bnrl.discrete_scores import discrete_score
 from bnrl.errors import ConfigError, GraphError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.baselines import (
@@ -45,6 +46,10 @@ from bnrl.structure.baselines import (
     general_graph_to_digraph,
     random_orders,
 )
+from bnrl.structure.exact import exact_search
+from bnrl.structure.ordering import order_search_result
+from bnrl.structure.rlss import RLSS
+from bnrl.structure.tabu import tabu_search
 
 __all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "cpdag_to_dag", "learn_discrete"]
 
@@ -133,8 +138,6 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
     """
     from tqdm.auto import tqdm
 
-    from bnrl.discrete_scores import discrete_score
-
     if method not in DISCRETE_METHODS:
         raise ConfigError(f"unknown discrete method {method!r}; choose one of {', '.join(DISCRETE_METHODS)}")
     if score in _CONTINUOUS_SCORES:  # a known score of the other data type: say why it does not apply
@@ -163,9 +166,6 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
     t0 = time.perf_counter()
     is_cpdag = False
     try:
-        from bnrl.structure.ordering import order_search_result
-        from bnrl.structure.tabu import tabu_search
-
         bar.set_postfix_str(stages[0])
         if method in ("tabu_obs", "tabu", "hc"):
             tb = tabu_search(scorer, patience=0 if method == "hc" else 30)
@@ -180,14 +180,10 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
             graph = order_search_result(start, scorer, restarts=restarts, seed=seed).graph
             params["start_order"] = list(start)
         elif method == "exact":
-            from bnrl.structure.exact import exact_search
-
             res = exact_search(scorer, max_parents=max_parents)
             graph = res.graph
             params["certificate"] = res.score
         elif method in ("rlss", "rlss_p"):
-            from bnrl.structure.rlss import RLSS
-
             opts = {k: v for k, v in {"time_budget_s": time_budget_s, "n_iterations": n_iterations}.items()
                     if v is not None}
             model = RLSS(score="discrete_bic" if score == "bic" else "bdeu",
