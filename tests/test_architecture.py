@@ -62,7 +62,6 @@ HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "
 LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
     "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
     "bnrl/whatif.py": "the what-if pipeline is being reworked with the data readers",
-    "bnrl/models/posterior_file.py": "the stored-posterior query is being reworked with the queries",
 }
 
 

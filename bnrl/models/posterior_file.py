@@ -33,6 +33,9 @@ import pandas as pd
 
 from bnrl.checks import check_int, check_number, check_probability
 from bnrl.errors import ModelError
+from bnrl.inference.batched import batched_query, relevant_nodes
+from bnrl.inference.exact import as_targets, check_assignment
+from bnrl.inference.posterior import answer_frame
 from bnrl.io import atomic_write_text
 from bnrl.models.cpt_structure import CPTStructure
 
@@ -176,10 +179,6 @@ class DirichletNetwork:
         The frame of :func:`bnrl.inference.posterior_query`: indexed by the target's states, columns ``point``
         (the exact answer on the posterior-mean CPTs), ``mean``, ``sd``, ``lower``, ``upper``.
         """
-        from bnrl.inference.batched import batched_query, relevant_nodes
-        from bnrl.inference.exact import as_targets, check_assignment
-        from bnrl.inference.posterior import answer_frame
-
         check_int("samples", samples, minimum=1, hint="e.g. 1000")
         check_probability("level", level, strict=True, hint="e.g. 0.9")
         check_number("seed", seed)
