@@ -34,6 +34,8 @@ from bnrl.config import quick_mode, scaled
 from bnrl.envs.deepsea import solve_episode
 from bnrl.envs.riverswim import RiverSwimEnv
 from bnrl.experiments.bayesrl import posterior_snapshots, regret_curves, run_bayesrl
+from bnrl.models.calibration import SBC_CASES, plot_ecdf_difference, sbc_ranks, sbc_test
+from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
 from bnrl.models.dynamics_plots import (
     plot_hyperparameters,
     plot_regret_curves,
@@ -141,6 +143,8 @@ args = (torch.as_tensor(move_counts(data.counts_)[1:-1]), RiverPriorConfig().poo
 mcmc = fit_nuts(river_model, args, num_samples=scaled(400, 60), warmup_steps=scaled(300, 60), seed=0,
                 potential=river_potential)
 display(arviz_summary(mcmc)[["mean", "sd", "hdi_3%", "hdi_97%", "ess_bulk", "r_hat"]].round(3))
+# every NUTS fit is judged against Vehtari et al.'s thresholds; one past them warns, naming its numbers
+warn_unconverged(mcmc_diagnostics(mcmc), "the river prior's NUTS fit above")
 rng = np.random.default_rng(0)
 n_prior = 4000
 prior = {"kappa": np.exp(args[1] + args[2] * rng.standard_normal((n_prior, 2))),
@@ -183,3 +187,26 @@ ax.set_ylabel("running share of bad episodes")
 ax.set_title(f"DeepSea N = {size}")
 ax.legend(fontsize=7)
 plt.show()
+
+# %% [markdown]
+# ## Are these posteriors calibrated?
+#
+# A posterior routine is calibrated when the rank of a parameter drawn from the prior, among posterior draws
+# given data simulated from it, is uniform (simulation-based calibration, Talts et al. 2018). A wrong update
+# bends the rank distribution: an over-confident posterior piles ranks at both ends, a biased one tilts them.
+# The plots are Säilynoja et al.'s ECDF difference: the rank ECDF minus the uniform, inside a band that holds
+# a whole uniform ECDF with probability 0.95. `bnrl bench calibration` runs every model of the library with
+# 200 replications; here, two of them with fewer.
+
+# %%
+reps = scaled(200, 30)
+fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+for ax, name in zip(axes, ["tabular_dynamics", "linear_q"], strict=True):
+    ranks = sbc_ranks(SBC_CASES[name](), reps, draws=99, seed=0)
+    result = sbc_test(ranks)
+    plot_ecdf_difference(ranks, ax=ax)
+    print(f"{name}: smallest p-value {result['pvalue'].min():.3f} over {len(result)} parameters "
+          f"(passes at the Bonferroni threshold {result['threshold'].iloc[0]:.4f}: {bool(result['passed'].all())})")
+plt.tight_layout()
+plt.show()
+
