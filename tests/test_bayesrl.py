@@ -279,7 +279,8 @@ def test_hierarchical_psrl_continues_its_nuts_chain_with_an_arviz_summary():
         _play(PSRL(6, 2, 20, seed=0, dynamics=dyn), 4)  # 30 draws: far below 100 effective ones
     assert sum(issubclass(w.category, ConvergenceWarning) for w in caught) == 1  # once per posterior
     per = dyn.diagnostics(per_parameter=True)
-    assert list(per.columns) == ["transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences", "draws"]
+    assert list(per.columns) == ["episode", "transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences",
+                                 "draws"]
     assert set(per["transitions"]) == {20, 40} and (per["divergences"] >= 0).all()
     assert [f["transitions"] for f in dyn.fits_] == [20, 40]  # refits when the data doubled (60 < 80)
     # the refit continued the first chain: no new warm-up, the first fit's adapted mass matrix, its own draws

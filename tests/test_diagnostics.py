@@ -53,3 +53,19 @@ def test_cpt_nuts_fit_records_its_diagnostics_and_warns_when_short():
     assert len(diag) == 2 + 4  # theta_a (1 x 2) and theta_b (2 x 2), one row per scalar
     assert (diag["draws"] == 30).all()
     assert CPTPosterior(nx.DiGraph([("a", "b")])).fit(df, method="conjugate").diagnostics_ is None
+
+
+def test_bayesrl_psrl_hier_writes_every_fit_s_diagnostics(tmp_path):
+    from bnrl.cli import run_cli
+
+    code, _, stderr = run_cli("bayesrl", "--env", "riverswim", "--agent", "psrl_hier", "--episodes", "8",
+                              "--seed", "0", "--out", str(tmp_path), "--no-progress")
+    assert code == 0, stderr
+    diag = pd.read_csv(tmp_path / "diagnostics.csv")
+    assert list(diag.columns[:5]) == ["episode", "transitions", "parameter", "rhat", "ess_bulk"]
+    assert "divergences" in diag.columns and len(diag) > 0
+    assert diag["episode"].between(1, 8).all() and diag["parameter"].str.startswith(("kappa", "phi")).all()
+    assert "warning:" in stderr and "has not converged" in stderr  # the CLI prints the warning as one line
+    code, _, _ = run_cli("bayesrl", "--env", "riverswim", "--agent", "psrl", "--episodes", "3", "--out",
+                         str(tmp_path / "indep"), "--no-progress")
+    assert code == 0 and not (tmp_path / "indep" / "diagnostics.csv").exists()  # no MCMC, no diagnostics

@@ -148,6 +148,9 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     frame = pd.DataFrame(rows)
     if out is not None:
         atomic_write_frame(frame, Path(out) / "log.csv", index=False)
+        dynamics = getattr(learner, "dynamics", None)
+        if hasattr(dynamics, "fits_"):  # an MCMC-backed posterior: every NUTS fit's convergence, per parameter
+            atomic_write_frame(dynamics.diagnostics(per_parameter=True), Path(out) / "diagnostics.csv", index=False)
     return (frame, learner) if return_agent else frame
 
 

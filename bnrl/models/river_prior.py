@@ -351,6 +351,7 @@ class MCMCDynamics:
         self.fits_: list[dict] = []
         self.last_mcmc_ = None
         self.warned_ = False
+        self.episodes_ = 0  # episodes that drew an MDP (the episode of each fit is recorded with it)
 
     def update_one(self, s: int, a: int, r: float, s_next: int) -> None:
         self.data.update_one(s, a, r, s_next)
@@ -391,7 +392,7 @@ class MCMCDynamics:
         seconds = time.perf_counter() - start
         diag = fit_diagnostics(self.draws, divergences=count_divergences(mcmc))
         self.fits_.append({"transitions": self.fitted_at, "seconds": seconds, "step_size": self.chain_["step_size"],
-                           "draws": self.draws, "diagnostics": diag})
+                           "draws": self.draws, "diagnostics": diag, "episode": self.episodes_ + 1})
         self.last_mcmc_ = mcmc
         # one warning per posterior, at its first fit past the thresholds; diagnostics() lists every fit
         if not self.warned_ and len(diag) and diag["draws"].iloc[0] >= 8:
@@ -401,12 +402,13 @@ class MCMCDynamics:
     def diagnostics(self, per_parameter: bool = False) -> pd.DataFrame:
         """One row per fit: ``transitions, seconds, draws, max_r_hat, min_ess_bulk, min_ess_tail, divergences``
         (ArviZ, split R-hat of the kept draws; NaN for a fit of fewer than 8 draws, too few to split). With
-        ``per_parameter``: one row per fit and parameter, ``transitions, parameter, rhat, ess_bulk, ess_tail,
-        divergences, draws`` (:func:`bnrl.models.diagnostics.fit_diagnostics`), recorded at each fit.
+        ``per_parameter``: one row per fit and parameter, ``episode, transitions, parameter, rhat, ess_bulk,
+        ess_tail, divergences, draws`` (``episode``: the episode whose MDP draw made the fit) (:func:`bnrl.models.diagnostics.fit_diagnostics`), recorded at each fit.
         """
         if per_parameter:
-            parts = [f["diagnostics"].assign(transitions=f["transitions"]) for f in self.fits_]
-            cols = ["transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences", "draws"]
+            parts = [f["diagnostics"].assign(episode=f.get("episode", np.nan), transitions=f["transitions"])
+                     for f in self.fits_]
+            cols = ["episode", "transitions", "parameter", "rhat", "ess_bulk", "ess_tail", "divergences", "draws"]
             return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
         rows = []
         for fit in self.fits_:
@@ -426,6 +428,7 @@ class MCMCDynamics:
         if self.refit_due():
             self.refit(int(rng.integers(2**31)))
         self.episodes_since_fit += 1
+        self.episodes_ += 1
         k = int(rng.integers(len(next(iter(self.draws.values())))))
         sites = {name: v[k] for name, v in self.draws.items()}
         P = self.draw_mdp(sites, self.data.counts_, rng)
@@ -439,6 +442,7 @@ class MCMCDynamics:
 
     def __setstate__(self, state):  # checkpoints written before the diagnostics were recorded at each fit
         state.setdefault("warned_", False)
+        state.setdefault("episodes_", 0)
         for fit in state.get("fits_", []):
             if "diagnostics" not in fit:
                 fit["diagnostics"] = fit_diagnostics(fit["draws"])
