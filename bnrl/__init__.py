@@ -1,7 +1,8 @@
 """bnrl: Bayesian networks and reinforcement learning for intelligent control under uncertainty.
 
-The library behind the notebook workbench. Each part of the paper lives in its own module; see the README's
-map from paper sections and equations to modules and notebooks.
+The library behind the notebook workbench. Each part of the paper lives in its own module; see
+``docs/library.md`` for the map from paper sections and equations to modules, and ``docs/notebooks.md`` for
+the notebooks.
 """
 
 from __future__ import annotations
