@@ -35,8 +35,13 @@ from pathlib import Path
 import networkx as nx
 import pandas as pd
 
-from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable
-from bnrl.errors import ConfigError, DataError, ModelError, QueryError
+from bnrl.additive_scores import ADDITIVE_SCORES
+from bnrl.data import read_bif
+from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete, load_typed_table
+from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
+from bnrl.graphs import to_digraph
+from bnrl.inference import posterior_query, query
+from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "compare_graphs", "draw_comparison", "fit_model", "learn_table",
            "load_model", "model_kind", "parse_assignments", "query_batch", "query_model", "read_table",
@@ -69,7 +74,7 @@ def to_dag(graph: nx.DiGraph) -> nx.DiGraph:
     """The graph itself if it is a DAG; a CPDAG (undirected edges as both arcs) becomes one of its DAGs."""
     if nx.is_directed_acyclic_graph(graph):
         return graph
-    from bnrl.structure.discrete import cpdag_to_dag
+    from bnrl.structure.discrete import cpdag_to_dag  # deferred: loads scipy, torch
 
     return cpdag_to_dag(graph)
 
@@ -79,15 +84,14 @@ def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed
     :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame)."""
     dag = to_dag(nx.DiGraph(graph))
     if kind == "discrete":
-        from bnrl.data.discrete import encode_discrete
-        from bnrl.models.cpt import CPTPosterior
+        from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
         tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES)
         _same_nodes(dag, tab.columns)
         post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size)
         return post.fit(tab.state_frame(), method="conjugate", seed=seed, show_progress=False)
     if kind == "continuous":
-        from bnrl.models.lgbn import LinearGaussianPosterior
+        from bnrl.models.lgbn import LinearGaussianPosterior  # deferred: loads pyro, torch
 
         frame = table.data if isinstance(table, DiscreteTable) else table
         _same_nodes(dag, list(frame.columns))
@@ -96,8 +100,6 @@ def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed
 
 
 def _same_nodes(dag: nx.DiGraph, columns: list) -> None:
-    from bnrl.errors import NodeMismatchError
-
     missing = [v for v in dag.nodes if v not in set(columns)]
     extra = [c for c in columns if c not in set(dag.nodes)]
     if missing or extra:
@@ -109,14 +111,13 @@ def save_model(posterior, path) -> Path:
     """Write a fitted posterior atomically: ``.bif`` (posterior-mean CPTs) or ``.json`` (the NIG posterior)."""
     path = Path(path)
     kind = model_kind(path)
-    from bnrl.models.cpt import CPTPosterior
+    from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
     if kind == "discrete":
         if not isinstance(posterior, CPTPosterior):
             raise ConfigError(f"{path}: a .bif file holds a discrete network; this model is linear-Gaussian, "
                               "write it to a .json file")
         _write_bif(posterior.posterior_mean_model(), path)
-        from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
 
         if posterior.alpha_post_ is not None:  # the posterior travels beside the BIF (bnrl.models.posterior_file)
             DirichletNetwork.from_posterior(posterior).save(path)
@@ -160,10 +161,8 @@ def load_model(path):
     if not Path(path).is_file():
         raise ModelError(f"{path}: no such model file; check the path")
     if kind == "discrete":
-        from bnrl.data import read_bif
-
         return kind, read_bif(path)
-    from bnrl.models.lgbn import LinearGaussianPosterior
+    from bnrl.models.lgbn import LinearGaussianPosterior  # deferred: loads pyro, torch
 
     return kind, LinearGaussianPosterior.load(path)
 
@@ -214,11 +213,9 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
                 return answer, how
     kind, model = load_model(path)
     if kind == "discrete":
-        from bnrl.inference import posterior_query, query
-
         if data is None:
             return query(model, targets, evidence=evidence, do=do).to_frame(), "exact, on the network's own CPTs"
-        from bnrl.models.cpt import CPTPosterior
+        from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
         post = CPTPosterior(model, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
                                                                                     seed=seed)
@@ -230,7 +227,7 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
     post = model
     how = f"NIG posterior of {post.n_rows_} rows (from the model file)"
     if data is not None:
-        from bnrl.models.lgbn import LinearGaussianPosterior
+        from bnrl.models.lgbn import LinearGaussianPosterior  # deferred: loads pyro, torch
 
         post = LinearGaussianPosterior(**model.prior_options()).fit(model.graph_, data)
         how = f"NIG posterior refitted on {len(data)} rows"
@@ -247,8 +244,6 @@ _STORED: dict = {}  # model path -> (sidecar's mtime, DirichletNetwork): a batch
 def stored_posterior(path):
     """The :class:`~bnrl.models.posterior_file.DirichletNetwork` stored beside a ``.bif`` model, or None when
     there is none (a BIF written elsewhere: its CPTs are all there is)."""
-    from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
-
     side = sidecar_path(path)
     if not side.is_file():
         return None
@@ -274,8 +269,6 @@ def read_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STAT
     states, not booleans, missing cells or numbers); only an empty cell, or one of ``na_values`` (a list, or
     comma-separated tokens), is missing. ``kind`` is ``"discrete"`` (a :class:`DiscreteTable`) or
     ``"continuous"`` (a float frame); pass ``table`` on to :func:`learn_table` and :func:`fit_model`."""
-    from bnrl.data.discrete import load_typed_table
-
     return load_typed_table(path, data_type, max_states, na_values=na_values)
 
 
@@ -296,8 +289,7 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
     if extra:
         raise QueryError(f"the queries table has unknown column(s) {extra}; use target, evidence and do")
     if data is not None and model_kind(path) == "discrete":
-        from bnrl.inference import posterior_query
-        from bnrl.models.cpt import CPTPosterior
+        from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
         _, net = load_model(path)
         post = CPTPosterior(net, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
@@ -337,9 +329,8 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
     a continuous one (default ``"rlss_p"``). A method of the other kind is a :class:`ConfigError` naming the
     methods that fit. ``rl_options``: ``n_iterations``, ``time_budget_s``, ``checkpoint``, ``patience`` (an
     integer, or ``"off"``: no early stopping; continuous RLSS methods)."""
-    from bnrl.additive_scores import ADDITIVE_SCORES
-    from bnrl.structure.discrete import DISCRETE_METHODS, learn_discrete
-    from bnrl.structure.learn import METHODS, RL_METHODS, learn
+    from bnrl.structure.discrete import DISCRETE_METHODS, learn_discrete  # deferred: loads scipy, torch
+    from bnrl.structure.learn import METHODS, RL_METHODS, learn  # deferred: loads scipy, torch
 
     rl_options = {k: v for k, v in rl_options.items() if v is not None}
     if kind == "discrete":
@@ -387,8 +378,6 @@ def compare_graphs(est, true) -> pd.DataFrame:
     ``reversed`` (in the truth the other way; for a CPDAG's undirected edge too), ``extra`` (not in the
     truth), ``missing`` (in the truth, not learnt). Columns ``source, target, status`` (the learnt direction
     for correct / reversed / extra, the true one for missing)."""
-    from bnrl.graphs import to_digraph
-
     e, t = to_digraph(est), to_digraph(true)
     rows, seen = [], set()
     for u, v in e.edges:
@@ -417,8 +406,6 @@ def draw_comparison(est, true, axes=None, titles=("true DAG", "learnt DAG")):
     """The true DAG and the learnt one side by side in the true graph's layout; on the learnt side arcs are
     coloured by :func:`compare_graphs` (grey correct, orange reversed, red extra, blue dashed missing)."""
     import matplotlib.pyplot as plt
-
-    from bnrl.graphs import to_digraph
 
     t, e = to_digraph(true), to_digraph(est)
     if axes is None:

@@ -61,7 +61,6 @@ HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "
 #: refused, so the list only shrinks.
 LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
     "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
-    "bnrl/whatif.py": "the what-if pipeline is being reworked with the data readers",
 }
 
 
