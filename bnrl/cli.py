@@ -10,7 +10,24 @@ from pathlib import Path
 
 import typer
 
-from bnrl.errors import BnrlError, BnrlWarning, ConfigError
+import bnrl
+from bnrl.data import load_discrete_table, load_table, make_benchmark, read_bif, summarize
+from bnrl.data.discrete import load_typed_table, summarize_states
+from bnrl.errors import BnrlError, BnrlWarning, ConfigError, NonNumericColumnError
+from bnrl.graphs import check_dag, is_dag, read_graph, structure_metrics, write_graph
+from bnrl.io import atomic_write_frame
+from bnrl.models.posterior_file import sidecar_path
+from bnrl.scores import BICScore
+from bnrl.whatif import (
+    _check_kind,
+    fit_model,
+    learn_table,
+    model_kind,
+    parse_assignments,
+    query_batch,
+    query_model,
+    save_model,
+)
 
 app = typer.Typer(help="bnrl: Bayesian networks and reinforcement learning workbench.",
                   no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
@@ -54,9 +71,6 @@ def data_generate(
                                                "default: beside the data as NAME_W.csv."),
 ) -> None:
     """Sample the paper's linear-SEM benchmark (Sec 4.2) and write the data and its true DAG."""
-    from bnrl.data import make_benchmark
-    from bnrl.io import atomic_write_frame
-
     ds = make_benchmark(d=d, n=n, edge_prob=edge_prob, noise=noise.value, seed=seed)
     atomic_write_frame(ds.data, out, index=False)
     stem = out.name.removesuffix(".gz").rsplit(".", 1)[0]
@@ -79,11 +93,7 @@ def data_inspect(
 ) -> None:
     """Validate a user's table and summarise each column (moments and a Gaussianity test; for a discrete table
     its states as the table spells them)."""
-    from bnrl.data import load_table, summarize
-
     if data_type != DataType.continuous:
-        from bnrl.data.discrete import load_typed_table, summarize_states
-
         kind, table = load_typed_table(file, data_type.value, max_states, na_values=na_values)
         if kind == "discrete":
             summary = summarize_states(table)
@@ -95,7 +105,6 @@ def data_inspect(
             typer.echo(f"{file}: {len(table.codes)} rows x {len(table.columns)} columns, discrete (states as written)")
             typer.echo(summary.to_string(float_format=lambda v: f"{v:.3g}"))
             return
-    from bnrl.errors import NonNumericColumnError
 
     try:
         df = load_table(file, on_invalid=on_invalid.value, na_values=na_values)
@@ -181,13 +190,9 @@ def query_cmd(
     """P(target | evidence, do(...)) on a .bif network (with its stored posterior or --data: with credible
     intervals), or the mean E(target | evidence, do(...)) on a linear-Gaussian .json model, with point, mean, sd,
     lower, upper."""
-    from bnrl.whatif import model_kind, parse_assignments, query_batch, query_model
-
     kind = model_kind(model)
     table = None
     if data is not None:
-        from bnrl.data import load_discrete_table
-
         table = load_discrete_table(data, na_values=na_values) if kind == "discrete" else \
             _continuous_table(data, na_values)
     options = dict(data=table, samples=samples, level=level, equivalent_sample_size=ess, threshold=threshold,
@@ -196,7 +201,6 @@ def query_cmd(
         if target or evidence or do:
             raise ConfigError("--batch takes its targets, evidence and interventions from the file; drop "
                               "--target, --evidence and --do")
-        from bnrl.data import load_discrete_table
 
         answers = query_batch(model, load_discrete_table(batch), **options)
         typer.echo(answers.to_json(orient="records", indent=2) if as_json else
@@ -221,8 +225,6 @@ def query_cmd(
 
 def _continuous_table(path: Path, na_values: str | None = None):
     """A table for a linear-Gaussian model: continuous, else one line saying that it is discrete."""
-    from bnrl.data.discrete import load_typed_table
-
     kind, table = load_typed_table(path, "continuous", na_values=na_values)
     return table
 
@@ -273,11 +275,8 @@ def learn_cmd(
 ) -> None:
     """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time; optionally save the
     fitted network (--out model.bif for discrete data, --model model.json for continuous data)."""
-    from bnrl.data.discrete import load_typed_table
-    from bnrl.graphs import structure_metrics, write_graph
-    from bnrl.structure.discrete import DISCRETE_METHODS
-    from bnrl.structure.learn import METHODS
-    from bnrl.whatif import _check_kind, fit_model, learn_table, save_model
+    from bnrl.structure.discrete import DISCRETE_METHODS  # deferred: loads scipy, torch
+    from bnrl.structure.learn import METHODS  # deferred: loads scipy, torch
 
     if method is not None and method not in (*METHODS, *DISCRETE_METHODS):
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(dict.fromkeys((*METHODS, *DISCRETE_METHODS)))}")
@@ -288,7 +287,7 @@ def learn_cmd(
     bif_out = out is not None and out.name.lower().endswith(".bif")
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
         _check_kind(path, kind)
-    from bnrl.structure.learn import DEFAULT_LEARN_SCORE, RL_METHODS
+    from bnrl.structure.learn import DEFAULT_LEARN_SCORE, RL_METHODS  # deferred: loads scipy, torch
 
     if kind == "continuous" and score is None and (method or "rlss_p") in RL_METHODS:
         score = DEFAULT_LEARN_SCORE  # the non-Gaussian score (eq. 11 where residuals look Gaussian)
@@ -304,7 +303,6 @@ def learn_cmd(
         if cert:
             report["certificate"] = (f"optimal={cert['optimal']} (exact optimum {cert['optimum']:.6g})"
                                      if cert["status"] == "ok" else cert["status"])
-    from bnrl.graphs import is_dag
 
     if kind == "discrete":
         report["score"] = f"{result.params['score']} (lower is better)"
@@ -313,8 +311,6 @@ def learn_cmd(
         if "score_value" in result.params:
             report["score_value"] = result.params["score_value"]
     elif is_dag(result.graph):
-        from bnrl.scores import BICScore
-
         report["bic"] = BICScore(table).score(result.graph)
     if truth is not None:
         m = structure_metrics(result.graph, truth)
@@ -332,8 +328,6 @@ def learn_cmd(
         report["model"] = str(model_out)
     side = [p for p in (out if bif_out else None, model_out) if p is not None and kind == "discrete"]
     if side:  # the posterior written beside each BIF
-        from bnrl.models.posterior_file import sidecar_path
-
         report["posterior"] = ", ".join(str(sidecar_path(p)) for p in side)
     if as_json:
         report["edge_list"] = [list(map(str, e)) for e in result.graph.edges()]
@@ -347,11 +341,7 @@ def _read_any_graph(path: Path):
     """A DAG from a graph file (.json / .csv, :func:`bnrl.graphs.read_graph`) or a BIF network's structure."""
     import networkx as nx
 
-    from bnrl.graphs import check_dag, read_graph
-
     if path.name.lower().endswith((".bif", ".bif.gz")):
-        from bnrl.data import read_bif
-
         net = read_bif(path)
         g = nx.DiGraph(net.edges())
         g.add_nodes_from(net.nodes())
@@ -374,9 +364,6 @@ def fit_cmd(
 ) -> None:
     """Fit the parameter posterior of a graph you supply to a table and write the model file (.bif: with its
     posterior beside it, model.posterior.json)."""
-    from bnrl.data.discrete import load_typed_table
-    from bnrl.whatif import _check_kind, fit_model, model_kind, save_model
-
     model_kind(out)
     dag = _read_any_graph(graph)
     kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values)
@@ -386,8 +373,6 @@ def fit_cmd(
     typer.echo(f"wrote {out} ({kind} network: {dag.number_of_nodes()} nodes, {dag.number_of_edges()} edges, "
                f"fitted on {len(table.codes) if kind == 'discrete' else len(table)} rows)")
     if kind == "discrete":
-        from bnrl.models.posterior_file import sidecar_path
-
         typer.echo(f"wrote {sidecar_path(out)} (its Dirichlet posterior: `bnrl query {out.name}` answers with "
                    "intervals; keep the two files together)")
 
@@ -404,10 +389,8 @@ def orient_cmd(
     jobs: int = typer.Option(2, "--jobs", help="Parallel judge workers."),
 ) -> None:
     """Optimise the arcs of a learned DAG by causal-direction judgment (Sec 3.2, Fig 7; RLSS_CP's second stage)."""
-    from bnrl.data import load_table
-    from bnrl.graphs import read_graph, structure_metrics, write_graph
-    from bnrl.structure.arcs import optimise_arcs
-    from bnrl.structure.rlss_cp import preset_options
+    from bnrl.structure.arcs import optimise_arcs  # deferred: loads scipy, torch
+    from bnrl.structure.rlss_cp import preset_options  # deferred: loads scipy, torch
 
     options = preset_options(preset, jobs)
     g, frame = read_graph(graph), load_table(data)
@@ -443,8 +426,9 @@ def bench_structure(
     ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
 ) -> None:
     """Reproduce Figs 9-10: every method x noise x seed; box plots and a summary table. Re-runs skip done cells."""
+    # deferred: loads scipy, torch
     from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
-    from bnrl.structure.learn import METHODS
+    from bnrl.structure.learn import METHODS  # deferred: loads scipy, torch
 
     names = _choices(methods, METHODS, "method")
     seed_list = _integers(seeds, "--seeds")
@@ -496,7 +480,7 @@ def train_cmd(
 
     With ``--hidden`` the actuators fault with a probability drawn anew every episode, and ``--beliefs`` says
     what the policy is told about it (Sec 3.4 Steps 5 and 8; ``bnrl control --hidden`` runs the result)."""
-    from bnrl.envs.mpe import check_env_name, check_n_agents
+    from bnrl.envs.mpe import check_env_name, check_n_agents  # deferred: loads gymnasium, scipy
 
     check_env_name(env)
     check_n_agents(agents)
@@ -526,7 +510,7 @@ def evaluate_cmd(
     render: Path | None = typer.Option(None, "--render", help="Also write one rolled-out episode as a GIF."),
 ) -> None:
     """Roll out a trained run's policy without learning and report the mean return per agent."""
-    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.common import load_checkpoint  # deferred: loads gymnasium, pettingzoo, scipy, torch
 
     meta = load_checkpoint(run)["meta"]
     module = _trainer(meta["algo"])
@@ -535,7 +519,7 @@ def evaluate_cmd(
                f"{agents or meta['n_agents']}: mean return per agent {frame['return'].mean():.2f} "
                f"(sd {frame['return'].std(ddof=1) if len(frame) > 1 else 0.0:.2f}) over {len(frame)} episodes")
     if render is not None:
-        from bnrl.plots import save_gif
+        from bnrl.plots import save_gif  # deferred: loads matplotlib
 
         frames: list = []
         module.evaluate(run, n_agents=agents, episodes=1, seed=seed, frames=frames)
@@ -570,6 +554,7 @@ def control_cmd(
 ) -> None:
     """Run the Sec 3.4 loop on spread with faulty actuators: learn the faults, correct the team's moves."""
     if hidden is not None:
+        # deferred: loads gymnasium, pettingzoo, scipy, torch
         from bnrl.control.beliefs import run_beliefs_control
 
         frame = run_beliefs_control(policy, hidden, None if beliefs is None else ("posterior" if beliefs else "none"),
@@ -578,15 +563,12 @@ def control_cmd(
                    f"90% belief coverage at episode end {frame['coverage'].mean():.1%}, mean |belief - truth| "
                    f"{frame['abs_error'].mean():.3f}")
         if out is not None:
-            from bnrl.io import atomic_write_frame
-
             atomic_write_frame(frame, out, index=False)
             typer.echo(f"wrote {out}")
         return
     import pandas as pd
 
-    from bnrl.control import atma_policy, run_control
-    from bnrl.io import atomic_write_frame
+    from bnrl.control import atma_policy, run_control  # deferred: loads gymnasium, pettingzoo, scipy, torch
 
     try:
         probs = [float(v) for v in fault.split(",") if v.strip()]
@@ -598,6 +580,7 @@ def control_cmd(
     n_agents = agents if len(probs) == 1 else len(probs)
     team = None if policy == "landmark" else atma_policy(policy)
     if wiring is not None:
+        # deferred: loads gymnasium, pettingzoo, scipy, torch
         from bnrl.control.coupled import coupled_summary, run_coupled
 
         run = run_coupled(policy=team, wiring=wiring, fault_prob=fault_prob, n_agents=n_agents,
@@ -645,7 +628,7 @@ def bench_marl(
     """Reproduce Figs 11-13 (return per episode, ATMA vs MADDPG vs random) and the transfer table."""
     import pandas as pd
 
-    from bnrl.envs.mpe import check_env_name, check_n_agents
+    from bnrl.envs.mpe import check_env_name, check_n_agents  # deferred: loads gymnasium, scipy
     from bnrl.experiments.marl import ALGOS, run_marl_benchmark
 
     algo_list = _choices(algos, ALGOS, "algorithm")
@@ -770,13 +753,14 @@ def bayesrl_cmd(
         if agent not in LINEAR_AGENTS:
             raise ConfigError(f"agent {agent!r} does not run on the linear task; choose one of "
                               f"{', '.join(LINEAR_AGENTS)} (psrl is Thompson-sampling LQ control)")
+        # deferred: loads gymnasium, pyro, scipy, torch
         from bnrl.experiments.bayesrl_linear import run_linear_logged
 
         log = run_linear_logged(agent, episodes, seed, out, progress)
     else:
         import torch
 
-        from bnrl.experiments.bayesrl import ENVS, run_bayesrl
+        from bnrl.experiments.bayesrl import ENVS, run_bayesrl  # deferred: loads gymnasium, torch
 
         if env not in ENVS:
             raise ConfigError(f"unknown env {env!r}; choose one of {', '.join(ENVS)}, linear")
@@ -794,8 +778,6 @@ def bench_bayesrl(ctx: typer.Context) -> None:
     Runs benchmarks/bench_bayesrl.py with the options given (e.g. --quick, --seeds 20, --jobs 2, --no-hier).
     """
     import runpy
-
-    import bnrl
 
     script = Path(bnrl.__file__).resolve().parents[1] / "benchmarks" / "bench_bayesrl.py"
     if not script.exists():

@@ -60,6 +60,8 @@ HEAVY = frozenset({"torch", "pyro", "pgmpy", "matplotlib", "sklearn", "scipy", "
 #: the same treatment as the rest of the package once those land. An entry whose file keeps the rule is
 #: refused, so the list only shrinks.
 LOCAL_IMPORT_RULE_NOT_YET: dict[str, str] = {
+    # the bench and report commands import bnrl.experiments and bnrl.report inside their functions: at module level
+    # every start-up, a query's included, would load them (about 0.1 s); they move with the one bench front end
     "bnrl/cli.py": "the command line is being reworked (one learn entry, one bench front end)",
 }
 
