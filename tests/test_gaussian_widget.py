@@ -57,12 +57,12 @@ def test_target_is_never_its_own_evidence_and_errors_show_in_the_panel(post):
 def test_plot_draws_the_answers_histogram_only_when_asked(post, monkeypatch):
     import matplotlib
 
-    import bnrl.plots
+    import bnrl.widgets
 
     matplotlib.use("Agg")
     drawn = []
-    real = bnrl.plots.plot_answer_draws
-    monkeypatch.setattr(bnrl.plots, "plot_answer_draws",
+    real = bnrl.widgets.plot_answer_draws
+    monkeypatch.setattr(bnrl.widgets, "plot_answer_draws",
                         lambda draws, answer, **kw: drawn.append((len(draws), answer, kw["title"])) or real(
                             draws, answer, **kw))
     GaussianWhatIfPanel(post, target="c", samples=100, plot=False)
