@@ -20,6 +20,7 @@ from bnrl.models.posterior_file import sidecar_path
 from bnrl.scores import BICScore
 from bnrl.whatif import (
     _check_kind,
+    average_model,
     fit_model,
     learn_table,
     model_kind,
@@ -185,6 +186,9 @@ def query_cmd(
     threshold: float | None = typer.Option(None, "--threshold", help="Linear-Gaussian models: report "
                                            "P(target > THRESHOLD) instead of E[target]."),
     seed: int = typer.Option(0, "--seed", help="Seed of the posterior draws."),
+    fixed_structure: bool = typer.Option(False, "--fixed-structure", help="A structure-averaged model (the "
+                                         "default of `bnrl learn`): answer on the BIF's one DAG instead of "
+                                         "pooling the bootstrap's DAGs."),
     as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
 ) -> None:
     """P(target | evidence, do(...)) on a .bif network (with its stored posterior or --data: with credible
@@ -196,7 +200,7 @@ def query_cmd(
         table = load_discrete_table(data, na_values=na_values) if kind == "discrete" else \
             _continuous_table(data, na_values)
     options = dict(data=table, samples=samples, level=level, equivalent_sample_size=ess, threshold=threshold,
-                   seed=seed)
+                   seed=seed, structure="fixed" if fixed_structure else None)
     if batch is not None:
         if target or evidence or do:
             raise ConfigError("--batch takes its targets, evidence and interventions from the file; drop "
@@ -271,10 +275,19 @@ def learn_cmd(
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="RLSS checkpoint file: resumes if it exists."),
     progress: bool | None = typer.Option(None, "--progress/--no-progress", help="Show a progress bar "
                                          "(default: when stderr is a terminal)."),
+    fixed_structure: bool = typer.Option(False, "--fixed-structure", help="Discrete: the model's intervals on "
+                                         "the one learnt DAG. Default: averaged over the DAGs of a bootstrap "
+                                         "(--bootstraps resamples, hill climbing on each), with each arc's "
+                                         "strength stored in the model."),
+    bootstraps: int | None = typer.Option(None, "--bootstraps", help="Discrete: resamples of the structure "
+                                          "bootstrap (default 50)."),
+    bootstrap_method: str | None = typer.Option(None, "--bootstrap-method", help="Discrete: the learner on each "
+                                                "resample (default hc; tabu, tabu_obs, obs, ... slower)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Learn a DAG (or CPDAG for pc/ges) from data and report its score, edges and time; optionally save the
-    fitted network (--out model.bif for discrete data, --model model.json for continuous data)."""
+    fitted network (--out model.bif for discrete data, --model model.json for continuous data). A discrete
+    model's intervals are averaged over the DAGs of a bootstrap unless --fixed-structure."""
     from bnrl.structure.discrete import DISCRETE_METHODS  # deferred: loads scipy, torch
     from bnrl.structure.learn import METHODS  # deferred: loads scipy, torch
 
@@ -282,8 +295,12 @@ def learn_cmd(
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(dict.fromkeys((*METHODS, *DISCRETE_METHODS)))}")
     if data is not None and true is not None and not true.exists():
         raise ConfigError(f"--true {true}: no such file")
-    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values)
+    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
     truth = _read_any_graph(true) if true is not None else None
+    averaged = kind == "discrete" and not fixed_structure
+    if not averaged and (bootstraps is not None or bootstrap_method is not None):
+        raise ConfigError("--bootstraps and --bootstrap-method apply to a discrete model averaged over structures; "
+                          "drop them (or --fixed-structure)")
     bif_out = out is not None and out.name.lower().endswith(".bif")
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
         _check_kind(path, kind)
@@ -315,8 +332,16 @@ def learn_cmd(
     if truth is not None:
         m = structure_metrics(result.graph, truth)
         report.update(shd=m["shd"], tpr=round(m["tpr"], 4), fdr=round(m["fdr"], 4))
-    posterior = fit_model(result.graph, table, kind, equivalent_sample_size=ess, seed=seed) \
-        if (model_out is not None or bif_out) else None
+    posterior = None
+    if model_out is not None or bif_out:
+        if averaged:
+            posterior = average_model(result.graph, table, n_boot=bootstraps, method=bootstrap_method,
+                                      score=score or "bic", equivalent_sample_size=ess, seed=seed)
+            report["structure"] = posterior.describe().split("interval: ")[1]
+            report["strong_arcs"] = int((posterior.arcs["strength"] >= 0.5).sum())
+        else:
+            posterior = fit_model(result.graph, table, kind, equivalent_sample_size=ess, seed=seed)
+            report["structure"] = "on a fixed DAG"
     if out is not None:
         if bif_out:
             save_model(posterior, out)
@@ -366,7 +391,7 @@ def fit_cmd(
     posterior beside it, model.posterior.json)."""
     model_kind(out)
     dag = _read_any_graph(graph)
-    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values)
+    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
     _check_kind(out, kind)
     posterior = fit_model(dag, table, kind, equivalent_sample_size=ess)
     save_model(posterior, out)

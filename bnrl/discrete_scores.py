@@ -39,7 +39,7 @@ from bnrl.graphs import GraphLike, to_adjacency
 from bnrl.scores import _mask_keys as _linear_mask_keys
 
 __all__ = ["DISCRETE_SCORES", "BDeuScore", "DiscreteBICScore", "bdeu_local", "discrete_bic_local",
-           "discrete_score", "is_discrete_score"]
+           "discrete_score", "is_discrete_score", "pnal_bic_local"]
 
 #: Names accepted by :func:`discrete_score`.
 DISCRETE_SCORES: tuple[str, ...] = ("bic", "bdeu")
@@ -55,6 +55,24 @@ def discrete_bic_local(counts: np.ndarray, q: float, m: int) -> float:
     nz = counts > 0
     ll = float((counts[nz] * np.log(counts[nz] / np.broadcast_to(n_j, counts.shape)[nz])).sum())
     return -2.0 * ll + float(q) * (counts.shape[1] - 1) * math.log(m)
+
+
+def pnal_bic_local(counts: np.ndarray, q: float, m: int) -> float:
+    """The penalised node-average likelihood of one family on a table with missing cells (Balov 2013,
+    "Consistent model selection of discrete Bayesian networks from incomplete data", *Electron. J. Stat.* 7;
+    bnlearn's ``pnal`` score) on eq. 10's scale: ``-2 (m / m_f) sum_jk N_jk log(N_jk/N_j) + q (r - 1) log m``.
+
+    ``counts`` come from the ``m_f`` rows where the node and all its parents are observed (available cases);
+    the log-likelihood per available row is scaled to the table's ``m`` rows so that families observed on
+    different rows compare, and the penalty is BIC's. With no available row the family is unusable (``inf``).
+    """
+    m_f = float(counts.sum())
+    if m_f <= 0:
+        return math.inf
+    n_j = counts.sum(axis=1, keepdims=True)
+    nz = counts > 0
+    ll = float((counts[nz] * np.log(counts[nz] / np.broadcast_to(n_j, counts.shape)[nz])).sum())
+    return -2.0 * (m / m_f) * ll + float(q) * (counts.shape[1] - 1) * math.log(m)
 
 
 def bdeu_local(counts: np.ndarray, q: float, ess: float) -> float:
@@ -92,6 +110,8 @@ class _DiscreteScore:
         self.codes = table.codes
         self.cards = table.cardinalities
         self.n_samples, self.n_variables = table.codes.shape
+        self.has_missing = table.has_missing
+        self._observed = table.codes >= 0 if self.has_missing else None
         self.cache_enabled = cache
         self._index = {name: i for i, name in enumerate(self.nodes)}
         self._cache: dict[tuple[int, int], float] = {}
@@ -107,21 +127,27 @@ class _DiscreteScore:
         (column indices) and the number ``q`` of parent configurations."""
         r = int(self.cards[v])
         x = self.codes[:, v]
+        codes, n_rows = self.codes, self.n_samples
+        if self.has_missing:  # available cases: the rows where the node and every parent are observed
+            ok = self._observed[:, [v, *parents]].all(axis=1)
+            codes, x, n_rows = codes[ok], x[ok], int(ok.sum())
         if len(parents) == 0:
             return np.bincount(x, minlength=r)[None, :].astype("float64"), 1.0
         cards = self.cards[parents]
         q = float(np.prod(cards.astype("float64")))
         if q * r < 2.0**62:
-            key = np.zeros(self.n_samples, dtype=np.int64)
+            key = np.zeros(n_rows, dtype=np.int64)
             for p, c in zip(parents, cards, strict=True):
-                key = key * int(c) + self.codes[:, p]
-            if q * r <= 4 * self.n_samples:
+                key = key * int(c) + codes[:, p]
+            if q * r <= 4 * n_rows:
                 counts = np.bincount(key * r + x, minlength=int(q) * r).reshape(int(q), r)
                 return counts[counts.sum(axis=1) > 0].astype("float64"), q
             _, cfg = np.unique(key, return_inverse=True)
         else:
-            _, cfg = np.unique(self.codes[:, parents], axis=0, return_inverse=True)
+            _, cfg = np.unique(codes[:, parents], axis=0, return_inverse=True)
         cfg = cfg.reshape(-1)
+        if len(cfg) == 0:
+            return np.zeros((0, r)), q
         counts = np.bincount(cfg * r + x, minlength=(int(cfg.max()) + 1) * r).reshape(-1, r)
         return counts.astype("float64"), q
 
@@ -244,6 +270,8 @@ class DiscreteBICScore(_DiscreteScore):
     """
 
     def _local_from_counts(self, counts: np.ndarray, q: float) -> float:
+        if self.has_missing:
+            return pnal_bic_local(counts, q, self.n_samples)
         return discrete_bic_local(counts, q, self.n_samples)
 
 
@@ -257,6 +285,9 @@ class BDeuScore(_DiscreteScore):
                  max_states: int = DEFAULT_MAX_STATES, states: Mapping | None = None):
         self.equivalent_sample_size = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
         super().__init__(data, cache=cache, max_states=max_states, states=states)
+        if self.has_missing:
+            raise ConfigError("the table has missing cells: BDeu's marginal likelihood needs complete rows; score "
+                              "it with 'bic' (the penalised node-average likelihood on the available cases)")
 
     def _local_from_counts(self, counts: np.ndarray, q: float) -> float:
         return bdeu_local(counts, q, self.equivalent_sample_size)

@@ -74,6 +74,42 @@ def draw_network(graph, ax=None, title: str | None = None, highlight: set | None
     return ax
 
 
+def draw_arc_strength(graph, arcs: pd.DataFrame, ax=None, title: str | None = None, min_strength: float = 0.1):
+    """The learnt DAG ``graph`` in layered layout with every arc of a structure bootstrap drawn at opacity =
+    its strength (``arcs``: ``source, target, strength, direction``, as
+    :func:`bnrl.structure.bootstrap.arc_strength` returns; bnlearn's ``strength.plot`` idea): arcs of the
+    learnt DAG solid, arcs it lacks dashed, each labelled with its strength; arcs below ``min_strength`` are
+    left out."""
+    g = to_digraph(graph)
+    need = {"source", "target", "strength"}
+    if not isinstance(arcs, pd.DataFrame) or not need <= set(arcs.columns):
+        raise ConfigError(f"arcs must be a frame with columns {sorted(need)} (bnrl.structure.bootstrap.arc_strength)")
+    ax = _axes(ax, figsize=(7, 5))
+    try:
+        for layer, nodes in enumerate(nx.topological_generations(g)):
+            for n in nodes:
+                g.nodes[n]["layer"] = layer
+        pos = {n: (x, -y) for n, (x, y) in nx.multipartite_layout(g, subset_key="layer", align="horizontal").items()}
+    except nx.NetworkXUnfeasible:
+        pos = nx.spring_layout(g, seed=0)
+    nx.draw_networkx_nodes(g, pos, ax=ax, node_color="C0", node_size=500)
+    nx.draw_networkx_labels(g, pos, ax=ax, font_size=6, font_color="white")
+    shown = arcs[arcs["strength"] >= min_strength]
+    for r in shown.itertuples():
+        u, v = r.source, r.target
+        learnt = g.has_edge(u, v) or g.has_edge(v, u)
+        edge = (u, v) if not g.has_edge(v, u) else (v, u)
+        nx.draw_networkx_edges(g, pos, ax=ax, edgelist=[edge], alpha=float(min(max(r.strength, 0.0), 1.0)),
+                               style="solid" if learnt else "dashed", width=2, arrowsize=12, node_size=500,
+                               edge_color="k")
+    nx.draw_networkx_edge_labels(g, pos, ax=ax, font_size=5,
+                                 edge_labels={(r.source, r.target): f"{r.strength:.2f}" for r in shown.itertuples()
+                                              if r.source in pos and r.target in pos})
+    ax.set_axis_off()
+    ax.set_title(title or "arc strength (opacity): solid = in the learnt DAG, dashed = not")
+    return ax
+
+
 def plot_interval_answer(answer: pd.DataFrame, ax=None, title: str | None = None, color: str = "C0"):
     """Bars of a posterior query's mean with its credible interval (the frame ``posterior_query`` returns)."""
     ax = _axes(ax)

@@ -41,12 +41,20 @@ from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discret
 from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
 from bnrl.graphs import to_digraph
 from bnrl.inference import posterior_query, query
-from bnrl.models.posterior_file import DirichletNetwork, sidecar_path
+from bnrl.models.posterior_file import (
+    AveragedDirichletNetwork,
+    DirichletNetwork,
+    load_posterior,
+    sidecar_path,
+)
 
-__all__ = ["MODEL_KINDS", "STATUS_COLORS", "compare_graphs", "draw_comparison", "fit_model", "learn_table",
-           "load_model", "model_kind", "parse_assignments", "query_batch", "query_model", "read_table",
-           "save_model", "stored_posterior", "to_dag", "width_by_rows"]
+__all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "check_family_rows", "compare_graphs",
+           "draw_comparison", "fit_model", "learn_model", "learn_table", "load_model", "model_kind",
+           "parse_assignments", "query_batch", "query_model", "read_table", "save_model", "stored_posterior",
+           "to_dag", "width_by_rows"]
 
+#: How a learnt model's interval treats the structure: averaged over the bootstrap's DAGs, or on the one DAG.
+STRUCTURES: tuple[str, ...] = ("bootstrap", "fixed")
 #: Model file endings and the table kind each holds.
 MODEL_KINDS: dict[str, str] = {".bif": "discrete", ".json": "continuous"}
 
@@ -79,16 +87,26 @@ def to_dag(graph: nx.DiGraph) -> nx.DiGraph:
     return cpdag_to_dag(graph)
 
 
-def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed: int = 0):
+def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed: int = 0,
+              missing_method: str = "available"):
     """The parameter posterior on ``graph``: a fitted ``CPTPosterior`` (discrete ``table``, a
-    :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame)."""
+    :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame).
+
+    A discrete table with missing cells is fitted by ``missing_method``: ``"available"`` (the default: each
+    CPT's Dirichlet posterior from the rows observing its family; ``CPTPosterior.fit``'s ``"available"``) or
+    ``"svi"`` (the holes enumerated; on asia at 600 rows and 10% holes it took about 150 s on a 2-core machine,
+    so it is not the default)."""
     dag = to_dag(nx.DiGraph(graph))
     if kind == "discrete":
         from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
-        tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES)
+        tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
+                                                                             allow_missing=True)
         _same_nodes(dag, tab.columns)
         post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size)
+        if tab.has_missing:  # available cases (CPTPosterior.fit's "available"); SVI's enumeration is far slower
+            check_family_rows(dag, tab)
+            return post.fit(tab.state_frame(), method=missing_method, seed=seed, show_progress=False)
         return post.fit(tab.state_frame(), method="conjugate", seed=seed, show_progress=False)
     if kind == "continuous":
         from bnrl.models.lgbn import LinearGaussianPosterior  # deferred: loads pyro, torch
@@ -97,6 +115,20 @@ def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed
         _same_nodes(dag, list(frame.columns))
         return LinearGaussianPosterior().fit(dag, frame)
     raise ConfigError(f"kind must be 'discrete' or 'continuous', got {kind!r}")
+
+
+def check_family_rows(dag: nx.DiGraph, table: DiscreteTable) -> None:
+    """A table with missing cells must observe every family of ``dag`` (a node with all its parents) together
+    on at least one row, or nothing in it informs that CPT: a :class:`DataError` naming the family otherwise."""
+    observed = table.codes >= 0
+    pos = {c: j for j, c in enumerate(table.columns)}
+    for v in dag.nodes:
+        family = [v, *sorted(dag.predecessors(v), key=lambda p: pos[p])]
+        rows = int(observed[:, [pos[u] for u in family]].all(axis=1).sum())
+        if rows < 1:
+            parents = family[1:]
+            raise DataError(f"no row observes {v!r} together with its parent(s) {parents}: too little complete "
+                            f"information for this parent set; fill those cells, or drop an arc into {v!r}")
 
 
 def _same_nodes(dag: nx.DiGraph, columns: list) -> None:
@@ -113,6 +145,14 @@ def save_model(posterior, path) -> Path:
     kind = model_kind(path)
     from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
+    if kind == "discrete" and isinstance(posterior, AveragedDirichletNetwork):
+        fixed = getattr(posterior, "fixed_posterior", None)
+        if fixed is None:
+            raise ConfigError("this averaged posterior carries no fitted fixed-DAG posterior to write the BIF from; "
+                              "build it with bnrl.whatif.average_model or learn_model")
+        _write_bif(fixed.posterior_mean_model(), path)
+        posterior.save(path)
+        return path
     if kind == "discrete":
         if not isinstance(posterior, CPTPosterior):
             raise ConfigError(f"{path}: a .bif file holds a discrete network; this model is linear-Gaussian, "
@@ -124,7 +164,7 @@ def save_model(posterior, path) -> Path:
         else:  # NUTS draws: no concentrations to store, and an older file's posterior must not answer for it
             sidecar_path(path).unlink(missing_ok=True)
         return path
-    if isinstance(posterior, CPTPosterior):
+    if isinstance(posterior, CPTPosterior | AveragedDirichletNetwork):
         raise ConfigError(f"{path}: a .json model file holds a linear-Gaussian network; this model is "
                           "discrete, write it to a .bif file")
     return posterior.save(path)
@@ -194,8 +234,12 @@ def _floats(values: Mapping[str, str] | None, option: str) -> dict[str, float]:
 
 def query_model(path, targets: list[str], evidence: Mapping | None = None, do: Mapping | None = None,
                 data=None, samples: int = 1000, level: float = 0.9, equivalent_sample_size: float = 1.0,
-                threshold: float | None = None, seed: int = 0) -> tuple[pd.DataFrame, str]:
+                threshold: float | None = None, seed: int = 0, structure: str | None = None) -> tuple[pd.DataFrame, str]:
     """Answer a what-if query on a model file: ``(answer frame, how it was answered)``.
+
+    ``structure``: ``None`` answers as the model file was learnt (a structure-averaged posterior pools its
+    DAGs; "how" says ``interval: averaged over N structures`` or ``interval: on a fixed DAG``); ``"fixed"``
+    answers on the BIF's DAG alone.
 
     The frame has the columns ``point, mean, sd, lower, upper`` (one row per target state for a discrete
     model; one row for a linear-Gaussian one, ``E[target]`` or with ``threshold`` ``P(target > threshold)``).
@@ -208,7 +252,7 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
             raise ConfigError("--threshold applies to linear-Gaussian (.json) models; a discrete query asks for "
                               "the target's states")
         if data is None:
-            answer, how = _stored_posterior_answer(path, targets, evidence, do, samples, level, seed)
+            answer, how = _stored_posterior_answer(path, targets, evidence, do, samples, level, seed, structure)
             if answer is not None:
                 return answer, how
     kind, model = load_model(path)
@@ -221,7 +265,7 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
                                                                                     seed=seed)
         answer = posterior_query(post, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
         return answer, (f"CPT posterior from {len(data)} rows ({post.method_}), BDeu ESS {equivalent_sample_size}, "
-                        f"{samples} draws, {level:.0%} interval")
+                        f"{samples} draws, {level:.0%} interval; interval: on a fixed DAG")
     if len(targets) != 1:
         raise QueryError(f"a linear-Gaussian model answers one target at a time, got {targets}")
     post = model
@@ -242,8 +286,9 @@ _STORED: dict = {}  # model path -> (sidecar's mtime, DirichletNetwork): a batch
 
 
 def stored_posterior(path):
-    """The :class:`~bnrl.models.posterior_file.DirichletNetwork` stored beside a ``.bif`` model, or None when
-    there is none (a BIF written elsewhere: its CPTs are all there is)."""
+    """The posterior stored beside a ``.bif`` model (a :class:`~bnrl.models.posterior_file.DirichletNetwork`,
+    or an :class:`~bnrl.models.posterior_file.AveragedDirichletNetwork` for a structure-averaged model), or
+    None when there is none (a BIF written elsewhere: its CPTs are all there is)."""
     side = sidecar_path(path)
     if not side.is_file():
         return None
@@ -251,30 +296,46 @@ def stored_posterior(path):
         raise ModelError(f"{path}: no such model file; check the path")
     key, stamp = str(Path(path).resolve()), side.stat().st_mtime_ns
     if key not in _STORED or _STORED[key][0] != stamp:
-        _STORED[key] = (stamp, DirichletNetwork.load(path))
+        _STORED[key] = (stamp, load_posterior(path))
     return _STORED[key][1]
 
 
-def _stored_posterior_answer(path, targets, evidence, do, samples, level, seed):
+def _stored_posterior_answer(path, targets, evidence, do, samples, level, seed, structure=None):
     post = stored_posterior(path)
     if post is None:
         return None, None
+    if structure not in (None, "fixed", "bootstrap"):
+        raise ConfigError(f"structure must be one of {', '.join(STRUCTURES)} (or None), got {structure!r}")
+    if isinstance(post, AveragedDirichletNetwork):
+        which = "fixed" if structure == "fixed" else "averaged"
+        answer = post.query(targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed,
+                            structure=which)
+        return answer, f"{post.describe(which)}, {samples} draws, {level:.0%} interval"
+    if structure == "bootstrap":
+        raise ConfigError(f"{path} holds the posterior of one DAG; learn it again without --fixed-structure for an "
+                          "interval averaged over structures")
     answer = post.query(targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
     return answer, f"{post.describe()}, {samples} draws, {level:.0%} interval"
 
 
-def read_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None):
+def read_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None,
+               allow_missing: bool = True):
     """A user's table file as ``(kind, table)``: the reader every ``bnrl`` command uses
     (:func:`bnrl.data.discrete.load_typed_table`). Cells are kept as written (``TRUE``, ``None``, ``01`` are
     states, not booleans, missing cells or numbers); only an empty cell, or one of ``na_values`` (a list, or
     comma-separated tokens), is missing. ``kind`` is ``"discrete"`` (a :class:`DiscreteTable`) or
-    ``"continuous"`` (a float frame); pass ``table`` on to :func:`learn_table` and :func:`fit_model`."""
-    return load_typed_table(path, data_type, max_states, na_values=na_values)
+    ``"continuous"`` (a float frame); pass ``table`` on to :func:`learn_table` and :func:`fit_model`. A
+    discrete table may hold missing cells (``allow_missing``, as ``bnrl learn`` and ``bnrl fit`` read it;
+    code ``-1`` in the table): the learners score each family on the rows where it is observed and the
+    posterior enumerates the holes (:func:`fit_model`)."""
+    return load_typed_table(path, data_type, max_states, na_values=na_values, allow_missing=allow_missing)
 
 
 def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, level: float = 0.9,
-                equivalent_sample_size: float = 1.0, threshold: float | None = None, seed: int = 0) -> pd.DataFrame:
-    """Answer many queries on one model, loading it (and fitting its posterior) once.
+                equivalent_sample_size: float = 1.0, threshold: float | None = None, seed: int = 0,
+                structure: str | None = None) -> pd.DataFrame:
+    """Answer many queries on one model, loading it (and fitting its posterior) once (``structure`` as in
+    :func:`query_model`).
 
     ``queries`` has a ``target`` column (one variable, or several separated by commas for a joint query) and
     optional ``evidence`` and ``do`` columns written as on the command line (``A=a,B=b``; an empty cell for
@@ -300,7 +361,8 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
     else:
         def ask(t, ev, dd):
             return query_model(path, t, evidence=ev, do=dd, data=data, samples=samples, level=level,
-                               equivalent_sample_size=equivalent_sample_size, threshold=threshold, seed=seed)[0]
+                               equivalent_sample_size=equivalent_sample_size, threshold=threshold, seed=seed,
+                               structure=structure)[0]
     frames = []
     for k, row in enumerate(queries.itertuples(index=False), start=1):
         cell = row._asdict()
@@ -371,6 +433,60 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
         raise ConfigError("--score, --iterations, --time-budget and --checkpoint apply to rlss, rlss_p, rlss_hc "
                           "and rlss_cp only")
     return learn(method, table, seed=seed, **params)
+
+
+def average_model(graph, table, n_boot: int | None = None, method: str | None = None, score: str = "bic",
+                  equivalent_sample_size: float = 1.0, seed: int = 0):
+    """The structure-averaged posterior of a discrete table: an
+    :class:`~bnrl.models.posterior_file.AveragedDirichletNetwork` pooling the CPT posteriors (from the full
+    table) of the ``n_boot`` DAGs of the bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_dags`, learner
+    ``method``, default hill climbing), with ``graph`` (the DAG learnt from the full table) as its fixed DAG
+    and the arcs' strengths (:func:`bnrl.structure.bootstrap.arc_strength`). ``fixed_posterior`` holds the
+    fitted :class:`~bnrl.models.cpt.CPTPosterior` of ``graph``, which :func:`save_model` writes as the BIF.
+
+    With missing cells, every DAG's CPT posterior, the fixed one's included, is BDeu + the counts of the rows
+    where its family is observed (available cases, :func:`bnrl.models.posterior_file.family_concentrations`,
+    the same as :func:`fit_model`'s default)."""
+    # deferred: loads scipy, torch
+    from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
+
+    tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
+                                                                         allow_missing=True)
+    n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
+    method = method or BOOTSTRAP_METHOD
+    fixed = fit_model(graph, tab, "discrete", equivalent_sample_size=equivalent_sample_size, seed=seed)
+    dags = bootstrap_dags(tab, n_boot=n_boot, method=method, score=score,
+                          equivalent_sample_size=equivalent_sample_size, seed=seed)
+    averaged = AveragedDirichletNetwork.from_table(
+        tab.codes, tab.columns, tab.states, to_dag(nx.DiGraph(graph)), dags, arc_strength(dags),
+        equivalent_sample_size=equivalent_sample_size,
+        bootstrap={"n_boot": int(n_boot), "method": method, "score": score, "seed": int(seed)})
+    averaged.fixed_posterior = fixed
+    return averaged
+
+
+def learn_model(kind: str, table, structure: str | None = None, n_boot: int | None = None,
+                boot_method: str | None = None, method: str | None = None, seed: int = 0, score: str | None = None,
+                equivalent_sample_size: float = 1.0, progress: bool = False, **rl_options):
+    """Learn a model of a table: ``(LearnResult, posterior)``. The DAG comes from :func:`learn_table`; the
+    posterior is, for ``structure="bootstrap"`` (the default for a discrete table), :func:`average_model`'s
+    (intervals averaged over the bootstrap's DAGs), and for ``"fixed"`` (the default for a continuous table,
+    whose structure-averaged model is not built yet) :func:`fit_model`'s on the one learnt DAG."""
+    structure = structure or ("bootstrap" if kind == "discrete" else "fixed")
+    if structure not in STRUCTURES:
+        raise ConfigError(f"structure must be one of {', '.join(STRUCTURES)}, got {structure!r}")
+    if structure == "bootstrap" and kind != "discrete":
+        raise ConfigError("intervals averaged over structures are built for discrete tables only; for a "
+                          "continuous table learn with --fixed-structure (structure='fixed')")
+    if structure == "fixed" and (n_boot is not None or boot_method is not None):
+        raise ConfigError("--bootstraps and --bootstrap-method apply to a structure-averaged model; drop them or "
+                          "--fixed-structure")
+    result = learn_table(kind, table, method=method, seed=seed, score=score,
+                         equivalent_sample_size=equivalent_sample_size, progress=progress, **rl_options)
+    if structure == "fixed":
+        return result, fit_model(result.graph, table, kind, equivalent_sample_size=equivalent_sample_size, seed=seed)
+    return result, average_model(result.graph, table, n_boot=n_boot, method=boot_method, score=score or "bic",
+                                 equivalent_sample_size=equivalent_sample_size, seed=seed)
 
 
 def compare_graphs(est, true) -> pd.DataFrame:

@@ -1,5 +1,6 @@
 """Conformance: every discrete network pgmpy bundles with at most 80 nodes, sampled at a small n and written with
-`DataFrame.to_csv`, goes `learn` -> `query --data` -> `query` (the stored posterior) -> `query --batch` with no
+`DataFrame.to_csv`, goes `learn` (three bootstrap DAGs) -> `query --data` -> `query --fixed-structure` (the stored
+posterior) -> `query --batch` (averaged over the DAGs) with no
 error, and every column can be queried. The CLI runs in-process (the subprocess path is in
 test_real_tables.py); hill climbing on the larger networks keeps the file fast (the default learner's
 figures at n = 5,000 are in benchmarks/bench_query.py's conformance part)."""
@@ -36,7 +37,8 @@ def test_bundled_network_from_csv_to_every_answer(tmp_path, name):
     table, model = tmp_path / f"{name}.csv", tmp_path / f"{name}.bif"
     frame.to_csv(table)  # pandas' defaults, index included, as users' files arrive
     method = ["--method", "hc"] if len(net.nodes()) > 30 else []
-    code, out, err = bnrl("learn", table, "--out", model, "--max-states", "100", "--json", *method)
+    code, out, err = bnrl("learn", table, "--out", model, "--max-states", "100", "--bootstraps", "3", "--json",
+                          *method)
     assert code == 0, err
     assert all(ln.startswith("warning:") for ln in err.splitlines()), err
     assert (tmp_path / f"{name}.posterior.json").is_file()
@@ -44,13 +46,13 @@ def test_bundled_network_from_csv_to_every_answer(tmp_path, name):
     first, last = columns[0], columns[-1]
     evidence = f"{first}={frame.loc[0, first]}"
     answers = {}
-    for extra in (["--data", table], []):
+    for extra in (["--data", table], ["--fixed-structure"]):  # the refit is on the BIF's one DAG
         code, out, err = bnrl("query", model, "-t", last, "-e", evidence, "--samples", "100", "--json", *extra)
         assert code == 0, err
         rows = json.loads(out)["answer"]
         assert sum(r["point"] for r in rows) == pytest.approx(1.0)
-        answers[bool(extra)] = [r["point"] for r in rows]
-    np.testing.assert_allclose(answers[True], answers[False], atol=1e-6)  # the same posterior, stored or refitted
+        answers[extra[0]] = [r["point"] for r in rows]
+    np.testing.assert_allclose(answers["--data"], answers["--fixed-structure"], atol=1e-6)  # stored or refitted
     queries = pd.DataFrame({"target": columns, "evidence": [""] + [evidence] * (len(columns) - 1), "do": ""})
     queries.to_csv(tmp_path / "queries.csv", index=False)
     code, out, err = bnrl("query", model, "--batch", tmp_path / "queries.csv", "--samples", "50", "--json")

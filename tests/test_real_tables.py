@@ -87,7 +87,7 @@ def test_round_trip_every_column_in_its_spelling(learnt, column):
     other = "B" if column != "B" else "C"
     state = SPELLING[column][-1]
     answers = []
-    for extra in ([], ["--data", table]):
+    for extra in (["--fixed-structure"], ["--data", table]):  # the refit is on the BIF's one DAG
         code, out, err = bnrl("query", model, "-t", other, "-e", f"{column}={state}", "--samples", "300", "--json",
                               *extra)
         assert code == 0, err
@@ -170,7 +170,8 @@ def test_na_values_token_marks_missing_cells(tmp_path):
     assert code == 0, err  # '?' is a state as written
     assert "?" in (tmp_path / "m.posterior.json").read_text()
     code, _, err = bnrl("learn", tmp_path / "t.csv", "--out", tmp_path / "m2.bif", "--na-values", "?")
-    assert code == 2 and "column 'B' has 1 empty cell" in err  # now missing: structure learning needs full rows
+    assert code == 0, err  # now a missing cell, which learn takes (each family scored where it is observed)
+    assert '"?"' not in (tmp_path / "m2.posterior.json").read_text()
     from bnrl.whatif import read_table
 
     kind, table = read_table(tmp_path / "t.csv")

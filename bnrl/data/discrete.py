@@ -217,18 +217,30 @@ class DiscreteTable:
         """The codes as a float frame over the same columns (what a numeric learner's input needs)."""
         return pd.DataFrame(self.codes.astype("float64"), columns=pd.Index(self.columns))
 
+    @property
+    def has_missing(self) -> bool:
+        """Whether some cell is missing (code ``-1``; only from ``encode_discrete(..., allow_missing=True)``)."""
+        return bool((self.codes < 0).any())
+
     def state_frame(self) -> pd.DataFrame:
-        """The table with every state as it is listed in ``states`` (ints for integer-valued numbers)."""
-        return pd.DataFrame({c: np.asarray(self.states[c], dtype=object)[self.codes[:, j]]
-                             for j, c in enumerate(self.columns)})
+        """The table with every state as it is listed in ``states`` (ints for integer-valued numbers); a
+        missing cell is ``None``."""
+        out = {}
+        for j, c in enumerate(self.columns):
+            col = np.asarray(self.states[c], dtype=object)[np.maximum(self.codes[:, j], 0)]
+            col[self.codes[:, j] < 0] = None
+            out[c] = col
+        return pd.DataFrame(out)
 
 
 def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping | None = None,
-                    min_columns: int = 1) -> DiscreteTable:
+                    min_columns: int = 1, allow_missing: bool = False) -> DiscreteTable:
     """Check ``data`` as a discrete table and encode it (:class:`DiscreteTable`).
 
     ``states`` fixes the states of some columns (e.g. a model's); a value outside them is an error naming it.
     Columns whose states come from the data need at least 2 of them, and at most ``max_states``.
+    ``allow_missing``: a missing cell is code ``-1`` instead of an error (a column with no value at all is
+    still an error).
     """
     if isinstance(data, DiscreteTable):
         if len(data.columns) < min_columns:
@@ -260,7 +272,7 @@ def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping 
         missing = col.isna().to_numpy()
         if missing.all():
             raise EmptyDataError(f"column {c!r} holds no value at all; remove it or fill it in")
-        if missing.any():
+        if missing.any() and not allow_missing:
             raise MissingValueError(
                 f"column {c!r} has {int(missing.sum())} empty cell(s) (first at row {int(np.flatnonzero(missing)[0]) + 1}); "
                 "structure learning needs complete rows: drop or fill them"
@@ -268,8 +280,8 @@ def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping 
         if c in fixed:
             st = list(fixed[c])
             mapped = _codes(col, st)
-            if (mapped < 0).any():
-                bad = list(pd.unique(col[mapped < 0]))[:5]
+            if (mapped[~missing] < 0).any():
+                bad = list(pd.unique(col[(mapped < 0) & ~missing]))[:5]
                 raise DataError(f"column {c!r} holds value(s) {bad} that are not states of {c!r}; its states "
                                 f"are {st}")
         else:
@@ -294,11 +306,12 @@ def encode_discrete(data, max_states: int = DEFAULT_MAX_STATES, states: Mapping 
 
 
 def _codes(col: pd.Series, states: list) -> np.ndarray:
-    """The position of each cell's value in ``states`` (-1 where it is none of them), via ``pd.factorize``."""
+    """The position of each cell's value in ``states`` (-1 where it is none of them, or missing), via
+    ``pd.factorize``."""
     lookup = {_key(s): k for k, s in enumerate(states)}
     inv, uniques = pd.factorize(col)
-    lut = np.asarray([lookup.get(_key(u), -1) for u in uniques], dtype=np.int64)
-    return lut[inv]
+    lut = np.asarray([lookup.get(_key(u), -1) for u in uniques] + [-1], dtype=np.int64)
+    return lut[inv]  # factorize codes a missing cell -1: the lookup's last entry
 
 
 def _key(value):
@@ -312,12 +325,14 @@ def _key(value):
     return str(value).strip()
 
 
-def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None):
+def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STATES, na_values=None,
+                     allow_missing: bool = False):
     """Read a table file and decide its kind: ``(kind, table)`` with ``kind`` ``"discrete"`` (``table`` a
     :class:`DiscreteTable` whose states are the cells as the file spells them) or ``"continuous"`` (``table``
     the validated float frame of :func:`bnrl.data.validate_frame`). ``data_type`` forces the kind
     (``"auto"``: :func:`infer_data_type`); ``na_values``: the tokens besides an empty cell that mark a
-    missing cell (:func:`bnrl.data.loading.read_cells`, the reader of every entry point)."""
+    missing cell (:func:`bnrl.data.loading.read_cells`, the reader of every entry point); ``allow_missing``:
+    a discrete table may hold missing cells (code ``-1``, :func:`encode_discrete`)."""
     if data_type not in DATA_TYPES:
         raise ConfigError(f"data_type={data_type!r} is not a data type; use one of {', '.join(DATA_TYPES)}")
     frame, source = read_cells(path, na_values=na_values)
@@ -327,7 +342,7 @@ def load_typed_table(path, data_type: str = "auto", max_states: int = DEFAULT_MA
     try:
         kind = infer_data_type(frame, max_states) if data_type == "auto" else data_type
         if kind == "discrete":
-            return kind, encode_discrete(frame, max_states=max_states)
+            return kind, encode_discrete(frame, max_states=max_states, allow_missing=allow_missing)
     except DataError as err:
         raise type(err)(f"{source}: {err}") from None
     if data_type == "continuous":

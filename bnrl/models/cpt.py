@@ -73,7 +73,7 @@ __all__ = [
 ]
 
 #: Values accepted by :meth:`CPTPosterior.fit`'s ``method``.
-METHODS: tuple[str, ...] = ("auto", "conjugate", "svi", "nuts")
+METHODS: tuple[str, ...] = ("auto", "conjugate", "svi", "nuts", "available")
 #: Named priors accepted by :class:`CPTPosterior` (or pass a dict of concentration arrays).
 PRIORS: tuple[str, ...] = ("bdeu", "uniform", "k2")
 
@@ -426,7 +426,11 @@ class CPTPosterior:
             ``"conjugate"``: exact Dirichlet(alpha + counts), complete data only. ``"svi"``: Pyro SVI with
             ``TraceEnum_ELBO`` and the Dirichlet guide :func:`cpt_guide`; missing cells are enumerated;
             approximate (mean-field) when cells are missing, exact family otherwise. ``"nuts"``: NUTS over
-            the ``theta`` sites, complete data only.
+            the ``theta`` sites, complete data only. ``"available"``: available-case analysis (Little & Rubin
+            2002, Sec 3.4): each CPT's Dirichlet(alpha + counts) over the rows where its node and parents are
+            all observed; exact on complete data, valid under MCAR, and it ignores what the incomplete rows
+            say about a family (wider, not narrower, than the full-information posterior); no optimisation,
+            so fast where SVI's enumeration is slow.
         num_samples : int
             NUTS draws kept (``"nuts"`` only).
         num_steps : int
@@ -483,7 +487,7 @@ class CPTPosterior:
         self.alpha_post_, self.samples_, self.losses_, self.diagnostics_ = None, None, [], None
         self.n_rows_, self.n_missing_ = len(frame), n_missing
         pyro.set_rng_seed(int(seed))
-        if method == "conjugate":
+        if method in ("conjugate", "available"):  # available: the counts of the rows observing each family
             self.alpha_post_ = {v: dirichlet_posterior(alpha[v], self.counts_[v]) for v in structure.nodes}
         elif method == "svi":
             self._fit_svi(codes, num_steps, learning_rate, show_progress)

@@ -39,10 +39,13 @@ from bnrl.inference.posterior import answer_frame
 from bnrl.io import atomic_write_text
 from bnrl.models.cpt_structure import CPTStructure
 
-__all__ = ["FILE_FORMAT", "SIDECAR_SUFFIX", "DirichletNetwork", "dirichlet_draws", "sidecar_path"]
+__all__ = ["FILE_FORMAT", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork", "dirichlet_draws",
+           "family_concentrations", "load_posterior", "sidecar_path", "split_draws"]
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
 _VERSION = 1
+#: The version of a file holding the posteriors of several DAGs (:class:`AveragedDirichletNetwork`).
+_AVERAGED_VERSION = 2
 #: Most CPT entries drawn at once (draws x entries); a query needing more draws them in chunks (~160 MB).
 DRAW_BUDGET = 20_000_000
 #: What replaces ``.bif`` (or ``.bif.gz``) in the posterior's file name.
@@ -100,6 +103,7 @@ class DirichletNetwork:
         self.equivalent_sample_size = equivalent_sample_size
         self.n_rows_ = n_rows
         self.meta = dict(meta or {})
+        self.stream: tuple[int, ...] = ()  # extra keys of the draws' generators (one per DAG of an average)
         self._draws: dict = {}
 
     # --- from a fit, to and from a file -------------------------------------------------------------------
@@ -129,30 +133,10 @@ class DirichletNetwork:
 
     @classmethod
     def load(cls, bif_path) -> DirichletNetwork:
-        """The posterior stored beside ``bif_path``; a :class:`ModelError` names a missing, unreadable or
-        stale (the BIF changed since) sidecar and the fix."""
-        bif_path = Path(bif_path)
-        path = sidecar_path(bif_path)
-        if not path.is_file():
-            raise ModelError(f"{path}: no posterior beside {bif_path.name}; write the model with `bnrl learn "
-                             "--out` or `bnrl fit`, or pass --data to fit the posterior from a table")
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-            if doc.get("format") != FILE_FORMAT:
-                raise ValueError(f"format {doc.get('format')!r}, not {FILE_FORMAT!r}")
-            nodes = [n["name"] for n in doc["nodes"]]
-            structure = CPTStructure(nodes, {n["name"]: list(n["states"]) for n in doc["nodes"]},
-                                     {n["name"]: list(n["parents"]) for n in doc["nodes"]})
-            alpha = {n["name"]: np.asarray(n["alpha"], dtype=float) for n in doc["nodes"]}
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            raise ModelError(f"{path}: not a readable bnrl posterior file ({err}); rewrite it with `bnrl learn "
-                             "--out` or `bnrl fit`") from None
-        if bif_path.is_file() and doc.get("bif_sha256") != _digest(bif_path):
-            raise ModelError(f"{path} was written for another version of {bif_path.name} (the BIF changed since); "
-                             f"refit the model (`bnrl fit`), or delete {path.name} to query the BIF's CPTs alone")
-        meta = {k: doc[k] for k in ("method", "prior") if k in doc}
-        return cls(structure, alpha, equivalent_sample_size=doc.get("equivalent_sample_size"),
-                   n_rows=doc.get("n_rows"), meta=meta)
+        """The posterior stored beside ``bif_path`` (of a structure-averaged file: its fixed DAG's); a
+        :class:`ModelError` names a missing, unreadable or stale (the BIF changed since) sidecar and the fix."""
+        post = load_posterior(bif_path)
+        return post.fixed if isinstance(post, AveragedDirichletNetwork) else post
 
     # --- reading the posterior -----------------------------------------------------------------------------
     def posterior_mean(self) -> dict[Hashable, np.ndarray]:
@@ -167,18 +151,12 @@ class DirichletNetwork:
         for v in self.structure_.nodes if nodes is None else nodes:
             key = (v, int(n), int(seed))
             if key not in self._draws:
-                rng = np.random.default_rng([int(seed), position[v]])
+                rng = np.random.default_rng([int(seed), *self.stream, position[v]])
                 self._draws[key] = dirichlet_draws(self.alpha_post_[v], int(n), rng)
             out[v] = self._draws[key]
         return out
 
-    def query(self, targets, evidence=None, do=None, samples: int = 1000, level: float = 0.9,
-              seed: int = 0) -> pd.DataFrame:
-        """P(targets | evidence, do(...)) with its credible interval over ``samples`` posterior CPT draws.
-
-        The frame of :func:`bnrl.inference.posterior_query`: indexed by the target's states, columns ``point``
-        (the exact answer on the posterior-mean CPTs), ``mean``, ``sd``, ``lower``, ``upper``.
-        """
+    def _check_query(self, targets, evidence, do, samples, level, seed):
         check_int("samples", samples, minimum=1, hint="e.g. 1000")
         check_probability("level", level, strict=True, hint="e.g. 0.9")
         check_number("seed", seed)
@@ -186,9 +164,20 @@ class DirichletNetwork:
         targets = as_targets(targets)
         evidence, do = {k: str(v) for k, v in (evidence or {}).items()}, {k: str(v) for k, v in (do or {}).items()}
         check_assignment(s.nodes, s.states, targets, evidence, do)
+        levels = [list(s.states[t]) for t in targets]
+        index = pd.Index(levels[0], name=targets[0]) if len(targets) == 1 else \
+            pd.MultiIndex.from_product(levels, names=targets)
+        return targets, evidence, do, index
+
+    def answer_draws(self, targets, evidence, do, samples: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``(point, draws)`` of a checked query: the answer on the posterior-mean CPTs (``(n_states,)``) and
+        under ``samples`` posterior CPT draws (``(samples, n_states)``; ``samples`` may be 0)."""
+        s = self.structure_
         needed = [v for v in relevant_nodes(s.parents, targets, evidence, do) if v not in do]
         means = self.posterior_mean()
-        point = batched_query(s, {v: means[v][None] for v in needed}, targets, evidence, do)
+        point = batched_query(s, {v: means[v][None] for v in needed}, targets, evidence, do).reshape(-1)
+        if samples == 0:
+            return point, np.empty((0, point.size))
         size = sum(math.prod(s.shape(v)) for v in needed)
         if samples * size <= DRAW_BUDGET:
             draws = batched_query(s, self.posterior_samples(samples, seed, nodes=needed), targets, evidence, do)
@@ -197,18 +186,251 @@ class DirichletNetwork:
             step, parts = max(1, DRAW_BUDGET // size), []
             for k, start in enumerate(range(0, samples, step)):
                 m = min(step, samples - start)
-                chunk = {v: dirichlet_draws(self.alpha_post_[v], m, np.random.default_rng([int(seed), position[v],
-                                                                                           k + 1]))
+                chunk = {v: dirichlet_draws(self.alpha_post_[v], m,
+                                            np.random.default_rng([int(seed), *self.stream, position[v], k + 1]))
                          for v in needed}
                 parts.append(batched_query(s, chunk, targets, evidence, do))
             draws = np.concatenate(parts)
-        levels = [list(s.states[t]) for t in targets]
-        index = pd.Index(levels[0], name=targets[0]) if len(targets) == 1 else \
-            pd.MultiIndex.from_product(levels, names=targets)
-        return answer_frame(draws.reshape(samples, -1), point.reshape(-1), index, level, targets, evidence, do)
+        return point, draws.reshape(samples, -1)
+
+    def query(self, targets, evidence=None, do=None, samples: int = 1000, level: float = 0.9,
+              seed: int = 0) -> pd.DataFrame:
+        """P(targets | evidence, do(...)) with its credible interval over ``samples`` posterior CPT draws.
+
+        The frame of :func:`bnrl.inference.posterior_query`: indexed by the target's states, columns ``point``
+        (the exact answer on the posterior-mean CPTs), ``mean``, ``sd``, ``lower``, ``upper``.
+        """
+        targets, evidence, do, index = self._check_query(targets, evidence, do, samples, level, seed)
+        point, draws = self.answer_draws(targets, evidence, do, int(samples), seed)
+        return answer_frame(draws, point, index, level, targets, evidence, do)
 
     def describe(self) -> str:
         """How the answer was computed, for the command line's header line."""
         ess = f", BDeu ESS {self.equivalent_sample_size:g}" if self.equivalent_sample_size is not None else ""
         rows = f" of {self.n_rows_} rows" if self.n_rows_ is not None else ""
-        return f"Dirichlet CPT posterior{rows} (stored beside the model){ess}"
+        return f"Dirichlet CPT posterior{rows} (stored beside the model){ess}; interval: on a fixed DAG"
+
+
+def _read_sidecar(bif_path) -> tuple[Path, dict]:
+    bif_path = Path(bif_path)
+    path = sidecar_path(bif_path)
+    if not path.is_file():
+        raise ModelError(f"{path}: no posterior beside {bif_path.name}; write the model with `bnrl learn "
+                         "--out` or `bnrl fit`, or pass --data to fit the posterior from a table")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc.get("format") != FILE_FORMAT:
+            raise ValueError(f"format {doc.get('format')!r}, not {FILE_FORMAT!r}")
+        if doc.get("version", _VERSION) not in (_VERSION, _AVERAGED_VERSION):
+            raise ValueError(f"version {doc.get('version')!r} (this bnrl reads {_VERSION} and {_AVERAGED_VERSION})")
+    except (OSError, ValueError) as err:
+        raise ModelError(f"{path}: not a readable bnrl posterior file ({err}); rewrite it with `bnrl learn "
+                         "--out` or `bnrl fit`") from None
+    if bif_path.is_file() and doc.get("bif_sha256") != _digest(bif_path):
+        raise ModelError(f"{path} was written for another version of {bif_path.name} (the BIF changed since); "
+                         f"refit the model (`bnrl fit`), or delete {path.name} to query the BIF's CPTs alone")
+    return path, doc
+
+
+def load_posterior(bif_path) -> DirichletNetwork | AveragedDirichletNetwork:
+    """The posterior stored beside ``bif_path``: a :class:`DirichletNetwork` (one DAG) or an
+    :class:`AveragedDirichletNetwork` (the DAGs of a bootstrap); errors as :meth:`DirichletNetwork.load`."""
+    path, doc = _read_sidecar(bif_path)
+    meta = {k: doc[k] for k in ("method", "prior") if k in doc}
+    try:
+        if doc.get("version", _VERSION) == _AVERAGED_VERSION:
+            return AveragedDirichletNetwork._from_doc(doc, meta)
+        nodes = [n["name"] for n in doc["nodes"]]
+        structure = CPTStructure(nodes, {n["name"]: list(n["states"]) for n in doc["nodes"]},
+                                 {n["name"]: list(n["parents"]) for n in doc["nodes"]})
+        alpha = {n["name"]: np.asarray(n["alpha"], dtype=float) for n in doc["nodes"]}
+    except (ValueError, KeyError, TypeError, IndexError) as err:
+        raise ModelError(f"{path}: not a readable bnrl posterior file ({err}); rewrite it with `bnrl learn "
+                         "--out` or `bnrl fit`") from None
+    return DirichletNetwork(structure, alpha, equivalent_sample_size=doc.get("equivalent_sample_size"),
+                            n_rows=doc.get("n_rows"), meta=meta)
+
+
+def family_concentrations(codes: np.ndarray, parent_codes: list[np.ndarray], card: int, parent_cards: list[int],
+                          equivalent_sample_size: float) -> np.ndarray:
+    """The Dirichlet posterior of one CPT, ``(n_cols, card)``: the BDeu prior ``ESS / (q r)`` per cell
+    (Heckerman, Geiger & Chickering 1995, eq. 8 with a uniform prior network) plus the counts of each (parent
+    configuration, state), the last parent varying fastest (pgmpy's column order). Rows where the node or a
+    parent is missing (code ``-1``) are left out of the counts (available cases)."""
+    n_cols = math.prod(parent_cards)
+    ok = codes >= 0
+    column = np.zeros(len(codes), dtype=np.int64)
+    for pc, k in zip(parent_codes, parent_cards, strict=True):
+        ok &= pc >= 0
+        column = column * int(k) + pc
+    flat = column[ok] * int(card) + codes[ok]
+    counts = np.bincount(flat, minlength=n_cols * int(card)).reshape(n_cols, int(card)).astype(float)
+    return counts + float(equivalent_sample_size) / (n_cols * int(card))
+
+
+def split_draws(samples: int, weights) -> np.ndarray:
+    """``samples`` draws shared over DAGs in proportion to ``weights`` (largest remainders, ties to the first):
+    integers summing to ``samples``."""
+    w = np.asarray(weights, dtype=float)
+    exact = samples * w / w.sum()
+    out = np.floor(exact).astype(int)
+    rest = int(samples - out.sum())
+    if rest:
+        order = np.argsort(-(exact - out), kind="stable")
+        out[order[:rest]] += 1
+    return out
+
+
+class AveragedDirichletNetwork:
+    """A discrete model averaged over several DAGs: the Dirichlet CPT posterior of each (from the full table)
+    with its weight (how many of the bootstrap's B DAGs it is), plus ``fixed``, the one learnt DAG of the BIF.
+
+    A query pools the draws across the DAGs (Friedman, Goldszmidt & Wyner 1999; the bootstrap's DAGs as an
+    approximate posterior over structures): the ``samples`` draws are split over the DAGs in proportion to
+    their weights (:func:`split_draws`), each DAG's share drawn from its own CPT posterior, and the point is
+    the weighted average of the DAGs' posterior-mean answers. ``query(..., structure="fixed")`` answers on
+    the fixed DAG alone. ``arcs`` is :func:`bnrl.structure.bootstrap.arc_strength`'s frame.
+    """
+
+    def __init__(self, fixed: DirichletNetwork, members: list[DirichletNetwork], weights, arcs: pd.DataFrame,
+                 bootstrap: Mapping | None = None):
+        if not members:
+            raise ModelError("a structure-averaged posterior needs at least one DAG")
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (len(members),) or np.any(w <= 0):
+            raise ModelError("one positive weight per DAG is needed")
+        nodes = set(fixed.structure_.nodes)
+        for m in members:
+            if set(m.structure_.nodes) != nodes:
+                raise ModelError("every DAG of an average must have the fixed DAG's nodes")
+        self.fixed = fixed
+        self.members = list(members)
+        self.weights = w
+        for k, m in enumerate(self.members):
+            m.stream = (k + 1,)
+        self.arcs = arcs.reset_index(drop=True)
+        self.bootstrap = dict(bootstrap or {})
+        self.structure_ = fixed.structure_
+        self.equivalent_sample_size = fixed.equivalent_sample_size
+        self.n_rows_ = fixed.n_rows_
+        self.meta = fixed.meta
+
+    @classmethod
+    def from_table(cls, codes: np.ndarray, columns: list, states: Mapping, fixed_dag, dags, arcs: pd.DataFrame,
+                   equivalent_sample_size: float = 1.0, bootstrap: Mapping | None = None) -> AveragedDirichletNetwork:
+        """From the full table's codes (``(m, d)``, ``-1`` missing) over ``columns``, the fixed DAG, the
+        bootstrap's ``dags`` (repeats merged, weight = count) and their ``arcs``; each family's concentrations
+        (:func:`family_concentrations`) computed once and shared by every DAG holding it."""
+        import networkx as nx
+
+        pos = {c: j for j, c in enumerate(columns)}
+        text = {c: [str(x) for x in states[c]] for c in columns}
+        cache: dict = {}
+
+        def network(dag):
+            order = list(nx.lexicographical_topological_sort(dag, key=lambda v: pos[v]))
+            parents = {v: sorted(dag.predecessors(v), key=lambda p: pos[p]) for v in order}
+            alpha = {}
+            for v in order:
+                key = (v, tuple(parents[v]))
+                if key not in cache:
+                    cache[key] = family_concentrations(codes[:, pos[v]], [codes[:, pos[p]] for p in parents[v]],
+                                                       len(text[v]), [len(text[p]) for p in parents[v]],
+                                                       equivalent_sample_size)
+                alpha[v] = cache[key]
+            return DirichletNetwork(CPTStructure(order, text, parents), alpha,
+                                    equivalent_sample_size=equivalent_sample_size, n_rows=int(len(codes)),
+                                    meta={"method": "conjugate", "prior": "bdeu"})
+
+        groups: dict = {}
+        for g in dags:
+            key = frozenset(g.edges)
+            groups.setdefault(key, [g, 0])[1] += 1
+        members = [network(g) for g, _ in groups.values()]
+        weights = [c for _, c in groups.values()]
+        return cls(network(fixed_dag), members, weights, arcs, bootstrap=bootstrap)
+
+    @property
+    def n_structures(self) -> int:
+        """How many DAGs the bootstrap learnt (B), repeats included."""
+        return int(round(self.weights.sum()))
+
+    def query(self, targets, evidence=None, do=None, samples: int = 1000, level: float = 0.9, seed: int = 0,
+              structure: str = "averaged") -> pd.DataFrame:
+        """P(targets | evidence, do(...)) with its interval, pooled over the DAGs (``structure="averaged"``)
+        or on the fixed DAG (``"fixed"``); the frame of :meth:`DirichletNetwork.query`."""
+        if structure == "fixed":
+            return self.fixed.query(targets, evidence, do, samples=samples, level=level, seed=seed)
+        if structure != "averaged":
+            raise ModelError(f"structure must be 'averaged' or 'fixed', got {structure!r}")
+        targets, evidence, do, index = self.fixed._check_query(targets, evidence, do, samples, level, seed)
+        shares = split_draws(int(samples), self.weights)
+        points, parts = [], []
+        for m, n_k in zip(self.members, shares, strict=True):
+            point, draws = m.answer_draws(targets, evidence, do, int(n_k), seed)
+            points.append(point)
+            parts.append(draws)
+        point = np.average(np.stack(points), axis=0, weights=self.weights)
+        return answer_frame(np.concatenate(parts), point, index, level, targets, evidence, do)
+
+    def describe(self, structure: str = "averaged") -> str:
+        """How the answer was computed, for the command line's header line."""
+        if structure == "fixed":
+            return self.fixed.describe()
+        ess = f", BDeu ESS {self.equivalent_sample_size:g}" if self.equivalent_sample_size is not None else ""
+        how = self.bootstrap.get("method", "?")
+        return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}; interval: averaged "
+                f"over {self.n_structures} structures ({len(self.members)} distinct; bootstrap DAGs by {how})")
+
+    def save(self, bif_path) -> Path:
+        """Write the sidecar of the (already written) BIF ``bif_path`` atomically: ``nodes``, the fixed DAG's
+        posterior as a one-DAG file holds it (so a reader of that layout still finds it), then every distinct
+        family of the bootstrap's DAGs once (``families``), each DAG as its list of families with its weight
+        (``structures``), and the arcs' strengths (``arcs``)."""
+        bif_path = Path(bif_path)
+        families, ids = [], {}
+
+        def refs(net):
+            out = []
+            for v in net.structure_.nodes:
+                a = net.alpha_post_[v]
+                key = (v, tuple(net.structure_.parents[v]), id(a))
+                if key not in ids:
+                    ids[key] = len(families)
+                    families.append({"node": v, "parents": list(net.structure_.parents[v]), "alpha": a.tolist()})
+                out.append(ids[key])
+            return out
+
+        f = self.fixed.structure_
+        doc = {"format": FILE_FORMAT, "version": _AVERAGED_VERSION, "bif": bif_path.name,
+               "bif_sha256": _digest(bif_path), "equivalent_sample_size": self.equivalent_sample_size,
+               "n_rows": self.n_rows_, **self.meta, "bootstrap": self.bootstrap,
+               "nodes": [{"name": v, "states": list(f.states[v]), "parents": list(f.parents[v]),
+                          "alpha": self.fixed.alpha_post_[v].tolist()} for v in f.nodes],
+               "structures": [{"weight": float(w), "families": refs(m)} for m, w in zip(self.members, self.weights,
+                                                                                         strict=True)],
+               "families": families,
+               "arcs": [{"source": r.source, "target": r.target, "strength": float(r.strength),
+                         "direction": float(r.direction)} for r in self.arcs.itertuples()]}
+        return atomic_write_text(sidecar_path(bif_path), json.dumps(doc))
+
+    @classmethod
+    def _from_doc(cls, doc: dict, meta: dict) -> AveragedDirichletNetwork:
+        states = {n["name"]: list(n["states"]) for n in doc["nodes"]}
+        ess, n_rows = doc.get("equivalent_sample_size"), doc.get("n_rows")
+        fixed = DirichletNetwork(CPTStructure([n["name"] for n in doc["nodes"]], states,
+                                              {n["name"]: list(n["parents"]) for n in doc["nodes"]}),
+                                 {n["name"]: np.asarray(n["alpha"], dtype=float) for n in doc["nodes"]},
+                                 equivalent_sample_size=ess, n_rows=n_rows, meta=meta)
+        fams = doc["families"]
+        alphas = [np.asarray(f["alpha"], dtype=float) for f in fams]
+
+        def network(ref):
+            order = [fams[i]["node"] for i in ref]
+            structure = CPTStructure(order, states, {fams[i]["node"]: list(fams[i]["parents"]) for i in ref})
+            return DirichletNetwork(structure, {fams[i]["node"]: alphas[i] for i in ref}, equivalent_sample_size=ess,
+                                    n_rows=n_rows, meta=meta)
+
+        arcs = pd.DataFrame(doc["arcs"], columns=["source", "target", "strength", "direction"])
+        return cls(fixed, [network(st["families"]) for st in doc["structures"]],
+                   [st["weight"] for st in doc["structures"]], arcs, bootstrap=doc.get("bootstrap"))

@@ -18,6 +18,11 @@ name           what runs                                                        
                moves broken in a fixed order, so the result does not depend on the hash seed)
 =============  =====================================================================================  =======
 
+A table with missing cells (empty cells, kept as code ``-1`` by :func:`~bnrl.data.discrete.encode_discrete`)
+is learnt by :data:`MISSING_CELL_METHODS` under the BIC, each family scored on the rows where the node and its
+parents are all observed (Balov 2013's penalised node-average likelihood,
+:func:`bnrl.discrete_scores.pnal_bic_local`); the other learners refuse it.
+
 Reading: "hill climbing, plus tabu search" are bnrl's :mod:`bnrl.structure.tabu` (deltas of the bnrl score's
 cached local terms); pgmpy's ``HillClimbSearch`` stops at the first local optimum (its tabu list only bars
 undoing moves), so it is kept as the peer under its own scores. ``tabu_obs`` is the default because tabu
@@ -51,10 +56,13 @@ from bnrl.structure.ordering import order_search_result
 from bnrl.structure.rlss import RLSS
 from bnrl.structure.tabu import tabu_search
 
-__all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "cpdag_to_dag", "learn_discrete"]
+__all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "MISSING_CELL_METHODS", "cpdag_to_dag", "learn_discrete"]
 
 #: Learners of :func:`learn_discrete`.
 DISCRETE_METHODS: tuple[str, ...] = ("tabu_obs", "obs", "hc", "tabu", "exact", "rlss", "rlss_p", "pc", "pgmpy_hc")
+#: Learners that take a table with missing cells (under the discrete BIC, scored on the available cases by
+#: :func:`bnrl.discrete_scores.pnal_bic_local`).
+MISSING_CELL_METHODS: tuple[str, ...] = ("tabu_obs", "obs", "hc", "tabu", "exact")
 #: Score names (``score=``).
 DISCRETE_SCORE_NAMES: tuple[str, ...] = ("bic", "bdeu")
 #: Scores of continuous data, each with why a discrete table cannot take it.
@@ -146,7 +154,11 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
     if score not in DISCRETE_SCORE_NAMES:
         raise ConfigError(f"unknown discrete score {score!r}; use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     check_probability("alpha", alpha, strict=True, hint="the CI test's significance level, e.g. 0.05")
-    full = encode_discrete(data, max_states=max_states, min_columns=2)
+    full = encode_discrete(data, max_states=max_states, min_columns=2, allow_missing=True)
+    if full.has_missing and (method not in MISSING_CELL_METHODS or score != "bic"):
+        raise ConfigError(f"the table has missing cells: learn it with method {', '.join(MISSING_CELL_METHODS)} "
+                          "and score 'bic' (each family scored on the rows where it is observed, the penalised "
+                          "node-average likelihood), or drop the incomplete rows")
     nodes = full.columns
     # one-state columns add nothing to any score: learn on the others, keep them as arc-less nodes
     informative = [c for c in nodes if c not in set(full.one_state)]

@@ -1,0 +1,147 @@
+"""Learning from discrete tables with missing cells: available-case scores vs complete-case deletion vs no holes.
+
+One network (pgmpy's bundled ``child`` by default, 20 nodes, used nowhere else in the project's data) and n rows
+(``bnrl.data.forward_sample``, seed 0). Holes are punched into the same table:
+
+* ``mcar_5``, ``mcar_10``, ``mcar_20``: every cell missing with probability 5%, 10%, 20%, independently (MCAR);
+* ``mar_20``: missing at random: the cells of half the columns (chosen at random) are missing with probability
+  35% where a fully observed "driver" column is in its first state and 5% elsewhere.
+
+Each table is learnt three ways in the same run, with what ``bnrl learn`` does by default (``tabu_obs`` DAG, B
+bootstrap DAGs by hill climbing, intervals pooled over them):
+
+* ``available``: the table with its holes (:func:`bnrl.whatif.learn_model`: each family scored on the rows where
+  it is observed, :func:`bnrl.discrete_scores.pnal_bic_local`; each bootstrap DAG's CPTs from those rows);
+* ``complete_case``: the peer, rows with any hole dropped first;
+* ``complete``: the peer, the table before the holes were punched (the same for every condition).
+
+Recorded per (condition, way): SHD of the learnt DAG to the true one, rows used, and the coverage and mean
+width of 90% intervals (answers exactly 0 or 1 counted apart) over ``--queries`` random observational and do()
+queries (:func:`bench_coverage.random_queries`), the truth exact on the true network. Written atomically after
+each condition; a rerun skips the conditions already in the file. Usage:
+``python benchmarks/bench_missing.py [--quick] [--network child] [--n 2000] [--queries 100] [--bootstraps 20]
+[--out ...] [--ship]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+from _results import command_line, results_dir  # benchmarks/_results.py: quick runs write under results/quick
+from bench_coverage import bundled, random_queries
+
+from bnrl.data import forward_sample
+from bnrl.data.discrete import encode_discrete
+from bnrl.experiments.shipped import write_shipped
+from bnrl.graphs import structure_metrics
+from bnrl.io import atomic_write_frame
+from bnrl.whatif import average_model, learn_table
+
+COLUMNS = ["network", "n", "condition", "way", "rows", "missing_share", "shd", "queries", "sure", "coverage",
+           "width", "seconds"]
+CONDITIONS = ("mcar_5", "mcar_10", "mcar_20", "mar_20")
+
+
+def punch(frame: pd.DataFrame, condition: str, rng: np.random.Generator) -> pd.DataFrame:
+    """The table with holes: MCAR at ``mcar_P`` percent, or the MAR pattern of the module docstring."""
+    out = frame.copy().astype(object)
+    m, d = frame.shape
+    if condition.startswith("mcar_"):
+        mask = rng.random((m, d)) < int(condition.split("_")[1]) / 100
+    else:
+        driver = int(rng.integers(d))
+        first = (frame.iloc[:, driver] == sorted(frame.iloc[:, driver].unique())[0]).to_numpy()
+        p = np.where(first, 0.35, 0.05)[:, None]
+        cols = rng.permutation([j for j in range(d) if j != driver])[: d // 2]
+        mask = np.zeros((m, d), dtype=bool)
+        mask[:, cols] = rng.random((m, len(cols))) < p
+    out = out.mask(mask)
+    return out
+
+
+def one_way(name, table, truth_queries, true, n_boot, samples, seed) -> dict:
+    t0 = time.perf_counter()
+    graph = learn_table("discrete", table, seed=seed).graph
+    model = average_model(graph, table, n_boot=n_boot, seed=seed)
+    got = []
+    for q in truth_queries:
+        ans = model.query([q["target"]], evidence=q["evidence"], do=q["do"], samples=samples, level=0.9, seed=seed)
+        lo, hi = float(ans.loc[q["state"], "lower"]), float(ans.loc[q["state"], "upper"])
+        got.append((lo - 1e-12 <= q["truth"] <= hi + 1e-12, hi - lo, q["truth"] < 1e-12 or q["truth"] > 1 - 1e-12))
+    keep = [(c, w) for c, w, s in got if not s]
+    return dict(rows=len(table.codes), missing_share=float((table.codes < 0).mean()),
+                shd=structure_metrics(graph, true)["shd"], queries=len(got), sure=len(got) - len(keep),
+                coverage=float(np.mean([c for c, _ in keep])) if keep else np.nan,
+                width=float(np.mean([w for _, w in keep])) if keep else np.nan,
+                seconds=round(time.perf_counter() - t0, 2))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run: n=300, 4 queries, B=3, mcar_10 only")
+    parser.add_argument("--network", default="child")
+    parser.add_argument("--n", type=int, default=2000)
+    parser.add_argument("--queries", type=int, default=100)
+    parser.add_argument("--bootstraps", type=int, default=20)
+    parser.add_argument("--samples", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="results csv (default results/missing.csv)")
+    parser.add_argument("--ship", action="store_true", help="also write data/results/missing_summary.csv")
+    args = parser.parse_args(argv)
+    out = args.out or results_dir(args.quick) / "missing.csv"
+    n, n_queries, n_boot, samples = (300, 4, 3, 100) if args.quick else (args.n, args.queries, args.bootstraps,
+                                                                        args.samples)
+    conditions = ["mcar_10"] if args.quick else list(CONDITIONS)
+    net = bundled(args.network)
+    true = nx.DiGraph(net.edges())
+    true.add_nodes_from(net.nodes())
+    frame = forward_sample(net, n, seed=args.seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # one-state columns at small n
+        full = encode_discrete(frame, max_states=200)
+    queries = random_queries(net, full.state_frame().astype(str),
+                             {c: [str(s) for s in full.states[c]] for c in full.columns}, n_queries,
+                             np.random.default_rng([args.seed, 7]))
+    done = pd.read_csv(out) if out.is_file() else pd.DataFrame(columns=COLUMNS)
+    complete = None
+    for condition in conditions:
+        if (done["condition"] == condition).any():
+            print(f"{condition}: done, skipped")
+            continue
+        rng = np.random.default_rng([args.seed, CONDITIONS.index(condition)])
+        holes = punch(full.state_frame(), condition, rng)
+        rows = []
+        kept = holes.dropna().reset_index(drop=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tables = {"available": encode_discrete(holes, max_states=200, states=full.states, allow_missing=True)}
+            if len(kept) >= 10:  # fewer complete rows than that: complete-case deletion has nothing to learn from
+                tables["complete_case"] = encode_discrete(kept, max_states=200, states=full.states)
+            else:
+                rows.append(dict(network=args.network, n=n, condition=condition, way="complete_case",
+                                 rows=len(kept)))
+        for way, table in tables.items():
+            rows.append(dict(network=args.network, n=n, condition=condition, way=way,
+                             **one_way(args.network, table, queries, true, n_boot, samples, args.seed)))
+        complete = complete or one_way(args.network, full, queries, true, n_boot, samples, args.seed)
+        rows.append(dict(network=args.network, n=n, condition=condition, way="complete", **complete))
+        part = pd.DataFrame(rows, columns=COLUMNS)
+        done = pd.concat([done, part], ignore_index=True) if len(done) else part
+        atomic_write_frame(done, out, index=False)
+        print(f"--- {condition}\n{part[['way', 'rows', 'shd', 'coverage', 'width', 'seconds']].to_string(index=False)}",
+              flush=True)
+    print(f"wrote {out}")
+    if args.ship and not args.quick:
+        path = write_shipped(done, "missing_summary", command_line("bench_missing.py", parser, args),
+                             note="coverage of 90% intervals of true answers not exactly 0 or 1 (sure: those)")
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

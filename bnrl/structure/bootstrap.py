@@ -1,0 +1,110 @@
+"""The DAG bootstrap of a discrete table: B learnt DAGs and the strength of each arc among them.
+
+Friedman, Goldszmidt & Wyner (1999), "Data analysis with Bayesian networks: a bootstrap approach" (UAI): learn a
+network on each of B resamples (rows drawn with replacement) of the table; the share of the B DAGs holding a
+feature estimates the confidence in it. bnlearn's ``boot.strength`` (Scutari & Denis 2014, *Bayesian Networks
+with Examples in R*, Sec 2.5) reports, for every pair of nodes, ``strength`` (the share of DAGs holding an arc
+between them, either way) and ``direction`` (among those, the share pointing ``source -> target``), which is
+what :func:`arc_strength` returns.
+
+:func:`bootstrap_dags` runs the learner of :func:`bnrl.structure.discrete.learn_discrete` on each resample;
+the default is bnrl's hill climbing (``"hc"``, :func:`bnrl.structure.tabu.tabu_search` with patience 0),
+chosen for speed: on alarm (37 nodes) at n = 5,000 one hill climb takes about 0.4 s on a 2-core machine,
+against 1.3 s for tabu search and 3.5 s for ``tabu_obs``, so 50 resamples stay well under a minute.
+The resamples come from one ``numpy.random.default_rng(seed)``, so the same seed gives the same DAGs.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from bnrl.checks import check_int
+from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
+from bnrl.errors import ConfigError
+from bnrl.structure.discrete import DISCRETE_METHODS, learn_discrete
+
+__all__ = ["BOOTSTRAP_METHOD", "DEFAULT_BOOTSTRAPS", "arc_strength", "bootstrap_dags", "distinct_dags",
+           "resample_rows"]
+
+#: Number of resamples of ``bnrl learn`` (B).
+DEFAULT_BOOTSTRAPS = 50
+#: The learner run on each resample.
+BOOTSTRAP_METHOD = "hc"
+
+
+def resample_rows(table: DiscreteTable, rng: np.random.Generator) -> DiscreteTable:
+    """One nonparametric bootstrap resample (Efron 1979): ``m`` rows drawn with replacement, the states kept."""
+    m = len(table.codes)
+    rows = rng.integers(0, m, size=m)
+    return DiscreteTable(data=table.data.iloc[rows].reset_index(drop=True), codes=table.codes[rows],
+                         states=table.states)
+
+
+def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str = BOOTSTRAP_METHOD, score: str = "bic",
+                   equivalent_sample_size: float = 1.0, seed: int = 0,
+                   max_states: int = DEFAULT_MAX_STATES) -> list[nx.DiGraph]:
+    """The B DAGs of the bootstrap of Friedman, Goldszmidt & Wyner (1999): ``method`` learnt on each of
+    ``n_boot`` resamples (:func:`resample_rows`) of ``data`` (a frame of states or a
+    :class:`~bnrl.data.discrete.DiscreteTable`). A learner returning a CPDAG (``pc``) is refused: the
+    posterior needs DAGs."""
+    check_int("n_boot", n_boot, minimum=1, hint="e.g. 50")
+    if method not in DISCRETE_METHODS or method == "pc":
+        raise ConfigError(f"the bootstrap's learner must be a DAG learner of {', '.join(m for m in DISCRETE_METHODS if m != 'pc')}; "
+                          f"got {method!r}")
+    table = data if isinstance(data, DiscreteTable) else encode_discrete(data, max_states=max_states)
+    rng = np.random.default_rng(int(seed))
+    dags = []
+    for k in range(int(n_boot)):
+        res = learn_discrete(method, resample_rows(table, rng), score=score,
+                             equivalent_sample_size=equivalent_sample_size, seed=int(seed) + k)
+        g = nx.DiGraph()
+        g.add_nodes_from(table.columns)
+        g.add_edges_from(res.graph.edges)
+        dags.append(g)
+    return dags
+
+
+def distinct_dags(dags) -> list[tuple[nx.DiGraph, int]]:
+    """The distinct DAGs among ``dags`` with how many times each occurs, in order of first appearance."""
+    keys = [frozenset(g.edges) for g in dags]
+    counts = Counter(keys)
+    out, seen = [], set()
+    for g, key in zip(dags, keys, strict=True):
+        if key not in seen:
+            seen.add(key)
+            out.append((g, counts[key]))
+    return out
+
+
+def arc_strength(dags, weights=None) -> pd.DataFrame:
+    """bnlearn's ``boot.strength`` (Friedman et al. 1999; Scutari & Denis 2014): for every pair of nodes joined
+    in at least one DAG, ``source, target, strength, direction``: ``strength`` the (weighted) share of DAGs
+    holding an arc between the two, ``direction`` the share of those with the arc ``source -> target``; the
+    pair is written in its majority direction (``direction >= 0.5``). Sorted by strength, strongest first."""
+    dags = list(dags)
+    if not dags:
+        raise ConfigError("arc_strength needs at least one DAG")
+    w = np.ones(len(dags)) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (len(dags),) or np.any(w < 0) or w.sum() <= 0:
+        raise ConfigError("weights must be one non-negative number per DAG, not all zero")
+    w = w / w.sum()
+    forward: dict = {}
+    for g, wk in zip(dags, w, strict=True):
+        for u, v in g.edges:
+            forward[(u, v)] = forward.get((u, v), 0.0) + wk
+    rows, done = [], set()
+    for (u, v), f in forward.items():
+        if frozenset((u, v)) in done:
+            continue
+        done.add(frozenset((u, v)))
+        b = forward.get((v, u), 0.0)
+        total = f + b
+        if b > f or (b == f and str(v) < str(u)):
+            u, v, f = v, u, b
+        rows.append({"source": u, "target": v, "strength": min(total, 1.0), "direction": f / total})
+    frame = pd.DataFrame(rows, columns=["source", "target", "strength", "direction"])
+    return frame.sort_values(["strength", "direction"], ascending=False, kind="stable").reset_index(drop=True)
