@@ -17,8 +17,15 @@ EXACT = sorted(name for name, make in SBC_CASES.items() if make().method == "exa
 
 
 def test_every_library_posterior_has_a_case():
-    assert {"cpt_conjugate", "cpt_svi_missing", "nig_regression", "linear_q", "linear_dynamics",
-            "tabular_dynamics"} <= set(SBC_CASES)
+    assert {"cpt_conjugate", "cpt_svi_missing", "cpt_nuts", "nig_regression", "linear_q", "linear_dynamics",
+            "tabular_dynamics", "river_psrl_refit"} <= set(SBC_CASES)
+    assert {make().method for make in SBC_CASES.values()} == {"exact", "SVI", "MCMC"}
+
+
+def test_the_river_prior_is_ranked_as_psrl_draws_it():
+    ranks = sbc_ranks(SBC_CASES["river_psrl_refit"](), 3, draws=10, seed=0)  # the refit keeps 10 draws
+    assert set(ranks["parameter"]) == {f"phi[{a},{k}]" for a in range(2) for k in range(3)} | {"kappa[0]", "kappa[1]"}
+    assert ranks["rank"].between(0, 10).all() and (ranks["method"] == "MCMC").all()
 
 
 @pytest.fixture(scope="module", params=EXACT)

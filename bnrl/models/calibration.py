@@ -27,6 +27,7 @@ model gets the check by writing its ``simulate`` and ``posterior`` and calling :
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -45,6 +46,8 @@ from bnrl.models.cpt_structure import CPTStructure
 from bnrl.models.dynamics import TabularPosterior, TabularPrior, tabular_mdp_model
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 from bnrl.models.nig import NIG, nig_regression_model
+from bnrl.models.river_prior import RiverPriorConfig, chain_state, river_model, river_potential
+from bnrl.models.river_prior import fit_nuts as river_fit_nuts
 from bnrl.models.value import BayesianLinearQ, onehot_posterior_draw
 
 __all__ = ["SBCCase", "SBC_CASES", "sbc_ranks", "sbc_test", "plot_ecdf_difference", "METHODS"]
@@ -300,13 +303,14 @@ def tabular_dynamics_case(n_transitions: int = 20) -> SBCCase:
     return SBCCase("tabular_dynamics", "exact", simulate, posterior)
 
 
-def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, svi_steps: int = 300
-             ) -> SBCCase:
+def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, svi_steps: int = 300,
+             nuts_samples: int = 300) -> SBCCase:
     """The CPT posterior (:class:`~bnrl.models.cpt.CPTPosterior`) on a -> b -> c with 2-3 states: every
     CPT drawn from its Dirichlet prior by :func:`~bnrl.models.cpt.cpt_model`'s own prior predictive, rows
     sampled, a share ``missing`` of the cells blanked completely at random, then ``fit(method=...)`` and
     ``posterior_samples``. ``conjugate`` is exact; ``svi`` (the method for missing cells) is mean-field and
-    may fail, which is then reported, not hidden."""
+    may fail, which is then reported, not hidden; ``nuts`` keeps ``nuts_samples`` draws of one chain, which
+    ``posterior_samples`` resamples (ties are split at random in the ranks)."""
     graph = nx.DiGraph([("a", "b"), ("b", "c")])
     states = {"a": ["a0", "a1"], "b": ["b0", "b1", "b2"], "c": ["c0", "c1"]}
     structure = CPTStructure(["a", "b", "c"], states, {"a": [], "b": ["a"], "c": ["b"]})
@@ -323,17 +327,59 @@ def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, 
 
     def posterior(frame, draws, seed):
         post = CPTPosterior(graph, states=states, prior={v: a.numpy() for v, a in alpha.items()})
-        post.fit(frame, method=method, seed=seed, num_steps=svi_steps, show_progress=False)
+        with warnings.catch_warnings():  # a short chain's convergence warning is not this check's finding
+            warnings.simplefilter("ignore")
+            post.fit(frame, method=method, seed=seed, num_steps=svi_steps, num_samples=nuts_samples,
+                     show_progress=False)
         d = post.posterior_samples(draws, seed=seed)
         return {f"theta_{v}": d[v].numpy() for v in structure.nodes}
 
     name = "cpt_" + method + (f"_missing{missing:g}" if missing else "")
-    return SBCCase(name, "exact" if method == "conjugate" else method.upper(), simulate, posterior)
+    return SBCCase(name, {"conjugate": "exact", "svi": "SVI", "nuts": "MCMC"}[method], simulate, posterior)
+
+
+def river_case(n_interior: int = 4, first_visits: int = 5, config: RiverPriorConfig | None = None) -> SBCCase:
+    """The hierarchical river prior *as PSRL draws from it*: a first NUTS fit on the data so far, then the chain
+    continued on the doubled data (:func:`~bnrl.models.river_prior.fit_nuts` with ``warm_start``), whose
+    ``refit_num_samples`` draws (after ``refit_burn_in``) are what the episodes sample from. Use ``draws`` equal
+    to ``config.refit_num_samples`` (10 by default). ``phi`` and ``kappa`` are drawn by
+    :func:`~bnrl.models.river_prior.river_model`'s own Predictive, each interior state's moves from
+    Dirichlet(kappa phi), then ``first_visits`` and again as many visits per (state, action)."""
+    cfg = config or RiverPriorConfig()
+    A = 2
+    template = torch.zeros(n_interior, A, 3, dtype=_DTYPE)
+    template[..., 0] = float(first_visits)
+
+    def simulate(seed):
+        d = _predictive(river_model, seed, template, cfg.pool_loc, cfg.pool_scale)
+        phi, kappa = d["phi"], d["kappa"]
+        gen = torch.Generator().manual_seed(seed)
+        theta = torch._sample_dirichlet((kappa[..., None] * phi).expand(n_interior, A, 3).contiguous(),
+                                        generator=gen)
+        visits = [torch.multinomial(theta.reshape(-1, 3), first_visits, replacement=True, generator=gen)
+                  for _ in range(2)]
+        counts = [torch.nn.functional.one_hot(v, 3).sum(1).reshape(n_interior, A, 3).to(_DTYPE) for v in visits]
+        return {"phi": phi.numpy(), "kappa": kappa.numpy()}, (counts[0], counts[0] + counts[1])
+
+    def posterior(data, draws, seed):
+        first, full = data
+        args = (cfg.pool_loc, cfg.pool_scale)
+        mc1 = river_fit_nuts(river_model, (first, *args), cfg.num_samples, cfg.warmup_steps, seed,
+                             cfg.max_tree_depth, jit_compile=False, potential=river_potential)
+        mc2 = river_fit_nuts(river_model, (full, *args), cfg.refit_burn_in + draws, 0, seed + 1,
+                             cfg.max_tree_depth, jit_compile=False, warm_start=chain_state(mc1),
+                             retune_step_size=True, potential=river_potential)
+        d = {k: v.detach().numpy()[cfg.refit_burn_in:] for k, v in mc2.get_samples().items()}
+        return {"phi": d["phi"].reshape(draws, A, 3), "kappa": d["kappa"].reshape(draws, A)}
+
+    return SBCCase("river_psrl_refit", "MCMC", simulate, posterior)
 
 
 SBC_CASES: dict[str, Callable[[], SBCCase]] = {
     "cpt_conjugate": cpt_case,
     "cpt_svi_missing": lambda: cpt_case(method="svi", missing=0.2),
+    "cpt_nuts": lambda: cpt_case(method="nuts"),
+    "river_psrl_refit": river_case,
     "nig_regression": nig_case,
     "linear_q": linear_q_case,
     "linear_dynamics": linear_dynamics_case,
