@@ -48,8 +48,9 @@ def run_calibration(out, models=None, replications: int = 200, draws: int = 99, 
     out = Path(out)
     rows = run_grid(sbc_cell, cells, out, backend=backend, jobs=jobs, progress=progress,
                     priority=lambda c: 100.0 if "svi" in c["model"] else 1.0)
-    ranks = pd.concat([pd.read_json(io.StringIO(j), orient="split") for j in rows["ranks_json"]],
-                      ignore_index=True)
+    # each block's ranks under the model's name in the registry (the name the user asked for)
+    ranks = pd.concat([pd.read_json(io.StringIO(j), orient="split").assign(model=m)
+                       for m, j in zip(rows["model"], rows["ranks_json"], strict=True)], ignore_index=True)
     result = sbc_test(ranks)[SBC_COLUMNS]
     atomic_write_frame(ranks, out / "ranks.csv", index=False)
     atomic_write_frame(result, out / "sbc.csv", index=False)

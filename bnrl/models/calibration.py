@@ -334,7 +334,7 @@ def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, 
         d = post.posterior_samples(draws, seed=seed)
         return {f"theta_{v}": d[v].numpy() for v in structure.nodes}
 
-    name = "cpt_" + method + (f"_missing{missing:g}" if missing else "")
+    name = "cpt_" + method + ("_missing" if missing else "")
     return SBCCase(name, {"conjugate": "exact", "svi": "SVI", "nuts": "MCMC"}[method], simulate, posterior)
 
 
