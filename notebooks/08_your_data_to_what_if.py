@@ -40,17 +40,21 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import networkx as nx
+import numpy as np
+import pandas as pd
 from IPython.display import display
 
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_network, make_benchmark, sample_network
 from bnrl.data.discrete import encode_discrete
 from bnrl.discrete_scores import DiscreteBICScore
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.graphs import structure_metrics
 from bnrl.inference import posterior_query, query
-from bnrl.plots import plot_interval_answer
+from bnrl.plots import draw_arc_strength, plot_interval_answer
 from bnrl.report import claim, headline
 from bnrl.whatif import (
+    average_model,
     compare_graphs,
     draw_comparison,
     fit_model,
@@ -136,6 +140,76 @@ claim("Sec 2.1 eqs. 4-6: a BN <G, P> answers P(X | E = e) once G and its CPTs ar
       f"G and P learnt from {n_rows} rows of alarm: SHD {metrics['shd']}; {inside:.0%} of the true answers of "
       "this query inside the 90% intervals",
       "benchmarks/bench_discrete.py (coverage over 100 random queries per network and n)")
+
+# %% [markdown]
+# ## 3b. An interval that carries the structure's uncertainty
+#
+# The interval above is conditional on the one learnt DAG, as if it were true. What `bnrl learn` writes by
+# default is averaged over the DAGs the data support: a DAG bootstrap (Friedman, Goldszmidt & Wyner 1999;
+# bnlearn's `boot.strength`): B resamples of the rows, hill climbing on each, every DAG's CPT posterior from the
+# full table, and the answer's posterior draws pooled across the B DAGs (`average_model`, the model file's
+# `model.posterior.json` holding every distinct DAG's posterior and each arc's strength). The arc strength is
+# the share of the B DAGs holding the arc (either way); its opacity below is that share, solid arcs are in the
+# learnt DAG, dashed ones are not. `bnrl query` says which interval it gives; `--fixed-structure` gives the
+# one above.
+
+# %%
+n_boot = scaled(full=50, quick=5)
+averaged = average_model(result.graph, discrete, n_boot=n_boot)
+save_model(averaged, work / "averaged.bif")
+fig, ax = plt.subplots(figsize=(12, 7))
+draw_arc_strength(result.graph, averaged.arcs, ax=ax, title=f"alarm: arc strength over {n_boot} bootstrap DAGs")
+plt.show()
+display(averaged.arcs.head(10))
+both = {}
+for which in ("bootstrap", "fixed"):
+    ans, how = query_model(work / "averaged.bif", ["BP"], do={"HR": "HIGH"}, samples=samples, structure=which)
+    print(how)
+    both[which] = ans.loc["HIGH"]
+side = pd.DataFrame(both).T[["point", "lower", "upper"]]
+side["width"] = side["upper"] - side["lower"]
+side["true network"] = float(truth.iloc[:, 0].rename(index=str).loc["HIGH"])
+display(side)
+fig, ax = plt.subplots(figsize=(5, 2.5))
+for k, (_, row) in enumerate(side.iterrows()):
+    ax.plot([row.lower, row.upper], [k, k], lw=6, color=f"C{k}", alpha=0.6)
+    ax.plot(row.point, k, "k|", ms=14)
+ax.axvline(side["true network"].iloc[0], color="C3", ls="--", label="true network")
+ax.set_yticks(range(len(side)), ["averaged over DAGs", "fixed DAG"])
+ax.set_xlabel("P(BP=HIGH | do(HR=HIGH)), 90% interval")
+ax.legend(fontsize=7)
+plt.show()
+shipped, meta = load_shipped("coverage_summary")
+print(shipped_label(meta))
+display(shipped[shipped["kind"] == "all"].pivot_table(index=["network", "n"], columns="interval",
+                                                      values=["coverage", "width"]).round(3))
+claim("a what-if interval from a learnt network should carry the structure's uncertainty",
+      f"alarm, {n_rows} rows: averaged interval width {side.loc['bootstrap', 'width']:.3f} vs fixed-DAG "
+      f"{side.loc['fixed', 'width']:.3f}; the truth {side['true network'].iloc[0]:.3f}",
+      "benchmarks/bench_coverage.py (coverage on six networks at n = 500 and 5,000, both intervals in one run)")
+
+# %% [markdown]
+# ## 3c. A table with missing cells, through the same CSV path
+#
+# Real tables have holes. Here 10% of the cells of the same rows are emptied at random and written to CSV;
+# `read_table` reads an empty cell as missing (code -1), the learner scores each family on the rows where it is
+# observed (the penalised node-average likelihood of Balov 2013), and every DAG's CPTs come from the rows where
+# its family is observed (available cases). The learnt DAG is set beside the one from the complete table.
+
+# %%
+rng = np.random.default_rng(1)
+small = table.iloc[: scaled(full=2000, quick=300)]
+holes = small.astype(object).mask(rng.random(small.shape) < 0.1)
+holes.to_csv(work / "alarm_holes.csv", index=False)
+kind, holed = read_table(work / "alarm_holes.csv")
+print(f"{kind} table, {int((holed.codes < 0).sum())} missing cells; complete rows: "
+      f"{int((holed.codes >= 0).all(axis=1).sum())} of {len(holed.codes)}")
+learnt_holes = learn_table("discrete", holed, method="hc")
+learnt_full = learn_table("discrete", encode_discrete(small), method="hc")
+print("SHD to the truth: with holes", structure_metrics(learnt_holes.graph, true_dag)["shd"],
+      "| complete table", structure_metrics(learnt_full.graph, true_dag)["shd"])
+holed_model = average_model(learnt_holes.graph, holed, n_boot=scaled(full=20, quick=3))
+display(holed_model.query(["BP"], do={"HR": "HIGH"}, samples=samples))
 
 # %% [markdown]
 # ## 4. Interval width against the number of rows
