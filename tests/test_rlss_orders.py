@@ -215,7 +215,7 @@ def test_auto_keeps_graphs_where_the_nongauss_order_reward_has_no_signal():
 
 
 def test_bnrl_learn_defaults_to_the_nongauss_score(monkeypatch, tmp_path):
-    import bnrl.whatif
+    import bnrl.cli
     from bnrl.cli import main
     from bnrl.structure.learn import DEFAULT_LEARN_SCORE
 
@@ -225,7 +225,7 @@ def test_bnrl_learn_defaults_to_the_nongauss_score(monkeypatch, tmp_path):
         seen.update(kind=kind, score=score)
         raise ConfigError("stop here")
 
-    monkeypatch.setattr(bnrl.whatif, "learn_table", fake)
+    monkeypatch.setattr(bnrl.cli, "learn_table", fake)  # where the command looks it up
     make_benchmark(d=4, n=100, seed=0).data.to_csv(tmp_path / "x.csv", index=False)
     for extra, want in (([], DEFAULT_LEARN_SCORE), (["--score", "bic"], "bic"), (["--method", "dagma"], None)):
         monkeypatch.setattr(sys, "argv", ["bnrl", "learn", str(tmp_path / "x.csv"), *extra])
