@@ -152,3 +152,18 @@ def test_arc_strength_plot(averaged):
     plt.close(ax.figure)
     with pytest.raises(ConfigError):
         draw_arc_strength(graph, pd.DataFrame({"a": [1]}))
+
+
+@pytest.mark.parametrize("script", ["bench_coverage.py", "bench_missing.py"])
+def test_benchmark_quick_runs(tmp_path, script):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "out.csv"
+    proc = subprocess.run([sys.executable, str(root / "benchmarks" / script), "--quick", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=root / "benchmarks")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    frame = pd.read_csv(out)
+    assert len(frame) and frame["coverage"].dropna().between(0, 1).all() and (frame["width"].dropna() >= 0).all()
