@@ -40,11 +40,11 @@ demo: install
 	$(BIN)/bnrl report --quick --notebooks notebooks --out reports
 
 ## make test: lint, then the whole test suite (notebooks included, in quick mode)
-## (JOBS=1 runs it in one process; THREADS=2 gives each worker two torch/BLAS threads)
+## (JOBS=1 runs it in one process; THREADS=2 gives each worker two torch/BLAS threads; ARGS=... goes to pytest)
 test: install lint
 	@start=$$(date +%s); \
 	OMP_NUM_THREADS=$(THREADS) OPENBLAS_NUM_THREADS=$(THREADS) MKL_NUM_THREADS=$(THREADS) \
-		$(BIN)/python -m pytest -n $(JOBS) --durations=10; rc=$$?; \
+		$(BIN)/python -m pytest -n $(JOBS) --durations=10 $(ARGS); rc=$$?; \
 	echo "make test: $$(( $$(date +%s) - start )) s wall (JOBS=$(JOBS) THREADS=$(THREADS) OPENBLAS_CORETYPE=$${OPENBLAS_CORETYPE:-default})"; \
 	exit $$rc
 
