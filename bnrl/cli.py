@@ -18,6 +18,7 @@ from bnrl.graphs import check_dag, is_dag, read_graph, structure_metrics, write_
 from bnrl.io import atomic_write_frame
 from bnrl.models.posterior_file import sidecar_path
 from bnrl.scores import BICScore
+from bnrl.views.belief import BeliefState, read_query_file
 from bnrl.whatif import (
     _check_kind,
     average_model,
@@ -190,6 +191,9 @@ def query_cmd(
                                          "default of `bnrl learn`): answer on the BIF's one DAG instead of "
                                          "pooling the bootstrap's DAGs."),
     as_json: bool = typer.Option(False, "--json", help="Print the answer as JSON."),
+    query_file: Path | None = typer.Option(None, "--query", help="A JSON query, as the belief view exports it "
+                                           "(`bnrl serve`): targets, evidence, do, samples, level, seed; each "
+                                           "target answered on its own, as --batch does."),
 ) -> None:
     """P(target | evidence, do(...)) on a .bif network (with its stored posterior or --data: with credible
     intervals), or the mean E(target | evidence, do(...)) on a linear-Gaussian .json model, with point, mean, sd,
@@ -201,6 +205,15 @@ def query_cmd(
             _continuous_table(data, na_values)
     options = dict(data=table, samples=samples, level=level, equivalent_sample_size=ess, threshold=threshold,
                    seed=seed, structure="fixed" if fixed_structure else None)
+    if query_file is not None:
+        if target or evidence or do or batch:
+            raise ConfigError("--query takes the targets, evidence and interventions from the file; drop --target, "
+                              "--evidence, --do and --batch")
+        queries, options = read_query_file(query_file, options)
+        answers = query_batch(model, queries, **options)
+        typer.echo(answers.to_json(orient="records", indent=2) if as_json else
+                   answers.to_csv(index=False, float_format="%.6g"), nl=not as_json)
+        return
     if batch is not None:
         if target or evidence or do:
             raise ConfigError("--batch takes its targets, evidence and interventions from the file; drop "
@@ -225,6 +238,24 @@ def query_cmd(
     head = "P" if kind == "discrete" else ("P" if threshold is not None else "E")
     typer.echo(f"{head}({', '.join(target)}{' | ' + cond if cond else ''})  [{how}]")
     typer.echo(answer.to_string(float_format=lambda v: f"{v:.4f}"))
+
+
+@app.command("serve")
+def serve_cmd(
+    model: Path = typer.Argument(..., help="A model file: .bif (with its stored posterior model.posterior.json "
+                                           "beside it, else its CPTs alone) or a linear-Gaussian .json."),
+    port: int = typer.Option(8765, "--port", help="Port on 127.0.0.1 (0: a free one)."),
+    samples: int = typer.Option(1000, "--samples", help="Posterior parameter draws (as `bnrl query`)."),
+    level: float = typer.Option(0.9, "--level", help="Credible level of the intervals."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the posterior draws."),
+) -> None:
+    """The belief view of a model as a local web page: every node's posterior with its interval; a click on a
+    state sets evidence, a shift-click do(). Binds 127.0.0.1 and prints a URL with a fresh token."""
+    from bnrl.views.server import bind, serve  # deferred: loads starlette and uvicorn for this command alone
+
+    bind(port).close() if port else None  # a port in use fails before the model loads
+    serve(BeliefState(model, samples=samples, level=level, seed=seed), port=port,
+          echo=lambda line: typer.echo(line) or sys.stdout.flush())
 
 
 def _continuous_table(path: Path, na_values: str | None = None):
@@ -758,14 +789,15 @@ def bench_calibration(
     typer.echo(f"wrote {out}/sbc.csv, ranks.csv and sbc_<model>.png")
 
 
-BAYESRL_AGENTS = ("psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle")
+BAYESRL_AGENTS = ("psrl", "psrl_hier", "psrl_hier_is", "rlsvi", "ucrl2", "qlearning", "oracle")
 LINEAR_AGENTS = ("psrl", "ce", "oracle")
 
 
 @app.command("bayesrl")
 def bayesrl_cmd(
     env: str = typer.Option("riverswim", "--env", help="riverswim, deepsea or linear."),
-    agent: str = typer.Option("psrl", "--agent", help="psrl, psrl_hier (RiverSwim's hierarchical prior), rlsvi, "
+    agent: str = typer.Option("psrl", "--agent", help="psrl, psrl_hier (RiverSwim's hierarchical prior, NUTS), "
+                                                      "psrl_hier_is (the same prior by importance sampling), rlsvi, "
                                                       "ucrl2, qlearning or oracle; for linear: psrl, ce or oracle."),
     episodes: int = typer.Option(500, "--episodes", help="Episodes to play."),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same log."),

@@ -40,7 +40,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("control", ("bnrl.control",)),
     ("what-if", ("bnrl.whatif",)),
     ("experiments", ("bnrl.experiments",)),
-    ("front ends", ("bnrl.widgets", "bnrl.report")),
+    ("front ends", ("bnrl.widgets", "bnrl.report", "bnrl.views")),
     ("command line", ("bnrl.cli",)),
 )
 LAYER_OF = {unit: i for i, (_, units) in enumerate(LAYERS) for unit in units}

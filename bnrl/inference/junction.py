@@ -1,0 +1,212 @@
+"""Every node's marginal for a whole batch of CPT sets at once, by message passing on one junction tree.
+
+:func:`bnrl.inference.batched.batched_query` answers one query (a target set) per contraction; a view that
+shows every node's posterior would pay one contraction per node. Here the network is compiled once into a
+junction tree (the moral graph triangulated by the min-fill heuristic, :func:`networkx.algorithms.
+approximation.treewidth_min_fill_in`, whose bags are the cliques), and the Shafer-Shenoy two-pass schedule
+gives the marginal of every node from 2 (cliques - 1) messages (Lauritzen & Spiegelhalter 1988; Koller &
+Friedman 2009, Sec 10.3), each message a contraction with a leading batch axis over the S CPT draws.
+
+Evidence and interventions change the factors, never the tree:
+
+* evidence ``X = x`` multiplies X's CPT by the indicator of ``x`` (the likelihood of the observation);
+* ``do(X = x)`` replaces X's CPT by the indicator of ``x`` for every parent configuration, which is the
+  truncated factorisation P(v | do(x)) = prod_{i not in X} P(v_i | pa_i) at X = x (eq. 6 on the mutilated
+  graph), so the same tree answers it.
+
+Every factor keeps its shape, so each contraction is compiled once per number of draws
+(:func:`opt_einsum.contract_expression`) and a new assignment only reruns the numbers. Messages are
+normalised per draw (the marginals are normalised anyway), which keeps products of many small
+probabilities from underflowing. The answers equal :func:`~bnrl.inference.batched.batched_query`'s, node by
+node (tests check it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Mapping
+
+import networkx as nx
+import numpy as np
+import opt_einsum
+from networkx.algorithms.approximation import treewidth_min_fill_in
+
+from bnrl.errors import QueryError
+from bnrl.inference.exact import check_assignment
+
+__all__ = ["BatchedJunctionTree"]
+
+
+class BatchedJunctionTree:
+    """A junction tree of one network's structure, answering all marginals for S CPT sets per call.
+
+    Parameters
+    ----------
+    structure : bnrl.models.cpt_structure.CPTStructure
+        Nodes, states and parents (each CPT's column order: the last parent varies fastest).
+
+    Attributes
+    ----------
+    cliques : list of tuple
+        The bags of the tree, each a tuple of nodes.
+    treewidth : int
+        The largest bag's size minus one.
+    """
+
+    def __init__(self, structure) -> None:
+        self.structure = structure
+        nodes = list(structure.nodes)
+        self._symbol = {v: opt_einsum.get_symbol(k + 1) for k, v in enumerate(nodes)}
+        self._batch = opt_einsum.get_symbol(0)
+        moral = nx.Graph()
+        moral.add_nodes_from(nodes)
+        for v in nodes:
+            family = [*structure.parents[v], v]
+            moral.add_edges_from((a, b) for i, a in enumerate(family) for b in family[i + 1:])
+        self.cliques: list[tuple] = []
+        tree = nx.Graph()
+        for comp in nx.connected_components(moral):
+            sub = moral.subgraph(comp)
+            if sub.number_of_nodes() == 1:
+                decomposition = nx.Graph()
+                decomposition.add_node(frozenset(sub.nodes))
+            else:
+                _, decomposition = treewidth_min_fill_in(sub)
+            order = {v: k for k, v in enumerate(nodes)}
+            rename = {bag: len(self.cliques) + k for k, bag in enumerate(decomposition.nodes)}
+            self.cliques += [tuple(sorted(bag, key=order.get)) for bag in decomposition.nodes]
+            tree.add_nodes_from(rename.values())
+            tree.add_edges_from((rename[a], rename[b]) for a, b in decomposition.edges)
+        roots = [min(c) for c in nx.connected_components(tree)]
+        self.treewidth = max(len(c) for c in self.cliques) - 1
+        # every family sits in a bag holding it (a family is a clique of the moral graph): the smallest one
+        self._home = {}
+        for v in nodes:
+            family = {*structure.parents[v], v}
+            self._home[v] = min((k for k, c in enumerate(self.cliques) if family <= set(c)),
+                                key=lambda k: (len(self.cliques[k]), k))
+        self._where = {v: min((k for k, c in enumerate(self.cliques) if v in c),
+                              key=lambda k: (len(self.cliques[k]), k)) for v in nodes}
+        self._factors = {k: [v for v in nodes if self._home[v] == k] for k in range(len(self.cliques))}
+        # the schedule: parents and children of each clique, cliques in breadth-first order from the roots
+        self._parent: dict[int, int | None] = {}
+        self._order: list[int] = []
+        for r in roots:
+            self._parent[r] = None
+            for a, b in nx.bfs_edges(tree, r):
+                self._parent[b] = a
+            self._order += [r, *(b for _, b in nx.bfs_edges(tree, r))]
+        self._children = {k: [c for c in self._order if self._parent[c] == k] for k in self._order}
+        self._compiled: dict[int, dict] = {}
+
+    # --- compiling ---------------------------------------------------------------------------------------
+    def _subscript(self, variables) -> str:
+        return self._batch + "".join(self._symbol[v] for v in variables)
+
+    def _shape(self, n: int, variables) -> tuple[int, ...]:
+        return (n, *(self.structure.card(v) for v in variables))
+
+    def _separator(self, a: int, b: int) -> tuple:
+        return tuple(v for v in self.cliques[a] if v in set(self.cliques[b]))
+
+    def _compile(self, n: int) -> dict:
+        """The contractions for ``n`` draws: each clique's potential, each message and each node's marginal."""
+        if n in self._compiled:
+            return self._compiled[n]
+        s = self.structure
+        out: dict = {"potential": {}, "up": {}, "down": {}, "marginal": {}}
+        fam = {v: [*s.parents[v], v] for v in s.nodes}
+        for k, clique in enumerate(self.cliques):
+            ins = [self._subscript(fam[v]) for v in self._factors[k]]
+            shapes = [self._shape(n, fam[v]) for v in self._factors[k]]
+            covered = {u for v in self._factors[k] for u in fam[v]}
+            rest = tuple(v for v in clique if v not in covered)
+            if not ins:  # a bag holding no family: a constant potential (ones)
+                out["potential"][k] = None
+                continue
+            if rest:  # bag variables no family of this bag holds: the potential is constant along them
+                ins.append("".join(self._symbol[v] for v in rest))
+                shapes.append(self._shape(n, rest)[1:])
+            out["potential"][k] = (rest, opt_einsum.contract_expression(
+                ",".join(ins) + "->" + self._subscript(clique), *shapes))
+
+        def message(k: int, neighbours: list[int], to: int):
+            ins = [self._subscript(self.cliques[k])] + [self._subscript(self._separator(j, k)) for j in neighbours]
+            shapes = [self._shape(n, self.cliques[k])] + [self._shape(n, self._separator(j, k)) for j in neighbours]
+            sep = self._separator(k, to)
+            return opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript(sep), *shapes)
+
+        for k in self._order:
+            up = self._parent[k]
+            if up is not None:
+                out["up"][k] = message(k, self._children[k], up)
+            for c in self._children[k]:
+                others = [j for j in self._children[k] if j != c] + ([up] if up is not None else [])
+                out["down"][c] = (others, message(k, others, c))
+        for v, k in self._where.items():
+            nb = self._children[k] + ([self._parent[k]] if self._parent[k] is not None else [])
+            ins = [self._subscript(self.cliques[k])] + [self._subscript(self._separator(j, k)) for j in nb]
+            shapes = [self._shape(n, self.cliques[k])] + [self._shape(n, self._separator(j, k)) for j in nb]
+            out["marginal"][v] = (nb, opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript([v]),
+                                                                      *shapes))
+        self._compiled[n] = out
+        return out
+
+    # --- answering ---------------------------------------------------------------------------------------
+    def marginals(self, cpts: Mapping[Hashable, np.ndarray], evidence=None, do=None) -> dict[Hashable, np.ndarray]:
+        """P(v | evidence, do(...)) for every node v under each of S CPT sets: ``node -> (S, card)``.
+
+        ``cpts`` maps every node to ``(S, n_cols, card)`` (numpy), as
+        :meth:`~bnrl.models.posterior_file.DirichletNetwork.posterior_samples` returns them. An evidence
+        node's marginal is the indicator of its state, an intervened node's that of its set state. Evidence of
+        probability zero under some draw is a :class:`~bnrl.errors.QueryError`, as in ``batched_query``.
+        """
+        s = self.structure
+        evidence, do = dict(evidence or {}), dict(do or {})
+        check_assignment(s.nodes, s.states, [], evidence, do)
+        n = int(next(iter(cpts.values())).shape[0])
+        plan = self._compile(n)
+        factors = {}
+        for v in s.nodes:
+            table = np.asarray(cpts[v], dtype=float)
+            if table.shape[0] != n:
+                raise QueryError(f"CPT draws disagree in number: {v!r} has {table.shape[0]}, others {n}")
+            shape = self._shape(n, [*s.parents[v], v])
+            if v in do or v in evidence:
+                onehot = np.zeros(s.card(v))
+                onehot[list(s.states[v]).index((do if v in do else evidence)[v])] = 1.0
+                table = np.broadcast_to(onehot, table.shape) if v in do else table * onehot
+            factors[v] = table.reshape(shape)
+        potential = {}
+        for k in range(len(self.cliques)):
+            if plan["potential"][k] is None:
+                potential[k] = np.ones(self._shape(n, self.cliques[k]))
+                continue
+            rest, expr = plan["potential"][k]
+            extra = [np.ones(self._shape(n, rest)[1:])] if rest else []
+            potential[k] = expr(*(factors[v] for v in self._factors[k]), *extra)
+        msg: dict[tuple[int, int], np.ndarray] = {}
+        for k in reversed(self._order):  # upward: children before parents
+            up = self._parent[k]
+            if up is not None:
+                msg[(k, up)] = _normalised(plan["up"][k](potential[k], *(msg[(c, k)] for c in self._children[k])),
+                                           evidence)
+        for k in self._order:  # downward: parents before children
+            for c in self._children[k]:
+                others, expr = plan["down"][c]
+                msg[(k, c)] = _normalised(expr(potential[k], *(msg[(j, k)] for j in others)), evidence)
+        out = {}
+        for v, (nb, expr) in plan["marginal"].items():
+            k = self._where[v]
+            out[v] = _normalised(expr(potential[k], *(msg[(j, k)] for j in nb)), evidence)
+        return out
+
+
+def _normalised(table: np.ndarray, evidence) -> np.ndarray:
+    """``table`` scaled so that each draw sums to one; a draw summing to zero is impossible evidence."""
+    n = table.shape[0]
+    total = table.reshape(n, -1).sum(axis=1)
+    if not bool((total > 0).all()):
+        bad = int((total <= 0).sum())
+        raise QueryError(f"the evidence {evidence} has probability zero under {bad} of {n} CPT draws; the "
+                         "posterior is undefined there. Drop or change the evidence.")
+    return table / total.reshape(n, *([1] * (table.ndim - 1)))

@@ -1,0 +1,67 @@
+"""The belief view in JupyterLab: an ``anywidget`` widget over a :class:`~bnrl.views.belief.BeliefState`.
+
+The widget syncs two values with the browser, ``view`` (the drawing: layout, states, arcs) and ``beliefs``
+(every node's numbers); the front end (``static/belief_view.js``, the same module ``bnrl serve`` loads) sends
+each click as a message, the Python side answers it with the belief state and sets ``beliefs`` again. The
+methods :meth:`BeliefWidget.observe_state`, :meth:`~BeliefWidget.intervene`, :meth:`~BeliefWidget.clear` and
+:meth:`~BeliefWidget.reset` drive it from code as a click would (notebooks and tests).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import anywidget
+import traitlets
+
+from bnrl.views.belief import BeliefState
+
+__all__ = ["BeliefWidget", "STATIC"]
+
+#: The front end's files, shared by the widget and the page of ``bnrl serve``.
+STATIC = Path(__file__).resolve().parent / "static"
+
+
+class BeliefWidget(anywidget.AnyWidget):
+    """The interactive belief view of ``model`` (anything :class:`~bnrl.views.belief.BeliefState` takes;
+    ``samples``, ``level``, ``seed`` and ``max_states`` go to it). ``state`` is that belief state;
+    ``beliefs`` its current answer (the dict :meth:`BeliefState.beliefs` returns)."""
+
+    _esm = STATIC / "belief_view.js"
+    _css = STATIC / "belief_view.css"
+    view = traitlets.Dict().tag(sync=True)
+    beliefs = traitlets.Dict().tag(sync=True)
+
+    def __init__(self, model, samples: int = 1000, level: float = 0.9, seed: int = 0, **options) -> None:
+        state = model if isinstance(model, BeliefState) else BeliefState(model, samples=samples, level=level,
+                                                                          seed=seed, **options)
+        super().__init__(view=state.view(), beliefs=state.beliefs())
+        self.state = state
+        self.on_msg(self._on_message)
+
+    def _on_message(self, _widget, content, _buffers) -> None:
+        self.beliefs = self.state.apply(content)
+
+    def observe_state(self, node: str, value) -> dict:
+        """Set ``node = value`` as evidence (a click on the state); the beliefs after it."""
+        self.beliefs = self.state.apply({"action": "set", "node": node, "state": value, "mode": "evidence"})
+        return self.beliefs
+
+    def intervene(self, node: str, value) -> dict:
+        """Set do(``node = value``) (a shift-click on the state); the beliefs after it."""
+        self.beliefs = self.state.apply({"action": "set", "node": node, "state": value, "mode": "do"})
+        return self.beliefs
+
+    def clear(self, node: str) -> dict:
+        """Drop the evidence on or the intervention of ``node``."""
+        self.beliefs = self.state.apply({"action": "clear", "node": node})
+        return self.beliefs
+
+    def reset(self) -> dict:
+        """Drop all evidence and interventions."""
+        self.beliefs = self.state.apply({"action": "reset"})
+        return self.beliefs
+
+    def query(self) -> dict:
+        """The query the view shows, as ``bnrl query MODEL --query FILE`` reads it."""
+        return self.state.query()
