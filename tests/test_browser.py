@@ -9,6 +9,7 @@ only Python 3.11. CI's ``.ci/run`` installs chromium and sets ``BNRL_REQUIRE_BRO
 browser into a failure: CI can never go green without having run it.
 """
 
+import contextlib
 import json
 import os
 import secrets
@@ -55,11 +56,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def lab(tmp_path, chromium):
-    work = tmp_path / "nb"
-    work.mkdir()
-    shutil.copy(ROOT / "notebooks" / "04_what_if_queries.ipynb", work)
+@contextlib.contextmanager
+def run_lab(tmp_path: Path, work: Path):
+    """JupyterLab serving the folder ``work`` on a free port with a fresh token, in quick mode, its settings
+    and runtime files under ``tmp_path``: yields ``(base URL, token)``."""
     port, token = _free_port(), secrets.token_hex(16)
     env = {**os.environ, "BNRL_QUICK": "1", "JUPYTER_RUNTIME_DIR": str(tmp_path / "rt"),
            "JUPYTER_CONFIG_DIR": str(tmp_path / "cfg"), "JUPYTERLAB_SETTINGS_DIR": str(tmp_path / "settings"),
@@ -91,6 +91,15 @@ def lab(tmp_path, chromium):
         except subprocess.TimeoutExpired:
             proc.kill()
         log.close()
+
+
+@pytest.fixture
+def lab(tmp_path, chromium):
+    work = tmp_path / "nb"
+    work.mkdir()
+    shutil.copy(ROOT / "notebooks" / "04_what_if_queries.ipynb", work)
+    with run_lab(tmp_path, work) as server:
+        yield server
 
 
 def _diagnose(page, folder: Path) -> str:

@@ -362,7 +362,8 @@ class BeliefState:
     # --- what the front end draws, and what it exports ----------------------------------------------------
     def view(self) -> dict:
         """The drawing: ``nodes`` (``id``, box ``x, y, w, h``, ``states`` or None), ``edges`` (``source,
-        target, strength`` or None where the model carries no arc strength), ``width``, ``height``,
+        target, strength``: the share of the bootstrap's DAGs holding the arc either way, or None where the model
+        carries no arc strength), ``width``, ``height``,
         ``kind``, ``name``; the layout of :func:`layered_layout`."""
         boxes = []
         for v in self.nodes:
@@ -370,7 +371,8 @@ class BeliefState:
             states = list(self.structure.states[self._node[v]]) if self.kind == "discrete" else None
             boxes.append({"id": v, "x": round(x, 1), "y": round(y, 1), "w": NODE_WIDTH,
                           "h": HEADER + ROW * self._rows(v) + 6, "states": states})
-        edges = [{"source": p, "target": v, "strength": self.strength.get((p, v))}
+        default = 0.0 if self.strength else None  # an arc no bootstrap DAG holds has strength 0
+        edges = [{"source": p, "target": v, "strength": self.strength.get((p, v), default)}
                  for v in self.nodes for p in self.parents[v]]
         return {"kind": self.kind, "name": self.name, "nodes": boxes, "edges": edges,
                 "width": round(max(b["x"] + b["w"] for b in boxes) + GAP_X / 2, 1),
