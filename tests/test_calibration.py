@@ -6,7 +6,15 @@ import pytest
 import torch
 
 from bnrl.errors import ConfigError
-from bnrl.models.calibration import SBC_CASES, SBCCase, nig_case, plot_ecdf_difference, sbc_ranks, sbc_test
+from bnrl.models.calibration import (
+    SBC_CASES,
+    SBCCase,
+    nig_case,
+    plot_ecdf_difference,
+    river_importance_case,
+    sbc_ranks,
+    sbc_test,
+)
 
 REPS = 40  # a few dozen replications: seconds per model, and still power against the breaks below
 
@@ -18,8 +26,8 @@ EXACT = sorted(name for name, make in SBC_CASES.items() if make().method == "exa
 
 def test_every_library_posterior_has_a_case():
     assert {"cpt_conjugate", "cpt_svi_missing", "cpt_nuts", "nig_regression", "linear_q", "linear_dynamics",
-            "tabular_dynamics", "river_psrl_refit"} <= set(SBC_CASES)
-    assert {make().method for make in SBC_CASES.values()} == {"exact", "SVI", "MCMC"}
+            "tabular_dynamics", "river_psrl_refit", "river_psrl_importance"} <= set(SBC_CASES)
+    assert {make().method for make in SBC_CASES.values()} == {"exact", "SVI", "MCMC", "IS"}
 
 
 def test_the_river_prior_is_ranked_as_psrl_draws_it():
@@ -62,6 +70,32 @@ def test_a_broken_update_fails(broken):
     assert not result["passed"].all()
     # far below the Bonferroni threshold: not a near miss that rounding could turn into a pass
     assert result["pvalue"].min() < result["threshold"].iloc[0] / 10
+
+
+# The river prior as psrl_hier_is draws it (a fresh importance-sampling fit on all data): it must pass, and
+# a broken update of its counts must fail.
+def test_the_river_prior_by_importance_sampling_passes_its_sbc():
+    result = sbc_test(sbc_ranks(SBC_CASES["river_psrl_importance"](), REPS, draws=99, seed=0))
+    assert len(result) == 8 and (result["method"] == "IS").all()
+    assert result["passed"].all(), result.to_string()
+
+
+def _four_times(m):
+    """A broken update that counts every move four times: an over-confident posterior."""
+    return 4.0 * m
+
+
+def _states_pooled(m):
+    """A broken update that gives every interior state the pooled average counts (how alike the states are,
+    kappa's information, is lost)."""
+    return np.repeat(m.mean(0, keepdims=True), m.shape[0], axis=0)
+
+
+@pytest.mark.parametrize("broken", [_four_times, _states_pooled], ids=["counts_x4", "states_pooled"])
+def test_a_broken_river_update_fails_the_sbc(broken):
+    result = sbc_test(sbc_ranks(river_importance_case(moves=broken), REPS, draws=99, seed=0))
+    assert not result["passed"].all()
+    assert result["pvalue"].min() < result["threshold"].iloc[0] / 10  # far below: no near miss
 
 
 def test_same_seed_same_ranks_and_resume_by_replication():

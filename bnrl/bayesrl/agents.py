@@ -12,9 +12,10 @@ from bnrl.errors import ConfigError
 
 __all__ = ["AGENTS", "config_class", "make_agent"]
 
-#: Agent names: PSRL with the independent conjugate prior, PSRL with RiverSwim's hierarchical prior (NUTS),
-#: RLSVI, UCRL2, epsilon-greedy Q-learning and the oracle.
-AGENTS: tuple[str, ...] = ("psrl", "psrl_hier", "rlsvi", "ucrl2", "qlearning", "oracle")
+#: Agent names: PSRL with the independent conjugate prior, PSRL with RiverSwim's hierarchical prior (NUTS, and
+#: by importance sampling checked by PSIS: ``psrl_hier_is``), RLSVI, UCRL2, epsilon-greedy Q-learning and the
+#: oracle.
+AGENTS: tuple[str, ...] = ("psrl", "psrl_hier", "psrl_hier_is", "rlsvi", "ucrl2", "qlearning", "oracle")
 
 
 def config_class(name: str):
@@ -25,6 +26,8 @@ def config_class(name: str):
         from bnrl.bayesrl.psrl import PSRLConfig as cls  # deferred: loads pyro and torch
     elif name == "psrl_hier":
         from bnrl.models.river_prior import RiverPriorConfig as cls  # deferred: loads pyro and torch
+    elif name == "psrl_hier_is":
+        from bnrl.models.river_importance import RiverImportanceConfig as cls  # deferred: loads pyro, torch
     elif name == "rlsvi":
         from bnrl.bayesrl.rlsvi import RLSVIConfig as cls  # deferred: loads pyro and torch
     elif name == "ucrl2":
@@ -58,6 +61,11 @@ def make_agent(name: str, env, seed: int = 0, **options):
         from bnrl.models.river_prior import river_dynamics  # deferred: loads pyro and torch
 
         return PSRL(S, A, H, seed=seed, dynamics=river_dynamics(S, A, config, seed=seed))
+    if name == "psrl_hier_is":
+        from bnrl.bayesrl.psrl import PSRL  # deferred: loads pyro and torch
+        from bnrl.models.river_importance import river_importance_dynamics  # deferred: loads scipy, torch
+
+        return PSRL(S, A, H, seed=seed, dynamics=river_importance_dynamics(S, A, config, seed=seed))
     if name == "rlsvi":
         from bnrl.bayesrl.rlsvi import RLSVI  # deferred: loads pyro and torch
 

@@ -46,13 +46,14 @@ from bnrl.models.cpt_structure import CPTStructure
 from bnrl.models.dynamics import TabularPosterior, TabularPrior, tabular_mdp_model
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 from bnrl.models.nig import NIG, nig_regression_model
+from bnrl.models.river_importance import RiverImportanceConfig, river_importance_fit
 from bnrl.models.river_prior import RiverPriorConfig, chain_state, river_model, river_potential
 from bnrl.models.river_prior import fit_nuts as river_fit_nuts
 from bnrl.models.value import BayesianLinearQ, onehot_posterior_draw
 
 __all__ = ["SBCCase", "SBC_CASES", "sbc_ranks", "sbc_test", "plot_ecdf_difference", "METHODS"]
 
-METHODS = ("exact", "MCMC", "SVI")
+METHODS = ("exact", "MCMC", "SVI", "IS")
 _DTYPE = torch.float64
 
 
@@ -62,8 +63,9 @@ class SBCCase:
 
     ``simulate(seed) -> (truth, data)``: ``truth`` maps parameter names to arrays drawn from the prior,
     ``data`` is whatever ``posterior`` reads. ``posterior(data, draws, seed) -> dict`` maps the same names to
-    arrays ``[draws, *shape]`` drawn as the library draws them. ``method`` says how (``exact``, ``MCMC`` or
-    ``SVI``): an approximate method may fail, and is reported with its failure.
+    arrays ``[draws, *shape]`` drawn as the library draws them. ``method`` says how (``exact``, ``MCMC``,
+    ``SVI`` or ``IS``, importance sampling checked by PSIS): an approximate method may fail, and is reported with
+    its failure.
     """
 
     name: str
@@ -338,14 +340,10 @@ def cpt_case(n_rows: int = 30, method: str = "conjugate", missing: float = 0.0, 
     return SBCCase(name, {"conjugate": "exact", "svi": "SVI", "nuts": "MCMC"}[method], simulate, posterior)
 
 
-def river_case(n_interior: int = 4, first_visits: int = 5, config: RiverPriorConfig | None = None) -> SBCCase:
-    """The hierarchical river prior *as PSRL draws from it*: a first NUTS fit on the data so far, then the chain
-    continued on the doubled data (:func:`~bnrl.models.river_prior.fit_nuts` with ``warm_start``), whose
-    ``refit_num_samples`` draws (after ``refit_burn_in``) are what the episodes sample from. Use ``draws`` equal
-    to ``config.refit_num_samples`` (10 by default). ``phi`` and ``kappa`` are drawn by
-    :func:`~bnrl.models.river_prior.river_model`'s own Predictive, each interior state's moves from
-    Dirichlet(kappa phi), then ``first_visits`` and again as many visits per (state, action)."""
-    cfg = config or RiverPriorConfig()
+def _river_simulate(n_interior: int, first_visits: int, cfg) -> Callable[[int], tuple[dict, tuple]]:
+    """The river prior's SBC data: ``phi`` and ``kappa`` by :func:`~bnrl.models.river_prior.river_model`'s own
+    Predictive, each interior state's moves from Dirichlet(kappa phi), then ``first_visits`` and again as many
+    visits per (state, action); the data are the first and the doubled move counts."""
     A = 2
     template = torch.zeros(n_interior, A, 3, dtype=_DTYPE)
     template[..., 0] = float(first_visits)
@@ -361,6 +359,17 @@ def river_case(n_interior: int = 4, first_visits: int = 5, config: RiverPriorCon
         counts = [torch.nn.functional.one_hot(v, 3).sum(1).reshape(n_interior, A, 3).to(_DTYPE) for v in visits]
         return {"phi": phi.numpy(), "kappa": kappa.numpy()}, (counts[0], counts[0] + counts[1])
 
+    return simulate
+
+
+def river_case(n_interior: int = 4, first_visits: int = 5, config: RiverPriorConfig | None = None) -> SBCCase:
+    """The hierarchical river prior *as PSRL draws from it*: a first NUTS fit on the data so far, then the chain
+    continued on the doubled data (:func:`~bnrl.models.river_prior.fit_nuts` with ``warm_start``), whose
+    ``refit_num_samples`` draws (after ``refit_burn_in``) are what the episodes sample from. Use ``draws`` equal
+    to ``config.refit_num_samples`` (10 by default). The data: :func:`_river_simulate`."""
+    cfg = config or RiverPriorConfig()
+    A = 2
+
     def posterior(data, draws, seed):
         first, full = data
         args = (cfg.pool_loc, cfg.pool_scale)
@@ -372,7 +381,29 @@ def river_case(n_interior: int = 4, first_visits: int = 5, config: RiverPriorCon
         d = {k: v.detach().numpy()[cfg.refit_burn_in:] for k, v in mc2.get_samples().items()}
         return {"phi": d["phi"].reshape(draws, A, 3), "kappa": d["kappa"].reshape(draws, A)}
 
-    return SBCCase("river_psrl_refit", "MCMC", simulate, posterior)
+    return SBCCase("river_psrl_refit", "MCMC", _river_simulate(n_interior, first_visits, cfg), posterior)
+
+
+def river_importance_case(n_interior: int = 4, first_visits: int = 5, config: RiverImportanceConfig | None = None,
+                          moves: Callable[[np.ndarray], np.ndarray] | None = None) -> SBCCase:
+    """The hierarchical river prior as the ``psrl_hier_is`` agent draws from it: at every episode a fresh
+    :func:`~bnrl.models.river_importance.river_importance_fit` on all data so far (so the doubled data of
+    :func:`_river_simulate`), whose resampled draws the episodes take. ``draws`` of that fit's pool are ranked
+    (at most ``batches * resample_per_batch``). ``moves`` replaces the counts the fit sees (tests pass a broken
+    one to show the check catches it)."""
+    cfg = config or RiverImportanceConfig()
+    use = moves or (lambda m: m)
+
+    def posterior(data, draws, seed):
+        fit = river_importance_fit(use(data[1].numpy()), cfg.pool_loc, cfg.pool_scale, cfg.proposal_draws,
+                                   cfg.batches, cfg.resample_per_batch, cfg.grid_points, seed)
+        if draws > len(fit.kappa):
+            raise ConfigError(f"SBC of the river importance sampler: draws={draws} exceeds the fit's "
+                              f"{len(fit.kappa)} resampled draws; use draws <= batches * resample_per_batch")
+        pick = np.random.default_rng([seed, 3]).choice(len(fit.kappa), draws, replace=False)
+        return {"phi": fit.phi[pick], "kappa": fit.kappa[pick]}
+
+    return SBCCase("river_psrl_importance", "IS", _river_simulate(n_interior, first_visits, cfg), posterior)
 
 
 SBC_CASES: dict[str, Callable[[], SBCCase]] = {
@@ -380,6 +411,7 @@ SBC_CASES: dict[str, Callable[[], SBCCase]] = {
     "cpt_svi_missing": lambda: cpt_case(method="svi", missing=0.2),
     "cpt_nuts": lambda: cpt_case(method="nuts"),
     "river_psrl_refit": river_case,
+    "river_psrl_importance": river_importance_case,
     "nig_regression": nig_case,
     "linear_q": linear_q_case,
     "linear_dynamics": linear_dynamics_case,

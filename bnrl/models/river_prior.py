@@ -50,7 +50,7 @@ from bnrl.models.diagnostics import count_divergences, fit_diagnostics, warn_unc
 from bnrl.models.dirichlet import sample_dirichlet
 from bnrl.models.dynamics import TabularPosterior, TabularPrior
 
-__all__ = ["MCMCDynamics", "RiverPriorConfig", "arviz_summary", "chain_state", "fit_nuts", "move_counts",
+__all__ = ["MCMCDynamics", "RiverPriorConfig", "RiverPriorHyperparameters", "arviz_summary", "chain_state", "fit_nuts", "move_counts",
            "river_dynamics", "river_model", "river_potential"]
 
 _DTYPE = torch.float64
@@ -58,8 +58,8 @@ MOVES = np.array([-1, 0, 1])
 
 
 @dataclass
-class RiverPriorConfig:
-    """Hyperparameters of the hierarchical river prior and of its NUTS refits."""
+class RiverPriorHyperparameters:
+    """The hierarchical river prior's hyperparameters, whichever sampler draws from it."""
 
     pool_loc: float = math.log(10.0)
     """log-scale location of each action's pooling strength kappa_a"""
@@ -75,6 +75,18 @@ class RiverPriorConfig:
     """Gamma shape of each reward precision"""
     reward_rate: float = 0.1
     """Gamma rate of each reward precision"""
+
+    def __post_init__(self) -> None:
+        for name in ("pool_scale", "end_concentration", "reward_kappa", "reward_shape", "reward_rate"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+
+
+@dataclass
+class RiverPriorConfig(RiverPriorHyperparameters):
+    """Hyperparameters of the hierarchical river prior and of its NUTS refits."""
+
     num_samples: int = 30
     """NUTS draws kept by the first fit"""
     warmup_steps: int = 50
@@ -98,10 +110,7 @@ class RiverPriorConfig:
     from the kept ones, on the continued chain (0: only the step size is searched again)"""
 
     def __post_init__(self) -> None:
-        for name in ("pool_scale", "end_concentration", "reward_kappa", "reward_shape", "reward_rate"):
-            v = getattr(self, name)
-            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+        super().__post_init__()
         for name in ("num_samples", "warmup_steps", "max_tree_depth", "first_fit", "refit_num_samples"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
