@@ -59,10 +59,11 @@ function render({ model, el }) {
   reset.onclick = () => model.send({ action: "reset" });
 
   const view = model.get("view");
-  const svg = svgEl("svg", { xmlns: NS, width: view.width, height: view.height + 36,
-                             viewBox: `0 0 ${view.width} ${view.height + 36}`, class: "bnrl-bv-svg",
+  const width = Math.max(view.width, 640);
+  const svg = svgEl("svg", { xmlns: NS, width, height: view.height + 36,
+                             viewBox: `0 0 ${width} ${view.height + 36}`, class: "bnrl-bv-svg",
                              "font-family": "sans-serif" }, canvas);
-  svgEl("rect", { x: 0, y: 0, width: view.width, height: view.height + 36, fill: "#fbfcfd" }, svg);
+  svgEl("rect", { x: 0, y: 0, width, height: view.height + 36, fill: "#fbfcfd" }, svg);
   const defs = svgEl("defs", {}, svg);
   const marker = svgEl("marker", { id: "bnrl-arrow", viewBox: "0 0 10 10", refX: 10, refY: 5, markerWidth: 7,
                                    markerHeight: 7, orient: "auto-start-reverse" }, defs);
@@ -72,6 +73,7 @@ function render({ model, el }) {
   const legend = svgEl("text", { x: 8, y: view.height + 27, "font-size": 10, fill: "#4a5568" }, svg);
   const box = Object.fromEntries(view.nodes.map((n) => [n.id, n]));
   const edgeLayer = svgEl("g", { class: "bnrl-bv-edges" }, svg);
+  const edgePaths = [];
   for (const e of view.edges) {
     const a = box[e.source], b = box[e.target];
     const x1 = a.x + a.w / 2, y1 = a.y + a.h, x2 = b.x + b.w / 2, y2 = b.y;
@@ -81,6 +83,7 @@ function render({ model, el }) {
                                  fill: "none", stroke: "#4a5568", "stroke-width": 1.4, "stroke-opacity": opacity,
                                  "marker-end": "url(#bnrl-arrow)", class: "bnrl-bv-edge",
                                  "data-source": e.source, "data-target": e.target }, edgeLayer);
+    edgePaths.push([e, path, opacity]);
     if (e.strength !== null) svgEl("title", {}, path).textContent =
       `${e.source} -> ${e.target}: arc strength ${e.strength.toFixed(2)}`;
   }
@@ -209,8 +212,18 @@ function render({ model, el }) {
     }
   }
 
+  function drawEdges(b) {  // do(X) cuts the arcs into X: drawn dashed and faint (the mutilated graph)
+    for (const [e, path, opacity] of edgePaths) {
+      const cut = e.target in b.do;
+      path.setAttribute("stroke-dasharray", cut ? "4 4" : "none");
+      path.setAttribute("stroke-opacity", cut ? Math.min(opacity, 0.25) : opacity);
+      path.setAttribute("class", cut ? "bnrl-bv-edge cut" : "bnrl-bv-edge");
+    }
+  }
+
   function redraw() {
     const b = model.get("beliefs");
+    drawEdges(b);
     for (const n of view.nodes) drawNode(n, b);
     drawTable(b);
     const cond = [...Object.entries(b.evidence).map(([k, v]) => `${k}=${typeof v === "number" ? fmt(v) : v}`),
