@@ -277,3 +277,18 @@ def test_serve_answers_only_with_its_token(asia_model):
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def test_widget_answers_front_end_messages_and_calls_from_code(asia_model):
+    from bnrl.views import BeliefWidget, view_screenshot
+
+    w = BeliefWidget(asia_model, samples=100)
+    assert {n["id"] for n in w.view["nodes"]} == set(w.state.nodes)
+    w._on_message(w, {"action": "set", "node": "xray", "state": "yes", "mode": "evidence"}, [])
+    assert w.beliefs["evidence"] == {"xray": "yes"}
+    w.intervene("smoke", "no")
+    assert w.query()["do"] == {"smoke": "no"} and "smoke" not in w.query()["targets"]
+    w._on_message(w, {"action": "set", "node": "xray", "state": "sometimes"}, [])
+    assert "no state" in w.beliefs["error"] and w.beliefs["evidence"] == {"xray": "yes"}
+    assert w.clear("xray")["evidence"] == {} and w.reset()["do"] == {}
+    assert view_screenshot().data[:4] == b"\x89PNG"

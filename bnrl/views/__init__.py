@@ -7,8 +7,9 @@ do() by a click, in JupyterLab (:class:`~bnrl.views.widget.BeliefWidget`) and as
 from bnrl._lazy import lazy_getattr
 
 _LAZY = {**dict.fromkeys(("BeliefState", "layered_layout", "load_view_model"), "bnrl.views.belief"),
-         "BeliefWidget": "bnrl.views.widget", "serve": "bnrl.views.server", "make_app": "bnrl.views.server"}
+         **dict.fromkeys(("BeliefWidget", "view_screenshot"), "bnrl.views.widget"),
+         **dict.fromkeys(("make_app", "serve"), "bnrl.views.server")}
 
-__all__ = ["BeliefState", "BeliefWidget", "layered_layout", "load_view_model", "make_app", "serve"]
+__all__ = ["BeliefState", "BeliefWidget", "layered_layout", "load_view_model", "make_app", "serve", "view_screenshot"]
 
 __getattr__ = lazy_getattr(__name__, _LAZY)

@@ -14,12 +14,26 @@ from pathlib import Path
 import anywidget
 import traitlets
 
+from bnrl.errors import ConfigError
 from bnrl.views.belief import BeliefState
 
-__all__ = ["BeliefWidget", "STATIC"]
+__all__ = ["SCREENSHOT", "STATIC", "BeliefWidget", "view_screenshot"]
 
 #: The front end's files, shared by the widget and the page of ``bnrl serve``.
 STATIC = Path(__file__).resolve().parent / "static"
+#: The view's screenshot in the source tree (README, docs and the notebooks' report show it).
+SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "belief_view.png"
+
+
+def view_screenshot():
+    """The belief view's screenshot as an IPython image, for a static page (the HTML report) where the live
+    widget cannot run. It ships with the source tree (``docs/img/belief_view.png``)."""
+    from IPython.display import Image
+
+    if not SCREENSHOT.is_file():
+        raise ConfigError(f"{SCREENSHOT} is missing: the screenshot ships with bnrl's source tree (docs/img), "
+                          "not with an installed package; open the view itself (BeliefWidget) instead")
+    return Image(filename=str(SCREENSHOT))
 
 
 class BeliefWidget(anywidget.AnyWidget):
