@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -38,6 +40,7 @@ from bnrl.inference import posterior_query, query
 from bnrl.models.cpt import CPTPosterior, cpt_model
 from bnrl.plots import draw_network, plot_interval_answer
 from bnrl.report import claim, headline
+from bnrl.views import BeliefWidget, view_screenshot
 from bnrl.widgets import WhatIfPanel
 
 print("quick mode:", quick_mode())
@@ -181,3 +184,33 @@ display(panel.widget)
 panel.states["xray"].value = "yes"
 print(panel.assignment())
 panel.answer.round(4)
+
+# %% [markdown]
+# ## 7. The belief view: every node at once
+#
+# The panel answers one target at a time. The belief view draws the whole network with every node's
+# posterior: a bar per state (the mean over posterior CPT draws) with its 90% credible interval as a
+# whisker. A click on a state observes it, a shift-click (or the "click sets" toggle) sets it by do(), and
+# every node updates at once (one junction tree over all the draws, `bnrl.inference.junction`); hover for
+# the numbers, export the picture (SVG, PNG) or the query (JSON that `bnrl query MODEL --query` answers).
+# Outside Jupyter, `bnrl serve model.bif` serves the same view as a local web page. Here: observe a
+# positive X-ray, then set smoking by do(). The view's numbers are the library's: lung cancer's row below
+# is `posterior_query`'s answer under the same draws.
+
+# %%
+view = BeliefWidget(post, samples=scaled(full=1000, quick=200))
+view.observe_state("xray", "yes")
+view.intervene("smoke", "yes")
+display(view)
+lung = pd.DataFrame(view.beliefs["nodes"]["lung"]).set_index("states")
+library = posterior_query(post, "lung", evidence={"xray": "yes"}, do={"smoke": "yes"}, samples=view.state.samples)
+library.index = library.index.map(str)
+lung.join(library[["mean", "lower", "upper"]].add_prefix("query "))
+
+# %% [markdown]
+# A static report cannot run the widget; this is how it looks in JupyterLab or under `bnrl serve` (sachs
+# learnt from 1,000 rows and averaged over 20 bootstrap DAGs, arc opacity = arc strength; an observed node is
+# blue, a set one orange and dashed, with the arcs into it cut).
+
+# %%
+view_screenshot()

@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -64,6 +66,7 @@ from bnrl.whatif import (
     save_model,
     width_by_rows,
 )
+from bnrl.views import BeliefWidget
 from bnrl.widgets import GaussianWhatIfPanel, WhatIfPanel
 
 print("quick mode:", quick_mode())
@@ -253,6 +256,27 @@ display(panel.widget)
 display(panel.answer)
 
 # %% [markdown]
+# ## 5b. The belief view of the model file
+#
+# The whole learnt network at once, from the structure-averaged model file of section 3b: every node's
+# posterior as bars with 90% whiskers, each arc drawn at the opacity of its bootstrap strength. Click a state
+# to observe it, shift-click to set it by do(); `bnrl serve averaged.bif` serves the same view as a web page.
+# Here the heart rate is set, as in section 3; BP's numbers are those `bnrl query averaged.bif -t BP --do
+# HR=HIGH` prints (same draws, same seed), and HR's parents keep their prior beliefs under do().
+
+# %%
+view = BeliefWidget(work / "averaged.bif", samples=samples)
+prior = view.beliefs["nodes"]
+view.intervene("HR", "HIGH")
+display(view)
+bp = pd.DataFrame(view.beliefs["nodes"]["BP"]).set_index("states")
+bp_query, _ = query_model(work / "averaged.bif", ["BP"], do={"HR": "HIGH"}, samples=samples)
+display(bp.join(bp_query[["mean", "lower", "upper"]].rename(index=str).add_prefix("query ")))
+hr_parents = view.state.parents["HR"]
+print("HR's parents", hr_parents, "unchanged by do(HR):",
+      all(np.allclose(view.beliefs["nodes"][p]["mean"], prior[p]["mean"]) for p in hr_parents))
+
+# %% [markdown]
 # ## 6. The same for a continuous table
 #
 # A linear SEM of the paper's Sec 4.2 (12 variables, Gaussian noise). The table is continuous, so `bnrl`
@@ -300,3 +324,15 @@ cpanel = GaussianWhatIfPanel(lg, target=str(effect), samples=samples)
 cpanel.use[str(cause)].value, cpanel.modes[str(cause)].value, cpanel.values[str(cause)].value = True, "do", 1.0
 print(cpanel.assignment())
 cpanel.widget
+
+# %% [markdown]
+# The belief view of the linear-Gaussian network: each node shows the mean of its posterior (the tick), the
+# 90% credible interval of that mean over posterior draws (the coloured bar) and the spread of the variable
+# itself (grey: mean +- 1 sd under the posterior-mean network). Click a node to give it a value, observed or
+# set by do().
+
+# %%
+cview = BeliefWidget(lg, samples=samples)
+cview.intervene(str(cause), 1.0)
+display(cview)
+pd.DataFrame(cview.beliefs["nodes"]).T.loc[[str(cause), str(effect)]]
