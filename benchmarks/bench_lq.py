@@ -19,7 +19,9 @@ second half of the run over that added in the first half after the warm-up (0.41
 the relative gain error ``|K - K*| / |K*|`` at 10% of the run and at its end (a controller that stalls keeps
 its error); and the ratio of each agent's regret at T to certainty equivalence's.
 
-Cells run through ``bnrl.experiments.run_grid`` (resumable under ``--work``). Writes
+Cells run through ``bnrl.experiments.run_grid`` (resumable under ``--work``). The longer benchmark, to
+T = 100,000 with the lazy-update, oversampling, commissioning and prior variants and the noise-free expected
+regret, is ``bnrl bench bayesrl_linear`` (:mod:`bnrl.experiments.bayesrl_linear`). Writes
 ``benchmarks/results/lq.csv`` (the summary) and ``benchmarks/results/lq_curves.csv`` (mean and standard error
 of regret per episode), atomically. Usage: ``python benchmarks/bench_lq.py [--seeds 10] [--steps 10000]
 [--variants psrl ce] [--jobs 1] [--quick]``; ``--quick`` runs 2 seeds for 400 steps (a smoke test); another
@@ -54,18 +56,9 @@ def lq_cell(cell: dict) -> dict:
             "horizon": cfg.horizon, "warmup": cfg.warmup_episodes if cfg.agent != "oracle" else 0}
 
 
-def loglog_slope(steps: np.ndarray, regret: np.ndarray) -> float:
-    """Least-squares slope of log(regret) on log(steps) at log-spaced points (NaN if regret is not > 0)."""
-    if len(steps) < 2:
-        return float("nan")
-    pick = np.unique(np.searchsorted(steps, np.geomspace(steps[0], steps[-1], num=20)).clip(0, len(steps) - 1))
-    s, r = steps[pick], regret[pick]
-    if len(s) < 2 or np.any(r <= 0):
-        return float("nan")
-    return float(np.polyfit(np.log(s), np.log(r), 1)[0])
-
-
 def summarize(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    from bnrl.experiments.bayesrl_linear import loglog_slope
+
     rows, curves = [], []
     for variant, part in frame.groupby("variant", sort=False):
         reg = np.array([json.loads(c) for c in part["regret_curve"]])  # [seeds, episodes]

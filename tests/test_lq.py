@@ -274,3 +274,93 @@ def test_controllers_under_posterior_draws_play_the_true_motor():
     spread_prior = closed_loops_under_draws(prior, n=20, seed=1)[0][:, 0, 0].std()
     assert gains[:, 0, 0].std() < spread_prior
     assert nominal_gain().shape == (1, 2) and np.all(nominal_gain() > 0)
+
+
+# --- the regret benchmark's pieces: expected regret, lazy updates, oversampling, the grid ----------------
+def test_expected_episode_regret_is_zero_at_the_optimum_and_the_mean_of_the_realised_regret():
+    from bnrl.bayesrl.lq import expected_episode_regret, play_episode
+
+    env = DCMotorEnv()
+    K_star = lqr_gain(env.A, env.B, env.Q, env.R)[0]
+    assert abs(expected_episode_regret(K_star, env)) < 1e-9
+    K = 0.7 * K_star  # a stabilising gain, softer than the optimum
+    expected = expected_episode_regret(K, env)
+    assert expected > 0
+    a, b = DCMotorEnv(), DCMotorEnv()  # common random numbers: same starts and disturbances
+    a.reset(seed=5)
+    b.reset(seed=5)
+    diffs = []
+    for _ in range(300):
+        *_, ret, clipped = play_episode(a, K)
+        *_, oracle_ret, _ = play_episode(b, K_star)
+        assert clipped == 0  # the formula ignores the voltage limit, which these starts never reach
+        diffs.append(oracle_ret - ret)
+    se = np.std(diffs, ddof=1) / np.sqrt(len(diffs))
+    assert abs(np.mean(diffs) - expected) < 4 * se
+
+
+def test_lazy_updates_draw_only_when_the_information_has_doubled_and_resume(tmp_path):
+    lazy = run_lq(agent="psrl", episodes=40, seed=1, resample="det_doubling", gain_draws=10)
+    eager = run_lq(agent="psrl", episodes=40, seed=1, gain_draws=10)
+    n_draws = (lazy["gain_source"] == "draw").sum()
+    assert 1 <= n_draws < 15 and (eager["gain_source"] == "draw").sum() == 39
+    assert set(lazy["gain_source"]) <= {"warmup", "draw", "kept", "mean", "previous"}
+    drawn = lazy.index[lazy["gain_source"] == "draw"]
+    # between draws the log det of the information rose by less than log 2
+    gaps = lazy["info_log_det"].to_numpy()[drawn[1:] - 1] - lazy["info_log_det"].to_numpy()[drawn[:-1] - 1]
+    assert (gaps >= np.log(2.0) - 1e-9).all()
+    kept = lazy[lazy["gain_source"] == "kept"]
+    assert (kept[["K_theta", "K_omega"]].to_numpy() == lazy.loc[kept.index - 1, ["K_theta", "K_omega"]].to_numpy()).all()
+    ckpt = str(tmp_path / "c.pt")
+    run_lq(agent="psrl", episodes=17, seed=1, resample="det_doubling", gain_draws=10, checkpoint=ckpt,
+           checkpoint_every=5)
+    resumed = run_lq(agent="psrl", episodes=40, seed=1, resample="det_doubling", gain_draws=10, checkpoint=ckpt,
+                     checkpoint_every=5)
+    pd.testing.assert_frame_equal(resumed, lazy)
+
+
+def test_oversampled_draws_and_bad_settings():
+    base = run_lq(agent="psrl", episodes=12, seed=2, gain_draws=10)
+    wide = run_lq(agent="psrl", episodes=12, seed=2, gain_draws=10, draw_inflation=3.0)
+    k_star = lqr_gain(DCMotorEnv().A, DCMotorEnv().B, DCMotorEnv().Q, DCMotorEnv().R)[0].ravel()
+    spread = [np.std(f["K_theta"].iloc[1:] - k_star[0]) for f in (base, wide)]
+    assert spread[1] > spread[0]  # inflated draws spread the gains played
+    with pytest.raises(ConfigError, match="draw_inflation"):
+        run_lq(episodes=2, draw_inflation=0.0)
+    with pytest.raises(ConfigError, match="resample"):
+        run_lq(episodes=2, resample="sometimes")
+    # the later fields at their defaults stay out of a checkpoint's config, so older checkpoints resume
+    meta = lq._meta(LQConfig(), DCMotorEnv())
+    assert "resample" not in meta["config"] and "draw_inflation" not in meta["config"]
+    assert "resample" in lq._meta(LQConfig(resample="det_doubling"), DCMotorEnv())["config"]
+
+
+def test_linear_grid_writes_slopes_resumes_and_refuses_bad_input(tmp_path):
+    from bnrl.experiments.bayesrl_linear import run_linear_grid
+
+    table, curves = run_linear_grid(tmp_path, ["psrl", "ce", "oracle"], seeds=2, horizon=300, progress=False)
+    read = pd.read_csv(tmp_path / "summary.csv")
+    assert list(read["variant"]) == ["psrl", "ce", "oracle"] and read["seeds"].eq(2).all()
+    assert {"slope", "slope_lo", "slope_hi", "expected_slope", "info_min_slope", "regret_T_over_ce"} <= set(read.columns)
+    assert read.set_index("variant").loc["ce", "regret_T_over_ce"] == 1.0
+    assert read.set_index("variant").loc["oracle", "regret_T"] == 0.0
+    assert len(pd.read_csv(tmp_path / "curves.csv")) == 3 * 6
+    stamp = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").rglob("*.json")}
+    again, _ = run_linear_grid(tmp_path, ["psrl", "ce", "oracle"], seeds=2, horizon=300, progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").rglob("*.json")} == stamp  # nothing rerun
+    pd.testing.assert_frame_equal(again, table)
+    with pytest.raises(ConfigError, match="unknown variant"):
+        run_linear_grid(tmp_path, ["psrl", "nope"])
+    with pytest.raises(ConfigError, match="multiple of the 50-step episode"):
+        run_linear_grid(tmp_path, ["psrl"], horizon=1010)
+
+
+def test_bench_bayesrl_linear_command(tmp_path):
+    from bnrl.cli import run_cli
+
+    code, out, err = run_cli("bench", "bayesrl_linear", "--horizon", "200", "--seeds", "2", "--variants", "psrl,ce",
+                             "--out", str(tmp_path))
+    assert code == 0, err
+    assert (tmp_path / "summary.csv").exists() and "wrote" in out
+    code, _, err = run_cli("bench", "bayesrl_linear", "--variants", "psrl,bogus", "--out", str(tmp_path))
+    assert code != 0 and "unknown variant" in err

@@ -57,7 +57,8 @@ from bnrl.errors import CheckpointError, ConfigError, DataError
 from bnrl.io import atomic_torch_save, load_torch_checkpoint
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 
-__all__ = ["AGENTS", "LQConfig", "LQRun", "ce_gain", "closed_loops_under_draws", "lqr_gain", "nominal_gain",
+__all__ = ["AGENTS", "LQConfig", "LQRun", "ce_gain", "closed_loops_under_draws", "expected_episode_regret",
+           "lqr_gain", "nominal_gain",
            "play_episode", "run_lq", "run_lq_result", "thompson_gain", "true_closed_loop", "usable_gain"]
 
 #: The agents by name: Thompson sampling ("psrl"), certainty equivalence, and the oracle.
@@ -84,6 +85,13 @@ class LQConfig:
     """sd of the probing voltage (V) in the warm-up episodes"""
     max_redraws: int = 20
     """Thompson draws tried per episode before falling back (see the module docstring)"""
+    resample: str = "episode"
+    """when Thompson sampling draws a new gain: ``episode`` (every episode) or ``det_doubling`` (lazy updates,
+    Abeille & Lazaric 2018: only once the determinant of the design's precision has doubled since the last draw;
+    the gain is kept in between)"""
+    draw_inflation: float = 1.0
+    """Thompson draws are ``mean + c (draw - mean)`` with this ``c``: 1 is the posterior; above 1 oversamples
+    (the inflated draws of Abeille & Lazaric's frequentist analysis), which excites the closed loop more"""
     gain_draws: int = 200
     """posterior draws of the motor gain logged per episode (its mean and 90% interval); own RNG stream"""
     checkpoint: str | None = None
@@ -96,6 +104,10 @@ class LQConfig:
 
 #: Fields that may differ between a run and its resumption.
 _RESUMABLE = ("episodes", "checkpoint", "checkpoint_every", "progress")
+#: Fields added after checkpoints were first written: left out of a checkpoint's config at their defaults, so
+#: those older checkpoints still resume.
+_LATER_FIELDS = {"resample": "episode", "draw_inflation": 1.0}
+RESAMPLE = ("episode", "det_doubling")
 
 
 def _check(cfg: LQConfig) -> LQConfig:
@@ -107,6 +119,8 @@ def _check(cfg: LQConfig) -> LQConfig:
     check_int("seed", cfg.seed, minimum=0)
     check_number("prior_weight_sd", cfg.prior_weight_sd, above=0, hint="it is a prior scale (an sd)")
     check_bool("progress", cfg.progress)
+    check_choice("resample", cfg.resample, RESAMPLE, hint="det_doubling is the lazy update of Abeille & Lazaric")
+    check_number("draw_inflation", cfg.draw_inflation, above=0, hint="1 draws from the posterior itself")
     return cfg
 
 
@@ -148,12 +162,16 @@ def usable_gain(A, B, Q, R) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def thompson_gain(model: LinearGaussianDynamics, Q, R, generator: torch.Generator, previous: np.ndarray,
-                  max_redraws: int = 20) -> tuple[np.ndarray, int, str]:
+                  max_redraws: int = 20, inflation: float = 1.0) -> tuple[np.ndarray, int, str]:
     """One Thompson-sampling gain: ``(K, draws tried, source)``, source ``"draw"``, ``"mean"`` or ``"previous"``
-    (the module docstring's rule)."""
+    (the module docstring's rule). ``inflation`` c draws ``mean + c (draw - mean)``."""
+    mean_A, mean_B = (m.numpy() for m in model.mean())
     for tried in range(1, max_redraws + 1):
         d = model.posterior_samples(1, generator=generator)
-        found = usable_gain(d["A"][0].numpy(), d["B"][0].numpy(), Q, R)
+        A, B = d["A"][0].numpy(), d["B"][0].numpy()
+        if inflation != 1.0:
+            A, B = mean_A + inflation * (A - mean_A), mean_B + inflation * (B - mean_B)
+        found = usable_gain(A, B, Q, R)
         if found is not None:
             return found[0], tried, "draw"
     K, source = ce_gain(model, Q, R, previous)
@@ -209,6 +227,30 @@ def true_closed_loop(K, x0=(0.5, 0.0), horizon: int = 50, seed: int = 0) -> tupl
     return np.array(path), total
 
 
+def expected_episode_regret(K, env: DCMotorEnv) -> float:
+    """The exact expected regret of one episode played with ``u = -K x`` against the oracle, on the linear
+    closed loop (the voltage limit ignored): ``tr((P_0 - P*) S0) + sum_{t=1..H} tr((P_t - P*) W)``, where
+    ``P_H = P*`` (the env's terminal cost) and ``P_t = Q + K'RK + (A - BK)' P_{t+1} (A - BK)``, ``S0`` and
+    ``W`` the start and disturbance covariances. The oracle's ``P_t`` is ``P*`` at every t, so this is the
+    regret's expectation over starts and disturbances given the gain: the realised regret without its noise.
+    An unstable closed loop gives a large finite number (its cost over the episode), not inf."""
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    closed = env.A - env.B @ K
+    stage = env.Q + K.T @ env.R @ K
+    P, total = env.P_star, 0.0
+    for _ in range(env.horizon):
+        total += float(np.trace((P - env.P_star) @ env.W))
+        P = stage + closed.T @ P @ closed
+    return total + float(np.trace((P - env.P_star) @ env.S0))
+
+
+def _log_det_information(model: LinearGaussianDynamics) -> tuple[float, float]:
+    """``(log det, smallest eigenvalue)`` of the posterior precision of the first output's coefficients: the
+    design's information, ``sum z z'`` plus the (tiny) prior precision, the same for both outputs up to that."""
+    eig = np.linalg.eigvalsh(model.posterior_.precision[0].numpy())
+    return float(np.log(eig).sum()), float(eig.min())
+
+
 # --- one episode --------------------------------------------------------------------------------------
 def play_episode(env: DCMotorEnv, K: np.ndarray, dither: np.ndarray | None = None):
     """Play ``u = -K x (+ dither[t])``, clipped, for one episode: ``(states, controls, next_states, return,
@@ -240,16 +282,18 @@ def _gain_summary(model: LinearGaussianDynamics, draws: int, seed: int) -> tuple
 
 # --- checkpoints --------------------------------------------------------------------------------------
 def _meta(cfg: LQConfig, env: DCMotorEnv) -> dict:
-    fixed = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE}
+    fixed = {k: v for k, v in asdict(cfg).items()
+             if k not in _RESUMABLE and not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
     return {"format": _FORMAT, "env": ENV_NAME, "agent": cfg.agent, "seed": cfg.seed,
             "config": json.dumps(fixed, sort_keys=True), "env_params": json.dumps(env.params(), sort_keys=True)}
 
 
-def _save(path, meta, model, generator, env, oracle_env, previous, rows) -> None:
+def _save(path, meta, model, generator, env, oracle_env, previous, rows, drawn_at) -> None:
     atomic_torch_save({"meta": meta, "posterior": model.state_dict(), "generator": generator.get_state(),
                        "env_rng": json.dumps(env.np_random.bit_generator.state),
                        "oracle_rng": json.dumps(oracle_env.np_random.bit_generator.state),
-                       "previous_gain": torch.as_tensor(previous), "rows": json.dumps(rows)}, path)
+                       "previous_gain": torch.as_tensor(previous), "rows": json.dumps(rows),
+                       "drawn_at": json.dumps(drawn_at)}, path)
 
 
 def _load(path: Path, meta: dict) -> dict:
@@ -284,9 +328,13 @@ def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
 
     Columns: ``episode`` (1-based), ``steps`` (plant steps so far), ``return`` (= -cost), ``oracle_return``
     (the oracle on the same starts and disturbances), ``regret`` (cumulative ``oracle_return - return``),
-    ``regret_vs_value`` (cumulative ``-V* - return``), ``clipped`` (steps at the voltage limit),
-    ``redraws`` (Thompson draws tried), ``gain_source``, ``K_theta``, ``K_omega`` (the gain played) and
-    ``gain_mean``, ``gain_lower``, ``gain_upper`` (the motor gain's posterior after the episode).
+    ``regret_vs_value`` (cumulative ``-V* - return``), ``expected_regret`` (cumulative
+    :func:`expected_episode_regret` of each gain played: the regret without the disturbances' noise; the
+    probing episodes add their realised regret), ``info_log_det`` and ``info_min`` (log determinant and smallest
+    eigenvalue of the design's information after the episode: how well the closed loop has excited every
+    direction of ``(A, B)``), ``clipped`` (steps at the voltage limit), ``redraws`` (Thompson draws tried),
+    ``gain_source`` (``kept`` when lazy updates keep the last draw's gain), ``K_theta``, ``K_omega`` (the gain
+    played) and ``gain_mean``, ``gain_lower``, ``gain_upper`` (the motor gain's posterior after the episode).
     """
     return run_lq_result(config, **overrides).frame
 
@@ -308,6 +356,7 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
     env.reset(seed=cfg.seed)
     oracle_env.reset(seed=cfg.seed)
     meta, rows = _meta(cfg, env), []
+    drawn_at = None  # log det of the information at the last Thompson draw (lazy updates)
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else None
     if ckpt is not None and ckpt.exists():
         state = _load(ckpt, meta)
@@ -320,7 +369,9 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
         env.np_random.bit_generator.state = json.loads(state["env_rng"])
         oracle_env.np_random.bit_generator.state = json.loads(state["oracle_rng"])
         previous = state["previous_gain"].numpy()
+        drawn_at = json.loads(state.get("drawn_at", "null"))
     regret = rows[-1]["regret"] if rows else 0.0
+    expected = rows[-1].get("expected_regret", 0.0) if rows else 0.0
     regret_value = rows[-1]["regret_vs_value"] if rows else 0.0
     bar = tqdm(total=cfg.episodes, initial=len(rows), desc=f"{cfg.agent} on {ENV_NAME}", unit="ep",
                disable=not cfg.progress)
@@ -331,8 +382,13 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
             if cfg.agent != "oracle" and ep < cfg.warmup_episodes:
                 K, source = nominal, "warmup"
                 dither = cfg.warmup_sd * torch.randn(cfg.horizon, 1, generator=generator, dtype=torch.float64).numpy()
+            elif cfg.agent == "psrl" and (cfg.resample == "episode" or drawn_at is None
+                                          or _log_det_information(model)[0] >= drawn_at + np.log(2.0)):
+                K, redraws, source = thompson_gain(model, Q, R, generator, previous, cfg.max_redraws,
+                                                   cfg.draw_inflation)
+                drawn_at = _log_det_information(model)[0]
             elif cfg.agent == "psrl":
-                K, redraws, source = thompson_gain(model, Q, R, generator, previous, cfg.max_redraws)
+                K, source = previous, "kept"
             elif cfg.agent == "ce":
                 K, source = ce_gain(model, Q, R, previous)
             else:
@@ -346,15 +402,18 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
             previous = K
             regret += oracle_ret - ret
             regret_value += -v_star - ret
+            expected += expected_episode_regret(K, env) if dither is None else oracle_ret - ret
             mean, lo, hi = _gain_summary(model, cfg.gain_draws, seed=cfg.seed * 1_000_003 + ep)
+            log_det, info_min = _log_det_information(model)
             rows.append({"episode": ep + 1, "steps": (ep + 1) * cfg.horizon, "return": ret,
                          "oracle_return": oracle_ret, "regret": regret, "regret_vs_value": regret_value,
+                         "expected_regret": expected, "info_log_det": log_det, "info_min": info_min,
                          "clipped": int(clipped), "redraws": redraws, "gain_source": source,
                          "K_theta": float(K[0, 0]), "K_omega": float(K[0, 1]), "gain_mean": mean,
                          "gain_lower": lo, "gain_upper": hi})
             bar.update()
             if ckpt is not None and ((ep + 1) % cfg.checkpoint_every == 0 or ep + 1 == cfg.episodes):
-                _save(ckpt, meta, model, generator, env, oracle_env, previous, rows)
+                _save(ckpt, meta, model, generator, env, oracle_env, previous, rows, drawn_at)
     finally:
         bar.close()
     return LQRun(pd.DataFrame(rows), model)

@@ -13,20 +13,49 @@ and writes ``out/log.csv`` with one row per episode:
 The run's state is saved atomically to ``out/checkpoint.pt`` every 10 episodes and at the end; calling
 again with the same arguments resumes and writes the same log as an uninterrupted run. A checkpoint from
 another agent, env or seed is refused with a :class:`~bnrl.errors.ConfigError` naming the field.
+
+:func:`run_linear_grid` (``bnrl bench bayesrl_linear``) is the regret benchmark of the linear task: every
+variant of :data:`VARIANTS` x seed as a cell of :func:`bnrl.experiments.run_grid` (resumable: a killed run keeps
+its finished cells), summarised by :func:`summarize_linear`: per variant, regret at T, the log-log slope of the
+mean regret added after the commissioning episode against the steps since (sqrt(T) growth is 0.5, linear 1),
+fitted over ``[fit_from, T]`` with a 90% bootstrap interval over seeds, for the realised regret and for its
+noise-free expectation (``expected_regret`` of :func:`bnrl.bayesrl.lq.run_lq`), the ratio of each to certainty
+equivalence's, and the slope of the design's smallest information eigenvalue (how fast the closed loop
+excites its weakest direction: 0 for a stalled learner, 0.5 for Thompson sampling's asymptotic regime).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from bnrl.bayesrl.lq import AGENTS, LQConfig, run_lq
+from bnrl.bayesrl.lq import AGENTS, LQConfig, lqr_gain, run_lq
 from bnrl.checks import check_bool, check_choice, check_int
+from bnrl.envs.linear_control import DCMotorEnv
 from bnrl.errors import ConfigError
+from bnrl.experiments.grid import grid, run_grid
 from bnrl.io import atomic_write_frame
 
-__all__ = ["AGENTS", "LOG_COLUMNS", "run_linear_logged"]
+__all__ = ["AGENTS", "LOG_COLUMNS", "VARIANTS", "linear_cell", "loglog_slope", "run_linear_grid",
+           "run_linear_logged", "summarize_linear"]
+
+#: The benchmark's variants: ``LQConfig`` fields of each. ``psrl`` is Thompson sampling as shipped (a draw every
+#: episode after one commissioning episode), ``ce`` certainty equivalence; the others change one thing each.
+VARIANTS: dict[str, dict] = {
+    "psrl": {"agent": "psrl"},
+    "ce": {"agent": "ce"},
+    "oracle": {"agent": "oracle"},
+    "psrl_no_warmup": {"agent": "psrl", "warmup_episodes": 0},
+    "psrl_lazy": {"agent": "psrl", "resample": "det_doubling"},
+    "psrl_inflated2": {"agent": "psrl", "draw_inflation": 2.0},
+    "psrl_small_probe": {"agent": "psrl", "warmup_sd": 0.1},
+    "psrl_tight_prior": {"agent": "psrl", "prior_weight_sd": 0.2},
+    "ce_no_warmup": {"agent": "ce", "warmup_episodes": 0},
+}
+_CURVES = ("regret", "expected_regret", "info_min")
 
 LOG_COLUMNS = ("episode", "return", "regret")
 
@@ -51,3 +80,112 @@ def run_linear_logged(agent: str, episodes: int, seed: int, out: Path, progress:
     log = frame.loc[:, list(LOG_COLUMNS)]
     atomic_write_frame(log, out / "log.csv", index=False)
     return log
+
+
+def linear_cell(cell: dict) -> dict:
+    """One run of one variant (``cell``: ``variant, seed, episodes``); its curves as JSON lists, one entry per
+    episode: regret, expected regret, smallest information eigenvalue, and the relative gain error."""
+    import torch
+
+    torch.set_num_threads(1)  # 3 x 3 linear algebra: threads only contend
+    cfg = LQConfig(**VARIANTS[cell["variant"]], episodes=int(cell["episodes"]), seed=int(cell["seed"]))
+    frame = run_lq(cfg)
+    env = DCMotorEnv(horizon=cfg.horizon)
+    k_star = lqr_gain(env.A, env.B, env.Q, env.R)[0].ravel()
+    err = np.hypot(frame["K_theta"] - k_star[0], frame["K_omega"] - k_star[1]) / np.linalg.norm(k_star)
+    out = {f"{c}_curve": json.dumps(frame[c].astype(float).round(8).tolist()) for c in _CURVES}
+    out.update(gain_error_curve=json.dumps(err.round(6).tolist()), horizon=cfg.horizon,
+               warmup=cfg.warmup_episodes if cfg.agent != "oracle" else 0,
+               draws=int((frame["gain_source"] == "draw").sum()))
+    return out
+
+
+def loglog_slope(steps: np.ndarray, values: np.ndarray) -> float:
+    """Least-squares slope of log(values) on log(steps) at 20 log-spaced points (NaN unless every value is > 0)."""
+    if len(steps) < 2:
+        return float("nan")
+    pick = np.unique(np.searchsorted(steps, np.geomspace(steps[0], steps[-1], num=20)).clip(0, len(steps) - 1))
+    s, r = steps[pick], values[pick]
+    if len(s) < 2 or np.any(r <= 0):
+        return float("nan")
+    return float(np.polyfit(np.log(s), np.log(r), 1)[0])
+
+
+def _slope_after_warmup(curves: np.ndarray, steps: np.ndarray, h: int, w: int, fit_from: int,
+                        boot: int = 200) -> tuple[float, float, float]:
+    """Slope of the seeds' mean curve added after the warm-up, and its 90% bootstrap interval over seeds."""
+    use = (steps >= fit_from) & (steps > h * w)
+
+    def slope(c):
+        mean = c.mean(0)
+        return loglog_slope(steps[use] - h * w, mean[use] - (mean[w - 1] if w > 0 else 0.0))
+
+    rng = np.random.default_rng(0)
+    boots = np.array([slope(curves[rng.integers(0, len(curves), len(curves))]) for _ in range(boot)])
+    lo, hi = np.nanquantile(boots, [0.05, 0.95]) if np.isfinite(boots).any() else (np.nan, np.nan)
+    return slope(curves), float(lo), float(hi)
+
+
+def summarize_linear(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The per-variant table and the mean curves of :func:`run_linear_grid`'s cells (see the module docstring).
+
+    Table columns: ``agent, variant, seeds, T, regret_T, regret_T_se, slope, slope_lo, slope_hi,
+    expected_regret_T, expected_slope, expected_slope_lo, expected_slope_hi, info_min_slope, gain_error_10pct,
+    gain_error_end, draws, regret_T_over_ce, expected_regret_T_over_ce``. Curves: ``variant, episode, steps``
+    and the mean (and standard error) of each curve.
+    """
+    rows, curves = [], []
+    for variant, part in frame.groupby("variant", sort=False):
+        data = {c: np.array([json.loads(x) for x in part[f"{c}_curve"]]) for c in (*_CURVES, "gain_error")}
+        h, w = int(part["horizon"].iloc[0]), int(part["warmup"].iloc[0])
+        n_seeds, n_ep = data["regret"].shape
+        steps = h * np.arange(1, n_ep + 1)
+        se = {c: v.std(0, ddof=1) / np.sqrt(n_seeds) if n_seeds > 1 else np.zeros(n_ep) for c, v in data.items()}
+        slope, lo, hi = _slope_after_warmup(data["regret"], steps, h, w, fit_from)
+        e_slope, e_lo, e_hi = _slope_after_warmup(data["expected_regret"], steps, h, w, fit_from)
+        info = data["info_min"].mean(0)
+        use = steps >= fit_from
+        tenth = max(n_ep // 10, 1)
+        rows.append({"agent": VARIANTS[variant]["agent"], "variant": variant, "seeds": n_seeds, "T": int(steps[-1]),
+                     "regret_T": float(data["regret"][:, -1].mean()), "regret_T_se": float(se["regret"][-1]),
+                     "slope": slope, "slope_lo": lo, "slope_hi": hi,
+                     "expected_regret_T": float(data["expected_regret"][:, -1].mean()),
+                     "expected_slope": e_slope, "expected_slope_lo": e_lo, "expected_slope_hi": e_hi,
+                     "info_min_slope": loglog_slope(steps[use], info[use]),
+                     "gain_error_10pct": float(data["gain_error"][:, tenth - 1].mean()),
+                     "gain_error_end": float(data["gain_error"][:, -1].mean()),
+                     "draws": float(part["draws"].mean())})
+        curves.append(pd.DataFrame({"variant": variant, "episode": np.arange(1, n_ep + 1), "steps": steps,
+                                    **{f"{c}_mean": v.mean(0) for c, v in data.items()},
+                                    **{f"{c}_se": se[c] for c in data}}))
+    table = pd.DataFrame(rows)
+    by = table.set_index("variant")
+    for col in ("regret_T", "expected_regret_T"):
+        table[f"{col}_over_ce"] = table[col] / by[col].get("ce", np.nan)
+    return table, pd.concat(curves, ignore_index=True)
+
+
+def run_linear_grid(out, variants=("psrl", "ce"), seeds: int = 10, horizon: int = 100_000,
+                    fit_from: int | None = None, jobs: int = 1, progress: bool = True
+                    ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Every variant x seed for ``horizon`` plant steps (a multiple of the 50-step episode); writes
+    ``out/summary.csv`` and ``out/curves.csv`` and returns them (:func:`summarize_linear`). ``fit_from``
+    defaults to ``horizon / 100`` (the slope is fitted over the last two decades)."""
+    variants = list(variants)
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        raise ConfigError(f"unknown variant(s) {unknown}; choose from {', '.join(VARIANTS)}")
+    seeds = check_int("seeds", seeds, minimum=1)
+    horizon = check_int("horizon", horizon, minimum=100)
+    if horizon % 50:
+        raise ConfigError(f"horizon must be a multiple of the 50-step episode, got {horizon}")
+    fit_from = horizon // 100 if fit_from is None else check_int("fit_from", fit_from, minimum=1)
+    if fit_from >= horizon:
+        raise ConfigError(f"fit_from={fit_from} must be below horizon={horizon}")
+    out = Path(out)
+    cells = [{**c, "episodes": horizon // 50} for c in grid(variant=variants, seed=list(range(seeds)))]
+    frame = run_grid(linear_cell, cells, out / "cells", jobs=jobs, progress=progress)
+    table, curves = summarize_linear(frame, fit_from)
+    atomic_write_frame(table, out / "summary.csv", index=False)
+    atomic_write_frame(curves, out / "curves.csv", index=False)
+    return table, curves
