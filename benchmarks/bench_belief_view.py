@@ -16,11 +16,15 @@ process. Figures, medians over the clicks:
   same draws per node) for every node, for the first ``--per-node-clicks`` clicks: what the view would cost
   without the junction tree.
 
+With ``--boot B`` (default 0: off) also ``view_click_averaged``: the same clicks on the structure-averaged model
+``bnrl learn`` writes by default (the true DAG as the fixed one, the CPT posteriors of the B bootstrap DAGs'
+hill climbs, :func:`bnrl.whatif.average_model`), where a click runs one junction tree per distinct DAG.
+
 Also ``view_open`` (loading the model file, compiling the junction tree, drawing the posterior CPTs, the first
 answer) and the tree's width. Writes ``results/belief_view.csv`` (``results/quick/`` with ``--quick``).
 
 Usage: ``python benchmarks/bench_belief_view.py [--quick] [--networks hepar2,win95pts] [--rows 5000]
-[--samples 1000] [--clicks 15] [--per-node-clicks 2]``.
+[--samples 1000] [--clicks 15] [--per-node-clicks 2] [--boot 0]``.
 """
 
 from __future__ import annotations
@@ -111,12 +115,24 @@ def one_network(name: str, args, work: Path) -> list[dict]:
                 if v != node:
                     post.query([v], samples=args.samples, seed=0, **kw)
             per_node.append(time.perf_counter() - t0)
+    averaged = []
+    if args.boot:
+        from bnrl.whatif import average_model, read_table, save_model
+
+        save_model(average_model(g, read_table(table)[1], n_boot=args.boot, seed=0), work / f"{name}_avg.bif")
+        avg = BeliefState(work / f"{name}_avg.bif", samples=args.samples, max_states=100)
+        for node, value, mode in clicks(frame, args.clicks, seed=1):
+            avg.reset()
+            t0 = time.perf_counter()
+            json.dumps(avg.set(node, value, mode=mode))
+            averaged.append(time.perf_counter() - t0)
     base = {"network": name, "nodes": len(state.nodes), "rows": args.rows, "samples": args.samples,
             "treewidth": state.members[0].tree.treewidth, "view_open_seconds": opened,
             "peer": "pgmpy_ve_all_marginals", "peer_seconds": statistics.median(peer)}
     rows = []
     for figure, times, target in [("view_click", view, TARGET_SECONDS), ("pgmpy_ve_all_marginals", peer, None),
-                                  ("bnrl_query_per_node", per_node, None)]:
+                                  ("bnrl_query_per_node", per_node, None),
+                                  ("view_click_averaged", averaged, TARGET_SECONDS)]:
         if not times:
             continue
         med = statistics.median(times)
@@ -128,16 +144,18 @@ def one_network(name: str, args, work: Path) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run: alarm, 500 rows, 200 draws, 4 clicks")
+    parser.add_argument("--quick", action="store_true", help="smoke run: alarm, 500 rows, 200 draws, 4 clicks, 2 bootstrap DAGs")
     parser.add_argument("--networks", default="hepar2,win95pts")
     parser.add_argument("--rows", type=int, default=5000)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--clicks", type=int, default=15)
     parser.add_argument("--per-node-clicks", type=int, default=2)
+    parser.add_argument("--boot", type=int, default=0, help="bootstrap DAGs of an averaged model (0: none)")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.quick:
         args.networks, args.rows, args.samples, args.clicks, args.per_node_clicks = "alarm", 500, 200, 4, 1
+        args.boot = 2  # the averaged path too, on two bootstrap DAGs
     out = args.out or results_dir(args.quick) / "belief_view.csv"
     with tempfile.TemporaryDirectory() as tmp:
         rows = [r for name in args.networks.split(",") for r in one_network(name.strip(), args, Path(tmp))]

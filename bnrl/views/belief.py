@@ -99,13 +99,15 @@ def layered_layout(parents: Mapping[Hashable, list], rows: Mapping[Hashable, int
 
 
 class _Member:
-    """One DAG's share of a discrete model: its junction tree, its draws and its posterior-mean CPTs."""
+    """One DAG's share of a discrete model: its junction tree and one batch of CPT sets, the posterior-mean
+    CPTs first and its posterior draws after them, so that one message schedule answers both."""
 
     def __init__(self, structure: CPTStructure, draws: Mapping | None, mean: Mapping, weight: float = 1.0):
         self.structure, self.weight = structure, float(weight)
         self.tree = BatchedJunctionTree(structure)
-        self.draws = {v: np.asarray(t, dtype=float) for v, t in draws.items()} if draws is not None else None
-        self.mean = {v: np.asarray(mean[v], dtype=float)[None] for v in structure.nodes}
+        self.batch = {v: np.concatenate([np.asarray(mean[v], dtype=float)[None],
+                                         *([np.asarray(draws[v], dtype=float)] if draws is not None else [])])
+                      for v in structure.nodes}
 
 
 def _text_structure(structure) -> tuple[CPTStructure, dict]:
@@ -315,11 +317,11 @@ class BeliefState:
         order = list(self.structure.nodes)
         points, parts = [], []
         for m in self.members:
-            point = m.tree.marginals(m.mean, ev, do)
-            points.append(np.concatenate([point[v] for v in order], axis=1)[0])
-            if m.draws is not None and next(iter(m.draws.values())).shape[0]:
-                marg = m.tree.marginals(m.draws, ev, do)
-                parts.append(np.concatenate([marg[v] for v in order], axis=1))
+            marg = m.tree.marginals(m.batch, ev, do)
+            both = np.concatenate([marg[v] for v in order], axis=1)
+            points.append(both[0])
+            if both.shape[0] > 1:
+                parts.append(both[1:])
         weights = [m.weight for m in self.members]
         point = np.average(np.stack(points), axis=0, weights=weights)
         if parts:
