@@ -774,25 +774,27 @@ def bench_bayesrl_linear(
     out: Path = typer.Option(Path("benchmarks/results/bayesrl_linear"), "--out", help="Results folder (resumable)."),
     horizon: int = typer.Option(100_000, "--horizon", help="Plant steps per run (a multiple of the 50-step episode)."),
     seeds: int = typer.Option(10, "--seeds", help="Seeds per variant (0..seeds-1)."),
-    variants: str = typer.Option("psrl,ce", "--variants", help="Comma-separated variants of the linear task: psrl, ce, "
-                                 "oracle, psrl_no_warmup, psrl_lazy, psrl_inflated2, psrl_small_probe, "
-                                 "psrl_tight_prior, ce_no_warmup."),
+    variants: str = typer.Option("psrl,ce", "--variants", help="Comma-separated variants of the linear task "
+                                 "(bnrl.experiments.bayesrl_linear.VARIANTS): psrl, ce, oracle, psrl_lazy, "
+                                 "psrl_inflated2, psrl_small_probe, ce_small_probe, psrl_mid_probe, ce_mid_probe, "
+                                 "psrl_tight_prior, psrl_no_warmup, ce_no_warmup."),
     fit_from: int | None = typer.Option(None, "--fit-from", help="First T of the log-log fit (default horizon/100)."),
     jobs: int = typer.Option(1, "--jobs", help="Parallel workers."),
-    ship: bool = typer.Option(False, "--ship", help="Also write the summary to data/results/bayesrl_linear.csv."),
+    ship: bool = typer.Option(False, "--ship", help="Also write the summary and thinned curves to data/results/."),
 ) -> None:
     """Regret of Thompson-sampling LQ and its peers on the DC motor: log-log slopes with bootstrap intervals."""
     # deferred: loads gymnasium, pyro, scipy, torch
     from bnrl.experiments.bayesrl_linear import VARIANTS, run_linear_grid
 
-    table, _ = run_linear_grid(out, _choices(variants, list(VARIANTS), "variant"), seeds=seeds, horizon=horizon,
-                               fit_from=fit_from, jobs=jobs)
+    table, curves = run_linear_grid(out, _choices(variants, list(VARIANTS), "variant"), seeds=seeds,
+                                    horizon=horizon, fit_from=fit_from, jobs=jobs)
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     typer.echo(f"wrote {out}/summary.csv and curves.csv")
     if ship:
-        from bnrl.experiments.shipped import write_shipped
+        from bnrl.experiments.bayesrl_linear import ship_linear  # deferred: loads pyro and torch
 
-        typer.echo(f"wrote {write_shipped(table, 'bayesrl_linear', _command_line(ctx))}")
+        for path in ship_linear(table, curves, _command_line(ctx)):
+            typer.echo(f"wrote {path}")
 
 
 @bench_app.command("calibration")

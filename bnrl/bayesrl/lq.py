@@ -233,9 +233,12 @@ def expected_episode_regret(K, env: DCMotorEnv) -> float:
     ``P_H = P*`` (the env's terminal cost) and ``P_t = Q + K'RK + (A - BK)' P_{t+1} (A - BK)``, ``S0`` and
     ``W`` the start and disturbance covariances. The oracle's ``P_t`` is ``P*`` at every t, so this is the
     regret's expectation over starts and disturbances given the gain: the realised regret without its noise.
-    An unstable closed loop gives a large finite number (its cost over the episode), not inf."""
+    An unstable closed loop (spectral radius of ``A - BK`` at least 1) gives inf: there the voltage limit, which
+    the formula ignores, decides the cost, and :func:`run_lq` counts that episode's realised regret instead."""
     K = np.atleast_2d(np.asarray(K, dtype=float))
     closed = env.A - env.B @ K
+    if np.max(np.abs(np.linalg.eigvals(closed))) >= 1.0:
+        return float("inf")
     stage = env.Q + K.T @ env.R @ K
     P, total = env.P_star, 0.0
     for _ in range(env.horizon):
@@ -330,7 +333,7 @@ def run_lq(config: LQConfig | None = None, **overrides) -> pd.DataFrame:
     (the oracle on the same starts and disturbances), ``regret`` (cumulative ``oracle_return - return``),
     ``regret_vs_value`` (cumulative ``-V* - return``), ``expected_regret`` (cumulative
     :func:`expected_episode_regret` of each gain played: the regret without the disturbances' noise; the
-    probing episodes add their realised regret), ``info_log_det`` and ``info_min`` (log determinant and smallest
+    probing episodes, and those that hit the voltage limit or were unstable, add their realised regret), ``info_log_det`` and ``info_min`` (log determinant and smallest
     eigenvalue of the design's information after the episode: how well the closed loop has excited every
     direction of ``(A, B)``), ``clipped`` (steps at the voltage limit), ``redraws`` (Thompson draws tried),
     ``gain_source`` (``kept`` when lazy updates keep the last draw's gain), ``K_theta``, ``K_omega`` (the gain
@@ -402,7 +405,8 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
             previous = K
             regret += oracle_ret - ret
             regret_value += -v_star - ret
-            expected += expected_episode_regret(K, env) if dither is None else oracle_ret - ret
+            exact = expected_episode_regret(K, env) if dither is None and not clipped else float("inf")
+            expected += exact if np.isfinite(exact) else oracle_ret - ret  # probing, clipped or unstable: realised
             mean, lo, hi = _gain_summary(model, cfg.gain_draws, seed=cfg.seed * 1_000_003 + ep)
             log_det, info_min = _log_det_information(model)
             rows.append({"episode": ep + 1, "steps": (ep + 1) * cfg.horizon, "return": ret,

@@ -37,10 +37,11 @@ from bnrl.checks import check_bool, check_choice, check_int
 from bnrl.envs.linear_control import DCMotorEnv
 from bnrl.errors import ConfigError
 from bnrl.experiments.grid import grid, run_grid
+from bnrl.experiments.shipped import write_shipped
 from bnrl.io import atomic_write_frame
 
 __all__ = ["AGENTS", "LOG_COLUMNS", "VARIANTS", "linear_cell", "loglog_slope", "run_linear_grid",
-           "run_linear_logged", "summarize_linear"]
+           "run_linear_logged", "ship_linear", "summarize_linear"]
 
 #: The benchmark's variants: ``LQConfig`` fields of each. ``psrl`` is Thompson sampling as shipped (a draw every
 #: episode after one commissioning episode), ``ce`` certainty equivalence; the others change one thing each.
@@ -52,6 +53,9 @@ VARIANTS: dict[str, dict] = {
     "psrl_lazy": {"agent": "psrl", "resample": "det_doubling"},
     "psrl_inflated2": {"agent": "psrl", "draw_inflation": 2.0},
     "psrl_small_probe": {"agent": "psrl", "warmup_sd": 0.1},
+    "ce_small_probe": {"agent": "ce", "warmup_sd": 0.1},
+    "psrl_mid_probe": {"agent": "psrl", "warmup_sd": 0.25},
+    "ce_mid_probe": {"agent": "ce", "warmup_sd": 0.25},
     "psrl_tight_prior": {"agent": "psrl", "prior_weight_sd": 0.2},
     "ce_no_warmup": {"agent": "ce", "warmup_episodes": 0},
 }
@@ -189,3 +193,12 @@ def run_linear_grid(out, variants=("psrl", "ce"), seeds: int = 10, horizon: int 
     atomic_write_frame(table, out / "summary.csv", index=False)
     atomic_write_frame(curves, out / "curves.csv", index=False)
     return table, curves
+
+
+def ship_linear(table: pd.DataFrame, curves: pd.DataFrame, command: str, points: int = 60) -> list[Path]:
+    """Write the summary and the mean curves at ``points`` log-spaced episodes per variant (what notebook 09
+    plots) to ``data/results/bayesrl_linear.csv`` and ``bayesrl_linear_curves.csv``, with the command."""
+    n_ep = int(curves["episode"].max())
+    keep = np.unique(np.geomspace(1, n_ep, num=points).round().astype(int))
+    thin = curves[curves["episode"].isin(keep)]
+    return [write_shipped(table, "bayesrl_linear", command), write_shipped(thin, "bayesrl_linear_curves", command)]
