@@ -17,6 +17,7 @@ import html
 import json
 import secrets
 import socket
+import sys
 import threading
 
 from starlette.applications import Starlette
@@ -113,7 +114,12 @@ def make_app(state: BeliefState, token: str) -> Starlette:
         except ValueError:
             message = None
         with lock:
-            return JSONResponse(state.apply(message if isinstance(message, dict) else {}))
+            try:
+                return JSONResponse(state.apply(message if isinstance(message, dict) else {}))
+            except Exception as err:  # noqa: BLE001 - the page says what failed; the terminal gets one line
+                why = f"{type(err).__name__}: {err}"
+                sys.stderr.write(f"bnrl serve: action {message!r} failed ({why})\n")
+                return JSONResponse({**state.beliefs(), "error": f"the model could not answer this ({why})"})
 
     async def missing(request: Request, _exc) -> Response:
         if not allowed(request):
@@ -162,3 +168,4 @@ def serve(state: BeliefState, port: int = 8765, echo=print, token: str | None = 
         pass
     finally:
         sock.close()
+    echo("bnrl serve: stopped")
