@@ -128,16 +128,16 @@ def attribution(out: Path, frame: pd.DataFrame) -> pd.DataFrame:
     """Which part finds what, per (d, noise, seed) searched over orders: read from the shared search checkpoint
     (``OUT/searches``) the policy's best order's DAG before and after the polish, scored against the truth."""
     import networkx as nx
-    import torch
 
     from bnrl.experiments.structure import benchmark_data
     from bnrl.graphs import structure_metrics
+    from bnrl.structure.rlss_core import read_search
 
     rows = []
     ok = frame[frame.status == "ok"] if len(frame) else frame
     for (d, noise, seed, n, p), _ in ok[ok.method.isin(RL)].groupby(["d", "noise", "seed", "n", "edge_prob"]):
         for path in sorted((out / "searches").glob(f"{noise}_{int(seed)}_*_{int(d)}_{int(n)}_{float(p)}.pt")):
-            state = torch.load(path, weights_only=False)["state"]
+            state = read_search(path)
             if "order_edges" not in state:
                 continue  # a graph search, or one made before the polish existed
             truth = benchmark_data(noise, int(seed), d=int(d), n=int(n), edge_prob=float(p)).dag

@@ -2,7 +2,7 @@
 attention), smoke run, determinism, resume, transfer at evaluation (spread too, and through the CLI),
 observation-layout mismatches, checkpoint and config errors."""
 
-import dataclasses
+import json
 import math
 
 import numpy as np
@@ -345,30 +345,6 @@ def test_same_seed_same_log(tmp_path, num_envs):
     assert a["steps"].tolist() == [5, 10, 15]
 
 
-def test_interrupted_and_resumed_run_gives_the_same_log(tmp_path, monkeypatch):
-    cfg = tiny(tmp_path / "whole", episodes=6, checkpoint_every=2)
-    whole = train(cfg)
-    real_save, calls = atma.save_checkpoint, []
-
-    def save_then_die(*args, **kwargs):
-        real_save(*args, **kwargs)
-        calls.append(1)
-        if len(calls) == 2:  # killed right after the checkpoint at episode 4
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(atma, "save_checkpoint", save_then_die)
-    part = dataclasses.replace(cfg, out=str(tmp_path / "part"))
-    with pytest.raises(KeyboardInterrupt):
-        train(part)
-    assert load_checkpoint(tmp_path / "part")["episode"] == 4
-    monkeypatch.setattr(atma, "save_checkpoint", real_save)
-    pd.testing.assert_frame_equal(whole, train(part))
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "whole" / "log.csv"),
-                                  pd.read_csv(tmp_path / "part" / "log.csv"))
-    with pytest.raises(ConfigError, match="embed"):
-        train(dataclasses.replace(part, embed=16))
-
-
 @pytest.mark.parametrize("attention", ["agent", "entity"])
 def test_evaluate_at_another_team_size(tmp_path, attention):
     out = tmp_path / "line"
@@ -485,13 +461,14 @@ def test_layout_mismatch_is_a_clear_error(tmp_path):
         evaluate(tmp_path / "ent", env="line")
     # weights of one layout under a config naming the other: a CheckpointError naming the file, no traceback
     state = torch.load(tmp_path / "agt" / "checkpoint.pt", weights_only=False)
-    state["config"]["attention"] = "entity"
+    state["bnrl"]["config"] = json.dumps({**json.loads(state["bnrl"]["config"]), "attention": "entity"})
     torch.save(state, tmp_path / "agt" / "checkpoint.pt")
     with pytest.raises(CheckpointError, match=r"checkpoint.*do not fit the spread entity tokens.*move or delete it"):
         atma.load_policy(tmp_path / "agt")
-    # a checkpoint from before the attention option: agent-level
-    del state["config"]["attention"], state["config"]["entity_layers"], state["meta"]["attention"]
-    torch.save(state, tmp_path / "agt" / "checkpoint.pt")
+    # a checkpoint from before the attention option (and before bnrl.io's common format): agent-level
+    config = json.loads(state["bnrl"]["config"])
+    del config["attention"], config["entity_layers"], state["state"]["meta"]["attention"]
+    torch.save({**state["state"], "config": config}, tmp_path / "agt" / "checkpoint.pt")
     _, meta, cfg = atma.load_policy(tmp_path / "agt")
     assert cfg.attention == "agent" and meta["attention"] == "agent"
 

@@ -173,18 +173,6 @@ def test_a_non_discrete_space_is_refused_naming_it():
         make_agent("psrl", RiverSwimEnv(), epsilon=0.1)
 
 
-# --- the runner: resume and checkpoints --------------------------------------------------------------------
-@pytest.mark.parametrize("agent,env", [("psrl", "riverswim"), ("qlearning", "riverswim"), ("rlsvi", "deepsea")])
-def test_interrupted_run_resumes_to_the_same_log(tmp_path, agent, env):
-    import pandas as pd
-
-    full = run_bayesrl(env, agent, 30, seed=4, out=tmp_path / "full", size=4)
-    run_bayesrl(env, agent, 12, seed=4, out=tmp_path / "part", checkpoint_every=5, size=4)
-    resumed = run_bayesrl(env, agent, 30, seed=4, out=tmp_path / "part", checkpoint_every=5, size=4)
-    pd.testing.assert_frame_equal(full, resumed)
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "part" / "log.csv"), pd.read_csv(tmp_path / "full" / "log.csv"))
-
-
 @pytest.mark.parametrize("field,kwargs", [("agent", dict(agent="ucrl2")), ("env", dict(env="deepsea")),
                                           ("seed", dict(seed=1))])
 def test_a_checkpoint_of_another_run_is_refused(tmp_path, field, kwargs):
@@ -192,8 +180,10 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path, field, kwargs):
     args = {"env": "riverswim", "agent": "psrl", "episodes": 10, "seed": 0, **kwargs}
     with pytest.raises(ConfigError, match=f"{field}="):
         run_bayesrl(out=tmp_path, **args)
+    with pytest.raises(ConfigError, match="already holds 5 episodes"):
+        run_bayesrl("riverswim", "psrl", 4, seed=0, out=tmp_path)
     (tmp_path / "checkpoint.pt").write_text("not a checkpoint")
-    with pytest.raises(ConfigError, match="not a readable"):
+    with pytest.raises(ConfigError, match="cannot be read.*move or delete it"):
         run_bayesrl("riverswim", "psrl", 10, seed=0, out=tmp_path)
 
 
@@ -313,15 +303,11 @@ def test_hierarchical_psrl_continues_its_nuts_chain_with_an_arviz_summary():
         RiverPriorConfig(refit_warmup=-1)
 
 
-def test_hierarchical_psrl_resumes_from_its_checkpoint_to_the_same_log(tmp_path):
-    import pandas as pd
-
+def test_hierarchical_psrl_continues_its_chain_when_the_data_double():
+    # resuming it to the same log: tests/test_resume.py
     opts = {"first_fit": 20, "num_samples": 10, "warmup_steps": 10, "refit_num_samples": 8}
-    run_bayesrl("riverswim", "psrl_hier", 3, seed=0, out=tmp_path, checkpoint_every=2, agent_options=opts)
-    resumed = run_bayesrl("riverswim", "psrl_hier", 5, seed=0, out=tmp_path, checkpoint_every=2, agent_options=opts)
-    whole, agent = run_bayesrl("riverswim", "psrl_hier", 5, seed=0, agent_options=opts, return_agent=True)
-    assert [f["transitions"] for f in agent.dynamics.fits_] == [20, 40, 80]  # the chain was continued across it
-    pd.testing.assert_frame_equal(resumed, whole)
+    _, agent = run_bayesrl("riverswim", "psrl_hier", 5, seed=0, agent_options=opts, return_agent=True)
+    assert [f["transitions"] for f in agent.dynamics.fits_] == [20, 40, 80]
 
 
 # --- CLI and benchmark smoke tests -------------------------------------------------------------------------

@@ -208,17 +208,12 @@ def test_step7_sequential_updates_equal_one_fit_on_everything():
     assert est.loc["agent_1", "mean"] == pytest.approx(run.frame.iloc[-1]["fault_mean_agent_1"], abs=0.02)
 
 
-def test_an_interrupted_loop_resumes_to_the_same_result(tmp_path):
+def test_a_loop_checkpoint_is_not_shortened(tmp_path):
+    # resuming to the uninterrupted result: tests/test_resume.py
     ck = tmp_path / "loop.pt"
     settings = dict(fault_prob=[0.3, 0.8], n_agents=2, seed=4, controller="thompson")
-    straight = run_control(episodes=12, **settings)
-    first = run_control(episodes=7, checkpoint=str(ck), checkpoint_every=3, **settings)  # "interrupted" at 7
-    assert ck.exists() and len(first) == 7
-    resumed = run_control(episodes=12, checkpoint=str(ck), checkpoint_every=3, **settings)
-    pd.testing.assert_frame_equal(resumed, straight, check_dtype=False)
-    with pytest.raises(ConfigError, match="other settings"):
-        run_control(episodes=12, checkpoint=str(ck), **{**settings, "seed": 5})
-    with pytest.raises(ConfigError, match="already holds"):
+    run_control(episodes=7, checkpoint=str(ck), checkpoint_every=3, **settings)
+    with pytest.raises(ConfigError, match="already holds 7 episodes, more than episodes=5"):
         run_control(episodes=5, checkpoint=str(ck), **settings)
     with pytest.raises(ConfigError, match="checkpoint_every"):
         run_control(episodes=5, checkpoint_every=0)

@@ -302,17 +302,14 @@ def test_learn_coupled_wiring_drops_the_policy_s_arcs_between_commands():
     assert len(g.graph["policy_arcs"]) >= 1
 
 
-def test_same_seed_same_result_and_resume(tmp_path):
+def test_same_seed_same_result_and_a_checkpoint_is_not_shortened(tmp_path):
+    # resuming to the uninterrupted result: tests/test_resume.py
     kw = dict(controller="learnt", episodes=4, relearn_every=2, n_iterations=20, max_cycles=10, seed=3)
-    full = run_coupled(**kw)
+    full, again = run_coupled(**kw), run_coupled(**kw)
+    pd.testing.assert_frame_equal(full.frame, again.frame)
+    pd.testing.assert_frame_equal(full.transitions, again.transitions)
     ckpt = tmp_path / "loop.pt"
-    run_coupled(**{**kw, "episodes": 2}, checkpoint=str(ckpt), checkpoint_every=2)
-    resumed = run_coupled(**kw, checkpoint=str(ckpt), checkpoint_every=2)
-    pd.testing.assert_frame_equal(full.frame, resumed.frame)
-    pd.testing.assert_frame_equal(full.transitions, resumed.transitions)
-    assert sorted(full.graphs[3].edges) == sorted(resumed.graphs[3].edges)
-    with pytest.raises(ConfigError, match=r"other settings \(seed\)"):
-        run_coupled(**{**kw, "seed": 4}, checkpoint=str(ckpt))
+    run_coupled(**kw, checkpoint=str(ckpt), checkpoint_every=2)
     with pytest.raises(ConfigError, match="already holds 4 episodes"):
         run_coupled(**{**kw, "episodes": 3}, checkpoint=str(ckpt))
 

@@ -60,30 +60,6 @@ def test_same_seed_same_log(tmp_path):
     assert not a["return"].equals(c["return"])
 
 
-def test_interrupted_and_resumed_run_gives_the_same_log(tmp_path, monkeypatch):
-    cfg = tiny(tmp_path / "whole", episodes=6, checkpoint_every=2)
-    whole = train(cfg)
-
-    real_save, calls = maddpg.save_checkpoint, []
-
-    def save_then_die(*args, **kwargs):
-        real_save(*args, **kwargs)
-        calls.append(1)
-        if len(calls) == 2:  # killed right after the checkpoint at episode 4
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(maddpg, "save_checkpoint", save_then_die)
-    part = dataclasses.replace(cfg, out=str(tmp_path / "part"))
-    with pytest.raises(KeyboardInterrupt):
-        train(part)
-    assert load_checkpoint(tmp_path / "part")["episode"] == 4
-    monkeypatch.setattr(maddpg, "save_checkpoint", real_save)
-    resumed = train(part)
-    pd.testing.assert_frame_equal(whole, resumed)
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "whole" / "log.csv"),
-                                  pd.read_csv(tmp_path / "part" / "log.csv"))
-
-
 def _toy_batch(n=3, d=4, A=5, B=6, seed=0):
     rng = np.random.default_rng(seed)
     buf = ReplayBuffer(50, n, d, A)

@@ -112,35 +112,6 @@ def test_lambda_schedule_increases_and_is_capped():
     assert update_lambdas(0.0, 0.01, 5.0, best_dag_score=1.3, best_cyclic_penalised=1.0)[2] == 5.0
 
 
-def test_checkpoint_resume_equivalence(small, tmp_path, monkeypatch):
-    opts = dict(FAST, n_iterations=120, checkpoint_every=40)
-    full = RLSS(score="bic", **opts).fit(small.data)
-    path = tmp_path / "run.pt"
-    calls = {"n": 0}
-    original = BICScore.score_batch
-
-    def interrupting(self, adjacencies):
-        calls["n"] += 1
-        if calls["n"] == 100:  # iteration 100, after the checkpoint of iteration 80
-            raise KeyboardInterrupt
-        return original(self, adjacencies)
-
-    monkeypatch.setattr(BICScore, "score_batch", interrupting)
-    with pytest.raises(KeyboardInterrupt):
-        RLSS(score="bic", **opts).fit(small.data, checkpoint=path)
-    monkeypatch.setattr(BICScore, "score_batch", original)
-    assert torch.load(path, weights_only=False)["state"]["iteration"] == 80
-    resumed = RLSS(score="bic", **opts).fit(small.data, checkpoint=path)
-    assert resumed.n_iter_ == full.n_iter_ == 120
-    assert nx.utils.graphs_equal(resumed.graph_, full.graph_)
-    assert resumed.score_ == full.score_
-    cols = [c for c in full.history_.columns if c != "seconds"]
-    pd.testing.assert_frame_equal(resumed.history_[cols], full.history_[cols])
-    # a different option is refused
-    with pytest.raises(ConfigError, match="different options"):
-        RLSS(score="bic", **dict(opts, lr_actor=0.5)).fit(small.data, checkpoint=path)
-
-
 def test_time_budget_stops_early(small):
     est = RLSS(score="bic", **dict(FAST, n_iterations=100000, time_budget_s=0.5)).fit(small.data)
     assert est.stopped_early_ and 0 < est.n_iter_ < 100000

@@ -97,21 +97,15 @@ def test_dag_from_the_true_order_is_the_truth(gauss, nongauss):
         assert shd(g, ds.dag) <= 1
 
 
-def test_order_search_finds_the_generating_graph_and_resumes(gauss, tmp_path):
+def test_order_search_finds_the_generating_graph(gauss):
     model = RLSS_P(score="bic_equal", n_iterations=120, patience=None, seed=0, **SMALL).fit(gauss.data)
     assert model.search_for(6) == "orders" and model.order_ is not None and model.prune_moves_ == "remove"
     assert nx.is_directed_acyclic_graph(model.graph_) and shd(model.graph_, gauss.dag) <= 1
     assert model.n_iter_ == 120 and model.stop_reason_ == "n_iterations"
     assert model.order_cost_ <= model.first_order_cost_
-    # same seed, same result; an interrupted run resumes to the same end
+    # same seed, same result (resuming: tests/test_resume.py)
     again = RLSS(score="bic_equal", n_iterations=120, patience=None, seed=0, **SMALL).fit(gauss.data)
     assert again.order_ == model.order_
-    ckpt = tmp_path / "orders.pt"
-    RLSS(score="bic_equal", n_iterations=60, patience=None, seed=0, checkpoint_every=30, **SMALL).fit(
-        gauss.data, checkpoint=ckpt)
-    resumed = RLSS(score="bic_equal", n_iterations=120, patience=None, seed=0, checkpoint_every=30, **SMALL).fit(
-        gauss.data, checkpoint=ckpt)
-    assert resumed.order_ == again.order_ and resumed.n_iter_ == 120
 
 
 def test_the_polish_climbs_the_best_order(tmp_path):
@@ -204,7 +198,7 @@ def test_checkpoint_of_one_search_kind_is_refused_by_the_other(gauss, tmp_path):
     # the order search's options do not alter a graph search: changing them still resumes it
     RLSS(score="bic_equal", n_iterations=6, patience=None, seed=0, order_reward_rows=99,
          **{**SMALL, "search": "graphs"}).fit(gauss.data, checkpoint=ckpt)
-    with pytest.raises(ConfigError, match="holds a search over graphs"):
+    with pytest.raises(ConfigError, match="holds a rlss-graphs run, not a rlss-orders run"):
         RLSS(score="bic_equal", n_iterations=6, patience=None, seed=0, **SMALL).fit(gauss.data, checkpoint=ckpt)
 
 

@@ -10,24 +10,30 @@ from dataclasses import asdict
 from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import N_MOVES, landmark_policy, observed_moves
 from bnrl.errors import ConfigError
-from bnrl.io import load_torch_checkpoint
+from bnrl.io import RunCheckpoint, refuse_fewer
 
 
-def load_loop_checkpoint(cfg, version: int, resumable: tuple[str, ...], what: str, key: str = "rows") -> dict:
-    """``cfg.checkpoint`` as a dict, after checking its ``version``, that it holds ``key``, that every setting
-    outside ``resumable`` equals ``cfg``'s, and that it holds at most ``cfg.episodes`` episodes."""
-    state = load_torch_checkpoint(cfg.checkpoint, what=f"{what} checkpoint")
-    if not isinstance(state, dict) or state.get("version") != version or key not in state:
-        raise ConfigError(f"{cfg.checkpoint} is not a {what} checkpoint of this bnrl; remove it")
-    saved, now, default = json.loads(state["config"]), asdict(cfg), asdict(type(cfg)())
-    # a setting newer than the checkpoint was written with its default
-    differ = sorted(k for k in now if k not in resumable and saved.get(k, default[k]) != now[k])
-    if differ:
-        raise ConfigError(f"checkpoint {cfg.checkpoint} was written with other settings ({', '.join(differ)}); "
-                          "use another checkpoint file or the same settings")
-    if state["episodes_done"] > cfg.episodes:
-        raise ConfigError(f"checkpoint {cfg.checkpoint} already holds {state['episodes_done']} episodes, more than "
-                          f"episodes={cfg.episodes}")
+def loop_checkpoint(cfg, kind: str, resumable: tuple[str, ...], key: str = "rows") -> RunCheckpoint:
+    """``cfg.checkpoint`` as the :class:`~bnrl.io.RunCheckpoint` of a ``kind`` loop (``"control-loop"``,
+    ``"coupled-loop"``): refused unless every setting outside ``resumable`` equals ``cfg``'s (a setting newer
+    than the checkpoint was written with its default). A checkpoint of format 1 (its config as JSON beside the
+    state, ``key`` among them) keeps resuming."""
+
+    def legacy(raw: dict) -> dict | None:
+        if raw.get("version") != 1 or key not in raw or "config" not in raw:
+            return None
+        return {"kind": kind, "config": json.loads(raw["config"]), "data": None,
+                "state": {k: v for k, v in raw.items() if k not in ("version", "config")}}
+
+    return RunCheckpoint(cfg.checkpoint, kind, cfg, resumable=resumable, defaults=type(cfg)(), legacy=legacy,
+                         what=f"{kind} checkpoint",
+                         fix=f"pass the same settings, or use another checkpoint file (or delete {cfg.checkpoint})")
+
+
+def load_loop(ckpt: RunCheckpoint, episodes: int) -> dict:
+    """The loop's saved state, refused if it already holds more than ``episodes`` episodes."""
+    state = ckpt.load()
+    refuse_fewer(ckpt.path, state["episodes_done"], episodes)
     return state
 
 

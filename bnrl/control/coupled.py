@@ -56,7 +56,8 @@ import pandas as pd
 from bnrl.control.common import (
     check_policy_fits,
     desired_moves,
-    load_loop_checkpoint,
+    load_loop,
+    loop_checkpoint,
     merged_config,
     team_policy,
     team_step,
@@ -67,7 +68,6 @@ from bnrl.envs.uncertain import MIRROR, MOVE_VECTORS, N_MOVES, check_fault_prob
 from bnrl.envs.wirings import WIRINGS, Wiring, describe, make_wired_env, named_wiring, wiring_graph
 from bnrl.errors import ConfigError
 from bnrl.graphs import shd
-from bnrl.io import atomic_torch_save
 from bnrl.structure.learn import METHODS
 
 __all__ = ["COUPLED_CONTROLLERS", "DECISIONS", "CoupledConfig", "CoupledRun", "coupled_summary", "decision_graph",
@@ -134,7 +134,7 @@ class CoupledConfig:
 
 
 _RESUMABLE = ("episodes", "progress", "checkpoint", "checkpoint_every")
-_CHECKPOINT_VERSION = 1
+_KIND = "coupled-loop"
 _SMOOTH = 1e-6  # the oracle's CPTs are smoothed so that no joint move has probability exactly 0
 
 
@@ -381,17 +381,17 @@ def _save(cfg, done, rng, commands, moves, rows, graphs, current) -> None:
     import torch
 
     n = cfg.n_agents
-    atomic_torch_save({
-        "version": _CHECKPOINT_VERSION, "config": json.dumps(asdict(cfg)), "episodes_done": done,
+    loop_checkpoint(cfg, _KIND, _RESUMABLE, key="graphs").save({
+        "episodes_done": done,
         "rng": json.dumps(rng.bit_generator.state),
         "commands": torch.as_tensor(np.asarray(commands, dtype=np.int64).reshape(-1, n)),
         "moves": torch.as_tensor(np.asarray(moves, dtype=np.int64).reshape(-1, n)),
         "rows": json.dumps(rows), "graphs": json.dumps({str(k): _graph_json(g) for k, g in graphs.items()}),
-        "current": _graph_json(current)}, cfg.checkpoint)
+        "current": _graph_json(current)})
 
 
 def _resume(cfg, rng, commands, moves, rows, graphs, nodes) -> tuple[int, nx.DiGraph]:
-    state = load_loop_checkpoint(cfg, _CHECKPOINT_VERSION, _RESUMABLE, "coupled-loop", key="graphs")
+    state = load_loop(loop_checkpoint(cfg, _KIND, _RESUMABLE, key="graphs"), cfg.episodes)
     rng.bit_generator.state = json.loads(state["rng"])
     commands.extend(state["commands"].numpy())
     moves.extend(state["moves"].numpy())

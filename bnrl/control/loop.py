@@ -49,7 +49,8 @@ import pandas as pd
 from bnrl.control.common import (
     check_policy_fits,
     desired_moves,
-    load_loop_checkpoint,
+    load_loop,
+    loop_checkpoint,
     merged_config,
     team_policy,
     team_step,
@@ -57,7 +58,6 @@ from bnrl.control.common import (
 from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env
 from bnrl.errors import ConfigError
-from bnrl.io import atomic_torch_save
 from bnrl.marl.atma import load_policy
 from bnrl.marl.common import greedy_actions, sample_actions
 
@@ -101,7 +101,7 @@ class ControlConfig:
 
 #: Options that may differ between an interrupted run and its resumption.
 _RESUMABLE = ("episodes", "progress", "checkpoint", "checkpoint_every")
-_CHECKPOINT_VERSION = 1
+_KIND = "control-loop"
 
 
 def _check(cfg: ControlConfig) -> np.ndarray:
@@ -205,20 +205,20 @@ def _save(cfg: ControlConfig, done: int, rng, table, alpha, prior_alpha, command
     def tensors(d):
         return None if d is None else {k: torch.as_tensor(v) for k, v in d.items()}
 
-    atomic_torch_save({
-        "version": _CHECKPOINT_VERSION, "config": json.dumps(asdict(cfg)), "episodes_done": done,
+    loop_checkpoint(cfg, _KIND, _RESUMABLE).save({
+        "episodes_done": done,
         "rng": json.dumps(rng.bit_generator.state), "table": torch.as_tensor(table),
         "alpha": tensors(alpha), "prior_alpha": tensors(prior_alpha),
         "commands": torch.as_tensor(np.asarray(commands, dtype=np.int64).reshape(-1, table.shape[0])),
         "moves": torch.as_tensor(np.asarray(moves, dtype=np.int64).reshape(-1, table.shape[0])),
-        "rows": json.dumps(rows)}, cfg.checkpoint)
+        "rows": json.dumps(rows)})
 
 
 def _resume(cfg: ControlConfig, rng, commands, moves, rows):
     """Load ``cfg.checkpoint`` into the loop's state; refuse one written with other settings."""
     import json
 
-    state = load_loop_checkpoint(cfg, _CHECKPOINT_VERSION, _RESUMABLE, "control-loop")
+    state = load_loop(loop_checkpoint(cfg, _KIND, _RESUMABLE), cfg.episodes)
     rng.bit_generator.state = json.loads(state["rng"])
     commands.extend(state["commands"].numpy())
     moves.extend(state["moves"].numpy())

@@ -22,18 +22,18 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import torch
 from tqdm.auto import tqdm
 
 from bnrl.bayesrl.agents import AGENTS, make_agent
 from bnrl.errors import ConfigError
-from bnrl.io import atomic_torch_save, atomic_write_frame
+from bnrl.io import RunCheckpoint, atomic_write_frame, refuse_fewer
 from bnrl.mdp import policy_value
 
 __all__ = ["AGENTS", "ENVS", "make_tabular_env", "posterior_snapshots", "regret_curves", "run_bayesrl"]
 
 ENVS: tuple[str, ...] = ("riverswim", "deepsea")
-_FORMAT = "bnrl-bayesrl-checkpoint-1"
+_FORMAT = "bnrl-bayesrl-checkpoint-1"  # the checkpoints written before bnrl.io.RunCheckpoint
+_RESUMABLE = ("episodes", "checkpoint_every", "progress")
 
 
 def make_tabular_env(name: str, size: int = 10, mapping_seed: int = 0):
@@ -83,15 +83,14 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     if agent not in AGENTS:
         raise ConfigError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
     options = dict(agent_options or {})
-    meta = {"format": _FORMAT, "env": env, "agent": agent, "seed": seed,
-            "size": size if env == "deepsea" else None, "agent_options": json.dumps(options, sort_keys=True)}
-    ckpt = Path(out) / "checkpoint.pt" if out is not None else None
+    settings = {"env": env, "agent": agent, "seed": seed, "size": size if env == "deepsea" else None,
+                "agent_options": json.dumps(options, sort_keys=True), "episodes": episodes,
+                "checkpoint_every": checkpoint_every, "progress": progress}
+    ckpt = _checkpoint(Path(out), settings) if out is not None else None
     if ckpt is not None and ckpt.exists():
-        state = _load(ckpt, meta)
+        state = ckpt.load()
         env_obj, learner, rows = state["env"], state["agent"], state["rows"]
-        if len(rows) > episodes:
-            raise ConfigError(f"{ckpt} already holds {len(rows)} episodes, more than episodes={episodes}; "
-                              "ask for at least as many or use another --out")
+        refuse_fewer(ckpt.path, len(rows), episodes, fix="ask for at least as many or use another --out")
     else:
         env_obj = make_tabular_env(env, size=size, mapping_seed=seed)
         learner = make_agent(agent, env_obj, seed=seed, **options)
@@ -141,7 +140,8 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
             bar.update()
             if ckpt is not None and ((ep + 1) % checkpoint_every == 0 or ep + 1 == episodes):
                 settle()
-                _save(ckpt, meta, env_obj, learner, rows)
+                ckpt.save({"env": env_obj, "agent": learner, "rows": rows})
+                atomic_write_frame(pd.DataFrame(rows), Path(out) / "log.csv", index=False)
         settle()
     finally:
         bar.close()
@@ -154,25 +154,20 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     return (frame, learner) if return_agent else frame
 
 
-def _save(path: Path, meta: dict, env_obj, learner, rows: list[dict]) -> None:
-    atomic_torch_save({"meta": meta, "env": env_obj, "agent": learner, "rows": rows}, path)
-    atomic_write_frame(pd.DataFrame(rows), path.parent / "log.csv", index=False)
+def _checkpoint(out: Path, settings: dict) -> RunCheckpoint:
+    """``out/checkpoint.pt`` of the run ``settings`` name: resumed only into the same env, agent, seed, size and
+    agent options. A checkpoint written before the common format (a ``meta`` beside the state) keeps resuming."""
 
+    def legacy(raw: dict) -> dict | None:
+        meta = raw.get("meta")
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            return None
+        return {"kind": "bayesrl", "config": {k: v for k, v in meta.items() if k != "format"}, "data": None,
+                "state": {k: v for k, v in raw.items() if k != "meta"}}
 
-def _load(path: Path, meta: dict) -> dict:
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # a truncated or foreign file
-        raise ConfigError(f"{path} is not a readable bnrl bayesrl checkpoint ({type(err).__name__}); "
-                          "remove it or use another --out") from None
-    got = state.get("meta", {}) if isinstance(state, dict) else {}
-    if got.get("format") != _FORMAT:
-        raise ConfigError(f"{path} is not a bnrl bayesrl checkpoint; remove it or use another --out")
-    for field in ("env", "agent", "seed", "size", "agent_options"):
-        if got.get(field) != meta[field]:
-            raise ConfigError(f"checkpoint {path} was written for {field}={got.get(field)!r}, not "
-                              f"{meta[field]!r}; use the same {field} or another --out folder")
-    return state
+    return RunCheckpoint(out / "checkpoint.pt", "bayesrl", settings, resumable=_RESUMABLE, legacy=legacy,
+                         weights_only=False, what="bayesrl checkpoint",
+                         fix=f"pass the same settings, or use another --out (or delete {out}) to start afresh")
 
 
 def regret_curves(env: str, agents, episodes: int, seeds, size: int = 10, agent_options: dict | None = None,

@@ -111,8 +111,8 @@ from bnrl.marl.common import (
     make_eval_env,
     rng_state,
     rollout,
+    run_checkpoint,
     sample_actions,
-    save_checkpoint,
     seed_everything,
     set_rng_state,
     soft_update,
@@ -622,7 +622,6 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     cfg = config
     _check_config(cfg)
     out = Path(cfg.out)
-    ckpt_path = out / "checkpoint.pt"
     rng = seed_everything(cfg.seed, cfg.threads)
 
     worlds = make_episodes(cfg)
@@ -636,21 +635,19 @@ def train(config: ATMAConfig) -> pd.DataFrame:
     log = EpisodeLog()
     start_episode, global_step, seconds = 0, 0, 0.0
 
-    if ckpt_path.exists():
-        state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
-        trained = _saved_config(state)
-        if trained.attention != cfg.attention:
+    def layout_mismatch(saved: dict, differ: list[str]) -> None:
+        if "attention" in differ:
+            trained = _saved_config({"config": saved})
             raise LayoutMismatchError(
-                f"checkpoint {ckpt_path} was trained with attention={trained.attention!r} on "
+                f"checkpoint {ckpt.path} was trained with attention={trained.attention!r} on "
                 f"{layout_of(trained, n, beliefs['belief_size'])}, but the config asks for "
                 f"attention={cfg.attention!r} on {layout_of(cfg, n, beliefs['belief_size'])}; use a new out "
                 f"folder (or attention={trained.attention!r})")
-        for key in ("hidden", "embed", "kappa", "share_policy", "hidden_prior", "beliefs", "hidden_warmup",
-                    "entity_layers",
-                    "entity_heads", "entity_critic"):
-            if getattr(trained, key) != getattr(cfg, key):
-                raise ConfigError(f"checkpoint {ckpt_path} has {key}={getattr(trained, key)!r}, config has "
-                                  f"{getattr(cfg, key)!r}; use a new out folder")
+
+    ckpt = run_checkpoint(cfg, ALGO, on_mismatch=layout_mismatch,
+                          normalise=lambda c: asdict(_saved_config({"config": c})))
+    if ckpt.exists():
+        state = ckpt.load()
         for module, key in ((actor, "actor"), (critic, "critic"), (target_actor, "target_actor"),
                             (target_critic, "target_critic"), (actor_opt, "actor_opt"),
                             (critic_opt, "critic_opt"), (buffer, "buffer"), (log, "log")):
@@ -660,10 +657,10 @@ def train(config: ATMAConfig) -> pd.DataFrame:
         worlds.episodes_done = start_episode  # where a hidden-factor curriculum resumes (BeliefEpisodes)
 
     def checkpoint(episode: int) -> None:
-        save_checkpoint(ckpt_path, {
+        ckpt.save({
             "meta": {"algo": ALGO, "env": cfg.env, "n_agents": n, "obs_dim": obs_dim, "n_actions": n_actions,
                      **beliefs, "attention": cfg.attention, "layout": layout_of(cfg, n, beliefs["belief_size"])},
-            "config": asdict(cfg), "episode": episode, "global_step": global_step,
+            "episode": episode, "global_step": global_step,
             "seconds": seconds + time.perf_counter() - t0,
             "actor": actor.state_dict(), "critic": critic.state_dict(),
             "target_actor": target_actor.state_dict(), "target_critic": target_critic.state_dict(),

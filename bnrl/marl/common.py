@@ -35,7 +35,7 @@ from bnrl.envs.beliefs import (
 from bnrl.envs.hidden import check_warmup, fault_prior, make_hidden_env
 from bnrl.envs.mpe import check_env_name, check_n_agents, make_env, stack_obs
 from bnrl.errors import CheckpointError, ConfigError
-from bnrl.io import atomic_torch_save, atomic_write_frame, load_torch_checkpoint
+from bnrl.io import RunCheckpoint, atomic_write_frame, read_checkpoint
 
 LOG_COLUMNS = ("episode", "return", "critic_loss", "actor_loss")
 """Columns every trainer's ``log.csv`` starts with (``return`` = mean return per agent)."""
@@ -584,14 +584,40 @@ def checkpoint_due(before: int, after: int, every: int, total: int) -> bool:
 
 
 # --- checkpoints ------------------------------------------------------------------------------------------
-def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
-    """``torch.save`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``)."""
-    return atomic_torch_save(payload, path)
+RESUMABLE: tuple[str, ...] = ("episodes", "out", "checkpoint_every", "progress", "threads")
+"""The trainer settings a resumed run may change; every other one (and the seed) must be the checkpoint's."""
+
+
+def _legacy(raw: dict) -> dict | None:
+    """A trainer checkpoint of format 1 (``meta``, ``config`` and the state side by side) in format 2's terms."""
+    meta = raw.get("meta")
+    if not isinstance(meta, dict) or not isinstance(raw.get("config"), dict):
+        return None
+    return {"kind": meta.get("algo"), "config": raw["config"], "data": None,
+            "state": {k: v for k, v in raw.items() if k != "config"}}
+
+
+def run_checkpoint(cfg, algo: str, on_mismatch=None, normalise=None) -> RunCheckpoint:
+    """``cfg.out/checkpoint.pt`` as the :class:`~bnrl.io.RunCheckpoint` of a ``algo`` run with config ``cfg``:
+    a resume is refused unless every setting outside :data:`RESUMABLE` is the checkpoint's. ``normalise(config)``
+    fills in what a format-1 checkpoint's config lacked (a trainer's older defaults)."""
+    out = Path(cfg.out)
+
+    def legacy(raw: dict) -> dict | None:
+        saved = _legacy(raw)
+        if saved is not None and normalise is not None:
+            saved["config"] = normalise(saved["config"])
+        return saved
+
+    return RunCheckpoint(out / "checkpoint.pt", algo, cfg, resumable=RESUMABLE, defaults=type(cfg)(),
+                         legacy=legacy, what="training checkpoint", on_mismatch=on_mismatch,
+                         fix=f"pass the same config, or delete {out} (or use a new out folder) to start afresh")
 
 
 def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str | None = None,
                     n_agents: int | None = None) -> dict[str, Any]:
-    """Load a checkpoint and check it is the one asked for.
+    """A trained run's checkpoint (its state, with ``config`` the settings it was trained with), checked to be
+    the one asked for.
 
     A checkpoint carries ``meta = {"algo", "env", "n_agents", "obs_dim", "n_actions"}``. Passing ``algo``,
     ``env`` or ``n_agents`` that differ from the checkpoint's raises :class:`ConfigError` naming both.
@@ -601,7 +627,8 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str |
         path = path / "checkpoint.pt"
     if not path.exists():
         raise ConfigError(f"no checkpoint at {path}: train a run into that folder first")
-    state = load_torch_checkpoint(path, what="training checkpoint")
+    saved = read_checkpoint(path, legacy=_legacy, what="training checkpoint")
+    state = saved["state"]
     meta = state.get("meta") if isinstance(state, dict) else None
     if not isinstance(meta, dict):
         raise CheckpointError(f"{path} is not a bnrl training checkpoint (no meta); move or delete it")
@@ -611,7 +638,7 @@ def load_checkpoint(path: str | os.PathLike, algo: str | None = None, env: str |
                 f"checkpoint {path} was trained with {key}={meta[key]!r}, but {key}={want!r} was asked for; "
                 f"use a new out folder (or {key}={meta[key]!r})"
             )
-    return state
+    return {**state, "config": saved["config"]}
 
 
 # --- rollouts ---------------------------------------------------------------------------------------------

@@ -46,7 +46,7 @@ from __future__ import annotations
 import copy
 import functools
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +56,6 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from bnrl.envs.mpe import check_obs_mode, policy_inputs
-from bnrl.errors import ConfigError
 from bnrl.marl.common import (
     EpisodeLog,
     ReplayBuffer,
@@ -77,8 +76,8 @@ from bnrl.marl.common import (
     make_eval_env,
     rng_state,
     rollout,
+    run_checkpoint,
     sample_actions,
-    save_checkpoint,
     seed_everything,
     set_rng_state,
     soft_update,
@@ -263,7 +262,6 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
     cfg = config
     _check_config(cfg)
     out = Path(cfg.out)
-    ckpt_path = out / "checkpoint.pt"
     rng = seed_everything(cfg.seed, cfg.threads)
 
     worlds = make_episodes(cfg)
@@ -276,12 +274,9 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
     log = EpisodeLog()
     start_episode, global_step, seconds = 0, 0, 0.0
 
-    if ckpt_path.exists():
-        state = load_checkpoint(ckpt_path, algo=ALGO, env=cfg.env, n_agents=cfg.n_agents)
-        for key in ("actor_obs", "hidden", "hidden_prior", "beliefs", "hidden_warmup"):
-            if state["config"].get(key, getattr(MADDPGConfig(), key)) != getattr(cfg, key):
-                raise ConfigError(f"checkpoint {ckpt_path} has {key}={state['config'][key]!r}, config has "
-                                  f"{getattr(cfg, key)!r}; use a new out folder")
+    ckpt = run_checkpoint(cfg, ALGO)
+    if ckpt.exists():
+        state = ckpt.load()
         for module, key in ((actor, "actor"), (critic, "critic"), (target_actor, "target_actor"),
                             (target_critic, "target_critic"), (actor_opt, "actor_opt"),
                             (critic_opt, "critic_opt"), (buffer, "buffer"), (log, "log")):
@@ -291,10 +286,10 @@ def train(config: MADDPGConfig) -> pd.DataFrame:
         worlds.episodes_done = start_episode  # where a hidden-factor curriculum resumes (BeliefEpisodes)
 
     def checkpoint(episode: int) -> None:
-        save_checkpoint(ckpt_path, {
+        ckpt.save({
             "meta": {"algo": ALGO, "env": cfg.env, "n_agents": n, "obs_dim": obs_dim, "n_actions": n_actions,
                      **belief_meta(cfg)},
-            "config": asdict(cfg), "episode": episode, "global_step": global_step,
+            "episode": episode, "global_step": global_step,
             "seconds": seconds + time.perf_counter() - t0,
             "actor": actor.state_dict(), "critic": critic.state_dict(),
             "target_actor": target_actor.state_dict(), "target_critic": target_critic.state_dict(),

@@ -75,21 +75,20 @@ from bnrl.data.discrete import encode_discrete
 from bnrl.data.loading import as_data_frame
 from bnrl.discrete_scores import discrete_score
 from bnrl.errors import ConfigError
-from bnrl.io import atomic_torch_save
 from bnrl.nongaussian_scores import NonGaussianScore
 from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
 from bnrl.structure.ordering import order_search, order_search_equal
 from bnrl.structure.pruning import PRUNE_MOVES, greedy_edge_removal, hill_climb, prune_by_coefficients
 from bnrl.structure.rlss_core import (
-    CHECKPOINT_VERSION,
     HISTORY_COLUMNS,
     Critic,
-    data_fingerprint,
     end_iteration,
-    load_checkpoint,
     make_encoder,
     reinforce_step,
+    restore,
+    search_checkpoint,
+    snapshot,
 )
 from bnrl.structure.rlss_orders import ORDER_SCORES, check_order_score, non_gaussian_nodes, search_orders
 
@@ -553,30 +552,13 @@ class RLSS:
             "history": [],
             "seconds": 0.0,
         }
-        fingerprint = data_fingerprint(frame)
-        if ckpt_path is not None and resume and ckpt_path.is_file():
-            load_checkpoint(
-                ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state
-            )
+        ckpt = search_checkpoint(ckpt_path, cfg, frame) if ckpt_path is not None else None
+        if ckpt is not None and resume and ckpt.exists():
+            restore(ckpt.load(), actor, critic, opt_actor, opt_critic, gen, rng, state)
 
         def save_checkpoint() -> None:
-            if ckpt_path is None:
-                return
-            atomic_torch_save(
-                {
-                    "version": CHECKPOINT_VERSION,
-                    "config": asdict(cfg),
-                    "fingerprint": fingerprint,
-                    "actor": actor.state_dict(),
-                    "critic": critic.state_dict(),
-                    "opt_actor": opt_actor.state_dict(),
-                    "opt_critic": opt_critic.state_dict(),
-                    "torch_rng": gen.get_state(),
-                    "numpy_rng": rng.bit_generator.state,
-                    "state": {**state, "best_adj": state["best_adj"].copy(), "front": state["front"].copy()},
-                },
-                ckpt_path,
-            )
+            if ckpt is not None:
+                ckpt.save(snapshot(actor, critic, opt_actor, opt_critic, gen, rng, state))
 
         per_input = cfg.batch_size // cfg.input_batches
         offdiag = torch.as_tensor(complete)

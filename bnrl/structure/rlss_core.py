@@ -7,23 +7,18 @@ Both loops import this module and neither imports the other's loop; ``cfg`` is a
 
 from __future__ import annotations
 
-import hashlib
 import time
-from dataclasses import asdict
 
 import numpy as np
 import pandas as pd
 import torch
 from torch import nn
 
-from bnrl.errors import ConfigError
-from bnrl.io import load_torch_checkpoint
+from bnrl.io import RunCheckpoint, read_checkpoint
 
-__all__ = ["CHECKPOINT_VERSION", "HISTORY_COLUMNS", "ORDER_OPTIONS", "RESUMABLE", "Critic", "data_fingerprint",
-           "end_iteration", "load_checkpoint", "make_encoder", "reinforce_step"]
+__all__ = ["HISTORY_COLUMNS", "ORDER_OPTIONS", "RESUMABLE", "Critic", "end_iteration", "make_encoder",
+           "read_search", "reinforce_step", "restore", "search_checkpoint", "snapshot"]
 
-#: The format of a search checkpoint (graphs or orders).
-CHECKPOINT_VERSION = 1
 # Options that may change between an interrupted run and its resumption (they do not alter the search path).
 RESUMABLE = ("n_iterations", "time_budget_s", "patience", "certify", "checkpoint_every", "progress", "threads",
              "prune_threshold", "prune_standardize", "prune_greedy", "prune_moves", "order_restarts",
@@ -131,44 +126,41 @@ class Critic(nn.Module):
 # ----------------------------------------------------------------------------------------------------------
 # checkpoints
 # ----------------------------------------------------------------------------------------------------------
-def data_fingerprint(frame: pd.DataFrame) -> str:
-    """The data's identity in a checkpoint: SHA-256 of its float64 values and its column names."""
-    h = hashlib.sha256(np.ascontiguousarray(frame.to_numpy(dtype="float64")).tobytes())
-    h.update(repr(list(frame.columns)).encode())
-    return h.hexdigest()
+def _legacy(raw: dict) -> dict | None:
+    """A search checkpoint of format 1 (config, data fingerprint and state side by side) in format 2's terms."""
+    if raw.get("version") != 1 or not isinstance(raw.get("state"), dict) or "fingerprint" not in raw:
+        return None
+    kind = "rlss-orders" if "best_order" in raw["state"] else "rlss-graphs"
+    return {"kind": kind, "config": raw["config"], "data": raw["fingerprint"],
+            "state": {k: v for k, v in raw.items() if k not in ("version", "config", "fingerprint")}}
 
 
-def load_checkpoint(
-    path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state, kind: str = "graphs"
-) -> None:
-    """Restore a search from ``path`` into the networks, optimisers, generators and ``state``: refused
-    (:class:`ConfigError`) unless it is an RLSS checkpoint of this version, made on the same data
-    (``fingerprint``), over the same kind of search (``kind``: ``"graphs"`` or ``"orders"``) and with the same
-    options outside :data:`RESUMABLE`."""
-    ck = load_torch_checkpoint(path, weights_only=False, what="RLSS checkpoint")
-    if not isinstance(ck, dict) or ck.get("version") != CHECKPOINT_VERSION:
-        raise ConfigError(
-            f"{path} is not an RLSS checkpoint of this version; delete it or pass resume=False"
-        )
-    if ck["fingerprint"] != fingerprint:
-        raise ConfigError(
-            f"checkpoint {path} was made on different data; use another checkpoint path or resume=False"
-        )
-    now = asdict(cfg)
-    if ("best_order" in ck["state"]) != (kind == "orders"):
-        raise ConfigError(
-            f"checkpoint {path} holds a search over {'orders' if kind == 'graphs' else 'graphs'}, and this fit "
-            f"searches over {kind} (RLSSConfig.search); use another checkpoint path, or resume=False"
-        )
-    # a graph search's path does not depend on the order search's options (nor did checkpoints made before
-    # those options existed): they are compared for order-search checkpoints only
-    ignore = RESUMABLE if "best_order" in ck["state"] else (*RESUMABLE, *ORDER_OPTIONS)
-    diff = sorted(k for k in now if k not in ignore and ck["config"].get(k) != now[k])
-    if diff:
-        raise ConfigError(
-            f"checkpoint {path} was made with different options {diff}; use the same options, another "
-            "checkpoint path, or resume=False"
-        )
+def search_checkpoint(path, cfg, frame: pd.DataFrame, kind: str = "graphs") -> RunCheckpoint:
+    """``path`` as the :class:`~bnrl.io.RunCheckpoint` of a search over ``kind`` (``"graphs"`` or ``"orders"``)
+    on ``frame``: a resume is refused unless it was made on the same data, over the same kind of search and with
+    the same options outside :data:`RESUMABLE`. A graph search's path does not depend on the order search's
+    options (nor did checkpoints made before those options existed): they are compared for order searches only."""
+    resumable = RESUMABLE if kind == "orders" else (*RESUMABLE, *ORDER_OPTIONS)
+    return RunCheckpoint(path, f"rlss-{kind}", cfg, data=frame, resumable=resumable, defaults=type(cfg)(),
+                         legacy=_legacy, weights_only=False, what="RLSS checkpoint",
+                         fix=f"pass the same options, or delete {path} (or pass resume=False) to start afresh")
+
+
+def read_search(path) -> dict:
+    """The loop state (iteration, best graph or order, history, ...) a search checkpoint of either format holds,
+    for readers of a finished search (the benchmarks' attribution of what each part finds)."""
+    return read_checkpoint(path, legacy=_legacy, weights_only=False, what="RLSS checkpoint")["state"]["state"]
+
+
+def snapshot(actor, critic, opt_actor, opt_critic, gen, rng, state: dict) -> dict:
+    """What a search checkpoint holds: the networks, their optimisers, both generators and the loop's state."""
+    return {"actor": actor.state_dict(), "critic": critic.state_dict(), "opt_actor": opt_actor.state_dict(),
+            "opt_critic": opt_critic.state_dict(), "torch_rng": gen.get_state(), "numpy_rng": rng.bit_generator.state,
+            "state": {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in state.items()}}
+
+
+def restore(ck: dict, actor, critic, opt_actor, opt_critic, gen, rng, state: dict) -> None:
+    """Put a :func:`snapshot` back into the networks, optimisers, generators and ``state``."""
     actor.load_state_dict(ck["actor"])
     critic.load_state_dict(ck["critic"])
     opt_actor.load_state_dict(ck["opt_actor"])

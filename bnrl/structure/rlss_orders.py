@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import networkx as nx
@@ -54,7 +53,6 @@ import torch
 from torch import nn
 
 from bnrl.errors import ConfigError
-from bnrl.io import atomic_torch_save
 from bnrl.nongaussian_scores import negentropy_maxent
 from bnrl.structure.ordering import (
     _EqualVarianceMajoriser,
@@ -67,11 +65,12 @@ from bnrl.structure.ordering import (
 from bnrl.structure.rlss_core import (
     HISTORY_COLUMNS,
     Critic,
-    data_fingerprint,
     end_iteration,
-    load_checkpoint,
     make_encoder,
     reinforce_step,
+    restore,
+    search_checkpoint,
+    snapshot,
 )
 
 __all__ = ["ORDER_SCORES", "dag_from_order", "order_costs", "plackett_luce_log_prob", "polish_order",
@@ -227,18 +226,13 @@ def search_orders(model, cfg, frame: pd.DataFrame, score, ckpt_path: Path | None
     state = {"iteration": 0, "baseline": None, "best_order": identity[0].numpy().copy(),
              "best_cost": float(costs(identity)[0]), "first_cost": None, "last_improved": 0, "history": [],
              "seconds": 0.0, "lambda1": 0.0, "lambda2": 0.0, "lambda1_upper": 0.0}
-    fingerprint = data_fingerprint(frame)
-    if ckpt_path is not None and resume and ckpt_path.is_file():
-        load_checkpoint(ckpt_path, cfg, fingerprint, actor, critic, opt_actor, opt_critic, gen, rng, state,
-                              kind="orders")
+    ckpt = search_checkpoint(ckpt_path, cfg, frame, kind="orders") if ckpt_path is not None else None
+    if ckpt is not None and resume and ckpt.exists():
+        restore(ckpt.load(), actor, critic, opt_actor, opt_critic, gen, rng, state)
 
     def save_checkpoint() -> None:
-        if ckpt_path is not None:
-            atomic_torch_save({"version": 1, "config": asdict(cfg), "fingerprint": fingerprint,
-                          "actor": actor.state_dict(), "critic": critic.state_dict(),
-                          "opt_actor": opt_actor.state_dict(), "opt_critic": opt_critic.state_dict(),
-                          "torch_rng": gen.get_state(), "numpy_rng": rng.bit_generator.state,
-                          "state": {**state, "best_order": state["best_order"].copy()}}, ckpt_path)
+        if ckpt is not None:
+            ckpt.save(snapshot(actor, critic, opt_actor, opt_critic, gen, rng, state))
 
     per_input = cfg.batch_size // cfg.input_batches
     t_start = time.perf_counter() - state["seconds"]
