@@ -3,9 +3,11 @@
 :func:`bnrl.inference.batched.batched_query` answers one query (a target set) per contraction; a view that
 shows every node's posterior would pay one contraction per node. Here the network is compiled once into a
 junction tree (the moral graph triangulated by the min-fill heuristic, :func:`networkx.algorithms.
-approximation.treewidth_min_fill_in`, whose bags are the cliques), and the Shafer-Shenoy two-pass schedule
-gives the marginal of every node from 2 (cliques - 1) messages (Lauritzen & Spiegelhalter 1988; Koller &
-Friedman 2009, Sec 10.3), each message a contraction with a leading batch axis over the S CPT draws.
+approximation.treewidth_min_fill_in`, whose bags are the cliques), and a two-pass schedule
+gives the marginal of every node from one upward message per clique and, downward, one belief per clique
+(the Hugin form: a child's message is the clique belief summed onto the separator, divided by the child's own
+upward message; Lauritzen & Spiegelhalter 1988; Jensen, Lauritzen & Olesen 1990; Koller & Friedman 2009,
+Sec 10.3), each a contraction with a leading batch axis over the S CPT draws.
 
 Evidence and interventions change the factors, never the tree:
 
@@ -109,11 +111,11 @@ class BatchedJunctionTree:
         return tuple(v for v in self.cliques[a] if v in set(self.cliques[b]))
 
     def _compile(self, n: int) -> dict:
-        """The contractions for ``n`` draws: each clique's potential, each message and each node's marginal."""
+        """The contractions for ``n`` draws: each clique's potential, each upward message, each clique's belief."""
         if n in self._compiled:
             return self._compiled[n]
         s = self.structure
-        out: dict = {"potential": {}, "up": {}, "down": {}, "marginal": {}}
+        out: dict = {"potential": {}, "up": {}, "belief": {}}
         fam = {v: [*s.parents[v], v] for v in s.nodes}
         for k, clique in enumerate(self.cliques):
             ins = [self._subscript(fam[v]) for v in self._factors[k]]
@@ -129,25 +131,18 @@ class BatchedJunctionTree:
             out["potential"][k] = (rest, opt_einsum.contract_expression(
                 ",".join(ins) + "->" + self._subscript(clique), *shapes))
 
-        def message(k: int, neighbours: list[int], to: int):
+        def product(k: int, neighbours: list[int], to: tuple):
+            """The potential of clique k times the messages from ``neighbours``, summed onto ``to``."""
             ins = [self._subscript(self.cliques[k])] + [self._subscript(self._separator(j, k)) for j in neighbours]
             shapes = [self._shape(n, self.cliques[k])] + [self._shape(n, self._separator(j, k)) for j in neighbours]
-            sep = self._separator(k, to)
-            return opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript(sep), *shapes)
+            return opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript(to), *shapes)
 
         for k in self._order:
             up = self._parent[k]
             if up is not None:
-                out["up"][k] = message(k, self._children[k], up)
-            for c in self._children[k]:
-                others = [j for j in self._children[k] if j != c] + ([up] if up is not None else [])
-                out["down"][c] = (others, message(k, others, c))
-        for v, k in self._where.items():
-            nb = self._children[k] + ([self._parent[k]] if self._parent[k] is not None else [])
-            ins = [self._subscript(self.cliques[k])] + [self._subscript(self._separator(j, k)) for j in nb]
-            shapes = [self._shape(n, self.cliques[k])] + [self._shape(n, self._separator(j, k)) for j in nb]
-            out["marginal"][v] = (nb, opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript([v]),
-                                                                      *shapes))
+                out["up"][k] = product(k, self._children[k], self._separator(k, up))
+            near = self._children[k] + ([up] if up is not None else [])
+            out["belief"][k] = (near, product(k, near, self.cliques[k]))
         self._compiled[n] = out
         return out
 
@@ -167,22 +162,24 @@ class BatchedJunctionTree:
         plan = self._compile(n)
         factors = {}
         for v in s.nodes:
-            table = np.asarray(cpts[v], dtype=float)
+            table = np.asarray(cpts[v])
+            table = table if table.dtype in (np.float32, np.float64) else table.astype(float)
             if table.shape[0] != n:
                 raise QueryError(f"CPT draws disagree in number: {v!r} has {table.shape[0]}, others {n}")
             shape = self._shape(n, [*s.parents[v], v])
             if v in do or v in evidence:
-                onehot = np.zeros(s.card(v))
+                onehot = np.zeros(s.card(v), dtype=table.dtype)
                 onehot[list(s.states[v]).index((do if v in do else evidence)[v])] = 1.0
                 table = np.broadcast_to(onehot, table.shape) if v in do else table * onehot
             factors[v] = table.reshape(shape)
+        dtype = np.result_type(*factors.values())
         potential = {}
         for k in range(len(self.cliques)):
             if plan["potential"][k] is None:
-                potential[k] = np.ones(self._shape(n, self.cliques[k]))
+                potential[k] = np.ones(self._shape(n, self.cliques[k]), dtype=dtype)
                 continue
             rest, expr = plan["potential"][k]
-            extra = [np.ones(self._shape(n, rest)[1:])] if rest else []
+            extra = [np.ones(self._shape(n, rest)[1:], dtype=dtype)] if rest else []
             potential[k] = expr(*(factors[v] for v in self._factors[k]), *extra)
         msg: dict[tuple[int, int], np.ndarray] = {}
         for k in reversed(self._order):  # upward: children before parents
@@ -190,14 +187,21 @@ class BatchedJunctionTree:
             if up is not None:
                 msg[(k, up)] = _normalised(plan["up"][k](potential[k], *(msg[(c, k)] for c in self._children[k])),
                                            evidence)
-        for k in self._order:  # downward: parents before children
+        belief = {}
+        for k in self._order:  # downward (Hugin): a clique's belief, then to each child its separator's share
+            near, expr = plan["belief"][k]
+            belief[k] = _normalised(expr(potential[k], *(msg[(j, k)] for j in near)), evidence)
             for c in self._children[k]:
-                others, expr = plan["down"][c]
-                msg[(k, c)] = _normalised(expr(potential[k], *(msg[(j, k)] for j in others)), evidence)
+                sep = set(self._separator(k, c))
+                share = belief[k].sum(axis=tuple(1 + i for i, v in enumerate(self.cliques[k]) if v not in sep))
+                # the belief holds the child's upward message as a factor: 0 there means 0 in the share
+                up = msg[(c, k)]
+                msg[(k, c)] = _normalised(np.divide(share, up, out=np.zeros_like(share), where=up > 0), evidence)
         out = {}
-        for v, (nb, expr) in plan["marginal"].items():
-            k = self._where[v]
-            out[v] = _normalised(expr(potential[k], *(msg[(j, k)] for j in nb)), evidence)
+        for v, k in self._where.items():
+            axis, shape = self.cliques[k].index(v), belief[k].shape
+            before = int(np.prod(shape[1:axis + 1]))  # the axes before v and after it, each merged into one
+            out[v] = belief[k].reshape(n, before, shape[axis + 1], -1).sum(axis=(1, 3))
         return out
 
 
