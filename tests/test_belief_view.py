@@ -234,6 +234,16 @@ def test_serve_refuses_a_port_in_use_and_a_model_that_does_not_load(asia_model, 
         port = taken.getsockname()[1]
         code, out, err = bnrl("serve", asia_model, "--port", port)
     assert code == 2 and f"port {port} on 127.0.0.1 is in use" in err and "Traceback" not in err + out
+    from pgmpy.factors.discrete import TabularCPD
+    from pgmpy.models import DiscreteBayesianNetwork
+    from pgmpy.readwrite import BIFWriter
+
+    wide = DiscreteBayesianNetwork()
+    wide.add_node("zip")
+    wide.add_cpds(TabularCPD("zip", 30, [[1 / 30]] * 30, state_names={"zip": [f"z{k}" for k in range(30)]}))
+    BIFWriter(wide).write(tmp_path / "wide.bif")
+    code, out, err = bnrl("serve", tmp_path / "wide.bif", "--port", 0)
+    assert code == 2 and "'zip' has 30 states" in err and "Traceback" not in err + out
     (tmp_path / "broken.bif").write_text("network x {")
     code, out, err = bnrl("serve", tmp_path / "broken.bif", "--port", 0)
     assert code == 2 and err.startswith("error:") and "broken.bif" in err and "Traceback" not in err + out
