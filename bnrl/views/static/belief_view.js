@@ -180,7 +180,11 @@ function render({ model, el }) {
                       stroke: set ? COLORS.do : observed ? COLORS.evidence : COLORS.bar, "stroke-width": 3 }, row);
       svgEl("line", { x1: sx(d.mean), x2: sx(d.mean), y1: y + 2, y2: y + 14, stroke: COLORS.point,
                       "stroke-width": 1.5 }, row);
-      const value = svgEl("text", { x: 6, y: y + 26, "font-size": 10, fill: COLORS.text, class: "bnrl-value" }, row);
+      for (const [v, anchor] of [[lo2, "start"], [hi2, "end"]]) {
+        svgEl("text", { x: sx(v), y: y + 19, "font-size": 7, fill: "#718096", "text-anchor": anchor }, row)
+          .textContent = fmt(v);
+      }
+      const value = svgEl("text", { x: 6, y: y + 28, "font-size": 10, fill: COLORS.text, class: "bnrl-value" }, row);
       value.textContent = `mean ${fmt(d.mean)} [${fmt(d.lower)}, ${fmt(d.upper)}]`;
       const text = `E[${n.id}] = ${fmt(d.mean)}, ${Math.round(b.level * 100)}% interval [${fmt(d.lower)}, ` +
                    `${fmt(d.upper)}]; sd of ${n.id} ${fmt(d.spread)} (grey: mean ± 1 sd)`;
