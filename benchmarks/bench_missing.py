@@ -65,10 +65,10 @@ def punch(frame: pd.DataFrame, condition: str, rng: np.random.Generator) -> pd.D
     return out
 
 
-def one_way(name, table, truth_queries, true, n_boot, samples, seed) -> dict:
+def one_way(name, table, truth_queries, true, n_boot, samples, seed, missing_method="em") -> dict:
     t0 = time.perf_counter()
     graph = learn_table("discrete", table, seed=seed).graph
-    model = average_model(graph, table, n_boot=n_boot, seed=seed)
+    model = average_model(graph, table, n_boot=n_boot, seed=seed, missing_method=missing_method)
     got = []
     for q in truth_queries:
         ans = model.query([q["target"]], evidence=q["evidence"], do=q["do"], samples=samples, level=0.9, seed=seed)
@@ -91,13 +91,15 @@ def main(argv=None) -> None:
     parser.add_argument("--bootstraps", type=int, default=20)
     parser.add_argument("--samples", type=int, default=500)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated subset of "
+                        + ", ".join(CONDITIONS))
     parser.add_argument("--out", type=Path, default=None, help="results csv (default results/missing.csv)")
     parser.add_argument("--ship", action="store_true", help="also write data/results/missing_summary.csv")
     args = parser.parse_args(argv)
     out = args.out or results_dir(args.quick) / "missing.csv"
     n, n_queries, n_boot, samples = (300, 4, 3, 100) if args.quick else (args.n, args.queries, args.bootstraps,
                                                                         args.samples)
-    conditions = ["mcar_10"] if args.quick else list(CONDITIONS)
+    conditions = ["mcar_10"] if args.quick else [c for c in CONDITIONS if c in args.conditions.split(",")]
     net = bundled(args.network)
     true = nx.DiGraph(net.edges())
     true.add_nodes_from(net.nodes())
@@ -120,7 +122,8 @@ def main(argv=None) -> None:
         kept = holes.dropna().reset_index(drop=True)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            tables = {"available": encode_discrete(holes, max_states=200, states=full.states, allow_missing=True)}
+            with_holes = encode_discrete(holes, max_states=200, states=full.states, allow_missing=True)
+            tables = {"em": with_holes, "available": with_holes}
             if len(kept) >= 10:  # fewer complete rows than that: complete-case deletion has nothing to learn from
                 tables["complete_case"] = encode_discrete(kept, max_states=200, states=full.states)
             else:
@@ -128,7 +131,8 @@ def main(argv=None) -> None:
                                  rows=len(kept)))
         for way, table in tables.items():
             rows.append(dict(network=args.network, n=n, condition=condition, way=way,
-                             **one_way(args.network, table, queries, true, n_boot, samples, args.seed)))
+                             **one_way(args.network, table, queries, true, n_boot, samples, args.seed,
+                                       missing_method="available" if way == "available" else "em")))
         complete = complete or one_way(args.network, full, queries, true, n_boot, samples, args.seed)
         rows.append(dict(network=args.network, n=n, condition=condition, way="complete", **complete))
         part = pd.DataFrame(rows, columns=COLUMNS)

@@ -33,14 +33,18 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import networkx as nx
+import numpy as np
 import pandas as pd
 
 from bnrl.additive_scores import ADDITIVE_SCORES
-from bnrl.data import read_bif
+from bnrl.checks import check_choice
+from bnrl.data import read_bif, validate_frame
+from bnrl.data.loading import read_cells
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete, load_typed_table
 from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
 from bnrl.graphs import to_digraph
 from bnrl.inference import posterior_query, query
+from bnrl.models.em import MISSING_METHODS
 from bnrl.models.posterior_file import (
     AveragedDirichletNetwork,
     DirichletNetwork,
@@ -50,8 +54,8 @@ from bnrl.models.posterior_file import (
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "check_family_rows", "compare_graphs",
            "draw_comparison", "fit_model", "learn_model", "learn_table", "load_model", "model_kind",
-           "parse_assignments", "query_batch", "query_model", "read_table", "save_model", "stored_posterior",
-           "to_dag", "width_by_rows"]
+           "parse_assignments", "query_batch", "query_model", "read_regime_table", "read_table", "save_model",
+           "stored_posterior", "to_dag", "width_by_rows"]
 
 #: How a learnt model's interval treats the structure: averaged over the bootstrap's DAGs, or on the one DAG.
 STRUCTURES: tuple[str, ...] = ("bootstrap", "fixed")
@@ -88,14 +92,15 @@ def to_dag(graph: nx.DiGraph) -> nx.DiGraph:
 
 
 def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed: int = 0,
-              missing_method: str = "available"):
+              missing_method: str = "em"):
     """The parameter posterior on ``graph``: a fitted ``CPTPosterior`` (discrete ``table``, a
     :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame).
 
-    A discrete table with missing cells is fitted by ``missing_method``: ``"available"`` (the default: each
-    CPT's Dirichlet posterior from the rows observing its family; ``CPTPosterior.fit``'s ``"available"``) or
-    ``"svi"`` (the holes enumerated; on asia at 600 rows and 10% holes it took about 150 s on a 2-core machine,
-    so it is not the default)."""
+    A discrete table with missing cells is fitted by ``missing_method`` (:data:`bnrl.models.em.MISSING_METHODS`):
+    ``"em"`` (the default: EM for the CPTs, the posterior Dirichlet(BDeu + expected counts at the fixed point);
+    valid when cells are missing at random), ``"available"`` (each CPT's Dirichlet posterior from the rows
+    observing its family; valid only when cells are missing completely at random) or ``"svi"`` (the holes
+    enumerated by Pyro; far slower, see ``CPTPosterior.fit``)."""
     dag = to_dag(nx.DiGraph(graph))
     if kind == "discrete":
         from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
@@ -104,7 +109,8 @@ def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed
                                                                              allow_missing=True)
         _same_nodes(dag, tab.columns)
         post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size)
-        if tab.has_missing:  # available cases (CPTPosterior.fit's "available"); SVI's enumeration is far slower
+        if tab.has_missing:  # EM by default (CPTPosterior.fit's "em"); "available" and "svi" by name
+            check_choice("missing_method", missing_method, MISSING_METHODS)
             check_family_rows(dag, tab)
             return post.fit(tab.state_frame(), method=missing_method, seed=seed, show_progress=False)
         return post.fit(tab.state_frame(), method="conjugate", seed=seed, show_progress=False)
@@ -331,6 +337,30 @@ def read_table(path, data_type: str = "auto", max_states: int = DEFAULT_MAX_STAT
     return load_typed_table(path, data_type, max_states, na_values=na_values, allow_missing=allow_missing)
 
 
+def read_regime_table(path, column: str, na_values=None) -> tuple[pd.DataFrame, pd.Series]:
+    """A continuous table whose column ``column`` names each row's regime (condition, batch, intervention):
+    ``(the numeric frame without it, the regime labels as written)``, for ``bnrl learn --regime-column``. A
+    missing column, a non-numeric other column, or a missing regime cell is a :class:`DataError` naming it."""
+    cells, source = read_cells(path, na_values=na_values)
+    if column not in cells.columns:
+        raise DataError(f"{source}: no column {column!r} for --regime-column; the columns are "
+                        f"{', '.join(map(str, cells.columns))}")
+    regimes = cells.pop(column)
+    if regimes.isna().any():
+        row = int(np.flatnonzero(regimes.isna().to_numpy())[0]) + 1
+        raise DataError(f"{source}: the regime column {column!r} is empty at data row {row}; give every row a regime")
+    numeric = {}
+    for c in cells.columns:
+        values = pd.to_numeric(cells[c], errors="coerce")
+        bad = values.isna() & cells[c].notna()
+        if bad.any():
+            raise DataError(f"{source}: column {c!r} holds {cells[c][bad].iloc[0]!r}, not a number; with "
+                            "--regime-column every other column must be numeric (continuous)")
+        numeric[c] = values.astype("float64")
+    frame = validate_frame(pd.DataFrame(numeric, index=cells.index), source=source)
+    return frame.reset_index(drop=True), regimes.astype(str).reset_index(drop=True)
+
+
 def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, level: float = 0.9,
                 equivalent_sample_size: float = 1.0, threshold: float | None = None, seed: int = 0,
                 structure: str | None = None) -> pd.DataFrame:
@@ -388,9 +418,12 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
                 equivalent_sample_size: float = 1.0, progress: bool = False, **rl_options):
     """Learn a graph of a table of either kind: :func:`bnrl.structure.discrete.learn_discrete` for a discrete
     one (``method`` default ``"tabu_obs"``, ``score`` default ``"bic"``), :func:`bnrl.structure.learn.learn` for
-    a continuous one (default ``"rlss_p"``). A method of the other kind is a :class:`ConfigError` naming the
-    methods that fit. ``rl_options``: ``n_iterations``, ``time_budget_s``, ``checkpoint``, ``patience`` (an
-    integer, or ``"off"``: no early stopping; continuous RLSS methods)."""
+    a continuous one (default ``"auto"``, :mod:`bnrl.structure.auto`: the exact optimum where the linear model
+    holds at d <= 12, else the rank learner; ``result.params["choice"]`` says which and why). A method of the
+    other kind is a :class:`ConfigError` naming the methods that fit. ``rl_options``: ``n_iterations``,
+    ``time_budget_s``, ``checkpoint``, ``patience`` (an integer, or ``"off"``: no early stopping; continuous
+    RLSS methods); ``auto`` and ``robust`` take ``time_budget_s`` and ``regimes`` (one regime label per row,
+    ``--regime-column``)."""
     from bnrl.structure.discrete import DISCRETE_METHODS, learn_discrete  # deferred: loads scipy, torch
     from bnrl.structure.learn import METHODS, RL_METHODS, learn  # deferred: loads scipy, torch
 
@@ -412,7 +445,16 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
             raise ConfigError("--iterations and --time-budget apply to rlss and rlss_p only")
         return learn_discrete(method, table, score=score or "bic", equivalent_sample_size=equivalent_sample_size,
                               seed=seed, progress=progress, **rl_options)
-    method = method or "rlss_p"
+    method = method or "auto"
+    regimes = rl_options.pop("regimes", None)
+    if regimes is not None and method not in ("auto", "robust"):
+        raise ConfigError(f"--regime-column is used by the auto and robust learners; {method!r} would pool the "
+                          "regimes as one population: drop --method (or pass --method robust)")
+    if method in ("auto", "robust"):
+        if score is not None or set(rl_options) - {"time_budget_s"}:
+            raise ConfigError(f"--score, --iterations, --patience and --checkpoint apply to the RLSS methods; the "
+                              f"{method} learner takes --time-budget and --regime-column only")
+        return learn(method, table, seed=seed, progress=progress, regimes=regimes, **rl_options)
     if method not in METHODS:
         hint = " (it learns discrete data)" if method in DISCRETE_METHODS else ""
         raise ConfigError(f"method {method!r}{hint} does not take a continuous table; for continuous data choose "
@@ -436,7 +478,7 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
 
 
 def average_model(graph, table, n_boot: int | None = None, method: str | None = None, score: str = "bic",
-                  equivalent_sample_size: float = 1.0, seed: int = 0):
+                  equivalent_sample_size: float = 1.0, seed: int = 0, missing_method: str = "em"):
     """The structure-averaged posterior of a discrete table: an
     :class:`~bnrl.models.posterior_file.AveragedDirichletNetwork` pooling the CPT posteriors (from the full
     table) of the ``n_boot`` DAGs of the bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_dags`, learner
@@ -444,9 +486,12 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     and the arcs' strengths (:func:`bnrl.structure.bootstrap.arc_strength`). ``fixed_posterior`` holds the
     fitted :class:`~bnrl.models.cpt.CPTPosterior` of ``graph``, which :func:`save_model` writes as the BIF.
 
-    With missing cells, every DAG's CPT posterior, the fixed one's included, is BDeu + the counts of the rows
-    where its family is observed (available cases, :func:`bnrl.models.posterior_file.family_concentrations`,
-    the same as :func:`fit_model`'s default)."""
+    With missing cells, the DAGs themselves come from the available-case score (each family scored on the rows
+    observing it, :func:`bnrl.discrete_scores.pnal_bic_local`), and every DAG's CPT posterior, the fixed one's
+    included, is fitted by ``missing_method`` as in :func:`fit_model`: by default BDeu + the expected counts
+    at that DAG's EM fixed point (:func:`bnrl.models.em.em_cpts`); ``"available"``: BDeu + the counts of the
+    rows where its family is observed (:func:`bnrl.models.posterior_file.family_concentrations`); ``"svi"``
+    fits the fixed DAG by SVI and the bootstrap's DAGs by EM."""
     # deferred: loads scipy, torch
     from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
 
@@ -454,24 +499,29 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
                                                                          allow_missing=True)
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
     method = method or BOOTSTRAP_METHOD
-    fixed = fit_model(graph, tab, "discrete", equivalent_sample_size=equivalent_sample_size, seed=seed)
+    fixed = fit_model(graph, tab, "discrete", equivalent_sample_size=equivalent_sample_size, seed=seed,
+                      missing_method=missing_method)
     dags = bootstrap_dags(tab, n_boot=n_boot, method=method, score=score,
                           equivalent_sample_size=equivalent_sample_size, seed=seed)
     averaged = AveragedDirichletNetwork.from_table(
         tab.codes, tab.columns, tab.states, to_dag(nx.DiGraph(graph)), dags, arc_strength(dags),
         equivalent_sample_size=equivalent_sample_size,
-        bootstrap={"n_boot": int(n_boot), "method": method, "score": score, "seed": int(seed)})
+        bootstrap={"n_boot": int(n_boot), "method": method, "score": score, "seed": int(seed)},
+        missing="available" if missing_method == "available" else "em")
     averaged.fixed_posterior = fixed
     return averaged
 
 
 def learn_model(kind: str, table, structure: str | None = None, n_boot: int | None = None,
                 boot_method: str | None = None, method: str | None = None, seed: int = 0, score: str | None = None,
-                equivalent_sample_size: float = 1.0, progress: bool = False, **rl_options):
+                equivalent_sample_size: float = 1.0, progress: bool = False, missing_method: str = "em",
+                **rl_options):
     """Learn a model of a table: ``(LearnResult, posterior)``. The DAG comes from :func:`learn_table`; the
     posterior is, for ``structure="bootstrap"`` (the default for a discrete table), :func:`average_model`'s
     (intervals averaged over the bootstrap's DAGs), and for ``"fixed"`` (the default for a continuous table,
-    whose structure-averaged model is not built yet) :func:`fit_model`'s on the one learnt DAG."""
+    whose structure-averaged model is not built yet) :func:`fit_model`'s on the one learnt DAG. A discrete
+    table with missing cells: the structure from the available-case score, the CPTs by ``missing_method``
+    (default ``"em"``, see :func:`fit_model`)."""
     structure = structure or ("bootstrap" if kind == "discrete" else "fixed")
     if structure not in STRUCTURES:
         raise ConfigError(f"structure must be one of {', '.join(STRUCTURES)}, got {structure!r}")
@@ -484,9 +534,11 @@ def learn_model(kind: str, table, structure: str | None = None, n_boot: int | No
     result = learn_table(kind, table, method=method, seed=seed, score=score,
                          equivalent_sample_size=equivalent_sample_size, progress=progress, **rl_options)
     if structure == "fixed":
-        return result, fit_model(result.graph, table, kind, equivalent_sample_size=equivalent_sample_size, seed=seed)
+        return result, fit_model(result.graph, table, kind, equivalent_sample_size=equivalent_sample_size, seed=seed,
+                                 missing_method=missing_method)
     return result, average_model(result.graph, table, n_boot=n_boot, method=boot_method, score=score or "bic",
-                                 equivalent_sample_size=equivalent_sample_size, seed=seed)
+                                 equivalent_sample_size=equivalent_sample_size, seed=seed,
+                                 missing_method=missing_method)
 
 
 def compare_graphs(est, true) -> pd.DataFrame:

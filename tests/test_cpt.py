@@ -177,7 +177,7 @@ def test_svi_with_missing_values(asia, asia_missing, conj_small):
         CPTPosterior(asia).fit(asia_missing, method="conjugate")
     with pytest.raises(DataError, match="missing cell"):
         CPTPosterior(asia).fit(asia_missing, method="nuts")
-    post = CPTPosterior(asia).fit(asia_missing, num_steps=100, show_progress=False)
+    post = CPTPosterior(asia).fit(asia_missing, method="svi", num_steps=100, show_progress=False)
     assert post.method_ == "svi" and post.n_missing_ > 0
     truth = _true_tables(asia)
     for v in post.structure_.nodes:
@@ -190,9 +190,9 @@ def test_svi_with_missing_values(asia, asia_missing, conj_small):
 
 def test_svi_is_seeded(asia, asia_missing):
     data = asia_missing.iloc[:200]
-    first = CPTPosterior(asia).fit(data, num_steps=15, seed=5, show_progress=False)
-    again = CPTPosterior(asia).fit(data, num_steps=15, seed=5, show_progress=False)
-    other = CPTPosterior(asia).fit(data, num_steps=15, seed=6, show_progress=False)
+    first = CPTPosterior(asia).fit(data, method="svi", num_steps=15, seed=5, show_progress=False)
+    again = CPTPosterior(asia).fit(data, method="svi", num_steps=15, seed=5, show_progress=False)
+    other = CPTPosterior(asia).fit(data, method="svi", num_steps=15, seed=6, show_progress=False)
     for v in first.structure_.nodes:
         np.testing.assert_array_equal(first.alpha_post_[v], again.alpha_post_[v])
     assert any(not np.array_equal(first.alpha_post_[v], other.alpha_post_[v]) for v in first.structure_.nodes)

@@ -61,6 +61,7 @@ from bnrl.inference.posterior import posterior_query
 from bnrl.models.cpt_structure import CPTStructure, _plain
 from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
 from bnrl.models.dirichlet import dirichlet_marginals, dirichlet_posterior
+from bnrl.models.em import em_cpts
 
 __all__ = [
     "METHODS",
@@ -73,7 +74,7 @@ __all__ = [
 ]
 
 #: Values accepted by :meth:`CPTPosterior.fit`'s ``method``.
-METHODS: tuple[str, ...] = ("auto", "conjugate", "svi", "nuts", "available")
+METHODS: tuple[str, ...] = ("auto", "conjugate", "em", "svi", "nuts", "available")
 #: Named priors accepted by :class:`CPTPosterior` (or pass a dict of concentration arrays).
 PRIORS: tuple[str, ...] = ("bdeu", "uniform", "k2")
 
@@ -243,6 +244,8 @@ class CPTPosterior:
         Counts of each (parent configuration, state) over the rows where the node and its parents are observed.
     method_ : str
         The method used (``"auto"`` resolved).
+    em_ : bnrl.models.em.EMResult or None
+        After ``"em"``: the expected counts, the CPTs and the objective per iteration; None otherwise.
     losses_ : list of float
         SVI loss (negative ELBO, up to a constant when cells are missing) per step; empty otherwise.
 
@@ -279,6 +282,7 @@ class CPTPosterior:
         self.counts_: dict[Hashable, np.ndarray] | None = None
         self.method_: str | None = None
         self.losses_: list[float] = []
+        self.em_ = None
 
     # --- set-up --------------------------------------------------------------------------------------------
     def _check_prior_options(self) -> None:
@@ -421,9 +425,14 @@ class CPTPosterior:
         ----------
         data : pandas.DataFrame
             One column per graph node holding that node's states; NaN/None marks a missing cell.
-        method : {"auto", "conjugate", "svi", "nuts"}
-            ``"auto"``: ``"conjugate"`` on complete data, ``"svi"`` when cells are missing.
-            ``"conjugate"``: exact Dirichlet(alpha + counts), complete data only. ``"svi"``: Pyro SVI with
+        method : {"auto", "conjugate", "em", "svi", "nuts", "available"}
+            ``"auto"``: ``"conjugate"`` on complete data, ``"em"`` when cells are missing.
+            ``"conjugate"``: exact Dirichlet(alpha + counts), complete data only. ``"em"``: EM for the CPTs
+            (:func:`bnrl.models.em.em_cpts`; exact E-steps, valid under MAR) and the posterior
+            Dirichlet(alpha + expected counts at the fixed point), the fractional-count approximation (its
+            mean is EM's answer; it ignores the missing information's share of the variance, Louis 1982);
+            the run is kept as ``em_`` (objective per iteration); on complete data it equals
+            ``"conjugate"``. ``"svi"``: Pyro SVI with
             ``TraceEnum_ELBO`` and the Dirichlet guide :func:`cpt_guide`; missing cells are enumerated;
             approximate (mean-field) when cells are missing, exact family otherwise. ``"nuts"``: NUTS over
             the ``theta`` sites, complete data only. ``"available"``: available-case analysis (Little & Rubin
@@ -475,20 +484,28 @@ class CPTPosterior:
         codes = structure.encode(frame)
         n_missing = int(sum(int((c < 0).sum()) for c in codes.values()))
         if method == "auto":
-            method = "svi" if n_missing else "conjugate"
+            method = "em" if n_missing else "conjugate"
         if n_missing and method in ("conjugate", "nuts"):
             raise DataError(
                 f"data has {n_missing} missing cell(s); method={method!r} needs complete data. Use "
-                "method='svi' (enumerates the missing values), or drop the incomplete rows first"
+                "method='em' (EM over the missing values) or 'svi' (Pyro enumerates them), or drop the "
+                "incomplete rows first"
             )
 
         self.structure_, self.alpha_ = structure, alpha
         self.counts_ = _family_counts(structure, codes)
         self.alpha_post_, self.samples_, self.losses_, self.diagnostics_ = None, None, [], None
         self.n_rows_, self.n_missing_ = len(frame), n_missing
+        self.em_ = None
         pyro.set_rng_seed(int(seed))
         if method in ("conjugate", "available"):  # available: the counts of the rows observing each family
             self.alpha_post_ = {v: dirichlet_posterior(alpha[v], self.counts_[v]) for v in structure.nodes}
+        elif method == "em":
+            s, pos = structure, {v: j for j, v in enumerate(structure.nodes)}
+            self.em_ = em_cpts(np.stack([codes[v].numpy() for v in s.nodes], axis=1), [s.card(v) for v in s.nodes],
+                               [[pos[p] for p in s.parents[v]] for v in s.nodes], [alpha[v] for v in s.nodes],
+                               what="CPTPosterior.fit(method='em')")
+            self.alpha_post_ = {v: alpha[v] + self.em_.counts[pos[v]] for v in s.nodes}
         elif method == "svi":
             self._fit_svi(codes, num_steps, learning_rate, show_progress)
         else:

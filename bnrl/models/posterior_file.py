@@ -31,13 +31,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bnrl.checks import check_int, check_number, check_probability
+from bnrl.checks import check_choice, check_int, check_number, check_probability
 from bnrl.errors import ModelError
 from bnrl.inference.batched import batched_query, relevant_nodes
 from bnrl.inference.exact import as_targets, check_assignment
 from bnrl.inference.posterior import answer_frame
 from bnrl.io import atomic_write_text
 from bnrl.models.cpt_structure import CPTStructure
+from bnrl.models.em import MISSING_METHODS, available_counts, em_cpts
 
 __all__ = ["FILE_FORMAT", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork", "dirichlet_draws",
            "family_concentrations", "load_posterior", "sidecar_path", "split_draws"]
@@ -208,7 +209,16 @@ class DirichletNetwork:
         """How the answer was computed, for the command line's header line."""
         ess = f", BDeu ESS {self.equivalent_sample_size:g}" if self.equivalent_sample_size is not None else ""
         rows = f" of {self.n_rows_} rows" if self.n_rows_ is not None else ""
-        return f"Dirichlet CPT posterior{rows} (stored beside the model){ess}; interval: on a fixed DAG"
+        return f"Dirichlet CPT posterior{rows} (stored beside the model){ess}{_holes(self.meta)}; interval: on a fixed DAG"
+
+
+#: How the command line's header line names the way missing cells were fitted (a model file's ``method``).
+_HOLES = {"em": ", missing cells by EM (fractional counts)", "available": ", missing cells by available cases",
+          "svi": ", missing cells by SVI"}
+
+
+def _holes(meta: Mapping) -> str:
+    return _HOLES.get(meta.get("method"), "")
 
 
 def _read_sidecar(bif_path) -> tuple[Path, dict]:
@@ -257,15 +267,10 @@ def family_concentrations(codes: np.ndarray, parent_codes: list[np.ndarray], car
     (Heckerman, Geiger & Chickering 1995, eq. 8 with a uniform prior network) plus the counts of each (parent
     configuration, state), the last parent varying fastest (pgmpy's column order). Rows where the node or a
     parent is missing (code ``-1``) are left out of the counts (available cases)."""
-    n_cols = math.prod(parent_cards)
-    ok = codes >= 0
-    column = np.zeros(len(codes), dtype=np.int64)
-    for pc, k in zip(parent_codes, parent_cards, strict=True):
-        ok &= pc >= 0
-        column = column * int(k) + pc
-    flat = column[ok] * int(card) + codes[ok]
-    counts = np.bincount(flat, minlength=n_cols * int(card)).reshape(n_cols, int(card)).astype(float)
-    return counts + float(equivalent_sample_size) / (n_cols * int(card))
+    table = np.column_stack([*parent_codes, codes]) if parent_codes else np.asarray(codes)[:, None]
+    k = len(parent_codes)
+    counts = available_counts(table, k, list(range(k)), [*parent_cards, card])
+    return counts + float(equivalent_sample_size) / counts.size
 
 
 def split_draws(samples: int, weights) -> np.ndarray:
@@ -317,21 +322,49 @@ class AveragedDirichletNetwork:
 
     @classmethod
     def from_table(cls, codes: np.ndarray, columns: list, states: Mapping, fixed_dag, dags, arcs: pd.DataFrame,
-                   equivalent_sample_size: float = 1.0, bootstrap: Mapping | None = None) -> AveragedDirichletNetwork:
+                   equivalent_sample_size: float = 1.0, bootstrap: Mapping | None = None,
+                   missing: str = "em") -> AveragedDirichletNetwork:
         """From the full table's codes (``(m, d)``, ``-1`` missing) over ``columns``, the fixed DAG, the
-        bootstrap's ``dags`` (repeats merged, weight = count) and their ``arcs``; each family's concentrations
-        (:func:`family_concentrations`) computed once and shared by every DAG holding it."""
+        bootstrap's ``dags`` (repeats merged, weight = count) and their ``arcs``.
+
+        Complete table: each family's concentrations (:func:`family_concentrations`) computed once and shared
+        by every DAG holding it. With missing cells, ``missing`` says how each DAG's CPT posterior is fitted:
+        ``"em"`` (the default): BDeu + the expected counts at the EM fixed point of that DAG
+        (:func:`bnrl.models.em.em_cpts`; the fractional-count approximation its docstring describes), each
+        distinct DAG fitted once, and each started from the CPTs an earlier DAG holding the same family
+        converged to (most families repeat across a bootstrap, so later fits take few iterations);
+        ``"available"``: BDeu + the counts of the rows observing the family, as on a complete table."""
         import networkx as nx
 
+        check_choice("missing", missing, [m for m in MISSING_METHODS if m != "svi"])
         pos = {c: j for j, c in enumerate(columns)}
         text = {c: [str(x) for x in states[c]] for c in columns}
-        cache: dict = {}
+        cards = [len(text[c]) for c in columns]
+        method = missing if bool((np.asarray(codes) < 0).any()) else "conjugate"
+        use_em = method == "em"
+        cache: dict = {}  # (node, parents) -> concentrations of the family (available cases)
+        fitted: dict = {}  # DAG's arcs -> its nodes' concentrations (EM)
+        start: dict = {}  # (node, parents) -> the CPT an earlier DAG's EM converged to
+
+        def em_alpha(parents) -> dict:
+            key = frozenset((p, v) for v in parents for p in parents[v])
+            if key not in fitted:
+                par = [[pos[p] for p in parents[c]] for c in columns]
+                prior = [np.full((math.prod(cards[p] for p in par[j]), cards[j]),
+                                 float(equivalent_sample_size) / (math.prod(cards[p] for p in par[j]) * cards[j]))
+                         for j in range(len(columns))]
+                init = [start.get((c, tuple(parents[c]))) for c in columns]
+                res = em_cpts(codes, cards, par, prior, init=init, what="the CPT posterior of a bootstrap DAG")
+                for j, c in enumerate(columns):
+                    start[(c, tuple(parents[c]))] = res.cpts[j]
+                fitted[key] = {c: prior[j] + res.counts[j] for j, c in enumerate(columns)}
+            return fitted[key]
 
         def network(dag):
             order = list(nx.lexicographical_topological_sort(dag, key=lambda v: pos[v]))
             parents = {v: sorted(dag.predecessors(v), key=lambda p: pos[p]) for v in order}
-            alpha = {}
-            for v in order:
+            alpha = em_alpha(parents) if use_em else {}
+            for v in order if not use_em else ():
                 key = (v, tuple(parents[v]))
                 if key not in cache:
                     cache[key] = family_concentrations(codes[:, pos[v]], [codes[:, pos[p]] for p in parents[v]],
@@ -340,15 +373,16 @@ class AveragedDirichletNetwork:
                 alpha[v] = cache[key]
             return DirichletNetwork(CPTStructure(order, text, parents), alpha,
                                     equivalent_sample_size=equivalent_sample_size, n_rows=int(len(codes)),
-                                    meta={"method": "conjugate", "prior": "bdeu"})
+                                    meta={"method": method, "prior": "bdeu"})
 
+        fixed = network(fixed_dag)  # first: EM on it starts where CPTPosterior.fit's does (available cases)
         groups: dict = {}
         for g in dags:
             key = frozenset(g.edges)
             groups.setdefault(key, [g, 0])[1] += 1
         members = [network(g) for g, _ in groups.values()]
         weights = [c for _, c in groups.values()]
-        return cls(network(fixed_dag), members, weights, arcs, bootstrap=bootstrap)
+        return cls(fixed, members, weights, arcs, bootstrap=bootstrap)
 
     @property
     def n_structures(self) -> int:
@@ -379,8 +413,8 @@ class AveragedDirichletNetwork:
             return self.fixed.describe()
         ess = f", BDeu ESS {self.equivalent_sample_size:g}" if self.equivalent_sample_size is not None else ""
         how = self.bootstrap.get("method", "?")
-        return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}; interval: averaged "
-                f"over {self.n_structures} structures ({len(self.members)} distinct; bootstrap DAGs by {how})")
+        return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}{_holes(self.meta)}; "
+                f"interval: averaged over {self.n_structures} structures ({len(self.members)} distinct; bootstrap DAGs by {how})")
 
     def save(self, bif_path) -> Path:
         """Write the sidecar of the (already written) BIF ``bif_path`` atomically: ``nodes``, the fixed DAG's
