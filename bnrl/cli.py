@@ -28,6 +28,7 @@ from bnrl.whatif import (
     parse_assignments,
     query_batch,
     query_model,
+    read_regime_table,
     save_model,
 )
 
@@ -278,7 +279,9 @@ def _patience(value: str | None):
 def learn_cmd(
     data: Path = typer.Argument(..., help="A table (CSV/Parquet), one column per variable: numbers (continuous) "
                                           "or states (discrete: text, or integers with at most --max-states values)."),
-    method: str | None = typer.Option(None, "--method", "-m", help="Continuous (default rlss_p): rlss, rlss_p, "
+    method: str | None = typer.Option(None, "--method", "-m", help="Continuous (default auto: the exact optimum "
+                                      "where a linear model holds at d <= 12, else robust, the rank learner; it "
+                                      "prints its choice): auto, robust, rlss, rlss_p, "
                                       "rlss_hc, rlss_cp, pc, ges, hc, k2, notears, dagma, icalingam, directlingam, "
                                       "exact, obs, or the nonlinear peers dagma_mlp and pc_kci. Discrete (default tabu_obs): tabu_obs, obs, hc, tabu, exact, "
                                       "rlss, rlss_p, pc or pgmpy_hc."),
@@ -299,7 +302,14 @@ def learn_cmd(
                                      "bdeu."),
     ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size (score and CPT prior)."),
     iterations: int | None = typer.Option(None, "--iterations", help="RLSS iterations (default: the config's)."),
-    time_budget: float | None = typer.Option(None, "--time-budget", help="RLSS wall-time budget in seconds."),
+    time_budget: float | None = typer.Option(None, "--time-budget", help="Wall-time budget in seconds: RLSS, or "
+                                             "the auto / robust learner's resampling (default 40)."),
+    regime_column: str | None = typer.Option(None, "--regime-column", help="Continuous: a column naming each row's "
+                                             "regime (condition, batch, intervention). The auto / robust learner "
+                                             "takes the regimes as context variables (Joint Causal Inference) and "
+                                             "reports the variables the regimes move."),
+    arcs_out: Path | None = typer.Option(None, "--arcs", help="auto / robust learner: write every arc's bootstrap "
+                                         "strength and direction share (CSV), the unstable ones included."),
     patience: str | None = typer.Option(None, "--patience", help="RLSS early stopping: iterations without a better "
                                         "DAG before the search stops (default 500), or 'off' to run all "
                                         "--iterations (the paper: --iterations 20000 --patience off)."),
@@ -326,7 +336,13 @@ def learn_cmd(
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(dict.fromkeys((*METHODS, *DISCRETE_METHODS)))}")
     if data is not None and true is not None and not true.exists():
         raise ConfigError(f"--true {true}: no such file")
-    kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
+    regimes = None
+    if regime_column is not None:
+        if data_type.value == "discrete":
+            raise ConfigError("--regime-column applies to continuous tables; drop it or --data-type discrete")
+        kind, (table, regimes) = "continuous", read_regime_table(data, regime_column, na_values=na_values)
+    else:
+        kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
     truth = _read_any_graph(true) if true is not None else None
     averaged = kind == "discrete" and not fixed_structure
     if not averaged and (bootstraps is not None or bootstrap_method is not None):
@@ -337,12 +353,16 @@ def learn_cmd(
         _check_kind(path, kind)
     from bnrl.structure.learn import DEFAULT_LEARN_SCORE, RL_METHODS  # deferred: loads scipy, torch
 
-    if kind == "continuous" and score is None and (method or "rlss_p") in RL_METHODS:
+    rl_named = iterations is not None or patience is not None or checkpoint is not None  # these imply RLSS_P
+    if kind == "continuous" and score is None and (method or ("rlss_p" if rl_named else "auto")) in RL_METHODS:
         score = DEFAULT_LEARN_SCORE  # the non-Gaussian score (eq. 11 where residuals look Gaussian)
+    if arcs_out is not None and (kind != "continuous" or (method or "auto") not in ("auto", "robust")):
+        raise ConfigError("--arcs writes the auto / robust learner's arc strengths; for a discrete table the model "
+                          "file holds them (--model)")
     result = learn_table(kind, table, method=method, seed=seed, score=score, equivalent_sample_size=ess,
                          progress=sys.stderr.isatty() if progress is None else progress, n_iterations=iterations, time_budget_s=time_budget,
                          patience=_patience(patience),
-                         checkpoint=checkpoint)
+                         checkpoint=checkpoint, regimes=regimes)
     report = {"method": result.method, "data_type": kind, "edges": result.graph.number_of_edges(),
               "seconds": round(result.seconds, 3), "is_cpdag": result.is_cpdag}
     if result.params.get("stop_reason"):  # RLSS: how far the search went, and the DP's certificate
@@ -352,6 +372,9 @@ def learn_cmd(
             report["certificate"] = (f"optimal={cert['optimal']} (exact optimum {cert['optimum']:.6g})"
                                      if cert["status"] == "ok" else cert["status"])
 
+    if "choice" in result.params:  # auto: which branch and why, in one line
+        report["choice"] = result.params["choice"]
+    _report_stability(report, result, arcs_out)
     if kind == "discrete":
         report["score"] = f"{result.params['score']} (lower is better)"
         if result.params.get("one_state"):
@@ -391,6 +414,25 @@ def learn_cmd(
         return
     for k, v in report.items():
         typer.echo(f"{k}: {v}")
+
+
+def _report_stability(report: dict, result, arcs_out: Path | None) -> None:
+    """The rank learner's resamples, its unstable arcs, the regimes' targets; ``--arcs`` writes the strengths."""
+    arcs = result.params.get("arc_strength")
+    if arcs is None:
+        if arcs_out is not None:
+            raise ConfigError("--arcs: this table went to the linear branch (an exact optimum, no resamples); "
+                              "pass --method robust for arc strengths")
+        return
+    report["resamples"] = result.params["n_boot_done"]
+    report["unstable_arcs_dropped"] = int((~arcs["kept"]).sum())
+    if result.params.get("stopped"):
+        report["stopped"] = result.params["stopped"]
+    if result.params.get("regime_affected") is not None:  # the regimes' targets and their descendants
+        report["regime_affected"] = ", ".join(map(str, result.params["regime_affected"])) or "none"
+    if arcs_out is not None:
+        atomic_write_frame(arcs, arcs_out, index=False)
+        report["arcs"] = str(arcs_out)
 
 
 def _read_any_graph(path: Path):
@@ -480,8 +522,19 @@ def bench_structure(
     jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
+    generator: str = typer.Option("paper", "--generator", help="paper (the Figs 9-10 linear SEMs) or realistic "
+                                  "(bnrl.data.realistic: regimes, heavy tails, monotone nonlinearities, measurement "
+                                  "error, log-scale columns; its own grid of d, n and knob settings, the default "
+                                  "learner beside the empty graph and DAGMA, DirectLiNGAM, PC, GES)."),
+    cap: float = typer.Option(60.0, "--cap", help="--generator realistic: seconds a peer may take per cell."),
 ) -> None:
-    """Reproduce Figs 9-10: every method x noise x seed; box plots and a summary table. Re-runs skip done cells."""
+    """Reproduce Figs 9-10: every method x noise x seed; box plots and a summary table. Re-runs skip done cells.
+    With --generator realistic, the realistic-table grid instead (--methods, --seeds, --jobs, --cap, --ship)."""
+    if generator == "realistic":
+        _bench_realistic(ctx, out, methods, seeds, jobs, cap, ship)
+        return
+    if generator != "paper":
+        raise ConfigError(f"--generator must be paper or realistic, got {generator!r}")
     # deferred: loads scipy, torch
     from bnrl.experiments.structure import run_structure_benchmark, summarize_structure
     from bnrl.structure.learn import METHODS  # deferred: loads scipy, torch
@@ -500,6 +553,30 @@ def bench_structure(
         from bnrl.experiments.shipped import ship_structure
 
         typer.echo(f"wrote {ship_structure(frame, _command_line(ctx))}")
+
+
+def _bench_realistic(ctx, out: Path, methods: str, seeds: str, jobs: int, cap: float, ship: bool) -> None:
+    """``bench structure --generator realistic``: :mod:`bnrl.experiments.realistic`'s grid."""
+    from bnrl.experiments.realistic import (  # deferred: loads scipy, torch
+        REALISTIC_METHODS,
+        run_realistic_benchmark,
+        summarize_realistic,
+        verdicts,
+    )
+
+    default_methods = "rlss,rlss_p,rlss_hc,rlss_cp,pc,ges,hc,k2,notears,dagma,icalingam,directlingam,exact,obs"
+    names = list(REALISTIC_METHODS) if methods == default_methods else _choices(methods, REALISTIC_METHODS, "method")
+    if out == Path("benchmarks/results/structure"):
+        out = Path("benchmarks/results/structure_realistic")
+    frame = run_realistic_benchmark(out, methods=names, seeds=_integers(seeds, "--seeds"), cap_s=cap, jobs=jobs)
+    summary = summarize_realistic(frame)
+    typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    typer.echo(verdicts(summary).to_string(index=False))
+    typer.echo(f"wrote {out}/results.csv, summary.csv and verdicts.csv")
+    if ship:
+        from bnrl.experiments.shipped import write_shipped
+
+        typer.echo(f"wrote {write_shipped(summary, 'realistic_summary', _command_line(ctx))}")
 
 
 ALGOS = ("atma", "maddpg")

@@ -419,7 +419,8 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
     """Learn a graph of a table of either kind: :func:`bnrl.structure.discrete.learn_discrete` for a discrete
     one (``method`` default ``"tabu_obs"``, ``score`` default ``"bic"``), :func:`bnrl.structure.learn.learn` for
     a continuous one (default ``"auto"``, :mod:`bnrl.structure.auto`: the exact optimum where the linear model
-    holds at d <= 12, else the rank learner; ``result.params["choice"]`` says which and why). A method of the
+    holds at d <= 12, else the rank learner; ``result.params["choice"]`` says which and why; with a ``score``
+    or an RLSS option but no method, ``"rlss_p"``). A method of the
     other kind is a :class:`ConfigError` naming the methods that fit. ``rl_options``: ``n_iterations``,
     ``time_budget_s``, ``checkpoint``, ``patience`` (an integer, or ``"off"``: no early stopping; continuous
     RLSS methods); ``auto`` and ``robust`` take ``time_budget_s`` and ``regimes`` (one regime label per row,
@@ -445,8 +446,9 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
             raise ConfigError("--iterations and --time-budget apply to rlss and rlss_p only")
         return learn_discrete(method, table, score=score or "bic", equivalent_sample_size=equivalent_sample_size,
                               seed=seed, progress=progress, **rl_options)
-    method = method or "auto"
     regimes = rl_options.pop("regimes", None)
+    if method is None:  # RLSS options without a method keep naming RLSS_P, the default before auto
+        method = "rlss_p" if score is not None or set(rl_options) - {"time_budget_s"} else "auto"
     if regimes is not None and method not in ("auto", "robust"):
         raise ConfigError(f"--regime-column is used by the auto and robust learners; {method!r} would pool the "
                           "regimes as one population: drop --method (or pass --method robust)")

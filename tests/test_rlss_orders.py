@@ -208,7 +208,7 @@ def test_auto_keeps_graphs_where_the_nongauss_order_reward_has_no_signal():
         assert RLSS(score="nongauss").search_for(20, NonGaussianScore(ds.data)) == expected
 
 
-def test_bnrl_learn_defaults_to_the_nongauss_score(monkeypatch, tmp_path):
+def test_bnrl_learn_rl_methods_default_to_the_nongauss_score(monkeypatch, tmp_path):
     import bnrl.cli
     from bnrl.cli import main
     from bnrl.structure.learn import DEFAULT_LEARN_SCORE
@@ -221,7 +221,9 @@ def test_bnrl_learn_defaults_to_the_nongauss_score(monkeypatch, tmp_path):
 
     monkeypatch.setattr(bnrl.cli, "learn_table", fake)  # where the command looks it up
     make_benchmark(d=4, n=100, seed=0).data.to_csv(tmp_path / "x.csv", index=False)
-    for extra, want in (([], DEFAULT_LEARN_SCORE), (["--score", "bic"], "bic"), (["--method", "dagma"], None)):
+    # the default method (auto, bnrl.structure.auto) chooses its own score; an RL method gets nongauss
+    for extra, want in (([], None), (["--method", "rlss_p"], DEFAULT_LEARN_SCORE), (["--score", "bic"], "bic"),
+                        (["--method", "dagma"], None)):
         monkeypatch.setattr(sys, "argv", ["bnrl", "learn", str(tmp_path / "x.csv"), *extra])
         with pytest.raises(SystemExit):
             main()

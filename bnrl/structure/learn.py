@@ -13,14 +13,19 @@ from bnrl.data import validate_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.additive import learn_additive
+from bnrl.structure.auto import auto_learn
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
 from bnrl.structure.rlss import RLSS, RLSS_P
+from bnrl.structure.robust import robust_learn
 from bnrl.structure.rlss_cp import RLSS_CP
 
 RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
 _RL_DEFAULTS = {"rlss_hc": {"prune_moves": "hill_climb"}}
-METHODS = (*RL_METHODS, *BASELINES)
+#: ``auto``: ``bnrl learn``'s default for a continuous table (:mod:`bnrl.structure.auto`: the exact optimum where a
+#: linear model holds at d <= 12, else ``robust``); ``robust``: the rank learner (:mod:`bnrl.structure.robust`).
+DEFAULT_METHODS = {"auto": auto_learn, "robust": robust_learn}
+METHODS = ("auto", "robust", *RL_METHODS, *BASELINES)
 #: ``bnrl learn``'s score for the RL methods on a continuous table. Decision (2026-12-16, measured by
 #: ``bnrl bench structure --methods rlss_p --scores bic,nongauss``): same SHD as eq. 11 on Gaussian data, lower on
 #: non-Gaussian data, no slower; and where its residuals look Gaussian it is eq. 11 (bnrl.nongaussian_scores).
@@ -37,6 +42,8 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
     """
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method in DEFAULT_METHODS:  # options: seed, progress, time_budget_s; robust also n_boot, regimes, ...
+        return DEFAULT_METHODS[method](data, seed=seed, **params)
     if params.get("score") in ADDITIVE_SCORES:  # the spline score of bnrl.additive_scores: obs, exact, RL methods
 
         return learn_additive(method, data, seed=seed, **params)

@@ -1,0 +1,157 @@
+"""``bnrl learn``'s default for a continuous table (``method="auto"``): check the linear model, then choose.
+
+The rule, in order (each branch says why in ``params["choice"]``, the one line ``bnrl learn`` prints):
+
+1. **A regime column** (``regimes`` given): the pooled-regime learner, :func:`bnrl.structure.robust.robust_learn`
+   with the regimes as context (Joint Causal Inference, Mooij et al. 2020).
+2. **d <= EXACT_D (12), the linear model holds.** The exact DP (:func:`bnrl.structure.exact.exact_search`)
+   under the non-Gaussian score (:mod:`bnrl.nongaussian_scores`; eq. 11 where a node's residuals look
+   Gaussian) gives a DAG in seconds at d = 12; its residuals are then checked node by node:
+
+   * **linearity**: Ramsey's RESET (1969): the residual of each node's least-squares fit on its parents
+     regressed on the squared and cubed fitted values, an F test at ``0.01 / d`` (Bonferroni);
+   * **Gaussianity**: the score's own test (``looks_gaussian``).
+
+   If every node passes linearity, the table is taken as a linear SEM and the answer is an exact optimum:
+   with every residual Gaussian and the residual variances within a factor :data:`EQUAL_VARIANCE_RATIO`
+   of one another, the equal-variance BIC (``bic_equal``, the identifiable Gaussian setting of the paper's
+   benchmark); otherwise the non-Gaussian score's optimum itself. This keeps the d = 12 benchmark at the
+   score optima the RL search reached there.
+3. **Otherwise** (a linearity check failed, the exact DP ran past its time limit, or ``d > EXACT_D``): the
+   rank-based learner :func:`~bnrl.structure.robust.robust_learn` (nonparanormal ranks, a LiNGAM order,
+   regressions with an effect floor, the bootstrap's stable arcs), whose cost grows like ``d^3`` and fits
+   ``d = 50, m = 10,000`` within the default time budget. Its sparsity comes from the stability step and the
+   effect floor, not from a penalty on a likelihood the data do not follow, which is why the held-out
+   penalty (:mod:`bnrl.structure.sparsity`, a choice among BIC multipliers) is not the lever here.
+
+The RL searches (``rlss``, ``rlss_p``, ``rlss_cp``) stay available by name; on the d = 12 benchmark they reach
+the same optima as branch 2 at many times its time (``bnrl bench structure``; docs/benchmarks.md).
+
+Known limit: for ``d > EXACT_D`` a table that does follow a linear-Gaussian model still goes to the rank
+learner, whose LiNGAM order has nothing to orient Gaussian residuals by; such tables are better served by
+``--method dagma`` or ``--method ges``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from bnrl.data import validate_frame
+from bnrl.graphs import to_adjacency
+from bnrl.nongaussian_scores import NonGaussianScore
+from bnrl.scores import BICScore
+from bnrl.structure.baselines import LearnResult
+from bnrl.structure.exact import ExactSearchTimeout, exact_search
+from bnrl.structure.robust import robust_learn
+
+__all__ = ["AUTO_TIME_BUDGET_S", "EQUAL_VARIANCE_RATIO", "EXACT_D", "auto_learn", "residual_checks"]
+
+#: Largest table the linear branch takes (the non-Gaussian score's exact DP: seconds at d = 12).
+EXACT_D = 12
+#: Seconds the exact DP of the linear branch may take before the rank learner is used instead.
+EXACT_TIME_LIMIT_S = 20.0
+#: Residual variances within this factor of one another count as equal (for ``bic_equal``).
+EQUAL_VARIANCE_RATIO = 2.0
+#: The rank learner's time budget for its resamples in the default learn (it stops with the resamples done).
+AUTO_TIME_BUDGET_S = 40.0
+RESET_ALPHA = 0.01
+
+
+def residual_checks(data, graph: nx.DiGraph, score: NonGaussianScore | None = None) -> pd.DataFrame:
+    """Per node of ``graph``: its least-squares fit on its parents in ``data``, and the checks of branch 2.
+
+    Columns ``node, parents, reset_p`` (RESET's p-value; NaN for a root, whose fit has no shape to test),
+    ``linear`` (``reset_p >= 0.01 / d``), ``gaussian`` (the non-Gaussian score's ``looks_gaussian``) and
+    ``residual_var``."""
+    frame = validate_frame(data, source="residual check data")
+    score = score or NonGaussianScore(frame)
+    cols = list(frame.columns)
+    x = frame.to_numpy(dtype="float64")
+    m, d = x.shape
+    rows = []
+    for j, v in enumerate(cols):
+        parents = sorted(graph.predecessors(v), key=cols.index)
+        design = np.column_stack([np.ones(m), *(x[:, cols.index(p)] for p in parents)])
+        beta, *_ = np.linalg.lstsq(design, x[:, j], rcond=None)
+        fitted = design @ beta
+        resid = x[:, j] - fitted
+        rss0 = float(resid @ resid)
+        p_value = float("nan")
+        if parents:
+            f = (fitted - fitted.mean()) / (fitted.std() or 1.0)
+            aux = np.column_stack([design, f**2, f**3])
+            b1, *_ = np.linalg.lstsq(aux, x[:, j], rcond=None)
+            r1 = x[:, j] - aux @ b1
+            rss1 = float(r1 @ r1)
+            dof = m - aux.shape[1]
+            if dof > 0 and rss1 > 0:
+                stat = ((rss0 - rss1) / 2.0) / (rss1 / dof)
+                p_value = float(stats.f.sf(stat, 2, dof))
+        rows.append({"node": v, "parents": parents, "reset_p": p_value,
+                     "linear": bool(math.isnan(p_value) or p_value >= RESET_ALPHA / d),
+                     "gaussian": bool(score.looks_gaussian(v, parents)), "residual_var": rss0 / m})
+    return pd.DataFrame(rows)
+
+
+def auto_learn(data, seed: int = 0, regimes=None, progress: bool = False,
+               time_budget_s: float | None = None) -> LearnResult:
+    """The default learner of a continuous table (module docstring); ``params["choice"]`` says which branch
+    ran and why, ``params["checks"]`` holds :func:`residual_checks`' frame where branch 2 ran its checks.
+    ``time_budget_s`` (default :data:`AUTO_TIME_BUDGET_S`) bounds the rank learner's resampling."""
+    frame = validate_frame(data, source="continuous table")
+    budget = AUTO_TIME_BUDGET_S if time_budget_s is None else time_budget_s
+    start = time.perf_counter()
+    d = frame.shape[1]
+    reason = None
+    if regimes is not None:
+        reason = "a regime column: rank learner with the regimes as context (JCI)"
+    elif d > EXACT_D:
+        reason = f"d = {d} > {EXACT_D}: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)"
+    else:
+        score = NonGaussianScore(frame)
+        try:
+            found = exact_search(score, time_limit=EXACT_TIME_LIMIT_S)
+        except ExactSearchTimeout:
+            found = None
+            reason = (f"the exact search passed {EXACT_TIME_LIMIT_S:g} s: rank learner (nonparanormal, LiNGAM order, "
+                      "stable arcs)")
+        if found is not None:
+            checks = residual_checks(frame, found.graph, score)
+            failed = checks[~checks["linear"]]
+            if len(failed):
+                reason = (f"residuals fail the linearity check (RESET p < {RESET_ALPHA}/d) at {len(failed)} of {d} "
+                          "nodes: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)")
+            else:
+                return _linear_branch(frame, found, checks, score, start)
+    result = robust_learn(frame, seed=seed, regimes=regimes, progress=progress, time_budget_s=budget)
+    choice = reason + (f"; {result.params['stopped']}" if result.params.get("stopped") else "")
+    seconds = time.perf_counter() - start
+    return LearnResult(graph=result.graph, adjacency=result.adjacency, seconds=seconds, method="auto",
+                       params={**result.params, "choice": choice, "branch": "robust"}, is_cpdag=False,
+                       weights=result.weights)
+
+
+def _linear_branch(frame, found, checks, score, start) -> LearnResult:
+    var = checks["residual_var"].to_numpy()
+    gaussian = bool(checks["gaussian"].all())
+    equal = gaussian and var.max() <= EQUAL_VARIANCE_RATIO * var.min()
+    if equal:
+        graph = exact_search(BICScore(frame, variance="equal"), time_limit=EXACT_TIME_LIMIT_S).graph
+        choice = ("residuals linear and Gaussian with equal variances: exact optimum of the equal-variance BIC "
+                  "(bic_equal)")
+        name = "bic_equal"
+    else:
+        graph = found.graph
+        what = "Gaussian with unequal variances" if gaussian else "non-Gaussian at some nodes"
+        choice = f"residuals linear, {what}: exact optimum of the non-Gaussian score (nongauss; eq. 11 where Gaussian)"
+        name = "nongauss"
+    seconds = time.perf_counter() - start
+    return LearnResult(graph=graph, adjacency=to_adjacency(graph, list(frame.columns)), seconds=seconds,
+                       method="auto", params={"choice": choice, "branch": "linear", "score": name, "checks": checks},
+                       is_cpdag=False, weights=None)
