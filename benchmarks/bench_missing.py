@@ -1,4 +1,5 @@
-"""Learning from discrete tables with missing cells: available-case scores vs complete-case deletion vs no holes.
+"""Learning from discrete tables with missing cells: EM, multiple imputation and available cases beside
+complete-case deletion and the table without holes.
 
 One network (pgmpy's bundled ``child`` by default, 20 nodes, used nowhere else in the project's data) and n rows
 (``bnrl.data.forward_sample``, seed 0). Holes are punched into the same table:
@@ -7,11 +8,16 @@ One network (pgmpy's bundled ``child`` by default, 20 nodes, used nowhere else i
 * ``mar_20``: missing at random: the cells of half the columns (chosen at random) are missing with probability
   35% where a fully observed "driver" column is in its first state and 5% elsewhere.
 
-Each table is learnt three ways in the same run, with what ``bnrl learn`` does by default (``tabu_obs`` DAG, B
-bootstrap DAGs by hill climbing, intervals pooled over them):
+Each table is learnt five ways in the same run, with what ``bnrl learn`` does by default (``tabu_obs`` DAG, B
+bootstrap DAGs by hill climbing, intervals pooled over them). The three ways that keep the holes share the
+structure (each family scored on the rows where it is observed, :func:`bnrl.discrete_scores.pnal_bic_local`)
+and differ in the CPTs (:func:`bnrl.whatif.average_model`'s ``missing_method``):
 
-* ``available``: the table with its holes (:func:`bnrl.whatif.learn_model`: each family scored on the rows where
-  it is observed, :func:`bnrl.discrete_scores.pnal_bic_local`; each bootstrap DAG's CPTs from those rows);
+* ``em``: the default: each DAG's CPT posterior Dirichlet(BDeu + expected counts at its EM fixed point)
+  (:func:`bnrl.models.em.em_cpts`; fractional counts);
+* ``impute``: multiple imputation by data augmentation, one completed table per bootstrap DAG
+  (:func:`bnrl.models.em.impute_draws`);
+* ``available``: each CPT from the rows observing its family (available cases);
 * ``complete_case``: the peer, rows with any hole dropped first;
 * ``complete``: the peer, the table before the holes were punched (the same for every condition).
 
@@ -20,7 +26,8 @@ width of 90% intervals (answers exactly 0 or 1 counted apart) over ``--queries``
 queries (:func:`bench_coverage.random_queries`), the truth exact on the true network. Written atomically after
 each condition; a rerun skips the conditions already in the file. Usage:
 ``python benchmarks/bench_missing.py [--quick] [--network child] [--n 2000] [--queries 100] [--bootstraps 20]
-[--out ...] [--ship]``.
+[--conditions mcar_5,...] [--out ...] [--ship]``. ``seconds``: the whole learn (structure, bootstrap and
+CPTs) of that way.
 """
 
 from __future__ import annotations
@@ -123,7 +130,7 @@ def main(argv=None) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with_holes = encode_discrete(holes, max_states=200, states=full.states, allow_missing=True)
-            tables = {"em": with_holes, "available": with_holes}
+            tables = {"em": with_holes, "impute": with_holes, "available": with_holes}
             if len(kept) >= 10:  # fewer complete rows than that: complete-case deletion has nothing to learn from
                 tables["complete_case"] = encode_discrete(kept, max_states=200, states=full.states)
             else:
@@ -132,7 +139,7 @@ def main(argv=None) -> None:
         for way, table in tables.items():
             rows.append(dict(network=args.network, n=n, condition=condition, way=way,
                              **one_way(args.network, table, queries, true, n_boot, samples, args.seed,
-                                       missing_method="available" if way == "available" else "em")))
+                                       missing_method=way if way in ("available", "impute") else "em")))
         complete = complete or one_way(args.network, full, queries, true, n_boot, samples, args.seed)
         rows.append(dict(network=args.network, n=n, condition=condition, way="complete", **complete))
         part = pd.DataFrame(rows, columns=COLUMNS)

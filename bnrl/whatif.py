@@ -39,8 +39,8 @@ import pandas as pd
 from bnrl.additive_scores import ADDITIVE_SCORES
 from bnrl.checks import check_choice
 from bnrl.data import read_bif, validate_frame
-from bnrl.data.loading import read_cells
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete, load_typed_table
+from bnrl.data.loading import read_cells
 from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
 from bnrl.graphs import to_digraph
 from bnrl.inference import posterior_query, query
@@ -493,7 +493,9 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     included, is fitted by ``missing_method`` as in :func:`fit_model`: by default BDeu + the expected counts
     at that DAG's EM fixed point (:func:`bnrl.models.em.em_cpts`); ``"available"``: BDeu + the counts of the
     rows where its family is observed (:func:`bnrl.models.posterior_file.family_concentrations`); ``"svi"``
-    fits the fixed DAG by SVI and the bootstrap's DAGs by EM."""
+    fits the fixed DAG by SVI and the bootstrap's DAGs by EM; ``"impute"``: the fixed DAG by EM, and every
+    bootstrap DAG's posterior from its own completed table (multiple imputation by data augmentation,
+    :meth:`~bnrl.models.posterior_file.AveragedDirichletNetwork.from_table`)."""
     # deferred: loads scipy, torch
     from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
 
@@ -501,15 +503,16 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
                                                                          allow_missing=True)
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
     method = method or BOOTSTRAP_METHOD
+    check_choice("missing_method", missing_method, (*MISSING_METHODS, "impute"))
     fixed = fit_model(graph, tab, "discrete", equivalent_sample_size=equivalent_sample_size, seed=seed,
-                      missing_method=missing_method)
+                      missing_method="em" if missing_method == "impute" else missing_method)
     dags = bootstrap_dags(tab, n_boot=n_boot, method=method, score=score,
                           equivalent_sample_size=equivalent_sample_size, seed=seed)
     averaged = AveragedDirichletNetwork.from_table(
         tab.codes, tab.columns, tab.states, to_dag(nx.DiGraph(graph)), dags, arc_strength(dags),
         equivalent_sample_size=equivalent_sample_size,
         bootstrap={"n_boot": int(n_boot), "method": method, "score": score, "seed": int(seed)},
-        missing="available" if missing_method == "available" else "em")
+        missing={"svi": "em"}.get(missing_method, missing_method), seed=seed)
     averaged.fixed_posterior = fixed
     return averaged
 

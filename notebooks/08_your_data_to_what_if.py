@@ -195,9 +195,16 @@ claim("a what-if interval from a learnt network should carry the structure's unc
 # ## 3c. A table with missing cells, through the same CSV path
 #
 # Real tables have holes. Here 10% of the cells of the same rows are emptied at random and written to CSV;
-# `read_table` reads an empty cell as missing (code -1), the learner scores each family on the rows where it is
-# observed (the penalised node-average likelihood of Balov 2013), and every DAG's CPTs come from the rows where
-# its family is observed (available cases). The learnt DAG is set beside the one from the complete table.
+# `read_table` reads an empty cell as missing (code -1). The structure comes from an available-case score (each
+# family scored on the rows where it is observed, the penalised node-average likelihood of Balov 2013), and
+# every DAG's CPTs from EM (`bnrl.models.em.em_cpts`: E-step = every row's expected family counts given its
+# observed cells, by exact inference; M-step = the Dirichlet's update; Dempster, Laird & Rubin 1977,
+# Lauritzen 1995), which uses the incomplete rows too and stays unbiased when whether a cell is missing
+# depends on the row's observed cells (MAR). The posterior stored is Dirichlet(BDeu + expected counts), the
+# fractional-count approximation. The learnt DAG is set beside the one from the complete table, and the
+# answer beside the available-case one (each CPT from the rows observing its whole family,
+# `missing_method="available"`) and the truth; the shipped benchmark below measures both, with multiple
+# imputation (`"impute"`), complete-case deletion and the table without holes, under MCAR and MAR.
 
 # %%
 rng = np.random.default_rng(1)
@@ -211,8 +218,17 @@ learnt_holes = learn_table("discrete", holed, method="hc")
 learnt_full = learn_table("discrete", encode_discrete(small), method="hc")
 print("SHD to the truth: with holes", structure_metrics(learnt_holes.graph, true_dag)["shd"],
       "| complete table", structure_metrics(learnt_full.graph, true_dag)["shd"])
-holed_model = average_model(learnt_holes.graph, holed, n_boot=scaled(full=20, quick=3))
-display(holed_model.query(["BP"], do={"HR": "HIGH"}, samples=samples))
+holed_side = {}
+for way in ("em", "available"):
+    holed_model = average_model(learnt_holes.graph, holed, n_boot=scaled(full=20, quick=3), missing_method=way)
+    holed_side[way] = holed_model.query(["BP"], do={"HR": "HIGH"}, samples=samples).loc["HIGH"]
+    print(way, "|", holed_model.describe())
+holed_side = pd.DataFrame(holed_side).T[["point", "lower", "upper"]]
+holed_side["true network"] = side["true network"].iloc[0]
+display(holed_side)
+missing, missing_meta = load_shipped("missing_summary")
+print(shipped_label(missing_meta))
+display(missing.pivot_table(index="condition", columns="way", values=["coverage", "width", "shd"]).round(3))
 
 # %% [markdown]
 # ## 4. Interval width against the number of rows

@@ -28,7 +28,7 @@ def _spec(table: pd.DataFrame, graph: nx.DiGraph, codes=None):
     tab = encode_discrete(table, allow_missing=True)
     pos = {c: j for j, c in enumerate(tab.columns)}
     cards = [len(tab.states[c]) for c in tab.columns]
-    parents = [sorted((pos[p] for p in graph.predecessors(c))) for c in tab.columns]
+    parents = [sorted(pos[p] for p in graph.predecessors(c)) for c in tab.columns]
     alpha = [np.full((math.prod(cards[p] for p in parents[v]), cards[v]),
                      1.0 / (math.prod(cards[p] for p in parents[v]) * cards[v])) for v in range(len(cards))]
     return (tab.codes if codes is None else codes), cards, parents, alpha
@@ -195,6 +195,14 @@ def test_averaged_model_fits_each_dag_by_em_and_keeps_available_by_name(asia):
         np.testing.assert_allclose(av.fixed.alpha_post_[v], family_concentrations(
             tab.codes[:, pos[v]], [tab.codes[:, pos[p]] for p in ps], 2, [2] * len(ps), 1.0))
     assert "missing cells by EM" in em.describe() and "available cases" in av.describe()
+    mi = AveragedDirichletNetwork.from_table(tab.codes, tab.columns, tab.states, graph, [graph, other, graph], arcs,
+                                             missing="impute", seed=1)
+    assert len(mi.members) == 3 and mi.n_structures == 3 and mi.n_distinct == 2
+    assert "multiple imputation" in mi.describe() and "(2 distinct" in mi.describe()
+    first, third = mi.members[0].alpha_post_, mi.members[2].alpha_post_  # one DAG, two completed tables
+    assert any(not np.allclose(first[v], third[v]) for v in graph.nodes)
+    for v in graph.nodes:  # each completed table counts every row once
+        assert first[v].sum() == pytest.approx(len(small) + 1.0)
     with pytest.raises(ConfigError, match="missing"):
         AveragedDirichletNetwork.from_table(tab.codes, tab.columns, tab.states, graph, [graph], arcs, missing="x")
 

@@ -257,7 +257,8 @@ def em_cpts(codes: np.ndarray, cards: Sequence[int], parents: Sequence[Sequence[
 
 
 def impute_draws(codes: np.ndarray, cards: Sequence[int], parents: Sequence[Sequence[int]],
-                 alpha: Sequence[np.ndarray], cpts: Sequence[np.ndarray], n_imputations: int, seed: int = 0,
+                 alpha: Sequence[np.ndarray], cpts: Sequence[np.ndarray], n_imputations: int,
+                 seed: int | Sequence[int] = 0,
                  burn_in: int = 5, thin: int = 2) -> list[list[np.ndarray]]:
     """Proper multiple imputations by data augmentation (Tanner & Wong 1987): the family counts of
     ``n_imputations`` completed tables, ``[imputation][node] -> (n_cols, card)``.
@@ -274,7 +275,7 @@ def impute_draws(codes: np.ndarray, cards: Sequence[int], parents: Sequence[Sequ
     check_int("burn_in", burn_in, minimum=0)
     check_int("thin", thin, minimum=1)
     codes = _check_inputs(codes, cards, parents, alpha)
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(seed)
     d = len(cards)
     cards = [int(c) for c in cards]
     parents = [list(p) for p in parents]

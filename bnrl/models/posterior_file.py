@@ -38,9 +38,9 @@ from bnrl.inference.exact import as_targets, check_assignment
 from bnrl.inference.posterior import answer_frame
 from bnrl.io import atomic_write_text
 from bnrl.models.cpt_structure import CPTStructure
-from bnrl.models.em import MISSING_METHODS, available_counts, em_cpts
+from bnrl.models.em import available_counts, em_cpts, impute_draws
 
-__all__ = ["FILE_FORMAT", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork", "dirichlet_draws",
+__all__ = ["FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork", "dirichlet_draws",
            "family_concentrations", "load_posterior", "sidecar_path", "split_draws"]
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
@@ -49,6 +49,8 @@ _VERSION = 1
 _AVERAGED_VERSION = 2
 #: Most CPT entries drawn at once (draws x entries); a query needing more draws them in chunks (~160 MB).
 DRAW_BUDGET = 20_000_000
+#: How :meth:`AveragedDirichletNetwork.from_table` fits each DAG's CPTs when cells are missing.
+FILE_MISSING_METHODS: tuple[str, ...] = ("em", "impute", "available")
 #: What replaces ``.bif`` (or ``.bif.gz``) in the posterior's file name.
 SIDECAR_SUFFIX = ".posterior.json"
 
@@ -214,7 +216,7 @@ class DirichletNetwork:
 
 #: How the command line's header line names the way missing cells were fitted (a model file's ``method``).
 _HOLES = {"em": ", missing cells by EM (fractional counts)", "available": ", missing cells by available cases",
-          "svi": ", missing cells by SVI"}
+          "svi": ", missing cells by SVI", "impute": ", missing cells by multiple imputation (data augmentation)"}
 
 
 def _holes(meta: Mapping) -> str:
@@ -323,7 +325,7 @@ class AveragedDirichletNetwork:
     @classmethod
     def from_table(cls, codes: np.ndarray, columns: list, states: Mapping, fixed_dag, dags, arcs: pd.DataFrame,
                    equivalent_sample_size: float = 1.0, bootstrap: Mapping | None = None,
-                   missing: str = "em") -> AveragedDirichletNetwork:
+                   missing: str = "em", seed: int = 0) -> AveragedDirichletNetwork:
         """From the full table's codes (``(m, d)``, ``-1`` missing) over ``columns``, the fixed DAG, the
         bootstrap's ``dags`` (repeats merged, weight = count) and their ``arcs``.
 
@@ -333,20 +335,24 @@ class AveragedDirichletNetwork:
         (:func:`bnrl.models.em.em_cpts`; the fractional-count approximation its docstring describes), each
         distinct DAG fitted once, and each started from the CPTs an earlier DAG holding the same family
         converged to (most families repeat across a bootstrap, so later fits take few iterations);
-        ``"available"``: BDeu + the counts of the rows observing the family, as on a complete table."""
+        ``"impute"``: multiple imputation (Rubin 1987) by data augmentation: each of the B bootstrap DAGs is a
+        member of its own (weight 1) whose posterior is Dirichlet(BDeu + the counts of one completed table,
+        :func:`bnrl.models.em.impute_draws`'s chain started at that DAG's EM fixed point, seeded by ``(seed,
+        k)``), so the pooled draws carry the missing cells' share of the variance that fractional counts
+        leave out; ``"available"``: BDeu + the counts of the rows observing the family, as on a complete
+        table."""
         import networkx as nx
 
-        check_choice("missing", missing, [m for m in MISSING_METHODS if m != "svi"])
+        check_choice("missing", missing, FILE_MISSING_METHODS)
         pos = {c: j for j, c in enumerate(columns)}
         text = {c: [str(x) for x in states[c]] for c in columns}
         cards = [len(text[c]) for c in columns]
         method = missing if bool((np.asarray(codes) < 0).any()) else "conjugate"
-        use_em = method == "em"
         cache: dict = {}  # (node, parents) -> concentrations of the family (available cases)
         fitted: dict = {}  # DAG's arcs -> its nodes' concentrations (EM)
         start: dict = {}  # (node, parents) -> the CPT an earlier DAG's EM converged to
 
-        def em_alpha(parents) -> dict:
+        def em_fit(parents) -> tuple:
             key = frozenset((p, v) for v in parents for p in parents[v])
             if key not in fitted:
                 par = [[pos[p] for p in parents[c]] for c in columns]
@@ -357,14 +363,21 @@ class AveragedDirichletNetwork:
                 res = em_cpts(codes, cards, par, prior, init=init, what="the CPT posterior of a bootstrap DAG")
                 for j, c in enumerate(columns):
                     start[(c, tuple(parents[c]))] = res.cpts[j]
-                fitted[key] = {c: prior[j] + res.counts[j] for j, c in enumerate(columns)}
+                fitted[key] = (par, prior, res)
             return fitted[key]
 
-        def network(dag):
+        def network(dag, imputation: int | None = None, n_imputations: int = 1):
             order = list(nx.lexicographical_topological_sort(dag, key=lambda v: pos[v]))
             parents = {v: sorted(dag.predecessors(v), key=lambda p: pos[p]) for v in order}
-            alpha = em_alpha(parents) if use_em else {}
-            for v in order if not use_em else ():
+            alpha = {}
+            if method in ("em", "impute"):
+                par, prior, res = em_fit(parents)
+                counts = res.counts
+                if imputation is not None:  # one completed table of the data-augmentation chain started at EM
+                    counts = impute_draws(codes, cards, par, prior, res.cpts, n_imputations,
+                                          seed=[int(seed), imputation])[-1]
+                alpha = {c: prior[j] + counts[j] for j, c in enumerate(columns)}
+            for v in order if not alpha else ():
                 key = (v, tuple(parents[v]))
                 if key not in cache:
                     cache[key] = family_concentrations(codes[:, pos[v]], [codes[:, pos[p]] for p in parents[v]],
@@ -380,9 +393,17 @@ class AveragedDirichletNetwork:
         for g in dags:
             key = frozenset(g.edges)
             groups.setdefault(key, [g, 0])[1] += 1
+        if method == "impute":  # every bootstrap DAG its own imputation: B members of weight 1
+            members = [network(g, imputation=k) for k, g in enumerate(dags)]
+            return cls(fixed, members, np.ones(len(members)), arcs, bootstrap=bootstrap)
         members = [network(g) for g, _ in groups.values()]
         weights = [c for _, c in groups.values()]
         return cls(fixed, members, weights, arcs, bootstrap=bootstrap)
+
+    @property
+    def n_distinct(self) -> int:
+        """How many distinct DAGs the members hold (imputations of one DAG count once)."""
+        return len({tuple((v, tuple(m.structure_.parents[v])) for v in m.structure_.nodes) for m in self.members})
 
     @property
     def n_structures(self) -> int:
@@ -414,7 +435,8 @@ class AveragedDirichletNetwork:
         ess = f", BDeu ESS {self.equivalent_sample_size:g}" if self.equivalent_sample_size is not None else ""
         how = self.bootstrap.get("method", "?")
         return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}{_holes(self.meta)}; "
-                f"interval: averaged over {self.n_structures} structures ({len(self.members)} distinct; bootstrap DAGs by {how})")
+                f"interval: averaged over {self.n_structures} structures ({self.n_distinct} distinct; bootstrap DAGs by "
+                f"{how})")
 
     def save(self, bif_path) -> Path:
         """Write the sidecar of the (already written) BIF ``bif_path`` atomically: ``nodes``, the fixed DAG's
