@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -41,6 +43,7 @@ from bnrl.bayesrl.lq import (
 )
 from bnrl.config import quick_mode, scaled
 from bnrl.envs.linear_control import DCMotorEnv, motor_prior
+from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.models.linear_dynamics import LinearGaussianDynamics, fit_nuts, plot_rollout_bands, rollout_bands
 from bnrl.report import claim, headline
 
@@ -201,6 +204,52 @@ claim("Sec 3.4: with a prior over the unknown environment parameters, Bayesian R
       "T = 10,000 benchmark's log-log slope is in its output",
       where="python benchmarks/bench_lq.py")
 final
+
+# %% [markdown]
+# ### 5b. To T = 100,000: why Thompson sampling grows faster than sqrt(T) on this task
+#
+# Theory (Abeille & Lazaric 2018; Ouyang et al. 2017) gives Thompson sampling regret of order sqrt(T), a
+# log-log slope of 0.5. The shipped benchmark (`bnrl bench bayesrl_linear`, 10 seeds to T = 100,000, the slope
+# of the regret added after commissioning fitted over T in [1,000, 100,000] with a 90% bootstrap interval over
+# seeds) measures the slope of each variant and, on the right, the smallest eigenvalue of the design's
+# information (how much the closed loop has excited its least-excited direction of (A, B)). Under
+# `u = -K x` the data only see `(A, B)` through `A - B K`, so certainty equivalence, whose gain settles, stops
+# learning that direction (a flat line) and its gain error stalls; Thompson sampling's own draws vary `K`
+# and keep exciting it. The commissioning episode's probe sets where that direction starts: the larger the
+# probe, the longer Thompson sampling's self-excitation needs to overtake it, and until then its regret grows
+# almost linearly. With the smaller probe the information curve starts lower and the slope falls to the sqrt(T)
+# regime within the run. In the table, `growth_exponent` compares the regret added over T in [10^4, 10^5] with
+# that over [10^3, 10^4] (offset-free: a large early regret lowers the log-log slope but not this), and
+# `regret_T_over_ce_peer` divides by certainty equivalence after the *same* commissioning: with the 0.1 V probe
+# Thompson sampling grows like sqrt(T) and ends at about half of certainty equivalence's regret, whose gain
+# stalls; with the default 0.5 V probe certainty equivalence is ahead at T = 100,000 but grows linearly.
+
+# %% tags=["main-figure"]
+table, meta = load_shipped("bayesrl_linear")
+curves, _ = load_shipped("bayesrl_linear_curves")
+shown = [v for v in ("psrl", "ce", "psrl_small_probe", "ce_small_probe", "psrl_lazy", "psrl_inflated2")
+         if v in set(table.variant)]
+fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
+for v in shown:
+    part = curves[curves.variant == v].sort_values("steps")
+    start = part.regret_mean.iloc[0]  # the commissioning episode's regret (episode 1)
+    late = part[(part.steps > 50) & (part.regret_mean > start)]
+    row = table.set_index("variant").loc[v]
+    axes[0].loglog(late.steps - 50, late.regret_mean - start, label=f"{v}: slope {row.slope:.2f} "
+                   f"[{row.slope_lo:.2f}, {row.slope_hi:.2f}]")
+    axes[1].loglog(part.steps, part.info_min_mean, label=v)
+t = np.array([1e3, 1e5])
+axes[0].loglog(t, 0.05 * np.sqrt(t / t[0]), "k:", label="slope 0.5")
+axes[0].axvspan(1e3, 1e5, color="0.93", zorder=0)
+axes[0].set(xlabel="plant steps since commissioning", ylabel="regret added (mean over seeds)")
+axes[1].set(xlabel="plant steps T", ylabel="smallest eigenvalue of the information")
+axes[0].legend(fontsize=7)
+axes[1].legend(fontsize=7)
+fig.text(0.01, -0.1, shipped_label(meta), fontsize=8, wrap=True)
+plt.tight_layout()
+plt.show()
+table[["variant", "slope", "slope_lo", "slope_hi", "growth_exponent", "growth_exponent_lo", "growth_exponent_hi",
+       "regret_T", "regret_T_over_ce_peer", "ce_peer", "info_min_slope", "gain_error_end"]].round(3)
 
 # %% [markdown]
 # ## 6. Checking the closed form with NUTS (ArviZ)

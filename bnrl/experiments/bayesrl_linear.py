@@ -20,7 +20,9 @@ its finished cells), summarised by :func:`summarize_linear`: per variant, regret
 mean regret added after the commissioning episode against the steps since (sqrt(T) growth is 0.5, linear 1),
 fitted over ``[fit_from, T]`` with a 90% bootstrap interval over seeds, for the realised regret and for its
 noise-free expectation (``expected_regret`` of :func:`bnrl.bayesrl.lq.run_lq`), the ratio of each to certainty
-equivalence's, and the slope of the design's smallest information eigenvalue (how fast the closed loop
+equivalence's, the offset-free growth exponent of the expected regret over the same range (the log-log slope
+is pulled down by a large early regret; the exponent compares the last two sub-ranges' increments), and the
+slope of the design's smallest information eigenvalue (how fast the closed loop
 excites its weakest direction: 0 for a stalled learner, 0.5 for Thompson sampling's asymptotic regime).
 """
 
@@ -130,13 +132,34 @@ def _slope_after_warmup(curves: np.ndarray, steps: np.ndarray, h: int, w: int, f
     return slope(curves), float(lo), float(hi)
 
 
+def _growth_exponent(curves: np.ndarray, steps: np.ndarray, fit_from: int, boot: int = 200
+                     ) -> tuple[float, float, float]:
+    """The offset-free growth exponent of the seeds' mean curve: with ``a = fit_from``, ``T`` the last step and
+    ``b = sqrt(a T)``, ``log((R(T) - R(b)) / (R(b) - R(a))) / log(T / b)`` (exactly alpha for ``R = c + k t^alpha``,
+    whatever the constant ``c`` the early episodes left), and its 90% bootstrap interval over seeds."""
+    a, t = fit_from, steps[-1]
+    idx = np.searchsorted(steps, [a, np.sqrt(a * t), t]).clip(0, len(steps) - 1)
+
+    def exponent(c):
+        m = c.mean(0)[idx]
+        late, early = m[2] - m[1], m[1] - m[0]
+        return float(np.log(late / early) / np.log(steps[idx[2]] / steps[idx[1]])) if late > 0 and early > 0 else np.nan
+
+    rng = np.random.default_rng(1)
+    boots = np.array([exponent(curves[rng.integers(0, len(curves), len(curves))]) for _ in range(boot)])
+    lo, hi = np.nanquantile(boots, [0.05, 0.95]) if np.isfinite(boots).any() else (np.nan, np.nan)
+    return exponent(curves), float(lo), float(hi)
+
+
 def summarize_linear(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The per-variant table and the mean curves of :func:`run_linear_grid`'s cells (see the module docstring).
 
     Table columns: ``agent, variant, seeds, T, regret_T, regret_T_se, slope, slope_lo, slope_hi,
-    expected_regret_T, expected_slope, expected_slope_lo, expected_slope_hi, info_min_slope, gain_error_10pct,
-    gain_error_end, draws, regret_T_over_ce, expected_regret_T_over_ce``. Curves: ``variant, episode, steps``
-    and the mean (and standard error) of each curve.
+    expected_regret_T, expected_slope, expected_slope_lo, expected_slope_hi, growth_exponent, growth_exponent_lo,
+    growth_exponent_hi (:func:`_growth_exponent` of the expected regret), info_min_slope, gain_error_10pct,
+    gain_error_end, draws, regret_T_over_ce, expected_regret_T_over_ce, ce_peer, regret_T_over_ce_peer``
+    (``ce_peer``: certainty equivalence with the same commissioning, the fair peer of a probe variant). Curves:
+    ``variant, episode, steps`` and the mean (and standard error) of each curve.
     """
     rows, curves = [], []
     for variant, part in frame.groupby("variant", sort=False):
@@ -147,6 +170,7 @@ def summarize_linear(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, 
         se = {c: v.std(0, ddof=1) / np.sqrt(n_seeds) if n_seeds > 1 else np.zeros(n_ep) for c, v in data.items()}
         slope, lo, hi = _slope_after_warmup(data["regret"], steps, h, w, fit_from)
         e_slope, e_lo, e_hi = _slope_after_warmup(data["expected_regret"], steps, h, w, fit_from)
+        g, g_lo, g_hi = _growth_exponent(data["expected_regret"], steps, fit_from)
         info = data["info_min"].mean(0)
         use = steps >= fit_from
         tenth = max(n_ep // 10, 1)
@@ -155,6 +179,7 @@ def summarize_linear(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, 
                      "slope": slope, "slope_lo": lo, "slope_hi": hi,
                      "expected_regret_T": float(data["expected_regret"][:, -1].mean()),
                      "expected_slope": e_slope, "expected_slope_lo": e_lo, "expected_slope_hi": e_hi,
+                     "growth_exponent": g, "growth_exponent_lo": g_lo, "growth_exponent_hi": g_hi,
                      "info_min_slope": loglog_slope(steps[use], info[use]),
                      "gain_error_10pct": float(data["gain_error"][:, tenth - 1].mean()),
                      "gain_error_end": float(data["gain_error"][:, -1].mean()),
@@ -166,7 +191,24 @@ def summarize_linear(frame: pd.DataFrame, fit_from: int) -> tuple[pd.DataFrame, 
     by = table.set_index("variant")
     for col in ("regret_T", "expected_regret_T"):
         table[f"{col}_over_ce"] = table[col] / by[col].get("ce", np.nan)
+    # the peer with the same commissioning: certainty equivalence after the same probing episodes
+    peer = {v: _same_commissioning_ce(v) for v in table["variant"]}
+    table["ce_peer"] = table["variant"].map(peer)
+    table["regret_T_over_ce_peer"] = [r / by["regret_T"].get(peer[v], np.nan)
+                                      for v, r in zip(table["variant"], table["regret_T"], strict=True)]
     return table, pd.concat(curves, ignore_index=True)
+
+
+def _commissioning(variant: str) -> tuple:
+    cfg = LQConfig(**VARIANTS[variant])
+    return (cfg.warmup_episodes, cfg.warmup_sd) if cfg.agent != "oracle" else None
+
+
+def _same_commissioning_ce(variant: str) -> str | None:
+    """The certainty-equivalence variant whose commissioning (probing episodes and their voltage sd) is
+    ``variant``'s: the peer that isolates what Thompson sampling's draws add."""
+    key = _commissioning(variant)
+    return next((v for v, fields in VARIANTS.items() if fields["agent"] == "ce" and _commissioning(v) == key), None)
 
 
 def run_linear_grid(out, variants=("psrl", "ce"), seeds: int = 10, horizon: int = 100_000,
