@@ -848,28 +848,34 @@ def bench_beliefs(
 @bench_app.command("bayesrl_linear")
 def bench_bayesrl_linear(
     ctx: typer.Context,
-    out: Path = typer.Option(Path("benchmarks/results/bayesrl_linear"), "--out", help="Results folder (resumable)."),
-    horizon: int = typer.Option(100_000, "--horizon", help="Plant steps per run (a multiple of the 50-step episode)."),
-    seeds: int = typer.Option(10, "--seeds", help="Seeds per variant (0..seeds-1)."),
-    variants: str = typer.Option("psrl,ce", "--variants", help="Comma-separated variants of the linear task "
-                                 "(bnrl.experiments.bayesrl_linear.VARIANTS): psrl, ce, oracle, psrl_lazy, "
-                                 "psrl_inflated2, psrl_small_probe, ce_small_probe, psrl_mid_probe, ce_mid_probe, "
-                                 "psrl_tight_prior, psrl_no_warmup, ce_no_warmup."),
+    out: Path | None = typer.Option(None, "--out", help="Results folder, resumable (default "
+                                    "benchmarks/results/bayesrl_linear)."),
+    horizon: int | None = typer.Option(None, "--horizon", help="Plant steps per run, a multiple of the 50-step "
+                                       "episode (default 100000)."),
+    seeds: int | None = typer.Option(None, "--seeds", help="Seeds per variant, 0..seeds-1 (default 10)."),
+    variants: str | None = typer.Option(None, "--variants", help="Comma-separated variants of the linear task "
+                                        "(bnrl.experiments.bayesrl_linear.VARIANTS; default psrl,ce): psrl, ce, "
+                                        "oracle, psrl_lazy, psrl_inflated2, psrl_small_probe, ce_small_probe, "
+                                        "psrl_mid_probe, ce_mid_probe, psrl_tight_prior, psrl_no_warmup, "
+                                        "ce_no_warmup."),
     fit_from: int | None = typer.Option(None, "--fit-from", help="First T of the log-log fit (default horizon/100)."),
     jobs: int = typer.Option(1, "--jobs", help="Parallel workers."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary and thinned curves to data/results/."),
+    quick: bool = typer.Option(False, "--quick", help="A smoke run (2 seeds, 500 steps, psrl, ce, oracle) under "
+                               "benchmarks/results/quick/."),
 ) -> None:
     """Regret of Thompson-sampling LQ and its peers on the DC motor: log-log slopes with bootstrap intervals."""
     # deferred: loads gymnasium, pyro, scipy, torch
-    from bnrl.experiments.bayesrl_linear import VARIANTS, run_linear_grid
+    from bnrl.experiments.bayesrl_linear import QUICK, VARIANTS, run_linear_grid, ship_linear
 
-    table, curves = run_linear_grid(out, _choices(variants, list(VARIANTS), "variant"), seeds=seeds,
-                                    horizon=horizon, fit_from=fit_from, jobs=jobs)
+    out = out if out is not None else Path("benchmarks/results") / ("quick" if quick else "") / "bayesrl_linear"
+    given = {"variants": None if variants is None else _choices(variants, list(VARIANTS), "variant"),
+             "seeds": seeds, "horizon": horizon, "fit_from": fit_from}
+    options = {**(QUICK if quick else {}), **{k: v for k, v in given.items() if v is not None}}
+    table, curves = run_linear_grid(out, jobs=jobs, **options)
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     typer.echo(f"wrote {out}/summary.csv and curves.csv")
-    if ship:
-        from bnrl.experiments.bayesrl_linear import ship_linear  # deferred: loads pyro and torch
-
+    if ship and not quick:
         for path in ship_linear(table, curves, _command_line(ctx)):
             typer.echo(f"wrote {path}")
 

@@ -42,7 +42,7 @@ from bnrl.experiments.grid import grid, run_grid
 from bnrl.experiments.shipped import write_shipped
 from bnrl.io import atomic_write_frame
 
-__all__ = ["AGENTS", "LOG_COLUMNS", "VARIANTS", "linear_cell", "loglog_slope", "run_linear_grid",
+__all__ = ["AGENTS", "LOG_COLUMNS", "QUICK", "VARIANTS", "linear_cell", "loglog_slope", "run_linear_grid",
            "run_linear_logged", "ship_linear", "summarize_linear"]
 
 #: The benchmark's variants: ``LQConfig`` fields of each. ``psrl`` is Thompson sampling as shipped (a draw every
@@ -62,6 +62,8 @@ VARIANTS: dict[str, dict] = {
     "ce_no_warmup": {"agent": "ce", "warmup_episodes": 0},
 }
 _CURVES = ("regret", "expected_regret", "info_min")
+#: ``bnrl bench bayesrl_linear --quick``: a smoke run of the grid.
+QUICK = {"variants": ("psrl", "ce", "oracle"), "seeds": 2, "horizon": 500}
 
 LOG_COLUMNS = ("episode", "return", "regret")
 
