@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -167,6 +169,24 @@ print(f"expected regret after {len(hier)} episodes: hierarchical {hier['expected
       f"independent {indep['expected_regret'].iloc[-1]:.1f} (one seed; the benchmark averages 20)")
 
 # %% [markdown]
+# That chain does not mix: its continued fits keep a handful of strongly autocorrelated draws (the warning
+# above). The agent `psrl_hier_is` draws the same posterior by importance sampling
+# (`bnrl.models.river_importance`): given the counts the posterior factorises over actions into three
+# dimensions (log kappa and phi's two log-ratios), so a proposal built from the conditional mode of phi at each
+# point of a grid over log kappa follows the banana, and exact importance weights correct what is left. Every
+# fit reports its Pareto k-hat (trustworthy below 0.7) and its weights' effective sample size, and R-hat and
+# ESS over four independent batches, in the same terms as a chain's. Each episode gets a fresh fit.
+
+# %%
+hier_is, is_agent = run_bayesrl("riverswim", "psrl_hier_is", scaled(200, 8), seed=0, return_agent=True)
+fits = is_agent.dynamics.diagnostics()
+print(f"expected regret after {len(hier_is)} episodes: {hier_is['expected_regret'].iloc[-1]:.1f}; over its "
+      f"{len(fits)} fits: largest k-hat {fits['max_khat'].max():.2f}, smallest weights' ESS "
+      f"{fits['min_ess_weights'].min():.0f}, worst-parameter R-hat (median over the measured fits) "
+      f"{fits['max_r_hat'].median():.3f}, smallest bulk ESS {fits['min_ess_bulk'].median():.0f}")
+fits.dropna().round(3)
+
+# %% [markdown]
 # ## DeepSea: deep exploration or none
 #
 # bsuite's learning time is the first episode at which the running share of *bad* episodes (a left move on
@@ -207,6 +227,24 @@ for ax, name in zip(axes, ["tabular_dynamics", "linear_q"], strict=True):
     plot_ecdf_difference(ranks, ax=ax)
     print(f"{name}: smallest p-value {result['pvalue'].min():.3f} over {len(result)} parameters "
           f"(passes at the Bonferroni threshold {result['threshold'].iloc[0]:.4f}: {bool(result['passed'].all())})")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# The river prior as PSRL draws from it, both ways: the NUTS chain's continued fit (10 kept draws) piles its
+# ranks at both ends (over-confident); the importance sampler's fresh fit stays inside the band. The full
+# benchmark (200 replications each, `docs/benchmarks.md`) fails the first on all 8 parameters and passes the
+# second; in quick mode 20 replications are too few to see the first one fail.
+
+# %%
+reps = scaled(200, 20)
+fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+for ax, (name, draws) in zip(axes, [("river_psrl_refit", 10), ("river_psrl_importance", 99)], strict=True):
+    ranks = sbc_ranks(SBC_CASES[name](), reps, draws=draws, seed=0)
+    result = sbc_test(ranks)
+    plot_ecdf_difference(ranks, ax=ax)
+    print(f"{name}: smallest p-value {result['pvalue'].min():.2g} over {len(result)} parameters "
+          f"(passes at {result['threshold'].iloc[0]:.4f}: {bool(result['passed'].all())})")
 plt.tight_layout()
 plt.show()
 
