@@ -98,6 +98,11 @@ def test_auto_takes_the_linear_branch_on_a_linear_non_gaussian_sem():
     assert structure_metrics(res.graph, ds.dag)["shd"] == 0
     checks = residual_checks(ds.data, ds.dag)
     assert checks["linear"].all() and list(checks["node"]) == list(ds.data.columns)
+    gauss = make_benchmark(d=4, n=2000, edge_prob=0.6, noise="gaussian", seed=0)  # equal noise variances
+    res = learn("auto", gauss.data, seed=0)
+    assert res.params["score"] == "bic_equal" and structure_metrics(res.graph, gauss.dag)["shd"] == 0
+    scaled = gauss.data * [1.0, 10.0, 0.1, 3.0]  # other units: the equal-variance model no longer holds
+    assert learn("auto", scaled, seed=0).params["score"] == "nongauss"
 
 
 def test_auto_takes_the_rank_learner_on_a_realistic_table(table):

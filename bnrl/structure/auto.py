@@ -13,9 +13,9 @@ The rule, in order (each branch says why in ``params["choice"]``, the one line `
    * **Gaussianity**: the score's own test (``looks_gaussian``).
 
    If every node passes linearity, the table is taken as a linear SEM and the answer is an exact optimum:
-   with every residual Gaussian and the residual variances within a factor :data:`EQUAL_VARIANCE_RATIO`
-   of one another, the equal-variance BIC (``bic_equal``, the identifiable Gaussian setting of the paper's
-   benchmark); otherwise the non-Gaussian score's optimum itself. This keeps the d = 12 benchmark at the
+   with every residual Gaussian, the equal-variance BIC's optimum (``bic_equal``, the identifiable Gaussian
+   setting of the paper's benchmark) where its own residual variances lie within a factor
+   :data:`EQUAL_VARIANCE_RATIO` of one another; otherwise the non-Gaussian score's optimum itself. This keeps the d = 12 benchmark at the
    score optima the RL search reached there.
 3. **Otherwise** (a linearity check failed, the exact DP ran past its time limit, or ``d > EXACT_D``): the
    rank-based learner :func:`~bnrl.structure.robust.robust_learn` (nonparanormal ranks, a LiNGAM order,
@@ -138,11 +138,13 @@ def auto_learn(data, seed: int = 0, regimes=None, progress: bool = False,
 
 
 def _linear_branch(frame, found, checks, score, start) -> LearnResult:
-    var = checks["residual_var"].to_numpy()
     gaussian = bool(checks["gaussian"].all())
-    equal = gaussian and var.max() <= EQUAL_VARIANCE_RATIO * var.min()
-    if equal:
+    equal = False
+    if gaussian:  # the equal-variance model, judged on its own optimum's residuals
         graph = exact_search(BICScore(frame, variance="equal"), time_limit=EXACT_TIME_LIMIT_S).graph
+        var = residual_checks(frame, graph, score)["residual_var"].to_numpy()
+        equal = bool(var.max() <= EQUAL_VARIANCE_RATIO * var.min())
+    if equal:
         choice = ("residuals linear and Gaussian with equal variances: exact optimum of the equal-variance BIC "
                   "(bic_equal)")
         name = "bic_equal"
