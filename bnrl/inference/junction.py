@@ -25,6 +25,7 @@ node (tests check it).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable, Mapping
 
 import networkx as nx
@@ -86,8 +87,6 @@ class BatchedJunctionTree:
             family = {*structure.parents[v], v}
             self._home[v] = min((k for k, c in enumerate(self.cliques) if family <= set(c)),
                                 key=lambda k: (len(self.cliques[k]), k))
-        self._where = {v: min((k for k, c in enumerate(self.cliques) if v in c),
-                              key=lambda k: (len(self.cliques[k]), k)) for v in nodes}
         self._factors = {k: [v for v in nodes if self._home[v] == k] for k in range(len(self.cliques))}
         # the schedule: parents and children of each clique, cliques in breadth-first order from the roots
         self._parent: dict[int, int | None] = {}
@@ -98,14 +97,25 @@ class BatchedJunctionTree:
                 self._parent[b] = a
             self._order += [r, *(b for _, b in nx.bfs_edges(tree, r))]
         self._children = {k: [c for c in self._order if self._parent[c] == k] for k in self._order}
+        # where each node's marginal is read: the smallest table holding it, a clique's belief or the share of a
+        # separator (the belief summed onto it, which the downward pass computes anyway)
+        tables = [((k, None), self.cliques[k]) for k in self._order]
+        tables += [((k, c), self._separator(k, c)) for k in self._order for c in self._children[k]]
+        self._read = {}
+        for v in nodes:
+            key, scope = min(((key, scope) for key, scope in tables if v in scope),
+                             key=lambda t: math.prod(structure.card(u) for u in t[1]))
+            self._read[v] = (key, scope)
         self._compiled: dict[int, dict] = {}
 
     # --- compiling ---------------------------------------------------------------------------------------
+    # the batch axis is the LAST one: every product and sum then runs over contiguous rows of S draws, a few
+    # times faster in numpy than with the draws first and many small axes inside
     def _subscript(self, variables) -> str:
-        return self._batch + "".join(self._symbol[v] for v in variables)
+        return "".join(self._symbol[v] for v in variables) + self._batch
 
     def _shape(self, n: int, variables) -> tuple[int, ...]:
-        return (n, *(self.structure.card(v) for v in variables))
+        return (*(self.structure.card(v) for v in variables), n)
 
     def _separator(self, a: int, b: int) -> tuple:
         return tuple(v for v in self.cliques[a] if v in set(self.cliques[b]))
@@ -127,7 +137,7 @@ class BatchedJunctionTree:
                 continue
             if rest:  # bag variables no family of this bag holds: the potential is constant along them
                 ins.append("".join(self._symbol[v] for v in rest))
-                shapes.append(self._shape(n, rest)[1:])
+                shapes.append(self._shape(n, rest)[:-1])
             out["potential"][k] = (rest, opt_einsum.contract_expression(
                 ",".join(ins) + "->" + self._subscript(clique), *shapes))
 
@@ -167,11 +177,12 @@ class BatchedJunctionTree:
             if table.shape[0] != n:
                 raise QueryError(f"CPT draws disagree in number: {v!r} has {table.shape[0]}, others {n}")
             shape = self._shape(n, [*s.parents[v], v])
-            if v in do or v in evidence:
-                onehot = np.zeros(s.card(v), dtype=table.dtype)
+            table = np.ascontiguousarray(np.moveaxis(table.reshape(n, *shape[:-1]), 0, -1))
+            if v in do or v in evidence:  # v's axis is the one before the draws'
+                onehot = np.zeros((s.card(v), 1), dtype=table.dtype)
                 onehot[list(s.states[v]).index((do if v in do else evidence)[v])] = 1.0
-                table = np.broadcast_to(onehot, table.shape) if v in do else table * onehot
-            factors[v] = table.reshape(shape)
+                table = np.broadcast_to(onehot, shape) if v in do else table * onehot
+            factors[v] = table
         dtype = np.result_type(*factors.values())
         potential = {}
         for k in range(len(self.cliques)):
@@ -179,7 +190,7 @@ class BatchedJunctionTree:
                 potential[k] = np.ones(self._shape(n, self.cliques[k]), dtype=dtype)
                 continue
             rest, expr = plan["potential"][k]
-            extra = [np.ones(self._shape(n, rest)[1:], dtype=dtype)] if rest else []
+            extra = [np.ones(self._shape(n, rest)[:-1], dtype=dtype)] if rest else []
             potential[k] = expr(*(factors[v] for v in self._factors[k]), *extra)
         msg: dict[tuple[int, int], np.ndarray] = {}
         for k in reversed(self._order):  # upward: children before parents
@@ -187,30 +198,35 @@ class BatchedJunctionTree:
             if up is not None:
                 msg[(k, up)] = _normalised(plan["up"][k](potential[k], *(msg[(c, k)] for c in self._children[k])),
                                            evidence)
-        belief = {}
+        table = {}  # clique beliefs (unnormalised: each draw's scale is arbitrary) and separator shares
         for k in self._order:  # downward (Hugin): a clique's belief, then to each child its separator's share
             near, expr = plan["belief"][k]
-            belief[k] = _normalised(expr(potential[k], *(msg[(j, k)] for j in near)), evidence)
+            table[(k, None)] = belief = expr(potential[k], *(msg[(j, k)] for j in near))
+            if self._parent[k] is None:  # a root's belief sums to P(evidence) up to the messages' scales
+                _normalised(belief.reshape(-1, n).sum(axis=0, keepdims=True), evidence)
             for c in self._children[k]:
                 sep = set(self._separator(k, c))
-                share = belief[k].sum(axis=tuple(1 + i for i, v in enumerate(self.cliques[k]) if v not in sep))
+                share = belief.sum(axis=tuple(i for i, v in enumerate(self.cliques[k]) if v not in sep))
+                table[(k, c)] = share
                 # the belief holds the child's upward message as a factor: 0 there means 0 in the share
                 up = msg[(c, k)]
                 msg[(k, c)] = _normalised(np.divide(share, up, out=np.zeros_like(share), where=up > 0), evidence)
         out = {}
-        for v, k in self._where.items():
-            axis, shape = self.cliques[k].index(v), belief[k].shape
-            before = int(np.prod(shape[1:axis + 1]))  # the axes before v and after it, each merged into one
-            out[v] = belief[k].reshape(n, before, shape[axis + 1], -1).sum(axis=(1, 3))
+        for v, (key, scope) in self._read.items():
+            t = table[key]
+            axis = scope.index(v)
+            before = int(np.prod(t.shape[:axis]))  # the axes before v and after it, each merged into one
+            out[v] = _normalised(t.reshape(before, t.shape[axis], -1, n).sum(axis=(0, 2)), evidence).T
         return out
 
 
 def _normalised(table: np.ndarray, evidence) -> np.ndarray:
-    """``table`` scaled so that each draw sums to one; a draw summing to zero is impossible evidence."""
-    n = table.shape[0]
-    total = table.reshape(n, -1).sum(axis=1)
+    """``table`` (draws on its last axis) scaled so that each draw sums to one; a draw summing to zero is
+    impossible evidence."""
+    n = table.shape[-1]
+    total = table.reshape(-1, n).sum(axis=0)
     if not bool((total > 0).all()):
         bad = int((total <= 0).sum())
         raise QueryError(f"the evidence {evidence} has probability zero under {bad} of {n} CPT draws; the "
                          "posterior is undefined there. Drop or change the evidence.")
-    return table / total.reshape(n, *([1] * (table.ndim - 1)))
+    return table / total
