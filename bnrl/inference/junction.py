@@ -138,14 +138,13 @@ class BatchedJunctionTree:
             if rest:  # bag variables no family of this bag holds: the potential is constant along them
                 ins.append("".join(self._symbol[v] for v in rest))
                 shapes.append(self._shape(n, rest)[:-1])
-            out["potential"][k] = (rest, opt_einsum.contract_expression(
-                ",".join(ins) + "->" + self._subscript(clique), *shapes))
+            out["potential"][k] = (rest, _expression(",".join(ins) + "->" + self._subscript(clique), shapes))
 
         def product(k: int, neighbours: list[int], to: tuple):
             """The potential of clique k times the messages from ``neighbours``, summed onto ``to``."""
             ins = [self._subscript(self.cliques[k])] + [self._subscript(self._separator(j, k)) for j in neighbours]
             shapes = [self._shape(n, self.cliques[k])] + [self._shape(n, self._separator(j, k)) for j in neighbours]
-            return opt_einsum.contract_expression(",".join(ins) + "->" + self._subscript(to), *shapes)
+            return _expression(",".join(ins) + "->" + self._subscript(to), shapes)
 
         for k in self._order:
             up = self._parent[k]
@@ -218,6 +217,16 @@ class BatchedJunctionTree:
             before = int(np.prod(t.shape[:axis]))  # the axes before v and after it, each merged into one
             out[v] = _normalised(t.reshape(before, t.shape[axis], -1, n).sum(axis=(0, 2)), evidence).T
         return out
+
+
+def _expression(equation: str, shapes):
+    """A compiled contraction, its symbols renamed to ASCII letters where they fit (numpy's einsum takes only
+    those, and opt_einsum would otherwise translate the equation on every call)."""
+    used = list(dict.fromkeys(ch for ch in equation if ch not in ",->"))
+    if len(used) <= 52:
+        letters = dict(zip(used, "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ", strict=False))
+        equation = "".join(letters.get(ch, ch) for ch in equation)
+    return opt_einsum.contract_expression(equation, *shapes)
 
 
 def _normalised(table: np.ndarray, evidence) -> np.ndarray:
