@@ -1,4 +1,6 @@
-"""Run every benchmark script (benchmarks/bench_*.py) in turn; each writes benchmarks/results/NAME.csv."""
+"""Run every benchmark script (benchmarks/bench_*.py) in turn; each writes benchmarks/results/NAME.csv.
+
+The grids that reproduce the paper's figures are not scripts here: their one front end is ``bnrl bench X``."""
 
 from __future__ import annotations
 

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import typer
 
-import bnrl
 from bnrl.data import load_discrete_table, load_table, make_benchmark, read_bif, summarize
 from bnrl.data.discrete import load_typed_table, summarize_states
 from bnrl.errors import BnrlError, BnrlWarning, ConfigError, NonNumericColumnError
@@ -742,72 +741,122 @@ def control_cmd(
         typer.echo(f"wrote {out}")
 
 
+def _bench_out(out: Path | None, name: str, quick: bool) -> Path:
+    """A bench command's results folder: ``--out``, else ``benchmarks/results/NAME`` (``results/quick/NAME`` for
+    a ``--quick`` smoke run, which never overwrites or resumes into a real run's results)."""
+    return out if out is not None else Path("benchmarks/results") / ("quick" if quick else "") / name
+
+
+def _names(text: str | None, allowed, what: str) -> list[str] | None:
+    return None if text is None else _choices(text, allowed, what)
+
+
+def _ints(text: str | None, option: str) -> list[int] | None:
+    return None if text is None else _integers(text, option)
+
+
+QUICK_HELP = "A tiny run for the smoke test (results under benchmarks/results/quick/ unless --out)."
+
+
 @bench_app.command("marl")
 def bench_marl(
     ctx: typer.Context,
-    out: Path = typer.Option(Path("benchmarks/results/marl_grid"), "--out", help="Results folder."),
-    algos: str = typer.Option("atma,maddpg,random", "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random, atma_agent, atma_entity (ATMA with agent-level or entity-wise attention; atma is the default attention)."),
-    envs: str = typer.Option("spread,line,formation", "--envs", help="Comma-separated tasks."),
-    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
-    episodes: int = typer.Option(5000, "--episodes", help="Training episodes per run."),
+    out: Path | None = typer.Option(None, "--out", help="Results folder (default benchmarks/results/marl_grid)."),
+    algos: str | None = typer.Option(None, "--algos", help="Comma-separated: atma, maddpg, maddpg_sched, random, atma_agent, atma_entity (ATMA with agent-level or entity-wise attention; atma is the default attention). Default: the published grid, atma,maddpg,maddpg_sched,random."),
+    envs: str | None = typer.Option(None, "--envs", help="Comma-separated tasks (default spread,line,formation)."),
+    seeds: str | None = typer.Option(None, "--seeds", help="Comma-separated seeds (default the published 0,...,9)."),
+    episodes: int | None = typer.Option(None, "--episodes", help="Training episodes per run (default 5000)."),
     agents: int = typer.Option(3, "--agents", help="Team size N."),
     transfer: str = typer.Option("", "--transfer", help="Team sizes to evaluate ATMA at without retraining, e.g. 4,5,6."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
-    jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance (default 2)."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
     num_envs: int = typer.Option(16, "--num-envs", help="Episodes each trainer collects at once (1 = one mpe2 env)."),
+    quick: bool = typer.Option(False, "--quick", help=QUICK_HELP),
 ) -> None:
     """Reproduce Figs 11-13 (return per episode, ATMA vs MADDPG vs random) and the transfer table."""
     import pandas as pd
 
     from bnrl.envs.mpe import check_env_name, check_n_agents  # deferred: loads gymnasium, scipy
-    from bnrl.experiments.marl import ALGOS, run_marl_benchmark
+    from bnrl.experiments.grid import bench_options
+    from bnrl.experiments.marl import ALGOS, QUICK, run_marl_benchmark
 
-    algo_list = _choices(algos, ALGOS, "algorithm")
-    env_list = [check_env_name(e.strip()) for e in envs.split(",") if e.strip()]
+    out = _bench_out(out, "marl_grid", quick)
     check_n_agents(agents)
-    seed_list, sizes = _integers(seeds, "--seeds"), _integers(transfer, "--transfer")
-    _, summary = run_marl_benchmark(out, algo_list, env_list, seed_list, episodes, agents, backend=backend,
-                                    jobs=jobs, address=address, transfer_sizes=sizes, num_envs=num_envs)
+    sizes = _integers(transfer, "--transfer")
+    options = bench_options(QUICK, quick, algos=_names(algos, ALGOS, "algorithm"), seeds=_ints(seeds, "--seeds"),
+                            envs=None if envs is None else [check_env_name(e.strip()) for e in envs.split(",")
+                                                            if e.strip()], episodes=episodes, jobs=jobs)
+    _, summary = run_marl_benchmark(out, n_agents=agents, backend=backend, address=address, transfer_sizes=sizes,
+                                    num_envs=num_envs, **options)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if sizes and (out / "transfer.csv").exists():
         typer.echo(pd.read_csv(out / "transfer.csv").to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if (out / "claims.csv").exists() and len(claims := pd.read_csv(out / "claims.csv")):
         typer.echo(claims.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     typer.echo(f"wrote {out}/results.csv, summary.csv, claims.csv and returns_*.png")
-    if ship:
+    if ship and not quick:
         from bnrl.experiments.shipped import ship_marl
 
         for path in ship_marl(out, _command_line(ctx), transfer=bool(sizes), n_agents=agents):
             typer.echo(f"wrote {path}")
 
 
+@bench_app.command("marl_transfer")
+def bench_marl_transfer(
+    ctx: typer.Context,
+    out: Path | None = typer.Option(None, "--out", help="Study folder (default benchmarks/results/marl_transfer_spread)."),
+    seeds: str | None = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1)."),
+    episodes: int | None = typer.Option(None, "--episodes", help="Training episodes of every run (default 3000)."),
+    sizes: str | None = typer.Option(None, "--sizes", help="Comma-separated team sizes to transfer to (default 4,5,6)."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Parallel workers (default 2)."),
+    num_envs: int = typer.Option(16, "--num-envs", help="Episodes each trainer collects at once."),
+    ship: bool = typer.Option(False, "--ship", help="Also write data/results/marl_transfer_spread.csv for notebook 06."),
+    quick: bool = typer.Option(False, "--quick", help=QUICK_HELP),
+) -> None:
+    """Spread across team sizes over seeds: entity ATMA trained at N=3, run at N=4, 5, 6, beside ATMA trained
+    at each N (entity and agent-level) and a random policy."""
+    from bnrl.experiments.grid import bench_options
+    from bnrl.experiments.marl_transfer import QUICK, ship_transfer, transfer_benchmark
+
+    out = _bench_out(out, "marl_transfer_spread", quick)
+    options = bench_options(QUICK, quick, seeds=_ints(seeds, "--seeds"), episodes=episodes,
+                            sizes=_ints(sizes, "--sizes"), jobs=jobs)
+    _, wide, summary = transfer_benchmark(out, num_envs=num_envs, **options)
+    typer.echo(wide.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    typer.echo(f"wrote {out}/transfer_seeds.csv")
+    if ship and not quick:
+        typer.echo(f"wrote {ship_transfer(out, options.get('seeds', (0, 1)), _command_line(ctx))}")
+
+
 @bench_app.command("control")
 def bench_control(
     ctx: typer.Context,
-    out: Path = typer.Option(Path("benchmarks/results/control"), "--out", help="Results folder."),
-    policies: str = typer.Option("landmark,atma", "--policies", help="Comma-separated: landmark, atma."),
-    faults: str = typer.Option("0.0,0.3,0.6,0.9,mixed", "--faults", help="Comma-separated fault settings."),
-    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
-    episodes: int = typer.Option(200, "--episodes", help="Episodes of each loop."),
-    atma_episodes: int = typer.Option(5000, "--atma-episodes", help="ATMA training episodes (fault-free)."),
+    out: Path | None = typer.Option(None, "--out", help="Results folder (default benchmarks/results/control)."),
+    policies: str | None = typer.Option(None, "--policies", help="Comma-separated: landmark, atma (default both)."),
+    faults: str | None = typer.Option(None, "--faults", help="Comma-separated fault settings (default 0.0,0.3,0.6,0.9,mixed)."),
+    seeds: str | None = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1,2)."),
+    episodes: int | None = typer.Option(None, "--episodes", help="Episodes of each loop (default 200)."),
+    atma_episodes: int | None = typer.Option(None, "--atma-episodes", help="ATMA training episodes, fault-free (default 5000)."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
-    jobs: int = typer.Option(2, "--jobs", help="Parallel workers."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Parallel workers (default 2)."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary the notebooks plot to data/results/ (with the command, date and machine)."),
+    quick: bool = typer.Option(False, "--quick", help=QUICK_HELP),
 ) -> None:
     """The Sec 3.4 loop's controllers against no correction and the oracle, per policy, fault and seed."""
-    from bnrl.experiments.control import FAULTS, POLICIES, benchmark_policies, run_control_benchmark
+    from bnrl.experiments.control import FAULTS, POLICIES, QUICK, control_benchmark
+    from bnrl.experiments.grid import bench_options
 
-    fault_list = _choices(faults, list(FAULTS), "fault setting")
-    seed_list = _integers(seeds, "--seeds")
-    runs = benchmark_policies(_choices(policies, POLICIES, "policy name"), out, atma_episodes)
-    _, summary = run_control_benchmark(out, runs, fault_list, seeds=seed_list, episodes=episodes, jobs=jobs,
-                                       backend=backend)
-    summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
+    out = _bench_out(out, "control", quick)
+    options = bench_options(QUICK, quick, policies=_names(policies, POLICIES, "policy name"),
+                            faults=_names(faults, list(FAULTS), "fault setting"), seeds=_ints(seeds, "--seeds"),
+                            episodes=episodes, atma_episodes=atma_episodes, jobs=jobs)
+    _, summary = control_benchmark(out, backend=backend, **options)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(f"wrote {out}/results.csv and summary.csv")
-    if ship:
+    if ship and not quick:
         from bnrl.experiments.shipped import write_shipped
 
         typer.echo(f"wrote {write_shipped(summary, 'control_summary', _command_line(ctx))}")
@@ -816,31 +865,38 @@ def bench_control(
 @bench_app.command("beliefs")
 def bench_beliefs(
     ctx: typer.Context,
-    out: Path = typer.Option(Path("benchmarks/results/beliefs"), "--out", help="Results folder."),
-    episodes: int = typer.Option(3000, "--episodes", help="Training episodes of every variant."),
-    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated seeds."),
-    priors: str = typer.Option("bimodal,skewed", "--priors", help="Comma-separated hidden-factor priors."),
-    variants: str = typer.Option("beliefs,none,oracle,maddpg_beliefs,thompson_commands", "--variants",
-                                 help="Comma-separated variants."),
+    out: Path | None = typer.Option(None, "--out", help="Results folder (default benchmarks/results/beliefs)."),
+    episodes: int | None = typer.Option(None, "--episodes", help="Training episodes of every variant (default 3000)."),
+    seeds: str | None = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1,2)."),
+    priors: str | None = typer.Option(None, "--priors", help="Comma-separated hidden-factor priors (default bimodal,skewed)."),
+    variants: str | None = typer.Option(None, "--variants", help="Comma-separated variants (default all: "
+                                        "beliefs,none,oracle,maddpg_beliefs,thompson_commands)."),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
-    jobs: int = typer.Option(2, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Parallel workers (local) or CPUs of a local Ray instance (default 2)."),
     address: str | None = typer.Option(None, "--address", help="Join this Ray cluster instead of starting one."),
     num_envs: int = typer.Option(16, "--num-envs", help="Episodes each trainer collects at once."),
     warmup: int | None = typer.Option(None, "--warmup", help="Curriculum: episodes drawn from the bimodal prior "
                                       "first, on the other priors (default: a third of --episodes; 0: none)."),
     ship: bool = typer.Option(False, "--ship", help="Also write the summary and curves to data/results/."),
+    quick: bool = typer.Option(False, "--quick", help=QUICK_HELP),
 ) -> None:
-    """Beliefs as policy inputs: ATMA with/without/oracle factors, MADDPG, Thompson commands."""
-    from bnrl.experiments.beliefs import VARIANTS, run_beliefs_benchmark, ship_beliefs
+    """Beliefs as policy inputs: ATMA with/without/oracle factors, MADDPG, Thompson commands; beside them the
+    scripted landmark team's gaps with no training."""
+    from bnrl.experiments.beliefs import QUICK, VARIANTS, beliefs_benchmark, ship_beliefs
+    from bnrl.experiments.grid import bench_options
 
-    summary, gaps = run_beliefs_benchmark(out, _choices(variants, VARIANTS, "variant"),
-                                          [p.strip() for p in priors.split(",") if p.strip()],
-                                          _integers(seeds, "--seeds"), episodes, num_envs=num_envs,
-                                          backend=backend, jobs=jobs, address=address, warmup=warmup)
+    out = _bench_out(out, "beliefs", quick)
+    options = bench_options(QUICK, quick, variants=_names(variants, VARIANTS, "variant"), seeds=_ints(seeds, "--seeds"),
+                            priors=None if priors is None else [p.strip() for p in priors.split(",") if p.strip()],
+                            episodes=episodes, jobs=jobs)
+    summary, gaps, scripted = beliefs_benchmark(out, num_envs=num_envs, backend=backend, address=address,
+                                                warmup=warmup, **options)
     typer.echo(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     typer.echo(gaps.T.to_string(header=False, float_format=lambda v: f"{v:.3f}"))
-    typer.echo(f"wrote {out}/summary.csv, gaps.csv and curves.csv")
-    if ship:
+    typer.echo("scripted landmark team (no training), same episodes:")
+    typer.echo(scripted.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    typer.echo(f"wrote {out}/summary.csv, gaps.csv, curves.csv, beliefs.csv and beliefs_scripted.csv")
+    if ship and not quick:
         for path in ship_beliefs(out, _command_line(ctx), stem="beliefs_nowarmup" if warmup == 0 else "beliefs"):
             typer.echo(f"wrote {path}")
 
@@ -940,22 +996,41 @@ def bayesrl_cmd(
                f"return of the last {min(50, len(log))} {log['return'].tail(50).mean():.3f}; log in {out / 'log.csv'}")
 
 
-@bench_app.command("bayesrl", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
-def bench_bayesrl(ctx: typer.Context) -> None:
-    """RiverSwim regret (PSRL vs published, UCRL2, RLSVI, tuned Q-learning) and DeepSea learning times.
+@bench_app.command("bayesrl")
+def bench_bayesrl(
+    ctx: typer.Context,
+    out: Path | None = typer.Option(None, "--out", help="Results folder (default benchmarks/results; the cells "
+                                    "under OUT/bayesrl_grid/, resumable)."),
+    seeds: int = typer.Option(20, "--seeds", help="RiverSwim seeds per agent."),
+    deepsea_seeds: int = typer.Option(1, "--deepsea-seeds", help="Seeds per agent and DeepSea size."),
+    hier_reference_seeds: int = typer.Option(3, "--hier-reference-seeds", help="Seeds of the hierarchical prior "
+                                             "continuing its chain every episode (0: leave out)."),
+    ratio_repeats: int = typer.Option(7, "--ratio-repeats", help="Repeats of the PSRL-vs-NumPy timing (the median "
+                                      "ratio is reported)."),
+    deepsea_sizes: str = typer.Option("10,20,30", "--deepsea-sizes", help="Comma-separated DeepSea sizes N."),
+    hier: bool = typer.Option(True, "--hier/--no-hier", help="PSRL with the hierarchical prior (NUTS) in the grid."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel workers."),
+    ship: bool = typer.Option(False, "--ship", help="Also write the summaries to data/results/ for notebook 07."),
+    quick: bool = typer.Option(False, "--quick", help=QUICK_HELP),
+) -> None:
+    """RiverSwim regret (PSRL vs published, UCRL2, RLSVI, tuned Q-learning) and DeepSea learning times."""
+    import pandas as pd
 
-    Runs benchmarks/bench_bayesrl.py with the options given (e.g. --quick, --seeds 20, --jobs 2, --no-hier).
-    """
-    import runpy
+    from bnrl.experiments.bayesrl_bench import bayesrl_benchmark  # deferred: loads gymnasium, torch
 
-    script = Path(bnrl.__file__).resolve().parents[1] / "benchmarks" / "bench_bayesrl.py"
-    if not script.exists():
-        raise ConfigError(f"{script} is missing: run `bnrl bench bayesrl` from a source checkout of bnrl")
-    import sys
-
-    if str(script.parent) not in sys.path:  # the script imports benchmarks/_results.py
-        sys.path.insert(0, str(script.parent))
-    runpy.run_path(str(script), run_name="bnrl_bench")["main"](list(ctx.args))
+    out = out if out is not None else Path("benchmarks/results") / ("quick" if quick else "")
+    tables = bayesrl_benchmark(out, quick=quick, seeds=seeds, deepsea_seeds=deepsea_seeds,
+                               hier_reference_seeds=hier_reference_seeds, ratio_repeats=ratio_repeats, jobs=jobs,
+                               backend=backend, deepsea_sizes=_integers(deepsea_sizes, "--deepsea-sizes"), hier=hier,
+                               command=_command_line(ctx) if ship else None)
+    with pd.option_context("display.width", 160, "display.max_colwidth", 80):
+        typer.echo(tables["riverswim"].to_string(float_format=lambda v: f"{v:.2f}"))
+        typer.echo(tables["qlearning_grid"].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        typer.echo(tables["deepsea"].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+        typer.echo(tables["figures"].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    typer.echo(f"wrote {out}/{'bayesrl_quick.csv' if quick else 'bayesrl.csv'}, bayesrl_riverswim.csv, "
+               "bayesrl_qlearning_grid.csv and bayesrl_deepsea.csv")
 
 
 @app.command("report")

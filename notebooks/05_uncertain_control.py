@@ -156,8 +156,8 @@ arcs
 # ## 5. With a trained ATMA team
 #
 # ATMA is trained on the fault-free task (notebook 06), then runs in the faulty one under each controller.
-# Quick mode trains only a few episodes, so its policy is weak; the benchmark (`python
-# benchmarks/bench_control.py`) uses 5,000 episodes and 3 seeds.
+# Quick mode trains only a few episodes, so its policy is weak; the benchmark (`bnrl bench control`) uses
+# 5,000 episodes and 3 seeds.
 
 # %%
 out = Path(tempfile.mkdtemp(prefix="bnrl-control-"))

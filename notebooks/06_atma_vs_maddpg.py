@@ -252,7 +252,7 @@ shipped_transfer.round(2)
 # one on the flat observations (`entity_critic="agent"`): an entity critic that summarises each agent's
 # tokens on its own cannot tell which landmark in one agent's view is which in another's, and on spread runs
 # with it learnt less (`entity_critic="entity"` keeps it, a critic that also runs at any N). The plot is the
-# shipped study (`benchmarks/bench_marl_transfer.py --ship`: every run 3,000 training episodes, each point
+# shipped study (`bnrl bench marl_transfer --ship`: every run 3,000 training episodes, each point
 # 100 evaluation episodes in the batched worlds): entity ATMA trained at N=3 and run at N, beside entity and
 # agent-level ATMA trained at that N, and random; bars span the seeds. Runs a study cut short lacks are left
 # out, and the caption's note names them. A full run of this notebook adds its own one-seed study from the

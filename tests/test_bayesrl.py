@@ -344,23 +344,6 @@ def test_cli_resumes_to_the_same_log_and_reports_bad_input(tmp_path):
     assert run.returncode == 2 and run.stderr.startswith("error:") and run.stderr.count("\n") == 1
 
 
-def test_bench_quick_smoke(tmp_path, root):
-    import subprocess
-    import sys
-
-    import pandas as pd
-
-    run = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_bayesrl.py"), "--quick", "--jobs", "1",
-                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr[-2000:]
-    result = pd.read_csv(tmp_path / "bayesrl_quick.csv")
-    assert {"riverswim_psrl_regret", "psrl_time_over_numpy_loop", "riverswim_qlearning_over_psrl"} <= set(result["figure"])
-    figures = result.set_index("figure")["value"]  # the NUTS fits' ArviZ diagnostics are measured, not left blank
-    assert figures["riverswim_hier_first_fit_max_r_hat"] >= 1.0 and figures["riverswim_hier_refit_max_r_hat"] >= 1.0
-    assert 0 < figures["riverswim_hier_nuts_share_of_time"] < 1
-    assert (tmp_path / "bayesrl_qlearning_grid.csv").exists() and (tmp_path / "bayesrl_deepsea.csv").exists()
-
-
 def test_snapshots_curves_and_plots():
     import matplotlib
 

@@ -3,11 +3,6 @@ belief-fed trainers, the benchmark and the CLI."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -35,8 +30,6 @@ from bnrl.envs.beliefs import (
 from bnrl.envs.hidden import PRIORS, BatchedHiddenFaults, FaultPrior, fault_prior, make_hidden_env
 from bnrl.envs.uncertain import MIRROR
 from bnrl.errors import ConfigError
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 # --- the hidden-factor environment ------------------------------------------------------------------------
@@ -268,14 +261,6 @@ def test_a_run_folder_of_another_belief_summary_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=f"summarised as '{other}'.*another --out"):
         beliefs_cell({"variant": "beliefs", "prior": "bimodal", "seed": 0, "episodes": 8,
                       "root": str(tmp_path / "runs")})
-
-
-def test_bench_script_quick(tmp_path):
-    env = {**os.environ, "BNRL_QUICK": "1", "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_beliefs.py"), "--quick", "--out",
-                           str(tmp_path / "b")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert (tmp_path / "b" / "summary.csv").exists() and "gap" in proc.stdout
 
 
 def test_cli_bench_beliefs_and_control_hidden(tmp_path):

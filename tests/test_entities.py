@@ -202,9 +202,9 @@ def test_transfer_frames_over_seeds(tmp_path):
     assert "entity trained at N not trained" in describe_transfer(cut)  # a study cut short says so
     ax = plot_transfer(long)
     assert len(ax.get_lines()) >= len(COLUMNS) and "N=3" in ax.get_title()
-    path = ship_transfer(tmp_path, [0, 1], "python benchmarks/bench_marl_transfer.py", root=tmp_path / "data")
+    path = ship_transfer(tmp_path, [0, 1], "bnrl bench marl_transfer", root=tmp_path / "data")
     shipped, meta = load_shipped("marl_transfer_spread", root=tmp_path / "data")
-    assert meta["command"].startswith("python benchmarks/") and path.exists()
+    assert meta["command"] == "bnrl bench marl_transfer" and path.exists()
     assert len(shipped) == len(long) and set(shipped.column) == set(COLUMNS)
     with pytest.raises(FileFormatError, match="seed 2"):
         collect_transfer(tmp_path, [0, 2])

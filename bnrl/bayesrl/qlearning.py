@@ -23,7 +23,7 @@ from bnrl.errors import ConfigError
 
 @dataclass
 class QLearningConfig:
-    """Hyperparameters of epsilon-greedy Q-learning (tuned on a grid by ``benchmarks/bench_bayesrl.py``)."""
+    """Hyperparameters of epsilon-greedy Q-learning (tuned on a grid by ``bnrl bench bayesrl``)."""
 
     epsilon: float = 0.1
     """probability of a uniformly random action"""

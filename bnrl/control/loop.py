@@ -28,7 +28,7 @@ bnrl's reading of Steps 1-8 on the particle tasks with faulty actuators (:mod:`b
 Why Thompson sampling is the default: the posterior-mean controller can lock itself out. A move that was
 never commanded keeps its flat prior, so a wrong command whose learnt probability of giving that move is a
 little higher beats it, and the right one is never tried again; a posterior draw keeps trying it. The runs
-(``benchmarks/bench_control.py``) are in ``docs/readings.md``.
+(``bnrl bench control``) are in ``docs/readings.md``.
 
 :func:`run_control` returns one row per episode: the return, the share of steps whose executed move was
 the desired one (ground truth, for evaluation only) and each agent's posterior fault probability with its

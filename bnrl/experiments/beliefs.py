@@ -225,6 +225,23 @@ def _check(variants, priors, seeds, episodes) -> None:
         raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
 
 
+QUICK = {"variants": ("beliefs", "none", "oracle"), "priors": ("bimodal",), "seeds": (0,), "episodes": 8,
+         "jobs": 1, "calibration_episodes": 8, "scripted_episodes": 3}
+"""The smoke run of ``bnrl bench beliefs --quick``."""
+
+
+def beliefs_benchmark(out, scripted_episodes: int = 200, **options):
+    """``bnrl bench beliefs``: :func:`run_beliefs_benchmark` (``options``) and, beside it with no training, the
+    scripted landmark team's gaps over ``scripted_episodes`` (:func:`scripted_gaps`); writes
+    ``out/beliefs.csv`` (the per-prior gaps) and ``out/beliefs_scripted.csv``; returns (summary, gaps,
+    scripted)."""
+    summary, gaps = run_beliefs_benchmark(out, **options)
+    scripted = scripted_gaps(options.get("priors", ("bimodal", "skewed")), episodes=scripted_episodes)
+    atomic_write_frame(gaps, Path(out) / "beliefs.csv", index=False)
+    atomic_write_frame(scripted, Path(out) / "beliefs_scripted.csv", index=False)
+    return summary, gaps, scripted
+
+
 def run_beliefs_benchmark(out, variants=VARIANTS, priors=("bimodal", "skewed"), seeds=(0, 1, 2),
                           episodes: int = 3000, n_agents: int = 3, num_envs: int = 16, backend: str = "local",
                           jobs: int = 2, address: str | None = None, progress: bool = True,

@@ -84,6 +84,22 @@ def benchmark_policies(names, out, atma_episodes: int = 5000, progress: bool = T
     return policies
 
 
+QUICK = {"policies": ("landmark",), "faults": ("0.3",), "seeds": (0,), "episodes": 2, "jobs": 1}
+"""The smoke run of ``bnrl bench control --quick``."""
+
+
+def control_benchmark(out, policies=POLICIES, faults=tuple(FAULTS), seeds=(0, 1, 2), episodes: int = 200,
+                      atma_episodes: int = 5000, jobs: int = 2, backend: str = "local", progress: bool = True):
+    """``bnrl bench control``: the policies of ``policies`` (``atma`` trained on the fault-free task for
+    ``atma_episodes`` first, :func:`benchmark_policies`) under every fault, controller and seed
+    (:func:`run_control_benchmark`); returns (results, summary), the summary's ATMA run named ``atma``."""
+    runs = benchmark_policies(list(policies), out, atma_episodes, progress=progress)
+    frame, summary = run_control_benchmark(out, runs, list(faults), seeds=seeds, episodes=episodes, jobs=jobs,
+                                           backend=backend, progress=progress)
+    summary["policy"] = summary["policy"].map(lambda p: "atma" if "atma" in p else p)
+    return frame, summary
+
+
 def run_control_benchmark(out, policies, faults=tuple(FAULTS), controllers=None, seeds=(0, 1, 2),
                           episodes: int = 200, jobs: int = 2, backend: str = "local", progress: bool = True):
     """Every policy x fault x controller x seed cell (resumable under ``out``); returns (results, summary)."""

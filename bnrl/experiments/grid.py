@@ -39,6 +39,13 @@ def cell_key(cell: Mapping) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
+def bench_options(quick_options: Mapping, quick: bool, **given) -> dict:
+    """The keyword arguments a ``bnrl bench`` front end passes to its grid: the options the user gave (None: not
+    given) over the smoke run's (``quick_options``, when ``quick``). What neither names keeps the grid
+    function's own default, the published grid's setting, so each default lives in one place."""
+    return {**(dict(quick_options) if quick else {}), **{k: v for k, v in given.items() if v is not None}}
+
+
 def _run_one(fn: Callable[[dict], dict], cell: dict) -> dict:
     result = fn(dict(cell))
     if not isinstance(result, Mapping):

@@ -250,7 +250,15 @@ def plot_curve_frame(curves: pd.DataFrame, env: str, ax=None, title: str | None 
     return ax
 
 
-def run_marl_benchmark(out, algos=ALGOS, envs=("spread", "line", "formation"), seeds=(0, 1, 2), episodes: int = 5000,
+PUBLISHED_ALGOS = ("atma", "maddpg", "maddpg_sched", "random")
+"""The algorithms of the published Figs 11-13 grid (``data/results/marl_summary.csv``): ATMA, MADDPG, MADDPG
+on ATMA's schedule and the random floor, on every task, 10 seeds."""
+QUICK = {"algos": ("atma", "random"), "envs": ("spread",), "seeds": (0,), "episodes": 2, "jobs": 1}
+"""The smoke run of ``bnrl bench marl --quick``."""
+
+
+def run_marl_benchmark(out, algos=PUBLISHED_ALGOS, envs=("spread", "line", "formation"), seeds=tuple(range(10)),
+                       episodes: int = 5000,
                        n_agents: int = 3, backend: str = "local", jobs: int = 2, address: str | None = None,
                        progress: bool = True, transfer_sizes=(), num_envs: int = NUM_ENVS
                        ) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -5,7 +5,7 @@ retraining, beside entity and agent-level ATMA trained at that N and beside a ra
 for its first seed only), so :func:`run_transfer` trains every seed's runs in one grid (``out/seed<S>/runs``,
 smallest N first), writes each seed's table (:func:`seed_table`: a run not trained to the end counts as
 missing) and :func:`collect_transfer` stacks them into one long frame, one row per (N, column, seed). :func:`summarize_transfer` gives the mean, sd and range over seeds and :func:`plot_transfer` draws the
-return per agent against N, one line per column. ``benchmarks/bench_marl_transfer.py`` runs it; ``--ship``
+return per agent against N, one line per column. ``bnrl bench marl_transfer`` runs it (:func:`transfer_benchmark`); ``--ship``
 writes the long frame to ``data/results/marl_transfer_spread.csv`` for notebook 06.
 """
 
@@ -48,6 +48,18 @@ def transfer_cells(out, seeds=(0, 1), episodes: int = 3000, sizes=(4, 5, 6), env
             cells += [{"algo": algo, "env": env, "seed": int(s), "episodes": int(episodes), "n_agents": n,
                        "root": str(seed_dir(out, s) / "runs"), "num_envs": int(num_envs)} for s in seeds]
     return cells
+
+
+QUICK = {"seeds": (0,), "episodes": 2, "sizes": (4,), "jobs": 1, "progress": False}
+"""The smoke run of ``bnrl bench marl_transfer --quick``."""
+
+
+def transfer_benchmark(out, **options) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """``bnrl bench marl_transfer``: :func:`run_transfer` (``options``), its long frame written to
+    ``out/transfer_seeds.csv``; returns (long, the seed-mean table, :func:`summarize_transfer`)."""
+    long = run_transfer(out, **options)
+    atomic_write_frame(long, Path(out) / "transfer_seeds.csv", index=False)
+    return long, wide_transfer(long), summarize_transfer(long)
 
 
 def run_transfer(out, seeds=(0, 1), episodes: int = 3000, sizes=(4, 5, 6), env: str = "spread", jobs: int = 2,

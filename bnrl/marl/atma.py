@@ -160,7 +160,7 @@ class ATMAConfig:
     tokens, so one actor runs at any N on all three tasks (needs share_policy; the critic: entity_critic).
     The default is ``agent`` because every shipped Figs 11-13 result was made with it; with the agent-level
     critic (entity_critic's default) the entity actor learnt more on spread at the trained size, at about
-    the same CPU time (benchmarks/bench_marl_transfer.py, seeds 0-1, measures both); choose ``entity`` to move
+    the same CPU time (``bnrl bench marl_transfer``, seeds 0-1, measures both); choose ``entity`` to move
     a policy across N (``bnrl bench marl --algos atma_entity,atma_agent`` compares them on every task)"""
     entity_layers: int = 1
     """with attention="entity": rounds of attention over the tokens; the first ``entity_layers - 1`` let every
