@@ -75,7 +75,7 @@ def train_speed(task: str, episodes: int, seeds: list[int]) -> pd.DataFrame:
     and the number of updates and their CPU seconds.
 
     Both runs do the same updates (the single-environment schedule, see
-    :class:`bnrl.marl.common.ParallelEpisodes`), so ``speedup_ceiling_cpu`` = the single-environment run's
+    :class:`bnrl.marl.episodes.ParallelEpisodes`), so ``speedup_ceiling_cpu`` = the single-environment run's
     CPU seconds over the default run's update CPU seconds is the most any collection speed-up can give."""
     import tempfile
 

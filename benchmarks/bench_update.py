@@ -37,7 +37,8 @@ from bnrl.envs.batched import N_ACTIONS, obs_dim
 from bnrl.experiments.marl import schedule_of
 from bnrl.io import atomic_write_frame
 from bnrl.marl import atma, maddpg
-from bnrl.marl.common import ReplayBuffer, make_adam
+from bnrl.marl.networks import make_adam
+from bnrl.marl.replay import ReplayBuffer
 
 ALGOS = ("atma", "atma_fused_sdpa", "maddpg", "maddpg_sched")
 TASK, N_AGENTS = "spread", 3

@@ -642,7 +642,7 @@ def evaluate_cmd(
     render: Path | None = typer.Option(None, "--render", help="Also write one rolled-out episode as a GIF."),
 ) -> None:
     """Roll out a trained run's policy without learning and report the mean return per agent."""
-    from bnrl.marl.common import load_checkpoint  # deferred: loads gymnasium, pettingzoo, scipy, torch
+    from bnrl.marl.checkpoints import load_checkpoint  # deferred: loads gymnasium, pettingzoo, scipy, torch
 
     meta = load_checkpoint(run)["meta"]
     module = _trainer(meta["algo"])

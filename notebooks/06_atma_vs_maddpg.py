@@ -48,8 +48,8 @@ from bnrl.experiments.marl_transfer import describe_transfer, plot_transfer, sum
 from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.marl.atma import ATMAActor, attention_weights
 from bnrl.marl.atma import load_policy as load_atma_policy
-from bnrl.marl.common import StackedMLP
 from bnrl.marl.maddpg import critic_input, critic_target
+from bnrl.marl.networks import StackedMLP
 from bnrl.plots import plot_rollout
 from bnrl.report import claim, headline
 

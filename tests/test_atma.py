@@ -25,7 +25,9 @@ from bnrl.marl.atma import (
     evaluate,
     train,
 )
-from bnrl.marl.common import LOG_COLUMNS, ReplayBuffer, load_checkpoint
+from bnrl.marl.checkpoints import load_checkpoint
+from bnrl.marl.log import LOG_COLUMNS
+from bnrl.marl.replay import ReplayBuffer
 
 
 def tiny(out, **kw) -> ATMAConfig:

@@ -117,7 +117,7 @@ def _tiny(out, **kw):
 
 def test_entity_run_trains_the_agent_level_critic_by_default_and_its_actor_still_moves(tmp_path):
     from bnrl.marl import atma
-    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.checkpoints import load_checkpoint
 
     actor, critic = atma._build(_tiny(tmp_path), 18, 5)
     assert isinstance(actor, atma.EntityActor) and type(critic) is atma.ATMACritic
@@ -138,7 +138,7 @@ def test_entity_run_trains_the_agent_level_critic_by_default_and_its_actor_still
 def test_an_entity_checkpoint_from_before_the_option_keeps_its_entity_critic(tmp_path):
     from bnrl.io import atomic_torch_save
     from bnrl.marl import atma
-    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.checkpoints import load_checkpoint
 
     out = tmp_path / "old"
     atma.train(_tiny(out, entity_critic="entity"))

@@ -12,16 +12,11 @@ import torch.nn.functional as F
 
 import bnrl.marl.maddpg as maddpg
 from bnrl.errors import ConfigError
+from bnrl.marl.actions import actor_loss_eq7, gumbel_softmax_action
 from bnrl.marl.atma import ATMAConfig
 from bnrl.marl.atma import train as atma_train
-from bnrl.marl.common import (
-    LOG_COLUMNS,
-    ReplayBuffer,
-    StackedMLP,
-    actor_loss_eq7,
-    gumbel_softmax_action,
-    load_checkpoint,
-)
+from bnrl.marl.checkpoints import load_checkpoint
+from bnrl.marl.log import LOG_COLUMNS
 from bnrl.marl.maddpg import (
     MADDPGConfig,
     actor_input,
@@ -31,6 +26,8 @@ from bnrl.marl.maddpg import (
     target_actions,
     train,
 )
+from bnrl.marl.networks import StackedMLP
+from bnrl.marl.replay import ReplayBuffer
 
 
 def tiny(out, **kw) -> MADDPGConfig:
@@ -134,7 +131,7 @@ def test_stacked_mlp_models_are_independent():
 
 def test_per_model_clip_and_polyak():
     """Each stacked model's gradient is clipped on its own (one model: the whole tensor); Polyak is a lerp."""
-    from bnrl.marl.common import clip_grad_norm_per_model_, soft_update
+    from bnrl.marl.networks import clip_grad_norm_per_model_, soft_update
 
     for n_models in (1, 3):
         net = StackedMLP(n_models, 4, 2, (5,))
@@ -146,7 +143,7 @@ def test_per_model_clip_and_polyak():
             for m in range(n_models):
                 norm = g[m].norm()
                 torch.testing.assert_close(p.grad[m], g[m] * min(1.0, 0.5 / float(norm)))
-    from bnrl.marl.common import parameters_of
+    from bnrl.marl.networks import parameters_of
 
     assert [id(p) for p in parameters_of(net)] == [id(p) for p in net.parameters()]
     target, source = StackedMLP(2, 3, 2), StackedMLP(2, 3, 2)
@@ -338,7 +335,7 @@ def test_own_action_q_is_the_critic_on_the_spliced_input():
 
 
 def test_gumbel_noise_is_torchs_draws():
-    from bnrl.marl.common import gumbel_noise
+    from bnrl.marl.actions import gumbel_noise
 
     like = torch.empty(3, 64, 3, 5).permute(1, 0, 2, 3)  # a non-contiguous view: drawn in logical order
     torch.manual_seed(5)
@@ -350,7 +347,7 @@ def test_gumbel_noise_is_torchs_draws():
 @pytest.mark.parametrize("tau", [1.0, 0.5])
 def test_gumbel_softmax_action_is_torchs(tau):
     """Forward: torch's one-hot sample from the same noise; backward: its gradient (softmax's) to rounding."""
-    from bnrl.marl.common import sample_actions
+    from bnrl.marl.actions import sample_actions
 
     for shape in ((6, 5), (3, 50, 5), (2, 40, 3, 5)):
         logits = (2 * torch.randn(*shape)).requires_grad_()
@@ -374,7 +371,7 @@ def test_gumbel_softmax_action_is_torchs(tau):
 def test_fused_adam_is_torchs_fused_adam_and_loads_foreach_state():
     import copy
 
-    from bnrl.marl.common import make_adam
+    from bnrl.marl.networks import make_adam
 
     torch.manual_seed(0)
     a = StackedMLP(3, 7, 2, (5,))

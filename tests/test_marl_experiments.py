@@ -28,7 +28,7 @@ def test_grid_curves_summary_and_transfer(tmp_path):
     from dataclasses import asdict
 
     from bnrl.marl.atma import ATMAConfig
-    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.checkpoints import load_checkpoint
 
     sched = load_checkpoint(tmp_path / "runs" / "maddpg_sched_line_s0", algo="maddpg")["config"]
     plain = load_checkpoint(tmp_path / "runs" / "maddpg_line_s0", algo="maddpg")["config"]
@@ -54,7 +54,7 @@ def test_bench_marl_cli_errors(tmp_path):
 def test_grid_passes_num_envs_to_the_trainers(tmp_path):
     from bnrl.experiments.marl import NUM_ENVS
     from bnrl.marl.atma import ATMAConfig
-    from bnrl.marl.common import load_checkpoint
+    from bnrl.marl.checkpoints import load_checkpoint
     from bnrl.marl.maddpg import MADDPGConfig
 
     assert NUM_ENVS == ATMAConfig().num_envs == MADDPGConfig().num_envs

@@ -17,7 +17,8 @@ from bnrl.envs.hidden import BatchedHiddenFaults, fault_prior, make_hidden_env
 from bnrl.envs.mpe import stack_obs
 from bnrl.envs.uncertain import MOVE_VECTORS, landmark_policy
 from bnrl.errors import ConfigError
-from bnrl.marl.common import load_checkpoint, sample_actions
+from bnrl.marl.actions import sample_actions
+from bnrl.marl.checkpoints import load_checkpoint
 
 __all__ = ["belief_trace", "calibration", "run_beliefs_control"]
 

@@ -58,8 +58,8 @@ from bnrl.control.common import (
 from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env
 from bnrl.errors import ConfigError
+from bnrl.marl.actions import greedy_actions, sample_actions
 from bnrl.marl.atma import load_policy
-from bnrl.marl.common import greedy_actions, sample_actions
 
 __all__ = ["CONTROLLERS", "ControlConfig", "ControlRun", "actuator_network", "atma_policy", "command_table",
            "fault_estimates", "run_control", "run_control_result"]

@@ -270,7 +270,7 @@ class BeliefObservations(BaseParallelWrapper):
 
 
 class BeliefEpisodes:
-    """The trainers' episodes (:class:`bnrl.marl.common.ParallelEpisodes`' interface) on the hidden-factor
+    """The trainers' episodes (:class:`bnrl.marl.episodes.ParallelEpisodes`' interface) on the hidden-factor
     task, each agent's belief vector appended to its observation.
 
     ``num_envs == 1`` steps :class:`~bnrl.envs.hidden.HiddenFaults` (mpe2's env); otherwise

@@ -107,8 +107,8 @@ def thompson_commands(policy_run, prior, episodes: int, seed: int = 0, num_envs:
     from bnrl.control.loop import command_table  # deferred: loads gymnasium, pettingzoo, scipy and torch
     from bnrl.envs.hidden import BatchedHiddenFaults  # deferred: loads gymnasium, pettingzoo, scipy and torch
     from bnrl.envs.uncertain import N_MOVES, observed_moves  # deferred: loads gymnasium, pettingzoo and scipy
+    from bnrl.marl.actions import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
     from bnrl.marl.atma import load_policy  # deferred: loads gymnasium, pettingzoo, scipy and torch
-    from bnrl.marl.common import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     policy, meta, _ = load_policy(policy_run, beliefs="none")
     n = meta["n_agents"]
@@ -144,7 +144,7 @@ def policy_calibration(run, variant: str, prior, seed: int, episodes: int = 64) 
     import torch
 
     from bnrl.control.beliefs import calibration  # deferred: loads gymnasium, pettingzoo, scipy and torch
-    from bnrl.marl.common import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.actions import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     policy_run, mode = run, VARIANT_BELIEFS[variant]
     module = "maddpg" if variant == "maddpg_beliefs" else "atma"

@@ -49,7 +49,7 @@ def random_returns(env: str, episodes: int, seed: int, n_agents: int = 3, max_cy
     import torch
 
     from bnrl.envs.batched import N_ACTIONS, BatchedMPE  # deferred: loads gymnasium, scipy and torch
-    from bnrl.marl.common import batched_rollout  # deferred: loads gymnasium, pettingzoo, scipy and torch
+    from bnrl.marl.rollouts import batched_rollout  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     rng, out = np.random.default_rng(seed), []
     for first in range(0, episodes, chunk):

@@ -92,11 +92,9 @@ def batched_returns(run, n_agents: int, episodes: int = 100, seed: int = 1000) -
     import torch
 
     from bnrl.envs.batched import BatchedMPE  # deferred: loads gymnasium, scipy and torch
+    from bnrl.marl.actions import sample_actions  # deferred: loads gymnasium, pettingzoo, scipy and torch
     from bnrl.marl.atma import load_policy  # deferred: loads gymnasium, pettingzoo, scipy and torch
-    from bnrl.marl.common import (  # deferred: loads gymnasium, pettingzoo, scipy and torch
-        batched_rollout,
-        sample_actions,
-    )
+    from bnrl.marl.rollouts import batched_rollout  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
     policy, meta, cfg = load_policy(run, n_agents=n_agents)
     if cfg.hidden_prior is not None:

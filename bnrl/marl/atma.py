@@ -91,34 +91,21 @@ from tqdm.auto import tqdm
 from bnrl.envs.batched import obs_dim as flat_dim
 from bnrl.envs.mpe import check_n_agents, make_env
 from bnrl.errors import CheckpointError, ConfigError, LayoutMismatchError
-from bnrl.marl.common import (
-    EpisodeLog,
-    ReplayBuffer,
-    StackedMLP,
-    actor_loss_eq7,
+from bnrl.marl.actions import actor_loss_eq7, greedy_actions, gumbel_softmax_action, sample_actions
+from bnrl.marl.checkpoints import checkpoint_due, load_checkpoint, rng_state, run_checkpoint, set_rng_state
+from bnrl.marl.entities import describe_layout, entity_tokens, token_dim
+from bnrl.marl.episodes import (
     belief_meta,
     check_policy_beliefs,
     check_policy_input,
-    check_trainer_config,
-    checkpoint_due,
-    clip_grad_norm_per_model_,
-    greedy_actions,
-    gumbel_softmax_action,
-    load_checkpoint,
-    log_round,
-    make_adam,
     make_episodes,
     make_eval_env,
-    rng_state,
-    rollout,
-    run_checkpoint,
-    sample_actions,
-    seed_everything,
-    set_rng_state,
-    soft_update,
-    updates_due,
 )
-from bnrl.marl.entities import describe_layout, entity_tokens, token_dim
+from bnrl.marl.log import EpisodeLog, log_round
+from bnrl.marl.networks import StackedMLP, clip_grad_norm_per_model_, make_adam, soft_update
+from bnrl.marl.replay import ReplayBuffer
+from bnrl.marl.rollouts import rollout
+from bnrl.marl.trainer import check_trainer_config, seed_everything, updates_due
 
 ALGO = "atma"
 NUM_ENVS = 16
@@ -183,7 +170,7 @@ class ATMAConfig:
     """replay buffer capacity, in environment steps"""
     update_every: int = 25
     """transitions between two updates (one per 25-step episode; MADDPG: 100), whatever num_envs is: fewer
-    updates, even larger ones at the same replay ratio, learnt less (bnrl.marl.common.ParallelEpisodes)"""
+    updates, even larger ones at the same replay ratio, learnt less (bnrl.marl.episodes.ParallelEpisodes)"""
     learning_starts: int = 100 * 25
     """stored transitions before the first update (100 episodes; MADDPG: 1,024 episodes)"""
     grad_clip: float = 0.5
@@ -198,7 +185,7 @@ class ATMAConfig:
     """torch CPU threads"""
     num_envs: int = NUM_ENVS
     """episodes collected at once (bnrl.envs.batched.BatchedMPE); 1 = one mpe2 environment, the reference
-    path; the replay ratio stays the single-environment one (see bnrl.marl.common.updates_due)"""
+    path; the replay ratio stays the single-environment one (see bnrl.marl.trainer.updates_due)"""
     hidden_prior: str | None = None
     """hidden factors (bnrl.envs.hidden.PRIORS, e.g. bimodal): each agent's mirror-fault probability drawn
     anew every episode; None = the plain task"""
@@ -422,7 +409,7 @@ class ATMACritic(nn.Module):
         """``Q_i(o, a_1..a'_i..a_n)`` for every i at once: agent i's action replaced by ``own_act[..., i, :]``,
         every other agent's kept from ``act``; ``(S, n, d)``, ``(S, n, A)``, ``(S, n, A)`` -> ``(S, n)``.
 
-        Eq 7's n critic passes (one per learner, :func:`~bnrl.marl.common.actor_loss_eq7`) as one: in pass i
+        Eq 7's n critic passes (one per learner, :func:`~bnrl.marl.actions.actor_loss_eq7`) as one: in pass i
         only ``e_i`` changes, so the other agents' embeddings, keys and values are computed once, and agent
         i's key and value in its own pass are its replaced ones. The same function as ``forward`` on the n
         joint actions (tested equal); shared weights only (``n_models == 1``).
@@ -782,7 +769,7 @@ def evaluate(out_dir: str | Path, n_agents: int | None = None, episodes: int = 1
     ``n_agents`` defaults to the checkpoint's; another size runs the same weights with that many agents
     (transfer, see :func:`load_policy`). ``env`` other than the checkpoint's raises :class:`ConfigError`
     naming both. Actions are sampled (``deterministic=True``: arg-max); ``frames``: see
-    :func:`~bnrl.marl.common.rollout`.
+    :func:`~bnrl.marl.rollouts.rollout`.
     """
     policy, meta, cfg = load_policy(out_dir, env=env, n_agents=n_agents)
     torch.manual_seed(seed)

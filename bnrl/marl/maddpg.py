@@ -14,7 +14,7 @@ from the *target* actors (a Gumbel-softmax sample as in Lowe et al.'s code; ``ta
 takes the arg-max instead); ``r_i`` is agent i's own mpe2 reward. Eq 7: ``-mean Q_i(o, a_1..mu_i(o_i)..a_n)``
 with the other agents' actions from the replay buffer, plus the original's ``1e-3 * mean(logits^2)``.
 Every agent draws its own minibatch, updates its critic then its actor, and Polyak-averages its targets;
-the n agents' networks are stacked (:class:`~bnrl.marl.common.StackedMLP`) so the n updates run as one
+the n agents' networks are stacked (:class:`~bnrl.marl.networks.StackedMLP`) so the n updates run as one
 batched step -- the same arithmetic as n separate updates.
 
 Schedule (the original's): an update every ``update_every`` = 100 environment steps once
@@ -24,7 +24,7 @@ Many worlds at once (``num_envs``, default 16): a *round* runs ``num_envs`` epis
 :class:`bnrl.envs.batched.BatchedMPE` (mpe2's physics and rewards, tested equal), one seed per round. Each
 of its ``max_cycles`` steps adds ``num_envs`` transitions to the replay buffer, and the updates due are
 those of the single-environment schedule on the transition count: one per ``update_every`` transitions
-(:func:`~bnrl.marl.common.updates_due`) once ``learning_starts`` are stored. So ``episodes``, the total of
+(:func:`~bnrl.marl.trainer.updates_due`) once ``learning_starts`` are stored. So ``episodes``, the total of
 transitions, the number of updates, the minibatch size and the buffer's capacity are the same as with one
 environment; what differs is that the episodes of a round are collected side by side, all under the
 policy as the updates leave it at each step. ``num_envs=1`` steps mpe2's own environment (the reference
@@ -56,33 +56,20 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from bnrl.envs.mpe import check_obs_mode, policy_inputs
-from bnrl.marl.common import (
-    EpisodeLog,
-    ReplayBuffer,
-    StackedMLP,
-    actor_loss_eq7,
+from bnrl.marl.actions import actor_loss_eq7, greedy_actions, gumbel_softmax_action, sample_actions
+from bnrl.marl.checkpoints import checkpoint_due, load_checkpoint, rng_state, run_checkpoint, set_rng_state
+from bnrl.marl.episodes import (
     belief_meta,
     check_policy_beliefs,
     check_policy_input,
-    check_trainer_config,
-    checkpoint_due,
-    clip_grad_norm_per_model_,
-    greedy_actions,
-    gumbel_softmax_action,
-    load_checkpoint,
-    log_round,
-    make_adam,
     make_episodes,
     make_eval_env,
-    rng_state,
-    rollout,
-    run_checkpoint,
-    sample_actions,
-    seed_everything,
-    set_rng_state,
-    soft_update,
-    updates_due,
 )
+from bnrl.marl.log import EpisodeLog, log_round
+from bnrl.marl.networks import StackedMLP, clip_grad_norm_per_model_, make_adam, soft_update
+from bnrl.marl.replay import ReplayBuffer
+from bnrl.marl.rollouts import rollout
+from bnrl.marl.trainer import check_trainer_config, seed_everything, updates_due
 
 ALGO = "maddpg"
 NUM_ENVS = 16
@@ -129,7 +116,7 @@ class MADDPGConfig:
     """torch CPU threads"""
     num_envs: int = NUM_ENVS
     """episodes collected at once (bnrl.envs.batched.BatchedMPE); 1 = one mpe2 environment, the reference
-    path; the replay ratio stays the single-environment one (see bnrl.marl.common.updates_due)"""
+    path; the replay ratio stays the single-environment one (see bnrl.marl.trainer.updates_due)"""
     hidden_prior: str | None = None
     """hidden factors (bnrl.envs.hidden.PRIORS, e.g. bimodal): each agent's mirror-fault probability drawn
     anew every episode; None = the plain task"""
@@ -366,7 +353,7 @@ def evaluate(out_dir: str | Path, n_agents: int | None = None, episodes: int = 1
 
     Actions are sampled from the policies (``deterministic=True``: arg-max). ``n_agents``/``env`` default to
     the checkpoint's; other values raise :class:`ConfigError` naming both. ``frames``: see
-    :func:`~bnrl.marl.common.rollout`.
+    :func:`~bnrl.marl.rollouts.rollout`.
     """
     policy, meta, cfg = load_policy(out_dir, env=env, n_agents=n_agents)
     torch.manual_seed(seed)
