@@ -149,10 +149,7 @@ class _EStep:
         self.factor_shapes = [tuple(self.cards[p] for p in self.parents[v]) + (self.cards[v],) for v in range(d)]
         self.chunks, self.expressions = [], {}
         if len(rows):
-            probe = min(len(rows), 256)
-            info = opt_einsum.contract_path(self.equation, *self.factor_shapes,
-                                            *[(probe, c) for c in self.cards], shapes=True, optimize="greedy")[1]
-            per_row = max(1.0, float(info.largest_intermediate) / probe)
+            path, per_row = _elimination_path(self.parents, self.cards)
             step = int(max(1, min(len(rows), ROW_BUDGET // per_row)))
             for start in range(0, len(rows), step):
                 part = rows[start:start + step]
@@ -166,7 +163,7 @@ class _EStep:
                 self.chunks.append((slice(start, start + len(part)), ind))
                 if len(part) not in self.expressions:
                     self.expressions[len(part)] = opt_einsum.contract_expression(
-                        self.equation, *self.factor_shapes, *[(len(part), c) for c in self.cards], optimize="greedy")
+                        self.equation, *self.factor_shapes, *[(len(part), c) for c in self.cards], optimize=path)
 
     def __call__(self, cpts: Sequence[np.ndarray]) -> tuple[list[np.ndarray], float]:
         """``(expected counts per node, observed-data log-likelihood)`` at the CPTs ``cpts``."""
@@ -188,6 +185,50 @@ class _EStep:
         for v, t in enumerate(theta):  # theta d/dtheta of sum_r w_r log P_r: the incomplete rows' expected counts
             counts[v] += (t.detach() * t.grad).numpy().reshape(counts[v].shape)
         return counts, loglik
+
+
+def _elimination_path(parents: Sequence[Sequence[int]], cards: Sequence[int]) -> tuple[list[tuple[int, ...]], int]:
+    """An opt_einsum path for the E-step's contraction (operands: the d CPTs, then the d indicators) by variable
+    elimination, and the largest intermediate's entries per row.
+
+    Each indicator is first multiplied into its node's CPT (scope: row, family); then the variables are summed
+    out one at a time in the min-weight order (the next variable is the one whose neighbours' joint table is
+    smallest; Koller & Friedman 2009, Sec 9.4.3), the operands holding it multiplied pairwise. Every
+    intermediate's scope is then the row and one elimination clique, so memory and time stay bounded by the
+    DAG's induced width; opt_einsum's own greedy order, free to form outer products of indicators over the
+    shared row index, built intermediates of 1e10 entries on hill-climb DAGs of the child network.
+    """
+    d = len(cards)
+    ops: list[set] = [{*parents[v], v} for v in range(d)] + [{u} for u in range(d)]
+    path: list[tuple[int, ...]] = []
+
+    def contract(i: int, j: int) -> None:
+        merged = ops[i] | ops[j]
+        for k in sorted((i, j), reverse=True):
+            del ops[k]
+        ops.append(merged)
+        path.append((i, j))
+
+    for v in range(d):  # the indicator of v (now at position d - v after earlier merges) into v's CPT
+        contract(0, d - v)
+    widest = max(math.prod(cards[u] for u in scope) for scope in ops)
+    left = set(range(d))
+    while left:
+        def weight(x: int) -> int:
+            return math.prod(cards[u] for u in set().union(*(o for o in ops if x in o)))
+
+        x = min(sorted(left), key=weight)
+        widest = max(widest, weight(x))
+        holding = [k for k, o in enumerate(ops) if x in o]
+        while len(holding) > 1:
+            contract(holding[0], holding[1])
+            holding = [k for k, o in enumerate(ops) if x in o]
+        for o in ops:
+            o.discard(x)  # summed out (opt_einsum drops an index no later operand or the output holds)
+        left.discard(x)
+    while len(ops) > 1:
+        contract(0, 1)
+    return path, int(widest)
 
 
 def em_cpts(codes: np.ndarray, cards: Sequence[int], parents: Sequence[Sequence[int]], alpha: Sequence[np.ndarray],
