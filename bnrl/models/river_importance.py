@@ -35,11 +35,14 @@ and their quality is measured rather than hoped for:
 The alternatives were weighed: a Gibbs sampler over theta and (phi, kappa) mixes slowly when the counts are
 large (theta and phi are then tightly coupled); several NUTS chains from over-dispersed starts need a long
 warm-up per fit to meet R-hat <= 1.01 and still give autocorrelated draws; a deterministic 3-D grid would need
-bounds that follow the banana. The importance sampler costs a few milliseconds per fit, so PSRL can refit every
-episode and each episode's MDP is an independent posterior draw, which is what PSRL (Osband et al. 2013) asks.
+bounds that follow the banana. The importance sampler is cheap enough to refit every episode (its cost per
+episode is in ``docs/benchmarks.md``), so each episode's MDP is an independent posterior draw, which is what
+PSRL (Osband et al. 2013) asks. Its one approximation is the range of log kappa: the proposal covers the grid's
+span only, where the Laplace marginal is within 30 nats of its peak (beyond it, inside the prior's +-7 sd, the
+posterior mass is below e^-25 of the peak's neighbourhood); within it the weights make the estimate consistent.
 
-**Diagnostics in MCMC's terms.** The ``proposal_draws`` are made in ``batches`` independent batches (each with its
-own grid-free proposal draws and its own PSIS); each batch is resampled by its own weights to
+**Diagnostics in MCMC's terms.** The ``proposal_draws`` are made in ``batches`` independent batches (each its own
+draws from the same proposal, and its own PSIS); each batch is resampled by its own weights to
 ``resample_per_batch`` draws, and ArviZ's R-hat and bulk / tail ESS over the batches (as chains) are reported
 beside k-hat and the weights' ESS, so the same thresholds (R-hat <= 1.01, ESS >= 100) apply. PSRL draws from
 all batches' weights pooled.
