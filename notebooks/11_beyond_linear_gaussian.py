@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -184,3 +186,68 @@ measured += "; the RL search " + ("beats the peer somewhere" if beats else "neve
 headline(f"RL over orders + polish at d = 50-100, SHD: {measured}")
 claim("(bnrl's target) at d = 50 and 100 RLSS_P and RLSS_CP at or below DAGMA's SHD and the random-restart peer's "
       "at the same wall time", f"{'met' if meets else 'missed'}: {measured}", "data/results/scaling_summary.csv")
+
+# %% [markdown]
+# ## 5. Continuous tables as users have them
+#
+# Measured tables break several assumptions at once. `bnrl.data.realistic.make_realistic` draws a linear-SEM
+# skeleton and then pools rows over 9 regimes (shifts and clamps, as the 9 conditions of Sachs et al. 2005's
+# flow-cytometry data), gives the noise Student-t tails (3 df), bends half the arcs through saturating or threshold
+# responses, adds measurement error to every column (reliability 0.92), records a fifth of the columns on the
+# exponential scale and every column in arbitrary units. The knobs were fixed from those sources before any learner
+# was run on the generator (its docstring cites each). `bnrl learn`'s default for such a table (`auto`,
+# `bnrl.structure.auto`) first fits the exact optimum of the linear non-Gaussian score and checks each node's
+# residuals for linearity (RESET); where they fail it goes to the rank learner (`bnrl.structure.robust`:
+# nonparanormal ranks, a DirectLiNGAM order, regressions with an effect floor of 0.3, the arcs stable over
+# bootstrap resamples) and prints one line saying so.
+
+# %%
+from bnrl.data.realistic import make_realistic
+from bnrl.experiments.realistic import PEERS, plot_realistic, realistic_cell, verdicts
+from bnrl.graphs import structure_metrics
+from bnrl.structure.learn import learn
+
+real = make_realistic(d=10, n=scaled(2000, 600), seed=0)
+fig, axes = plt.subplots(1, 3, figsize=(14, 3.5))
+for ax, col in zip(axes, ["X0", real.log_columns[0], "X2"], strict=True):
+    ax.hist(real.data[col], bins=60)
+    ax.set_title(f"{col}{' (log-scale column)' if col in real.log_columns else ''}")
+plt.tight_layout()
+plt.show()
+res = learn("auto", real.data, seed=0)
+print("choice:", res.params["choice"])
+print("SHD", structure_metrics(res.graph, real.dag)["shd"], "| empty graph", real.dag.number_of_edges(),
+      "| unstable arcs dropped", int((~res.params["arc_strength"]["kept"]).sum()))
+res.params["arc_strength"].head(10)
+
+# %% [markdown]
+# A small run here (one table per method), then the shipped grid (`bnrl bench structure --generator realistic
+# --ship`): d = 10, 20, 50, n from 1,000 to 5,000, every knob on, and at d = 10 each knob switched off in turn;
+# 5 seeds, the peers on the raw table with their defaults and a 60 s cap per cell. Bars are median DAG SHD, the
+# dashed line the empty graph's.
+
+# %%
+small_rows = [{"method": m, **realistic_cell({"d": 10, "n": scaled(2000, 600), "knobs": "all", "method": m,
+                                              "seed": 0, "cap_s": 60.0})}
+              for m in ["auto", "auto_regime", *PEERS, "empty"]]
+pd.DataFrame(small_rows)[["method", "shd", "shd_cpdag", "edges", "shd_empty", "seconds", "status"]]
+
+# %%
+realistic, real_meta = load_shipped("realistic_summary")
+axes = plot_realistic(realistic, knobs="all")
+plt.suptitle(shipped_label(real_meta), fontsize=8)
+plt.tight_layout()
+plt.show()
+ablation = realistic[(realistic.d == 10) & (realistic.n == 2000)]
+ablation.pivot_table(index="knobs", columns="method", values="shd")
+
+# %%
+table_v = verdicts(realistic)
+cells_ok = int((table_v["shd_le_empty"] & table_v["shd_le_best_peer"]).sum())
+lost = "; ".join(f"d={r.d} n={r.n} {r.knobs}: {r.shd_auto:g} vs {r.shd_best_peer_name} {r.shd_best_peer:g}"
+                 for r in table_v.itertuples() if not (r.shd_le_empty and r.shd_le_best_peer)) or "none"
+claim("(bnrl's target) on realistic tables the default's median SHD at or below the empty graph's and the best "
+      "peer's (DAGMA, DirectLiNGAM, PC, GES) in every cell",
+      f"{cells_ok} of {len(table_v)} cells; cells where it loses: {lost}", "data/results/realistic_summary.csv")
+table_v[["d", "n", "knobs", "shd_auto", "shd_best_peer", "shd_best_peer_name", "shd_empty", "shd_cpdag_auto",
+         "shd_cpdag_best_peer", "seconds"]]
