@@ -11,7 +11,13 @@ from bnrl.cli import run_cli
 from bnrl.data import make_benchmark
 from bnrl.data.realistic import DEFAULT_KNOBS, KNOBS, make_realistic, realistic_knobs
 from bnrl.errors import ConfigError, DataError
-from bnrl.experiments.realistic import cpdag_shd, realistic_cell, realistic_cells, summarize_realistic, verdicts
+from bnrl.experiments.realistic import (
+    cpdag_shd,
+    realistic_cell,
+    realistic_cells,
+    summarize_realistic,
+    verdicts,
+)
 from bnrl.graphs import structure_metrics, write_graph
 from bnrl.structure.auto import auto_learn, residual_checks
 from bnrl.structure.learn import learn

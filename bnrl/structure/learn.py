@@ -16,8 +16,8 @@ from bnrl.structure.additive import learn_additive
 from bnrl.structure.auto import auto_learn
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
 from bnrl.structure.rlss import RLSS, RLSS_P
-from bnrl.structure.robust import robust_learn
 from bnrl.structure.rlss_cp import RLSS_CP
+from bnrl.structure.robust import robust_learn
 
 RL_METHODS = ("rlss", "rlss_p", "rlss_hc", "rlss_cp")
 #: ``rlss_hc`` is RLSS_P with ``prune_moves="hill_climb"`` (bnrl's extension: add/remove/reverse after the cut).
