@@ -131,6 +131,9 @@ def test_served_page_answers_a_click_and_a_do_as_the_library_does(chromium, serv
             with page.expect_download() as svg:
                 page.locator(".bnrl-bv-export-svg").click()
             assert "<svg" in Path(svg.value.path()).read_text()
+            with page.expect_download() as png:
+                page.locator(".bnrl-bv-export-png").click()
+            assert Path(png.value.path()).read_bytes()[:4] == b"\x89PNG"
             page.locator(".bnrl-bv-reset").click()
             page.wait_for_selector(".bnrl-node.observed", state="detached", timeout=30_000)
             for node, states in _numbers(page).items():
