@@ -24,7 +24,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.checks import check_names
+from bnrl.checks import check_choice
 from bnrl.data.realistic import make_realistic
 from bnrl.errors import ConfigError
 from bnrl.experiments.grid import run_grid
@@ -130,7 +130,8 @@ def realistic_cell(cell: dict) -> dict:
 def realistic_cells(blocks=DEFAULT_CELLS, methods=REALISTIC_METHODS, seeds=(0, 1, 2, 3, 4),
                     cap_s: float = PEER_TIME_CAP_S) -> list[dict]:
     """Every (block, method, seed) cell; a bad method name is a :class:`ConfigError`."""
-    methods = check_names("method(s)", methods, REALISTIC_METHODS, hint="the realistic grid's methods")
+    for m in methods:
+        check_choice("method", m, REALISTIC_METHODS)
     return [{"d": int(d), "n": int(n), "knobs": k, "method": m, "seed": int(s), "cap_s": float(cap_s)}
             for d, n, k in blocks for s in seeds for m in methods]
 
