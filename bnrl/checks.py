@@ -30,7 +30,8 @@ from numbers import Integral, Real
 
 from bnrl.errors import ConfigError
 
-__all__ = ["case_hint", "check_bool", "check_choice", "check_int", "check_number", "check_probability"]
+__all__ = ["case_hint", "check_bool", "check_choice", "check_int", "check_names", "check_number", "check_probability",
+           "check_seed", "check_type"]
 
 
 def _fail(name: str, value, what: str, optional: bool, hint: str):
@@ -114,6 +115,34 @@ def check_choice(name: str, value, choices: Iterable, hint: str = ""):
     if not any(value == c and type(value) is type(c) for c in choices):
         listed = ", ".join(map(repr, choices))
         raise ConfigError(f"{name}={value!r} is not supported; use one of {listed}" + (f"; {hint}" if hint else ""))
+    return value
+
+
+def check_names(name: str, values, choices: Iterable, hint: str = "") -> list:
+    """``values`` as a non-empty list, each one of ``choices``; the message names the unknown ones and lists
+    ``choices`` (``name`` says what they are: ``"variant(s)"``, ``"algorithm(s)"``)."""
+    values, choices = list(values), tuple(choices)
+    unknown = [v for v in values if v not in choices]
+    if unknown or not values:
+        raise ConfigError(f"unknown {name} {unknown or values}; choose from {', '.join(map(str, choices))}"
+                          + (f"; {hint}" if hint else ""))
+    return values
+
+
+def check_seed(name: str, value, hint: str = "") -> int:
+    """``value`` as a seed: an integer >= 0 (what ``numpy.random.default_rng`` and ``torch.manual_seed`` take)."""
+    return check_int(name, value, minimum=0, hint=hint)
+
+
+def check_type(name: str, value, types: type | tuple[type, ...], hint: str = "", optional: bool = False):
+    """``value`` if it is an instance of ``types`` (a type or a tuple of types); the message names them and the
+    type it got. ``optional=True`` lets ``None`` through."""
+    if value is None and optional:
+        return None
+    if not isinstance(value, types):
+        wanted = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
+        raise ConfigError(f"{name} must be a {wanted}" + (" (or None)" if optional else "")
+                          + f", got {type(value).__name__}" + (f"; {hint}" if hint else ""))
     return value
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import typer
 
+from bnrl.checks import check_names
 from bnrl.data import load_discrete_table, load_table, make_benchmark, read_bif, summarize
 from bnrl.data.discrete import load_typed_table, summarize_states
 from bnrl.errors import BnrlError, BnrlWarning, ConfigError, NonNumericColumnError
@@ -128,10 +129,7 @@ def data_inspect(
 def _choices(text: str, allowed, what: str) -> list[str]:
     """Comma-separated names, each one of ``allowed``, else :class:`ConfigError` listing them."""
     names = [x.strip() for x in text.split(",") if x.strip()]
-    bad = [x for x in names if x not in allowed]
-    if bad:
-        raise ConfigError(f"unknown {what}(s) {bad}; choose from {', '.join(allowed)}")
-    return names
+    return check_names(f"{what}(s)", names, allowed) if names else names
 
 
 def _command_line(ctx: typer.Context) -> str:

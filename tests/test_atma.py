@@ -393,7 +393,7 @@ def test_bad_config(tmp_path):
     for kw, match in ((dict(env="nope"), "spread, line, formation"), (dict(n_agents=1), ">= 2"),
                       (dict(embed=0), "embed"), (dict(kappa=0.0), "kappa"),
                       (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau"),
-                      (dict(attention="token"), "attention must be one of agent, entity"),
+                      (dict(attention="token"), "attention='token' is not supported; use one of 'agent', 'entity'"),
                       (dict(attention="entity", share_policy=False), "needs share_policy=True"),
                       (dict(entity_layers=0), "entity_layers"),
                       (dict(entity_heads=3), "multiple of entity_heads=3")):

@@ -315,21 +315,21 @@ def test_same_seed_same_result_and_a_checkpoint_is_not_shortened(tmp_path):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ({"controller": "psychic"}, "controller must be one of"),
-    ({"wiring": "tangled"}, "wiring must be one of"),
-    ({"relearn_every": 0}, "relearn_every must be an integer >= 1"),
-    ({"method": "magic"}, "method must be a structure learner"),
+    ({"controller": "psychic"}, "controller='psychic' is not supported; use one of"),
+    ({"wiring": "tangled"}, "wiring='tangled' is not supported"),
+    ({"relearn_every": 0}, "relearn_every=0 must be an integer >= 1"),
+    ({"method": "magic"}, "method='magic' is not supported.*a structure learner"),
     ({"fault_prob": 1.5}, "fault_prob must lie in"),
-    ({"n_agents": 1}, "n_agents must be an integer >= 2"),
+    ({"n_agents": 1}, "n_agents=1 must be an integer >= 2"),
     ({"min_weight": -1}, "min_weight"),
     ({"env": "line"}, "landmark_policy is for spread"),
     ({"colour": "red"}, "unknown option"),
-    ({"decision": "maxent"}, "decision must be one of"),
-    ({"switch_at": 0}, "switch_at must be an episode >= 1"),
-    ({"switch_to": "tangled"}, "switch_to must be one of"),
+    ({"decision": "maxent"}, "decision='maxent' is not supported"),
+    ({"switch_at": 0}, "switch_at=0 must be None or an integer >= 1; the episode"),
+    ({"switch_to": "tangled"}, "switch_to='tangled' is not supported"),
     ({"detect": "yes"}, "detect must be True or False"),
-    ({"detect_margin": 0}, "detect_margin must be a number of nats > 0"),
-    ({"detect_window": 1}, "detect_window must be an integer >= 2"),
+    ({"detect_margin": 0}, "detect_margin=0 must be a finite number > 0; a margin in nats"),
+    ({"detect_window": 1}, "detect_window=1 must be an integer >= 2"),
 ])
 def test_bad_loop_settings(bad, match):
     with pytest.raises(ConfigError, match=match):
@@ -364,7 +364,7 @@ def test_wiring_benchmark_reports_the_recovery_from_a_switch(tmp_path):
     assert table.loc["uncoupled", "recover_episodes_per_seed"] == "-"  # A_i -> M_i is not the coupled wiring
     assert (table.false_alarms == 0).all() and np.isnan(table.loc["oracle", "detected_at"])
     assert set(frames["results"].columns) >= {"return_after", "recover_episodes", "detected_at"}
-    with pytest.raises(ConfigError, match="unknown decision"):
+    with pytest.raises(ConfigError, match="decision='best' is not supported"):
         run_wiring_benchmark(tmp_path / "x", ["oracle"], seeds=[0], episodes=1, decision="best")
 
 
@@ -382,9 +382,9 @@ def test_cli_control_runs_the_coupled_wiring_and_refuses_bad_ones(tmp_path):
     assert "agent_0 moved by agent_1 through swap" in result.output
     assert list(pd.read_csv(out).shd) == [0, 0]
     # a bnrl error, which bnrl.cli.main prints as one error: line with exit status 2 (tests/test_cli.py)
-    for args, match in ((["--wiring", "tangled"], "wiring must be one of identity"),
-                        (["--wiring", "coupled", "--controller", "posterior"], "controller must be one of"),
-                        (["--wiring", "coupled", "--relearn-every", "0"], "relearn_every must be")):
+    for args, match in ((["--wiring", "tangled"], "wiring='tangled' is not supported; use one of 'identity'"),
+                        (["--wiring", "coupled", "--controller", "posterior"], "controller='posterior' is not supported"),
+                        (["--wiring", "coupled", "--relearn-every", "0"], "relearn_every=0 must be")):
         result = runner.invoke(app, ["control", *args, "--episodes", "1", "--no-progress"])
         assert isinstance(result.exception, ConfigError) and match in str(result.exception)
 

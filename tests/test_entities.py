@@ -131,7 +131,7 @@ def test_entity_run_trains_the_agent_level_critic_by_default_and_its_actor_still
         assert np.isfinite(atma.evaluate(tmp_path / "run", n_agents=n, episodes=1)["return"]).all()
     with pytest.raises(ConfigError, match=r"entity_critic='agent'.*'entity'.*new out folder"):
         atma.train(_tiny(tmp_path / "run", episodes=3, entity_critic="entity"))
-    with pytest.raises(ConfigError, match="entity_critic must be one of agent, entity"):
+    with pytest.raises(ConfigError, match="entity_critic=.* is not supported; use one of 'agent', 'entity'"):
         atma.train(_tiny(tmp_path / "bad", entity_critic="token"))
 
 

@@ -60,7 +60,7 @@ def test_rerun_skips_finished_cells_and_failure_keeps_done_ones(tmp_path):
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [(dict(backend="spark"), "unknown backend"), (dict(jobs=0), "jobs=0 must be an integer >= 1")],
+    [(dict(backend="spark"), "backend='spark' is not supported; use one of 'local', 'ray'"), (dict(jobs=0), "jobs=0 must be an integer >= 1")],
 )
 def test_bad_options(tmp_path, kwargs, match):
     with pytest.raises(ConfigError, match=match):

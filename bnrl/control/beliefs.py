@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_int
 from bnrl.envs.beliefs import BeliefTracker, belief_landmark_policy
 from bnrl.envs.hidden import BatchedHiddenFaults, fault_prior, make_hidden_env
 from bnrl.envs.mpe import stack_obs
@@ -102,8 +103,7 @@ def run_beliefs_control(policy="landmark", prior="bimodal", beliefs: str | None 
 
     import torch
 
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+    check_int("episodes", episodes, minimum=1)
     if policy in ("landmark", "belief_landmark"):
         allowed = ("none",) if policy == "landmark" else ("posterior", "oracle")
         if beliefs not in (None, *allowed):

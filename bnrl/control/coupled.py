@@ -46,13 +46,13 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from numbers import Integral, Real
 from pathlib import Path
 
 import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_bool, check_choice, check_int, check_number, check_seed
 from bnrl.control.common import (
     check_policy_fits,
     desired_moves,
@@ -141,33 +141,18 @@ _SMOOTH = 1e-6  # the oracle's CPTs are smoothed so that no joint move has proba
 def _check(cfg: CoupledConfig) -> np.ndarray:
     check_env_name(cfg.env)
     for name, low in (("n_agents", 2), ("episodes", 1), ("max_cycles", 1), ("relearn_every", 1),
-                      ("n_iterations", 1), ("checkpoint_every", 1)):
-        value = getattr(cfg, name)
-        if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
-            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-    if cfg.controller not in COUPLED_CONTROLLERS:
-        raise ConfigError(f"controller must be one of {COUPLED_CONTROLLERS}, got {cfg.controller!r}")
-    if cfg.decision not in DECISIONS:
-        raise ConfigError(f"decision must be one of {DECISIONS}, got {cfg.decision!r}")
+                      ("n_iterations", 1), ("checkpoint_every", 1), ("detect_window", 2)):
+        check_int(name, getattr(cfg, name), minimum=low)
+    check_choice("controller", cfg.controller, COUPLED_CONTROLLERS)
+    check_choice("decision", cfg.decision, DECISIONS)
     for name in ("wiring", "switch_to"):
-        if getattr(cfg, name) not in WIRINGS:
-            raise ConfigError(f"{name} must be one of {', '.join(WIRINGS)}, got {getattr(cfg, name)!r}")
-    if cfg.switch_at is not None and (isinstance(cfg.switch_at, bool) or not isinstance(cfg.switch_at, Integral)
-                                      or cfg.switch_at < 1):
-        raise ConfigError(f"switch_at must be an episode >= 1 (or None: a fixed wiring), got {cfg.switch_at!r}")
-    if not isinstance(cfg.detect, bool):
-        raise ConfigError(f"detect must be True or False, got {cfg.detect!r}")
-    if isinstance(cfg.detect_margin, bool) or not isinstance(cfg.detect_margin, Real) or not cfg.detect_margin > 0:
-        raise ConfigError(f"detect_margin must be a number of nats > 0, got {cfg.detect_margin!r}")
-    if isinstance(cfg.detect_window, bool) or not isinstance(cfg.detect_window, Integral) or cfg.detect_window < 2:
-        raise ConfigError(f"detect_window must be an integer >= 2, got {cfg.detect_window!r}")
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, Integral):
-        raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
-    if isinstance(cfg.min_weight, bool) or not isinstance(cfg.min_weight, Real) or not cfg.min_weight >= 0:
-        raise ConfigError(f"min_weight must be a number >= 0, got {cfg.min_weight!r}")
-
-    if cfg.method not in METHODS:
-        raise ConfigError(f"method must be a structure learner, one of {', '.join(METHODS)}; got {cfg.method!r}")
+        check_choice(name, getattr(cfg, name), WIRINGS)
+    check_int("switch_at", cfg.switch_at, minimum=1, optional=True, hint="the episode the wiring changes at")
+    check_bool("detect", cfg.detect)
+    check_number("detect_margin", cfg.detect_margin, above=0, hint="a margin in nats")
+    check_seed("seed", cfg.seed)
+    check_number("min_weight", cfg.min_weight, minimum=0)
+    check_choice("method", cfg.method, METHODS, hint="a structure learner")
     return check_fault_prob(cfg.fault_prob, cfg.n_agents)
 
 

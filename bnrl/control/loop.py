@@ -39,13 +39,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from numbers import Integral, Real
 from pathlib import Path
 
 import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_choice, check_int, check_probability, check_seed
 from bnrl.control.common import (
     check_policy_fits,
     desired_moves,
@@ -57,7 +57,6 @@ from bnrl.control.common import (
 )
 from bnrl.envs.mpe import check_env_name, stack_obs
 from bnrl.envs.uncertain import MIRROR, N_MOVES, check_fault_prob, make_faulty_env
-from bnrl.errors import ConfigError
 from bnrl.marl.actions import greedy_actions, sample_actions
 from bnrl.marl.atma import load_policy
 
@@ -107,15 +106,10 @@ _KIND = "control-loop"
 def _check(cfg: ControlConfig) -> np.ndarray:
     check_env_name(cfg.env)
     for name in ("n_agents", "episodes", "max_cycles", "interval_draws", "checkpoint_every"):
-        value = getattr(cfg, name)
-        if isinstance(value, bool) or not isinstance(value, Integral) or value < (2 if name == "n_agents" else 1):
-            raise ConfigError(f"{name} must be an integer >= {2 if name == 'n_agents' else 1}, got {value!r}")
-    if cfg.controller not in CONTROLLERS:
-        raise ConfigError(f"controller must be one of {CONTROLLERS}, got {cfg.controller!r}")
-    if not isinstance(cfg.level, Real) or not 0 < cfg.level < 1:
-        raise ConfigError(f"level must lie strictly between 0 and 1, got {cfg.level!r}")
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, Integral):
-        raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
+        check_int(name, getattr(cfg, name), minimum=2 if name == "n_agents" else 1)
+    check_choice("controller", cfg.controller, CONTROLLERS)
+    check_probability("level", cfg.level, strict=True)
+    check_seed("seed", cfg.seed)
     return check_fault_prob(cfg.fault_prob, cfg.n_agents)
 
 

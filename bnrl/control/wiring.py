@@ -20,6 +20,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_number
 from bnrl.envs.uncertain import MOVE_VECTORS, N_MOVES
 from bnrl.errors import ConfigError
 from bnrl.structure.learn import RL_METHODS, learn
@@ -65,8 +66,7 @@ def learn_wiring(transitions: pd.DataFrame, method: str = "rlss_p", seed: int = 
     episodes of spread) that the threshold removes. Returns a DiGraph whose arcs carry ``weight``
     (least-squares coefficient); ``graph.graph`` records ``reversed``, ``constant`` and ``dropped``.
     """
-    if isinstance(min_weight, bool) or not isinstance(min_weight, int | float) or not min_weight >= 0:
-        raise ConfigError(f"min_weight must be a number >= 0 (the paper's threshold is 0.3), got {min_weight!r}")
+    check_number("min_weight", min_weight, minimum=0, hint="the paper's threshold is 0.3")
 
     frame = wiring_frame(transitions)
     constant = [c for c in frame.columns if frame[c].nunique() < 2]

@@ -25,6 +25,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from bnrl.bayesrl.agents import AGENTS, make_agent
+from bnrl.checks import check_int, check_names, check_seed
 from bnrl.errors import ConfigError
 from bnrl.io import RunCheckpoint, atomic_write_frame, refuse_fewer
 from bnrl.mdp import policy_value
@@ -49,12 +50,6 @@ def make_tabular_env(name: str, size: int = 10, mapping_seed: int = 0):
     raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENVS)}")
 
 
-def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < minimum:
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | Path | None = None,
                 progress: bool = False, size: int = 10, checkpoint_every: int = 50,
                 agent_options: dict | None = None, return_agent: bool = False):
@@ -77,11 +72,10 @@ def run_bayesrl(env: str, agent: str, episodes: int, seed: int = 0, out: str | P
     return_agent : bool
         Return ``(log, agent)`` instead of the log alone (e.g. for the NUTS fits' diagnostics).
     """
-    episodes = _check_int("episodes", episodes, 1)
-    seed = _check_int("seed", seed, 0)
-    checkpoint_every = _check_int("checkpoint_every", checkpoint_every, 1)
-    if agent not in AGENTS:
-        raise ConfigError(f"unknown agent {agent!r}; choose one of {', '.join(AGENTS)}")
+    episodes = check_int("episodes", episodes, minimum=1)
+    seed = check_seed("seed", seed)
+    checkpoint_every = check_int("checkpoint_every", checkpoint_every, minimum=1)
+    check_names("agent", [agent], AGENTS)
     options = dict(agent_options or {})
     settings = {"env": env, "agent": agent, "seed": seed, "size": size if env == "deepsea" else None,
                 "agent_options": json.dumps(options, sort_keys=True), "episodes": episodes,
@@ -194,7 +188,7 @@ def posterior_snapshots(episodes, seed: int = 0):
     """
     import copy
 
-    marks = sorted({_check_int("episodes", e, 0) for e in episodes})
+    marks = sorted({check_int("episodes", e, minimum=0) for e in episodes})
     env_obj = make_tabular_env("riverswim")
     learner = make_agent("psrl", env_obj, seed=seed)
     env_obj.reset(seed=seed)

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bnrl.checks import check_int, check_names
 from bnrl.errors import ConfigError
 from bnrl.experiments.grid import grid, run_grid
 from bnrl.experiments.marl import episodes_to_threshold, final_window
@@ -210,9 +211,7 @@ def beliefs_cell(cell: dict) -> dict:
 def _check(variants, priors, seeds, episodes) -> None:
     from bnrl.envs.hidden import fault_prior  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
-    unknown = [v for v in variants if v not in VARIANTS]
-    if unknown or not variants:
-        raise ConfigError(f"unknown variant(s) {unknown or variants}; choose from {', '.join(VARIANTS)}")
+    check_names("variant(s)", variants, VARIANTS)
     if not priors:
         raise ConfigError("give at least one prior, e.g. bimodal")
     for p in priors:
@@ -221,8 +220,7 @@ def _check(variants, priors, seeds, episodes) -> None:
         fault_prior(p)
     if not seeds:
         raise ConfigError("give at least one seed")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+    check_int("episodes", episodes, minimum=1)
 
 
 QUICK = {"variants": ("beliefs", "none", "oracle"), "priors": ("bimodal",), "seeds": (0,), "episodes": 8,

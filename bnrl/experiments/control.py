@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bnrl.errors import ConfigError
+from bnrl.checks import check_choice, check_names
 from bnrl.experiments import grid, run_grid
 from bnrl.io import atomic_write_frame
 
@@ -41,8 +41,7 @@ def control_cell(cell: dict) -> dict:
         run_control,
     )
 
-    if cell["fault"] not in FAULTS:
-        raise ConfigError(f"unknown fault setting {cell['fault']!r}; choose one of {sorted(FAULTS)}")
+    check_choice("fault", cell["fault"], FAULTS, hint="a fault setting of bnrl.experiments.control.FAULTS")
     truth = FAULTS[cell["fault"]]
     policy = None if cell["policy"] == "landmark" else atma_policy(cell["policy"])
     frame = run_control(policy=policy, fault_prob=truth, n_agents=len(truth), controller=cell["controller"],
@@ -70,9 +69,7 @@ def benchmark_policies(names, out, atma_episodes: int = 5000, progress: bool = T
     spread for ``atma_episodes`` into ``out/atma_spread_<episodes>`` (resumed if a run is there)."""
     from bnrl.marl.atma import ATMAConfig, train  # deferred: loads gymnasium, pettingzoo, scipy and torch
 
-    unknown = [n for n in names if n not in POLICIES]
-    if unknown:
-        raise ConfigError(f"unknown policy name(s) {unknown}; choose from {', '.join(POLICIES)}")
+    check_names("policy name(s)", names, POLICIES)
     policies = []
     for name in names:
         if name == "atma":

@@ -20,7 +20,7 @@ from pathlib import Path
 import pandas as pd
 from tqdm.auto import tqdm
 
-from bnrl.checks import check_int
+from bnrl.checks import check_choice, check_int
 from bnrl.errors import ConfigError
 from bnrl.io import atomic_write_frame, atomic_write_text
 
@@ -78,8 +78,7 @@ def run_grid(fn: Callable[[dict], dict], cells: list[Mapping], out: str | os.Pat
         the longest cells start first and no worker is left alone with a long one at the end of the sweep;
         the results keep grid order whatever it is.
     """
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
+    check_choice("backend", backend, BACKENDS)
     check_int("jobs", jobs, minimum=1)
     cells = [dict(c) for c in cells]
     keys = [cell_key(c) for c in cells]

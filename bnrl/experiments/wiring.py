@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bnrl.errors import ConfigError
+from bnrl.checks import check_choice, check_names
 from bnrl.experiments import grid, run_grid
 from bnrl.io import atomic_write_frame
 
@@ -77,11 +77,8 @@ def run_wiring_benchmark(out, controllers=None, seeds=(0, 1, 2, 3, 4), episodes:
     )
 
     controllers = list(controllers or COUPLED_CONTROLLERS)
-    bad = [c for c in controllers if c not in COUPLED_CONTROLLERS]
-    if bad:
-        raise ConfigError(f"unknown controller(s) {bad}; choose from {', '.join(COUPLED_CONTROLLERS)}")
-    if decision not in DECISIONS:
-        raise ConfigError(f"unknown decision {decision!r}; choose from {', '.join(DECISIONS)}")
+    check_names("controller(s)", controllers, COUPLED_CONTROLLERS)
+    check_choice("decision", decision, DECISIONS)
     fixed = {"wiring": wiring, "fault_prob": float(fault_prob), "episodes": int(episodes),
              "relearn_every": int(relearn_every), "n_iterations": int(n_iterations), "max_cycles": int(max_cycles),
              "tail": int(tail), **({} if decision == "map" else {"decision": decision}),

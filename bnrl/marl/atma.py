@@ -88,6 +88,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
+from bnrl.checks import check_choice, check_number
 from bnrl.envs.batched import obs_dim as flat_dim
 from bnrl.envs.mpe import check_n_agents, make_env
 from bnrl.errors import CheckpointError, ConfigError, LayoutMismatchError
@@ -207,12 +208,9 @@ def _check_config(cfg: ATMAConfig) -> None:
     check_trainer_config(cfg, ("embed", "entity_layers", "entity_heads"))
     if cfg.embed % cfg.entity_heads:
         raise ConfigError(f"embed={cfg.embed} must be a multiple of entity_heads={cfg.entity_heads}")
-    if cfg.kappa is not None and not cfg.kappa > 0:
-        raise ConfigError(f"kappa must be > 0 (or None for sqrt(embed)), got {cfg.kappa!r}")
-    if cfg.attention not in ATTENTIONS:
-        raise ConfigError(f"attention must be one of {', '.join(ATTENTIONS)}, got {cfg.attention!r}")
-    if cfg.entity_critic not in ATTENTIONS:
-        raise ConfigError(f"entity_critic must be one of {', '.join(ATTENTIONS)}, got {cfg.entity_critic!r}")
+    check_number("kappa", cfg.kappa, above=0, optional=True, hint="None: sqrt(embed)")
+    check_choice("attention", cfg.attention, ATTENTIONS)
+    check_choice("entity_critic", cfg.entity_critic, ATTENTIONS)
     if cfg.attention == "entity" and not cfg.share_policy:
         raise ConfigError("attention='entity' runs one shared network at any team size: it needs "
                           "share_policy=True (or use attention='agent' for one network per agent)")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from bnrl.checks import check_choice, check_int, check_number
 from bnrl.envs.beliefs import (
     check_beliefs,
 )
@@ -26,28 +27,20 @@ def seed_everything(seed: int, threads: int = 1) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def check_positive_ints(cfg: Any, names: tuple[str, ...]) -> None:
-    """Each ``cfg.<name>`` must be an integer >= 1 (a bool or a float is refused): else :class:`ConfigError`."""
-    for name in names:
-        value = getattr(cfg, name)
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-
-
 def check_trainer_config(cfg: Any, int_fields: tuple[str, ...]) -> None:
     """The checks MADDPG's and ATMA's configs share: task, team, ``target_action``, the integer fields,
     ``tau``/``gamma``/``lr``/``grad_clip``, ``learning_starts`` and ``checkpoint_every``."""
     check_env_name(cfg.env)
     check_n_agents(cfg.n_agents)
-    if cfg.target_action not in ("sample", "greedy"):
-        raise ConfigError(f"target_action must be 'sample' or 'greedy', got {cfg.target_action!r}")
-    check_positive_ints(cfg, ("episodes", "max_cycles", "batch_size", "hidden", "buffer_size", "update_every",
-                              "threads", "num_envs", "learning_starts", *int_fields))
-    if not 0.0 < cfg.tau <= 1.0 or not 0.0 <= cfg.gamma <= 1.0 or cfg.lr <= 0 or cfg.grad_clip <= 0:
-        raise ConfigError("need 0 < tau <= 1, 0 <= gamma <= 1, lr > 0 and grad_clip > 0")
-    c = cfg.checkpoint_every
-    if isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 0:
-        raise ConfigError(f"checkpoint_every must be an integer >= 0, got {c!r}")
+    check_choice("target_action", cfg.target_action, ("sample", "greedy"))
+    for name in ("episodes", "max_cycles", "batch_size", "hidden", "buffer_size", "update_every", "threads",
+                 "num_envs", "learning_starts", *int_fields):
+        check_int(name, getattr(cfg, name), minimum=1)
+    check_number("tau", cfg.tau, above=0, maximum=1)
+    check_number("gamma", cfg.gamma, minimum=0, maximum=1)
+    check_number("lr", cfg.lr, above=0)
+    check_number("grad_clip", cfg.grad_clip, above=0)
+    check_int("checkpoint_every", cfg.checkpoint_every, minimum=0, hint="0: only at the end")
     if getattr(cfg, "hidden_prior", None) is not None or getattr(cfg, "beliefs", "none") != "none":
         if cfg.hidden_prior is not None:
             fault_prior(cfg.hidden_prior)

@@ -1,0 +1,157 @@
+"""No argument guard is written by hand outside `bnrl/checks.py`.
+
+The scan reads every module of `bnrl` and finds the hand-written guards that `bnrl.checks` replaces: an `if`
+that raises on `value not in CHOICES` (`check_choice`), on `not isinstance(value, int | float | Integral | Real)`
+(`check_int`, `check_number`, `check_seed`), or a list of `[v for v in values if v not in CHOICES]` followed by an
+`if` that raises (`check_names`). `ALLOWED` lists the files that still hold some, each with its count and why;
+the test fails on a guard beyond a file's count (a new one: use `bnrl.checks`) and on a count that is too high
+(one was routed: lower it), so the list can only shrink.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from bnrl.checks import check_names, check_seed, check_type
+from bnrl.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+NUMBER_TYPES = {"int", "float", "Integral", "Real", "Number"}
+
+OTHER_CHANGE = "another change is reworking it now; route its guards when that lands"
+ALLOWED: dict[str, tuple[int, str]] = {
+    "bnrl/bayesrl/agents.py": (1, "the agents' code paths: " + OTHER_CHANGE),
+    "bnrl/bayesrl/qlearning.py": (1, "not yet routed"),
+    "bnrl/bayesrl/ucrl2.py": (1, "not yet routed"),
+    "bnrl/cli.py": (3, "bnrl train / bayesrl beside bnrl learn and serve: " + OTHER_CHANGE),
+    "bnrl/data/discrete.py": (1, "the tables: " + OTHER_CHANGE),
+    "bnrl/data/loading.py": (2, "the tables: " + OTHER_CHANGE),
+    "bnrl/data/repository.py": (2, "the tables: " + OTHER_CHANGE),
+    "bnrl/data/synthetic.py": (5, "the tables: " + OTHER_CHANGE),
+    "bnrl/envs/batched.py": (1, "not yet routed"),
+    "bnrl/envs/beliefs.py": (2, "not yet routed"),
+    "bnrl/envs/deepsea.py": (1, "not yet routed"),
+    "bnrl/envs/hidden.py": (3, "not yet routed"),
+    "bnrl/envs/mpe.py": (2, "not yet routed"),
+    "bnrl/envs/riverswim.py": (1, "not yet routed"),
+    "bnrl/envs/wirings.py": (6, "not yet routed"),
+    "bnrl/experiments/bayesrl_linear.py": (1, "the linear task's grid: " + OTHER_CHANGE),
+    "bnrl/experiments/calibration.py": (1, "not yet routed"),
+    "bnrl/experiments/structure.py": (2, "bnrl bench structure: " + OTHER_CHANGE),
+    "bnrl/graphs.py": (1, "not yet routed"),
+    "bnrl/inference/gaussian.py": (1, "not yet routed"),
+    "bnrl/mdp.py": (1, "check_horizon: not yet routed"),
+    "bnrl/models/cpt.py": (2, "not yet routed"),
+    "bnrl/models/dynamics.py": (2, "not yet routed"),
+    "bnrl/models/linear_dynamics.py": (3, "the linear task's posterior: " + OTHER_CHANGE),
+    "bnrl/models/nig.py": (2, "not yet routed"),
+    "bnrl/models/river_prior.py": (4, "the river prior's sampler: " + OTHER_CHANGE),
+    "bnrl/models/value.py": (2, "not yet routed"),
+    "bnrl/scores.py": (1, "the scores: " + OTHER_CHANGE),
+    "bnrl/structure/additive.py": (3, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/baselines.py": (1, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/bootstrap.py": (1, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/direction.py": (1, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/discrete.py": (3, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/exact.py": (3, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/learn.py": (1, "the learn entry: " + OTHER_CHANGE),
+    "bnrl/structure/ordering.py": (4, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/rlss_cp.py": (3, "the structure search: " + OTHER_CHANGE),
+    "bnrl/structure/rlss_orders.py": (1, "the structure search: " + OTHER_CHANGE),
+    "bnrl/whatif.py": (3, "the continuous learn default: " + OTHER_CHANGE),
+}
+
+
+def _constant(node) -> bool:
+    return (isinstance(node, ast.Name) and node.id.isupper()) or (isinstance(node, ast.Attribute) and node.attr.isupper())
+
+
+def _not_in_constant(expr) -> bool:
+    return any(isinstance(c, ast.Compare) and any(isinstance(op, ast.NotIn) for op in c.ops)
+               and any(_constant(x) for x in c.comparators) for c in ast.walk(expr))
+
+
+def _number_isinstance(expr) -> bool:
+    for c in ast.walk(expr):
+        if isinstance(c, ast.Call) and getattr(c.func, "id", None) == "isinstance" and len(c.args) == 2:
+            if {getattr(x, "id", getattr(x, "attr", None)) for x in ast.walk(c.args[1])} & NUMBER_TYPES:
+                return True
+    return False
+
+
+def _raises(stmts) -> bool:
+    return any(isinstance(s, ast.Raise) for s in stmts)
+
+
+def hand_written_guards(source: str) -> list[tuple[int, str]]:
+    """The (line, kind) of every hand-written guard in ``source`` (the module docstring says which)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        for field in ("body", "orelse", "finalbody"):
+            stmts = getattr(node, field, None)
+            if not isinstance(stmts, list):
+                continue
+            for i, s in enumerate(stmts):
+                if isinstance(s, ast.If) and _raises(s.body):
+                    if _not_in_constant(s.test):
+                        found.append((s.lineno, "`not in CHOICES`: use check_choice"))
+                    elif _number_isinstance(s.test):
+                        found.append((s.lineno, "an isinstance number guard: use check_int / check_number / check_seed"))
+                nxt = stmts[i + 1] if i + 1 < len(stmts) else None
+                if (isinstance(s, ast.Assign) and isinstance(s.value, ast.ListComp | ast.SetComp)
+                        and any(_not_in_constant(g) for comp in s.value.generators for g in comp.ifs)
+                        and isinstance(nxt, ast.If) and _raises(nxt.body)):
+                    found.append((s.lineno, "a list of unknown names: use check_names"))
+    return found
+
+
+def _scan() -> dict[str, list[tuple[int, str]]]:
+    out = {}
+    for path in sorted((ROOT / "bnrl").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel != "bnrl/checks.py" and (guards := hand_written_guards(path.read_text())):
+            out[rel] = guards
+    return out
+
+
+def test_no_new_hand_written_guard_outside_checks():
+    found = _scan()
+    over = {f: g for f, g in found.items() if len(g) > ALLOWED.get(f, (0, ""))[0]}
+    assert not over, "hand-written argument guards (use bnrl.checks):\n" + "\n".join(
+        f"{f}:{line}: {kind}" for f, g in over.items() for line, kind in g)
+    stale = {f: (n, len(found.get(f, []))) for f, (n, _) in ALLOWED.items() if len(found.get(f, [])) < n}
+    assert not stale, f"guards were routed through bnrl.checks: lower ALLOWED to the counts now found {stale}"
+
+
+def test_the_scan_finds_each_kind_of_guard():
+    source = '''
+def f(mode, n, names):
+    if mode not in MODES:
+        raise ValueError(mode)
+    if isinstance(n, bool) or not isinstance(n, int):
+        raise ValueError(n)
+    bad = [x for x in names if x not in NAMES]
+    if bad:
+        raise ValueError(bad)
+    if mode not in ("a", "b"):  # a literal tuple of two: left to the reader
+        pass
+'''
+    assert [line for line, _ in hand_written_guards(source)] == [3, 5, 7]
+
+
+def test_the_new_guards_name_the_argument_and_the_fix():
+    assert check_names("variant(s)", ["a"], ("a", "b")) == ["a"]
+    with pytest.raises(ConfigError, match=r"unknown variant\(s\) \['c'\]; choose from a, b"):
+        check_names("variant(s)", ["a", "c"], ("a", "b"))
+    with pytest.raises(ConfigError, match=r"unknown variant\(s\) \[\]"):
+        check_names("variant(s)", [], ("a", "b"))
+    assert check_seed("seed", 3) == 3
+    for bad in (-1, 1.5, True, "0"):
+        with pytest.raises(ConfigError, match="seed=.* must be an integer >= 0"):
+            check_seed("seed", bad)
+    assert check_type("config", None, dict, optional=True) is None
+    with pytest.raises(ConfigError, match="config must be a dict or list, got str; pass a mapping"):
+        check_type("config", "x", (dict, list), hint="pass a mapping")
