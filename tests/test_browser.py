@@ -36,17 +36,19 @@ def find_chromium() -> str | None:
     return shutil.which("chromium")
 
 
-MISSING = ("Debian's chromium is missing, so the real-browser test of notebook 04's what-if panel did NOT run "
+MISSING = ("Debian's chromium is missing, so the real-browser test {test} did NOT run "
            "(apt-get install chromium, or set BNRL_CHROMIUM; CI requires it via BNRL_REQUIRE_BROWSER=1)")
 
 
 @pytest.fixture
-def chromium() -> str:
+def chromium(request) -> str:
+    """Debian's chromium, or a loud skip naming the test that needs it (a failure under BNRL_REQUIRE_BROWSER=1)."""
     path = find_chromium()
     if path is None:
+        message = MISSING.format(test=request.node.name)
         if os.environ.get("BNRL_REQUIRE_BROWSER") == "1":
-            pytest.fail(MISSING)
-        pytest.skip(MISSING)
+            pytest.fail(message)
+        pytest.skip(message)
     return path
 
 
@@ -184,3 +186,4 @@ def test_a_missing_browser_is_skipped_loudly_or_fails_when_required(tmp_path, re
     else:
         assert proc.returncode == 0 and "1 skipped" in proc.stdout, proc.stdout
     assert "chromium is missing" in proc.stdout
+    assert "test_what_if_panel_reacts_in_jupyterlab did NOT run" in proc.stdout
