@@ -174,14 +174,19 @@ class _EStep:
             return counts, loglik
         theta = [torch.tensor(np.asarray(t, dtype=float).reshape(s), dtype=torch.float64, requires_grad=True)
                  for t, s in zip(cpts, self.factor_shapes, strict=True)]
-        for rows, ind in self.chunks:
-            like = self.expressions[ind[0].shape[0]](*theta, *ind, backend="torch")
-            if not bool((like > 0).all()):
-                raise ModelError("a row's observed cells have probability zero under the CPTs (underflow on a "
-                                 "very large network); fit with method='available'")
-            part = (self.weights[rows] * torch.log(like)).sum()
-            part.backward()
-            loglik += float(part.detach())
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # small contractions: on a loaded machine torch's thread pool spins (10x slower)
+        try:
+            for rows, ind in self.chunks:
+                like = self.expressions[ind[0].shape[0]](*theta, *ind, backend="torch")
+                if not bool((like > 0).all()):
+                    raise ModelError("a row's observed cells have probability zero under the CPTs (underflow on a "
+                                     "very large network); fit with method='available'")
+                part = (self.weights[rows] * torch.log(like)).sum()
+                part.backward()
+                loglik += float(part.detach())
+        finally:
+            torch.set_num_threads(threads)
         for v, t in enumerate(theta):  # theta d/dtheta of sum_r w_r log P_r: the incomplete rows' expected counts
             counts[v] += (t.detach() * t.grad).numpy().reshape(counts[v].shape)
         return counts, loglik
