@@ -390,7 +390,7 @@ def test_checkpoint_from_another_env(tmp_path):
 
 
 def test_bad_config(tmp_path):
-    for kw, match in ((dict(env="nope"), "spread, line, formation"), (dict(n_agents=1), ">= 2"),
+    for kw, match in ((dict(env="nope"), "'spread', 'line', 'formation'"), (dict(n_agents=1), ">= 2"),
                       (dict(embed=0), "embed"), (dict(kappa=0.0), "kappa"),
                       (dict(target_action="x"), "target_action"), (dict(tau=0.0), "tau"),
                       (dict(attention="token"), "attention='token' is not supported; use one of 'agent', 'entity'"),

@@ -225,7 +225,7 @@ def test_bad_input():
         env.set_state(torch.zeros(4, 3, 2), torch.zeros(3, 3, 2), torch.zeros(4, 3, 2))
     with pytest.raises(ConfigError, match="finite"):
         env.set_state(torch.full((4, 3, 2), float("nan")), torch.zeros(4, 3, 2), torch.zeros(4, 3, 2))
-    for args, match in ((("tag", 3, 4), "spread, line, formation"), (("spread", 1, 4), ">= 2"),
+    for args, match in ((("tag", 3, 4), "'spread', 'line', 'formation'"), (("spread", 1, 4), ">= 2"),
                         (("line", MAX_AGENTS + 1, 4), f"at most {MAX_AGENTS}"), (("line", 3, 0), "num_envs"),
                         (("line", 3, 2.5), "num_envs")):
         with pytest.raises(ConfigError, match=match):

@@ -150,7 +150,7 @@ def test_every_summary_is_a_function_of_the_posterior_that_tells_the_decision(su
 
 
 def test_a_summary_must_be_known_and_a_checkpoint_must_read_this_one():
-    with pytest.raises(ConfigError, match="unknown belief summary 'median'"):
+    with pytest.raises(ConfigError, match="summary='median' is not supported.*a belief summary"):
         summarise(1.0, 1.0, PRIORS["bimodal"], "median")
     check_trained_summary({"beliefs": "none"}, "run")  # nothing to read
     check_trained_summary({"beliefs": "posterior", "belief_summary": SUMMARY}, "run")
@@ -167,7 +167,7 @@ def test_calibration_covers_the_truth_and_sharpens_within_the_episode():
 
 
 def test_belief_modes_are_checked():
-    with pytest.raises(ConfigError, match="unknown beliefs"):
+    with pytest.raises(ConfigError, match="beliefs=.* is not supported"):
         check_beliefs("mean")
     with pytest.raises(ConfigError, match="hidden_prior"):
         check_beliefs("posterior", None)

@@ -254,7 +254,7 @@ def test_train_and_evaluate_maddpg_with_render(tmp_path: Path):
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["--env", "nope"], "unknown environment 'nope'"),
+        (["--env", "nope"], "env='nope' is not supported"),
         (["--agents", "1"], ">= 2"),
         (["--algo", "ppo"], "unknown algorithm 'ppo'"),
     ],

@@ -140,7 +140,7 @@ def test_landmark_policy_moves_towards_its_landmark():
 
 @pytest.mark.parametrize("bad, match", [
     ({"controller": "magic"}, "controller"), ({"episodes": 0}, "episodes"), ({"level": 1.5}, "level"),
-    ({"env": "nope"}, "unknown environment"), ({"n_agents": 1}, "n_agents"), ({"seed": "0"}, "seed"),
+    ({"env": "nope"}, "env='nope' is not supported"), ({"n_agents": 1}, "n_agents"), ({"seed": "0"}, "seed"),
     ({"fault_prob": 2.0}, "fault_prob"), ({"env": "line"}, "landmark_policy"),
 ])
 def test_the_loop_rejects_bad_configs(bad, match):

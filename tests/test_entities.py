@@ -90,7 +90,7 @@ def test_bad_shapes_are_clear_errors():
         entity_tokens(obs[:1], "spread")
     with pytest.raises(ConfigError, match="tensor"):
         entity_tokens(obs.numpy(), "spread")
-    with pytest.raises(ConfigError, match="spread, line, formation"):
+    with pytest.raises(ConfigError, match="'spread', 'line', 'formation'"):
         entity_tokens(obs, "tag")
     with pytest.raises(ConfigError, match="shape"):
         flat_observation(torch.zeros(3, 5, 9), "spread")

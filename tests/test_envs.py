@@ -53,7 +53,7 @@ def test_make_env_seed_makes_first_episode_reproducible():
 
 
 def test_bad_environment_name_and_team_size():
-    with pytest.raises(ConfigError, match="spread, line, formation"):
+    with pytest.raises(ConfigError, match="'spread', 'line', 'formation'"):
         make_env("tag")
     with pytest.raises(ConfigError, match=">= 2"):
         make_env("spread", 1)

@@ -168,7 +168,7 @@ def test_checkpoint_from_another_env_or_team_size(tmp_path):
 
 
 def test_bad_config():
-    with pytest.raises(ConfigError, match="spread, line, formation"):
+    with pytest.raises(ConfigError, match="'spread', 'line', 'formation'"):
         train(MADDPGConfig(env="nope", progress=False))
     with pytest.raises(ConfigError, match=">= 2"):
         train(MADDPGConfig(n_agents=1, progress=False))

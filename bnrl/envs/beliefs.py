@@ -33,6 +33,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from bnrl.checks import check_choice
 from bnrl.envs.batched import N_ACTIONS, obs_dim
 from bnrl.envs.hidden import BatchedHiddenFaults, check_warmup, fault_prior, make_hidden_env, warmup_prior
 from bnrl.envs.mpe import stack_obs
@@ -56,8 +57,7 @@ SUMMARY = "decision"
 
 def check_beliefs(mode: str, hidden_prior=None) -> str:
     """``mode`` if it is one of :data:`BELIEF_MODES` and has a hidden factor to be about; else ConfigError."""
-    if mode not in BELIEF_MODES:
-        raise ConfigError(f"unknown beliefs {mode!r}: choose one of {', '.join(BELIEF_MODES)}")
+    check_choice("beliefs", mode, BELIEF_MODES)
     if mode != "none" and hidden_prior is None:
         raise ConfigError(f"beliefs={mode!r} needs a hidden factor to be about: set hidden_prior (e.g. 'bimodal')")
     return mode
@@ -75,9 +75,7 @@ def beta_posterior(a: float, b: float, faults, clean) -> tuple[np.ndarray, np.nd
 
 def check_summary(summary: str) -> str:
     """``summary`` if it is one of :data:`SUMMARIES`; else ConfigError."""
-    if summary not in SUMMARIES:
-        raise ConfigError(f"unknown belief summary {summary!r}: choose one of {', '.join(SUMMARIES)}")
-    return summary
+    return check_choice("summary", summary, SUMMARIES, hint="a belief summary")
 
 
 def check_trained_summary(meta: dict, where) -> None:

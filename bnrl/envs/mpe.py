@@ -35,8 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from bnrl.checks import check_int
-from bnrl.errors import ConfigError
+from bnrl.checks import check_choice, check_int
 
 ENV_NAMES: dict[str, str] = {
     "spread": "simple_spread_v3",
@@ -51,9 +50,7 @@ OBS_MODES: tuple[str, ...] = ("local", "global")
 
 def check_env_name(name: str) -> str:
     """Return ``name`` if bnrl knows it, else raise :class:`ConfigError` listing the names."""
-    if name not in ENV_NAMES:
-        raise ConfigError(f"unknown environment {name!r}: choose one of {', '.join(ENV_NAMES)}")
-    return name
+    return check_choice("env", name, ENV_NAMES, hint="a task bnrl knows")
 
 
 def check_n_agents(n_agents: Any) -> int:
@@ -63,9 +60,7 @@ def check_n_agents(n_agents: Any) -> int:
 
 def check_obs_mode(mode: str) -> str:
     """Return ``mode`` if it is one of :data:`OBS_MODES`, else raise :class:`ConfigError`."""
-    if mode not in OBS_MODES:
-        raise ConfigError(f"unknown observation setting {mode!r}: choose one of {', '.join(OBS_MODES)}")
-    return mode
+    return check_choice("actor_obs", mode, OBS_MODES, hint="an observation setting")
 
 
 def make_env(name: str, n_agents: int = 3, max_cycles: int = 25, seed: int | None = None,
