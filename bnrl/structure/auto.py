@@ -17,19 +17,26 @@ The rule, in order (each branch says why in ``params["choice"]``, the one line `
    setting of the paper's benchmark) where its own residual variances lie within a factor
    :data:`EQUAL_VARIANCE_RATIO` of one another; otherwise the non-Gaussian score's optimum itself. This keeps the d = 12 benchmark at the
    score optima the RL search reached there.
-3. **Otherwise** (a linearity check failed, the exact DP ran past its time limit, or ``d > EXACT_D``): the
+3. **d > EXACT_D, the checks say linear-Gaussian.** The order-based search (:func:`bnrl.structure.ordering.
+   order_search`, Teyssier & Koller 2005) under the Gaussian BIC (eq. 11, unequal variances): one climb from the
+   column order, then the checks of branch 2 on its DAG. If every node passes both (RESET linear, residuals
+   Gaussian), :data:`ORDER_RESTARTS` iterated-local-search restarts continue from that DAG, and the
+   equal-variance BIC (:func:`~bnrl.structure.ordering.order_search_equal`, from the BIC DAG) is taken where its
+   own residual variances lie within :data:`EQUAL_VARIANCE_RATIO` of one another, as in branch 2. Eq. 11 is
+   score-equivalent and scale-free: a standardised table gives the same DAG, so unlike a continuous
+   optimisation such as DAGMA it does not lean on the variance order of raw columns (varsortability,
+   Reisach et al. 2021); with unequal variances only the Markov equivalence class is identified, and the DAG
+   is one member of it.
+4. **Otherwise** (a check failed, the exact DP ran past its time limit): the
    rank-based learner :func:`~bnrl.structure.robust.robust_learn` (nonparanormal ranks, a LiNGAM order,
    regressions with an effect floor, the bootstrap's stable arcs), whose cost grows like ``d^3`` and fits
    ``d = 50, m = 10,000`` within the default time budget. Its sparsity comes from the stability step and the
    effect floor, not from a penalty on a likelihood the data do not follow, which is why the held-out
-   penalty (:mod:`bnrl.structure.sparsity`, a choice among BIC multipliers) is not the lever here.
+   penalty (:mod:`bnrl.structure.sparsity`, a choice among BIC multipliers) is not the lever here. Its LiNGAM
+   order needs non-Gaussian residuals, which is why linear-Gaussian tables go to branch 3 instead.
 
 The RL searches (``rlss``, ``rlss_p``, ``rlss_cp``) stay available by name; on the d = 12 benchmark they reach
 the same optima as branch 2 at many times its time (``bnrl bench structure``; docs/benchmarks.md).
-
-Known limit: for ``d > EXACT_D`` a table that does follow a linear-Gaussian model still goes to the rank
-learner, whose LiNGAM order has nothing to orient Gaussian residuals by; such tables are better served by
-``--method dagma`` or ``--method ges``.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 from scipy import stats
+from tqdm.auto import tqdm
 
 from bnrl.data import validate_frame
 from bnrl.graphs import to_adjacency
@@ -48,9 +56,11 @@ from bnrl.nongaussian_scores import NonGaussianScore
 from bnrl.scores import BICScore
 from bnrl.structure.baselines import LearnResult
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
+from bnrl.structure.ordering import order_search, order_search_equal
 from bnrl.structure.robust import robust_learn
 
-__all__ = ["AUTO_TIME_BUDGET_S", "EQUAL_VARIANCE_RATIO", "EXACT_D", "auto_learn", "residual_checks"]
+__all__ = ["AUTO_TIME_BUDGET_S", "EQUAL_VARIANCE_RATIO", "EXACT_D", "ORDER_RESTARTS", "auto_learn",
+           "residual_checks"]
 
 #: Largest table the linear branch takes (the non-Gaussian score's exact DP: seconds at d = 12).
 EXACT_D = 12
@@ -61,6 +71,10 @@ EQUAL_VARIANCE_RATIO = 2.0
 #: The rank learner's time budget for its resamples in the default learn (it stops with the resamples done).
 AUTO_TIME_BUDGET_S = 40.0
 RESET_ALPHA = 0.01
+#: Iterated-local-search restarts of branch 3's order search once the checks pass (``order_search``'s default).
+ORDER_RESTARTS = 20
+#: Restarts of branch 3's equal-variance order search (each round of its majorise-minimise runs them).
+EQUAL_RESTARTS = 5
 
 
 def residual_checks(data, graph: nx.DiGraph, score: NonGaussianScore | None = None) -> pd.DataFrame:
@@ -112,7 +126,9 @@ def auto_learn(data, seed: int = 0, regimes=None, progress: bool = False,
     if regimes is not None:
         reason = "a regime column: rank learner with the regimes as context (JCI)"
     elif d > EXACT_D:
-        reason = f"d = {d} > {EXACT_D}: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)"
+        found, reason = _large_gaussian_branch(frame, seed, progress, start)
+        if found is not None:
+            return found
     else:
         score = NonGaussianScore(frame)
         try:
@@ -157,3 +173,35 @@ def _linear_branch(frame, found, checks, score, start) -> LearnResult:
     return LearnResult(graph=graph, adjacency=to_adjacency(graph, list(frame.columns)), seconds=seconds,
                        method="auto", params={"choice": choice, "branch": "linear", "score": name, "checks": checks},
                        is_cpdag=False, weights=None)
+
+
+def _large_gaussian_branch(frame, seed, progress, start):
+    """Branch 3: ``(result, None)`` where the checks say linear-Gaussian, else ``(None, the reason for branch 4)``."""
+    d, nodes = frame.shape[1], list(frame.columns)
+    bic = BICScore(frame)
+    with tqdm(total=3, desc="auto learn (Gaussian BIC order search)", unit="stage", disable=not progress,
+              leave=False) as bar:
+        graph = order_search(nodes, bic, restarts=0, seed=seed)
+        checks = residual_checks(frame, graph)
+        bar.update()
+        bad_lin, bad_gauss = int((~checks["linear"]).sum()), int((~checks["gaussian"]).sum())
+        if bad_lin or bad_gauss:
+            return None, (f"d = {d} > {EXACT_D}, residuals of the Gaussian BIC order search fail the linearity check "
+                          f"(RESET p < {RESET_ALPHA}/d) at {bad_lin} and the Gaussianity check at {bad_gauss} of {d} "
+                          "nodes: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)")
+        graph = order_search(graph, bic, restarts=ORDER_RESTARTS, seed=seed)
+        bar.update()
+        equal_graph = order_search_equal(graph, BICScore(frame, variance="equal"), restarts=EQUAL_RESTARTS, seed=seed)
+        var = residual_checks(frame, equal_graph)["residual_var"].to_numpy()
+        bar.update()
+    if var.max() <= EQUAL_VARIANCE_RATIO * var.min():
+        graph, name = equal_graph, "bic_equal"
+        what = "with equal variances: order search under the equal-variance BIC (bic_equal)"
+    else:
+        name = "bic"
+        what = "with unequal variances: order search under the Gaussian BIC (bic, eq. 11; a member of its class)"
+    choice = f"d = {d} > {EXACT_D}, residuals linear and Gaussian {what}"
+    seconds = time.perf_counter() - start
+    return LearnResult(graph=graph, adjacency=to_adjacency(graph, nodes), seconds=seconds, method="auto",
+                       params={"choice": choice, "branch": "gaussian", "score": name, "checks": checks},
+                       is_cpdag=False, weights=None), None
