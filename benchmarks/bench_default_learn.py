@@ -1,7 +1,8 @@
 """The default continuous learner's time and SHD beside DAGMA's, in the same run, on the sizes it must fit.
 
 Tables: the realistic generator (``bnrl.data.realistic``, every knob at its default) at d = 20 and 50 with
-n = 10,000, and a linear-Gaussian SEM at d = 46, n = 5,000 (ER with 1.5 edges per node; the size of the
+n = 10,000, the same generator with every knob off at d = 50 (linear-Gaussian, unit-variance columns: no
+variance order to lean on), and a linear-Gaussian SEM at d = 46, n = 5,000 (ER with 1.5 edges per node; the size of the
 46-column table the default once took 518 s on). For each: ``learn("auto")`` (what ``bnrl learn`` runs, its
 choice line recorded) and ``learn("dagma")`` with its defaults, wall seconds, the ratio, SHD and the empty
 graph's SHD. Writes ``default_learn.csv``.
@@ -30,6 +31,7 @@ def tables(quick: bool, seed: int):
         return
     for d in (20, 50):
         yield f"realistic d={d} n=10000", make_realistic(d=d, n=10000, seed=seed)
+    yield "realistic none d=50 n=10000", make_realistic(d=50, n=10000, seed=seed, preset="none")
     yield "linear-gaussian d=46 n=5000", make_benchmark(d=46, n=5000, edge_prob=3.0 / 45, noise="gaussian",
                                                         seed=seed)
 
