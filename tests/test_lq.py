@@ -329,10 +329,28 @@ def test_oversampled_draws_and_bad_settings():
         run_lq(episodes=2, draw_inflation=0.0)
     with pytest.raises(ConfigError, match="resample"):
         run_lq(episodes=2, resample="sometimes")
-    # the later fields at their defaults stay out of a checkpoint's config, so older checkpoints resume
-    meta = lq._meta(LQConfig(), DCMotorEnv())
-    assert "resample" not in meta["config"] and "draw_inflation" not in meta["config"]
-    assert "resample" in lq._meta(LQConfig(resample="det_doubling"), DCMotorEnv())["config"]
+
+
+def test_a_checkpoint_of_the_format_before_resumes(tmp_path):
+    """A file of the earlier layout (``meta`` beside the state, the fields added since left out) resumes to the
+    uninterrupted run; the same file with another seed is refused by name."""
+    import json
+    from dataclasses import asdict
+
+    opts = dict(agent="psrl", seed=1, gain_draws=10, checkpoint_every=5)
+    whole = run_lq(episodes=12, **opts)
+    path = tmp_path / "checkpoint.pt"
+    run_lq(episodes=5, checkpoint=str(path), **opts)
+    state = torch.load(path, weights_only=True)["state"]
+    fixed = {k: v for k, v in asdict(LQConfig(**opts)).items()
+             if k not in ("episodes", "checkpoint", "checkpoint_every", "progress", "resample", "draw_inflation")}
+    meta = {"format": "bnrl-lq-checkpoint-1", "env": "linear", "agent": "psrl", "seed": 1,
+            "config": json.dumps(fixed, sort_keys=True), "env_params": json.dumps(DCMotorEnv().params(), sort_keys=True)}
+    torch.save({"meta": meta, **state}, path)
+    pd.testing.assert_frame_equal(run_lq(episodes=12, checkpoint=str(path), **opts), whole)
+    torch.save({"meta": {**meta, "config": json.dumps({**fixed, "seed": 2}, sort_keys=True)}, **state}, path)
+    with pytest.raises(ConfigError, match="seed=2 there, seed=1 here"):
+        run_lq(episodes=12, checkpoint=str(path), **opts)
 
 
 def test_linear_grid_writes_slopes_resumes_and_refuses_bad_input(tmp_path):

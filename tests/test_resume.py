@@ -2,7 +2,7 @@
 
 Each case is a long command's library call on a tiny config (`bnrl train` with MADDPG and ATMA, `bnrl learn
 --checkpoint` over graphs and over orders, `bnrl control` with and without structure updates, `bnrl bayesrl`
-with three agents). The run is killed right after its second checkpoint (a KeyboardInterrupt raised from
+with four agents and the linear task). The run is killed right after its second checkpoint (a KeyboardInterrupt raised from
 `RunCheckpoint.save`), run again with the same settings, and must give what the uninterrupted run gave. A
 setting that fixes the run's path, changed, is refused with an error naming it and the fix; a checkpoint of
 another kind of run is refused too.
@@ -84,6 +84,14 @@ def _bayesrl(agent, env, episodes=15, checkpoint_every=5, **options):
     return run
 
 
+def _linear(path, **change):
+    from bnrl.bayesrl.lq import run_lq
+
+    settings = dict(agent="psrl", episodes=9, seed=2, gain_draws=10, checkpoint=str(path / "checkpoint.pt"),
+                    checkpoint_every=3)
+    return (run_lq(**{**settings, **change}),)
+
+
 # (run, a setting that fixes the run's path and another value of it)
 CASES = {
     "train maddpg": (_maddpg, ("lr", 0.5)),
@@ -93,6 +101,7 @@ CASES = {
     "control": (_control, ("seed", 5)),
     "control coupled": (_coupled, ("seed", 4)),
     "bayesrl psrl": (_bayesrl("psrl", "riverswim"), ("seed", 1)),
+    "bayesrl linear": (_linear, ("warmup_sd", 0.25)),
     "bayesrl qlearning": (_bayesrl("qlearning", "riverswim"), ("agent_options", {"epsilon": 0.3})),
     "bayesrl rlsvi": (_bayesrl("rlsvi", "deepsea"), ("size", 5)),
     # the river prior's NUTS chain is continued across the resume (its fits at 20, 40 and 80 transitions)

@@ -54,7 +54,7 @@ from tqdm.auto import tqdm
 from bnrl.checks import check_bool, check_choice, check_int, check_number
 from bnrl.envs.linear_control import DCMotorEnv, motor_gain, motor_prior
 from bnrl.errors import CheckpointError, ConfigError, DataError
-from bnrl.io import atomic_torch_save, load_torch_checkpoint
+from bnrl.io import RunCheckpoint, refuse_fewer
 from bnrl.models.linear_dynamics import LinearGaussianDynamics
 
 __all__ = ["AGENTS", "LQConfig", "LQRun", "ce_gain", "closed_loops_under_draws", "expected_episode_regret",
@@ -64,6 +64,7 @@ __all__ = ["AGENTS", "LQConfig", "LQRun", "ce_gain", "closed_loops_under_draws",
 #: The agents by name: Thompson sampling ("psrl"), certainty equivalence, and the oracle.
 AGENTS: tuple[str, ...] = ("psrl", "ce", "oracle")
 ENV_NAME = "linear"
+#: The checkpoint layout before bnrl.io's common one (still read).
 _FORMAT = "bnrl-lq-checkpoint-1"
 
 
@@ -104,9 +105,6 @@ class LQConfig:
 
 #: Fields that may differ between a run and its resumption.
 _RESUMABLE = ("episodes", "checkpoint", "checkpoint_every", "progress")
-#: Fields added after checkpoints were first written: left out of a checkpoint's config at their defaults, so
-#: those older checkpoints still resume.
-_LATER_FIELDS = {"resample": "episode", "draw_inflation": 1.0}
 RESAMPLE = ("episode", "det_doubling")
 
 
@@ -284,37 +282,44 @@ def _gain_summary(model: LinearGaussianDynamics, draws: int, seed: int) -> tuple
 
 
 # --- checkpoints --------------------------------------------------------------------------------------
-def _meta(cfg: LQConfig, env: DCMotorEnv) -> dict:
-    fixed = {k: v for k, v in asdict(cfg).items()
-             if k not in _RESUMABLE and not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
-    return {"format": _FORMAT, "env": ENV_NAME, "agent": cfg.agent, "seed": cfg.seed,
-            "config": json.dumps(fixed, sort_keys=True), "env_params": json.dumps(env.params(), sort_keys=True)}
+def _settings(cfg: LQConfig, env: DCMotorEnv) -> dict:
+    """The run's settings as its checkpoint records them: the config and the motor's parameters."""
+    return {**asdict(cfg), "env_params": json.dumps(env.params(), sort_keys=True)}
 
 
-def _save(path, meta, model, generator, env, oracle_env, previous, rows, drawn_at) -> None:
-    atomic_torch_save({"meta": meta, "posterior": model.state_dict(), "generator": generator.get_state(),
-                       "env_rng": json.dumps(env.np_random.bit_generator.state),
-                       "oracle_rng": json.dumps(oracle_env.np_random.bit_generator.state),
-                       "previous_gain": torch.as_tensor(previous), "rows": json.dumps(rows),
-                       "drawn_at": json.dumps(drawn_at)}, path)
+def _checkpoint(path: Path, cfg: LQConfig, env: DCMotorEnv) -> RunCheckpoint:
+    """The run's checkpoint (:class:`bnrl.io.RunCheckpoint`, kind ``"lq"``): resumed only into the same agent,
+    seed, settings outside :data:`_RESUMABLE` and motor. A file of the format before (a ``meta`` of format
+    ``bnrl-lq-checkpoint-1`` beside the state) keeps resuming; a tabular bayesrl run's file of that format is
+    refused by name."""
+
+    def legacy(raw: dict) -> dict | None:
+        meta = raw.get("meta")
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            found = meta.get("env") if isinstance(meta, dict) else None
+            raise CheckpointError(f"{path} is not a linear-task checkpoint (env={found!r}); remove it or use "
+                                  "another out folder")
+        config = {**json.loads(meta["config"]), "env_params": meta["env_params"]}
+        return {"kind": "lq", "config": config, "data": None, "state": {k: v for k, v in raw.items() if k != "meta"}}
+
+    return RunCheckpoint(path, "lq", _settings(cfg, env), resumable=_RESUMABLE, defaults=asdict(LQConfig()),
+                         legacy=legacy, what="linear-task checkpoint",
+                         fix=f"pass the same settings, or use another out folder (or delete {path}) to start afresh")
 
 
-def _load(path: Path, meta: dict) -> dict:
+def _state(model, generator, env, oracle_env, previous, rows, drawn_at) -> dict:
+    return {"posterior": model.state_dict(), "generator": generator.get_state(),
+            "env_rng": json.dumps(env.np_random.bit_generator.state),
+            "oracle_rng": json.dumps(oracle_env.np_random.bit_generator.state),
+            "previous_gain": torch.as_tensor(previous), "rows": json.dumps(rows), "drawn_at": json.dumps(drawn_at)}
+
+
+def _load(ckpt: RunCheckpoint) -> dict:
     try:
-        state = load_torch_checkpoint(path, what="linear-task checkpoint")
+        return ckpt.load()
     except CheckpointError as err:
         raise CheckpointError(f"{err}. (A tabular bayesrl run's checkpoint cannot be read here either: the linear "
                               "task needs its own out folder)") from None
-    got = state.get("meta") if isinstance(state, dict) else None
-    if not isinstance(got, dict) or got.get("format") != _FORMAT:
-        env = got.get("env") if isinstance(got, dict) else None
-        raise CheckpointError(f"{path} is not a linear-task checkpoint (env={env!r}); remove it or use another out "
-                              "folder")
-    for field in ("env", "agent", "seed", "config", "env_params"):
-        if got.get(field) != meta[field]:
-            raise ConfigError(f"checkpoint {path} was written for {field}={got.get(field)!r}, not {meta[field]!r}; "
-                              f"use the same {field} or another out folder")
-    return state
 
 
 # --- the loop -----------------------------------------------------------------------------------------
@@ -358,15 +363,13 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
     generator = torch.Generator().manual_seed(cfg.seed)
     env.reset(seed=cfg.seed)
     oracle_env.reset(seed=cfg.seed)
-    meta, rows = _meta(cfg, env), []
+    rows = []
     drawn_at = None  # log det of the information at the last Thompson draw (lazy updates)
-    ckpt = Path(cfg.checkpoint) if cfg.checkpoint else None
+    ckpt = _checkpoint(Path(cfg.checkpoint), cfg, env) if cfg.checkpoint else None
     if ckpt is not None and ckpt.exists():
-        state = _load(ckpt, meta)
+        state = _load(ckpt)
         rows = json.loads(state["rows"])
-        if len(rows) > cfg.episodes:
-            raise ConfigError(f"checkpoint {ckpt} already holds {len(rows)} episodes, more than "
-                              f"episodes={cfg.episodes}; ask for at least as many or use another out folder")
+        refuse_fewer(ckpt.path, len(rows), cfg.episodes, fix="ask for at least as many or use another out folder")
         model.load_state_dict(state["posterior"])
         generator.set_state(state["generator"])
         env.np_random.bit_generator.state = json.loads(state["env_rng"])
@@ -417,7 +420,7 @@ def run_lq_result(config: LQConfig | None = None, **overrides) -> LQRun:
                          "gain_lower": lo, "gain_upper": hi})
             bar.update()
             if ckpt is not None and ((ep + 1) % cfg.checkpoint_every == 0 or ep + 1 == cfg.episodes):
-                _save(ckpt, meta, model, generator, env, oracle_env, previous, rows, drawn_at)
+                ckpt.save(_state(model, generator, env, oracle_env, previous, rows, drawn_at))
     finally:
         bar.close()
     return LQRun(pd.DataFrame(rows), model)
