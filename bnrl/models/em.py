@@ -15,7 +15,7 @@ the family. Per DAG, :func:`em_cpts` iterates
   indicator of row ``r``'s observed state of ``u``, all ones where ``u`` is missing), batched over rows with
   opt_einsum. Its reverse-mode derivative gives every family's posterior at once:
   ``theta_v[j, k] d/dtheta_v[j, k] sum_r w_r log P_r = n_bar[v][j, k]`` (Darwiche 2003, "A differential
-  approach to inference in Bayesian networks"; Koller & Friedman 2009, Sec 19.2.2.3), which is the two-pass
+  approach to inference in Bayesian networks"; Koller & Friedman 2009, Sec 19.2), which is the two-pass
   calibration of a junction tree written as backpropagation through the same contraction.
 * **M-step**: ``theta_v[j] = (alpha_v[j] + n_bar_v[j]) / sum(alpha_v[j] + n_bar_v[j])``: the MAP under the
   pseudo-count prior (the mode of Dirichlet(alpha + 1 + n_bar), alpha the BDeu concentrations), which is
@@ -28,7 +28,7 @@ the next (Dempster, Laird & Rubin 1977, Theorem 1; tests assert it). The loop st
 than ``tol`` nats per row, or warns (:class:`EMConvergenceWarning`) at ``max_iter``.
 
 **The posterior stored from EM**: Dirichlet(alpha + n_bar) at the fixed point, the standard fractional-count
-approximation (e.g. Heckerman 1995, Sec 12; Koller & Friedman 2009, Sec 19.3). Its mean is EM's CPT, but it
+approximation (Koller & Friedman 2009, Sec 19.3). Its mean is EM's CPT, but it
 counts every incomplete row as if its expected family counts had been observed, so it ignores the share of
 the variance that the missing cells carry (the missing information, Louis 1982) and is over-confident, the
 more so the more cells are missing. :func:`impute_draws` is the correction measured beside it: data
