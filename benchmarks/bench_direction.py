@@ -25,7 +25,7 @@ from _results import results_dir  # benchmarks/_results.py: quick runs write und
 from bnrl.data import load_benchmark, make_benchmark
 from bnrl.graphs import shd
 from bnrl.io import atomic_write_frame
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.arcs import optimise_arcs
 from bnrl.structure.direction import DirectionEnsemble, evaluate_judges
 from bnrl.structure.exact import exact_search

@@ -35,9 +35,9 @@ from _results import results_dir  # benchmarks/_results.py: quick runs write und
 
 from bnrl.data import load_network, sample_network
 from bnrl.data.discrete import encode_discrete
-from bnrl.discrete_scores import discrete_score
 from bnrl.graphs import structure_metrics
 from bnrl.io import atomic_write_frame
+from bnrl.scores.registry import make_score
 from bnrl.structure.baselines import random_orders
 from bnrl.structure.discrete import learn_discrete
 from bnrl.structure.ordering import order_search_result
@@ -57,7 +57,7 @@ def structure_rows(name, n, table, true, rl_budget: float, quick: bool) -> list[
     rows = []
     d = len(table.columns)
     for score in ("bic", "bdeu"):
-        scorer = discrete_score(score, table)
+        scorer = make_score({"bic": "discrete_bic"}.get(score, score), table)
         optimum = None
         runs = {}
         if d <= EXACT_MAX_D:
@@ -81,7 +81,7 @@ def structure_rows(name, n, table, true, rl_budget: float, quick: bool) -> list[
     rows.append(dict(network=name, n=n, section="structure", method="pc_gsq", score="", shd=shd,
                      seconds=pc.seconds, peer="pgmpy_hc", note="CPDAG, strict SHD"))
     # RLSS_P vs order search from random orders, same wall time (BIC)
-    scorer = discrete_score("bic", table)
+    scorer = make_score("discrete_bic", table)
     rl = learn_discrete("rlss_p", table, score="bic", time_budget_s=rl_budget, seed=0)
     rl_value = scorer.score(rl.graph)
     t0, best, best_graph, k = time.perf_counter(), np.inf, None, 0

@@ -22,7 +22,7 @@ from _results import results_dir  # benchmarks/_results.py: quick runs write und
 from bnrl.data import load_benchmark, validate_frame
 from bnrl.graphs import structure_metrics
 from bnrl.io import atomic_write_frame
-from bnrl.scores import BICScore, GRSSScore
+from bnrl.scores.linear import BICScore, GRSSScore
 from bnrl.structure import exact_search
 
 

@@ -10,7 +10,7 @@ One network (pgmpy's bundled ``child`` by default, 20 nodes, used nowhere else i
 
 Each table is learnt five ways in the same run, with what ``bnrl learn`` does by default (``tabu_obs`` DAG, B
 bootstrap DAGs by hill climbing, intervals pooled over them). The three ways that keep the holes share the
-structure (each family scored on the rows where it is observed, :func:`bnrl.discrete_scores.pnal_bic_local`)
+structure (each family scored on the rows where it is observed, :func:`bnrl.scores.discrete.pnal_bic_local`)
 and differ in the CPTs (:func:`bnrl.whatif.average_model`'s ``missing_method``):
 
 * ``em``: the default: each DAG's CPT posterior Dirichlet(BDeu + expected counts at its EM fixed point)

@@ -27,7 +27,7 @@ from _results import results_dir  # benchmarks/_results.py: quick runs write und
 from bnrl.experiments.structure import PAPER_SETTING, benchmark_data
 from bnrl.graphs import structure_metrics
 from bnrl.io import atomic_write_frame
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.ordering import order_search
 from bnrl.structure.pruning import PRUNE_MOVES, hill_climb

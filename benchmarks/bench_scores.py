@@ -27,7 +27,7 @@ from _results import results_dir  # benchmarks/_results.py: quick runs write und
 from bnrl.data import load_benchmark, make_benchmark
 from bnrl.graphs import shd
 from bnrl.io import atomic_write_frame
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure import MAX_EXACT_D_EQUAL, exact_search
 from bnrl.structure.exact import count_dags as n_dags
 

@@ -17,7 +17,7 @@ from bnrl.errors import BnrlError, BnrlWarning, ConfigError, NonNumericColumnErr
 from bnrl.graphs import check_dag, is_dag, read_graph, structure_metrics, write_graph
 from bnrl.io import atomic_write_frame
 from bnrl.models.posterior_file import sidecar_path
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.views.belief import BeliefState, read_query_file
 from bnrl.whatif import (
     _check_kind,

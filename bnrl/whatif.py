@@ -36,7 +36,6 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.additive_scores import ADDITIVE_SCORES
 from bnrl.checks import check_choice
 from bnrl.data import read_bif, validate_frame
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete, load_typed_table
@@ -51,6 +50,7 @@ from bnrl.models.posterior_file import (
     load_posterior,
     sidecar_path,
 )
+from bnrl.scores.additive import ADDITIVE_SCORES
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "check_family_rows", "compare_graphs",
            "draw_comparison", "fit_model", "learn_model", "learn_table", "load_model", "model_kind",
@@ -465,7 +465,7 @@ def learn_table(kind: str, table, method: str | None = None, seed: int = 0, scor
         raise ConfigError("score 'bdeu' is for discrete tables; for continuous data use bic, bic_equal or grss")
     params = {}
     if score in ADDITIVE_SCORES and method in ("obs", "exact") and not rl_options:
-        params = {"score": score}  # bnrl.additive_scores: the order search and the exact DP take it too
+        params = {"score": score}  # bnrl.scores.additive: the order search and the exact DP take it too
     elif method in RL_METHODS:
         params = {"score": score, "n_iterations": rl_options.get("n_iterations"), "progress": progress,
                   "time_budget_s": rl_options.get("time_budget_s"), "checkpoint": rl_options.get("checkpoint"),
@@ -489,7 +489,7 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     fitted :class:`~bnrl.models.cpt.CPTPosterior` of ``graph``, which :func:`save_model` writes as the BIF.
 
     With missing cells, the DAGs themselves come from the available-case score (each family scored on the rows
-    observing it, :func:`bnrl.discrete_scores.pnal_bic_local`), and every DAG's CPT posterior, the fixed one's
+    observing it, :func:`bnrl.scores.discrete.pnal_bic_local`), and every DAG's CPT posterior, the fixed one's
     included, is fitted by ``missing_method`` as in :func:`fit_model`: by default BDeu + the expected counts
     at that DAG's EM fixed point (:func:`bnrl.models.em.em_cpts`); ``"available"``: BDeu + the counts of the
     rows where its family is observed (:func:`bnrl.models.posterior_file.family_concentrations`); ``"svi"``

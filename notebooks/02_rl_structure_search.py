@@ -41,8 +41,9 @@ from bnrl.experiments.structure import (
 from bnrl.graphs import structure_metrics, to_adjacency
 from bnrl.plots import draw_network
 from bnrl.report import claim, headline
-from bnrl.scores import BICScore, h_acyclicity, penalised_score
+from bnrl.scores.linear import BICScore
 from bnrl.structure import RLSS_P, exact_search, learn_baseline
+from bnrl.structure.acyclicity import h_acyclicity, penalised_score
 from bnrl.structure.exact import count_dags
 from bnrl.structure.pruning import greedy_edge_removal, hill_climb, prune_by_coefficients
 
@@ -188,7 +189,7 @@ plt.show()
 # The same grid, five seeds, the RL methods with the defaults a user gets (at most 3,000 iterations, early
 # stopping after 500 without a better DAG) and the baselines of the command in the caption. Under Gaussian
 # noise the RL methods search under the equal-variance BIC (`bic_equal`), under non-Gaussian noise under the
-# non-Gaussian score (`nongauss`, `bnrl.nongaussian_scores`); `exact` is eq. 11's optimum, which on Gaussian
+# non-Gaussian score (`nongauss`, `bnrl.scores.nongaussian`); `exact` is eq. 11's optimum, which on Gaussian
 # data is not the true graph's equivalence class alone.
 
 # %% tags=["main-figure"]
@@ -232,7 +233,7 @@ print("one K2 run (random order):", {k: round(v, 3) for k, v in structure_metric
 # Eq. 11 gives every member of a Markov equivalence class the same score, so on non-Gaussian data its
 # optimum is only right up to the class, and at $n = 5000$ it is sometimes a wrong DAG. A linear SEM with
 # non-Gaussian noise is identifiable (LiNGAM): only the true graph leaves independent non-Gaussian residuals.
-# `score="nongauss"` (`bnrl.nongaussian_scores`) adds the LiNGAM likelihood's term to each node's eq. 11 term,
+# `score="nongauss"` (`bnrl.scores.nongaussian`) adds the LiNGAM likelihood's term to each node's eq. 11 term,
 # with Hyvärinen's maximum-entropy approximation of the residual's negentropy $J$:
 # $\mathrm{ls}(i, P) = m \log(\mathrm{RSS}_i/m) + |P| \log m - w \max(0, T_i(P) - \tau)$, $T = 2mJ(u)$.
 # The decision rule: $T$ is the test statistic of "the residual is Gaussian"; $\tau$ is its null law's
@@ -241,7 +242,7 @@ print("one K2 run (random order):", {k: round(v, 3) for k, v in structure_metric
 
 # %%
 from bnrl.experiments.structure import optimum_by_score, plot_optimum_shd  # noqa: E402
-from bnrl.nongaussian_scores import NonGaussianScore  # noqa: E402
+from bnrl.scores.nongaussian import NonGaussianScore  # noqa: E402
 
 ng_seeds = [1] if quick_mode() else [0, 1, 2, 3, 4]
 by_score = optimum_by_score("nongaussian", ng_seeds, scores=("bic", "nongauss"))

@@ -32,7 +32,7 @@ from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.graphs import structure_metrics
 from bnrl.plots import draw_scored_arcs
 from bnrl.report import claim, headline
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure import (
     JUDGES,
     LINEAR_JUDGES,

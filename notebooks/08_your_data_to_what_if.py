@@ -21,7 +21,7 @@
 #
 # 1. **structure** $G$ of $B = \langle G, P\rangle$ (eq. 4): learnt from the table under a score. For
 #    discrete columns the score is eq. 10 with categorical CPTs (discrete BIC) or BDeu
-#    (`bnrl.discrete_scores`); the default learner is tabu search followed by the order search
+#    (`bnrl.scores.discrete`); the default learner is tabu search followed by the order search
 #    (`bnrl.structure.discrete`);
 # 2. **parameters** $P$: the Dirichlet posterior of every CPT column on the learnt DAG (`CPTPosterior`), or,
 #    for continuous columns, the Normal-Inverse-Gamma posterior of a linear-Gaussian network
@@ -49,12 +49,13 @@ from IPython.display import display
 from bnrl.config import quick_mode, scaled
 from bnrl.data import load_network, make_benchmark, sample_network
 from bnrl.data.discrete import encode_discrete
-from bnrl.discrete_scores import DiscreteBICScore
 from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.graphs import structure_metrics
 from bnrl.inference import posterior_query, query
 from bnrl.plots import draw_arc_strength, plot_interval_answer
 from bnrl.report import claim, headline
+from bnrl.scores.discrete import DiscreteBICScore
+from bnrl.views import BeliefWidget
 from bnrl.whatif import (
     average_model,
     compare_graphs,
@@ -66,7 +67,6 @@ from bnrl.whatif import (
     save_model,
     width_by_rows,
 )
-from bnrl.views import BeliefWidget
 from bnrl.widgets import GaussianWhatIfPanel, WhatIfPanel
 
 print("quick mode:", quick_mode())

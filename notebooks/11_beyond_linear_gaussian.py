@@ -19,7 +19,7 @@
 # The paper's eq. 11 scores a graph by linear regressions with Gaussian noise. Real mechanisms bend. This
 # notebook (1) draws nonlinear additive-noise data as CAM and GraN-DAG do, (2) scores graphs with an
 # additive spline model -- ridge B-splines per parent, Gaussian residuals, BIC's penalty on the smoother's
-# effective degrees of freedom (`bnrl.additive_scores`) -- and compares it with eq. 11 and the peers, and
+# effective degrees of freedom (`bnrl.scores.additive`) -- and compares it with eq. 11 and the peers, and
 # (3) shows what happens to BIC's sparsity when the model is misspecified and `n` is large, and the held-out
 # penalty multiplier of `bnrl.structure.sparsity`.
 
@@ -29,7 +29,6 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.additive_scores import AdditiveScore
 from bnrl.config import quick_mode, scaled
 from bnrl.data.nonlinear import simulate_nonlinear_sem
 from bnrl.experiments.nonlinear import (
@@ -41,6 +40,7 @@ from bnrl.experiments.nonlinear import (
 )
 from bnrl.experiments.shipped import load_shipped, shipped_label
 from bnrl.report import claim, headline
+from bnrl.scores.additive import AdditiveScore
 
 print("quick mode:", quick_mode())
 

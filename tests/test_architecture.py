@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("bnrl", "bnrl._lazy", "bnrl._quiet", "bnrl.errors", "bnrl.config", "bnrl.checks", "bnrl.io")),
     ("shared structures", ("bnrl.graphs", "bnrl.mdp", "bnrl.plots")),
     ("inputs", ("bnrl.data", "bnrl.envs")),
-    ("scores", ("bnrl.scores", "bnrl.discrete_scores", "bnrl.nongaussian_scores", "bnrl.additive_scores")),
+    ("scores", ("bnrl.scores",)),
     ("inference", ("bnrl.inference",)),
     ("models", ("bnrl.models",)),
     ("structure search", ("bnrl.structure",)),

@@ -15,7 +15,7 @@ import pytest
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError, DataError, GraphError, MissingValueError
 from bnrl.graphs import is_dag, structure_metrics, to_pgmpy_dag
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.baselines import BASELINES, LearnResult, general_graph_to_digraph, learn_baseline
 from bnrl.structure.k2 import (
     K2MaxParentsChoice,

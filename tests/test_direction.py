@@ -9,7 +9,7 @@ from bnrl.data import make_benchmark
 from bnrl.data.pairs import simulate_pairs
 from bnrl.errors import ConfigError, ConstantColumnError, CyclicGraphError, DataError, NodeMismatchError
 from bnrl.graphs import shd
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.arc_pairs import arc_pair, residualise
 from bnrl.structure.arcs import optimise_arcs
 from bnrl.structure.direction import DirectionEnsemble, ensemble_judge, evaluate_judges

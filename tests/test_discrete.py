@@ -8,7 +8,6 @@ import pytest
 
 from bnrl.data import load_network, sample_network
 from bnrl.data.discrete import column_kind, encode_discrete, infer_data_type
-from bnrl.discrete_scores import BDeuScore, DiscreteBICScore, discrete_score
 from bnrl.errors import (
     ConfigError,
     DataError,
@@ -20,6 +19,8 @@ from bnrl.errors import (
     TooManyStatesError,
 )
 from bnrl.graphs import structure_metrics
+from bnrl.scores.discrete import BDeuScore, DiscreteBICScore
+from bnrl.scores.registry import make_score
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +87,7 @@ def test_scores_match_pgmpy(asia, ess):
 
 def test_score_batch_cache_and_bad_input(asia):
     net, true, df = asia
-    s = discrete_score("bic", df)
+    s = make_score("discrete_bic", df)
     nodes = list(df.columns)
     a = nx.to_numpy_array(true, nodelist=nodes, weight=None).astype(bool)
     batch = np.stack([a, np.zeros_like(a), a.T])
@@ -98,7 +99,7 @@ def test_score_batch_cache_and_bad_input(asia):
     with pytest.raises(NodeMismatchError):
         s.local_score("nope")
     with pytest.raises(ConfigError):
-        discrete_score("aic", df)
+        make_score("aic", df)
     with pytest.raises(ConfigError):
         BDeuScore(df, equivalent_sample_size=0)
 

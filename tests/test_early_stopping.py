@@ -11,7 +11,7 @@ import pytest
 
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.learn import learn
 from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig

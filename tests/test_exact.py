@@ -12,7 +12,7 @@ import pytest
 from bnrl.data import load_benchmark, make_benchmark
 from bnrl.errors import ConfigError
 from bnrl.graphs import is_dag, shd
-from bnrl.scores import BICScore, GRSSScore
+from bnrl.scores.linear import BICScore, GRSSScore
 from bnrl.structure import ExactResult, ExactSearchTimeout, exact_search
 
 A003024 = {1: 1, 2: 3, 3: 25, 4: 543, 5: 29281}

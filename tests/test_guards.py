@@ -48,7 +48,7 @@ ALLOWED: dict[str, tuple[int, str]] = {
     "bnrl/models/nig.py": (2, "not yet routed"),
     "bnrl/models/river_prior.py": (4, "the river prior's sampler: " + OTHER_CHANGE),
     "bnrl/models/value.py": (2, "not yet routed"),
-    "bnrl/scores.py": (1, "the scores: " + OTHER_CHANGE),
+    "bnrl/scores/linear.py": (1, "the scores: " + OTHER_CHANGE),
     "bnrl/structure/additive.py": (3, "the structure search: " + OTHER_CHANGE),
     "bnrl/structure/baselines.py": (1, "the structure search: " + OTHER_CHANGE),
     "bnrl/structure/bootstrap.py": (1, "the structure search: " + OTHER_CHANGE),

@@ -13,8 +13,9 @@ import pytest
 from bnrl.cli import run_cli as bnrl
 from bnrl.data import forward_sample, load_network
 from bnrl.data.discrete import encode_discrete
-from bnrl.discrete_scores import DiscreteBICScore, discrete_bic_local, discrete_score, pnal_bic_local
 from bnrl.errors import ConfigError, DataError, EmptyDataError
+from bnrl.scores.discrete import DiscreteBICScore, discrete_bic_local, pnal_bic_local
+from bnrl.scores.registry import make_score
 from bnrl.structure.discrete import learn_discrete
 from bnrl.whatif import check_family_rows
 
@@ -57,7 +58,7 @@ def test_score_uses_available_cases(holes):
     expected = (m / m_f) * fit + 2 * math.log(m)
     assert score.local_score("lung", ["smoke"]) == pytest.approx(expected, rel=1e-9)
     with pytest.raises(ConfigError, match="bic"):
-        discrete_score("bdeu", table)
+        make_score("bdeu", table)
 
 
 def test_learn_with_holes_recovers_much_of_the_graph(holes):

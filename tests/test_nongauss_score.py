@@ -1,4 +1,4 @@
-"""The non-Gaussian score (bnrl.nongaussian_scores): its null law, the fall-back to eq. 11, identifiability,
+"""The non-Gaussian score (bnrl.scores.nongaussian): its null law, the fall-back to eq. 11, identifiability,
 decomposability, its use by the exact DP / order search / RLSS, and bad input."""
 
 from __future__ import annotations
@@ -13,14 +13,14 @@ import pytest
 from bnrl.data import make_benchmark
 from bnrl.errors import BnrlError, ConfigError
 from bnrl.graphs import shd
-from bnrl.nongaussian_scores import (
+from bnrl.scores.linear import BICScore
+from bnrl.scores.nongaussian import (
     NonGaussianScore,
     gaussian_threshold,
     negentropy_local_cost,
     negentropy_maxent,
     null_moments,
 )
-from bnrl.scores import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.ordering import order_search
 

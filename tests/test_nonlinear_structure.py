@@ -14,11 +14,11 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from bnrl.additive_scores import AdditiveScore, additive_local_cost
 from bnrl.data.nonlinear import MECHANISMS, make_nonlinear, simulate_nonlinear_sem
 from bnrl.errors import ConfigError, DataError, GraphError
 from bnrl.graphs import structure_metrics
-from bnrl.scores import BICScore
+from bnrl.scores.additive import AdditiveScore, additive_local_cost
+from bnrl.scores.linear import BICScore
 from bnrl.structure.additive import make_additive_score
 from bnrl.structure.exact import exact_search
 from bnrl.structure.learn import METHODS, learn

@@ -9,7 +9,7 @@ import pytest
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError, CyclicGraphError, NodeMismatchError
 from bnrl.graphs import is_dag
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.ordering import best_parents, order_search, order_search_result
 from bnrl.structure.rlss import RLSS_P

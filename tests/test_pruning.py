@@ -8,7 +8,7 @@ import pytest
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError, GraphError
 from bnrl.graphs import is_dag
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.learn import learn
 from bnrl.structure.pruning import PRUNE_MOVES, greedy_edge_removal, hill_climb, prune_by_coefficients

@@ -11,7 +11,8 @@ import torch
 from bnrl.data import make_benchmark
 from bnrl.errors import BnrlError, ConfigError, DataError
 from bnrl.graphs import is_dag
-from bnrl.scores import BICScore, h_acyclicity, not_dag_indicator, penalised_score, reward_eq13
+from bnrl.scores.linear import BICScore
+from bnrl.structure.acyclicity import h_acyclicity, not_dag_indicator, penalised_score, reward_eq13
 from bnrl.structure.exact import exact_search
 from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
 from bnrl.structure.rlss import (

@@ -40,7 +40,7 @@ def test_rlss_cp_through_learn_and_bad_options(ds):
 
 
 def test_orient_cli_improves_or_keeps_a_baseline_graph(ds, tmp_path):
-    from bnrl.scores import BICScore
+    from bnrl.scores.linear import BICScore
 
     start = exact_search(BICScore(ds.data)).graph
     write_graph(start, tmp_path / "g.json")

@@ -17,8 +17,8 @@ import torch
 from bnrl.data import make_benchmark
 from bnrl.errors import ConfigError
 from bnrl.graphs import shd
-from bnrl.nongaussian_scores import NonGaussianScore
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
+from bnrl.scores.nongaussian import NonGaussianScore
 from bnrl.structure.learn import learn
 from bnrl.structure.ordering import random_restart_order_search
 from bnrl.structure.rlss import RLSS, RLSS_P, RLSSConfig

@@ -1,4 +1,5 @@
-"""Behaviour of bnrl.scores: BIC / GRSS costs (lower is better), caching, batching and eqs. 12-14."""
+"""Behaviour of bnrl.scores.linear: BIC / GRSS costs (lower is better), caching, batching and eqs. 12-14
+(bnrl.structure.acyclicity)."""
 
 from __future__ import annotations
 
@@ -11,16 +12,8 @@ from scipy.linalg import expm
 
 from bnrl.data import load_benchmark, make_benchmark
 from bnrl.errors import ConfigError, DataError, GraphError, MissingValueError, NodeMismatchError
-from bnrl.scores import (
-    BICScore,
-    GRSSScore,
-    LinearGaussianScore,
-    bic_nonequal_variance,
-    h_acyclicity,
-    not_dag_indicator,
-    penalised_score,
-    reward_eq13,
-)
+from bnrl.scores.linear import BICScore, GRSSScore, LinearGaussianScore, bic_nonequal_variance
+from bnrl.structure.acyclicity import h_acyclicity, not_dag_indicator, penalised_score, reward_eq13
 
 
 @pytest.fixture(scope="module")

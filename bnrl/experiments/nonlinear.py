@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import pandas as pd
 
-from bnrl.additive_scores import AdditiveScore
 from bnrl.checks import check_choice
 from bnrl.data.nonlinear import make_nonlinear
 from bnrl.graphs import structure_metrics
+from bnrl.scores.additive import AdditiveScore
 
 __all__ = ["NONLINEAR_METHODS", "PEERS", "SLOW_METHODS", "nonlinear_cell", "summarise_nonlinear"]
 
@@ -74,7 +74,7 @@ def summarise_nonlinear(results: pd.DataFrame) -> pd.DataFrame:
     return s
 
 
-#: The linear basis of :class:`~bnrl.additive_scores.AdditiveScore` (2 knots, degree 1: one centred linear
+#: The linear basis of :class:`~bnrl.scores.additive.AdditiveScore` (2 knots, degree 1: one centred linear
 #: column per parent, ``df ~ 1``): eq. 11 with a penalty multiplier, for :func:`sparsity_case`.
 LINEAR_BASIS = {"n_knots": 2, "degree": 1, "ridge": 1e-6}
 

@@ -5,7 +5,7 @@ returns SHD (strict and lenient about CPDAG edges), TPR, FDR, the number of pred
 and for DAG outputs the gap to the exact optimum of both BIC forms (eq. 11 per-node variances, and one
 shared variance), and the empty graph's SHD (the number of true edges) beside it. RLSS/RLSS_P search with
 ``bic_equal`` on Gaussian data (the identifiable setting RL-BIC reports) and ``nongauss``
-(:mod:`bnrl.nongaussian_scores`) on non-Gaussian data unless the cell names a ``score``
+(:mod:`bnrl.scores.nongaussian`) on non-Gaussian data unless the cell names a ``score``
 (``run_structure_benchmark(scores=[...])`` runs the RL methods under each score named). The RL methods of
 one (noise, seed, score, iterations) share one search: the first cell saves its checkpoint under
 ``out/searches/`` and the others resume it at its last iteration, so RLSS, RLSS_P, RLSS_HC and RLSS_CP are
@@ -26,19 +26,20 @@ from bnrl.errors import ConfigError
 from bnrl.experiments.grid import grid, run_grid
 from bnrl.graphs import is_dag, structure_metrics
 from bnrl.io import atomic_write_frame, atomic_write_text
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
+from bnrl.scores.registry import make_score
 from bnrl.structure import exact_search
 from bnrl.structure.arcs import optimise_arcs
 from bnrl.structure.exact import ExactSearchTimeout
 from bnrl.structure.learn import RL_METHODS, learn
 from bnrl.structure.ordering import random_restart_order_search
 from bnrl.structure.pruning import greedy_edge_removal, prune_by_coefficients
-from bnrl.structure.rlss import SCORES, _make_score
+from bnrl.structure.rlss import SCORES
 from bnrl.structure.rlss_cp import PRESETS, preset_options
 
 PAPER_SETTING = {"d": 12, "n": 5000, "edge_prob": 0.5}
 #: The RL methods' score per noise unless a cell names one: the identifiable score of each setting (the
-#: equal-variance BIC for Gaussian noise, the non-Gaussian LiNGAM-likelihood score, bnrl.nongaussian_scores).
+#: equal-variance BIC for Gaussian noise, the non-Gaussian LiNGAM-likelihood score, bnrl.scores.nongaussian).
 DEFAULT_SCORE = {"gaussian": "bic_equal", "nongaussian": "nongauss"}
 FIGURE = {"nongaussian": 9, "gaussian": 10}
 
@@ -103,7 +104,7 @@ def order_restart_cell(cell: dict) -> dict:
     setting = {k: cell.get(k, v) for k, v in PAPER_SETTING.items()}
     ds = benchmark_data(cell["noise"], int(cell["seed"]), **setting)
     name = cell.get("score") or DEFAULT_SCORE[cell["noise"]]
-    score = _make_score(name, ds.data)
+    score = make_score(name, ds.data)
     start = time.perf_counter()
     found, climbs = random_restart_order_search(score, float(cell["budget_s"]), seed=int(cell["seed"]))
     g = greedy_edge_removal(prune_by_coefficients(found, ds.data, threshold=0.3), score)
@@ -255,7 +256,7 @@ def orient_cell(cell: dict) -> dict:
 
 def optimum_by_score(noise: str = "nongaussian", seeds=BENCHMARK_SEEDS, scores=("bic", "nongauss")) -> pd.DataFrame:
     """The exact optimum's SHD under each score named (RLSS's names: ``bic`` is eq. 11, ``nongauss`` the
-    non-Gaussian score of :mod:`bnrl.nongaussian_scores`) on the shipped benchmark datasets of ``noise``.
+    non-Gaussian score of :mod:`bnrl.scores.nongaussian`) on the shipped benchmark datasets of ``noise``.
 
     One row per (seed, score): ``shd``, ``shd_empty`` (the empty graph's), ``edges``, ``optimum`` (its cost) and
     ``gaussian_nodes`` (nodes whose residual on their true parents passes as Gaussian; NaN for other scores).
@@ -267,7 +268,7 @@ def optimum_by_score(noise: str = "nongaussian", seeds=BENCHMARK_SEEDS, scores=(
     for seed in seeds:
         ds = benchmark_data(noise, int(seed))
         for name in scores:
-            score = _make_score(name, ds.data)
+            score = make_score(name, ds.data)
             start = time.perf_counter()
             res = exact_search(score)
             gauss = float("nan")

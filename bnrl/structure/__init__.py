@@ -2,7 +2,7 @@
 
 - :mod:`bnrl.structure.learn`: ``learn(method, data, seed)``, one entry point for every learner below.
 - :mod:`bnrl.structure.rlss`: the paper's RL structure search (RLSS, RLSS_P; Sec 3.1, eq. 9 and the penalty
-  schedule; eqs. 10-14 are :mod:`bnrl.scores`).
+  schedule; eqs. 10-11 are :mod:`bnrl.scores`, eqs. 12-14 :mod:`bnrl.structure.acyclicity`).
 - :mod:`bnrl.structure.pruning`: RLSS_P's pruning (coefficient threshold, greedy score-based removal, hill
   climbing).
 - :mod:`bnrl.structure.ordering`: order-based local search, RLSS_P's default step under eq. 11.

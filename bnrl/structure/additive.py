@@ -1,4 +1,4 @@
-"""Structure learning under the additive spline score (:mod:`bnrl.additive_scores`): one call,
+"""Structure learning under the additive spline score (:mod:`bnrl.scores.additive`): one call,
 :func:`learn_additive`, for the searches that take a decomposable score.
 
 =============  ==================================================================================
@@ -20,10 +20,11 @@ import time
 
 import pandas as pd
 
-from bnrl.additive_scores import ADDITIVE_SCORES, AdditiveScore
 from bnrl.data import validate_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
+from bnrl.scores.additive import ADDITIVE_SCORES, AdditiveScore
+from bnrl.scores.registry import make_score
 from bnrl.structure.additive_rl import AdditiveRLSS, AdditiveRLSS_CP, AdditiveRLSS_P
 from bnrl.structure.baselines import LearnResult, _check_seed
 from bnrl.structure.exact import exact_search
@@ -35,24 +36,25 @@ __all__ = ["ADDITIVE_METHODS", "learn_additive", "make_additive_score"]
 
 #: Methods :func:`learn_additive` runs.
 ADDITIVE_METHODS: tuple[str, ...] = ("obs", "exact", "rlss", "rlss_p", "rlss_cp")
-#: Options of the additive score itself (:class:`~bnrl.additive_scores.AdditiveScore`).
+#: Options of the additive score itself (:class:`~bnrl.scores.additive.AdditiveScore`).
 SCORE_OPTIONS: tuple[str, ...] = ("n_knots", "degree", "ridge", "penalty")
 
 
 def make_additive_score(name: str, frame: pd.DataFrame, seed: int = 0, **options) -> AdditiveScore:
-    """The score object of a ``--score`` name in :data:`~bnrl.additive_scores.ADDITIVE_SCORES`: ``"additive"`` is
+    """The score object of a ``--score`` name in :data:`~bnrl.scores.additive.ADDITIVE_SCORES`: ``"additive"`` is
     ``AdditiveScore(frame, **options)`` (BIC's penalty); ``"additive_cv"`` takes the penalty multiplier
-    chosen on held-out likelihood by :func:`bnrl.structure.sparsity.select_penalty`."""
+    chosen on held-out likelihood by :func:`bnrl.structure.sparsity.select_penalty` (a search of its own, so
+    it lives here, above the scores), then :func:`bnrl.scores.registry.make_score` builds the score."""
     if name not in ADDITIVE_SCORES:
         raise ConfigError(f"unknown additive score {name!r}; use one of {', '.join(ADDITIVE_SCORES)}")
-    if name == "additive":
-        return AdditiveScore(frame, **options)
-    return AdditiveScore(frame, **{**options, "penalty": select_penalty(frame, seed=seed, **options).penalty})
+    if name == "additive_cv":
+        options = {**options, "penalty": select_penalty(frame, seed=seed, **options).penalty}
+    return make_score("additive", frame, **options)
 
 
 def learn_additive(method: str, data, seed: int = 0, score: str = "additive", **params):
     """Learn a DAG of ``data`` with ``method`` (:data:`ADDITIVE_METHODS`) under the additive ``score``
-    (``"additive"`` or ``"additive_cv"``, :data:`bnrl.additive_scores.ADDITIVE_SCORES`).
+    (``"additive"`` or ``"additive_cv"``, :data:`bnrl.scores.additive.ADDITIVE_SCORES`).
 
     ``params``: the score's options (``n_knots``, ``degree``, ``ridge``, ``penalty``) and the method's:
     ``restarts``, ``kick`` (obs); ``max_parents``, ``time_limit`` (exact); RLSSConfig fields (RL methods,

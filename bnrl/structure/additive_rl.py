@@ -1,4 +1,4 @@
-"""RLSS, RLSS_P and RLSS_CP under the additive spline score (:mod:`bnrl.additive_scores`).
+"""RLSS, RLSS_P and RLSS_CP under the additive spline score (:mod:`bnrl.scores.additive`).
 
 They reuse :mod:`bnrl.structure.rlss` unchanged: :class:`_AdditiveSearch` hands RLSS's search and everything
 after it (the order-search polish, the DP certificate, RLSS_CP's score guard) the additive score in place

@@ -21,7 +21,7 @@ Readings (:func:`optimise_arcs`)
   create a cycle"; ``inverse="delete"`` deletes them (the literal reading of Sec. 3.2, "the number of weak
   relationship arcs and inverse relationship arcs to be deleted").
 * Step 3, ``greedy_delete`` (``greedy=True``): repeatedly delete the arc whose removal lowers the penalised
-  score (:class:`~bnrl.scores.BICScore`, ``variance="nonequal"`` by default; lower is better) the most, while
+  score (:class:`~bnrl.scores.linear.BICScore`, ``variance="nonequal"`` by default; lower is better) the most, while
   some removal lowers it.
 * The connectivity check ("ensure the integrity of the graph by preventing the generation of any new
   subgraphs"): no change may raise the number of weakly connected components
@@ -53,7 +53,7 @@ import pandas as pd
 from bnrl.checks import check_bool, check_choice, check_number
 from bnrl.errors import ConfigError, NodeMismatchError
 from bnrl.graphs import to_adjacency
-from bnrl.scores import BICScore, LinearGaussianScore
+from bnrl.scores.linear import BICScore, LinearGaussianScore
 from bnrl.structure.arc_pairs import arc_pair, check_graph_data
 from bnrl.structure.direction import DirectionEnsemble
 from bnrl.structure.pruning import greedy_edge_removal

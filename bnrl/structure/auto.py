@@ -5,7 +5,7 @@ The rule, in order (each branch says why in ``params["choice"]``, the one line `
 1. **A regime column** (``regimes`` given): the pooled-regime learner, :func:`bnrl.structure.robust.robust_learn`
    with the regimes as context (Joint Causal Inference, Mooij et al. 2020).
 2. **d <= EXACT_D (12), the linear model holds.** The exact DP (:func:`bnrl.structure.exact.exact_search`)
-   under the non-Gaussian score (:mod:`bnrl.nongaussian_scores`; eq. 11 where a node's residuals look
+   under the non-Gaussian score (:mod:`bnrl.scores.nongaussian`; eq. 11 where a node's residuals look
    Gaussian) gives a DAG in seconds at d = 12; its residuals are then checked node by node:
 
    * **linearity**: Ramsey's RESET (1969): the residual of each node's least-squares fit on its parents
@@ -52,8 +52,8 @@ from tqdm.auto import tqdm
 
 from bnrl.data import validate_frame
 from bnrl.graphs import to_adjacency
-from bnrl.nongaussian_scores import NonGaussianScore
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
+from bnrl.scores.nongaussian import NonGaussianScore
 from bnrl.structure.baselines import LearnResult
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
 from bnrl.structure.ordering import order_search, order_search_equal

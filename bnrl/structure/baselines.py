@@ -14,7 +14,7 @@ name               what runs                                                    
 ``icalingam``      ``lingam.ICALiNGAM(random_state=seed)``, ``|w| > 0.3``                         DAG
 ``directlingam``   ``lingam.DirectLiNGAM(random_state=seed)``, ``|w| > 0.3``                      DAG
 ``dagma``          ``dagma.linear.DagmaLinear(loss_type="l2")``, ``lambda1=0.02``, ``w_threshold=0.3``  DAG
-``exact``          :func:`bnrl.structure.exact.exact_search` on :class:`bnrl.scores.BICScore`    DAG
+``exact``          :func:`bnrl.structure.exact.exact_search` on :class:`bnrl.scores.linear.BICScore`    DAG
 ``obs``            :func:`bnrl.structure.ordering.order_search` (eq. 11) from one random order    DAG
 ``dagma_mlp``      ``dagma.nonlinear.DagmaNonlinear(DagmaMLP(dims=[d, 10, 1]))``, the package's   DAG
                    defaults (``lambda1=0.02, lambda2=0.005, T=4, w_threshold=0.3``)
@@ -65,7 +65,7 @@ from bnrl.checks import check_int, check_number
 from bnrl.data import validate_frame
 from bnrl.errors import ConfigError, DataError, GraphError
 from bnrl.graphs import to_adjacency
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.k2 import K2_DEFAULT_MAX_PARENTS, check_order, k2_search, random_orders
 from bnrl.structure.notears import notears_linear, single_thread_blas

@@ -21,7 +21,7 @@ name           what runs                                                        
 A table with missing cells (empty cells, kept as code ``-1`` by :func:`~bnrl.data.discrete.encode_discrete`)
 is learnt by :data:`MISSING_CELL_METHODS` under the BIC, each family scored on the rows where the node and its
 parents are all observed (Balov 2013's penalised node-average likelihood,
-:func:`bnrl.discrete_scores.pnal_bic_local`); the other learners refuse it.
+:func:`bnrl.scores.discrete.pnal_bic_local`); the other learners refuse it.
 
 Reading: "hill climbing, plus tabu search" are bnrl's :mod:`bnrl.structure.tabu` (deltas of the bnrl score's
 cached local terms); pgmpy's ``HillClimbSearch`` stops at the first local optimum (its tabu list only bars
@@ -42,9 +42,9 @@ import networkx as nx
 
 from bnrl.checks import check_probability
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
-from bnrl.discrete_scores import discrete_score
 from bnrl.errors import ConfigError, GraphError
 from bnrl.graphs import to_adjacency
+from bnrl.scores.registry import SCORE_NAMES, SCORES, make_score, score_class
 from bnrl.structure.baselines import (
     LearnResult,
     _deterministic_hill_climb,
@@ -61,16 +61,12 @@ __all__ = ["DISCRETE_METHODS", "DISCRETE_SCORE_NAMES", "MISSING_CELL_METHODS", "
 #: Learners of :func:`learn_discrete`.
 DISCRETE_METHODS: tuple[str, ...] = ("tabu_obs", "obs", "hc", "tabu", "exact", "rlss", "rlss_p", "pc", "pgmpy_hc")
 #: Learners that take a table with missing cells (under the discrete BIC, scored on the available cases by
-#: :func:`bnrl.discrete_scores.pnal_bic_local`).
+#: :func:`bnrl.scores.discrete.pnal_bic_local`).
 MISSING_CELL_METHODS: tuple[str, ...] = ("tabu_obs", "obs", "hc", "tabu", "exact")
 #: Score names (``score=``).
 DISCRETE_SCORE_NAMES: tuple[str, ...] = ("bic", "bdeu")
-#: Scores of continuous data, each with why a discrete table cannot take it.
-_CONTINUOUS_SCORES = {
-    "nongauss": "is for continuous data (it scores each variable's non-Gaussian residual on its parents)",
-    "bic_equal": "is for continuous data (a linear-Gaussian model with one shared noise variance)",
-    "grss": "is for continuous data (cross-validated linear residuals)",
-}
+#: The name in :data:`bnrl.scores.registry.SCORES` of each ``score=``.
+_REGISTRY_NAME = {"bic": "discrete_bic", "bdeu": "bdeu"}
 
 
 def cpdag_to_dag(graph: nx.DiGraph) -> nx.DiGraph:
@@ -130,7 +126,7 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
         A DataFrame of states or a :class:`~bnrl.data.discrete.DiscreteTable` (checked by
         :func:`~bnrl.data.discrete.encode_discrete`; at most ``max_states`` states per column).
     score, equivalent_sample_size
-        ``"bic"`` (:class:`~bnrl.discrete_scores.DiscreteBICScore`) or ``"bdeu"`` with its ESS.
+        ``"bic"`` (:class:`~bnrl.scores.discrete.DiscreteBICScore`) or ``"bdeu"`` with its ESS.
     seed
         Seed of ``obs``'s start order, the order search's restarts and RLSS.
     progress
@@ -148,14 +144,15 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
 
     if method not in DISCRETE_METHODS:
         raise ConfigError(f"unknown discrete method {method!r}; choose one of {', '.join(DISCRETE_METHODS)}")
-    if score in _CONTINUOUS_SCORES:  # a known score of the other data type: say why it does not apply
-        raise ConfigError(f"score {score!r} {_CONTINUOUS_SCORES[score]}, and this table is discrete; for discrete "
-                          f"data use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     if score not in DISCRETE_SCORE_NAMES:
+        if score in SCORE_NAMES:  # a score of continuous data: say why it does not apply
+            raise ConfigError(f"score {score!r} is for continuous data ({SCORES[score].about}), and this table is "
+                              f"discrete; for discrete data use one of {', '.join(DISCRETE_SCORE_NAMES)}")
         raise ConfigError(f"unknown discrete score {score!r}; use one of {', '.join(DISCRETE_SCORE_NAMES)}")
     check_probability("alpha", alpha, strict=True, hint="the CI test's significance level, e.g. 0.05")
     full = encode_discrete(data, max_states=max_states, min_columns=2, allow_missing=True)
-    if full.has_missing and (method not in MISSING_CELL_METHODS or score != "bic"):
+    takes_missing = score_class(_REGISTRY_NAME[score]).supports_missing
+    if full.has_missing and (method not in MISSING_CELL_METHODS or not takes_missing):
         raise ConfigError(f"the table has missing cells: learn it with method {', '.join(MISSING_CELL_METHODS)} "
                           "and score 'bic' (each family scored on the rows where it is observed, the penalised "
                           "node-average likelihood), or drop the incomplete rows")
@@ -169,7 +166,8 @@ def learn_discrete(method: str, data, score: str = "bic", equivalent_sample_size
         return LearnResult(graph=graph, adjacency=to_adjacency(graph, nodes=nodes), seconds=0.0, method=method,
                            params={"score": score, "seed": seed, "one_state": full.one_state}, is_cpdag=False,
                            weights=None)
-    scorer = discrete_score(score, table, equivalent_sample_size=equivalent_sample_size)
+    options = {"equivalent_sample_size": equivalent_sample_size} if score == "bdeu" else {}
+    scorer = make_score(_REGISTRY_NAME[score], table, **options)
     params: dict = {"score": score, "seed": seed}
     if score == "bdeu":
         params["equivalent_sample_size"] = float(equivalent_sample_size)

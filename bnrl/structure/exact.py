@@ -42,9 +42,9 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.discrete_scores import is_discrete_score
 from bnrl.errors import BnrlError, ConfigError
-from bnrl.scores import LinearGaussianScore
+from bnrl.scores.discrete import is_discrete_score
+from bnrl.scores.linear import LinearGaussianScore
 
 __all__ = ["MAX_EXACT_D", "MAX_EXACT_D_EQUAL", "ExactResult", "ExactSearchTimeout", "exact_search"]
 
@@ -128,8 +128,8 @@ def exact_search(
     Parameters
     ----------
     score
-        A :class:`~bnrl.scores.BICScore` or :class:`~bnrl.scores.GRSSScore` (or a decomposable discrete score,
-        :class:`~bnrl.discrete_scores.DiscreteBICScore` / ``BDeuScore``). ``variance="nonequal"`` uses
+        A :class:`~bnrl.scores.linear.BICScore` or :class:`~bnrl.scores.linear.GRSSScore` (or a decomposable discrete score,
+        :class:`~bnrl.scores.discrete.DiscreteBICScore` / ``BDeuScore``). ``variance="nonequal"`` uses
         the decomposable DP; ``variance="equal"`` the exact edge-count-indexed DP (module docstring),
         limited to ``d <= 18``.
     max_parents
@@ -146,14 +146,14 @@ def exact_search(
     """
     t0 = time.perf_counter()
 
-    discrete = is_discrete_score(score)  # its local terms are costs already (bnrl.discrete_scores)
-    # scores with their own local costs (discrete ones, bnrl.nongaussian_scores.NonGaussianScore)
-    local_costs = discrete or hasattr(score, "batch_local_scores")
+    discrete = is_discrete_score(score)  # its local terms are costs already (bnrl.scores.discrete)
     if not isinstance(score, LinearGaussianScore) and not discrete:
         raise ConfigError(
             f"exact_search needs a bnrl BICScore or GRSSScore (lower-is-better), got {type(score).__name__}; "
             "pgmpy scores are higher-is-better and are not accepted"
         )
+    # scores with their own local costs (the discrete ones, bnrl.scores.nongaussian.NonGaussianScore)
+    local_costs = score.supports_local_costs
     d = score.n_variables
     equal = not local_costs and score.variance == "equal"
     if d > MAX_EXACT_D:

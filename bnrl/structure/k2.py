@@ -30,7 +30,7 @@ from bnrl.checks import check_int, check_number
 from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import shd
-from bnrl.scores import BICScore
+from bnrl.scores.linear import BICScore
 
 __all__ = [
     "K2_DEFAULT_MAX_PARENTS",

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import time
 
-from bnrl.additive_scores import ADDITIVE_SCORES
 from bnrl.data import validate_frame
 from bnrl.errors import ConfigError
 from bnrl.graphs import to_adjacency
+from bnrl.scores.additive import ADDITIVE_SCORES
 from bnrl.structure.additive import learn_additive
 from bnrl.structure.auto import auto_learn
 from bnrl.structure.baselines import BASELINES, LearnResult, learn_baseline
@@ -28,7 +28,7 @@ DEFAULT_METHODS = {"auto": auto_learn, "robust": robust_learn}
 METHODS = ("auto", "robust", *RL_METHODS, *BASELINES)
 #: ``bnrl learn``'s score for the RL methods on a continuous table. Decision (2026-12-16, measured by
 #: ``bnrl bench structure --methods rlss_p --scores bic,nongauss``): same SHD as eq. 11 on Gaussian data, lower on
-#: non-Gaussian data, no slower; and where its residuals look Gaussian it is eq. 11 (bnrl.nongaussian_scores).
+#: non-Gaussian data, no slower; and where its residuals look Gaussian it is eq. 11 (bnrl.scores.nongaussian).
 DEFAULT_LEARN_SCORE = "nongauss"
 
 
@@ -44,7 +44,7 @@ def learn(method: str, data, seed: int = 0, **params) -> LearnResult:
         raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method in DEFAULT_METHODS:  # options: seed, progress, time_budget_s; robust also n_boot, regimes, ...
         return DEFAULT_METHODS[method](data, seed=seed, **params)
-    if params.get("score") in ADDITIVE_SCORES:  # the spline score of bnrl.additive_scores: obs, exact, RL methods
+    if params.get("score") in ADDITIVE_SCORES:  # the spline score of bnrl.scores.additive: obs, exact, RL methods
 
         return learn_additive(method, data, seed=seed, **params)
     if method not in RL_METHODS:

@@ -4,7 +4,7 @@ Solves ``min_W  1/(2n) ||X - X W||_F^2 + lambda1 ||W||_1  subject to  h(W) = tr(
 augmented Lagrangian of the paper (``rho`` raised tenfold until ``h`` shrinks by 4x, then ``alpha += rho h``).
 Each inner problem is smooth after the usual split ``W = W+ - W-`` (``W+, W- >= 0``, the diagonal held at 0)
 and is solved by ``scipy.optimize.minimize(method="L-BFGS-B")``; ``h`` and its gradient are eq. 12's
-:func:`bnrl.scores.h_acyclicity` (``scipy.linalg.expm``). This is the
+:func:`bnrl.structure.acyclicity.h_acyclicity` (``scipy.linalg.expm``). This is the
 original ``notears/linear.py`` algorithm (the gCastle ``Notears`` class uses the polynomial ``h`` of Yu et al.
 2019 instead). Weights ``|w| <= w_threshold`` are dropped at the end.
 
@@ -21,7 +21,7 @@ import numpy as np
 
 from bnrl.checks import check_int, check_number
 from bnrl.errors import ConfigError
-from bnrl.scores import h_acyclicity
+from bnrl.structure.acyclicity import h_acyclicity
 
 __all__ = ["notears_linear", "single_thread_blas"]
 

@@ -30,10 +30,10 @@ import networkx as nx
 import numpy as np
 
 from bnrl.checks import check_number
-from bnrl.discrete_scores import is_discrete_score
 from bnrl.errors import ConfigError, NodeMismatchError
 from bnrl.graphs import check_dag
-from bnrl.scores import LinearGaussianScore, bic_nonequal_variance
+from bnrl.scores.discrete import is_discrete_score
+from bnrl.scores.linear import LinearGaussianScore, bic_nonequal_variance
 
 __all__ = ["OrderSearchResult", "best_parents", "order_search", "order_search_equal"]
 
@@ -82,8 +82,8 @@ class _Selector:
 
     def local(self, v: int, masks: np.ndarray) -> np.ndarray:
         """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node); a discrete
-        score's own local terms (:mod:`bnrl.discrete_scores`)."""
-        if hasattr(self.score, "batch_local_scores"):
+        score's own local terms (:mod:`bnrl.scores.discrete`)."""
+        if self.score.supports_local_costs:
             return self.score.batch_local_scores(v, masks)
         return bic_nonequal_variance(self.score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), self.m)
 
@@ -240,6 +240,8 @@ def order_search(start, score, restarts: int = 20, kick: int = 3, seed: int = 0)
 
 class _EqualVarianceMajoriser:
     """A decomposable upper bound of the equal-variance BIC, tight at ``R0`` (see :func:`order_search_equal`)."""
+
+    supports_local_costs = True  # the order search takes its local costs as they are
 
     def __init__(self, score, r0: float):
         self.score, self.r0 = score, float(r0)

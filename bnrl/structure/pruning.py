@@ -35,7 +35,7 @@ from bnrl.checks import check_int, check_number
 from bnrl.data.loading import validate_frame
 from bnrl.errors import ConfigError, DataError, NodeMismatchError
 from bnrl.graphs import check_dag, to_adjacency
-from bnrl.scores import LinearGaussianScore
+from bnrl.scores.linear import LinearGaussianScore
 
 __all__ = ["PRUNE_MOVES", "greedy_edge_removal", "hill_climb", "prune_by_coefficients", "regression_coefficients"]
 
@@ -138,7 +138,7 @@ def greedy_edge_removal(
 ) -> nx.DiGraph:
     """Remove edges one at a time, each time the one whose removal lowers ``score`` the most, while any does.
 
-    ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.BICScore`) over the graph's nodes.
+    ``score`` is a bnrl score (lower is better; e.g. :class:`~bnrl.scores.linear.BICScore`) over the graph's nodes.
     Every step scores all single-edge moves in one ``score_batch`` call, so the returned DAG's score is
     never above the input's. ``restore``: a DAG over the same nodes that contains ``graph`` (the search graph
     before the threshold cut); its edges missing from the current graph are candidate moves too (put back),

@@ -2,8 +2,8 @@
 
 One file, read top to bottom (CleanRL style): the hyperparameters (:class:`RLSSConfig`), the equations
 (:func:`decoder_logits` eq. 9 and :func:`update_lambdas`, the penalty schedule of the text after eq. 14; eqs.
-12-13 are :func:`bnrl.scores.h_acyclicity`, :func:`bnrl.scores.not_dag_indicator` and
-:func:`bnrl.scores.reward_eq13`), the networks, then :meth:`RLSS.fit` with the training loop in plain sight.
+12-13 are :func:`bnrl.structure.acyclicity.h_acyclicity`, :func:`bnrl.structure.acyclicity.not_dag_indicator` and
+:func:`bnrl.structure.acyclicity.reward_eq13`), the networks, then :meth:`RLSS.fit` with the training loop in plain sight.
 
 The method (Zhu, Ng & Chen, "Causal Discovery with Reinforcement Learning", ICLR 2020 -- RL-BIC -- which the
 paper follows): an encoder reads a random subsample of the data's rows (one token per variable), the
@@ -73,10 +73,9 @@ from torch import nn
 from bnrl.checks import check_bool, check_choice, check_int, check_number, check_probability
 from bnrl.data.discrete import encode_discrete
 from bnrl.data.loading import as_data_frame
-from bnrl.discrete_scores import discrete_score
 from bnrl.errors import ConfigError
-from bnrl.nongaussian_scores import NonGaussianScore
-from bnrl.scores import BICScore, GRSSScore, h_acyclicity, not_dag_indicator, reward_eq13
+from bnrl.scores.registry import make_score
+from bnrl.structure.acyclicity import h_acyclicity, not_dag_indicator, reward_eq13
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
 from bnrl.structure.ordering import order_search, order_search_equal
 from bnrl.structure.pruning import PRUNE_MOVES, greedy_edge_removal, hill_climb, prune_by_coefficients
@@ -103,7 +102,7 @@ __all__ = [
 
 #: Values of :attr:`RLSSConfig.score`.
 SCORES: tuple[str, ...] = ("bic", "bic_equal", "grss", "nongauss", "discrete_bic", "bdeu")
-#: The scores of discrete data (:mod:`bnrl.discrete_scores`): the columns hold states, not numbers.
+#: The scores of discrete data (:mod:`bnrl.scores.discrete`): the columns hold states, not numbers.
 DISCRETE_SCORES: tuple[str, ...] = ("discrete_bic", "bdeu")
 _ENCODERS = ("attention", "mlp")
 
@@ -119,8 +118,8 @@ class RLSSConfig:
     """Score ``S(g)``: ``"bic"`` (eq. 11, one noise variance per node), ``"bic_equal"`` (one shared variance),
     ``"grss"`` (eq. 11 with the cross-validated GRSS), ``"nongauss"`` (eq. 11 plus the LiNGAM likelihood's
     non-Gaussian term, identifiable for non-Gaussian noise, eq. 11 where residuals look Gaussian:
-    :mod:`bnrl.nongaussian_scores`), or for a table of discrete states ``"discrete_bic"``
-    (eq. 10 with categorical CPTs) or ``"bdeu"`` (:mod:`bnrl.discrete_scores`; the encoder then reads the
+    :mod:`bnrl.scores.nongaussian`), or for a table of discrete states ``"discrete_bic"``
+    (eq. 10 with categorical CPTs) or ``"bdeu"`` (:mod:`bnrl.scores.discrete`; the encoder then reads the
     states' integer codes)."""
     equivalent_sample_size: float = 1.0
     """BDeu's equivalent sample size (``score="bdeu"`` only)."""
@@ -392,18 +391,6 @@ def _as_frame(X, score: str = "bic") -> pd.DataFrame:
     return as_data_frame(X, name="X", purpose="structure search", source="RLSS data")
 
 
-def _make_score(name: str, frame: pd.DataFrame, equivalent_sample_size: float = 1.0):
-    if name in DISCRETE_SCORES:
-        return discrete_score(name.removeprefix("discrete_"), frame, equivalent_sample_size=equivalent_sample_size)
-    if name == "bic":
-        return BICScore(frame, variance="nonequal")
-    if name == "bic_equal":
-        return BICScore(frame, variance="equal")
-    if name == "nongauss":
-        return NonGaussianScore(frame)
-    return GRSSScore(frame, variance="nonequal")
-
-
 # ----------------------------------------------------------------------------------------------------------
 # the estimator
 # ----------------------------------------------------------------------------------------------------------
@@ -490,7 +477,8 @@ class RLSS:
     def _fit(self, X, checkpoint: str | os.PathLike | None = None, resume: bool = True) -> RLSS:
         cfg = self.config.validate()
         frame = _as_frame(X, cfg.score)
-        score = _make_score(cfg.score, frame, cfg.equivalent_sample_size)
+        options = {"equivalent_sample_size": cfg.equivalent_sample_size} if cfg.score == "bdeu" else {}
+        score = make_score(cfg.score, frame, **options)
         ckpt_path = None if checkpoint is None else Path(checkpoint)
         old_threads, old_dtype = torch.get_num_threads(), torch.get_default_dtype()
         if cfg.threads is not None:
@@ -519,7 +507,7 @@ class RLSS:
         m, d = frame.shape
         # --- setup: normalisation bounds of eq. 13's S (RL-BIC), encoder input, networks, RNGs -------------
         complete = ~np.eye(d, dtype=bool)
-        if hasattr(score, "fit_floor"):  # discrete scores: the fit term of each node on all the others
+        if score.supports_fit_floor:  # the score's own bound (discrete scores: each node's fit on all the others)
             s_lo = float(score.fit_floor())
         else:  # the fit term of the complete graph
             s_lo = float(score.score(complete)) - d * (d - 1) * math.log(m)

@@ -53,7 +53,7 @@ import torch
 from torch import nn
 
 from bnrl.errors import ConfigError
-from bnrl.nongaussian_scores import negentropy_maxent
+from bnrl.scores.nongaussian import negentropy_maxent
 from bnrl.structure.ordering import (
     _EqualVarianceMajoriser,
     _graph,
@@ -92,7 +92,7 @@ def check_order_score(score: str) -> None:
 
 def non_gaussian_nodes(score, rows: int = 2000) -> int:
     """How many nodes' residuals on ALL the nodes before them (the columns' order) fail the Gaussianity test
-    of a :class:`~bnrl.nongaussian_scores.NonGaussianScore` (``T > tau``, on at most ``rows`` rows): zero or
+    of a :class:`~bnrl.scores.nongaussian.NonGaussianScore` (``T > tau``, on at most ``rows`` rows): zero or
     one on Gaussian data (alpha per node), most nodes on a LiNGAM whatever the order."""
     x = score._xc
     m, d = x.shape
@@ -126,7 +126,7 @@ def order_costs(score_name: str, cov: torch.Tensor, orders: torch.Tensor, m: int
     ``cov`` is the ``d x d`` covariance (divided by ``m``), ``orders`` ``(B, d)``. ``bic_equal``:
     ``d m log(sum_i var_i / d)`` with ``var_i`` node ``i``'s residual variance on all its predecessors (the
     squared diagonal of the Cholesky factor of the permuted covariance). ``nongauss``:
-    ``sum_i m log var_i - w sum_i max(0, T_i - tau)`` (:func:`bnrl.nongaussian_scores.negentropy_local_cost`
+    ``sum_i m log var_i - w sum_i max(0, T_i - tau)`` (:func:`bnrl.scores.nongaussian.negentropy_local_cost`
     without its constant edge term), ``T_i = 2 m J(u_i)`` on the centred ``rows`` ``(r, d)``.
     """
     idx = orders.long()

@@ -8,7 +8,7 @@ Choice (of the issue's three: extended BIC, a held-out multiplier, stability sel
 ``2 gamma log C(d-1, |P|)`` per node, a term that does not grow with ``m``, so it cannot outgrow gains that
 do; stability selection over bootstraps keeps an edge whose gain is real in the population however
 spurious it is causally, and such edges are exactly as stable as true ones at large ``m``. We take the
-multiplier ``c`` of the penalty ``c * df * log m`` (:class:`bnrl.additive_scores.AdditiveScore`'s
+multiplier ``c`` of the penalty ``c * df * log m`` (:class:`bnrl.scores.additive.AdditiveScore`'s
 ``penalty``) on held-out likelihood with the one-standard-error rule (Breiman et al. 1984; Hastie et al.,
 ESL 7.10):
 
@@ -33,10 +33,10 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
-from bnrl.additive_scores import AdditiveScore
 from bnrl.checks import check_choice, check_int, check_number
 from bnrl.data.loading import as_data_frame
 from bnrl.errors import ConfigError
+from bnrl.scores.additive import AdditiveScore
 from bnrl.structure.k2 import random_orders
 from bnrl.structure.ordering import order_search
 
@@ -61,7 +61,7 @@ class PenaltySelection:
 
 def heldout_loglik(score, graph: nx.DiGraph, test: pd.DataFrame) -> np.ndarray:
     """Per-row Gaussian log-likelihood of ``test`` under ``graph`` fitted by ``score`` (an
-    :class:`~bnrl.additive_scores.AdditiveScore` on the training rows): the sum over nodes of
+    :class:`~bnrl.scores.additive.AdditiveScore` on the training rows): the sum over nodes of
     ``log N(x_i; f_i(x_pa), RSS_i / m)`` with ``f_i`` the ridge-spline fit."""
     m = score.n_samples
     total = np.zeros(len(test))
@@ -81,7 +81,7 @@ def select_penalty(data, grid=DEFAULT_GRID, test_fraction: float = 0.3, rule: st
     ``data``: the continuous frame; ``grid``: multipliers ``>= 0`` to try (at least one); ``test_fraction``:
     share of rows held out, in ``(0, 1)``, leaving at least 20 rows on each side; ``rule``: ``"1se"``
     (default) or ``"best"`` (the argmax); ``restarts``: the order search's restarts per multiplier;
-    ``score_options``: ``n_knots``, ``degree``, ``ridge`` of :class:`~bnrl.additive_scores.AdditiveScore`.
+    ``score_options``: ``n_knots``, ``degree``, ``ridge`` of :class:`~bnrl.scores.additive.AdditiveScore`.
     """
     frame = as_data_frame(data, name="data", purpose="penalty selection", source="penalty data")
     try:

@@ -11,7 +11,7 @@ Every move's change of the score comes from the two or one local terms it touche
 the score's ``batch_local_scores`` (cached), so a step costs ``O(d)`` batched calls whatever the data size.
 Legality: ``i -> j`` may be added iff ``j`` does not reach ``i``; ``i -> j`` may be reversed iff no other
 directed path leads from ``i`` to ``j`` (reachability by boolean matrix squaring, numpy). Costs are LOWER IS
-BETTER (:mod:`bnrl.scores`, :mod:`bnrl.discrete_scores`). Deterministic: ties go to the first move in
+BETTER (:mod:`bnrl.scores`, :mod:`bnrl.scores.discrete`). Deterministic: ties go to the first move in
 (child, parent, kind) order.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from bnrl.checks import check_int
 from bnrl.graphs import check_dag, to_adjacency
-from bnrl.scores import bic_nonequal_variance
+from bnrl.scores.linear import bic_nonequal_variance
 from bnrl.structure.ordering import _check_decomposable
 
 __all__ = ["TabuResult", "tabu_search"]
@@ -44,7 +44,7 @@ class TabuResult:
 
 
 def _local(score, v: int, masks: np.ndarray) -> np.ndarray:
-    if hasattr(score, "batch_local_scores"):
+    if score.supports_local_costs:
         return score.batch_local_scores(v, masks)
 
     return bic_nonequal_variance(score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), score.n_samples)

@@ -66,7 +66,7 @@ from bnrl.checks import check_number
 from bnrl.data.discrete import infer_data_type
 from bnrl.errors import ConfigError
 from bnrl.graphs import GraphLike
-from bnrl.scores import BICScore, _mask_keys, _solve_stack, through_cache
+from bnrl.scores.linear import BICScore, _mask_keys, _solve_stack, through_cache
 
 __all__ = ["K1", "K2", "NonGaussianScore", "gaussian_threshold", "negentropy_local_cost", "negentropy_maxent",
            "null_moments"]
@@ -141,7 +141,7 @@ class NonGaussianScore(BICScore):
     Parameters
     ----------
     data
-        ``m x d`` DataFrame or 2-D array of real numbers (as :class:`~bnrl.scores.BICScore`). A table whose
+        ``m x d`` DataFrame or 2-D array of real numbers (as :class:`~bnrl.scores.linear.BICScore`). A table whose
         columns are discrete states (text, or integers with at most ``max_states`` values) is refused.
     weight
         ``w`` in ``(0, 1]``, the weight of the non-Gaussian term (module docstring).
@@ -154,6 +154,10 @@ class NonGaussianScore(BICScore):
     ``local_score``, ``batch_local_scores``, ``score`` and ``score_batch`` are the non-Gaussian costs;
     ``local_rss`` / ``batch_local_rss`` stay the least-squares residual sums of squares.
     """
+
+    kind = "non-gaussian"
+    supports_local_costs = True  # its local costs are not eq. 11's formula of the RSS
+    supports_fit_floor = True
 
     def __init__(self, data, alpha: float = 1e-3, weight: float = 0.25, cache: bool = True, max_states: int = 50):
         _refuse_discrete(data, max_states)

@@ -21,7 +21,7 @@ parent sets at d = 10 and the order search run at d = 20. Backfitting or GP marg
 a pass over the data per parent set. Ridge (``alpha = ridge``, absolute, so its shrinkage vanishes as ``m``
 grows) keeps the centred, rank-deficient B-spline blocks solvable.
 
-Interface. :class:`AdditiveScore` is a :class:`~bnrl.scores.LinearGaussianScore` (``variance="nonequal"``,
+Interface. :class:`AdditiveScore` is a :class:`~bnrl.scores.linear.LinearGaussianScore` (``variance="nonequal"``,
 decomposable), so the order search, the exact DP, the pruning moves and RLSS's reward take it unchanged. Its
 cache holds, per (node, parent set), the *penalty-equivalent residual sum of squares*
 ``r_i(P) = RSS_i(P) * m^((penalty * df_i(P) - |P|) / m)``: the unique value for which eq. 11's local formula
@@ -43,7 +43,7 @@ import pandas as pd
 
 from bnrl.checks import check_int, check_number
 from bnrl.errors import DataError
-from bnrl.scores import LinearGaussianScore, _as_matrix
+from bnrl.scores.linear import LinearGaussianScore, _as_matrix
 
 __all__ = ["ADDITIVE_SCORES", "AdditiveScore", "additive_local_cost", "check_continuous"]
 
@@ -86,7 +86,7 @@ class AdditiveScore(LinearGaussianScore):
     ----------
     data
         ``m x d`` DataFrame or 2-D array of continuous numbers (validated as for
-        :class:`~bnrl.scores.BICScore`, and every column needs >= :data:`MIN_DISTINCT` distinct values).
+        :class:`~bnrl.scores.linear.BICScore`, and every column needs >= :data:`MIN_DISTINCT` distinct values).
     n_knots, degree
         Spline basis per parent: ``n_knots`` knots at quantiles, polynomial ``degree``; ``n_knots + degree - 1``
         basis columns, centred (the intercept is the node's mean).
@@ -104,6 +104,9 @@ class AdditiveScore(LinearGaussianScore):
     >>> s.local_score(1, [0]) < s.local_score(1, [])
     True
     """
+
+    kind = "additive"
+    supports_fit_floor = True  # a ridge fit's RSS can rise with a parent: the floor is not the complete graph's
 
     def __init__(self, data, n_knots: int = 5, degree: int = 3, ridge: float = 1.0, penalty: float = 1.0,
                  cache: bool = True):

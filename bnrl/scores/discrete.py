@@ -17,7 +17,7 @@ N_jk``, ``m`` rows. Both scores are sums of local terms over nodes (decomposable
 
 Counts are vectorised: the family's codes are combined into one mixed-radix key per row and counted with
 ``np.bincount`` (``np.unique`` when the key space is much larger than the rows); every local score is cached
-per ``(node, parent bitmask)``. The interface is that of :class:`bnrl.scores.BICScore` where the structure
+per ``(node, parent bitmask)``. The interface is that of :class:`bnrl.scores.linear.BICScore` where the structure
 learners use it: ``nodes``, ``n_samples``, ``n_variables``, ``decomposable``, ``batch_local_scores(node,
 masks)``, ``local_score(node, parents)``, ``score(graph)``, ``score_batch(adjacencies)``.
 """
@@ -36,13 +36,10 @@ from bnrl.checks import check_bool, check_number
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
 from bnrl.errors import ConfigError, GraphError, NodeMismatchError
 from bnrl.graphs import GraphLike, to_adjacency
-from bnrl.scores import _mask_keys as _linear_mask_keys
+from bnrl.scores.linear import _mask_keys as _linear_mask_keys
 
-__all__ = ["DISCRETE_SCORES", "BDeuScore", "DiscreteBICScore", "bdeu_local", "discrete_bic_local",
-           "discrete_score", "is_discrete_score", "pnal_bic_local"]
-
-#: Names accepted by :func:`discrete_score`.
-DISCRETE_SCORES: tuple[str, ...] = ("bic", "bdeu")
+__all__ = ["BDeuScore", "DiscreteBICScore", "bdeu_local", "discrete_bic_local", "is_discrete_score",
+           "pnal_bic_local"]
 
 
 def discrete_bic_local(counts: np.ndarray, q: float, m: int) -> float:
@@ -98,6 +95,12 @@ class _DiscreteScore:
 
     lower_is_better = True
     decomposable = True
+    #: What the score supports (read by the learners; :mod:`bnrl.scores.registry` says what each means).
+    kind = "discrete"
+    data_type = "discrete"
+    supports_local_costs = True
+    supports_fit_floor = True
+    supports_missing = False
 
     def __init__(self, data, cache: bool = True, max_states: int = DEFAULT_MAX_STATES,
                  states: Mapping | None = None):
@@ -269,6 +272,8 @@ class DiscreteBICScore(_DiscreteScore):
     True
     """
 
+    supports_missing = True  # on the available cases (pnal_bic_local)
+
     def _local_from_counts(self, counts: np.ndarray, q: float) -> float:
         if self.has_missing:
             return pnal_bic_local(counts, q, self.n_samples)
@@ -294,15 +299,6 @@ class BDeuScore(_DiscreteScore):
 
     def __repr__(self) -> str:
         return super().__repr__()[:-1] + f", equivalent_sample_size={self.equivalent_sample_size})"
-
-
-def discrete_score(name: str, data, equivalent_sample_size: float = 1.0, **kwargs) -> _DiscreteScore:
-    """A discrete score by name: ``"bic"`` (:class:`DiscreteBICScore`) or ``"bdeu"`` (:class:`BDeuScore`)."""
-    if name == "bic":
-        return DiscreteBICScore(data, **kwargs)
-    if name == "bdeu":
-        return BDeuScore(data, equivalent_sample_size=equivalent_sample_size, **kwargs)
-    raise ConfigError(f"unknown discrete score {name!r}; use one of {', '.join(DISCRETE_SCORES)}")
 
 
 def is_discrete_score(score) -> bool:
