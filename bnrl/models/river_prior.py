@@ -317,7 +317,7 @@ class MCMCDynamics:
       hyperparameters are a random draw of the last fit (the states' own move distributions are always
       conditioned on all data, through ``draw_mdp``);
     * ``refit_every=k``: every k episodes (k = 1: a fresh posterior draw every episode, the reference that the
-      doubling schedule's regret is measured against in ``benchmarks/bench_bayesrl.py``).
+      doubling schedule's regret is measured against in ``bnrl bench bayesrl`` (:mod:`bnrl.experiments.bayesrl_bench`)).
 
     Every fit's draws are kept (``fits_``), so :meth:`diagnostics` gives each one's ArviZ R-hat and ESS on
     demand, and ``last_mcmc_`` is the last :class:`pyro.infer.MCMC` run (for :func:`arviz_summary`).
