@@ -25,7 +25,7 @@ atomically after each (network, n), and a rerun skips the cells already in the f
 summary to ``data/results/coverage_summary.csv``. Usage:
 ``python benchmarks/bench_coverage.py [--quick] [--networks ...] [--sizes 500,5000] [--queries 60]
 [--bootstraps 50] [--samples 1000] [--seed 0] [--priors bdeu] [--structure learnt|true] [--replicates 1]
-[--states table|network] [--out ...] [--ship]`` (``--ship`` only for a learnt run; a rerun into the same
+[--states table|network] [--out ...] [--per-query PATH] [--ship]`` (``--ship`` only for a learnt run; a rerun into the same
 ``--out`` skips the (network, n) cells it holds for every prior asked, whatever the other options were).
 """
 
@@ -109,13 +109,16 @@ def _models(table, true: nx.DiGraph, structure: str, priors: list[str], n_boot: 
 
 def cell_rows(name: str, n: int, n_queries: int, n_boot: int, samples: int, seed: int,
               priors: list[str] | None = None, structure: str = "learnt", replicates: int = 1,
-              states: str = "table") -> list[dict]:
+              states: str = "table", per_query: list | None = None) -> list[dict]:
     """The rows of one (network, n): ``replicates`` data sets (seeds ``seed, seed + 1, ...``), each with its
     own model(s) and its share of the ``n_queries`` queries, pooled; ``coverage_sd`` is the spread of the
     replicates' coverages (a single data set's coverage varies that much by chance). ``states="network"``
     declares every column's states as the network has them (``encode_discrete(..., states=...)``), so states
     the sample never shows keep their place (and their share of the truth) in the model; ``"table"`` (what
-    ``bnrl learn`` of a CSV sees) knows only the states the sample shows."""
+    ``bnrl learn`` of a CSV sees) knows only the states the sample shows. ``per_query``, a list, receives
+    one dict per (query, prior, interval): the query, its truth, the interval and posterior mean, and
+    ``rows``, how many of the table's rows hold the query's evidence (observational) or its do() value (the
+    rows informing the answer's CPT rows most directly), for the diagnosis of the misses."""
     priors = priors or [DEFAULT_CPT_PRIOR]
     net = bundled(name)
     true = nx.DiGraph(net.edges())
@@ -133,9 +136,12 @@ def cell_rows(name: str, n: int, n_queries: int, n_boot: int, samples: int, seed
         intervals, shd, distinct, n_structures, seconds, models = _models(table, true, structure, priors, n_boot, rs)
         meta.append((shd, distinct, n_structures, seconds))
         rng = np.random.default_rng([rs, n])
-        for q in random_queries(net, table.state_frame().astype(str), {c: [str(s) for s in table.states[c]]
-                                                                        for c in table.columns}, int(shares[r]), rng):
+        text = table.state_frame().astype(str)
+        for q in random_queries(net, text, {c: [str(s) for s in table.states[c]] for c in table.columns},
+                                int(shares[r]), rng):
             sure = q["truth"] < 1e-12 or q["truth"] > 1 - 1e-12
+            (var, val), = (q["evidence"] or q["do"]).items()
+            rows_seen = int((text[var] == val).sum())
             for prior, model in models.items():
                 for interval in intervals:
                     ans = model.query([q["target"]], evidence=q["evidence"], do=q["do"], samples=samples, level=LEVEL,
@@ -143,6 +149,11 @@ def cell_rows(name: str, n: int, n_queries: int, n_boot: int, samples: int, seed
                     lo, hi = float(ans.loc[q["state"], "lower"]), float(ans.loc[q["state"], "upper"])
                     hits.setdefault((prior, interval, q["kind"]), []).append(
                         (lo - 1e-12 <= q["truth"] <= hi + 1e-12, hi - lo, sure, r))
+                    if per_query is not None:
+                        per_query.append(dict(network=name, n=n, replicate=r, prior=prior, interval=interval,
+                                              kind=q["kind"], target=q["target"], state=q["state"], given=var,
+                                              value=val, rows=rows_seen, truth=q["truth"], lower=lo, upper=hi,
+                                              mean=float(ans.loc[q["state"], "mean"]), sure=sure))
     groups = dict(hits)
     for prior in priors:
         for interval in intervals:
@@ -182,6 +193,8 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=None,
                         help="results csv (default results/coverage.csv; coverage_true_dag.csv with --structure true)")
     parser.add_argument("--ship", action="store_true", help="also write data/results/coverage_summary.csv")
+    parser.add_argument("--per-query", type=Path, default=None,
+                        help="also write every query's truth, interval and rows seen to this csv (the new cells')")
     args = parser.parse_args(argv)
     priors = [p.strip() for p in args.priors.split(",") if p.strip()]
     bad = [p for p in priors if p not in CPT_PRIORS]
@@ -198,6 +211,7 @@ def main(argv=None) -> None:
     if replicates < 1:
         parser.error("--replicates must be >= 1")
     done = pd.read_csv(out) if out.is_file() else pd.DataFrame(columns=COLUMNS)
+    per_query: list | None = None if args.per_query is None else []
     if "prior" not in done.columns:  # a file written before the priors were compared: every row BDeu
         done.insert(3, "prior", "bdeu")
     for col, value in (("replicates", 1), ("coverage_sd", np.nan)):
@@ -210,7 +224,9 @@ def main(argv=None) -> None:
                 continue
             done = done[~((done["network"] == name) & (done["n"] == n))]
             rows = pd.DataFrame(cell_rows(name, n, n_queries, n_boot, samples, args.seed, priors, args.structure,
-                                          replicates, args.states), columns=COLUMNS)
+                                          replicates, args.states, per_query), columns=COLUMNS)
+            if args.per_query is not None:
+                atomic_write_frame(pd.DataFrame(per_query), args.per_query, index=False)
             done = pd.concat([done, rows], ignore_index=True) if len(done) else rows
             atomic_write_frame(done, out, index=False)
             view = rows[rows["kind"] == "all"][["prior", "interval", "queries", "sure", "coverage", "coverage_sd", "width"]]

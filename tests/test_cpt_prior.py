@@ -1,5 +1,5 @@
-"""The CPT parameter priors (bnrl.models.dirichlet.prior_concentrations): BDeu and the hierarchical
-(empirical-Bayes) prior whose rows share the child's pooled distribution. Its posterior mean pulls an unseen
+"""The CPT parameter priors (bnrl.models.dirichlet.prior_concentrations): BDeu, BDs, K2, Jeffreys, Perks
+and the hierarchical (empirical-Bayes) prior whose rows share the child's pooled distribution. Its posterior mean pulls an unseen
 row to that pooled distribution, it is BDeu exactly when s = ESS / q and the base is uniform, its s is the
 marginal likelihood's optimum on a fine grid, bad input is a bnrl error, and a model fitted under it keeps its
 prior through the model file and the command line. Small tables keep it fast."""
@@ -15,7 +15,7 @@ from bnrl.cli import run_cli as bnrl
 from bnrl.data.discrete import encode_discrete
 from bnrl.errors import ConfigError, DataError
 from bnrl.models.cpt import CPTPosterior
-from bnrl.models.dirichlet import hierarchical_concentrations, prior_concentrations, row_log_marginal
+from bnrl.models.dirichlet import CPT_PRIORS, hierarchical_concentrations, prior_concentrations, row_log_marginal
 from bnrl.models.posterior_file import AveragedDirichletNetwork, load_posterior, sidecar_path
 from bnrl.whatif import save_model
 
@@ -61,6 +61,61 @@ def test_fitted_posterior_of_a_rare_parent_configuration():
     np.testing.assert_allclose(post.alpha_["a"], bdeu.alpha_["a"])
 
 
+def test_the_fixed_priors_per_cell_and_per_row():
+    counts = np.array([[5.0, 0, 1, 0], [0, 0, 0, 0], [2, 2, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0]])
+    q, r = counts.shape
+    np.testing.assert_array_equal(prior_concentrations(counts, "k2"), np.ones((q, r)))
+    np.testing.assert_array_equal(prior_concentrations(counts, "jeffreys"), np.full((q, r), 0.5))
+    np.testing.assert_allclose(prior_concentrations(counts, "perks").sum(axis=1), np.ones(q))  # each row's mass 1
+    bdeu, bds = prior_concentrations(counts, "bdeu", 2.0), prior_concentrations(counts, "bds", 2.0)
+    np.testing.assert_allclose(bdeu.sum(), 2.0)
+    # BDs: the ESS over the 3 observed parent configurations, so each observed row carries ESS / 3
+    np.testing.assert_allclose(bds[counts.sum(1) > 0].sum(), 2.0)
+    np.testing.assert_allclose(bds / bdeu, q / 3)
+    full = counts + 1.0  # every configuration observed: BDs is BDeu
+    np.testing.assert_allclose(prior_concentrations(full, "bds", 2.0), prior_concentrations(full, "bdeu", 2.0))
+    # no observed row at all (a family the table never shows): BDs is BDeu on one row, still positive
+    assert np.all(prior_concentrations(np.zeros((3, 2)), "bds") == 0.5)
+    for prior in CPT_PRIORS:
+        a = prior_concentrations(counts, prior)
+        assert a.shape == counts.shape and np.all(np.isfinite(a)) and np.all(a > 0)
+    # the priors without an ESS ignore it
+    np.testing.assert_array_equal(prior_concentrations(counts, "jeffreys", 7.0), prior_concentrations(counts, "jeffreys"))
+
+
+def test_a_sparse_row_is_less_sure_under_perks_than_under_bdeu():
+    counts = np.zeros((40, 5))
+    counts[0] = [3, 0, 0, 0, 0]  # three rows, all in one state
+    counts[1:, 0] = 20
+    from bnrl.models.dirichlet import dirichlet_marginals
+
+    lo = {p: dirichlet_marginals(prior_concentrations(counts, p) + counts, 0.05, 0.95)[1][0, 0]
+          for p in ("bdeu", "perks", "jeffreys", "k2")}
+    assert lo["bdeu"] > 0.95  # BDeu: Beta(3.005, 0.02), near-certain after three rows
+    assert lo["perks"] < lo["bdeu"] and lo["jeffreys"] < lo["perks"] and lo["k2"] < lo["jeffreys"]
+
+
+@pytest.mark.parametrize("prior", ["bds", "k2", "jeffreys", "perks"])
+def test_an_averaged_model_file_records_its_prior(tmp_path, prior):
+    tab = encode_discrete(_table(200))
+    arcs = pd.DataFrame(columns=["source", "target", "strength", "direction"])
+    avg = AveragedDirichletNetwork.from_table(tab.codes, tab.columns, tab.states, GRAPH, [GRAPH, nx.DiGraph(
+        [("a", "c"), ("b", "a")])], arcs, prior=prior)
+    post = CPTPosterior(GRAPH, states=tab.states, prior=prior).fit(tab.state_frame(), show_progress=False)
+    for v in ("a", "b", "c"):  # the averaged file and CPTPosterior build the same prior
+        np.testing.assert_allclose(avg.fixed.alpha_post_[v], post.alpha_post_[v])
+    path = tmp_path / "m.bif"
+    path.write_text("network m {}\n")
+    avg.save(path)
+    assert json.loads(sidecar_path(path).read_text())["prior"] == prior
+    back = load_posterior(path)
+    assert back.meta["prior"] == prior and {"bds": "BDs", "k2": "K2", "jeffreys": "Jeffreys",
+                                            "perks": "Perks"}[prior] in back.describe()
+    for m, b in zip(avg.members, back.members, strict=True):
+        for v in ("a", "b", "c"):
+            np.testing.assert_allclose(b.alpha_post_[v], m.alpha_post_[v])
+
+
 def test_bdeu_is_the_special_case_s_ess_over_q_with_a_uniform_base():
     counts = np.random.default_rng(1).integers(0, 6, size=(8, 3)).astype(float)
     ess = 2.5
@@ -88,7 +143,7 @@ def test_bad_input_is_a_bnrl_error():
     with pytest.raises(ConfigError, match="equivalent_sample_size"):
         prior_concentrations(np.ones((2, 2)), "hierarchical", equivalent_sample_size=-1)
     with pytest.raises(ConfigError, match="prior"):
-        prior_concentrations(np.ones((2, 2)), "jeffreys")
+        prior_concentrations(np.ones((2, 2)), "flat")
     with pytest.raises(DataError, match="counts"):
         hierarchical_concentrations(np.array([[1.0, -2.0]]))
     with pytest.raises(ConfigError, match="s="):
@@ -97,6 +152,8 @@ def test_bad_input_is_a_bnrl_error():
         CPTPosterior(GRAPH, prior="hierarchical", equivalent_sample_size=0)
     with pytest.raises(ConfigError, match="concentration"):
         CPTPosterior(GRAPH, prior="hierarchical", concentration=2.0)
+    with pytest.raises(ConfigError, match="uniform"):
+        CPTPosterior(GRAPH, prior="jeffreys", concentration=2.0)
     with pytest.raises(ConfigError, match="prior"):
         AveragedDirichletNetwork.from_table(np.zeros((3, 1), int), ["a"], {"a": ["x"]}, nx.empty_graph(["a"],
                                             create_using=nx.DiGraph), [], pd.DataFrame(), prior="flat")

@@ -60,7 +60,7 @@ from bnrl.graphs import check_dag
 from bnrl.inference.posterior import posterior_query
 from bnrl.models.cpt_structure import CPTStructure, _plain
 from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
-from bnrl.models.dirichlet import dirichlet_marginals, dirichlet_posterior, prior_concentrations
+from bnrl.models.dirichlet import CPT_PRIORS, ESS_PRIORS, dirichlet_marginals, dirichlet_posterior, prior_concentrations
 from bnrl.models.em import em_cpts
 
 __all__ = [
@@ -76,7 +76,7 @@ __all__ = [
 #: Values accepted by :meth:`CPTPosterior.fit`'s ``method``.
 METHODS: tuple[str, ...] = ("auto", "conjugate", "em", "svi", "nuts", "available")
 #: Named priors accepted by :class:`CPTPosterior` (or pass a dict of concentration arrays).
-PRIORS: tuple[str, ...] = ("bdeu", "hierarchical", "uniform", "k2")
+PRIORS: tuple[str, ...] = (*CPT_PRIORS, "uniform")
 
 _DTYPE = torch.float64  # float32 Dirichlet draws with small concentrations underflow to exactly 0
 
@@ -215,19 +215,20 @@ class CPTPosterior:
     states : dict, optional
         ``node -> list of states``, overriding the network's. Nodes without known states get the sorted
         distinct observed values of their column at ``fit``.
-    prior : {"bdeu", "hierarchical", "uniform", "k2"} or dict
-        ``"bdeu"``: alpha = ``equivalent_sample_size / (card * n_cols)`` in every cell (the BDeu prior; the
-        whole network's prior counts equal one sample of that size). ``"hierarchical"``: every row of a CPT
-        shares a base distribution, alpha = s * base, both set by empirical Bayes from the family's counts
-        (:func:`bnrl.models.dirichlet.hierarchical_concentrations`: base = the child's pooled distribution
-        under a weak prior of mass ``equivalent_sample_size``, s by the rows' Dirichlet-multinomial marginal
-        likelihood), so a sparse row shrinks toward the child's pooled distribution, not toward uniform; with
-        missing cells it is read from the rows observing the family. ``"uniform"``: every cell is
-        ``concentration`` (default 1.0). ``"k2"``: uniform with concentration 1. A dict gives each node's
-        concentrations, an array broadcastable to ``(n_cols, card)`` (one row per parent configuration in
-        pgmpy's column order).
+    prior : {"bdeu", "bds", "k2", "jeffreys", "perks", "hierarchical", "uniform"} or dict
+        A name of :data:`bnrl.models.dirichlet.CPT_PRIORS` builds each CPT's prior from its family's counts
+        by :func:`bnrl.models.dirichlet.prior_concentrations` (its docstring gives each prior and its source):
+        ``"bdeu"``: alpha = ``equivalent_sample_size / (card * n_cols)`` in every cell (the whole network's
+        prior counts equal one sample of that size); ``"bds"``: the same mass spread over the observed parent
+        configurations only; ``"k2"``, ``"jeffreys"``, ``"perks"``: 1, 1/2 and 1/card in every cell;
+        ``"hierarchical"``: every row of a CPT shares a base distribution, alpha = s * base, both set by
+        empirical Bayes from the family's counts (base = the child's pooled distribution under a weak prior
+        of mass ``equivalent_sample_size``), so a sparse row shrinks toward the child's pooled distribution.
+        With missing cells the counts are those of the rows observing the family. ``"uniform"``: every cell
+        is ``concentration`` (default 1.0). A dict gives each node's concentrations, an array broadcastable
+        to ``(n_cols, card)`` (one row per parent configuration in pgmpy's column order).
     equivalent_sample_size : float
-        BDeu's equivalent sample size, > 0.
+        The equivalent sample size of ``"bdeu"``, ``"bds"`` and ``"hierarchical"``, > 0.
     concentration : float, optional
         The cell concentration of ``prior="uniform"``, > 0.
 
@@ -297,15 +298,14 @@ class CPTPosterior:
                 raise ConfigError("concentration applies only to prior='uniform'; a dict prior gives its own")
             return
         check_choice("prior", prior, PRIORS, hint="or a dict node -> concentration array of shape (n_cols, card)")
-        if prior in ("bdeu", "hierarchical"):
-            check_number("equivalent_sample_size", self.equivalent_sample_size, above=0)
-            if self.concentration is not None:
-                raise ConfigError(f"concentration applies only to prior='uniform'; {prior!r} uses "
-                                  "equivalent_sample_size")
-        elif prior == "uniform":
+        check_number("equivalent_sample_size", self.equivalent_sample_size, above=0)
+        if prior == "uniform":
             check_number("concentration", self.concentration, above=0, optional=True)
+        elif prior in ESS_PRIORS and self.concentration is not None:
+            raise ConfigError(f"concentration applies only to prior='uniform'; {prior!r} uses "
+                              "equivalent_sample_size")
         elif self.concentration is not None:
-            raise ConfigError("prior='k2' fixes the concentration at 1; use prior='uniform' to choose it")
+            raise ConfigError(f"prior={prior!r} fixes its concentrations; use prior='uniform' to choose one")
 
     def _read_graph(self, graph, states) -> tuple[dict, dict]:
         nodes = list(self._dag.nodes)
@@ -377,11 +377,10 @@ class CPTPosterior:
                         f"prior concentrations of {v!r} have shape {raw.shape}; they must broadcast to "
                         f"(n_cols, card) = {shape} (one row per parent configuration)"
                     ) from None
-            elif self.prior in ("bdeu", "hierarchical"):  # the prior read from the family's (available) counts
+            elif self.prior in CPT_PRIORS:  # the prior read from the family's (available) counts
                 a = prior_concentrations(counts[v], self.prior, self.equivalent_sample_size)
             else:
-                c = 1.0 if self.prior == "k2" or self.concentration is None else float(self.concentration)
-                a = np.full(shape, c)
+                a = np.full(shape, 1.0 if self.concentration is None else float(self.concentration))
             if not np.all(np.isfinite(a)) or np.any(a <= 0):
                 raise ConfigError(
                     f"prior concentrations of {v!r} must all be finite and > 0; got min {np.nanmin(a):.4g}"

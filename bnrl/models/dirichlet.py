@@ -18,11 +18,13 @@ import numpy as np
 from bnrl.checks import check_choice, check_number
 from bnrl.errors import ConfigError, DataError
 
-__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
+__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "ESS_PRIORS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
            "hierarchical_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet"]
 
 #: The named CPT parameter priors :func:`prior_concentrations` builds.
-CPT_PRIORS: tuple[str, ...] = ("bdeu", "hierarchical")
+CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "hierarchical")
+#: The priors whose concentrations scale with the equivalent sample size (the others ignore it).
+ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "hierarchical")
 #: The prior a learnt or fitted discrete model uses unless told otherwise.
 DEFAULT_CPT_PRIOR = "bdeu"
 
@@ -180,20 +182,46 @@ def _best_s(counts: np.ndarray, base: np.ndarray) -> float:
 
 def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
                          equivalent_sample_size: float = 1.0) -> np.ndarray:
-    """The Dirichlet prior of one CPT (``(n_cols, card)``) under a named prior of :data:`CPT_PRIORS`.
+    """The Dirichlet prior of one CPT (``(n_cols, card)`` = ``(q, r)``) under a named prior of :data:`CPT_PRIORS`.
 
-    ``"bdeu"``: ESS / (q r) in every cell (Heckerman, Geiger & Chickering 1995, eq. 8, a uniform prior
-    network); the counts only give the shape. ``"hierarchical"``: :func:`hierarchical_concentrations`, an
-    empirical-Bayes prior read from the counts (the rows observing the family: on a table with missing cells,
-    the available cases), the same ESS setting its base measure's weak prior. EM adds its expected counts to
-    this prior as to any other. The default stays ``"bdeu"``: on the coverage benchmark's true-DAG mode
-    (``benchmarks/bench_coverage.py --structure true``, 2026-12-24) the hierarchical prior's intervals were
-    narrower and covered the true answers less often (the plug-in ``s`` and base carry no uncertainty of
-    their own, and ``s`` is fitted to the same rows it then shrinks).
+    * ``"bdeu"``: ESS / (q r) in every cell (Heckerman, Geiger & Chickering 1995, eq. 8, a uniform prior
+      network); the counts only give the shape. A row's total mass ESS / q shrinks with the number of parent
+      configurations, so a row seen a few times has a posterior near a vertex of the simplex.
+    * ``"bds"``: BDeu's ESS spread over the parent configurations the data observe only, ESS / (q~ r) per cell
+      with q~ the number of rows with at least one count (Scutari 2016, "An empirical-Bayes score for discrete
+      Bayesian networks", PGM; 2018, "Dirichlet Bayesian network scores and the maximum relative entropy
+      principle", Behaviormetrika). Scutari gives the unobserved rows no mass, which a score may do but a
+      posterior may not (a do() can set a parent configuration the table never shows): they get the same
+      ESS / (q~ r).
+    * ``"k2"``: 1 in every cell (Cooper & Herskovits 1992): every row uniform over the simplex.
+    * ``"jeffreys"``: 1/2 in every cell, the Jeffreys prior of a categorical row; for a binomial proportion the
+      Jeffreys interval's frequentist coverage is close to nominal (Brown, Cai & DasGupta 2001, Stat. Sci.).
+    * ``"perks"``: 1 / r in every cell (Perks 1947), each row's total mass 1 whatever q is (BDeu with
+      ESS = q per family).
+    * ``"hierarchical"``: :func:`hierarchical_concentrations`, an empirical-Bayes prior read from the counts
+      (the rows observing the family: on a table with missing cells, the available cases), the same ESS
+      setting its base measure's weak prior.
+
+    Only the priors of :data:`ESS_PRIORS` read ``equivalent_sample_size``. EM adds its expected counts to this
+    prior as to any other. Which prior is the default, and why, is measured by ``benchmarks/bench_coverage.py``
+    (docs/benchmarks.md, "CPT prior"): the hierarchical prior's plug-in ``s`` and base carry no uncertainty of
+    their own and ``s`` is fitted to the same rows it then shrinks, which made its intervals too narrow.
     """
     check_choice("prior", prior, CPT_PRIORS)
     ess = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
     counts = np.asarray(counts, dtype=float)
+    if counts.ndim != 2 or counts.size == 0:
+        raise DataError(f"counts must be a (parent configurations, states) array, got shape {counts.shape}")
+    card = counts.shape[1]
     if prior == "bdeu":
         return np.full(counts.shape, ess / counts.size)
+    if prior == "bds":
+        seen = max(int(np.count_nonzero(counts.sum(axis=1) > 0)), 1)
+        return np.full(counts.shape, ess / (seen * card))
+    if prior == "k2":
+        return np.ones(counts.shape)
+    if prior == "jeffreys":
+        return np.full(counts.shape, 0.5)
+    if prior == "perks":
+        return np.full(counts.shape, 1.0 / card)
     return hierarchical_concentrations(counts, ess)[0]

@@ -220,14 +220,20 @@ _HOLES = {"em": ", missing cells by EM (fractional counts)", "available": ", mis
           "svi": ", missing cells by SVI", "impute": ", missing cells by multiple imputation (data augmentation)"}
 
 
+#: How the command line's header line names a model file's CPT prior (a file without a ``prior`` field: BDeu).
+_PRIOR_WORDS = {"bdeu": "BDeu ESS {ess:g}", "bds": "BDs ESS {ess:g} (BDeu over the observed parent configurations)",
+                "k2": "K2 prior (1 per cell)", "jeffreys": "Jeffreys prior (1/2 per cell)",
+                "perks": "Perks prior (1/states per cell)",
+                "hierarchical": "hierarchical prior (rows shrunk to the child's pooled distribution, ESS {ess:g})"}
+
+
 def _prior_words(meta: Mapping, ess: float | None) -> str:
-    """``", BDeu ESS 1"`` or ``", hierarchical prior (ESS 1)"``: the CPT prior a model file was fitted under (a
-    file without a ``prior`` field was written by BDeu)."""
+    """``", BDeu ESS 1"``, ``", Jeffreys prior (1/2 per cell)"``, ...: the CPT prior a model file was fitted
+    under (a file without a ``prior`` field was written by BDeu)."""
     if ess is None:
         return ""
-    if meta.get("prior", "bdeu") == "hierarchical":
-        return f", hierarchical prior (rows shrunk to the child's pooled distribution, ESS {ess:g})"
-    return f", BDeu ESS {ess:g}"
+    words = _PRIOR_WORDS.get(meta.get("prior", "bdeu"))
+    return f", {words.format(ess=ess)}" if words else ""
 
 
 def _holes(meta: Mapping) -> str:
