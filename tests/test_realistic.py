@@ -199,7 +199,7 @@ def test_cli_learn_with_a_regime_column_from_a_pandas_csv(table, tmp_path):
     table.data.to_csv(tmp_path / "plain.csv", index=False)
     code, out, err = run_cli("learn", str(tmp_path / "plain.csv"), "--no-progress")
     assert code == 0, err
-    assert "choice: residuals fail the linearity check" in out
+    assert "choice: residuals fail the linearity check" in out and "partial-regression t-tests" in out
     mixed = table.with_regime_column("condition").assign(X0=["a"] * len(table.data))
     mixed.to_csv(tmp_path / "mixed.csv", index=False)
     code, out, err = run_cli("learn", str(tmp_path / "mixed.csv"), "--regime-column", "condition")

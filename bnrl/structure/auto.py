@@ -38,10 +38,11 @@ The rule, in order (each branch says why in ``params["choice"]``, the one line `
    is one member of it.
 4. **Otherwise** (a check failed, the exact DP ran past its time limit): the
    rank-based learner :func:`~bnrl.structure.robust.robust_learn` (nonparanormal ranks, a LiNGAM order,
-   regressions with an effect floor, the bootstrap's stable arcs), whose cost grows like ``d^3`` and fits
-   ``d = 50, m = 10,000`` within the default time budget. Its sparsity comes from the stability step and the
-   effect floor, not from a penalty on a likelihood the data do not follow, which is why the held-out
-   penalty (:mod:`bnrl.structure.sparsity`, a choice among BIC multipliers) is not the lever here. Its LiNGAM
+   regressions along it whose arcs pass a Bonferroni t-test on each half-subsample, the resamples' stable
+   arcs), whose cost grows like ``d^3`` and fits ``d = 50, m = 10,000`` within the default time budget. Its
+   sparsity comes from the tests' family-wise level and the stability step, not from a penalty on a
+   likelihood the data do not follow, which is why the held-out penalty (:mod:`bnrl.structure.sparsity`, a
+   choice among BIC multipliers) is not the lever here. Its LiNGAM
    order needs non-Gaussian residuals, which is why linear-Gaussian tables go to branch 3 instead.
 
 The RL searches (``rlss``, ``rlss_p``, ``rlss_cp``) stay available by name; on the d = 12 benchmark they reach
@@ -137,7 +138,7 @@ def auto_learn(data, seed: int = 0, regimes=None, progress: bool = False,
     reason = None
     if regimes is not None:
         reason = ("a regime column: rank learner on the table with one context variable per regime (JCI: "
-                  "exogenous, no arcs into them); the regimes' arcs are their targets")
+                  "exogenous, no arcs into them; the regimes' arcs are their targets)")
     elif d > EXACT_D:
         found, reason = _large_gaussian_branch(frame, seed, progress, start)
         if found is not None:
@@ -148,20 +149,20 @@ def auto_learn(data, seed: int = 0, regimes=None, progress: bool = False,
             found = exact_search(score, time_limit=EXACT_TIME_LIMIT_S)
         except ExactSearchTimeout:
             found = None
-            reason = (f"the exact search passed {EXACT_TIME_LIMIT_S:g} s: rank learner (nonparanormal, LiNGAM order, "
-                      "stable arcs)")
+            reason = f"the exact search passed {EXACT_TIME_LIMIT_S:g} s: rank learner"
         if found is not None:
             checks = residual_checks(frame, found.graph, score)
             failed = checks[~checks["linear"]]
             if len(failed):
                 reason = (f"residuals fail the linearity check (RESET p < {RESET_ALPHA}/d) at {len(failed)} of {d} "
-                          "nodes: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)")
+                          "nodes: rank learner")
             else:
                 return _linear_branch(frame, found, checks, score, start)
     result = robust_learn(frame, seed=seed, regimes=regimes, progress=progress, time_budget_s=budget)
     used = result.params["threshold_used"]
     held = f"more than {used:.2f} of the resamples" if used < 1 else "every resample"
-    choice = (f"{reason}; arcs held by {held} (Scutari & Nagarajan's estimated threshold)"
+    choice = (f"{reason} (nonparanormal, LiNGAM order, parents by {result.params['parent_rule']}); arcs held by "
+              f"{held} (Scutari & Nagarajan's estimated threshold)"
               + (f"; {result.params['stopped']}" if result.params.get("stopped") else ""))
     seconds = time.perf_counter() - start
     return LearnResult(graph=result.graph, adjacency=result.adjacency, seconds=seconds, method="auto",
@@ -205,7 +206,7 @@ def _large_gaussian_branch(frame, seed, progress, start):
         if bad_lin or bad_gauss:
             return None, (f"d = {d} > {EXACT_D}, residuals of the Gaussian BIC order search fail the linearity check "
                           f"(RESET p < {RESET_ALPHA}/d) at {bad_lin} and the Gaussianity check at {bad_gauss} of {d} "
-                          "nodes: rank learner (nonparanormal, LiNGAM order, effect floor 0.3, stable arcs)")
+                          "nodes: rank learner")
         graph = order_search(graph, bic, restarts=ORDER_RESTARTS, seed=seed)
         bar.update()
         equal_graph = order_search_equal(graph, BICScore(frame, variance="equal"), restarts=EQUAL_RESTARTS, seed=seed)

@@ -1,5 +1,5 @@
 """A structure learner for continuous tables that break the linear-Gaussian model: ranks, a LiNGAM order,
-sparse regressions and the bootstrap's stable arcs.
+regressions whose arcs are tested, and the resamples' stable arcs.
 
 Measured tables are heavy-tailed, bent by monotone nonlinearities, recorded in arbitrary units or on a log
 scale, pooled over regimes and measured with error (:mod:`bnrl.data.realistic`). :func:`robust_learn` meets
@@ -14,14 +14,38 @@ each of these with a standard step:
    ``k x k`` pairs at once (one array of ``k x k x m`` residuals), so the order costs ``O(d^3 m)`` array
    operations rather than ``d^3`` Python calls; on at most ``max_rows`` rows per resample (a seeded
    subsample), which keeps ``d = 50`` within seconds.
-3. **Parents by regression along the order, with an effect-size floor**: each node on the nodes before it
-   (least squares on standardised columns), arcs with standardised coefficient ``|w| <= w_threshold`` (0.3,
-   the threshold of NOTEARS, DAGMA and the paper's pruning) dropped, the rest refitted and cut once more. A test at
-   large ``m`` keeps any non-zero partial correlation, including those that measurement error on a mediator
-   creates (``X -> Y -> Z`` with ``Y`` measured noisily leaves ``X`` and ``Z`` dependent given the measured
-   ``Y``); the floor asks for an effect a user would act on.
+3. **Parents by regression along the order, each arc tested**: each node on the nodes before it (least
+   squares on the resample's standardised normal scores), each partial regression coefficient ``b`` tested
+   two-sided, ``t = b / se(b)`` with ``m - p - 1`` degrees of freedom (``m`` rows, ``p`` regressors; the
+   same test as the partial correlation's), and kept at ``p < alpha / N``: Bonferroni over the resample's
+   ``N = d (d - 1) / 2`` candidate arcs (every pair is a candidate once along an order), ``alpha = 0.01``
+   family-wise (:data:`DEFAULT_ALPHA`). The kept parents are refitted and tested once more (a backward step).
+   Why a test and not a fixed effect size: the cut then follows the data's own precision (at ``m = 1000``
+   rows and ``d = 10`` it falls near ``|b| = 0.12`` for uncorrelated regressors, higher where the regressors
+   are collinear or ``m`` is smaller), and no number is chosen by looking at a benchmark. Why Bonferroni over
+   all candidate arcs rather than per node: one resample then holds any null arc (a zero partial coefficient
+   given the node's predecessors in the order) with probability at most ``alpha``, so the expected number of
+   null arcs in one resample's graph is at most ``alpha`` (see step 4). The test runs on each resample's own
+   rows, at most ``max_rows`` (1000): the smallest effect it resolves stops shrinking past ``n = 2 max_rows``,
+   which bounds what a test at very large ``m`` would do, keep every non-zero partial correlation, including
+   those that measurement error on a mediator creates (``X -> Y -> Z`` with ``Y`` measured noisily leaves
+   ``X`` and ``Z`` dependent given the measured ``Y``). ``w_threshold`` (e.g. :data:`W_THRESHOLD`, 0.3, the
+   threshold of NOTEARS, DAGMA and the paper's pruning) is the previous rule, a fixed floor
+   ``|b| > w_threshold`` on bootstrap resamples, kept by name for comparison.
 4. **Stability** (Friedman, Goldszmidt & Wyner 1999; Meinshausen & Buehlmann 2010): steps 2-3 on ``n_boot``
-   resamples; an arc's strength is the share of resamples that hold it either way. The reported DAG keeps the
+   resamples; an arc's strength is the share of resamples that hold it either way. Under the test rule the
+   resamples are subsamples without replacement of ``min(n // 2, max_rows)`` rows (Meinshausen & Buehlmann's
+   half-samples; a t-test needs distinct rows, and a bootstrap's duplicated rows would make it
+   anti-conservative); under the fixed floor they are bootstrap resamples of ``min(n, max_rows)`` rows, as
+   before. The false arcs this keeps: with ``V_b`` the null arcs of resample ``b`` (``E[V_b] <= alpha`` by
+   step 3) and ``V`` the null arcs whose strength reaches a fixed threshold ``pi``, Markov's inequality pair by
+   pair gives ``E[V] <= sum over null pairs of P(selected) / pi = E[V_b] / pi <= alpha / pi`` (0.1 at
+   ``pi = 0.1``); Meinshausen & Buehlmann's exchangeability bound ``E[V] <= q^2 / ((2 pi - 1) p)`` (``q``
+   the arcs a resample selects, ``p = d (d - 1) / 2`` pairs, ``pi > 1/2``) is weaker here, since ``q`` is about
+   the number of true arcs (``q = 14``, ``p = 45``, ``pi = 0.9`` give 5.4). Both bounds take the order of each
+   resample as given and the linear model on normal scores as true: a misspecified model's dependence
+   (measurement error, a nonlinearity that ranks do not undo) is not null, and only the resample size bounds
+   it, as step 3 says. The reported DAG keeps the
    arcs whose strength is above the threshold (or 1), in their majority direction, strongest first, skipping any
    that would close a cycle; every arc's strength and direction share are returned as ``params["arc_strength"]``
    (:func:`bnrl.structure.bootstrap.arc_strength`'s columns), the dropped ones included. The threshold is, by
@@ -29,8 +53,9 @@ each of these with a standard step:
    estimate, bnlearn's default in ``averaged.network`` (:func:`estimated_threshold`): the strengths of all
    ``d (d - 1) / 2`` pairs, those no resample held included, are compared with the ideal bootstrap in which
    every pair is held by all resamples or by none; the threshold is the quantile of the strengths at the share
-   of absent pairs that puts the ideal's step function nearest the empirical CDF in the L1 norm. A number in
-   ``(0, 1]`` is a fixed threshold instead (the reported arcs then have strength at least that).
+   of absent pairs that puts the ideal's step function nearest the empirical CDF in the L1 norm (it is
+   data-dependent, so the ``alpha / pi`` bound is a guide for it, not a guarantee). A number in ``(0, 1]``
+   is a fixed threshold instead (the reported arcs then have strength at least that).
 
 Regimes (``regimes``: one label per row, from ``bnrl learn --regime-column``) enter as Joint Causal Inference
 does (Mooij, Magliacane & Claassen 2020, JMLR 21:99, JCI assumption 1: no system variable causes a context
@@ -39,7 +64,9 @@ contexts are candidate parents of every measured variable, ahead of all of them 
 children (no arcs into or among them). A measured node's regression of step 3 is on the contexts and its
 predecessors; the indicators sum to one, so the fit is least squares' minimum-norm one, which treats every
 regime alike (no reference regime to choose; a regime's coefficient measures how far it moves the node from
-the pooled mean), and the effect floor applies to it as to any parent. The causal order of step 2 is the pooled table's: putting the contexts first in
+the pooled mean), and the test of step 3 applies to it as to any parent (its standard error from the
+pseudo-inverse, the minimum-norm estimate's covariance; the Bonferroni family then also counts the ``k d``
+context arcs). The causal order of step 2 is the pooled table's: putting the contexts first in
 DirectLiNGAM would regress them out before the order search and remove the regimes' shifts, the
 non-Gaussian signal the order reads (measured worse on the realistic grid, docs/benchmarks.md, 2026-12-24).
 The context nodes are dropped from the reported graph; their stable arcs context -> X are the regimes'
@@ -65,19 +92,21 @@ from tqdm.auto import tqdm
 
 from bnrl.checks import check_int, check_number
 from bnrl.data import validate_frame
-from bnrl.errors import DataError
+from bnrl.errors import ConfigError, DataError
 from bnrl.graphs import to_adjacency
 from bnrl.structure.baselines import LearnResult
 
-__all__ = ["DEFAULT_BOOTSTRAPS", "DEFAULT_MAX_ROWS", "estimated_threshold", "lingam_order", "nonparanormal",
-           "robust_learn", "sparse_parents"]
+__all__ = ["DEFAULT_ALPHA", "DEFAULT_BOOTSTRAPS", "DEFAULT_MAX_ROWS", "W_THRESHOLD", "estimated_threshold",
+           "lingam_order", "nonparanormal", "parent_rule", "robust_learn", "sparse_parents"]
 
 #: Resamples of the stability step.
 DEFAULT_BOOTSTRAPS = 20
 #: Rows per resample (an m-out-of-n bootstrap past this).
 DEFAULT_MAX_ROWS = 1000
-#: The effect-size floor on a standardised coefficient.
+#: The previous rule's effect-size floor on a standardised coefficient (``w_threshold=W_THRESHOLD``).
 W_THRESHOLD = 0.3
+#: The parent test's family-wise level per resample (Bonferroni over the resample's candidate arcs).
+DEFAULT_ALPHA = 0.01
 # Hyvarinen (1998) maximum-entropy approximation constants, as in lingam's DirectLiNGAM.
 _K1, _K2, _GAMMA = 79.047, 7.4129, 0.37457
 
@@ -139,16 +168,24 @@ def lingam_order(x: np.ndarray) -> list[int]:
     return order + left
 
 
-def sparse_parents(x: np.ndarray, order: list[int], w_threshold: float = W_THRESHOLD,
-                   context: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+def sparse_parents(x: np.ndarray, order: list[int], w_threshold: float | None = None,
+                   context: np.ndarray | None = None,
+                   alpha: float = DEFAULT_ALPHA) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """The weighted adjacency (row -> column) of ``x`` along ``order``: each node's least-squares regression
-    on the nodes before it, on standardised columns, keeping ``|w| > w_threshold``, refitted on the kept
-    parents and cut once more (a backward step; the regressions come from the correlation matrix, so the
-    whole adjacency costs ``O(d^4)`` at most, not ``d`` fits on the rows).
+    on the nodes before it, on standardised columns, cut, refitted on the kept parents and cut once more (a
+    backward step; the regressions come from the correlation matrix, so the whole adjacency costs ``O(d^4)``
+    at most, not ``d`` fits on the rows).
+
+    The cut (step 3 of the module docstring): with ``w_threshold=None`` the partial regression coefficient's
+    two-sided t-test on the ``m`` rows of ``x`` (``t = b / se(b)``, ``m - p - 1`` degrees of freedom for ``p``
+    regressors), each arc kept at ``p < alpha / N`` with ``N`` the call's candidate arcs (``d (d - 1) / 2``,
+    plus ``k d`` context arcs): Bonferroni, so a whole adjacency holds a null arc with probability at most
+    ``alpha``. A number ``w_threshold`` is the fixed effect floor instead (``|w| > w_threshold``).
 
     ``context`` (``m x k`` indicator columns, JCI's context variables): candidate parents of every node, ahead
     of the whole order, never children; the fits are then least squares' minimum-norm ones (one-hot columns
-    are collinear with the intercept) and the return is ``(w, wc)`` with ``wc`` the ``k x d`` context arcs."""
+    are collinear with the intercept; their standard errors from the pseudo-inverse, the minimum-norm
+    estimate's covariance) and the return is ``(w, wc)`` with ``wc`` the ``k x d`` context arcs."""
     z = _standardise(np.asarray(x, dtype="float64"))
     m, d = z.shape
     k = 0
@@ -159,6 +196,7 @@ def sparse_parents(x: np.ndarray, order: list[int], w_threshold: float = W_THRES
     c = z.T @ z / m
     if not k:
         c = c + 1e-9 * np.eye(d)
+    level = alpha / max(d * (d - 1) // 2 + k * d, 1)  # Bonferroni over the candidate arcs
     w = np.zeros((k + d, k + d))
     full = [*range(k), *(k + o for o in order)]
     for pos in range(max(1, k), len(full)):
@@ -169,7 +207,11 @@ def sparse_parents(x: np.ndarray, order: list[int], w_threshold: float = W_THRES
                 break
             sub, rhs = c[np.ix_(preds, preds)], c[preds, target]
             coef = np.linalg.solve(sub, rhs) if not k else np.linalg.lstsq(sub, rhs, rcond=1e-10)[0]
-            keep = np.abs(coef) > w_threshold
+            if w_threshold is None:
+                inv = np.linalg.inv(sub) if not k else np.linalg.pinv(sub, rcond=1e-10, hermitian=True)
+                keep = _significant(coef, np.diag(inv), c[target, target] - rhs @ coef, m, level)
+            else:
+                keep = np.abs(coef) > w_threshold
             preds, coef = [p for p, kk in zip(preds, keep, strict=True) if kk], coef[keep]
         if preds:
             w[preds, target] = coef
@@ -177,6 +219,26 @@ def sparse_parents(x: np.ndarray, order: list[int], w_threshold: float = W_THRES
         return w
     w[:, :k] = 0.0  # no arcs into a context
     return w[k:, k:], w[:k, k:]
+
+
+def _significant(coef: np.ndarray, inv_diag: np.ndarray, rss_share: float, m: int, level: float) -> np.ndarray:
+    """Which standardised coefficients pass the two-sided t-test at ``level``: ``se_i^2 = s^2 [C^-1]_ii / m``
+    with ``s^2 = m * rss_share / (m - p - 1)`` (``rss_share``: the residual sum of squares over ``m``, on
+    standardised columns); none where the fit has no degrees of freedom left."""
+    dof = m - coef.size - 1
+    if dof < 1:
+        return np.zeros(coef.size, dtype=bool)
+    se = np.sqrt(max(rss_share, 0.0) * np.maximum(inv_diag, 0.0) / dof)
+    t = np.abs(coef) / np.maximum(se, 1e-300)
+    return t > stats.t.isf(level / 2.0, dof)
+
+
+def parent_rule(w_threshold: float | None = None, alpha: float = DEFAULT_ALPHA) -> str:
+    """The words ``bnrl learn`` prints for the parent rule of step 3."""
+    if w_threshold is not None:
+        return f"effect floor |standardised coefficient| > {w_threshold:g} on bootstrap resamples"
+    return (f"partial-regression t-tests at {alpha:g} family-wise (Bonferroni over the candidate arcs) on "
+            "half-subsamples")
 
 
 def estimated_threshold(strength) -> float:
@@ -270,16 +332,20 @@ def _aggregate(counts: np.ndarray, done: int, columns, threshold) -> tuple[nx.Di
 
 
 def robust_learn(data, seed: int = 0, n_boot: int = DEFAULT_BOOTSTRAPS, strength_threshold="estimated",
-                 w_threshold: float = W_THRESHOLD, max_rows: int = DEFAULT_MAX_ROWS, regimes=None,
-                 time_budget_s: float | None = None, progress: bool = False) -> LearnResult:
+                 w_threshold: float | None = None, alpha: float | None = None, max_rows: int = DEFAULT_MAX_ROWS,
+                 regimes=None, time_budget_s: float | None = None, progress: bool = False) -> LearnResult:
     """Learn a DAG of a continuous table by the four steps of the module docstring.
 
     ``data``: the numeric frame (``d >= 2``); ``n_boot``: resamples (at least 1); ``strength_threshold``:
     ``"estimated"`` (Scutari & Nagarajan's threshold, :func:`estimated_threshold`) or the share of resamples an
-    arc needs to be reported, in ``(0, 1]``; ``w_threshold``: the standardised-effect floor; ``max_rows``: rows
-    per resample; ``regimes``: one regime label per row (JCI context variables), or None; ``time_budget_s``:
-    stop resampling past this many seconds (at least one resample is made); ``progress``: a tqdm bar with
-    the time left. Same ``seed``, same graph. ``params["threshold_used"]`` is the strength threshold applied.
+    arc needs to be reported, in ``(0, 1]``; the parent rule of step 3: ``alpha`` (default
+    :data:`DEFAULT_ALPHA`), the t-tests' family-wise level per resample, on subsamples of ``min(n // 2,
+    max_rows)`` rows without replacement, or ``w_threshold`` (e.g. :data:`W_THRESHOLD`, the previous default),
+    a fixed standardised-effect floor on bootstrap resamples of ``min(n, max_rows)`` rows, the previous learner
+    (one of the two, not both); ``max_rows``: the most rows per resample; ``regimes``: one regime label per
+    row (JCI context variables), or None; ``time_budget_s``: stop resampling past this many seconds (at least
+    one resample is made); ``progress``: a tqdm bar with the time left. Same ``seed``, same graph.
+    ``params["threshold_used"]`` is the strength threshold applied, ``params["parent_rule"]`` the rule's words.
     """
     frame = validate_frame(data, source="robust learner data")
     if frame.shape[1] < 2:
@@ -289,7 +355,12 @@ def robust_learn(data, seed: int = 0, n_boot: int = DEFAULT_BOOTSTRAPS, strength
     if not (isinstance(strength_threshold, str) and strength_threshold == "estimated"):
         strength_threshold = check_number("strength_threshold", strength_threshold, above=0, maximum=1,
                                           hint="'estimated' (Scutari & Nagarajan 2013) or a share, e.g. 0.5")
-    w_threshold = check_number("w_threshold", w_threshold, minimum=0, hint="e.g. 0.3")
+    if w_threshold is not None and alpha is not None:
+        raise ConfigError("pass one parent rule: alpha (the t-tests' level, the default) or w_threshold (a fixed "
+                          f"effect floor, e.g. {W_THRESHOLD}), not both")
+    if w_threshold is not None:
+        w_threshold = check_number("w_threshold", w_threshold, minimum=0, hint=f"e.g. {W_THRESHOLD}")
+    alpha = DEFAULT_ALPHA if alpha is None else check_number("alpha", alpha, above=0, below=1, hint="e.g. 0.01")
     max_rows = check_int("max_rows", max_rows, minimum=20, hint="e.g. 1000")
     if time_budget_s is not None:
         time_budget_s = check_number("time_budget_s", time_budget_s, above=0, hint="seconds, e.g. 60")
@@ -307,17 +378,22 @@ def robust_learn(data, seed: int = 0, n_boot: int = DEFAULT_BOOTSTRAPS, strength
     weights = np.zeros((d, d))
     context_counts = np.zeros((0, d)) if onehot is None else np.zeros((len(labels), d))
     done, stopped = 0, None
-    size = min(m, max_rows)
+    tested = w_threshold is None
+    size = min(m // 2, max_rows) if tested else min(m, max_rows)
+    if tested and size < d + context_counts.shape[0] + 2:
+        raise DataError(f"the parent test needs half-subsamples of at least {d + context_counts.shape[0] + 2} rows "
+                        f"(the candidate parents plus 2) and the table has {m} rows; pass more rows or "
+                        f"w_threshold={W_THRESHOLD} (a fixed effect floor)")
     with tqdm(total=n_boot, desc="robust learn (resamples)", unit="resample", disable=not progress,
               leave=False) as bar:
         for b in range(n_boot):
-            rows = rng.integers(0, m, size=size)
+            rows = rng.choice(m, size=size, replace=False) if tested else rng.integers(0, m, size=size)
             xb = z[rows]
             order = lingam_order(xb)
             if onehot is None:
-                w = sparse_parents(xb, order, w_threshold)
+                w = sparse_parents(xb, order, w_threshold, alpha=alpha)
             else:
-                w, wc = sparse_parents(xb, order, w_threshold, context=onehot[rows])
+                w, wc = sparse_parents(xb, order, w_threshold, context=onehot[rows], alpha=alpha)
                 context_counts += wc != 0
             counts += w != 0
             weights += w
@@ -332,9 +408,11 @@ def robust_learn(data, seed: int = 0, n_boot: int = DEFAULT_BOOTSTRAPS, strength
     for u, v in graph.edges:
         wframe.loc[u, v] = mean_w[columns.index(u), columns.index(v)]
     params = {"n_boot": n_boot, "n_boot_done": done, "strength_threshold": strength_threshold,
-              "threshold_used": used, "w_threshold": w_threshold, "max_rows": max_rows, "seed": seed,
+              "threshold_used": used, "w_threshold": w_threshold, "alpha": None if w_threshold is not None else alpha,
+              "parent_rule": parent_rule(w_threshold, alpha), "rows_per_resample": size, "max_rows": max_rows,
+              "seed": seed,
               "stopped": stopped, "arc_strength": arcs, "regime_affected": affected,
-              "transform": "nonparanormal", "score": "lingam order + regressions with an effect floor + stability"}
+              "transform": "nonparanormal", "score": "lingam order + regressions along it + stability"}
     if onehot is not None:
         params.update(_context_report(context_counts / done, labels, columns, used, strength_threshold))
     seconds = time.perf_counter() - start
