@@ -57,6 +57,7 @@ from _results import command_line, results_dir  # noqa: E402  (benchmarks/_resul
 from bnrl.experiments import grid, run_grid  # noqa: E402
 from bnrl.experiments.shipped import write_shipped  # noqa: E402
 from bnrl.experiments.whatif import (  # noqa: E402
+    AVERAGING_VARIANTS,
     LG_NETWORKS,
     averaging_cell,
     lg_network,
@@ -87,7 +88,7 @@ def networks(args, command: str) -> None:
     if args.quick:
         nets, sizes, seeds, queries, samples = ["random20"], [300], 1, 4, 200
     out = args.out or results_dir(args.quick) / "lg_averaging"
-    cells = [{**c, "queries": queries, "samples": samples, "level": args.level}
+    cells = [{**c, "queries": queries, "samples": samples, "level": args.level, "variants": list(args.variants)}
              for c in grid(network=nets, n=sizes, seed=range(seeds))]
     raw = run_grid(averaging_cell, cells, out, jobs=args.jobs)
     summary = summarize_averaging(raw)
@@ -135,6 +136,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a tiny run (d=4, n=50/200, one seed) for the smoke test")
     parser.add_argument("--networks", action="store_true", help="the structure-averaging benchmark on LG_NETWORKS")
     parser.add_argument("--network", nargs="+", default=None, help="--networks: only these networks")
+    parser.add_argument("--variants", nargs="*", default=list(AVERAGING_VARIANTS), choices=AVERAGING_VARIANTS,
+                        help="--networks: other averages scored beside the default, from its own bootstrap DAGs")
     parser.add_argument("--timing", action="store_true", help="bnrl learn's time, averaged against --fixed-structure")
     parser.add_argument("--ship", action="store_true", help="--networks / --timing: also write to data/results/")
     args = parser.parse_args()

@@ -420,3 +420,196 @@ def read_graph(path) -> nx.DiGraph:
             raise
         raise GraphError(f"{path}: not a readable graph ({err}); write it as node-link JSON or an adjacency CSV") from None
     raise GraphError(f"cannot read {path.name}: use a .json (node-link) or .csv (adjacency) file")
+
+
+# --- Markov equivalence: the CPDAG of a DAG and its members -------------------------------------------------
+#: Subproblems (vertex sets of a chain component's pieces) the exact member count may memoize per component;
+#: above it the component's member is drawn by the approximate sampler (see :func:`sample_markov_equivalent`).
+MEC_EXACT_BUDGET = 20_000
+
+
+class _TooLarge(Exception):
+    """The exact count of a chain component's orientations ran past :data:`MEC_EXACT_BUDGET`."""
+
+
+def cpdag(dag: GraphLike) -> nx.DiGraph:
+    """The CPDAG (essential graph) of a DAG, its undirected edges as both arcs (the module's convention):
+    pgmpy's :meth:`~pgmpy.base.DAG.to_pdag` (Chickering 2002, the compelled-edge labelling). Two DAGs are
+    Markov equivalent exactly when their CPDAGs are equal (Verma & Pearl 1990; Andersson, Madigan & Perlman
+    1997)."""
+    g = check_dag(dag)
+    from pgmpy.base import DAG
+
+    pg = DAG()
+    pg.add_nodes_from(g.nodes)
+    pg.add_edges_from(g.edges)
+    p = pg.to_pdag()
+    out = nx.DiGraph()
+    out.add_nodes_from(g.nodes)
+    out.add_edges_from(p.directed_edges)
+    out.add_edges_from(p.undirected_edges)
+    out.add_edges_from((v, u) for u, v in p.undirected_edges)
+    return out
+
+
+def _meek_closure(adj: Mapping, arcs: set) -> set:
+    """Meek's rules R1-R4 (Meek 1995) inside one chain component: ``adj`` its undirected adjacency
+    (vertex -> set), ``arcs`` the arcs oriented so far (a set of ``(u, v)``); returns every arc they force."""
+    arcs = set(arcs)
+
+    def undirected(a, b):
+        return (a, b) not in arcs and (b, a) not in arcs
+
+    changed = True
+    while changed:
+        changed = False
+        for a in adj:
+            for b in adj[a]:
+                if not undirected(a, b):
+                    continue
+                force = False
+                # R1: c -> a - b, c not adjacent to b  =>  a -> b
+                if any((c, a) in arcs and b not in adj[c] for c in adj[a] if c != b):
+                    force = True
+                # R2: a -> c -> b, a - b  =>  a -> b
+                elif any((a, c) in arcs and (c, b) in arcs for c in adj[a] & adj[b]):
+                    force = True
+                else:
+                    common = [c for c in adj[a] & adj[b] if undirected(a, c)]
+                    # R3: a - c -> b, a - e -> b, c and e not adjacent  =>  a -> b
+                    into_b = [c for c in common if (c, b) in arcs]
+                    if any(e not in adj[c] for i, c in enumerate(into_b) for e in into_b[i + 1:]):
+                        force = True
+                    # R4: a - c (or adjacent), c -> e -> b... written as e -> c -> b with a - e, a adj c,
+                    # e not adjacent to b  =>  a -> b
+                    elif any((e, c) in arcs and (c, b) in arcs and undirected(a, e) and b not in adj[e]
+                             for c in adj[a] & adj[b] for e in adj[a] & adj[c] if e != b):
+                        force = True
+                if force:
+                    arcs.add((a, b))
+                    changed = True
+    return arcs
+
+
+def _rooted(adj: Mapping, nodes: frozenset, root) -> tuple[set, list[frozenset]]:
+    """Orient a chain component (chordal, connected) with ``root`` as its one source: every edge at the root
+    out of it, closed under Meek's rules. Returns the forced arcs and the pieces left undirected (each again a
+    connected chordal graph; He, Jia & Yu 2015, JMLR 16:2589, Theorem 6)."""
+    sub = {v: adj[v] & nodes for v in nodes}
+    arcs = _meek_closure(sub, {(root, v) for v in sub[root]})
+    und = nx.Graph()
+    und.add_nodes_from(nodes)
+    und.add_edges_from((a, b) for a in sub for b in sub[a] if (a, b) not in arcs and (b, a) not in arcs)
+    return arcs, [frozenset(c) for c in nx.connected_components(und) if len(c) > 1]
+
+
+def _count(adj: Mapping, nodes: frozenset, order: Mapping, memo: dict) -> int:
+    """The number of acyclic moral orientations of a chain component: the sum over its vertices of those with
+    that vertex as the source (He, Jia & Yu 2015, Theorem 4), memoized on the pieces' vertex sets."""
+    if len(nodes) == 1:
+        return 1
+    if nodes in memo:
+        return memo[nodes]
+    if len(memo) >= MEC_EXACT_BUDGET:
+        raise _TooLarge
+    total = 0
+    for v in sorted(nodes, key=order.__getitem__):
+        _, pieces = _rooted(adj, nodes, v)
+        size = 1
+        for p in pieces:
+            size *= _count(adj, p, order, memo)
+        total += size
+    memo[nodes] = total
+    return total
+
+
+def _orient(adj: Mapping, nodes: frozenset, order: Mapping, memo: dict | None, rng: np.random.Generator) -> set:
+    """One orientation of a chain component: the source drawn with probability proportional to its number of
+    orientations (uniform over them, exact, when ``memo`` is a dict), or uniformly (``memo`` None: the
+    approximate sampler), then each piece left undirected the same way."""
+    if len(nodes) == 1:
+        return set()
+    roots = sorted(nodes, key=order.__getitem__)
+    if memo is None:
+        root = roots[int(rng.integers(len(roots)))]
+    else:
+        weights = []
+        for v in roots:
+            size = 1
+            for p in _rooted(adj, nodes, v)[1]:
+                size *= _count(adj, p, order, memo)
+            weights.append(size)
+        total = sum(weights)
+        pick, acc = int(rng.integers(total)) if total < 2**63 else int(rng.random() * total), 0
+        for v, w in zip(roots, weights, strict=True):
+            acc += w
+            if pick < acc:
+                root = v
+                break
+    arcs, pieces = _rooted(adj, nodes, root)
+    for p in pieces:
+        arcs |= _orient(adj, p, order, memo, rng)
+    return {(a, b) for a, b in arcs if a in nodes and b in nodes}
+
+
+def _components(pdag: nx.DiGraph) -> tuple[list[tuple], dict, list[frozenset]]:
+    """A CPDAG's directed arcs, its undirected adjacency and its chain components (more than one vertex)."""
+    directed = [(u, v) for u, v in pdag.edges if not pdag.has_edge(v, u)]
+    adj: dict = {v: set() for v in pdag.nodes}
+    for u, v in pdag.edges:
+        if pdag.has_edge(v, u):
+            adj[u].add(v)
+    und = nx.Graph()
+    und.add_nodes_from(pdag.nodes)
+    und.add_edges_from((u, v) for u in adj for v in adj[u])
+    comps = [frozenset(c) for c in nx.connected_components(und) if len(c) > 1]
+    return directed, adj, comps
+
+
+def markov_equivalence_size(dag: GraphLike) -> int | None:
+    """How many DAGs are Markov equivalent to ``dag`` (the size of its class): the product over the CPDAG's
+    chain components of their numbers of acyclic moral orientations (Andersson, Madigan & Perlman 1997;
+    counted by He, Jia & Yu 2015's root recursion). ``None`` when a component's count runs past
+    :data:`MEC_EXACT_BUDGET` subproblems."""
+    _, adj, comps = _components(cpdag(dag))
+    order = {v: i for i, v in enumerate(to_digraph(dag).nodes)}
+    size = 1
+    try:
+        for c in comps:
+            size *= _count(adj, c, order, {})
+    except _TooLarge:
+        return None
+    return size
+
+
+def sample_markov_equivalent(dag: GraphLike, seed=0) -> nx.DiGraph:
+    """A DAG drawn uniformly at random from the Markov equivalence class of ``dag`` (same skeleton, same
+    v-structures; Verma & Pearl 1990), seeded: ``seed`` is anything :func:`numpy.random.default_rng` takes.
+
+    Why: Markov-equivalent DAGs fit a Gaussian (or multinomial) table equally under a score-equivalent score,
+    so a search returns the one member its path reaches, while a do() answer differs between members. A
+    uniform structure prior gives every member of a class the same posterior weight; IDA (Maathuis, Kalisch &
+    Buehlmann 2009, Ann. Stat. 37:3133) averages an effect over them. The member is the CPDAG's compelled
+    arcs (:func:`cpdag`) plus one acyclic moral orientation of each chain component, drawn independently
+    (Andersson et al. 1997): the component's source vertex with probability proportional to the number of
+    orientations having it as source, then the pieces left undirected likewise (the root recursion of He,
+    Jia & Yu 2015, JMLR 16:2589 — exact and uniform; Wienoebst, Bannach & Liskiewicz 2023 give a
+    polynomial-time sampler, the ``cliquepicking`` package, which bnrl does not depend on). A component whose
+    count runs past :data:`MEC_EXACT_BUDGET` subproblems is oriented from uniformly drawn sources instead: still
+    a member of the class, but not exactly uniform."""
+    g = check_dag(dag)
+    rng = np.random.default_rng(seed)
+    directed, adj, comps = _components(cpdag(g))
+    order = {v: i for i, v in enumerate(g.nodes)}
+    out = nx.DiGraph()
+    out.add_nodes_from(g.nodes)
+    out.add_edges_from(directed)
+    for c in sorted(comps, key=lambda s: min(order[v] for v in s)):
+        state = rng.bit_generator.state
+        try:
+            arcs = _orient(adj, c, order, {}, rng)
+        except _TooLarge:
+            rng.bit_generator.state = state
+            arcs = _orient(adj, c, order, None, rng)
+        out.add_edges_from(arcs)
+    return out

@@ -518,7 +518,9 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
     order search under the Gaussian BIC on each resample), each with its NIG posterior fitted on the FULL
     table by :func:`fit_model` (as the discrete average fits every DAG's CPTs on the full table), ``graph``
     (the DAG learnt from the full table) as its fixed DAG, and the arcs' strengths with their direction
-    (:func:`bnrl.structure.bootstrap.arc_strength`)."""
+    (:func:`bnrl.structure.bootstrap.arc_strength`). Each bootstrap DAG is first replaced by a member of its
+    Markov equivalence class drawn uniformly (``from_table``'s ``equivalence="sample"``): the BIC cannot tell
+    the members apart, their do() answers differ."""
     from bnrl.models.lgbn import AveragedLinearGaussianNetwork  # deferred: loads pyro, torch
 
     # deferred: loads scipy, torch
@@ -535,12 +537,10 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
         return _average_with_holes(graph, frame, n_boot, method, seed, progress)
     method = method or CONTINUOUS_BOOTSTRAP_METHOD
     dags = bootstrap_dags(frame, n_boot=n_boot, method=method, seed=seed, kind="continuous", progress=progress)
+    # each DAG replaced by a uniform member of its Markov equivalence class (from_table's default), the arcs'
+    # strengths counted on the DAGs used
     return AveragedLinearGaussianNetwork.from_table(
-        to_dag(nx.DiGraph(graph)), dags, frame, arc_strength(dags),
-        # a complete table: the conjugate NIG of each family once, shared by the DAGs holding it; else
-        # fit_model's fit (whatever it does with missing cells) for every DAG
-        fit=None if not frame.isna().to_numpy().any() else (lambda dag, data: fit_model(dag, data, "continuous",
-                                                                                       seed=seed)),
+        to_dag(nx.DiGraph(graph)), dags, frame, arc_strength, seed=seed,
         bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed)})
 
 

@@ -199,6 +199,16 @@ def test_benchmark_queries_and_summary():
     pooled = summary[summary["kind"] == "all"]
     assert list(pooled["mode"]) == ["obs", "do"] and (pooled["queries"] == 40).all()
     assert (pooled["coverage_averaged"] == 0.9).all() and (pooled["coverage_fixed"] == 0.6).all()
-    assert pooled["in_target"].all()
+    assert pooled["in_target"].all() and (pooled["se_averaged"] == 0).all() and (pooled["seeds"] == 2).all()
     one = summary[summary["kind"] == "mean"].iloc[0]
     assert one["width_ratio"] == pytest.approx(2.0) and one["width_averaged"] == pytest.approx(0.4)
+    # a variant scored by every cell gets its columns; the standard error is between the data sets
+    other = {**cell, **{f"{m}_{k}_averaged_covered": 5 for m in ("obs", "do") for k in ("mean", "prob")}}
+    for c in (cell, other):
+        c.update({f"{m}_{k}_learnt_{f}": v for m in ("obs", "do") for k in ("mean", "prob")
+                  for f, v in (("queries", 10), ("covered", 8), ("width", 3.0))})
+    summary = summarize_averaging(pd.DataFrame([cell, other]))
+    pooled = summary[summary["kind"] == "all"].iloc[0]
+    assert pooled["coverage_learnt"] == pytest.approx(0.8) and pooled["coverage_averaged"] == pytest.approx(0.7)
+    assert pooled["se_averaged"] == pytest.approx(np.std([0.9, 0.5], ddof=1) / np.sqrt(2)) and pooled["se_learnt"] == 0
+    assert "coverage_bayesbag" not in summary

@@ -30,7 +30,7 @@ from bnrl.checks import check_choice
 from bnrl.data.realistic import make_realistic
 from bnrl.errors import ConfigError
 from bnrl.experiments.grid import run_grid
-from bnrl.graphs import structure_metrics, to_digraph
+from bnrl.graphs import cpdag, structure_metrics, to_digraph
 from bnrl.io import atomic_write_frame
 from bnrl.structure.learn import learn
 
@@ -56,18 +56,7 @@ def cpdag_of(graph) -> nx.DiGraph:
     g = to_digraph(graph)
     if any(g.has_edge(v, u) for u, v in g.edges) or not nx.is_directed_acyclic_graph(g):
         return g
-    from pgmpy.base import DAG
-
-    pdag = DAG()
-    pdag.add_nodes_from(g.nodes)
-    pdag.add_edges_from(g.edges)
-    p = pdag.to_pdag()
-    out = nx.DiGraph()
-    out.add_nodes_from(g.nodes)
-    out.add_edges_from(p.directed_edges)
-    out.add_edges_from(p.undirected_edges)
-    out.add_edges_from((v, u) for u, v in p.undirected_edges)
-    return out
+    return cpdag(g)
 
 
 def cpdag_shd(est, true) -> int:

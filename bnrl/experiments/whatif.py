@@ -38,11 +38,13 @@ from bnrl.checks import check_choice
 from bnrl.data.synthetic import make_benchmark, node_names, simulate_weights
 from bnrl.graphs import structure_metrics
 from bnrl.inference.gaussian import LinearGaussianParams, answer, condition, intervene, joint_gaussian
-from bnrl.models.lgbn import LinearGaussianPosterior
+from bnrl.models.lgbn import AveragedLinearGaussianNetwork, LinearGaussianPosterior
 from bnrl.models.nig import NIG
+from bnrl.structure.bootstrap import arc_strength, bootstrap_dags
+from bnrl.structure.learn import learn
 from bnrl.whatif import average_model, learn_model, width_by_rows
 
-__all__ = ["KINDS", "LG_NETWORKS", "MODES", "averaging_cell", "bootstrap_params", "interval_width_by_rows", "lg_network",
+__all__ = ["AVERAGING_VARIANTS", "INTERVALS", "KINDS", "LG_NETWORKS", "MODES", "averaging_cell", "bootstrap_params", "interval_width_by_rows", "lg_network",
            "random_query", "sample_rows", "split_query", "summarize_averaging", "summarize_cells", "whatif_cell"]
 
 #: Query kinds: the conditional mean, or the probability of exceeding a threshold.
@@ -132,8 +134,6 @@ def whatif_cell(cell: dict) -> dict:
     if cell["dag"] == "true":
         dag = ds.dag
     else:
-        from bnrl.structure.learn import learn  # deferred: loads scipy
-
         dag = learn(cell["method"], ds.data, seed=cell["seed"]).graph
     shd = structure_metrics(dag, ds.dag)["shd"]
     post = LinearGaussianPosterior().fit(dag, ds.data)
@@ -312,13 +312,45 @@ def split_query(truth: LinearGaussianParams, rng: np.random.Generator, mode: str
     return {"target": target, "evidence": evidence, "do": do, "threshold": threshold}
 
 
+#: The intervals :func:`averaging_cell` scores: the library's default (``averaged``), its fixed DAG, and the
+#: other ways of building the average from the same bootstrap DAGs (:data:`AVERAGING_VARIANTS`).
+INTERVALS: tuple[str, ...] = ("averaged", "fixed")
+#: Other averages built from the default model's own bootstrap DAGs (no second bootstrap): ``learnt``, the
+#: DAGs as the search returned them (no Markov-equivalent member drawn); ``bayesbag``, each DAG's
+#: NIG posterior fitted on the resample it was learnt on (Buehlmann 2014; Huggins & Miller 2023).
+AVERAGING_VARIANTS: tuple[str, ...] = ("learnt", "bayesbag")
+
+
+def _variants(model, data: pd.DataFrame, cell: dict) -> dict:
+    """The models of :data:`AVERAGING_VARIANTS` named in ``cell["variants"]``, from ``model``'s bootstrap DAGs.
+    ``bayesbag`` needs each DAG's resample: the rows drawn from ``default_rng(seed)`` in the order
+    :func:`bnrl.structure.bootstrap.bootstrap_dags` draws them, checked by learning the first resample's DAG
+    again (a changed resampling scheme is an error, not a silent mismatch)."""
+    given, fixed, out = model.bootstrap_dags_, model.fixed.graph_, {}
+    for name in cell.get("variants", ()):
+        check_choice("variant", name, AVERAGING_VARIANTS)
+        resamples = None
+        if name == "bayesbag":
+            rng = np.random.default_rng(cell["seed"])
+            resamples = [rng.integers(0, len(data), size=len(data)) for _ in given]
+            first = bootstrap_dags(data, n_boot=1, seed=cell["seed"], kind="continuous")[0]
+            if set(first.edges) != set(given[0].edges):
+                raise RuntimeError("the bootstrap's resampling changed: bayesbag's resamples no longer match")
+        out[name] = AveragedLinearGaussianNetwork.from_table(
+            fixed, given, data, arc_strength, seed=cell["seed"], resamples=resamples,
+            equivalence="learnt" if name == "learnt" else "sample")
+    return out
+
+
 def averaging_cell(cell: dict) -> dict:
     """One (network, n, seed) cell of the structure-averaging benchmark. Keys: ``network`` (of
     :data:`LG_NETWORKS`), ``n``, ``seed``, ``queries`` (per mode, half of each kind), ``samples`` (draws per
-    answer), ``level``. The model is :func:`bnrl.whatif.learn_model`'s default for a continuous table (what
-    ``bnrl learn --model m.json`` writes); every query is answered by it (the averaged interval) and by its
-    fixed DAG (``--fixed-structure``) against the true network's exact answer. Returns sums per (mode, kind):
-    queries, covered and width of each interval, plus the learnt DAG's SHD, the distinct DAGs and seconds."""
+    answer), ``level``, optionally ``variants`` (of :data:`AVERAGING_VARIANTS`). The model is
+    :func:`bnrl.whatif.learn_model`'s default for a continuous table (what ``bnrl learn --model m.json``
+    writes); every query is answered by it (the averaged interval), by its fixed DAG (``--fixed-structure``)
+    and by each variant built from the same bootstrap DAGs, against the true network's exact answer. Returns
+    sums per (mode, kind, interval): queries, covered and width, plus the learnt DAG's SHD, the distinct DAGs
+    and seconds."""
     import time
 
     truth = lg_network(cell["network"])
@@ -326,6 +358,7 @@ def averaging_cell(cell: dict) -> dict:
     start = time.perf_counter()
     result, model = learn_model("continuous", data, seed=cell["seed"])
     seconds = time.perf_counter() - start
+    variants = _variants(model, data, cell)
     out = {"d": len(truth.nodes), "shd": int(structure_metrics(result.graph, _dag_of(truth))["shd"]),
            "n_distinct": model.n_distinct, "seconds": seconds}
     rng = np.random.default_rng([cell["seed"], cell["n"], 11])
@@ -334,9 +367,10 @@ def averaging_cell(cell: dict) -> dict:
             kind = KINDS[q % len(KINDS)]
             query = split_query(truth, rng, mode, kind)
             true = float(answer(truth, **query)[0])
-            for which in ("averaged", "fixed"):
-                ans = model.query(**query, samples=cell["samples"], level=cell["level"], seed=cell["seed"],
-                                  structure=which)
+            for which in (*INTERVALS, *variants):
+                ask = variants.get(which, model)
+                ans = ask.query(**query, samples=cell["samples"], level=cell["level"], seed=cell["seed"],
+                                structure="fixed" if which == "fixed" else "averaged")
                 key = f"{mode}_{kind}_{which}"
                 out[f"{key}_queries"] = out.get(f"{key}_queries", 0) + 1
                 out[f"{key}_covered"] = out.get(f"{key}_covered", 0) + float(ans["lower"] <= true <= ans["upper"])
@@ -344,33 +378,54 @@ def averaging_cell(cell: dict) -> dict:
     return out
 
 
+def _intervals_of(cells: pd.DataFrame) -> list[str]:
+    """The intervals a grid's cells scored: :data:`INTERVALS` and the variants present in every cell."""
+    found = [w for w in AVERAGING_VARIANTS if f"obs_mean_{w}_queries" in cells
+             and cells[f"obs_mean_{w}_queries"].notna().all()]
+    return [*INTERVALS, *found]
+
+
 def summarize_averaging(cells: pd.DataFrame) -> pd.DataFrame:
     """Per (network, n, mode, kind) and per (network, n, mode) pooled over kinds (``kind = "all"``, coverage
     only: the widths of means and probabilities are on different scales): queries, the coverage and mean
-    width of the structure-averaged interval and of the fixed-DAG interval, ``width_ratio`` (averaged /
-    fixed), whether the averaged coverage lies in the target band [0.87, 0.95] (``in_target``, on the pooled
-    rows), and the learnt DAG's mean SHD, distinct bootstrap DAGs and learn seconds."""
+    width of each interval (the structure-averaged default, the fixed DAG's, and the variants the cells
+    scored), ``width_ratio`` (averaged / fixed), the standard error of each coverage between data sets
+    (``se_*``: the sd of the per-seed coverages over sqrt(seeds), empty with one seed; queries on one data set
+    are correlated, so this is the honest one), whether the averaged coverage lies in the target band
+    [0.87, 0.95] (``in_target``, on the pooled rows), and the learnt DAG's mean SHD, distinct bootstrap DAGs and
+    learn seconds."""
+    names = _intervals_of(cells)
     rows = []
     for (net, n), group in cells.groupby(["network", "n"], sort=False):
         common = {"network": net, "n": int(n), "d": int(group["d"].iloc[0]) if "d" in group else None,
-                  "mean_shd": float(group["shd"].mean()), "mean_distinct_dags": float(group["n_distinct"].mean()),
+                  "seeds": len(group), "mean_shd": float(group["shd"].mean()),
+                  "mean_distinct_dags": float(group["n_distinct"].mean()),
                   "mean_learn_seconds": float(group["seconds"].mean())}
+
+        def coverage(keys, w, g=group):
+            q = sum(g[f"{k}_{w}_queries"] for k in keys)
+            per_seed = sum(g[f"{k}_{w}_covered"] for k in keys) / q
+            se = float(per_seed.std(ddof=1) / np.sqrt(len(g))) if len(g) > 1 else np.nan
+            return float(sum(g[f"{k}_{w}_covered"].sum() for k in keys) / q.sum()), se, int(q.sum())
+
         for mode in MODES:
-            pooled = {"queries": 0.0, "averaged": 0.0, "fixed": 0.0}
             for kind in KINDS:
                 key = f"{mode}_{kind}"
-                q = float(group[f"{key}_averaged_queries"].sum())
-                cov = {w: float(group[f"{key}_{w}_covered"].sum()) for w in ("averaged", "fixed")}
-                wid = {w: float(group[f"{key}_{w}_width"].sum()) / q for w in ("averaged", "fixed")}
-                pooled["queries"] += q
-                for w in cov:
-                    pooled[w] += cov[w]
-                rows.append({**common, "mode": mode, "kind": kind, "queries": int(q),
-                             "coverage_averaged": cov["averaged"] / q, "coverage_fixed": cov["fixed"] / q,
-                             "width_averaged": wid["averaged"], "width_fixed": wid["fixed"],
-                             "width_ratio": wid["averaged"] / wid["fixed"] if wid["fixed"] else np.nan})
-            q = pooled["queries"]
-            cover = pooled["averaged"] / q
-            rows.append({**common, "mode": mode, "kind": "all", "queries": int(q), "coverage_averaged": cover,
-                         "coverage_fixed": pooled["fixed"] / q, "in_target": bool(0.87 <= cover <= 0.95)})
-    return pd.DataFrame(rows)
+                row = {**common, "mode": mode, "kind": kind}
+                for w in names:
+                    cov, se, q = coverage([key], w)
+                    row.update({"queries": q, f"coverage_{w}": cov, f"se_{w}": se,
+                                f"width_{w}": float(group[f"{key}_{w}_width"].sum()) / q})
+                row["width_ratio"] = row["width_averaged"] / row["width_fixed"] if row["width_fixed"] else np.nan
+                rows.append(row)
+            row = {**common, "mode": mode, "kind": "all"}
+            for w in names:
+                cov, se, q = coverage([f"{mode}_{k}" for k in KINDS], w)
+                row.update({"queries": q, f"coverage_{w}": cov, f"se_{w}": se})
+            row["in_target"] = bool(0.87 <= row["coverage_averaged"] <= 0.95)
+            rows.append(row)
+    frame = pd.DataFrame(rows)
+    first = ["network", "n", "d", "seeds", "mean_shd", "mean_distinct_dags", "mean_learn_seconds", "mode", "kind",
+             "queries"]
+    measures = [f"{m}_{w}" for m in ("coverage", "se", "width") for w in names]
+    return frame[[*first, *measures, "width_ratio", "in_target"]]

@@ -49,7 +49,7 @@ import pandas as pd
 import torch
 from pyro.contrib.autoname import scope
 
-from bnrl.checks import check_int, check_probability, check_type
+from bnrl.checks import check_choice, check_int, check_probability, check_type
 from bnrl.data.loading import as_data_frame
 from bnrl.errors import (
     BnrlError,
@@ -59,7 +59,7 @@ from bnrl.errors import (
     NodeMismatchError,
     NonNumericColumnError,
 )
-from bnrl.graphs import check_dag
+from bnrl.graphs import check_dag, sample_markov_equivalent
 from bnrl.inference.gaussian import LinearGaussianParams, answer, check_query
 from bnrl.io import atomic_write_text
 from bnrl.models.nig import NIG, nig_regression_model
@@ -74,6 +74,9 @@ _VERSION = 1
 #: The version of a file holding the posteriors of several DAGs (:class:`AveragedLinearGaussianNetwork`).
 _AVERAGED_VERSION = 2
 _DTYPE = torch.float64
+#: How :meth:`AveragedLinearGaussianNetwork.from_table` treats each bootstrap DAG: ``"sample"`` a uniform member
+#: of its Markov equivalence class, ``"learnt"`` the DAG as learnt.
+EQUIVALENCE: tuple[str, ...] = ("sample", "learnt")
 _FIX = "write it with LinearGaussianPosterior.save (or bnrl fit) and see the schema in bnrl.models.lgbn"
 
 
@@ -464,6 +467,30 @@ def _continuous_frame(data, nodes: list) -> pd.DataFrame:
         raise NonNumericColumnError(f"{err} ({hint})") from err
 
 
+def _nig_fit(prior: Mapping):
+    """The default fit of :meth:`AveragedLinearGaussianNetwork.from_table`: ``fit(dag, table)``, the conjugate
+    NIG posterior of ``dag`` on a validated ``table`` (the full table or a resample of it), each (table,
+    family) posterior computed once and shared by every DAG holding it."""
+    cache: dict = {}
+
+    def fit(dag, table):
+        post = LinearGaussianPosterior(**prior)
+        post._set_structure(check_dag(dag, name="a bootstrap DAG"), list(table.columns))
+        n = len(table)
+        post.posteriors_ = {}
+        for v in post.nodes_:
+            key = (id(table), v, tuple(post.parents_[v]))
+            if key not in cache:  # the table is kept with its entry, so its id stays its own
+                design = np.column_stack([np.ones(n), *(table[p].to_numpy() for p in post.parents_[v])])
+                cache[key] = (table, post.priors_[v].update(torch.tensor(design, dtype=_DTYPE),
+                                                            torch.tensor(table[v].to_numpy(), dtype=_DTYPE)))
+            post.posteriors_[v] = cache[key][1]
+        post.n_rows_ = n
+        return post
+
+    return fit
+
+
 def _member_seed(seed: int, k: int) -> int:
     """The seed of the ``k``-th DAG's draws: one stream per DAG, fixed by ``(seed, k)``."""
     return int(np.random.SeedSequence([int(seed) % 2**63, int(k)]).generate_state(1, dtype=np.uint64)[0] >> 1)
@@ -513,40 +540,58 @@ class AveragedLinearGaussianNetwork:
         self._draws: tuple = (None, [])
 
     @classmethod
-    def from_table(cls, fixed_dag, dags, data: pd.DataFrame, arcs: pd.DataFrame, fit=None,
-                   bootstrap: Mapping | None = None, **prior) -> AveragedLinearGaussianNetwork:
-        """Fit the fixed DAG and each distinct DAG of ``dags`` (repeats merged, weight = count) on the full
-        table ``data``. ``fit(dag, data) -> LinearGaussianPosterior`` fits one DAG (default: the conjugate
-        NIG posterior with the prior options ``prior``, each family's posterior computed once and shared by
+    def from_table(cls, fixed_dag, dags, data: pd.DataFrame, arcs, fit=None,
+                   bootstrap: Mapping | None = None, equivalence: str = "sample", seed: int = 0,
+                   resamples=None, **prior) -> AveragedLinearGaussianNetwork:
+        """Fit the fixed DAG and each DAG of ``dags`` (the bootstrap's B DAGs, in order).
+
+        ``equivalence="sample"`` (the default) first replaces the ``k``-th DAG by a member of its Markov
+        equivalence class drawn uniformly (:func:`bnrl.graphs.sample_markov_equivalent`, seeded by
+        ``(seed, k)``): under a score-equivalent score (the Gaussian BIC) a search's DAG is one member of a
+        class of equally fitting DAGs, picked by its path; a uniform structure prior weighs them alike, and
+        do() answers differ between them (IDA, Maathuis, Kalisch & Buehlmann 2009). Observational answers are
+        the same on every member (up to the NIG prior, which is not score equivalent). ``"learnt"`` keeps the
+        DAGs as learnt (the model of version-2 files written before).
+
+        ``resamples`` (optional): one array of row positions per DAG, the rows its bootstrap run drew; each
+        DAG's NIG posterior is then fitted on its own resample (the bagged posterior, BayesBag: Buehlmann
+        2014; Huggins & Miller 2023), a member per DAG. Without it (the default) every DAG's posterior is
+        fitted on the full table and repeated DAGs are merged (weight = count).
+
+        ``fit(dag, data) -> LinearGaussianPosterior`` fits one DAG (default: the conjugate NIG posterior
+        with the prior options ``prior``, each family's posterior on one table computed once and shared by
         every DAG holding it); pass another fit (e.g. one for a table with missing cells) to use it for every
-        DAG."""
-        if fit is None:
-            frame = _continuous_frame(data, list(nx.DiGraph(fixed_dag).nodes))
-            cache: dict = {}
-
-            def fit(dag, _data):
-                post = LinearGaussianPosterior(**prior)
-                post._set_structure(check_dag(dag, name="a bootstrap DAG"), list(frame.columns))
-                n = len(frame)
-                post.posteriors_ = {}
-                for v in post.nodes_:
-                    key = (v, tuple(post.parents_[v]))
-                    if key not in cache:
-                        design = np.column_stack([np.ones(n), *(frame[p].to_numpy() for p in post.parents_[v])])
-                        cache[key] = post.priors_[v].update(torch.tensor(design, dtype=_DTYPE),
-                                                            torch.tensor(frame[v].to_numpy(), dtype=_DTYPE))
-                    post.posteriors_[v] = cache[key]
-                post.n_rows_ = n
-                return post
-
-        fixed = fit(nx.DiGraph(fixed_dag), data)
-        groups: dict = {}
-        for g in dags:
-            groups.setdefault(frozenset(g.edges), [g, 0])[1] += 1
-        if not groups:
+        DAG. ``arcs``: the arcs' strengths as a frame, or a function of the DAGs used (after sampling) that
+        returns it (:func:`bnrl.structure.bootstrap.arc_strength`). The DAGs used are kept as ``dags_``, the
+        DAGs given as ``bootstrap_dags_`` (in memory only, not in the model file)."""
+        check_choice("equivalence", equivalence, EQUIVALENCE)
+        given = dags = [nx.DiGraph(g) for g in dags]
+        if not dags:
             raise ConfigError("a structure-averaged model needs at least one bootstrap DAG")
-        members = [fit(nx.DiGraph(g), data) for g, _ in groups.values()]
-        return cls(fixed, members, [c for _, c in groups.values()], arcs, bootstrap=bootstrap)
+        if equivalence == "sample":
+            dags = [sample_markov_equivalent(g, seed=[int(seed) % 2**63, k, 1]) for k, g in enumerate(dags)]
+        if resamples is not None and len(resamples) != len(dags):
+            raise ConfigError(f"resamples needs one array of rows per DAG: {len(dags)} DAGs, "
+                              f"{len(resamples)} resamples")
+        if fit is None:
+            data, fit = _continuous_frame(data, list(nx.DiGraph(fixed_dag).nodes)), _nig_fit(prior)
+        fixed = fit(nx.DiGraph(fixed_dag), data)
+        if resamples is not None:
+            base = data.reset_index(drop=True)
+            members = [fit(g, base.iloc[np.asarray(rows, dtype=np.int64)]) for g, rows in
+                       zip(dags, resamples, strict=True)]
+            weights = [1.0] * len(members)
+        else:
+            groups: dict = {}
+            for g in dags:
+                groups.setdefault(frozenset(g.edges), [g, 0])[1] += 1
+            members = [fit(g, data) for g, _ in groups.values()]
+            weights = [c for _, c in groups.values()]
+        info = {**dict(bootstrap or {}), "equivalence": equivalence,
+                **({"posteriors": "resample"} if resamples is not None else {})}
+        model = cls(fixed, members, weights, arcs(dags) if callable(arcs) else arcs, bootstrap=info)
+        model.dags_, model.bootstrap_dags_ = dags, given
+        return model
 
     # --- the members ---------------------------------------------------------------------------------------
     @property
