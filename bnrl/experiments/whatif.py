@@ -312,9 +312,11 @@ def split_query(truth: LinearGaussianParams, rng: np.random.Generator, mode: str
     return {"target": target, "evidence": evidence, "do": do, "threshold": threshold}
 
 
-#: The intervals :func:`averaging_cell` scores: the library's default (``averaged``), its fixed DAG, and the
-#: other ways of building the average from the same bootstrap DAGs (:data:`AVERAGING_VARIANTS`).
-INTERVALS: tuple[str, ...] = ("averaged", "fixed")
+#: The intervals :func:`averaging_cell` scores: the library's default (``averaged``), its fixed DAG, the NIG
+#: posterior on the TRUE DAG from the same rows (``true_dag``: the reference a structure learner cannot beat,
+#: which shows how far one data set's intervals miss even when the structure is right), and the other ways of
+#: building the average from the same bootstrap DAGs (:data:`AVERAGING_VARIANTS`).
+INTERVALS: tuple[str, ...] = ("averaged", "fixed", "true_dag")
 #: Other averages built from the default model's own bootstrap DAGs (no second bootstrap): ``learnt``, the
 #: DAGs as the search returned them (no Markov-equivalent member drawn); ``bayesbag``, each DAG's
 #: NIG posterior fitted on the resample it was learnt on (Buehlmann 2014; Huggins & Miller 2023).
@@ -359,6 +361,7 @@ def averaging_cell(cell: dict) -> dict:
     result, model = learn_model("continuous", data, seed=cell["seed"])
     seconds = time.perf_counter() - start
     variants = _variants(model, data, cell)
+    variants["true_dag"] = LinearGaussianPosterior().fit(_dag_of(truth), data[list(truth.nodes)])
     out = {"d": len(truth.nodes), "shd": int(structure_metrics(result.graph, _dag_of(truth))["shd"]),
            "n_distinct": model.n_distinct, "seconds": seconds}
     rng = np.random.default_rng([cell["seed"], cell["n"], 11])
@@ -367,10 +370,10 @@ def averaging_cell(cell: dict) -> dict:
             kind = KINDS[q % len(KINDS)]
             query = split_query(truth, rng, mode, kind)
             true = float(answer(truth, **query)[0])
-            for which in (*INTERVALS, *variants):
+            for which in ("averaged", "fixed", *variants):
                 ask = variants.get(which, model)
-                ans = ask.query(**query, samples=cell["samples"], level=cell["level"], seed=cell["seed"],
-                                structure="fixed" if which == "fixed" else "averaged")
+                options = {} if which == "true_dag" else {"structure": "fixed" if which == "fixed" else "averaged"}
+                ans = ask.query(**query, samples=cell["samples"], level=cell["level"], seed=cell["seed"], **options)
                 key = f"{mode}_{kind}_{which}"
                 out[f"{key}_queries"] = out.get(f"{key}_queries", 0) + 1
                 out[f"{key}_covered"] = out.get(f"{key}_covered", 0) + float(ans["lower"] <= true <= ans["upper"])
@@ -379,10 +382,11 @@ def averaging_cell(cell: dict) -> dict:
 
 
 def _intervals_of(cells: pd.DataFrame) -> list[str]:
-    """The intervals a grid's cells scored: :data:`INTERVALS` and the variants present in every cell."""
-    found = [w for w in AVERAGING_VARIANTS if f"obs_mean_{w}_queries" in cells
+    """The intervals a grid's cells scored: ``averaged``, ``fixed``, and those of :data:`INTERVALS` and
+    :data:`AVERAGING_VARIANTS` present in every cell."""
+    found = [w for w in (*INTERVALS[2:], *AVERAGING_VARIANTS) if f"obs_mean_{w}_queries" in cells
              and cells[f"obs_mean_{w}_queries"].notna().all()]
-    return [*INTERVALS, *found]
+    return [*INTERVALS[:2], *found]
 
 
 def summarize_averaging(cells: pd.DataFrame) -> pd.DataFrame:
