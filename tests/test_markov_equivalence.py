@@ -155,3 +155,17 @@ def test_version_2_files_from_before_still_load(chain_table, tmp_path):
     assert isinstance(back, AveragedLinearGaussianNetwork) and back.n_distinct == 2
     query = {"target": "c", "do": {"a": 1.0}, "samples": 400, "seed": 2}
     assert back.query(**query) == pytest.approx(model.query(**query), rel=1e-9)
+
+
+def test_table_with_holes_draws_members_too(tmp_path):
+    from bnrl.data import make_benchmark
+    from bnrl.whatif import average_model
+
+    ds = make_benchmark(d=4, n=200, edge_prob=0.6, seed=3)
+    ds.data.mask(np.random.default_rng(4).random(ds.data.shape) < 0.1).to_csv(tmp_path / "h.csv", index=False)
+    holes = pd.read_csv(tmp_path / "h.csv")
+    model = average_model(nx.DiGraph(ds.dag), holes, n_boot=3, seed=1, kind="continuous")
+    assert model.bootstrap["equivalence"] == "sample" and len(model.dags_) == 3
+    for used, learnt in zip(model.dags_, model.bootstrap_dags_, strict=True):
+        assert nx.utils.graphs_equal(cpdag(used), cpdag(learnt))
+    assert {frozenset(m.graph_.edges) for m in model.members} == {frozenset(g.edges) for g in model.dags_}
