@@ -17,12 +17,19 @@ A continuous table (``kind="continuous"``) runs a learner of :func:`bnrl.structu
 resample instead; the default (:data:`CONTINUOUS_BOOTSTRAP_METHOD`) is the order search under the Gaussian BIC
 (eq. 11, Teyssier & Koller 2005) with no restarts, from a random order per resample (seeded by ``seed + k``),
 chosen for speed at d = 50, n = 10,000 (``benchmarks/bench_continuous_whatif.py --timing`` reports its time
-beside the fixed-DAG learn's).
+beside the fixed-DAG learn's). The resamples are independent, so they run on ``n_jobs`` worker processes
+(:class:`concurrent.futures.ProcessPoolExecutor`; default: every core where the table has at least
+:data:`PARALLEL_MIN_COLUMNS` columns, and serially inside a worker process, so pools are not nested). Every
+resample's rows and seed are drawn before any is dispatched, so the DAGs, and their order, are those of the
+serial run (``n_jobs=1``) with the same seed.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import networkx as nx
 import numpy as np
@@ -36,8 +43,8 @@ from bnrl.errors import ConfigError
 from bnrl.structure.discrete import BOOTSTRAP_METHOD, DISCRETE_METHODS
 from bnrl.structure.learn import METHODS, learn
 
-__all__ = ["BOOTSTRAP_METHOD", "CONTINUOUS_BOOTSTRAP_METHOD", "DEFAULT_BOOTSTRAPS", "arc_strength", "bootstrap_dags",
-           "distinct_dags", "resample_rows"]
+__all__ = ["BOOTSTRAP_METHOD", "CONTINUOUS_BOOTSTRAP_METHOD", "DEFAULT_BOOTSTRAPS", "PARALLEL_MIN_COLUMNS",
+           "arc_strength", "bootstrap_dags", "bootstrap_jobs", "distinct_dags", "resample_rows"]
 
 #: Number of resamples of ``bnrl learn`` (B).
 DEFAULT_BOOTSTRAPS = 50
@@ -46,6 +53,23 @@ DEFAULT_BOOTSTRAPS = 50
 CONTINUOUS_BOOTSTRAP_METHOD = "obs"
 #: Its options.
 _CONTINUOUS_OPTIONS = {"obs": {"restarts": 0}}
+#: ``n_jobs=None`` runs a continuous bootstrap on every core from this many columns up; below it one
+#: resample's order search takes less than starting a worker process does, so it runs serially.
+PARALLEL_MIN_COLUMNS = 16
+
+
+def bootstrap_jobs(n_jobs, n_columns: int) -> int:
+    """The number of worker processes of a continuous bootstrap: ``n_jobs`` (an integer >= 1; ``-1``: every
+    core), or for ``None`` every core (:func:`os.cpu_count`) when the table has at least
+    :data:`PARALLEL_MIN_COLUMNS` columns and this is not itself a worker process (a benchmark cell's
+    pool), else 1."""
+    if n_jobs is None:
+        nested = multiprocessing.parent_process() is not None
+        return 1 if nested or n_columns < PARALLEL_MIN_COLUMNS else os.cpu_count() or 1
+    if n_jobs == -1:
+        return os.cpu_count() or 1
+    return check_int("n_jobs", n_jobs, minimum=1, hint="worker processes, -1 for every core, or None: all cores "
+                     "on a table of 16 columns or more")
 
 
 def resample_rows(table: DiscreteTable, rng: np.random.Generator) -> DiscreteTable:
@@ -59,17 +83,21 @@ def resample_rows(table: DiscreteTable, rng: np.random.Generator) -> DiscreteTab
 def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = None, score: str = "bic",
                    equivalent_sample_size: float = 1.0, seed: int = 0,
                    max_states: int = DEFAULT_MAX_STATES, kind: str = "discrete",
-                   progress: bool = False) -> list[nx.DiGraph]:
+                   progress: bool = False, n_jobs: int | None = None) -> list[nx.DiGraph]:
     """The B DAGs of the bootstrap of Friedman, Goldszmidt & Wyner (1999): ``method`` learnt on each of
     ``n_boot`` resamples (:func:`resample_rows`) of ``data`` (a frame of states or a
     :class:`~bnrl.data.discrete.DiscreteTable`; with ``kind="continuous"`` a numeric frame, resampled by rows
     and learnt by :func:`bnrl.structure.learn.learn`, default :data:`CONTINUOUS_BOOTSTRAP_METHOD`). A learner
     returning a CPDAG (``pc``, ``ges``) is refused: the posterior needs DAGs. ``progress``: a tqdm bar over the
-    resamples (with its estimate of the time left)."""
+    resamples (with its estimate of the time left). ``n_jobs`` (continuous only; :func:`bootstrap_jobs`): the
+    worker processes learning the resamples; any value gives the DAGs of ``n_jobs=1``."""
     check_int("n_boot", n_boot, minimum=1, hint="e.g. 50")
     check_choice("kind", kind, ("discrete", "continuous"))
     if kind == "continuous":
-        return _continuous_dags(data, int(n_boot), method or CONTINUOUS_BOOTSTRAP_METHOD, int(seed), progress)
+        return _continuous_dags(data, int(n_boot), method or CONTINUOUS_BOOTSTRAP_METHOD, int(seed), progress,
+                                n_jobs)
+    if n_jobs not in (None, 1):
+        raise ConfigError("n_jobs applies to a continuous table's bootstrap; a discrete one runs serially")
     method = method or BOOTSTRAP_METHOD
     check_choice("method", method, [m for m in DISCRETE_METHODS if m != "pc"],
                  hint="the bootstrap's learner must return a DAG (pc returns a CPDAG)")
@@ -86,25 +114,62 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
     return dags
 
 
-def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool = False) -> list[nx.DiGraph]:
+def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool = False,
+                     n_jobs: int | None = None) -> list[nx.DiGraph]:
     """The continuous bootstrap of :func:`bootstrap_dags`: rows drawn with replacement from one
-    ``default_rng(seed)``, ``method`` learnt on each with seed ``seed + k``; a CPDAG learner is refused."""
+    ``default_rng(seed)``, ``method`` learnt on each with seed ``seed + k``; a CPDAG learner is refused. The
+    rows of every resample are drawn first, then learnt serially or on :func:`bootstrap_jobs` processes."""
     frame = validate_frame(data)
     dag_methods = [m for m in METHODS if m not in ("pc", "ges", "pc_kci")]
     if method not in dag_methods:
         raise ConfigError(f"the bootstrap's learner must be a DAG learner of {', '.join(dag_methods)}; got {method!r}")
+    jobs = min(bootstrap_jobs(n_jobs, frame.shape[1]), n_boot)
     rng = np.random.default_rng(seed)
+    tasks = [(k, rng.integers(0, len(frame), size=len(frame))) for k in range(n_boot)]
+    bar = tqdm(total=n_boot, desc="structure bootstrap", unit="resample", disable=not progress, leave=False)
+    edges: list = [None] * n_boot
+    with bar:
+        if jobs == 1:
+            for k, rows in tasks:
+                edges[k] = _learn_resample(frame, rows, method, seed + k)
+                bar.update()
+        else:
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=_set_worker_frame, initargs=(frame,))
+            try:
+                futures = {pool.submit(_learn_in_worker, rows, method, seed + k): k for k, rows in tasks}
+                for future in as_completed(futures):
+                    edges[futures[future]] = future.result()
+                    bar.update()
+            finally:  # an error or Ctrl-C: the resamples not started yet are dropped, not learnt
+                pool.shutdown(wait=True, cancel_futures=True)
     dags = []
-    for k in tqdm(range(n_boot), desc="structure bootstrap", unit="resample", disable=not progress, leave=False):
-        rows = frame.iloc[rng.integers(0, len(frame), size=len(frame))].reset_index(drop=True)
-        res = learn(method, rows, seed=seed + k, kind="continuous", **_CONTINUOUS_OPTIONS.get(method, {}))
-        if res.is_cpdag:
-            raise ConfigError(f"the bootstrap's learner {method!r} returned a CPDAG; choose a DAG learner")
+    for arcs in edges:
         g = nx.DiGraph()
         g.add_nodes_from(frame.columns)
-        g.add_edges_from(res.graph.edges)
+        g.add_edges_from(arcs)
         dags.append(g)
     return dags
+
+
+def _learn_resample(frame: pd.DataFrame, rows: np.ndarray, method: str, seed: int) -> list:
+    """The arcs ``method`` learns on the resample ``frame.iloc[rows]`` with ``seed`` (a DAG learner)."""
+    res = learn(method, frame.iloc[rows].reset_index(drop=True), seed=seed, kind="continuous",
+                **_CONTINUOUS_OPTIONS.get(method, {}))
+    if res.is_cpdag:
+        raise ConfigError(f"the bootstrap's learner {method!r} returned a CPDAG; choose a DAG learner")
+    return list(res.graph.edges)
+
+
+_WORKER_FRAME: pd.DataFrame | None = None  # the table, set once per worker process by _set_worker_frame
+
+
+def _set_worker_frame(frame: pd.DataFrame) -> None:
+    global _WORKER_FRAME
+    _WORKER_FRAME = frame
+
+
+def _learn_in_worker(rows: np.ndarray, method: str, seed: int) -> list:
+    return _learn_resample(_WORKER_FRAME, rows, method, seed)
 
 
 def distinct_dags(dags) -> list[tuple[nx.DiGraph, int]]:

@@ -32,7 +32,7 @@ from bnrl.checks import check_int, check_number, check_seed
 from bnrl.errors import ConfigError, NodeMismatchError
 from bnrl.graphs import check_dag
 from bnrl.scores.discrete import is_discrete_score
-from bnrl.scores.linear import LinearGaussianScore, bic_nonequal_variance
+from bnrl.scores.linear import BICScore, LinearGaussianScore, bic_nonequal_variance
 
 __all__ = ["OrderSearchResult", "best_parents", "order_search", "order_search_equal"]
 
@@ -66,12 +66,24 @@ def _check_decomposable(score):
 
 
 class _Selector:
-    """Stepwise parent selection of each node among an allowed set, memoised on (node, allowed bitmask)."""
+    """Stepwise parent selection of each node among an allowed set, memoised on (node, allowed bitmask).
+
+    Under a linear-Gaussian score the selection runs on bitmasks: for each (node, current parent set) met,
+    the local terms of every set one parent away (added or removed) are computed once, as one vector (the
+    sets never seen before in one stacked solve, their ``RSS_i`` through the score's cache), so a stepwise
+    step under any allowed set is one indexing and one ``argmin``. The terms are those :meth:`local` returns
+    and the candidates are taken in column order, so the steps are the ones the mask path
+    (:meth:`_best_masks`) takes; only the bookkeeping is shared between allowed sets."""
 
     def __init__(self, score):
         self.score = score
         self.d, self.m = score.n_variables, score.n_samples
         self.memo: dict[tuple[int, int], tuple[float, int]] = {}
+        fast = isinstance(score, LinearGaussianScore) and not score.supports_local_costs
+        self._terms: list[dict[int, float]] | None = [{} for _ in range(self.d)] if fast else None
+        self._eager = fast and isinstance(score, BICScore)  # one Gram solve per set: batches cost little more
+        self._flips: dict[int, tuple[np.ndarray, list[int]]] = {}  # node -> (the other nodes, their bits)
+        self._steps: dict[tuple[int, int], np.ndarray] = {}  # (node, parent bits) -> terms one flip away
 
     def local(self, v: int, masks: np.ndarray) -> np.ndarray:
         """Node ``v``'s term of eq. 11 for each parent mask (``bic_nonequal_variance`` on one node); a discrete
@@ -80,6 +92,33 @@ class _Selector:
             return self.score.batch_local_scores(v, masks)
         return bic_nonequal_variance(self.score.batch_local_rss(v, masks)[:, None], masks.sum(axis=1), self.m)
 
+    def _terms_of(self, v: int, keys: list[int]) -> list[float]:
+        """:meth:`local` of node ``v`` for the parent bitmasks ``keys``; the ones not memoised yet are
+        computed in one batch (``RSS_i`` through the score's cache, then eq. 11's term, as :meth:`local`)."""
+        memo = self._terms[v]
+        miss = [key for key in keys if key not in memo]
+        if miss:
+            keys_arr = np.array(miss, dtype="int64" if self.d <= 62 else object)  # as _mask_keys writes them
+            masks = (keys_arr[:, None] >> np.arange(self.d)) & 1 != 0
+            rss = self.score._cached_rss(v, masks, keys_arr)
+            memo.update(zip(miss, bic_nonequal_variance(rss[:, None], masks.sum(axis=1), self.m).tolist(),
+                            strict=True))
+        return [memo[key] for key in keys]
+
+    def _step_terms(self, v: int, cur: int) -> np.ndarray:
+        """The terms of node ``v`` with parent set ``cur`` with node ``u`` added or removed, at index ``u``
+        (``inf`` at ``v``)."""
+        hit = self._steps.get((v, cur))
+        if hit is None:
+            if v not in self._flips:
+                others = [u for u in range(self.d) if u != v]
+                self._flips[v] = (np.array(others), [1 << u for u in others])
+            others, bits = self._flips[v]
+            hit = np.full(self.d, np.inf)
+            hit[others] = self._terms_of(v, [cur ^ b for b in bits])
+            self._steps[(v, cur)] = hit
+        return hit
+
     def best(self, v: int, allowed: int) -> tuple[float, int]:
         """(local score, parent bitmask) of node ``v`` with parents chosen among the bits of ``allowed``."""
         key = (v, allowed)
@@ -87,6 +126,29 @@ class _Selector:
         if hit is not None:
             return hit
         cand = [u for u in range(self.d) if allowed >> u & 1]
+        hit = self._best_bits(v, cand) if self._terms is not None else self._best_masks(v, cand)
+        self.memo[key] = hit
+        return hit
+
+    def _best_bits(self, v: int, cand: list[int]) -> tuple[float, int]:
+        """Stepwise selection on bitmasks (a linear-Gaussian score): each step adds or removes the candidate
+        whose term is lowest (the first such in column order) while that lowers the term, as
+        :meth:`_best_masks` does."""
+        cur, value = 0, self._terms_of(v, [0])[0]
+        idx = np.array(cand, dtype=np.intp)
+        while cand:
+            if self._eager:
+                vals = self._step_terms(v, cur)[idx]
+            else:
+                vals = np.array(self._terms_of(v, [cur ^ 1 << u for u in cand]))
+            b = int(np.argmin(vals))
+            if not vals[b] < value - 1e-9 * max(1.0, abs(value)):
+                break
+            cur, value = cur ^ 1 << cand[b], float(vals[b])
+        return value, cur
+
+    def _best_masks(self, v: int, cand: list[int]) -> tuple[float, int]:
+        """Stepwise selection on boolean masks through :meth:`local` (any decomposable score)."""
         cur = np.zeros(self.d, dtype=bool)
         value = float(self.local(v, cur[None])[0])
         while cand:
@@ -98,7 +160,6 @@ class _Selector:
                 break
             cur, value = moves[b], float(vals[b])
         mask = sum(1 << int(u) for u in np.flatnonzero(cur))
-        self.memo[key] = (value, mask)
         return value, mask
 
 
