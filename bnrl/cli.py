@@ -359,6 +359,9 @@ def learn_cmd(
     bootstrap_method: str | None = typer.Option(None, "--bootstrap-method", help="The learner on each resample "
                                                 "(discrete default hc; tabu, tabu_obs, obs, ... slower; continuous "
                                                 "default obs; any DAG learner of --method)."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Continuous: worker processes of the structure "
+                                    "bootstrap (default: every core from 16 columns up; the same DAGs for any "
+                                    "number)."),
     missing: str | None = typer.Option(None, "--missing", help=MISSING_HELP),
     missing_structure: str | None = typer.Option(None, "--missing-structure", help=MISSING_STRUCTURE_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -382,8 +385,8 @@ def learn_cmd(
         kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
     truth = _read_any_graph(true) if true is not None else None
     averaged = not fixed_structure
-    if not averaged and (bootstraps is not None or bootstrap_method is not None):
-        raise ConfigError("--bootstraps and --bootstrap-method apply to a model averaged over structures; "
+    if not averaged and (bootstraps is not None or bootstrap_method is not None or jobs is not None):
+        raise ConfigError("--bootstraps, --bootstrap-method and --jobs apply to a model averaged over structures; "
                           "drop them (or --fixed-structure)")
     bif_out = out is not None and out.name.lower().endswith(".bif")
     for path in [p for p in (model_out, out if bif_out else None) if p is not None]:
@@ -439,7 +442,7 @@ def learn_cmd(
             posterior = average_model(result.graph, table, n_boot=bootstraps, method=bootstrap_method,
                                       score=score or "bic", equivalent_sample_size=ess, seed=seed, kind=kind,
                                       missing_method=missing_method, missing_structure=missing_structure,
-                                      progress=sys.stderr.isatty() if progress is None else progress)
+                                      progress=sys.stderr.isatty() if progress is None else progress, n_jobs=jobs)
             report["structure"] = posterior.describe().split("interval: ")[1]
             report["strong_arcs"] = int((posterior.arcs["strength"] >= 0.5).sum())
         else:

@@ -451,7 +451,8 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
 
 def average_model(graph, table, n_boot: int | None = None, method: str | None = None, score: str = "bic",
                   equivalent_sample_size: float = 1.0, seed: int = 0, missing_method: str = "em",
-                  kind: str = "discrete", missing_structure: str | None = None, progress: bool = False):
+                  kind: str = "discrete", missing_structure: str | None = None, progress: bool = False,
+                  n_jobs: int | None = None):
     """The structure-averaged posterior of a table. ``kind="continuous"``: an
     :class:`~bnrl.models.lgbn.AveragedLinearGaussianNetwork` (:func:`_average_continuous`). ``"discrete"``
     (the default): an
@@ -472,7 +473,9 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     fits the fixed DAG by SVI and the bootstrap's DAGs by EM; ``"impute"``: the fixed DAG by EM, and every
     bootstrap DAG's posterior from its own completed table (multiple imputation by data augmentation,
     :meth:`~bnrl.models.posterior_file.AveragedDirichletNetwork.from_table`). ``progress``: a tqdm bar over the
-    bootstrap's resamples (``bnrl learn --model`` shows it when stderr is a terminal)."""
+    bootstrap's resamples (``bnrl learn --model`` shows it when stderr is a terminal). ``n_jobs``: the worker
+    processes of a complete continuous table's bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_jobs`; the
+    same DAGs for any value); a discrete table's bootstrap runs serially."""
     # deferred: loads scipy, torch
     from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
 
@@ -484,8 +487,10 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     )
 
     if kind == "continuous":
-        return _average_continuous(graph, table, n_boot, method, seed, progress)
+        return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs)
     check_choice("kind", kind, ("discrete", "continuous"))
+    if n_jobs not in (None, 1):
+        raise ConfigError("--jobs (n_jobs) applies to a continuous table's bootstrap; a discrete one runs serially")
     tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
                                                                          allow_missing=True)
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
@@ -512,7 +517,8 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     return averaged
 
 
-def _average_continuous(graph, table, n_boot: int | None, method: str | None, seed: int, progress: bool = False):
+def _average_continuous(graph, table, n_boot: int | None, method: str | None, seed: int, progress: bool = False,
+                        n_jobs: int | None = None):
     """The structure-averaged linear-Gaussian model of a continuous table: the ``n_boot`` DAGs of the
     bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_dags` with ``kind="continuous"``: by default the
     order search under the Gaussian BIC on each resample), each with its NIG posterior fitted on the FULL
@@ -529,14 +535,17 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
         DEFAULT_BOOTSTRAPS,
         arc_strength,
         bootstrap_dags,
+        bootstrap_jobs,
     )
 
     frame = table.data if isinstance(table, DiscreteTable) else table
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
+    bootstrap_jobs(n_jobs, frame.shape[1])  # a bad n_jobs is refused on any table; one with holes runs serially
     if frame.isna().to_numpy().any():
         return _average_with_holes(graph, frame, n_boot, method, seed, progress)
     method = method or CONTINUOUS_BOOTSTRAP_METHOD
-    dags = bootstrap_dags(frame, n_boot=n_boot, method=method, seed=seed, kind="continuous", progress=progress)
+    dags = bootstrap_dags(frame, n_boot=n_boot, method=method, seed=seed, kind="continuous", progress=progress,
+                          n_jobs=n_jobs)
     # each DAG replaced by a uniform member of its Markov equivalence class (from_table's default), the arcs'
     # strengths counted on the DAGs used
     return AveragedLinearGaussianNetwork.from_table(

@@ -3,6 +3,8 @@ path it replaced (the same steps, so the same graphs), the bootstrap's DAGs as t
 learnt them, the worker processes against the serial run, the progress bar counting resamples either way, and
 bad ``n_jobs`` refused by bnrl's guards. Small tables keep it fast."""
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -117,3 +119,20 @@ def test_n_jobs_is_refused_for_a_discrete_bootstrap():
     states = pd.DataFrame({"x": ["a", "b"] * 20, "y": ["u", "u", "v", "v"] * 10})
     with pytest.raises(ConfigError, match="n_jobs"):
         bootstrap_dags(states, n_boot=2, n_jobs=2)
+
+
+def test_cli_jobs_gives_the_serial_model_and_bad_jobs_are_one_line_errors(table, tmp_path):
+    from bnrl.cli import run_cli as bnrl
+
+    table.to_csv(tmp_path / "t.csv", index=False)
+    strengths = []
+    for jobs in ("1", "2"):
+        code, out, err = bnrl("learn", tmp_path / "t.csv", "--model", tmp_path / f"m{jobs}.json", "--bootstraps", "4",
+                              "--jobs", jobs, "--json")
+        assert code == 0, err
+        strengths.append(json.loads((tmp_path / f"m{jobs}.json").read_text()))  # the whole model file
+    assert strengths[0]["averaged"] and strengths[0] == strengths[1]
+    for extra in (["--jobs", "0"], ["--jobs", "-3"], ["--fixed-structure", "--jobs", "2"]):
+        code, _, err = bnrl("learn", tmp_path / "t.csv", "--model", tmp_path / "x.json", *extra)
+        assert code == 2 and err.startswith("error:") and len(err.strip().splitlines()) == 1, (extra, err)
+        assert not (tmp_path / "x.json").exists()
