@@ -25,8 +25,10 @@ observational and ``--queries`` do() queries (``split_query``), each answered by
 fixed DAG (``--fixed-structure``) in the same run: coverage and width of both 90% intervals per (network, n,
 mode, kind), written to ``lg_averaging.csv`` (``--ship``: also ``data/results/lg_averaging_summary.csv``;
 ``--timing --ship``: ``data/results/lg_averaging_timing.csv``).
-``--timing`` times ``bnrl learn TABLE --model m.json`` (averaged, the default) against ``--fixed-structure``
-in the same run on one d = 50, n = 10,000 table of a random linear-Gaussian network (``lg_timing.csv``).
+``--timing`` times ``bnrl learn TABLE --model m.json`` (averaged, the default: the bootstrap on every core)
+against ``--fixed-structure`` in the same run on one d = 50, n = 10,000 table of a random linear-Gaussian
+network, and the averaged learn with ``--jobs 1`` (the bootstrap serially) beside them (``lg_timing.csv``, with
+the 1-minute load average before and after each run, since the machine may be shared).
 
 Resumable: each finished (seed, n, dag) cell is kept under ``--out`` (``bnrl.experiments.run_grid``); the
 summary is written atomically to ``benchmarks/results/continuous_whatif.csv`` (``--quick``: a tiny run for the
@@ -96,8 +98,9 @@ def networks(args, command: str) -> None:
 
 
 def timing(args, command: str) -> None:
-    """``bnrl learn`` on one d = 50, n = 10,000 table: the default (averaged) and --fixed-structure, each
-    timed end to end as a user runs it (its own process), in the same run."""
+    """``bnrl learn`` on one d = 50, n = 10,000 table: the default (averaged, bootstrap on every core),
+    --fixed-structure and the averaged one with --jobs 1, each timed end to end as a user runs it (its own
+    process), in the same run, with the load average around each."""
     n, name = (400, "random20") if args.quick else (10_000, "random50")
     table = sample_rows(lg_network(name), n, seed=0)
     out = args.out or results_dir(args.quick)
@@ -105,7 +108,9 @@ def timing(args, command: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "t.csv"
         table.to_csv(path, index=False)
-        for label, extra in (("averaged (default)", []), ("fixed (--fixed-structure)", ["--fixed-structure"])):
+        for label, extra in (("averaged (default)", []), ("fixed (--fixed-structure)", ["--fixed-structure"]),
+                             ("averaged, serial bootstrap (--jobs 1)", ["--jobs", "1"])):
+            load_before = os.getloadavg()[0]
             start = time.perf_counter()
             proc = subprocess.run([str(Path(sys.executable).parent / "bnrl"), "learn", str(path), "--model",
                                    str(Path(tmp) / "m.json"), "--json", *extra], capture_output=True, text=True)
@@ -113,7 +118,8 @@ def timing(args, command: str) -> None:
             if proc.returncode:
                 raise SystemExit(proc.stderr)
             rows.append({"network": name, "d": table.shape[1], "n": n, "model": label, "seconds": seconds,
-                         "structure": json.loads(proc.stdout)["structure"]})
+                         "structure": json.loads(proc.stdout)["structure"], "cores": os.cpu_count(),
+                         "load_before": load_before, "load_after": os.getloadavg()[0]})
     frame = pd.DataFrame(rows)
     frame["ratio_to_fixed"] = frame["seconds"] / frame["seconds"].iloc[1]
     _write(frame, out / "lg_timing.csv", "lg_averaging_timing", args, command)
