@@ -15,7 +15,13 @@ from bnrl.cli import run_cli as bnrl
 from bnrl.data.discrete import encode_discrete
 from bnrl.errors import ConfigError, DataError
 from bnrl.models.cpt import CPTPosterior
-from bnrl.models.dirichlet import CPT_PRIORS, hierarchical_concentrations, prior_concentrations, row_log_marginal
+from bnrl.models.dirichlet import (
+    CPT_PRIORS,
+    dirichlet_marginals,
+    hierarchical_concentrations,
+    prior_concentrations,
+    row_log_marginal,
+)
 from bnrl.models.posterior_file import AveragedDirichletNetwork, load_posterior, sidecar_path
 from bnrl.whatif import save_model
 
@@ -87,8 +93,6 @@ def test_a_sparse_row_is_less_sure_under_perks_than_under_bdeu():
     counts = np.zeros((40, 5))
     counts[0] = [3, 0, 0, 0, 0]  # three rows, all in one state
     counts[1:, 0] = 20
-    from bnrl.models.dirichlet import dirichlet_marginals
-
     lo = {p: dirichlet_marginals(prior_concentrations(counts, p) + counts, 0.05, 0.95)[1][0, 0]
           for p in ("bdeu", "perks", "jeffreys", "k2")}
     assert lo["bdeu"] > 0.95  # BDeu: Beta(3.005, 0.02), near-certain after three rows

@@ -60,7 +60,13 @@ from bnrl.graphs import check_dag
 from bnrl.inference.posterior import posterior_query
 from bnrl.models.cpt_structure import CPTStructure, _plain
 from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
-from bnrl.models.dirichlet import CPT_PRIORS, ESS_PRIORS, dirichlet_marginals, dirichlet_posterior, prior_concentrations
+from bnrl.models.dirichlet import (
+    CPT_PRIORS,
+    ESS_PRIORS,
+    dirichlet_marginals,
+    dirichlet_posterior,
+    prior_concentrations,
+)
 from bnrl.models.em import em_cpts
 
 __all__ = [
