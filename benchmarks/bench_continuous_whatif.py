@@ -91,7 +91,7 @@ def networks(args, command: str) -> None:
         nets, sizes, seeds, queries, samples = ["random20"], [300], 1, 4, 200
     out = args.out or results_dir(args.quick) / "lg_averaging"
     cells = [{**c, "queries": queries, "samples": samples, "level": args.level, "variants": list(args.variants)}
-             for c in grid(network=nets, n=sizes, seed=range(seeds))]
+             for c in grid(network=nets, n=sizes, seed=range(min(args.seed_from, seeds), seeds))]
     raw = run_grid(averaging_cell, cells, out, jobs=args.jobs)
     summary = summarize_averaging(raw)
     _write(summary, out / "lg_averaging.csv", "lg_averaging_summary", args, command)
@@ -142,6 +142,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a tiny run (d=4, n=50/200, one seed) for the smoke test")
     parser.add_argument("--networks", action="store_true", help="the structure-averaging benchmark on LG_NETWORKS")
     parser.add_argument("--network", nargs="+", default=None, help="--networks: only these networks")
+    parser.add_argument("--seed-from", type=int, default=0, help="--networks: run only seeds seed_from .. seeds-1 "
+                        "(another process runs the rest into the same grid folder; the summary covers these)")
     parser.add_argument("--variants", nargs="*", default=list(AVERAGING_VARIANTS), choices=AVERAGING_VARIANTS,
                         help="--networks: other averages scored beside the default, from its own bootstrap DAGs")
     parser.add_argument("--timing", action="store_true", help="bnrl learn's time, averaged against --fixed-structure")
