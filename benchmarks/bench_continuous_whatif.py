@@ -25,6 +25,14 @@ observational and ``--queries`` do() queries (``split_query``), each answered by
 fixed DAG (``--fixed-structure``) in the same run: coverage and width of both 90% intervals per (network, n,
 mode, kind), written to ``lg_averaging.csv`` (``--ship``: also ``data/results/lg_averaging_summary.csv``;
 ``--timing --ship``: ``data/results/lg_averaging_timing.csv``).
+Each cell also scores, from the same bootstrap DAGs and rows, ``--variants`` (``learnt``: the DAGs as the search
+returned them, the average before each was replaced by a uniform member of its Markov equivalence class;
+``bayesbag``: each DAG's NIG posterior on its own resample) and the NIG posterior on the TRUE DAG (``true_dag``,
+the reference); the summary gives each coverage's standard error between the data sets (``se_*``).
+``--seed-from S`` runs only seeds S.. of the grid (a second process fills the same folder).
+``--reference-seeds N`` runs the true-DAG reference alone over N data sets per (network, n) (``lg_true_dag.csv``;
+``--ship``: ``data/results/lg_true_dag_summary.csv``): how far one data set's coverage scatters when the
+structure is right.
 ``--timing`` times ``bnrl learn TABLE --model m.json`` (averaged, the default: the bootstrap on every core)
 against ``--fixed-structure`` in the same run on one d = 50, n = 10,000 table of a random linear-Gaussian
 network, and the averaged learn with ``--jobs 1`` (the bootstrap serially) beside them (``lg_timing.csv``, with
@@ -66,6 +74,8 @@ from bnrl.experiments.whatif import (  # noqa: E402
     sample_rows,
     summarize_averaging,
     summarize_cells,
+    summarize_true_dag,
+    true_dag_cell,
     whatif_cell,
 )
 from bnrl.io import atomic_write_frame  # noqa: E402
@@ -95,6 +105,20 @@ def networks(args, command: str) -> None:
     raw = run_grid(averaging_cell, cells, out, jobs=args.jobs)
     summary = summarize_averaging(raw)
     _write(summary, out / "lg_averaging.csv", "lg_averaging_summary", args, command)
+
+
+def reference(args, command: str) -> None:
+    """The true-DAG reference over ``--reference-seeds`` data sets per (network, n): how far one data set's
+    coverage scatters when the structure is right (``bnrl.experiments.whatif.true_dag_cell``)."""
+    sizes = args.sizes if args.sizes != [100, 1000, 10000] else [500, 5000]
+    nets, seeds, queries = args.network or list(LG_NETWORKS), args.reference_seeds, args.queries
+    if args.quick:
+        nets, sizes, seeds, queries = ["random20"], [300], 2, 4
+    out = args.out or results_dir(args.quick) / "lg_true_dag"
+    cells = [{**c, "queries": queries, "samples": args.draws, "level": args.level}
+             for c in grid(network=nets, n=sizes, seed=range(seeds))]
+    summary = summarize_true_dag(run_grid(true_dag_cell, cells, out, jobs=args.jobs))
+    _write(summary, out / "lg_true_dag.csv", "lg_true_dag_summary", args, command)
 
 
 def timing(args, command: str) -> None:
@@ -146,6 +170,8 @@ def main() -> None:
                         "(another process runs the rest into the same grid folder; the summary covers these)")
     parser.add_argument("--variants", nargs="*", default=list(AVERAGING_VARIANTS), choices=AVERAGING_VARIANTS,
                         help="--networks: other averages scored beside the default, from its own bootstrap DAGs")
+    parser.add_argument("--reference-seeds", type=int, default=0, help="the true-DAG reference alone over this "
+                        "many data sets per (network, n) of --networks' grid (lg_true_dag.csv)")
     parser.add_argument("--timing", action="store_true", help="bnrl learn's time, averaged against --fixed-structure")
     parser.add_argument("--ship", action="store_true", help="--networks / --timing: also write to data/results/")
     args = parser.parse_args()
@@ -154,6 +180,8 @@ def main() -> None:
         return networks(args, command)
     if args.timing:
         return timing(args, command)
+    if args.reference_seeds:
+        return reference(args, command)
     csv = (args.out or results_dir(args.quick)) / "continuous_whatif.csv"  # the summary goes beside a given --out
     args.out = args.out or results_dir(args.quick) / "continuous_whatif"
     if args.quick:

@@ -212,3 +212,19 @@ def test_benchmark_queries_and_summary():
     assert pooled["coverage_learnt"] == pytest.approx(0.8) and pooled["coverage_averaged"] == pytest.approx(0.7)
     assert pooled["se_averaged"] == pytest.approx(np.std([0.9, 0.5], ddof=1) / np.sqrt(2)) and pooled["se_learnt"] == 0
     assert "coverage_bayesbag" not in summary
+
+
+def test_true_dag_reference_cells_and_summary():
+    from bnrl.experiments.whatif import summarize_true_dag, true_dag_cell
+
+    cells = [{"network": "random20", "n": 120, "seed": s, "queries": 6, "samples": 80, "level": 0.9} for s in (0, 1)]
+    rows = [true_dag_cell(c) for c in cells]
+    assert rows[0] == true_dag_cell(cells[0])  # same seed, same answers
+    assert all(r["obs_queries"] == r["do_queries"] == 6 and 0 <= r["do_covered"] <= 6 for r in rows)
+    summary = summarize_true_dag(pd.DataFrame([{**c, **r} for c, r in zip(cells, rows, strict=True)]))
+    assert list(summary["mode"]) == ["obs", "do"] and (summary["seeds"] == 2).all()
+    obs = summary.iloc[0]
+    per_seed = [r["obs_covered"] / 6 for r in rows]
+    assert obs["coverage_true_dag"] == pytest.approx(np.mean(per_seed))
+    assert obs["se"] == pytest.approx(np.std(per_seed, ddof=1) / np.sqrt(2), abs=1e-12)
+    assert obs["lowest_seed"] == min(per_seed) and obs["highest_seed"] == max(per_seed)

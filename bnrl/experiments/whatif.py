@@ -45,7 +45,7 @@ from bnrl.structure.learn import learn
 from bnrl.whatif import average_model, learn_model, width_by_rows
 
 __all__ = ["AVERAGING_VARIANTS", "INTERVALS", "KINDS", "LG_NETWORKS", "MODES", "averaging_cell", "bootstrap_params", "interval_width_by_rows", "lg_network",
-           "random_query", "sample_rows", "split_query", "summarize_averaging", "summarize_cells", "whatif_cell"]
+           "random_query", "sample_rows", "split_query", "summarize_averaging", "summarize_cells", "summarize_true_dag", "true_dag_cell", "whatif_cell"]
 
 #: Query kinds: the conditional mean, or the probability of exceeding a threshold.
 KINDS = ("mean", "prob")
@@ -379,6 +379,44 @@ def averaging_cell(cell: dict) -> dict:
                 out[f"{key}_covered"] = out.get(f"{key}_covered", 0) + float(ans["lower"] <= true <= ans["upper"])
                 out[f"{key}_width"] = out.get(f"{key}_width", 0.0) + ans["upper"] - ans["lower"]
     return out
+
+
+def true_dag_cell(cell: dict) -> dict:
+    """The reference of :func:`averaging_cell` alone, cheap enough for many data sets: the NIG posterior on the
+    TRUE DAG from the same rows (``sample_rows`` with the same seed) asked the same queries (the same query
+    stream), so its per-seed coverage shows how much one data set's coverage scatters when the structure is
+    right. Keys as :func:`averaging_cell` (``network``, ``n``, ``seed``, ``queries``, ``samples``, ``level``);
+    returns per mode ``{mode}_queries`` and ``{mode}_covered``."""
+    truth = lg_network(cell["network"])
+    data = sample_rows(truth, cell["n"], seed=[cell["seed"], cell["n"]])
+    post = LinearGaussianPosterior().fit(_dag_of(truth), data[list(truth.nodes)])
+    rng = np.random.default_rng([cell["seed"], cell["n"], 11])
+    out: dict = {}
+    for mode in MODES:
+        hits = []
+        for q in range(cell["queries"]):
+            query = split_query(truth, rng, mode, KINDS[q % len(KINDS)])
+            true = float(answer(truth, **query)[0])
+            ans = post.query(**query, samples=cell["samples"], level=cell["level"], seed=cell["seed"])
+            hits.append(ans["lower"] <= true <= ans["upper"])
+        out[f"{mode}_queries"], out[f"{mode}_covered"] = len(hits), int(np.sum(hits))
+    return out
+
+
+def summarize_true_dag(cells: pd.DataFrame) -> pd.DataFrame:
+    """Per (network, n, mode) of :func:`true_dag_cell`'s cells: seeds, pooled coverage, the sd of the per-seed
+    coverages, its standard error (sd / sqrt(seeds)), and the lowest and highest per-seed coverage."""
+    rows = []
+    for (net, n), group in cells.groupby(["network", "n"], sort=False):
+        for mode in MODES:
+            per_seed = group[f"{mode}_covered"] / group[f"{mode}_queries"]
+            sd = float(per_seed.std(ddof=1)) if len(group) > 1 else np.nan
+            rows.append({"network": net, "n": int(n), "mode": mode, "seeds": len(group),
+                         "queries_per_seed": int(group[f"{mode}_queries"].iloc[0]),
+                         "coverage_true_dag": float(group[f"{mode}_covered"].sum() / group[f"{mode}_queries"].sum()),
+                         "sd_between_seeds": sd, "se": sd / np.sqrt(len(group)),
+                         "lowest_seed": float(per_seed.min()), "highest_seed": float(per_seed.max())})
+    return pd.DataFrame(rows)
 
 
 def _intervals_of(cells: pd.DataFrame) -> list[str]:
