@@ -89,6 +89,19 @@ def test_the_fixed_priors_per_cell_and_per_row():
     np.testing.assert_array_equal(prior_concentrations(counts, "jeffreys", 7.0), prior_concentrations(counts, "jeffreys"))
 
 
+def test_bdeu_eb_takes_each_familys_mass_from_its_rows():
+    sure = np.array([[10.0, 0, 0], [0, 8, 0], [0, 0, 12], [6, 0, 0]])  # every row at a vertex
+    alike = np.array([[3.0, 4, 3], [4, 3, 3], [3, 3, 4], [4, 4, 3]])  # rows that look uniform
+    a_sure, a_alike = prior_concentrations(sure, "bdeu_eb"), prior_concentrations(alike, "bdeu_eb")
+    for a in (a_sure, a_alike):
+        assert np.all(a == a[0, 0]) and a[0, 0] > 0  # uniform rows, as BDeu's
+    assert a_sure[0, 0] < prior_concentrations(sure, "perks")[0, 0] < a_alike[0, 0]
+    s = a_alike[0, 0] * 3  # the mass of a row: the marginal likelihood's optimum over [1e-2, n]
+    grid = np.exp(np.linspace(np.log(1e-2), np.log(alike.sum()), 400))
+    assert row_log_marginal(alike, s, np.full(3, 1 / 3))[0] >= row_log_marginal(alike, grid, np.full(3, 1 / 3)).max() - 1e-9
+    np.testing.assert_allclose(prior_concentrations(np.array([[3.0, 4.0]]), "bdeu_eb", 2.0), [[1.0, 1.0]])  # a root
+
+
 def test_a_sparse_row_is_less_sure_under_perks_than_under_bdeu():
     counts = np.zeros((40, 5))
     counts[0] = [3, 0, 0, 0, 0]  # three rows, all in one state
@@ -99,7 +112,7 @@ def test_a_sparse_row_is_less_sure_under_perks_than_under_bdeu():
     assert lo["perks"] < lo["bdeu"] and lo["jeffreys"] < lo["perks"] and lo["k2"] < lo["jeffreys"]
 
 
-@pytest.mark.parametrize("prior", ["bds", "k2", "jeffreys", "perks"])
+@pytest.mark.parametrize("prior", ["bds", "k2", "jeffreys", "perks", "bdeu_eb"])
 def test_an_averaged_model_file_records_its_prior(tmp_path, prior):
     tab = encode_discrete(_table(200))
     arcs = pd.DataFrame(columns=["source", "target", "strength", "direction"])
@@ -113,8 +126,8 @@ def test_an_averaged_model_file_records_its_prior(tmp_path, prior):
     avg.save(path)
     assert json.loads(sidecar_path(path).read_text())["prior"] == prior
     back = load_posterior(path)
-    assert back.meta["prior"] == prior and {"bds": "BDs", "k2": "K2", "jeffreys": "Jeffreys",
-                                            "perks": "Perks"}[prior] in back.describe()
+    assert back.meta["prior"] == prior and {"bds": "BDs", "k2": "K2", "jeffreys": "Jeffreys", "perks": "Perks",
+                                            "bdeu_eb": "marginal likelihood"}[prior] in back.describe()
     for m, b in zip(avg.members, back.members, strict=True):
         for v in ("a", "b", "c"):
             np.testing.assert_allclose(b.alpha_post_[v], m.alpha_post_[v])

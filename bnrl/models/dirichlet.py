@@ -22,9 +22,9 @@ __all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "ESS_PRIORS", "check_concentration
            "hierarchical_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet"]
 
 #: The named CPT parameter priors :func:`prior_concentrations` builds.
-CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "hierarchical")
+CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "bdeu_eb", "hierarchical")
 #: The priors whose concentrations scale with the equivalent sample size (the others ignore it).
-ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "hierarchical")
+ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "bdeu_eb", "hierarchical")
 #: The prior a learnt or fitted discrete model uses unless told otherwise.
 DEFAULT_CPT_PRIOR = "bdeu"
 
@@ -198,6 +198,12 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
       Jeffreys interval's frequentist coverage is close to nominal (Brown, Cai & DasGupta 2001, Stat. Sci.).
     * ``"perks"``: 1 / r in every cell (Perks 1947), each row's total mass 1 whatever q is (BDeu with
       ESS = q per family).
+    * ``"bdeu_eb"``: BDeu's uniform rows with the family's own mass: s / r per cell, s (the mass of a row,
+      ESS / q under BDeu) maximising the rows' Dirichlet-multinomial marginal likelihood
+      (:func:`hierarchical_concentrations` with a uniform base; the empirical-Bayes choice of BDeu's ESS per
+      family, cf. Steck 2008, "Learning the Bayesian network structure: Dirichlet prior versus data", UAI).
+      Near-deterministic rows get a small s (BDeu-like), diffuse ones a large s (Perks- or K2-like). A root
+      has no rows to compare and gets BDeu's ESS / r.
     * ``"hierarchical"``: :func:`hierarchical_concentrations`, an empirical-Bayes prior read from the counts
       (the rows observing the family: on a table with missing cells, the available cases), the same ESS
       setting its base measure's weak prior.
@@ -224,4 +230,6 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
         return np.full(counts.shape, 0.5)
     if prior == "perks":
         return np.full(counts.shape, 1.0 / card)
+    if prior == "bdeu_eb":
+        return hierarchical_concentrations(counts, ess, base=np.ones(card))[0]
     return hierarchical_concentrations(counts, ess)[0]

@@ -224,6 +224,7 @@ _HOLES = {"em": ", missing cells by EM (fractional counts)", "available": ", mis
 _PRIOR_WORDS = {"bdeu": "BDeu ESS {ess:g}", "bds": "BDs ESS {ess:g} (BDeu over the observed parent configurations)",
                 "k2": "K2 prior (1 per cell)", "jeffreys": "Jeffreys prior (1/2 per cell)",
                 "perks": "Perks prior (1/states per cell)",
+                "bdeu_eb": "BDeu with each family's mass by marginal likelihood (roots: ESS {ess:g})",
                 "hierarchical": "hierarchical prior (rows shrunk to the child's pooled distribution, ESS {ess:g})"}
 
 
