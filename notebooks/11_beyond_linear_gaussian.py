@@ -198,8 +198,9 @@ claim("(bnrl's target) at d = 50 and 100 RLSS_P and RLSS_CP at or below DAGMA's 
 # was run on the generator (its docstring cites each). `bnrl learn`'s default for such a table (`auto`,
 # `bnrl.structure.auto`) first fits the exact optimum of the linear non-Gaussian score and checks each node's
 # residuals for linearity (RESET); where they fail it goes to the rank learner (`bnrl.structure.robust`:
-# nonparanormal ranks, a DirectLiNGAM order, regressions with an effect floor of 0.3, the arcs stable over
-# bootstrap resamples) and prints one line saying so.
+# nonparanormal ranks, a DirectLiNGAM order, regressions whose arcs pass a t-test at 0.01 family-wise, Bonferroni
+# over the candidate arcs, on each half-subsample, the arcs stable over the subsamples) and prints one line saying
+# so.
 
 # %%
 from bnrl.data.realistic import make_realistic
@@ -243,12 +244,13 @@ ablation.pivot_table(index="knobs", columns="method", values="shd")
 
 # %%
 table_v = verdicts(realistic)
-cells_ok = int((table_v["shd_le_empty"] & table_v["shd_le_best_peer"]).sum())
-lost = "; ".join(f"d={r.d} n={r.n} {r.knobs}: {r.shd_auto:g} vs {r.shd_best_peer_name} {r.shd_best_peer:g}"
-                 for r in table_v.itertuples() if not (r.shd_le_empty and r.shd_le_best_peer)) or "none"
-claim("(bnrl's target) on realistic tables the default's median SHD at or below the empty graph's and the best "
-      "peer's (DAGMA, DirectLiNGAM, PC, GES) in every cell",
-      f"{cells_ok} of {len(table_v)} cells; cells where it loses: {lost}", "data/results/realistic_summary.csv")
+for col, what in (("shd", "DAG"), ("shd_cpdag", "CPDAG")):
+    ok = table_v[f"{col}_le_empty"] & table_v[f"{col}_le_best_peer"]
+    lost = "; ".join(f"d={r['d']} n={r['n']} {r['knobs']}: {r[col + '_auto']:g} vs {r[col + '_best_peer_name']} "
+                     f"{r[col + '_best_peer']:g}" for _, r in table_v[~ok].iterrows()) or "none"
+    claim(f"(bnrl's target) on realistic tables the default's median {what} SHD at or below the empty graph's and "
+          "the best peer's (DAGMA, DirectLiNGAM, PC, GES) in every cell",
+          f"{int(ok.sum())} of {len(table_v)} cells; cells where it loses: {lost}", "data/results/realistic_summary.csv")
 table_v[["d", "n", "knobs", "shd_auto", "shd_best_peer", "shd_best_peer_name", "shd_empty", "shd_cpdag_auto",
          "shd_cpdag_best_peer", "seconds"]]
 
