@@ -205,3 +205,26 @@ def test_model_file_round_trip_and_the_query_names_the_prior(tmp_path):
     code, out, err = bnrl("query", path, "--target", "c", "--evidence", "a=u")
     assert code == 0, err
     assert "hierarchical" in out
+
+
+def test_the_prior_selection_rule_of_the_coverage_benchmark(tmp_path):
+    """benchmarks/coverage_misses.py --select: the prior closest to 0.90 on average wins only by a margin of
+    0.01 over BDeu, and a prior whose intervals are more than 1.5 times as wide is not eligible."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    def run(cov: dict, width: dict) -> str:
+        rows = [dict(network=net, n=n, prior=p, interval=iv, kind="all", coverage=cov[p][k], width=width[p])
+                for k, (net, n, iv) in enumerate([("a", 500, "averaged"), ("b", 5000, "true")]) for p in cov]
+        path = tmp_path / "dev.csv"
+        pd.DataFrame(rows).to_csv(path, index=False)  # "true" is read back as a boolean by pandas
+        root = Path(__file__).resolve().parents[1] / "benchmarks"
+        proc = subprocess.run([sys.executable, str(root / "coverage_misses.py"), "--select", str(path)],
+                              capture_output=True, text=True, timeout=60, cwd=root)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return proc.stdout.strip().splitlines()[-1]
+
+    assert run({"bdeu": [0.80, 0.82], "perks": [0.89, 0.91]}, {"bdeu": 1.0, "perks": 1.2}) == "perks"
+    assert run({"bdeu": [0.80, 0.82], "perks": [0.89, 0.91]}, {"bdeu": 1.0, "perks": 1.6}) == "bdeu"  # too wide
+    assert run({"bdeu": [0.88, 0.91], "bds": [0.89, 0.905]}, {"bdeu": 1.0, "bds": 1.0}) == "bdeu"  # under the margin
