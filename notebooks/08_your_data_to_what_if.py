@@ -307,8 +307,10 @@ print("HR's parents", hr_parents, "unchanged by do(HR):",
 # Normal-Inverse-Gamma posterior; a query is $E[X_j \mid do(X_i = v)]$ with its interval, and
 # $P(X_j > t \mid do(\dots))$ with `threshold`. As for the discrete table, what `bnrl learn --model m.json`
 # writes by default is averaged over the DAGs of a bootstrap (`average_model(..., kind="continuous")`: the
-# order search under the Gaussian BIC on each resample, every DAG's NIG posterior from the full table, the
-# answer's draws pooled across the DAGs); the model file holds each arc's strength and direction.
+# order search under the Gaussian BIC on each resample, each DAG replaced by a member of its Markov
+# equivalence class drawn uniformly, because the BIC cannot tell the members apart while their do() answers
+# differ, every DAG's NIG posterior from the full table, the answer's draws pooled across the DAGs); the model
+# file holds each arc's strength and direction.
 
 # %%
 sem = make_benchmark(d=12, n=scaled(full=2000, quick=500), seed=0)
