@@ -132,7 +132,7 @@ def main(argv=None) -> None:
     parser.add_argument("--interval", default=None)
     args = parser.parse_args(argv)
     if args.select:
-        runs = pd.concat([pd.read_csv(f) for f in args.select.split(",")], ignore_index=True)
+        runs = pd.concat([pd.read_csv(f, comment="#") for f in args.select.split(",")], ignore_index=True)
         scores, chosen = select_prior(runs)
         cells = runs[(runs["kind"] == "all") & runs["interval"].astype(str).str.lower().isin(["averaged", "true"])]
         print(cells.pivot_table(index=["network", "n"], columns="prior", values="coverage").round(3).to_string())
