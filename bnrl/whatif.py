@@ -43,7 +43,7 @@ from bnrl.data import read_bif, validate_frame
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete, load_typed_table
 from bnrl.data.loading import read_cells
 from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
-from bnrl.graphs import sample_markov_equivalent, to_digraph
+from bnrl.graphs import to_digraph
 from bnrl.inference import posterior_query, query
 from bnrl.models.em import MISSING_METHODS
 from bnrl.models.posterior_file import (
@@ -560,10 +560,13 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
     a DAG drawn ``c`` times gets ``c`` completed tables of data augmentation on the full table (one per bootstrap
     DAG, as the discrete average's ``"impute"``), each a member of weight 1, so the pooled draws carry both the
     structure's and the missing cells' uncertainty. Each bootstrap DAG is first replaced by a uniformly drawn
-    member of its Markov equivalence class (:func:`bnrl.graphs.sample_markov_equivalent`). The fixed DAG ``graph`` keeps the full imputation posterior
-    of :func:`bnrl.models.lg_missing.fit_lg_missing`."""
+    member of its Markov equivalence class (:func:`bnrl.models.lgbn.equivalent_members`). The fixed DAG ``graph``
+    keeps the full imputation posterior of :func:`bnrl.models.lg_missing.fit_lg_missing`."""
     from bnrl.models.lg_missing import fit_lg_missing  # deferred: loads pyro, torch
-    from bnrl.models.lgbn import AveragedLinearGaussianNetwork  # deferred: loads pyro, torch
+    from bnrl.models.lgbn import (  # deferred: loads pyro, torch
+        AveragedLinearGaussianNetwork,
+        equivalent_members,
+    )
     from bnrl.structure.bootstrap import arc_strength, distinct_dags  # deferred: loads scipy, torch
     from bnrl.structure.missing import bootstrap_missing_dags  # deferred: loads scipy, torch
 
@@ -573,7 +576,7 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
     learnt = bootstrap_missing_dags(frame, n_boot, seed=seed, progress=progress)
     # each DAG replaced by a uniform member of its Markov equivalence class, as from_table does for a complete
     # table: the observed-data Gaussian BIC is the same on every member, their do() answers are not
-    dags = [sample_markov_equivalent(g, seed=[int(seed) % 2**63, k, 1]) for k, g in enumerate(learnt)]
+    dags = equivalent_members(learnt, seed)
     members = []
     for k, (dag, count) in enumerate(distinct_dags(dags)):
         post = fit_lg_missing(dag, frame, n_imputations=int(count), seed=int(seed) + 1 + k)

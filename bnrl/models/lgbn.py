@@ -65,7 +65,7 @@ from bnrl.io import atomic_write_text
 from bnrl.models.nig import NIG, nig_regression_model
 from bnrl.models.posterior_file import split_draws
 
-__all__ = ["FILE_FORMAT", "AveragedLinearGaussianNetwork", "LinearGaussianPosterior", "lgbn_model",
+__all__ = ["FILE_FORMAT", "AveragedLinearGaussianNetwork", "LinearGaussianPosterior", "equivalent_members", "lgbn_model",
            "load_linear_gaussian"]
 
 #: The ``format`` field of a model file.
@@ -496,6 +496,13 @@ def _member_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([int(seed) % 2**63, int(k)]).generate_state(1, dtype=np.uint64)[0] >> 1)
 
 
+def equivalent_members(dags, seed: int = 0) -> list[nx.DiGraph]:
+    """Each of ``dags`` replaced by a member of its Markov equivalence class drawn uniformly
+    (:func:`bnrl.graphs.sample_markov_equivalent`), the ``k``-th seeded by ``(seed, k)``: the Gaussian BIC
+    cannot tell the members apart, and their do() answers differ."""
+    return [sample_markov_equivalent(g, seed=[int(seed) % 2**63, k, 1]) for k, g in enumerate(dags)]
+
+
 class AveragedLinearGaussianNetwork:
     """A linear-Gaussian model averaged over several DAGs: the NIG posterior of each DAG (fitted on the full
     table) with its weight (how many of the bootstrap's B DAGs it is), plus ``fixed``, the one learnt DAG.
@@ -569,7 +576,7 @@ class AveragedLinearGaussianNetwork:
         if not dags:
             raise ConfigError("a structure-averaged model needs at least one bootstrap DAG")
         if equivalence == "sample":
-            dags = [sample_markov_equivalent(g, seed=[int(seed) % 2**63, k, 1]) for k, g in enumerate(dags)]
+            dags = equivalent_members(dags, seed)
         if resamples is not None and len(resamples) != len(dags):
             raise ConfigError(f"resamples needs one array of rows per DAG: {len(dags)} DAGs, "
                               f"{len(resamples)} resamples")
