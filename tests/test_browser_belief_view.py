@@ -16,7 +16,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from test_browser import CHROMIUM_ARGS, _start_session, chromium, run_lab  # noqa: F401 (chromium: a fixture)
+from test_browser import CHROMIUM_ARGS, _diagnose, chromium, open_and_run_all, run_lab  # noqa: F401 (chromium: a fixture)
 
 from bnrl.cli import run_cli
 from bnrl.data import load_network, sample_network
@@ -152,6 +152,7 @@ def test_served_page_answers_a_click_and_a_do_as_the_library_does(chromium, serv
 
 
 def test_widget_in_jupyterlab_answers_a_click_as_the_library_does(chromium, model_file, tmp_path):  # noqa: F811
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import sync_playwright
 
     work = tmp_path / "nb"
@@ -165,12 +166,11 @@ def test_widget_in_jupyterlab_answers_a_click_as_the_library_does(chromium, mode
         browser = _browser(p, chromium)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            _start_session(base, token, "view.ipynb")
-            page.goto(f"{base}/lab/tree/view.ipynb?token={token}", timeout=90_000)
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
-            page.get_by_role("menuitem", name="Run", exact=True).click()
-            page.get_by_text("Run All Cells", exact=True).click()
-            page.wait_for_selector(".bnrl-belief .bnrl-state[data-node='xray']", timeout=120_000)
+            try:
+                open_and_run_all(page, base, token, "view.ipynb")
+                page.wait_for_selector(".bnrl-belief .bnrl-state[data-node='xray']", timeout=120_000)
+            except PlaywrightTimeout as err:
+                raise AssertionError(f"{err}\n{_diagnose(page, tmp_path)}") from None
             prior = _numbers(page, ".jp-OutputArea")
             _click(page, "lung", "yes", shift=True)
             done = _numbers(page)
