@@ -6,7 +6,7 @@ Dirichlet priors on the rows of a table of categorical distributions. The conjug
 Beta marginals, the validation of concentrations and the fast draws live here once. Arrays are ``[..., K]``
 with the categories last.
 
-:func:`prior_concentrations` builds the prior of one CPT from its counts, under either named parameter prior
+:func:`prior_concentrations` builds the prior of one CPT from its counts, under any named parameter prior
 (:data:`CPT_PRIORS`), so the conjugate fit, EM's pseudo-counts and the structure-averaged model file all
 build it the same way.
 """
@@ -19,12 +19,12 @@ from bnrl.checks import check_choice, check_number
 from bnrl.errors import ConfigError, DataError
 
 __all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "ESS_PRIORS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
-           "hierarchical_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet"]
+           "hierarchical_concentrations", "mixture_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet"]
 
 #: The named CPT parameter priors :func:`prior_concentrations` builds.
-CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "bdeu_eb", "hierarchical")
+CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "bdeu_eb", "hierarchical", "mixture")
 #: The priors whose concentrations scale with the equivalent sample size (the others ignore it).
-ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "bdeu_eb", "hierarchical")
+ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "bdeu_eb", "hierarchical", "mixture")
 #: The prior a learnt or fitted discrete model uses unless told otherwise.
 DEFAULT_CPT_PRIOR = "bdeu"
 
@@ -95,19 +95,33 @@ def row_log_marginal(counts: np.ndarray, s, base: np.ndarray) -> np.ndarray:
     Rows with fewer than 2 counts add a constant (a single draw's probability is b_k whatever ``s`` is), so
     they are skipped.
     """
+    counts = np.asarray(counts, dtype=float)
+    return _per_row_log_marginal(counts[counts.sum(axis=1) >= 2], s, base).sum(axis=1)
+
+
+def _per_row_log_marginal(rows: np.ndarray, s, base: np.ndarray) -> np.ndarray:
+    """``(len(s), n_rows)``: each row's term of :func:`row_log_marginal` for each ``s``, every row kept."""
     from scipy.special import gammaln
 
-    counts = np.asarray(counts, dtype=float)
+    rows = np.asarray(rows, dtype=float)
     base = np.asarray(base, dtype=float)
-    rows = counts[counts.sum(axis=1) >= 2]
     s = np.atleast_1d(np.asarray(s, dtype=float))
     if rows.size == 0:
-        return np.zeros(s.shape)
+        return np.zeros((s.size, 0))
     n_j = rows.sum(axis=1)
     sb = s[:, None, None] * base[None, None, :]
-    per_row = (gammaln(s)[:, None] - gammaln(s[:, None] + n_j[None, :])
-               + (gammaln(sb + rows[None]) - gammaln(sb)).sum(axis=-1))
-    return per_row.sum(axis=1)
+    return (gammaln(s)[:, None] - gammaln(s[:, None] + n_j[None, :])
+            + (gammaln(sb + rows[None]) - gammaln(sb)).sum(axis=-1))
+
+
+def _check_counts(counts) -> np.ndarray:
+    """``counts`` as a float ``(parent configurations, states)`` array of finite counts >= 0, else DataError."""
+    counts = np.asarray(counts, dtype=float)
+    if counts.ndim != 2 or counts.size == 0:
+        raise DataError(f"counts must be a (parent configurations, states) array, got shape {counts.shape}")
+    if np.any(counts < 0) or not np.all(np.isfinite(counts)):
+        raise DataError("category counts must be finite and >= 0")
+    return counts
 
 
 def hierarchical_concentrations(counts: np.ndarray, equivalent_sample_size: float = 1.0,
@@ -142,11 +156,7 @@ def hierarchical_concentrations(counts: np.ndarray, equivalent_sample_size: floa
 
     ``s`` or ``base`` given fix that part (``s = ESS / q`` with a uniform ``base`` is BDeu exactly).
     """
-    counts = np.asarray(counts, dtype=float)
-    if counts.ndim != 2 or counts.size == 0:
-        raise DataError(f"counts must be a (parent configurations, states) array, got shape {counts.shape}")
-    if np.any(counts < 0) or not np.all(np.isfinite(counts)):
-        raise DataError("category counts must be finite and >= 0")
+    counts = _check_counts(counts)
     ess = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
     n_cols, card = counts.shape
     if base is None:
@@ -180,6 +190,78 @@ def _best_s(counts: np.ndarray, base: np.ndarray) -> float:
     return float(np.exp(t))
 
 
+def mixture_concentrations(counts: np.ndarray, equivalent_sample_size: float = 1.0,
+                           max_iter: int = 500, tol: float = 1e-10) -> tuple[np.ndarray, float, np.ndarray]:
+    """The prior of one CPT under a two-component Dirichlet mixture, one component per row, by empirical
+    Bayes: ``(alpha, pi, sparse)`` with ``alpha`` of the counts' shape ``(q, r)`` (the Dirichlet prior of each
+    CPT column of Sec 2.1 eqs. 4-5), ``pi`` the family's weight of the sparse component (1 for a root) and
+    ``sparse[j]`` whether row j took it.
+
+    Why: BDeu's mass ESS / (q r) per cell is so small in a large CPT that a row seen a few times gets a
+    posterior near a vertex of the simplex (its cells' intervals miss the truth), while Perks' 1 / r per cell
+    (each row's mass 1) calibrates diffuse rows but pulls near-deterministic ones toward the uniform row, and a
+    query that sums over many such rows is then biased (docs/benchmarks.md, "CPT prior", the development
+    networks of 2026-12-24). One family mixes both kinds of row, so no single row mass per family fits it
+    (``bdeu_eb`` tried that). The remedy for count vectors that are sometimes near-deterministic and sometimes
+    diffuse is a Dirichlet-mixture prior (Sjölander et al. 1996, "Dirichlet mixtures: a method for improved
+    detection of weak but significant protein sequence homology", CABIOS 12(4)): every row of the family
+
+        theta_j ~ pi Dirichlet(ESS / (q r), ..., ESS / (q r)) + (1 - pi) Dirichlet(1 / r, ..., 1 / r),
+
+    the sparse (BDeu) component and the diffuse (Perks) one, both with a uniform base.
+
+    * ``pi`` is the type-II maximum-likelihood weight, by EM over the rows as Sjölander et al. fit their
+      mixture coefficients, each row's likelihood under a component its Dirichlet-multinomial marginal
+      (:func:`row_log_marginal`'s terms): the responsibility of the sparse component for row j is
+      ``pi L_j1 / (pi L_j1 + (1 - pi) L_j2)`` and the new ``pi`` their mean. Rows with fewer than 2 counts do
+      not inform it (one draw has probability 1 / r under either uniform-base component); with no such row,
+      ``pi = 0.5``. EM stops when ``pi`` moves less than ``tol`` or after ``max_iter`` steps.
+    * **Hard assignment** (the approximation): the exact posterior of a row is a mixture of two Dirichlets,
+      which the model file, EM's pseudo-counts, the averaged model and the belief view cannot hold (each keeps
+      ONE Dirichlet(alpha_j + n_j) per row). So each row takes as its prior the component with the larger
+      posterior responsibility given its counts, and its posterior stays one Dirichlet. A row with 0 or 1
+      counts has the responsibility ``pi``, so it takes the component ``pi`` favours (BDeu on a tie,
+      ``pi = 0.5``: the default's, whose prior mass over the family stays at most ESS). The posterior's
+      spread within the chosen component is kept; the uncertainty about which component is not.
+    * A CPT with one row (a root, q = 1) has no rows to compare: it gets BDeu's ESS / r, as ``bdeu_eb`` and
+      ``hierarchical`` do (and with q = 1 and ESS = 1 the two components are the same).
+    """
+    counts = _check_counts(counts)
+    ess = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
+    q, card = counts.shape
+    sparse_cell = ess / counts.size
+    if q == 1:
+        return np.full(counts.shape, sparse_cell), 1.0, np.ones(1, dtype=bool)
+    informative = counts.sum(axis=1) >= 2
+    # each informative row's log marginal under the sparse (row mass ESS / q) and diffuse (row mass 1) component
+    logl = _per_row_log_marginal(counts[informative], [ess / q, 1.0], np.full(card, 1.0 / card))
+    gap = logl[0] - logl[1]  # log L_j1 - log L_j2
+    pi = 0.5
+    for _ in range(max_iter if gap.size else 0):
+        new = float(np.mean(_sparse_responsibility(gap, pi)))
+        moved, pi = abs(new - pi), new
+        if moved < tol:
+            break
+    log_odds = np.full(q, _logit(pi))  # rows with 0-1 counts: the prior weight alone
+    log_odds[informative] += gap
+    sparse = log_odds >= 0
+    alpha = np.where(sparse[:, None], sparse_cell, 1.0 / card)
+    return np.broadcast_to(alpha, counts.shape).astype(float), float(pi), sparse
+
+
+def _logit(p: float) -> float:
+    """log(p / (1 - p)), +-inf at the ends."""
+    with np.errstate(divide="ignore"):
+        return float(np.log(p) - np.log1p(-p))
+
+
+def _sparse_responsibility(gap: np.ndarray, pi: float) -> np.ndarray:
+    """P(sparse component | row) = sigmoid(logit(pi) + log L_j1 - log L_j2), computed without overflow."""
+    from scipy.special import expit
+
+    return expit(_logit(pi) + gap)
+
+
 def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
                          equivalent_sample_size: float = 1.0) -> np.ndarray:
     """The Dirichlet prior of one CPT (``(n_cols, card)`` = ``(q, r)``) under a named prior of :data:`CPT_PRIORS`.
@@ -207,6 +289,10 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
     * ``"hierarchical"``: :func:`hierarchical_concentrations`, an empirical-Bayes prior read from the counts
       (the rows observing the family: on a table with missing cells, the available cases), the same ESS
       setting its base measure's weak prior.
+    * ``"mixture"``: :func:`mixture_concentrations`, each row BDeu's ESS / (q r) per cell or Perks' 1 / r,
+      whichever component of a two-component Dirichlet mixture (Sjölander et al. 1996) its counts favour,
+      the family's mixing weight by marginal likelihood; rows seen 0-1 times take the component the weight
+      favours, a root gets BDeu's ESS / r.
 
     Only the priors of :data:`ESS_PRIORS` read ``equivalent_sample_size``. EM adds its expected counts to this
     prior as to any other. Which prior is the default, and why, is measured by ``benchmarks/bench_coverage.py``
@@ -215,9 +301,7 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
     """
     check_choice("prior", prior, CPT_PRIORS)
     ess = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
-    counts = np.asarray(counts, dtype=float)
-    if counts.ndim != 2 or counts.size == 0:
-        raise DataError(f"counts must be a (parent configurations, states) array, got shape {counts.shape}")
+    counts = _check_counts(counts)
     card = counts.shape[1]
     if prior == "bdeu":
         return np.full(counts.shape, ess / counts.size)
@@ -232,4 +316,6 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
         return np.full(counts.shape, 1.0 / card)
     if prior == "bdeu_eb":
         return hierarchical_concentrations(counts, ess, base=np.ones(card))[0]
+    if prior == "mixture":
+        return mixture_concentrations(counts, ess)[0]
     return hierarchical_concentrations(counts, ess)[0]

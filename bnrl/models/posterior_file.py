@@ -225,7 +225,8 @@ _PRIOR_WORDS = {"bdeu": "BDeu ESS {ess:g}", "bds": "BDs ESS {ess:g} (BDeu over t
                 "k2": "K2 prior (1 per cell)", "jeffreys": "Jeffreys prior (1/2 per cell)",
                 "perks": "Perks prior (1/states per cell)",
                 "bdeu_eb": "BDeu with each family's mass by marginal likelihood (roots: ESS {ess:g})",
-                "hierarchical": "hierarchical prior (rows shrunk to the child's pooled distribution, ESS {ess:g})"}
+                "hierarchical": "hierarchical prior (rows shrunk to the child's pooled distribution, ESS {ess:g})",
+                "mixture": "mixture prior (each row BDeu ESS {ess:g} or Perks, by marginal likelihood)"}
 
 
 def _prior_words(meta: Mapping, ess: float | None) -> str:
