@@ -145,38 +145,39 @@ def _start_session(base: str, token: str, path: str) -> None:
     urllib.request.urlopen(req, timeout=60).read()
 
 
-STARTED = ("() => { const p = document.querySelector('.jp-NotebookPanel .jp-CodeCell .jp-InputPrompt');"
-           " return !!p && /\\[(\\*|\\d+)\\]/.test(p.innerText); }")
+STARTED = ("() => Array.from(document.querySelectorAll('.jp-NotebookPanel .jp-CodeCell .jp-InputPrompt'))"
+           ".some(p => /\\[(\\*|\\d+)\\]/.test(p.innerText))")
 
 
 def open_and_run_all(page, base: str, token: str, path: str, tries: int = 3) -> None:
     """Open the notebook ``path`` in Lab on its own kernel and run all its cells, checking that they started.
 
-    Lab's "Run All Cells" acts on the current notebook. Clicked before the notebook panel has become the current
-    widget (on a loaded machine that can come after the kernel reports idle), it does nothing, and the kernel
-    waits idle for ever: a CI run timed out so, with Lab's kernel idle and no cell queued (py-spy stacks of
-    every process, 2026-12-24). So the notebook is focused first (a click on its first code cell's prompt),
-    and the run counts as started only once that cell's prompt shows it queued or run (``[*]`` or ``[1]``);
-    otherwise the command is given again, ``tries`` times in all."""
+    Lab's "Run All Cells" acts on the current notebook, and does nothing while a "Select Kernel" dialog is open
+    (Lab can ask which kernel to use even after the kernel reports idle, on a loaded machine): a CI run timed
+    out so, with Lab's kernel idle and no cell queued (py-spy stacks of every process, 2026-12-24), and a rerun
+    showed the dialog. So each try first accepts such a dialog, focuses the notebook (a click on a code cell's
+    prompt), gives the command, and counts the run as started only once a code cell's prompt shows it queued
+    or run (``[*]`` or ``[1]``); otherwise it tries again, ``tries`` times in all."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     _start_session(base, token, path)
     page.goto(f"{base}/lab/tree/{path}?token={token}", timeout=90_000)
     page.wait_for_selector(".jp-NotebookPanel .jp-CodeCell", timeout=90_000)
     page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
-    dialog = page.locator(".jp-Dialog").filter(has_text="Select Kernel")
-    if dialog.count():  # a fallback: accept the preferred kernel (Python 3)
-        dialog.get_by_role("button", name="Select").click()
     for _ in range(tries):
-        page.locator(".jp-NotebookPanel .jp-CodeCell .jp-InputPrompt").first.click()
-        page.get_by_role("menuitem", name="Run", exact=True).click()
-        page.get_by_text("Run All Cells", exact=True).click()
+        dialog = page.locator(".jp-Dialog").filter(has_text="Select Kernel")
         try:
+            if dialog.count():  # accept the preferred kernel (Python 3)
+                dialog.get_by_role("button", name="Select").click(timeout=10_000)
+                page.wait_for_selector(".jp-Dialog", state="detached", timeout=30_000)
+            page.locator(".jp-NotebookPanel .jp-CodeCell .jp-InputPrompt").first.click(timeout=10_000)
+            page.get_by_role("menuitem", name="Run", exact=True).click(timeout=10_000)
+            page.get_by_text("Run All Cells", exact=True).click(timeout=10_000)
             page.wait_for_function(STARTED, timeout=20_000)
             return
         except PlaywrightTimeout:
             continue
-    raise PlaywrightTimeout(f"Run All Cells did not start {path}'s first code cell in {tries} tries")
+    raise PlaywrightTimeout(f"Run All Cells did not start {path}'s code cells in {tries} tries")
 
 
 def _drive(page, base: str, token: str) -> tuple[str, str]:
