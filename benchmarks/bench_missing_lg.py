@@ -16,11 +16,12 @@ Each table is learnt and fitted in the same run by
 * ``pairwise``: the DAG from the pairwise-deletion covariance (``moments="pairwise"``), the parameters as ``em``;
 * ``complete_case``: the peer, rows with any hole dropped first, then the same learner and conjugate posterior;
 * ``complete``: the peer, the table before the holes were punched (the same for every condition);
-* ``averaged`` and ``complete_averaged`` (by name, ``--ways``; not in the shipped summary): what ``bnrl learn``
+* ``averaged``, ``complete_case_averaged`` and ``complete_averaged`` (by name, ``--ways``): what ``bnrl learn``
   gives by default, the structure-averaged model
   (:func:`bnrl.whatif.average_model`, ``--bootstraps`` resamples: with holes, each learnt by structural EM and
-  given one completed table; complete, the order search on each and the conjugate NIG), on the table with holes
-  and on the complete table.
+  given one completed table; complete, the order search on each and the conjugate NIG), on the table with holes,
+  on its complete-case rows and on the complete table. Run with ``--ways em,averaged,complete_case_averaged,
+  complete_averaged --ship``, they are shipped apart, as ``data/results/missing_lg_averaged_summary.csv``.
 
 Recorded per (seed, condition, way): SHD of the learnt DAG to the true one, rows used, and the coverage and mean
 width of 90% intervals over ``--queries`` random what-if queries (:func:`bnrl.experiments.whatif.random_query`:
@@ -54,9 +55,14 @@ from bnrl.whatif import average_model
 
 COLUMNS = ["seed", "n", "condition", "way", "rows", "missing_share", "shd", "queries", "coverage", "width", "seconds"]
 CONDITIONS = ("mcar_5", "mcar_10", "mcar_20", "mar_20")
-WAYS = ("em", "em_moments", "pairwise", "complete_case", "complete", "averaged", "complete_averaged")
+WAYS = ("em", "em_moments", "pairwise", "complete_case", "complete", "averaged", "complete_case_averaged",
+        "complete_averaged")
 #: The ways run by default (the shipped summary's); the structure-averaged ones by name (``--ways``).
 DEFAULT_WAYS = WAYS[:5]
+#: The default's own benchmark: the averaged model on the table with holes beside the same averaging on the
+#: complete-case rows and on the complete table, and EM on one DAG (``--ways`` = these, ``--ship`` writes
+#: ``data/results/missing_lg_averaged_summary.csv``).
+AVERAGED_WAYS = ("em", "averaged", "complete_case_averaged", "complete_averaged")
 D, EDGE_PROB = 10, 0.3
 
 
@@ -122,7 +128,8 @@ def main(argv=None) -> None:
     parser.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated subset of "
                         + ", ".join(CONDITIONS))
     parser.add_argument("--out", type=Path, default=None, help="results csv (default results/missing_lg.csv)")
-    parser.add_argument("--ship", action="store_true", help="also write data/results/missing_lg_summary.csv")
+    parser.add_argument("--ship", action="store_true", help="also write data/results/missing_lg_summary.csv "
+                        "(missing_lg_averaged_summary.csv with --ways em,averaged,complete_case_averaged,complete_averaged)")
     args = parser.parse_args(argv)
     out = args.out or results_dir(args.quick) / "missing_lg.csv"
     n, n_queries, imputations, samples, n_boot = ((300, 6, 4, 200, 3) if args.quick else
@@ -156,6 +163,9 @@ def main(argv=None) -> None:
                         rows.append({**base, **complete_avg})
                     elif way == "averaged":
                         rows.append({**base, **one_way(holes, *common, n_boot=n_boot)})
+                    elif way == "complete_case_averaged":
+                        rows.append({**base, **(one_way(kept, *common, n_boot=n_boot) if len(kept) > 2 * D
+                                                else {"rows": len(kept)})})
                     elif way == "complete_case":
                         rows.append({**base, **(one_way(kept, *common) if len(kept) > 2 * D else {"rows": len(kept)})})
                     else:
@@ -170,7 +180,9 @@ def main(argv=None) -> None:
     summary = summarize(done)
     print(summary.to_string(index=False))
     if args.ship and not args.quick:
-        path = write_shipped(summary, "missing_lg_summary", command_line("bench_missing_lg.py", parser, args),
+        averaged = set(args.ways.split(",")) == set(AVERAGED_WAYS)
+        name = "missing_lg_averaged_summary" if averaged else "missing_lg_summary"
+        path = write_shipped(summary, name, command_line("bench_missing_lg.py", parser, args),
                              note="coverage of 90% intervals of true what-if answers, pooled over seeds and queries")
         print(f"wrote {path}")
 
