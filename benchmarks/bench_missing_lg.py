@@ -18,9 +18,10 @@ Each table is learnt and fitted in the same run by
 * ``complete``: the peer, the table before the holes were punched (the same for every condition);
 * ``averaged``, ``complete_case_averaged`` and ``complete_averaged`` (by name, ``--ways``): what ``bnrl learn``
   gives by default, the structure-averaged model
-  (:func:`bnrl.whatif.average_model`, ``--bootstraps`` resamples: with holes, each learnt by structural EM and
-  given one completed table; complete, the order search on each and the conjugate NIG), on the table with holes,
-  on its complete-case rows and on the complete table. Run with ``--ways em,averaged,complete_case_averaged,
+  (:func:`bnrl.whatif.learn_model`: the default learner's DAG, then ``--bootstraps`` resamples: with holes, each
+  learnt by structural EM and given one completed table; complete, the order search on each and the conjugate
+  NIG; under the equal-variance BIC where the full-data DAG was learnt so), on the table with holes, on its
+  complete-case rows and on the complete table. Run with ``--ways em,averaged,complete_case_averaged,
   complete_averaged --ship``, they are shipped apart, as ``data/results/missing_lg_averaged_summary.csv``.
 
 Recorded per (seed, condition, way): SHD of the learnt DAG to the true one, rows used, and the coverage and mean
@@ -51,7 +52,7 @@ from bnrl.inference.gaussian import LinearGaussianParams, answer
 from bnrl.io import atomic_write_frame
 from bnrl.models.lg_missing import fit_lg_missing
 from bnrl.structure.missing import learn_missing
-from bnrl.whatif import average_model
+from bnrl.whatif import learn_model
 
 COLUMNS = ["seed", "n", "condition", "way", "rows", "missing_share", "shd", "queries", "coverage", "width", "seconds"]
 CONDITIONS = ("mcar_5", "mcar_10", "mcar_20", "mar_20")
@@ -84,10 +85,11 @@ def punch(frame: pd.DataFrame, condition: str, rng: np.random.Generator) -> pd.D
 def one_way(table: pd.DataFrame, queries, truth, true_dag, seed: int, samples: int, imputations: int,
             moments: str = "em", method: str = "impute", n_boot: int = 0) -> dict:
     t0 = time.perf_counter()
-    graph = learn_missing(table, seed=seed, moments=moments).graph
-    if n_boot:  # bnrl learn's default: the structure-averaged model
-        post = average_model(graph, table, n_boot=n_boot, seed=seed, kind="continuous")
+    if n_boot:  # bnrl learn's default: the default learner's DAG and the structure-averaged model
+        result, post = learn_model("continuous", table, n_boot=n_boot, seed=seed)
+        graph = result.graph
     else:
+        graph = learn_missing(table, seed=seed, moments=moments).graph
         post = fit_lg_missing(graph, table, method=method, n_imputations=imputations, seed=seed)
     hits, widths = [], []
     for q in queries:

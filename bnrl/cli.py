@@ -31,6 +31,7 @@ from bnrl.views.server import bind, serve
 from bnrl.whatif import (
     _check_kind,
     average_model,
+    bootstrap_variance,
     fit_model,
     model_kind,
     parse_assignments,
@@ -442,7 +443,8 @@ def learn_cmd(
             posterior = average_model(result.graph, table, n_boot=bootstraps, method=bootstrap_method,
                                       score=score or "bic", equivalent_sample_size=ess, seed=seed, kind=kind,
                                       missing_method=missing_method, missing_structure=missing_structure,
-                                      progress=sys.stderr.isatty() if progress is None else progress, n_jobs=jobs)
+                                      progress=sys.stderr.isatty() if progress is None else progress, n_jobs=jobs,
+                                      variance=bootstrap_variance(result) if kind == "continuous" else "nonequal")
             report["structure"] = posterior.describe().split("interval: ")[1]
             report["strong_arcs"] = int((posterior.arcs["strength"] >= 0.5).sum())
         else:

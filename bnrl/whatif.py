@@ -53,7 +53,8 @@ from bnrl.models.posterior_file import (
     sidecar_path,
 )
 
-__all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "check_family_rows", "compare_graphs",
+__all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "bootstrap_variance", "check_family_rows",
+           "compare_graphs",
            "draw_comparison", "fit_model", "learn_model", "load_model", "model_kind",
            "parse_assignments", "query_batch", "query_model", "read_regime_table", "read_table", "save_model",
            "stored_posterior", "to_dag", "width_by_rows"]
@@ -452,7 +453,7 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
 def average_model(graph, table, n_boot: int | None = None, method: str | None = None, score: str = "bic",
                   equivalent_sample_size: float = 1.0, seed: int = 0, missing_method: str = "em",
                   kind: str = "discrete", missing_structure: str | None = None, progress: bool = False,
-                  n_jobs: int | None = None):
+                  n_jobs: int | None = None, variance: str = "nonequal"):
     """The structure-averaged posterior of a table. ``kind="continuous"``: an
     :class:`~bnrl.models.lgbn.AveragedLinearGaussianNetwork` (:func:`_average_continuous`). ``"discrete"``
     (the default): an
@@ -475,7 +476,10 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     :meth:`~bnrl.models.posterior_file.AveragedDirichletNetwork.from_table`). ``progress``: a tqdm bar over the
     bootstrap's resamples (``bnrl learn --model`` shows it when stderr is a terminal). ``n_jobs``: the worker
     processes of a complete continuous table's bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_jobs`; the
-    same DAGs for any value); a discrete table's bootstrap runs serially."""
+    same DAGs for any value); a discrete table's bootstrap runs serially. ``variance`` (continuous only;
+    :func:`bootstrap_variance` of the learnt result): ``"equal"`` where the full-data DAG was learnt under the
+    equal-variance BIC, whose DAG is identified, so the average resamples under that model and keeps each DAG
+    as learnt (no Markov-equivalent member drawn), see :func:`_average_continuous`."""
     # deferred: loads scipy, torch
     from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
 
@@ -486,9 +490,12 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
         augmented_bootstrap_dags,
     )
 
+    check_choice("variance", variance, ("nonequal", "equal"))
     if kind == "continuous":
-        return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs)
+        return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs, variance)
     check_choice("kind", kind, ("discrete", "continuous"))
+    if variance != "nonequal":
+        raise ConfigError("variance applies to a continuous table's structure average")
     if n_jobs not in (None, 1):
         raise ConfigError("--jobs (n_jobs) applies to a continuous table's bootstrap; a discrete one runs serially")
     tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
@@ -517,8 +524,16 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     return averaged
 
 
+def bootstrap_variance(result) -> str:
+    """``"equal"`` if the learnt ``result`` (a :class:`~bnrl.structure.baselines.LearnResult` of a continuous
+    table) is the equal-variance BIC's DAG (the default learner's, or structural EM's, ``params["score"] ==
+    "bic_equal"``), else ``"nonequal"``: the ``variance`` its structure average resamples under
+    (:func:`average_model`)."""
+    return "equal" if (getattr(result, "params", None) or {}).get("score") == "bic_equal" else "nonequal"
+
+
 def _average_continuous(graph, table, n_boot: int | None, method: str | None, seed: int, progress: bool = False,
-                        n_jobs: int | None = None):
+                        n_jobs: int | None = None, variance: str = "nonequal"):
     """The structure-averaged linear-Gaussian model of a continuous table: the ``n_boot`` DAGs of the
     bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_dags` with ``kind="continuous"``: by default the
     order search under the Gaussian BIC on each resample), each with its NIG posterior fitted on the FULL
@@ -526,7 +541,14 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
     (the DAG learnt from the full table) as its fixed DAG, and the arcs' strengths with their direction
     (:func:`bnrl.structure.bootstrap.arc_strength`). Each bootstrap DAG is first replaced by a member of its
     Markov equivalence class drawn uniformly (``from_table``'s ``equivalence="sample"``): the BIC cannot tell
-    the members apart, their do() answers differ."""
+    the members apart, their do() answers differ.
+
+    ``variance="equal"`` (the full-data DAG is the equal-variance BIC's): each resample is learnt as the default
+    learner's equal-variance branch learns (``obs`` with ``variance="equal"``: the equal-variance order search,
+    pruned) and every DAG is kept as learnt (``equivalence="learnt"``). With equal noise variances the DAG is
+    identified within its class (Peters & Buehlmann 2014), so drawing members the data can tell apart would
+    spread the do() answers over DAGs the model itself rules out; the bootstrap resamples the structure within
+    the model class the full data chose (a bootstrap of the learner whose variance model is fixed)."""
     from bnrl.models.lgbn import AveragedLinearGaussianNetwork  # deferred: loads pyro, torch
 
     # deferred: loads scipy, torch
@@ -542,25 +564,29 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
     bootstrap_jobs(n_jobs, frame.shape[1])  # a bad n_jobs is refused on any table; one with holes runs serially
     if frame.isna().to_numpy().any():
-        return _average_with_holes(graph, frame, n_boot, method, seed, progress)
+        return _average_with_holes(graph, frame, n_boot, method, seed, progress, variance)
     method = method or CONTINUOUS_BOOTSTRAP_METHOD
     dags = bootstrap_dags(frame, n_boot=n_boot, method=method, seed=seed, kind="continuous", progress=progress,
-                          n_jobs=n_jobs)
-    # each DAG replaced by a uniform member of its Markov equivalence class (from_table's default), the arcs'
-    # strengths counted on the DAGs used
+                          n_jobs=n_jobs, variance=variance)
+    # unequal variances: each DAG replaced by a uniform member of its Markov equivalence class (from_table's
+    # default); equal: the DAGs as learnt. The arcs' strengths are counted on the DAGs used.
     return AveragedLinearGaussianNetwork.from_table(
         to_dag(nx.DiGraph(graph)), dags, frame, arc_strength, seed=seed,
-        bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed)})
+        equivalence="learnt" if variance == "equal" else "sample",
+        bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed), "variance": variance})
 
 
 def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | None, seed: int,
-                        progress: bool = False):
+                        progress: bool = False, variance: str = "nonequal"):
     """The structure-averaged linear-Gaussian model of a table with missing cells: the DAGs of a bootstrap of
     its rows, holes and all, each learnt by structural EM (:func:`bnrl.structure.missing.bootstrap_missing_dags`);
     a DAG drawn ``c`` times gets ``c`` completed tables of data augmentation on the full table (one per bootstrap
     DAG, as the discrete average's ``"impute"``), each a member of weight 1, so the pooled draws carry both the
     structure's and the missing cells' uncertainty. Each bootstrap DAG is first replaced by a uniformly drawn
-    member of its Markov equivalence class (:func:`bnrl.models.lgbn.equivalent_members`). The fixed DAG ``graph``
+    member of its Markov equivalence class (:func:`bnrl.models.lgbn.equivalent_members`), unless
+    ``variance="equal"`` (the full-data DAG is the equal-variance BIC's, which identifies the DAG): the DAGs are
+    then kept as structural EM learnt them (each resample's EM takes the equal-variance DAG where its own
+    residual variances are alike). The fixed DAG ``graph``
     keeps the full imputation posterior of :func:`bnrl.models.lg_missing.fit_lg_missing`."""
     from bnrl.models.lg_missing import fit_lg_missing  # deferred: loads pyro, torch
     from bnrl.models.lgbn import (  # deferred: loads pyro, torch
@@ -576,14 +602,16 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
     learnt = bootstrap_missing_dags(frame, n_boot, seed=seed, progress=progress)
     # each DAG replaced by a uniform member of its Markov equivalence class, as from_table does for a complete
     # table: the observed-data Gaussian BIC is the same on every member, their do() answers are not
-    dags = equivalent_members(learnt, seed)
+    dags = learnt if variance == "equal" else equivalent_members(learnt, seed)
     members = []
     for k, (dag, count) in enumerate(distinct_dags(dags)):
         post = fit_lg_missing(dag, frame, n_imputations=int(count), seed=int(seed) + 1 + k)
         members += [m for m, _ in post.as_members()]
     model = AveragedLinearGaussianNetwork(fixed, members, [1.0] * len(members), arc_strength(dags),
                                           bootstrap={"n_boot": int(n_boot), "method": "structural EM",
-                                                     "seed": int(seed), "equivalence": "sample"})
+                                                     "seed": int(seed),
+                                                     "equivalence": "learnt" if variance == "equal" else "sample",
+                                                     "variance": variance})
     model.dags_, model.bootstrap_dags_ = dags, learnt
     return model
 
@@ -619,7 +647,8 @@ def learn_model(kind: str, table, structure: str | None = None, n_boot: int | No
     return result, average_model(result.graph, table, n_boot=n_boot, method=boot_method, score=score or "bic",
                                  equivalent_sample_size=equivalent_sample_size, seed=seed,
                                  missing_method=missing_method, kind=kind, missing_structure=missing_structure,
-                                 progress=progress)
+                                 progress=progress, variance=bootstrap_variance(result) if kind == "continuous"
+                                 else "nonequal")
 
 
 def compare_graphs(est, true) -> pd.DataFrame:

@@ -676,6 +676,8 @@ class AveragedLinearGaussianNetwork:
         if structure == "fixed":
             return f"NIG posterior of {self.n_rows_} rows (from the model file); interval: on a fixed DAG"
         how = self.bootstrap.get("method", "?")
+        if self.bootstrap.get("variance") == "equal":
+            how += " under equal noise variances, each DAG as learnt"
         return (f"NIG posteriors of {self.n_rows_} rows (from the model file); interval: averaged over "
                 f"{self.n_structures} structures ({self.n_distinct} distinct; bootstrap DAGs by {how})")
 

@@ -67,7 +67,7 @@ from bnrl.scores.nongaussian import NonGaussianScore
 from bnrl.structure.baselines import LearnResult
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
 from bnrl.structure.ordering import order_search, order_search_equal
-from bnrl.structure.pruning import prune_by_coefficients
+from bnrl.structure.pruning import PRUNE_THRESHOLD, prune_by_coefficients
 from bnrl.structure.robust import robust_learn
 
 __all__ = ["AUTO_TIME_BUDGET_S", "EQUAL_VARIANCE_RATIO", "EXACT_D", "ORDER_RESTARTS", "PRUNE_THRESHOLD",
@@ -84,8 +84,6 @@ AUTO_TIME_BUDGET_S = 40.0
 RESET_ALPHA = 0.01
 #: Iterated-local-search restarts of branch 3's order search once the checks pass (``order_search``'s default).
 ORDER_RESTARTS = 20
-#: RLSS_P's coefficient cut (Sec. 4.2, RL-BIC's 0.3) applied to the equal-variance optima.
-PRUNE_THRESHOLD = 0.3
 #: Restarts of branch 3's equal-variance order search (each round of its majorise-minimise runs them).
 EQUAL_RESTARTS = 5
 

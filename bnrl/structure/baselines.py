@@ -69,7 +69,8 @@ from bnrl.scores.linear import BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.k2 import K2_DEFAULT_MAX_PARENTS, check_order, k2_search, random_orders
 from bnrl.structure.notears import notears_linear, single_thread_blas
-from bnrl.structure.ordering import order_search
+from bnrl.structure.ordering import order_search, order_search_equal
+from bnrl.structure.pruning import PRUNE_THRESHOLD, prune_by_coefficients
 
 __all__ = [
     "BASELINES",
@@ -500,14 +501,23 @@ def _exact(
 # order-based search
 # ----------------------------------------------------------------------------------------------------------
 @_baseline("obs")
-def _obs(frame, seed, clock, restarts: int = 20, kick: int = 3):
+def _obs(frame, seed, clock, restarts: int = 20, kick: int = 3, variance: str = "nonequal"):
     """Order-based search (Teyssier & Koller 2005; :func:`bnrl.structure.ordering.order_search`) under eq. 11
     from ``random_orders(columns, 1, seed)[0]``: the peer that says what RLSS's start order is worth. Options
-    ``restarts`` (20), ``kick`` (3)."""
+    ``restarts`` (20), ``kick`` (3), ``variance``: ``"nonequal"`` (eq. 11, a member of the Markov equivalence
+    class) or ``"equal"``: then, from that DAG, the equal-variance BIC's order search
+    (:func:`~bnrl.structure.ordering.order_search_equal`, the same ``restarts``) and its arcs with
+    ``|coefficient| <`` :data:`~bnrl.structure.pruning.PRUNE_THRESHOLD` pruned, the steps of the default
+    learner's equal-variance branch (:mod:`bnrl.structure.auto`): under equal noise variances the DAG itself is
+    identified (Peters & Buehlmann 2014), which is what a structure bootstrap of such a table must resample."""
+    check_choice("variance", variance, ("nonequal", "equal"))
     start = random_orders(list(frame.columns), 1, seed=seed)[0]
     with clock:
         graph = order_search(start, BICScore(frame, variance="nonequal"), restarts=restarts, kick=kick, seed=seed)
-    return graph, None, {"start_order": list(start)}
+        if variance == "equal":
+            graph = order_search_equal(graph, BICScore(frame, variance="equal"), restarts=restarts, seed=seed)
+            graph = prune_by_coefficients(graph, frame, threshold=PRUNE_THRESHOLD)
+    return graph, None, {"start_order": list(start), "variance": variance}
 
 
 

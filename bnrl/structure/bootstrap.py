@@ -83,19 +83,30 @@ def resample_rows(table: DiscreteTable, rng: np.random.Generator) -> DiscreteTab
 def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = None, score: str = "bic",
                    equivalent_sample_size: float = 1.0, seed: int = 0,
                    max_states: int = DEFAULT_MAX_STATES, kind: str = "discrete",
-                   progress: bool = False, n_jobs: int | None = None) -> list[nx.DiGraph]:
+                   progress: bool = False, n_jobs: int | None = None,
+                   variance: str = "nonequal") -> list[nx.DiGraph]:
     """The B DAGs of the bootstrap of Friedman, Goldszmidt & Wyner (1999): ``method`` learnt on each of
     ``n_boot`` resamples (:func:`resample_rows`) of ``data`` (a frame of states or a
     :class:`~bnrl.data.discrete.DiscreteTable`; with ``kind="continuous"`` a numeric frame, resampled by rows
     and learnt by :func:`bnrl.structure.learn.learn`, default :data:`CONTINUOUS_BOOTSTRAP_METHOD`). A learner
     returning a CPDAG (``pc``, ``ges``) is refused: the posterior needs DAGs. ``progress``: a tqdm bar over the
     resamples (with its estimate of the time left). ``n_jobs`` (continuous only; :func:`bootstrap_jobs`): the
-    worker processes learning the resamples; any value gives the DAGs of ``n_jobs=1``."""
+    worker processes learning the resamples; any value gives the DAGs of ``n_jobs=1``. ``variance``
+    (continuous, the default learner ``obs`` only): ``"equal"`` learns each resample under the equal-variance
+    BIC as the default learner's equal-variance branch does (``obs``'s ``variance="equal"``), for a table whose
+    full-data DAG was learnt so."""
     check_int("n_boot", n_boot, minimum=1, hint="e.g. 50")
     check_choice("kind", kind, ("discrete", "continuous"))
+    check_choice("variance", variance, ("nonequal", "equal"))
     if kind == "continuous":
-        return _continuous_dags(data, int(n_boot), method or CONTINUOUS_BOOTSTRAP_METHOD, int(seed), progress,
-                                n_jobs)
+        method = method or CONTINUOUS_BOOTSTRAP_METHOD
+        if variance == "equal" and method != CONTINUOUS_BOOTSTRAP_METHOD:
+            raise ConfigError(f"variance='equal' is an option of the {CONTINUOUS_BOOTSTRAP_METHOD!r} bootstrap; "
+                              f"got method {method!r}")
+        options = {**_CONTINUOUS_OPTIONS.get(method, {}), **({"variance": "equal"} if variance == "equal" else {})}
+        return _continuous_dags(data, int(n_boot), method, int(seed), progress, n_jobs, options)
+    if variance != "nonequal":
+        raise ConfigError("variance applies to a continuous table's bootstrap")
     if n_jobs not in (None, 1):
         raise ConfigError("n_jobs applies to a continuous table's bootstrap; a discrete one runs serially")
     method = method or BOOTSTRAP_METHOD
@@ -115,7 +126,7 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
 
 
 def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool = False,
-                     n_jobs: int | None = None) -> list[nx.DiGraph]:
+                     n_jobs: int | None = None, options: dict | None = None) -> list[nx.DiGraph]:
     """The continuous bootstrap of :func:`bootstrap_dags`: rows drawn with replacement from one
     ``default_rng(seed)``, ``method`` learnt on each with seed ``seed + k``; a CPDAG learner is refused. The
     rows of every resample are drawn first, then learnt serially or on :func:`bootstrap_jobs` processes."""
@@ -131,12 +142,12 @@ def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool =
     with bar:
         if jobs == 1:
             for k, rows in tasks:
-                edges[k] = _learn_resample(frame, rows, method, seed + k)
+                edges[k] = _learn_resample(frame, rows, method, seed + k, options)
                 bar.update()
         else:
             pool = ProcessPoolExecutor(max_workers=jobs, initializer=_set_worker_frame, initargs=(frame,))
             try:
-                futures = {pool.submit(_learn_in_worker, rows, method, seed + k): k for k, rows in tasks}
+                futures = {pool.submit(_learn_in_worker, rows, method, seed + k, options): k for k, rows in tasks}
                 for future in as_completed(futures):
                     edges[futures[future]] = future.result()
                     bar.update()
@@ -151,10 +162,10 @@ def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool =
     return dags
 
 
-def _learn_resample(frame: pd.DataFrame, rows: np.ndarray, method: str, seed: int) -> list:
-    """The arcs ``method`` learns on the resample ``frame.iloc[rows]`` with ``seed`` (a DAG learner)."""
-    res = learn(method, frame.iloc[rows].reset_index(drop=True), seed=seed, kind="continuous",
-                **_CONTINUOUS_OPTIONS.get(method, {}))
+def _learn_resample(frame: pd.DataFrame, rows: np.ndarray, method: str, seed: int, options: dict | None = None) -> list:
+    """The arcs ``method`` (with ``options``) learns on the resample ``frame.iloc[rows]`` with ``seed`` (a DAG
+    learner)."""
+    res = learn(method, frame.iloc[rows].reset_index(drop=True), seed=seed, kind="continuous", **(options or {}))
     if res.is_cpdag:
         raise ConfigError(f"the bootstrap's learner {method!r} returned a CPDAG; choose a DAG learner")
     return list(res.graph.edges)
@@ -168,8 +179,8 @@ def _set_worker_frame(frame: pd.DataFrame) -> None:
     _WORKER_FRAME = frame
 
 
-def _learn_in_worker(rows: np.ndarray, method: str, seed: int) -> list:
-    return _learn_resample(_WORKER_FRAME, rows, method, seed)
+def _learn_in_worker(rows: np.ndarray, method: str, seed: int, options: dict | None = None) -> list:
+    return _learn_resample(_WORKER_FRAME, rows, method, seed, options)
 
 
 def distinct_dags(dags) -> list[tuple[nx.DiGraph, int]]:

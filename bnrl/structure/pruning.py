@@ -42,6 +42,8 @@ __all__ = ["PRUNE_MOVES", "greedy_edge_removal", "hill_climb", "prune_by_coeffic
 #: Values of ``RLSSConfig.prune_moves``: the greedy step after the 0.3 cut (``"order"``:
 #: :func:`bnrl.structure.ordering.order_search` in place of cut and greedy step; eq. 11 / GRSS only).
 PRUNE_MOVES = ("remove", "remove_restore", "hill_climb", "order")
+#: RLSS_P's coefficient cut (Sec. 4.2, RL-BIC's 0.3), which the equal-variance optima are pruned by.
+PRUNE_THRESHOLD = 0.3
 
 
 def _frame(X, nodes: list[Hashable] | None = None) -> pd.DataFrame:
