@@ -297,7 +297,9 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
     Only the priors of :data:`ESS_PRIORS` read ``equivalent_sample_size``. EM adds its expected counts to this
     prior as to any other. Which prior is the default, and why, is measured by ``benchmarks/bench_coverage.py``
     (docs/benchmarks.md, "CPT prior"): the hierarchical prior's plug-in ``s`` and base carry no uncertainty of
-    their own and ``s`` is fitted to the same rows it then shrinks, which made its intervals too narrow.
+    their own and ``s`` is fitted to the same rows it then shrinks, which made its intervals too narrow; the
+    mixture calibrates more single cells than BDeu, but in a family whose weight favours Perks its rarely seen
+    rows get Perks' row mass and pull the answers that sum over them toward the uniform row, as Perks does.
     """
     check_choice("prior", prior, CPT_PRIORS)
     ess = check_number("equivalent_sample_size", equivalent_sample_size, above=0)
