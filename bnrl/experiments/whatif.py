@@ -326,8 +326,9 @@ AVERAGING_VARIANTS: tuple[str, ...] = ("learnt", "bayesbag")
 def _variants(model, data: pd.DataFrame, cell: dict) -> dict:
     """The models of :data:`AVERAGING_VARIANTS` named in ``cell["variants"]``, from ``model``'s bootstrap DAGs.
     ``bayesbag`` needs each DAG's resample: the rows drawn from ``default_rng(seed)`` in the order
-    :func:`bnrl.structure.bootstrap.bootstrap_dags` draws them, checked by learning the first resample's DAG
-    again (a changed resampling scheme is an error, not a silent mismatch)."""
+    :func:`bnrl.structure.bootstrap.bootstrap_dags` draws them, repeats kept (BayesBag fits each posterior on
+    the bootstrap draw itself; the DAG was learnt on its distinct rows), checked by learning the first
+    resample's DAG again (a changed resampling scheme is an error, not a silent mismatch)."""
     given, fixed, out = model.bootstrap_dags_, model.fixed.graph_, {}
     for name in cell.get("variants", ()):
         check_choice("variant", name, AVERAGING_VARIANTS)

@@ -14,7 +14,8 @@ against 1.3 s for tabu search and 3.5 s for ``tabu_obs``, so 50 resamples stay w
 The resamples come from one ``numpy.random.default_rng(seed)``, so the same seed gives the same DAGs.
 
 A continuous table (``kind="continuous"``) runs a learner of :func:`bnrl.structure.learn.learn` on each
-resample instead; the default (:data:`CONTINUOUS_BOOTSTRAP_METHOD`) is the order search under the Gaussian BIC
+resample's distinct rows instead (:mod:`bnrl.structure.resampling`: repeated rows would make the Gaussian BIC
+keep spurious arcs); the default (:data:`CONTINUOUS_BOOTSTRAP_METHOD`) is the order search under the Gaussian BIC
 (eq. 11, Teyssier & Koller 2005) with no restarts, from a random order per resample (seeded by ``seed + k``),
 chosen for speed at d = 50, n = 10,000 (``benchmarks/bench_continuous_whatif.py --timing`` reports its time
 beside the fixed-DAG learn's). The resamples are independent, so they run on ``n_jobs`` worker processes
@@ -42,6 +43,7 @@ from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discret
 from bnrl.errors import ConfigError
 from bnrl.structure.discrete import BOOTSTRAP_METHOD, DISCRETE_METHODS
 from bnrl.structure.learn import METHODS, learn
+from bnrl.structure.resampling import distinct_resample
 
 __all__ = ["BOOTSTRAP_METHOD", "CONTINUOUS_BOOTSTRAP_METHOD", "DEFAULT_BOOTSTRAPS", "PARALLEL_MIN_COLUMNS",
            "arc_strength", "bootstrap_dags", "bootstrap_jobs", "distinct_dags", "resample_rows"]
@@ -128,15 +130,17 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
 def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool = False,
                      n_jobs: int | None = None, options: dict | None = None) -> list[nx.DiGraph]:
     """The continuous bootstrap of :func:`bootstrap_dags`: rows drawn with replacement from one
-    ``default_rng(seed)``, ``method`` learnt on each with seed ``seed + k``; a CPDAG learner is refused. The
-    rows of every resample are drawn first, then learnt serially or on :func:`bootstrap_jobs` processes."""
+    ``default_rng(seed)`` and each kept once (:func:`bnrl.structure.resampling.distinct_resample`: the Gaussian
+    BIC would count a repeated row as new evidence), ``method`` learnt on each with seed ``seed + k``; a CPDAG
+    learner is refused. The rows of every resample are drawn first, then learnt serially or on
+    :func:`bootstrap_jobs` processes."""
     frame = validate_frame(data)
     dag_methods = [m for m in METHODS if m not in ("pc", "ges", "pc_kci")]
     if method not in dag_methods:
         raise ConfigError(f"the bootstrap's learner must be a DAG learner of {', '.join(dag_methods)}; got {method!r}")
     jobs = min(bootstrap_jobs(n_jobs, frame.shape[1]), n_boot)
     rng = np.random.default_rng(seed)
-    tasks = [(k, rng.integers(0, len(frame), size=len(frame))) for k in range(n_boot)]
+    tasks = [(k, distinct_resample(rng, len(frame))) for k in range(n_boot)]
     bar = tqdm(total=n_boot, desc="structure bootstrap", unit="resample", disable=not progress, leave=False)
     edges: list = [None] * n_boot
     with bar:
