@@ -13,6 +13,11 @@ about ``(1 - 1/e) m``, 0.632 m, rows (the rows a bootstrap sees, Efron 1983), on
 what it says; subsampling without replacement estimates the variability of a statistic as the bootstrap does
 (Politis & Romano 1994), here of the learnt structure. The draw itself is the bootstrap's (``m`` indices from
 the generator), so a seed gives the rows it gave before, less their repeats.
+
+The discrete bootstrap keeps its repeats (Friedman et al.'s scheme): under the discrete BIC a spurious parent
+costs ``(r - 1)(q' - q)`` parameters, not one, and hill climbing on a draw holds about as many arcs as on its
+distinct rows (child and insurance at n = 500 and 5,000: within 14%, 2026-12-24), where the continuous
+order search held 2.4 times as many.
 """
 
 from __future__ import annotations
