@@ -64,6 +64,7 @@ from bnrl.whatif import (
     compare_graphs,
     draw_comparison,
     fit_model,
+    learn_model,
     query_model,
     read_table,
     save_model,
@@ -306,19 +307,23 @@ print("HR's parents", hr_parents, "unchanged by do(HR):",
 # learns the DAG under eq. 11 (order search) and fits the linear-Gaussian network with the conjugate
 # Normal-Inverse-Gamma posterior; a query is $E[X_j \mid do(X_i = v)]$ with its interval, and
 # $P(X_j > t \mid do(\dots))$ with `threshold`. As for the discrete table, what `bnrl learn --model m.json`
-# writes by default is averaged over the DAGs of a bootstrap (`average_model(..., kind="continuous")`: the
-# order search under the Gaussian BIC on each resample, each DAG replaced by a member of its Markov
-# equivalence class drawn uniformly, because the BIC cannot tell the members apart while their do() answers
-# differ, every DAG's NIG posterior from the full table, the answer's draws pooled across the DAGs); the model
-# file holds each arc's strength and direction.
+# writes by default is averaged over the DAGs of a bootstrap (`learn_model("continuous", ...)`: the default
+# learner's DAG, then the order search on the distinct rows of each resample, every DAG's NIG posterior from
+# the full table, the answer's draws pooled across the DAGs); the model file holds each arc's strength and
+# direction. Which DAGs the bootstrap may return follows the model the default learner chose: with unequal
+# noise variances the Gaussian BIC cannot tell the members of a Markov equivalence class apart while their
+# do() answers differ, so each DAG is replaced by a member of its class drawn uniformly; this SEM's noise
+# variances are equal, the default learner takes the equal-variance BIC, which identifies the DAG (Peters &
+# Buehlmann 2014), and the bootstrap resamples under that model and keeps each DAG as learnt.
 
 # %%
 sem = make_benchmark(d=12, n=scaled(full=2000, quick=500), seed=0)
 sem.data.to_csv(work / "sem.csv", index=False)
 kind, sem_table = read_table(work / "sem.csv")
 print("data type:", kind, "| column dtypes:", set(map(str, sem_table.dtypes)))
-cont = learn("obs", sem_table)
-draw_comparison(cont.graph, sem.dag, titles=("linear SEM: true DAG", "learnt (order search, eq. 11)"))
+cont, lg_avg = learn_model("continuous", sem_table, n_boot=n_boot)  # what `bnrl learn --model m.json` does
+print(cont.params["choice"])
+draw_comparison(cont.graph, sem.dag, titles=("linear SEM: true DAG", "learnt (bnrl learn's default)"))
 plt.tight_layout()
 plt.show()
 lg = fit_model(cont.graph, sem_table, "continuous")
@@ -328,7 +333,6 @@ ans = lg.query(effect, do={cause: 1.0}, samples=samples)
 ans_p = lg.query(effect, do={cause: 1.0}, threshold=0.0, samples=samples)
 print(f"E[{effect} | do({cause}=1)] = {ans['point']:.3f}, 90% interval [{ans['lower']:.3f}, {ans['upper']:.3f}]")
 print(f"P({effect} > 0 | do({cause}=1)) = {ans_p['point']:.3f} [{ans_p['lower']:.3f}, {ans_p['upper']:.3f}]")
-lg_avg = average_model(cont.graph, sem_table, n_boot=n_boot, kind="continuous")
 save_model(lg_avg, work / "sem_model.json")
 fig, ax = plt.subplots(figsize=(9, 5))
 draw_arc_strength(cont.graph, lg_avg.arcs, ax=ax, title=f"linear SEM: arc strength over {n_boot} bootstrap DAGs")
