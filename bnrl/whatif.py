@@ -573,7 +573,8 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
     return AveragedLinearGaussianNetwork.from_table(
         to_dag(nx.DiGraph(graph)), dags, frame, arc_strength, seed=seed,
         equivalence="learnt" if variance == "equal" else "sample",
-        bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed), "variance": variance})
+        bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed), "variance": variance,
+                   "rows": "distinct"})
 
 
 def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | None, seed: int,
@@ -611,7 +612,7 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
                                           bootstrap={"n_boot": int(n_boot), "method": "structural EM",
                                                      "seed": int(seed),
                                                      "equivalence": "learnt" if variance == "equal" else "sample",
-                                                     "variance": variance})
+                                                     "variance": variance, "rows": "distinct"})
     model.dags_, model.bootstrap_dags_ = dags, learnt
     return model
 

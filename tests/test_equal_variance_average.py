@@ -43,7 +43,7 @@ def test_equal_variance_dag_is_averaged_under_its_own_model(equal):
     assert result.params["score"] == "bic_equal" and bootstrap_variance(result) == "equal"
     assert model.bootstrap["variance"] == "equal" and model.bootstrap["equivalence"] == "learnt"
     assert [sorted(g.edges) for g in model.dags_] == [sorted(g.edges) for g in model.bootstrap_dags_]
-    assert "equal noise variances" in model.describe()
+    assert "equal noise variances" in model.describe() and "distinct rows" in model.describe()
 
 
 def test_unequal_variances_keep_the_member_draw(unequal):
