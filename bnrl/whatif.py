@@ -453,7 +453,7 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
 def average_model(graph, table, n_boot: int | None = None, method: str | None = None, score: str = "bic",
                   equivalent_sample_size: float = 1.0, seed: int = 0, missing_method: str = "em",
                   kind: str = "discrete", missing_structure: str | None = None, progress: bool = False,
-                  n_jobs: int | None = None, variance: str = "nonequal"):
+                  n_jobs: int | None = None, variance: str = "nonequal", rows: str | None = None):
     """The structure-averaged posterior of a table. ``kind="continuous"``: an
     :class:`~bnrl.models.lgbn.AveragedLinearGaussianNetwork` (:func:`_average_continuous`). ``"discrete"``
     (the default): an
@@ -479,7 +479,9 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     same DAGs for any value); a discrete table's bootstrap runs serially. ``variance`` (continuous only;
     :func:`bootstrap_variance` of the learnt result): ``"equal"`` where the full-data DAG was learnt under the
     equal-variance BIC, whose DAG is identified, so the average resamples under that model and keeps each DAG
-    as learnt (no Markov-equivalent member drawn), see :func:`_average_continuous`."""
+    as learnt (no Markov-equivalent member drawn), see :func:`_average_continuous`. ``rows`` (continuous
+    only; :data:`bnrl.structure.resampling.ROWS`, default the draw with its repeats): what each bootstrap DAG is
+    learnt on (:mod:`bnrl.structure.resampling` gives the measured reason for the default)."""
     # deferred: loads scipy, torch
     from bnrl.structure.bootstrap import BOOTSTRAP_METHOD, DEFAULT_BOOTSTRAPS, arc_strength, bootstrap_dags
 
@@ -492,10 +494,10 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
 
     check_choice("variance", variance, ("nonequal", "equal"))
     if kind == "continuous":
-        return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs, variance)
+        return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs, variance, rows)
     check_choice("kind", kind, ("discrete", "continuous"))
-    if variance != "nonequal":
-        raise ConfigError("variance applies to a continuous table's structure average")
+    if variance != "nonequal" or rows is not None:
+        raise ConfigError("variance and rows apply to a continuous table's structure average")
     if n_jobs not in (None, 1):
         raise ConfigError("--jobs (n_jobs) applies to a continuous table's bootstrap; a discrete one runs serially")
     tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
@@ -533,7 +535,7 @@ def bootstrap_variance(result) -> str:
 
 
 def _average_continuous(graph, table, n_boot: int | None, method: str | None, seed: int, progress: bool = False,
-                        n_jobs: int | None = None, variance: str = "nonequal"):
+                        n_jobs: int | None = None, variance: str = "nonequal", rows: str | None = None):
     """The structure-averaged linear-Gaussian model of a continuous table: the ``n_boot`` DAGs of the
     bootstrap (:func:`bnrl.structure.bootstrap.bootstrap_dags` with ``kind="continuous"``: by default the
     order search under the Gaussian BIC on each resample), each with its NIG posterior fitted on the FULL
@@ -559,26 +561,32 @@ def _average_continuous(graph, table, n_boot: int | None, method: str | None, se
         bootstrap_dags,
         bootstrap_jobs,
     )
+    from bnrl.structure.resampling import (  # deferred: loads scipy, torch (with the bootstrap)
+        DEFAULT_ROWS,
+        ROWS,
+    )
 
     frame = table.data if isinstance(table, DiscreteTable) else table
     n_boot = DEFAULT_BOOTSTRAPS if n_boot is None else n_boot
+    rows = DEFAULT_ROWS if rows is None else rows
+    check_choice("rows", rows, ROWS)
     bootstrap_jobs(n_jobs, frame.shape[1])  # a bad n_jobs is refused on any table; one with holes runs serially
     if frame.isna().to_numpy().any():
-        return _average_with_holes(graph, frame, n_boot, method, seed, progress, variance)
+        return _average_with_holes(graph, frame, n_boot, method, seed, progress, variance, rows)
     method = method or CONTINUOUS_BOOTSTRAP_METHOD
     dags = bootstrap_dags(frame, n_boot=n_boot, method=method, seed=seed, kind="continuous", progress=progress,
-                          n_jobs=n_jobs, variance=variance)
+                          n_jobs=n_jobs, variance=variance, rows=rows)
     # unequal variances: each DAG replaced by a uniform member of its Markov equivalence class (from_table's
     # default); equal: the DAGs as learnt. The arcs' strengths are counted on the DAGs used.
     return AveragedLinearGaussianNetwork.from_table(
         to_dag(nx.DiGraph(graph)), dags, frame, arc_strength, seed=seed,
         equivalence="learnt" if variance == "equal" else "sample",
         bootstrap={"n_boot": int(n_boot), "method": method, "seed": int(seed), "variance": variance,
-                   "rows": "distinct"})
+                   "rows": rows})
 
 
 def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | None, seed: int,
-                        progress: bool = False, variance: str = "nonequal"):
+                        progress: bool = False, variance: str = "nonequal", rows: str = "draw"):
     """The structure-averaged linear-Gaussian model of a table with missing cells: the DAGs of a bootstrap of
     its rows, holes and all, each learnt by structural EM (:func:`bnrl.structure.missing.bootstrap_missing_dags`);
     a DAG drawn ``c`` times gets ``c`` completed tables of data augmentation on the full table (one per bootstrap
@@ -600,7 +608,7 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
     if method is not None:
         raise ConfigError("a table with missing cells is bootstrapped by structural EM; drop --bootstrap-method")
     fixed = fit_lg_missing(to_dag(nx.DiGraph(graph)), frame, seed=seed)
-    learnt = bootstrap_missing_dags(frame, n_boot, seed=seed, progress=progress)
+    learnt = bootstrap_missing_dags(frame, n_boot, seed=seed, progress=progress, rows=rows)
     # each DAG replaced by a uniform member of its Markov equivalence class, as from_table does for a complete
     # table: the observed-data Gaussian BIC is the same on every member, their do() answers are not
     dags = learnt if variance == "equal" else equivalent_members(learnt, seed)
@@ -612,7 +620,7 @@ def _average_with_holes(graph, frame: pd.DataFrame, n_boot: int, method: str | N
                                           bootstrap={"n_boot": int(n_boot), "method": "structural EM",
                                                      "seed": int(seed),
                                                      "equivalence": "learnt" if variance == "equal" else "sample",
-                                                     "variance": variance, "rows": "distinct"})
+                                                     "variance": variance, "rows": rows})
     model.dags_, model.bootstrap_dags_ = dags, learnt
     return model
 

@@ -1,6 +1,6 @@
 """The continuous structure bootstrap's speed-ups change no DAG: the order search's bitmask path against the mask
-path it replaced (the same steps, so the same graphs), the bootstrap's draws learnt as the code before the
-speed-up learnt them, each resample learnt on its draw's distinct rows, the worker processes against the serial run, the progress bar counting resamples either way, and
+path it replaced (the same steps, so the same graphs), the bootstrap's DAGs as the code before the speed-up
+learnt them, ``rows="distinct"`` learning each draw's distinct rows, the worker processes against the serial run, the progress bar counting resamples either way, and
 bad ``n_jobs`` refused by bnrl's guards. Small tables keep it fast."""
 
 import json
@@ -87,23 +87,25 @@ def _draws(table, n_boot, seed):
     return [rng.integers(0, len(table), size=len(table)) for _ in range(n_boot)]
 
 
-def test_the_order_search_learns_the_dags_it_learnt_before_the_speed_up(table):
-    """On the bootstrap's draws as they were learnt before (repeats kept), the fast path gives the old DAGs."""
-    for k, rows in enumerate(_draws(table, 4, 3)):
-        res = learn("obs", table.iloc[rows].reset_index(drop=True), seed=3 + k, kind="continuous", restarts=0)
-        assert sorted(res.graph.edges) == sorted(OLD_DAGS[k])
-
-
-def test_the_bootstrap_learns_each_draws_distinct_rows(table):
-    """Each resample is learnt on its draw's distinct rows, and so keeps fewer spurious arcs than the same draw
-    with its repeats: the table has 6 true arcs; the old DAGs above, learnt with repeats, hold 6-12."""
+def test_the_bootstrap_learns_the_dags_it_learnt_before_the_speed_up(table):
     dags = bootstrap_dags(table, n_boot=4, seed=3, kind="continuous")
-    for k, rows in enumerate(_draws(table, 4, 3)):
-        distinct = table.iloc[np.unique(rows)].reset_index(drop=True)
-        res = learn("obs", distinct, seed=3 + k, kind="continuous", restarts=0)
+    assert [sorted(g.edges) for g in dags] == [sorted(arcs) for arcs in OLD_DAGS]
+
+
+def test_distinct_rows_learn_each_draws_distinct_rows(table):
+    """``rows="distinct"``: each resample learnt on its draw's distinct rows, the same draws as the default's, and
+    fewer spurious arcs than the draws with their repeats (the table has 6 true arcs; the draws' DAGs hold
+    6-12)."""
+    dags = bootstrap_dags(table, n_boot=4, seed=3, kind="continuous", rows="distinct")
+    rng = np.random.default_rng(3)
+    for k in range(4):
+        rows = np.unique(rng.integers(0, len(table), size=len(table)))
+        res = learn("obs", table.iloc[rows].reset_index(drop=True), seed=3 + k, kind="continuous", restarts=0)
         assert sorted(dags[k].edges) == sorted(res.graph.edges)
     assert sum(g.number_of_edges() for g in dags) < sum(len(arcs) for arcs in OLD_DAGS)
     assert all(g.number_of_edges() <= 8 for g in dags)
+    with pytest.raises(ConfigError, match="rows"):
+        bootstrap_dags(table, n_boot=2, kind="continuous", rows="unique")
 
 
 def test_worker_processes_give_the_serial_dags_and_the_bar_counts_resamples(table, monkeypatch):

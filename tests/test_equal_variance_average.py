@@ -43,7 +43,8 @@ def test_equal_variance_dag_is_averaged_under_its_own_model(equal):
     assert result.params["score"] == "bic_equal" and bootstrap_variance(result) == "equal"
     assert model.bootstrap["variance"] == "equal" and model.bootstrap["equivalence"] == "learnt"
     assert [sorted(g.edges) for g in model.dags_] == [sorted(g.edges) for g in model.bootstrap_dags_]
-    assert "equal noise variances" in model.describe() and "distinct rows" in model.describe()
+    assert "equal noise variances" in model.describe() and "distinct rows" not in model.describe()
+    assert model.bootstrap["rows"] == "draw"
 
 
 def test_unequal_variances_keep_the_member_draw(unequal):
@@ -89,3 +90,11 @@ def test_obs_under_equal_variances_and_bad_requests(equal):
         bootstrap_dags(pd.DataFrame({"a": ["x", "y"] * 5, "b": ["u", "v"] * 5}), n_boot=2, variance="equal")
     with pytest.raises(ConfigError, match="variance"):
         average_model(ds.dag, table, n_boot=2, kind="continuous", variance="sometimes")
+    with pytest.raises(ConfigError, match="rows"):
+        average_model(ds.dag, table, n_boot=2, kind="continuous", rows="unique")
+
+
+def test_distinct_rows_by_name_reach_the_model_file(equal, tmp_path):
+    ds, table = equal
+    model = average_model(ds.dag, table, n_boot=3, kind="continuous", rows="distinct")
+    assert model.bootstrap["rows"] == "distinct" and "distinct rows" in model.describe()

@@ -676,7 +676,7 @@ class AveragedLinearGaussianNetwork:
         if structure == "fixed":
             return f"NIG posterior of {self.n_rows_} rows (from the model file); interval: on a fixed DAG"
         how = self.bootstrap.get("method", "?")
-        if self.bootstrap.get("rows") == "distinct":  # older files learnt each DAG on the draw, repeats and all
+        if self.bootstrap.get("rows") == "distinct":  # the default and older files: the draw, repeats and all
             how += " on each resample's distinct rows"
         if self.bootstrap.get("variance") == "equal":
             how += " under equal noise variances, each DAG as learnt"

@@ -14,8 +14,8 @@ against 1.3 s for tabu search and 3.5 s for ``tabu_obs``, so 50 resamples stay w
 The resamples come from one ``numpy.random.default_rng(seed)``, so the same seed gives the same DAGs.
 
 A continuous table (``kind="continuous"``) runs a learner of :func:`bnrl.structure.learn.learn` on each
-resample's distinct rows instead (:mod:`bnrl.structure.resampling`: repeated rows would make the Gaussian BIC
-keep spurious arcs); the default (:data:`CONTINUOUS_BOOTSTRAP_METHOD`) is the order search under the Gaussian BIC
+resample instead (``rows="distinct"``: on its distinct rows; :mod:`bnrl.structure.resampling` says why the
+draw, repeats and all, is the default); the default (:data:`CONTINUOUS_BOOTSTRAP_METHOD`) is the order search under the Gaussian BIC
 (eq. 11, Teyssier & Koller 2005) with no restarts, from a random order per resample (seeded by ``seed + k``),
 chosen for speed at d = 50, n = 10,000 (``benchmarks/bench_continuous_whatif.py --timing`` reports its time
 beside the fixed-DAG learn's). The resamples are independent, so they run on ``n_jobs`` worker processes
@@ -43,7 +43,7 @@ from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discret
 from bnrl.errors import ConfigError
 from bnrl.structure.discrete import BOOTSTRAP_METHOD, DISCRETE_METHODS
 from bnrl.structure.learn import METHODS, learn
-from bnrl.structure.resampling import distinct_resample
+from bnrl.structure.resampling import DEFAULT_ROWS, bootstrap_rows
 
 __all__ = ["BOOTSTRAP_METHOD", "CONTINUOUS_BOOTSTRAP_METHOD", "DEFAULT_BOOTSTRAPS", "PARALLEL_MIN_COLUMNS",
            "arc_strength", "bootstrap_dags", "bootstrap_jobs", "distinct_dags", "resample_rows"]
@@ -86,7 +86,7 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
                    equivalent_sample_size: float = 1.0, seed: int = 0,
                    max_states: int = DEFAULT_MAX_STATES, kind: str = "discrete",
                    progress: bool = False, n_jobs: int | None = None,
-                   variance: str = "nonequal") -> list[nx.DiGraph]:
+                   variance: str = "nonequal", rows: str = DEFAULT_ROWS) -> list[nx.DiGraph]:
     """The B DAGs of the bootstrap of Friedman, Goldszmidt & Wyner (1999): ``method`` learnt on each of
     ``n_boot`` resamples (:func:`resample_rows`) of ``data`` (a frame of states or a
     :class:`~bnrl.data.discrete.DiscreteTable`; with ``kind="continuous"`` a numeric frame, resampled by rows
@@ -96,7 +96,8 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
     worker processes learning the resamples; any value gives the DAGs of ``n_jobs=1``. ``variance``
     (continuous, the default learner ``obs`` only): ``"equal"`` learns each resample under the equal-variance
     BIC as the default learner's equal-variance branch does (``obs``'s ``variance="equal"``), for a table whose
-    full-data DAG was learnt so."""
+    full-data DAG was learnt so. ``rows`` (continuous only; :func:`bnrl.structure.resampling.bootstrap_rows`):
+    ``"draw"`` learns each draw as drawn, ``"distinct"`` its distinct rows."""
     check_int("n_boot", n_boot, minimum=1, hint="e.g. 50")
     check_choice("kind", kind, ("discrete", "continuous"))
     check_choice("variance", variance, ("nonequal", "equal"))
@@ -106,9 +107,9 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
             raise ConfigError(f"variance='equal' is an option of the {CONTINUOUS_BOOTSTRAP_METHOD!r} bootstrap; "
                               f"got method {method!r}")
         options = {**_CONTINUOUS_OPTIONS.get(method, {}), **({"variance": "equal"} if variance == "equal" else {})}
-        return _continuous_dags(data, int(n_boot), method, int(seed), progress, n_jobs, options)
-    if variance != "nonequal":
-        raise ConfigError("variance applies to a continuous table's bootstrap")
+        return _continuous_dags(data, int(n_boot), method, int(seed), progress, n_jobs, options, rows)
+    if variance != "nonequal" or rows != DEFAULT_ROWS:
+        raise ConfigError("variance and rows apply to a continuous table's bootstrap")
     if n_jobs not in (None, 1):
         raise ConfigError("n_jobs applies to a continuous table's bootstrap; a discrete one runs serially")
     method = method or BOOTSTRAP_METHOD
@@ -128,11 +129,11 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
 
 
 def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool = False,
-                     n_jobs: int | None = None, options: dict | None = None) -> list[nx.DiGraph]:
+                     n_jobs: int | None = None, options: dict | None = None,
+                     rows: str = DEFAULT_ROWS) -> list[nx.DiGraph]:
     """The continuous bootstrap of :func:`bootstrap_dags`: rows drawn with replacement from one
-    ``default_rng(seed)`` and each kept once (:func:`bnrl.structure.resampling.distinct_resample`: the Gaussian
-    BIC would count a repeated row as new evidence), ``method`` learnt on each with seed ``seed + k``; a CPDAG
-    learner is refused. The rows of every resample are drawn first, then learnt serially or on
+    ``default_rng(seed)`` (:func:`bnrl.structure.resampling.bootstrap_rows`: as drawn, or their distinct rows),
+    ``method`` learnt on each with seed ``seed + k``; a CPDAG learner is refused. The rows of every resample are drawn first, then learnt serially or on
     :func:`bootstrap_jobs` processes."""
     frame = validate_frame(data)
     dag_methods = [m for m in METHODS if m not in ("pc", "ges", "pc_kci")]
@@ -140,7 +141,7 @@ def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool =
         raise ConfigError(f"the bootstrap's learner must be a DAG learner of {', '.join(dag_methods)}; got {method!r}")
     jobs = min(bootstrap_jobs(n_jobs, frame.shape[1]), n_boot)
     rng = np.random.default_rng(seed)
-    tasks = [(k, distinct_resample(rng, len(frame))) for k in range(n_boot)]
+    tasks = [(k, bootstrap_rows(rng, len(frame), rows)) for k in range(n_boot)]
     bar = tqdm(total=n_boot, desc="structure bootstrap", unit="resample", disable=not progress, leave=False)
     edges: list = [None] * n_boot
     with bar:

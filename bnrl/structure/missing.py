@@ -52,7 +52,7 @@ from bnrl.structure.auto import (
 from bnrl.structure.baselines import LearnResult
 from bnrl.structure.exact import ExactSearchTimeout, exact_search
 from bnrl.structure.ordering import order_search, order_search_equal
-from bnrl.structure.resampling import distinct_resample
+from bnrl.structure.resampling import DEFAULT_ROWS, bootstrap_rows
 
 __all__ = ["MAX_ROUNDS", "MOMENTS", "bootstrap_missing_dags", "learn_missing"]
 
@@ -168,11 +168,12 @@ def learn_missing(data: pd.DataFrame, seed: int = 0, progress: bool = False, mom
                        is_cpdag=False, weights=None)
 
 
-def bootstrap_missing_dags(data: pd.DataFrame, n_boot: int, seed: int = 0, progress: bool = False) -> list[nx.DiGraph]:
+def bootstrap_missing_dags(data: pd.DataFrame, n_boot: int, seed: int = 0, progress: bool = False,
+                           rows: str = DEFAULT_ROWS) -> list[nx.DiGraph]:
     """The DAG bootstrap (Friedman, Goldszmidt & Wyner 1999) of a table with missing cells: ``n_boot`` resamples
-    of its rows, holes and all, drawn with replacement from one ``default_rng(seed)`` and each kept once
-    (:func:`bnrl.structure.resampling.distinct_resample`: structural EM's BIC would count a repeated row as new
-    evidence), each learnt by :func:`learn_missing` (seed ``seed + k``). Same seed, same DAGs."""
+    of its rows, holes and all, drawn with replacement from one ``default_rng(seed)`` (``rows``:
+    :func:`bnrl.structure.resampling.bootstrap_rows`, as drawn or their distinct rows), each learnt by
+    :func:`learn_missing` (seed ``seed + k``). Same seed, same DAGs."""
     from bnrl.models.lg_missing import check_missing_frame  # deferred: loads pyro
 
     check_int("n_boot", n_boot, minimum=1)
@@ -180,6 +181,6 @@ def bootstrap_missing_dags(data: pd.DataFrame, n_boot: int, seed: int = 0, progr
     rng = np.random.default_rng(seed)
     dags = []
     for k in tqdm(range(int(n_boot)), desc="structure bootstrap", unit="resample", disable=not progress, leave=False):
-        rows = frame.iloc[distinct_resample(rng, len(frame))].reset_index(drop=True)
-        dags.append(learn_missing(rows, seed=int(seed) + k).graph)
+        resample = frame.iloc[bootstrap_rows(rng, len(frame), rows)].reset_index(drop=True)
+        dags.append(learn_missing(resample, seed=int(seed) + k).graph)
     return dags
