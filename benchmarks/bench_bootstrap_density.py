@@ -1,6 +1,6 @@
-"""How many arcs a continuous structure bootstrap's DAGs hold: learnt on each draw with its repeated rows, or on
-the draw's distinct rows (what the library does, :mod:`bnrl.structure.resampling`), beside the same learner on
-the full table and the true DAG.
+"""How many arcs a continuous structure bootstrap's DAGs hold: learnt on each draw with its repeated rows (the
+default), or on the draw's distinct rows (``rows="distinct"``, :mod:`bnrl.structure.resampling`), beside the
+same learner on the full table and the true DAG.
 
 On each linear-Gaussian network of ``bnrl.experiments.whatif.LG_NETWORKS`` (the structure-averaging benchmark's),
 one sample per n in ``--sizes`` (the benchmark's seed-0 sample, ``sample_rows(truth, n, seed=[0, n])``), the
