@@ -52,6 +52,7 @@ from bnrl.models.posterior_file import (
     load_posterior,
     sidecar_path,
 )
+from bnrl.scores.linear import VARIANCES
 
 __all__ = ["MODEL_KINDS", "STATUS_COLORS", "STRUCTURES", "average_model", "bootstrap_variance", "check_family_rows",
            "compare_graphs",
@@ -492,7 +493,7 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
         augmented_bootstrap_dags,
     )
 
-    check_choice("variance", variance, ("nonequal", "equal"))
+    check_choice("variance", variance, VARIANCES)
     if kind == "continuous":
         return _average_continuous(graph, table, n_boot, method, seed, progress, n_jobs, variance, rows)
     check_choice("kind", kind, ("discrete", "continuous"))

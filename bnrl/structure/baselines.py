@@ -65,7 +65,7 @@ from bnrl.checks import check_bool, check_choice, check_int, check_number, check
 from bnrl.data import validate_frame
 from bnrl.errors import ConfigError, DataError, GraphError
 from bnrl.graphs import to_adjacency
-from bnrl.scores.linear import BICScore
+from bnrl.scores.linear import VARIANCES, BICScore
 from bnrl.structure.exact import exact_search
 from bnrl.structure.k2 import K2_DEFAULT_MAX_PARENTS, check_order, k2_search, random_orders
 from bnrl.structure.notears import notears_linear, single_thread_blas
@@ -510,7 +510,7 @@ def _obs(frame, seed, clock, restarts: int = 20, kick: int = 3, variance: str = 
     ``|coefficient| <`` :data:`~bnrl.structure.pruning.PRUNE_THRESHOLD` pruned, the steps of the default
     learner's equal-variance branch (:mod:`bnrl.structure.auto`): under equal noise variances the DAG itself is
     identified (Peters & Buehlmann 2014), which is what a structure bootstrap of such a table must resample."""
-    check_choice("variance", variance, ("nonequal", "equal"))
+    check_choice("variance", variance, VARIANCES)
     start = random_orders(list(frame.columns), 1, seed=seed)[0]
     with clock:
         graph = order_search(start, BICScore(frame, variance="nonequal"), restarts=restarts, kick=kick, seed=seed)

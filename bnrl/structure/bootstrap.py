@@ -41,6 +41,7 @@ from bnrl.checks import check_choice, check_int
 from bnrl.data import validate_frame
 from bnrl.data.discrete import DEFAULT_MAX_STATES, DiscreteTable, encode_discrete
 from bnrl.errors import ConfigError
+from bnrl.scores.linear import VARIANCES
 from bnrl.structure.discrete import BOOTSTRAP_METHOD, DISCRETE_METHODS
 from bnrl.structure.learn import METHODS, learn
 from bnrl.structure.resampling import DEFAULT_ROWS, bootstrap_rows
@@ -100,7 +101,7 @@ def bootstrap_dags(data, n_boot: int = DEFAULT_BOOTSTRAPS, method: str | None = 
     ``"draw"`` learns each draw as drawn, ``"distinct"`` its distinct rows."""
     check_int("n_boot", n_boot, minimum=1, hint="e.g. 50")
     check_choice("kind", kind, ("discrete", "continuous"))
-    check_choice("variance", variance, ("nonequal", "equal"))
+    check_choice("variance", variance, VARIANCES)
     if kind == "continuous":
         method = method or CONTINUOUS_BOOTSTRAP_METHOD
         if variance == "equal" and method != CONTINUOUS_BOOTSTRAP_METHOD:
@@ -146,13 +147,13 @@ def _continuous_dags(data, n_boot: int, method: str, seed: int, progress: bool =
     edges: list = [None] * n_boot
     with bar:
         if jobs == 1:
-            for k, rows in tasks:
-                edges[k] = _learn_resample(frame, rows, method, seed + k, options)
+            for k, picked in tasks:
+                edges[k] = _learn_resample(frame, picked, method, seed + k, options)
                 bar.update()
         else:
             pool = ProcessPoolExecutor(max_workers=jobs, initializer=_set_worker_frame, initargs=(frame,))
             try:
-                futures = {pool.submit(_learn_in_worker, rows, method, seed + k, options): k for k, rows in tasks}
+                futures = {pool.submit(_learn_in_worker, picked, method, seed + k, options): k for k, picked in tasks}
                 for future in as_completed(futures):
                     edges[futures[future]] = future.result()
                     bar.update()
