@@ -17,7 +17,9 @@ With ``--priors bdeu,hierarchical`` every model is built under each CPT prior
 posterior is rebuilt on its DAGs by :meth:`~bnrl.models.posterior_file.AveragedDirichletNetwork.from_table`),
 so the priors' widths and coverages sit side by side (column ``prior``). ``--structure true`` skips the
 learning and fits each prior's posterior on the TRUE DAG (interval ``true``): the coverage a prior gives with no
-structure error, which isolates the parameter prior's share of the shortfall.
+structure error, which isolates the parameter prior's share of the shortfall. A prior written ``NAME:tied``
+(``--priors bdeu,bdeu:tied``) is that prior with each CPT's unseen parent configurations drawn as one row
+(``unseen="tied"``, :func:`bnrl.models.posterior_file.tie_unseen`); a plain name draws them independently.
 
 Per (network, n, prior, interval, kind): coverage of the true answers that are not exactly 0 or 1 (no Dirichlet
 interval holds those; counted apart in ``sure``), its mean width, and the number of queries. Cells are written
@@ -48,7 +50,7 @@ from bnrl.graphs import structure_metrics
 from bnrl.inference import query
 from bnrl.io import atomic_write_frame
 from bnrl.models.dirichlet import CPT_PRIORS, DEFAULT_CPT_PRIOR
-from bnrl.models.posterior_file import AveragedDirichletNetwork
+from bnrl.models.posterior_file import UNSEEN_ROWS, AveragedDirichletNetwork
 from bnrl.whatif import learn_model, to_dag
 
 NETWORKS = "child,insurance,water,mildew,barley,hailfinder"
@@ -86,13 +88,19 @@ def random_queries(net, frame: pd.DataFrame, states: dict, k: int, rng: np.rando
     return out
 
 
+def prior_options(name: str) -> dict:
+    """``"bdeu"`` -> ``{"prior": "bdeu", "unseen": "independent"}``; ``"bdeu:tied"`` -> ``unseen="tied"``."""
+    base, _, unseen = name.partition(":")
+    return {"prior": base, "unseen": unseen or "independent"}
+
+
 def _models(table, true: nx.DiGraph, structure: str, priors: list[str], n_boot: int, seed: int):
     """``(intervals, shd, members, n_structures, seconds, {prior: model})``: the DAGs learnt once (or the true
     DAG), then each prior's posterior on them."""
     cols, states = table.columns, table.states
     if structure == "true":
         models = {p: AveragedDirichletNetwork.from_table(table.codes, cols, states, true, [true], pd.DataFrame(
-            columns=["source", "target", "strength", "direction"]), prior=p) for p in priors}
+            columns=["source", "target", "strength", "direction"]), **prior_options(p)) for p in priors}
         return ("true",), 0, 1, 1, 0.0, models
     t0 = time.perf_counter()
     result, model = learn_model("discrete", table, n_boot=n_boot, seed=seed)
@@ -102,7 +110,7 @@ def _models(table, true: nx.DiGraph, structure: str, priors: list[str], n_boot: 
     for g in dags:
         g.add_nodes_from(cols)
     models = {p: AveragedDirichletNetwork.from_table(table.codes, cols, states, to_dag(nx.DiGraph(result.graph)), dags,
-                                                     model.arcs, prior=p) for p in priors}
+                                                     model.arcs, **prior_options(p)) for p in priors}
     shd = structure_metrics(result.graph, true)["shd"]
     return ("averaged", "fixed"), shd, len(model.members), model.n_structures, seconds, models
 
@@ -183,7 +191,7 @@ def main(argv=None) -> None:
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--priors", default=DEFAULT_CPT_PRIOR,
-                        help=f"comma-separated CPT priors, each its own rows ({', '.join(CPT_PRIORS)})")
+                        help=f"comma-separated CPT priors, each its own rows ({', '.join(CPT_PRIORS)}; NAME:tied ties unseen rows)")
     parser.add_argument("--structure", choices=("learnt", "true"), default="learnt",
                         help="learnt: the default model (averaged) beside the fixed DAG; true: the TRUE DAG")
     parser.add_argument("--replicates", type=int, default=1,
@@ -197,7 +205,8 @@ def main(argv=None) -> None:
                         help="also write every query's truth, interval and rows seen to this csv (the new cells')")
     args = parser.parse_args(argv)
     priors = [p.strip() for p in args.priors.split(",") if p.strip()]
-    bad = [p for p in priors if p not in CPT_PRIORS]
+    bad = [p for p in priors if prior_options(p)["prior"] not in CPT_PRIORS
+           or prior_options(p)["unseen"] not in UNSEEN_ROWS]
     if bad or not priors:
         parser.error(f"--priors: unknown {bad}; choose from {', '.join(CPT_PRIORS)}")
     stem = "coverage" if args.structure == "learnt" else "coverage_true_dag"

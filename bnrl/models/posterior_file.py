@@ -41,8 +41,9 @@ from bnrl.models.cpt_structure import CPTStructure
 from bnrl.models.dirichlet import CPT_PRIORS, DEFAULT_CPT_PRIOR, prior_concentrations
 from bnrl.models.em import available_counts, em_cpts, impute_draws
 
-__all__ = ["FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork", "dirichlet_draws",
-           "family_concentrations", "load_posterior", "sidecar_path", "split_draws"]
+__all__ = ["DEFAULT_UNSEEN", "FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "UNSEEN_ROWS", "AveragedDirichletNetwork",
+           "DirichletNetwork", "dirichlet_draws", "family_concentrations", "load_posterior", "sidecar_path", "split_draws",
+           "tie_unseen", "tied_draws"]
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
 _VERSION = 1
@@ -52,6 +53,10 @@ _AVERAGED_VERSION = 2
 DRAW_BUDGET = 20_000_000
 #: How :meth:`AveragedDirichletNetwork.from_table` fits each DAG's CPTs when cells are missing.
 FILE_MISSING_METHODS: tuple[str, ...] = ("em", "impute", "available")
+#: How the rows of a CPT that no row of the table informs are drawn (:func:`tie_unseen`).
+UNSEEN_ROWS: tuple[str, ...] = ("independent", "tied")
+#: The way a learnt or fitted model draws them unless told otherwise.
+DEFAULT_UNSEEN = "independent"
 #: What replaces ``.bif`` (or ``.bif.gz``) in the posterior's file name.
 SIDECAR_SUFFIX = ".posterior.json"
 
@@ -84,6 +89,39 @@ def dirichlet_draws(alpha: np.ndarray, n: int, rng: np.random.Generator) -> np.n
     return g / g.sum(axis=-1, keepdims=True)
 
 
+def tie_unseen(alpha: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(alpha, tied)``: the parent configurations no row of the table shows (``seen``'s row sums are 0), if
+    there are two or more, made one default row (Friedman & Goldszmidt 1996, "Learning Bayesian networks with
+    local structure", UAI: a default table), else ``tied = None``.
+
+    Each tied row then holds the default row's concentration, the sum of the tied rows' concentrations (BDe's
+    mass of the context they form: ``q0 ESS / (q r)`` per cell under BDeu for ``q0`` unseen rows), and
+    :func:`tied_draws` draws them as ONE row. Why: drawn independently, the unseen rows' draws average out in
+    any answer that sums over many of them, and its interval shrinks like one over the root of their number
+    although no data informs any of them; drawn together, that ignorance stays whole. The rows hold no
+    counts, so no likelihood or score changes, and each row's posterior mean is unchanged (the tied rows'
+    concentrations are proportional to their own under every prior that is the same on each row; under a
+    prior that is not, their mean becomes the default row's). ``seen``: the family's counts over the rows
+    observing it (available cases on a table with holes), ``(n_cols, card)`` like ``alpha``."""
+    alpha = np.asarray(alpha, dtype=float)
+    mask = np.asarray(seen).sum(axis=1) == 0
+    if int(mask.sum()) < 2:
+        return alpha, None
+    out = alpha.copy()
+    out[mask] = alpha[mask].sum(axis=0)
+    return out, mask
+
+
+def tied_draws(alpha: np.ndarray, tied: np.ndarray | None, n: int, rng: np.random.Generator) -> np.ndarray:
+    """:func:`dirichlet_draws` of a CPT whose ``tied`` rows (a mask, from :func:`tie_unseen`) share one draw."""
+    if tied is None:
+        return dirichlet_draws(alpha, n, rng)
+    out = np.empty((int(n), *alpha.shape))
+    out[:, ~tied] = dirichlet_draws(alpha[~tied], n, rng)
+    out[:, tied] = dirichlet_draws(alpha[tied][:1], n, rng)
+    return out
+
+
 class DirichletNetwork:
     """A discrete network's CPT posterior: ``structure_`` (a :class:`CPTStructure`) and ``alpha_post_``
     (``node -> (n_cols, card)`` Dirichlet concentrations), read from or written to a model's sidecar file.
@@ -91,19 +129,30 @@ class DirichletNetwork:
     Draws are made per node from a generator seeded by ``(seed, node position)``, so a node's draws do not
     depend on which other nodes a query needs, and they are kept: a batch of queries pays for each node once.
     A query whose CPTs x draws exceed :data:`DRAW_BUDGET` entries draws them in chunks instead (not kept), so
-    memory stays bounded on networks with large tables.
+    memory stays bounded on networks with large tables. ``tied`` (``node -> mask of rows``, from
+    :func:`tie_unseen`) names the rows drawn as one; they must hold the same concentrations.
     """
 
     def __init__(self, structure: CPTStructure, alpha_post: Mapping[Hashable, np.ndarray],
-                 equivalent_sample_size: float | None = None, n_rows: int | None = None, meta: dict | None = None):
+                 equivalent_sample_size: float | None = None, n_rows: int | None = None, meta: dict | None = None,
+                 tied: Mapping[Hashable, np.ndarray] | None = None):
         self.structure_ = structure
         self.alpha_post_ = {v: np.asarray(alpha_post[v], dtype=float) for v in structure.nodes}
+        self.tied_: dict = {}
         for v in structure.nodes:
             if self.alpha_post_[v].shape != structure.shape(v):
                 raise ModelError(f"the posterior of {v!r} has shape {self.alpha_post_[v].shape}; its CPT has "
                                  f"(parent configurations, states) = {structure.shape(v)}")
             if not np.all(np.isfinite(self.alpha_post_[v])) or np.any(self.alpha_post_[v] <= 0):
                 raise ModelError(f"the posterior concentrations of {v!r} must be finite and > 0")
+            mask = None if tied is None else tied.get(v)
+            if mask is not None:
+                mask = np.asarray(mask, dtype=bool)
+                rows = self.alpha_post_[v][mask] if mask.shape == (structure.shape(v)[0],) else None
+                if rows is None or len(rows) < 2 or not np.allclose(rows, rows[0], rtol=1e-9, atol=0):
+                    raise ModelError(f"the tied rows of {v!r} must be two or more of its {structure.shape(v)[0]} "
+                                     "parent configurations, with one concentration; rewrite the model file")
+                self.tied_[v] = mask
         self.equivalent_sample_size = equivalent_sample_size
         self.n_rows_ = n_rows
         self.meta = dict(meta or {})
@@ -112,8 +161,11 @@ class DirichletNetwork:
 
     # --- from a fit, to and from a file -------------------------------------------------------------------
     @classmethod
-    def from_posterior(cls, posterior) -> DirichletNetwork:
-        """From a fitted :class:`~bnrl.models.cpt.CPTPosterior` (conjugate or SVI), states as text."""
+    def from_posterior(cls, posterior, unseen: str = DEFAULT_UNSEEN) -> DirichletNetwork:
+        """From a fitted :class:`~bnrl.models.cpt.CPTPosterior` (conjugate or SVI), states as text; ``unseen``
+        (:data:`UNSEEN_ROWS`): ``"tied"`` draws the parent configurations its counts never show as one row
+        (:func:`tie_unseen`)."""
+        check_choice("unseen", unseen, UNSEEN_ROWS)
         s = posterior.structure_
         if s is None or posterior.alpha_post_ is None:
             raise ModelError("the CPT posterior holds no Dirichlet concentrations (fit it with method "
@@ -121,9 +173,14 @@ class DirichletNetwork:
         text = CPTStructure(list(s.nodes), {v: [str(x) for x in s.states[v]] for v in s.nodes},
                             {v: list(s.parents[v]) for v in s.nodes})
         ess = posterior.equivalent_sample_size if posterior.prior in CPT_PRIORS else None
-        return cls(text, posterior.alpha_post_, equivalent_sample_size=ess, n_rows=getattr(posterior, "n_rows_", None),
-                   meta={"method": posterior.method_, "prior": posterior.prior if isinstance(posterior.prior, str)
-                         else "custom"})
+        alpha, tied = dict(posterior.alpha_post_), {}
+        if unseen == "tied":
+            for v in s.nodes:
+                alpha[v], tied[v] = tie_unseen(alpha[v], posterior.counts_[v])
+        meta = {"method": posterior.method_, "prior": posterior.prior if isinstance(posterior.prior, str) else "custom",
+                "unseen": unseen}
+        return cls(text, alpha, equivalent_sample_size=ess, n_rows=getattr(posterior, "n_rows_", None), meta=meta,
+                   tied=tied)
 
     def save(self, bif_path) -> Path:
         """Write the sidecar of the (already written) BIF file ``bif_path`` atomically; return its path."""
@@ -132,7 +189,7 @@ class DirichletNetwork:
         doc = {"format": FILE_FORMAT, "version": _VERSION, "bif": bif_path.name, "bif_sha256": _digest(bif_path),
                "equivalent_sample_size": self.equivalent_sample_size, "n_rows": self.n_rows_, **self.meta,
                "nodes": [{"name": v, "states": list(s.states[v]), "parents": list(s.parents[v]),
-                          "alpha": self.alpha_post_[v].tolist()} for v in s.nodes]}
+                          "alpha": self.alpha_post_[v].tolist(), **_tied_field(self, v)} for v in s.nodes]}
         return atomic_write_text(sidecar_path(bif_path), json.dumps(doc))
 
     @classmethod
@@ -156,7 +213,7 @@ class DirichletNetwork:
             key = (v, int(n), int(seed))
             if key not in self._draws:
                 rng = np.random.default_rng([int(seed), *self.stream, position[v]])
-                self._draws[key] = dirichlet_draws(self.alpha_post_[v], int(n), rng)
+                self._draws[key] = tied_draws(self.alpha_post_[v], self.tied_.get(v), int(n), rng)
             out[v] = self._draws[key]
         return out
 
@@ -190,8 +247,8 @@ class DirichletNetwork:
             step, parts = max(1, DRAW_BUDGET // size), []
             for k, start in enumerate(range(0, samples, step)):
                 m = min(step, samples - start)
-                chunk = {v: dirichlet_draws(self.alpha_post_[v], m,
-                                            np.random.default_rng([int(seed), *self.stream, position[v], k + 1]))
+                chunk = {v: tied_draws(self.alpha_post_[v], self.tied_.get(v), m,
+                                       np.random.default_rng([int(seed), *self.stream, position[v], k + 1]))
                          for v in needed}
                 parts.append(batched_query(s, chunk, targets, evidence, do))
             draws = np.concatenate(parts)
@@ -212,7 +269,8 @@ class DirichletNetwork:
         """How the answer was computed, for the command line's header line."""
         ess = _prior_words(self.meta, self.equivalent_sample_size)
         rows = f" of {self.n_rows_} rows" if self.n_rows_ is not None else ""
-        return f"Dirichlet CPT posterior{rows} (stored beside the model){ess}{_holes(self.meta)}; interval: on a fixed DAG"
+        return (f"Dirichlet CPT posterior{rows} (stored beside the model){ess}{_holes(self.meta)}{_unseen(self.meta)}; "
+                "interval: on a fixed DAG")
 
 
 #: How the command line's header line names the way missing cells were fitted (a model file's ``method``).
@@ -242,6 +300,27 @@ def _holes(meta: Mapping) -> str:
     return _HOLES.get(meta.get("method"), "")
 
 
+def _unseen(meta: Mapping) -> str:
+    return ", parent configurations the table never shows drawn as one row" if meta.get("unseen") == "tied" else ""
+
+
+def _tied_field(net: DirichletNetwork, v) -> dict:
+    """The ``tied`` field of a node's (or family's) entry in a model file: its tied rows' indices, if any."""
+    mask = net.tied_.get(v)
+    return {} if mask is None else {"tied": np.flatnonzero(mask).tolist()}
+
+
+def _tied_mask(entry: Mapping, n_cols: int) -> np.ndarray | None:
+    if "tied" not in entry:
+        return None
+    rows = np.asarray(entry["tied"], dtype=int)
+    if rows.ndim != 1 or np.any(rows < 0) or np.any(rows >= n_cols):
+        raise ValueError(f"tied rows {entry['tied']!r} are not rows of a CPT of {n_cols} parent configurations")
+    mask = np.zeros(n_cols, dtype=bool)
+    mask[rows] = True
+    return mask
+
+
 def _read_sidecar(bif_path) -> tuple[Path, dict]:
     bif_path = Path(bif_path)
     path = sidecar_path(bif_path)
@@ -267,7 +346,7 @@ def load_posterior(bif_path) -> DirichletNetwork | AveragedDirichletNetwork:
     """The posterior stored beside ``bif_path``: a :class:`DirichletNetwork` (one DAG) or an
     :class:`AveragedDirichletNetwork` (the DAGs of a bootstrap); errors as :meth:`DirichletNetwork.load`."""
     path, doc = _read_sidecar(bif_path)
-    meta = {k: doc[k] for k in ("method", "prior") if k in doc}
+    meta = {k: doc[k] for k in ("method", "prior", "unseen") if k in doc}
     try:
         if doc.get("version", _VERSION) == _AVERAGED_VERSION:
             return AveragedDirichletNetwork._from_doc(doc, meta)
@@ -275,11 +354,12 @@ def load_posterior(bif_path) -> DirichletNetwork | AveragedDirichletNetwork:
         structure = CPTStructure(nodes, {n["name"]: list(n["states"]) for n in doc["nodes"]},
                                  {n["name"]: list(n["parents"]) for n in doc["nodes"]})
         alpha = {n["name"]: np.asarray(n["alpha"], dtype=float) for n in doc["nodes"]}
+        tied = {n["name"]: _tied_mask(n, len(alpha[n["name"]])) for n in doc["nodes"]}
     except (ValueError, KeyError, TypeError, IndexError) as err:
         raise ModelError(f"{path}: not a readable bnrl posterior file ({err}); rewrite it with `bnrl learn "
                          "--out` or `bnrl fit`") from None
     return DirichletNetwork(structure, alpha, equivalent_sample_size=doc.get("equivalent_sample_size"),
-                            n_rows=doc.get("n_rows"), meta=meta)
+                            n_rows=doc.get("n_rows"), meta=meta, tied=tied)
 
 
 def family_concentrations(codes: np.ndarray, parent_codes: list[np.ndarray], card: int, parent_cards: list[int],
@@ -350,7 +430,8 @@ class AveragedDirichletNetwork:
     @classmethod
     def from_table(cls, codes: np.ndarray, columns: list, states: Mapping, fixed_dag, dags, arcs: pd.DataFrame,
                    equivalent_sample_size: float = 1.0, bootstrap: Mapping | None = None,
-                   missing: str = "em", seed: int = 0, prior: str = DEFAULT_CPT_PRIOR) -> AveragedDirichletNetwork:
+                   missing: str = "em", seed: int = 0, prior: str = DEFAULT_CPT_PRIOR,
+                   unseen: str = DEFAULT_UNSEEN) -> AveragedDirichletNetwork:
         """From the full table's codes (``(m, d)``, ``-1`` missing) over ``columns``, the fixed DAG, the
         bootstrap's ``dags`` (repeats merged, weight = count) and their ``arcs``.
 
@@ -367,11 +448,14 @@ class AveragedDirichletNetwork:
         leave out; ``"available"``: BDeu + the counts of the rows observing the family, as on a complete
         table. ``prior`` names the CPT prior (:data:`bnrl.models.dirichlet.CPT_PRIORS`), built per family from
         the rows observing it (:func:`bnrl.models.dirichlet.prior_concentrations`) and the same for EM and
-        imputation, which add their counts to it."""
+        imputation, which add their counts to it. ``unseen`` (:data:`UNSEEN_ROWS`): ``"tied"`` draws each
+        CPT's parent configurations that no row observing the family shows as one row (:func:`tie_unseen`,
+        its concentration the sum of theirs: prior plus, with holes, their expected or imputed counts)."""
         import networkx as nx
 
         check_choice("missing", missing, FILE_MISSING_METHODS)
         check_choice("prior", prior, CPT_PRIORS)
+        check_choice("unseen", unseen, UNSEEN_ROWS)
         pos = {c: j for j, c in enumerate(columns)}
         text = {c: [str(x) for x in states[c]] for c in columns}
         cards = [len(text[c]) for c in columns]
@@ -393,19 +477,28 @@ class AveragedDirichletNetwork:
             return fitted[key]
 
         priors: dict = {}  # (node, parents) -> the family's prior concentrations (from its available cases)
+        seen: dict = {}  # (node, parents) -> the family's counts over the rows observing it
+
+        def seen_counts(v, parents_v) -> np.ndarray:
+            key = (v, tuple(parents_v))
+            if key not in seen:
+                seen[key] = _family_counts(codes[:, pos[v]], [codes[:, pos[p]] for p in parents_v], cards[pos[v]],
+                                           [cards[pos[p]] for p in parents_v])
+            return seen[key]
 
         def prior_alpha(v, parents_v) -> np.ndarray:
             key = (v, tuple(parents_v))
             if key not in priors:
-                counts = _family_counts(codes[:, pos[v]], [codes[:, pos[p]] for p in parents_v], cards[pos[v]],
-                                        [cards[pos[p]] for p in parents_v])
-                priors[key] = prior_concentrations(counts, prior, equivalent_sample_size)
+                priors[key] = prior_concentrations(seen_counts(v, parents_v), prior, equivalent_sample_size)
             return priors[key]
+
+        def tie(v, parents_v, a) -> tuple[np.ndarray, np.ndarray | None]:
+            return tie_unseen(a, seen_counts(v, parents_v)) if unseen == "tied" else (a, None)
 
         def network(dag, imputation: int | None = None, n_imputations: int = 1):
             order = list(nx.lexicographical_topological_sort(dag, key=lambda v: pos[v]))
             parents = {v: sorted(dag.predecessors(v), key=lambda p: pos[p]) for v in order}
-            alpha = {}
+            alpha, tied = {}, {}
             if method in ("em", "impute"):
                 par, alpha0, res = em_fit(parents)
                 counts = res.counts
@@ -413,16 +506,17 @@ class AveragedDirichletNetwork:
                     counts = impute_draws(codes, cards, par, alpha0, res.cpts, n_imputations,
                                           seed=[int(seed), imputation])[-1]
                 alpha = {c: alpha0[j] + counts[j] for j, c in enumerate(columns)}
+                tied = {}
+                for c in columns:
+                    alpha[c], tied[c] = tie(c, parents[c], alpha[c])
             for v in order if not alpha else ():
                 key = (v, tuple(parents[v]))
                 if key not in cache:
-                    cache[key] = prior_alpha(v, parents[v]) + _family_counts(
-                        codes[:, pos[v]], [codes[:, pos[p]] for p in parents[v]], len(text[v]),
-                        [len(text[p]) for p in parents[v]])
-                alpha[v] = cache[key]
+                    cache[key] = tie(v, parents[v], prior_alpha(v, parents[v]) + seen_counts(v, parents[v]))
+                alpha[v], tied[v] = cache[key]
             return DirichletNetwork(CPTStructure(order, text, parents), alpha,
                                     equivalent_sample_size=equivalent_sample_size, n_rows=int(len(codes)),
-                                    meta={"method": method, "prior": prior})
+                                    meta={"method": method, "prior": prior, "unseen": unseen}, tied=tied)
 
         fixed = network(fixed_dag)  # first: EM on it starts where CPTPosterior.fit's does (available cases)
         groups: dict = {}
@@ -472,7 +566,8 @@ class AveragedDirichletNetwork:
         how = self.bootstrap.get("method", "?")
         if self.bootstrap.get("missing_structure") == "sem":  # bnrl.structure.discrete_missing's bootstrap
             how += " on resamples completed by draws from the EM fit"
-        return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}{_holes(self.meta)}; "
+        return (f"Dirichlet CPT posteriors of {self.n_rows_} rows (stored beside the model){ess}{_holes(self.meta)}"
+                f"{_unseen(self.meta)}; "
                 f"interval: averaged over {self.n_structures} structures ({self.n_distinct} distinct; bootstrap DAGs by "
                 f"{how})")
 
@@ -491,7 +586,8 @@ class AveragedDirichletNetwork:
                 key = (v, tuple(net.structure_.parents[v]), id(a))
                 if key not in ids:
                     ids[key] = len(families)
-                    families.append({"node": v, "parents": list(net.structure_.parents[v]), "alpha": a.tolist()})
+                    families.append({"node": v, "parents": list(net.structure_.parents[v]), "alpha": a.tolist(),
+                                     **_tied_field(net, v)})
                 out.append(ids[key])
             return out
 
@@ -500,7 +596,7 @@ class AveragedDirichletNetwork:
                "bif_sha256": _digest(bif_path), "equivalent_sample_size": self.equivalent_sample_size,
                "n_rows": self.n_rows_, **self.meta, "bootstrap": self.bootstrap,
                "nodes": [{"name": v, "states": list(f.states[v]), "parents": list(f.parents[v]),
-                          "alpha": self.fixed.alpha_post_[v].tolist()} for v in f.nodes],
+                          "alpha": self.fixed.alpha_post_[v].tolist(), **_tied_field(self.fixed, v)} for v in f.nodes],
                "structures": [{"weight": float(w), "families": refs(m)} for m, w in zip(self.members, self.weights,
                                                                                          strict=True)],
                "families": families,
@@ -515,15 +611,17 @@ class AveragedDirichletNetwork:
         fixed = DirichletNetwork(CPTStructure([n["name"] for n in doc["nodes"]], states,
                                               {n["name"]: list(n["parents"]) for n in doc["nodes"]}),
                                  {n["name"]: np.asarray(n["alpha"], dtype=float) for n in doc["nodes"]},
-                                 equivalent_sample_size=ess, n_rows=n_rows, meta=meta)
+                                 equivalent_sample_size=ess, n_rows=n_rows, meta=meta,
+                                 tied={n["name"]: _tied_mask(n, len(n["alpha"])) for n in doc["nodes"]})
         fams = doc["families"]
         alphas = [np.asarray(f["alpha"], dtype=float) for f in fams]
+        ties = [_tied_mask(f, len(a)) for f, a in zip(fams, alphas, strict=True)]
 
         def network(ref):
             order = [fams[i]["node"] for i in ref]
             structure = CPTStructure(order, states, {fams[i]["node"]: list(fams[i]["parents"]) for i in ref})
             return DirichletNetwork(structure, {fams[i]["node"]: alphas[i] for i in ref}, equivalent_sample_size=ess,
-                                    n_rows=n_rows, meta=meta)
+                                    n_rows=n_rows, meta=meta, tied={fams[i]["node"]: ties[i] for i in ref})
 
         arcs = pd.DataFrame(doc["arcs"], columns=["source", "target", "strength", "direction"])
         return cls(fixed, [network(st["families"]) for st in doc["structures"]],
