@@ -49,8 +49,8 @@ from bnrl.experiments.shipped import write_shipped
 from bnrl.graphs import structure_metrics
 from bnrl.inference import query
 from bnrl.io import atomic_write_frame
-from bnrl.models.dirichlet import CPT_PRIORS, DEFAULT_CPT_PRIOR
-from bnrl.models.posterior_file import UNSEEN_ROWS, AveragedDirichletNetwork
+from bnrl.models.dirichlet import CPT_PRIORS, DEFAULT_CPT_PRIOR, UNSEEN_ROWS
+from bnrl.models.posterior_file import AveragedDirichletNetwork
 from bnrl.whatif import learn_model, to_dag
 
 NETWORKS = "child,insurance,water,mildew,barley,hailfinder"

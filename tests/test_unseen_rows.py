@@ -17,14 +17,12 @@ import pytest
 
 from bnrl.data.discrete import encode_discrete
 from bnrl.errors import ConfigError, ModelError
-from bnrl.models.dirichlet import prior_concentrations
+from bnrl.models.dirichlet import UNSEEN_ROWS, prior_concentrations, tie_unseen
 from bnrl.models.posterior_file import (
-    UNSEEN_ROWS,
     AveragedDirichletNetwork,
     DirichletNetwork,
     load_posterior,
     sidecar_path,
-    tie_unseen,
     tied_draws,
 )
 
@@ -175,3 +173,38 @@ def test_the_coverage_benchmark_runs_tied_beside_independent(tmp_path):
     assert set(pd.read_csv(out)["prior"]) == {"bdeu", "bdeu:tied"}
     bad = bench("--priors", "bdeu:shared")
     assert bad.returncode != 0 and "--priors" in bad.stderr
+
+
+def test_a_fixed_dag_fit_ties_in_memory_and_in_its_model_file(tmp_path):
+    from bnrl.inference.posterior import posterior_query
+    from bnrl.models.cpt import CPTPosterior
+    from bnrl.whatif import save_model
+
+    tab = _read(tmp_path, _many_states())
+    frame = tab.state_frame()
+    posts = {u: CPTPosterior(GRAPH, states=tab.states, unseen=u).fit(frame, show_progress=False) for u in UNSEEN_ROWS}
+    tied = posts["tied"]
+    assert tied.unseen_ == "tied" and set(tied.tied_) == {"c"}
+    np.testing.assert_array_equal(tied.tied_["c"], posts["independent"].counts_["c"].sum(1) == 0)
+    draws = tied.posterior_samples(200, seed=0)["c"].numpy()
+    rows = np.flatnonzero(tied.tied_["c"])
+    assert np.all(draws[:, rows] == draws[:, rows[:1]])
+    width = {}
+    for u, post in posts.items():
+        ans = posterior_query(post, "c", do={"a": "a3"}, samples=3000, seed=1)
+        width[u] = float(ans.loc["TRUE", "upper"] - ans.loc["TRUE", "lower"])
+        path = save_model(post, tmp_path / f"{u}.bif")
+        back = load_posterior(path)
+        assert back.meta["unseen"] == u and set(back.tied_) == set(post.tied_)
+        file_ans = back.query(["c"], do={"a": "a3"}, samples=3000, seed=1)
+        file_width = float(file_ans.loc["TRUE", "upper"] - file_ans.loc["TRUE", "lower"])
+        assert abs(file_width - width[u]) < 0.25 * width[u]  # torch's and numpy's draws of one posterior
+        np.testing.assert_allclose(file_ans["point"], ans["point"], atol=1e-9)
+    assert width["tied"] > 1.2 * width["independent"]
+    small = pd.DataFrame({"a": ["x", "y", "x", "y"], "b": ["u", "u", "v", "u"], "c": ["TRUE", "FALSE", "TRUE", "TRUE"]})
+    nuts = CPTPosterior(GRAPH).fit(small, method="nuts", num_samples=10, num_warmup=10, show_progress=False)
+    assert nuts.unseen_ == "independent" and nuts.tied_ == {}  # NUTS draws the independent rows' model
+    with pytest.raises(ConfigError, match="NUTS"):
+        CPTPosterior(GRAPH, states=tab.states, unseen="tied").fit(frame, method="nuts", show_progress=False)
+    with pytest.raises(ConfigError, match="unseen"):
+        CPTPosterior(GRAPH, unseen="pooled")

@@ -62,10 +62,13 @@ from bnrl.models.cpt_structure import CPTStructure, _plain
 from bnrl.models.diagnostics import mcmc_diagnostics, warn_unconverged
 from bnrl.models.dirichlet import (
     CPT_PRIORS,
+    DEFAULT_UNSEEN,
     ESS_PRIORS,
+    UNSEEN_ROWS,
     dirichlet_marginals,
     dirichlet_posterior,
     prior_concentrations,
+    tie_unseen,
 )
 from bnrl.models.em import em_cpts
 
@@ -237,6 +240,12 @@ class CPTPosterior:
         The equivalent sample size of ``"bdeu"``, ``"bds"`` and ``"hierarchical"``, > 0.
     concentration : float, optional
         The cell concentration of ``prior="uniform"``, > 0.
+    unseen : {"independent", "tied"} or None
+        How the parent configurations no row observing the family shows are drawn
+        (:data:`bnrl.models.dirichlet.UNSEEN_ROWS`): ``"tied"`` as one default row holding the sum of their
+        concentrations (:func:`bnrl.models.dirichlet.tie_unseen`), ``"independent"`` each on its own. None: the
+        default (:data:`bnrl.models.dirichlet.DEFAULT_UNSEEN`) for the Dirichlet posteriors; NUTS draws the
+        independent rows' model, so it is ``"independent"`` there.
 
     Attributes
     ----------
@@ -256,6 +265,11 @@ class CPTPosterior:
         Counts of each (parent configuration, state) over the rows where the node and its parents are observed.
     method_ : str
         The method used (``"auto"`` resolved).
+    unseen_ : str or None
+        How the fit draws the unseen rows (``unseen`` resolved).
+    tied_ : dict of numpy.ndarray
+        ``node -> mask`` of its tied rows (nodes with fewer than two unseen rows absent); their ``alpha_post_``
+        rows hold the tied concentration.
     em_ : bnrl.models.em.EMResult or None
         After ``"em"``: the expected counts, the CPTs and the objective per iteration; None otherwise.
     losses_ : list of float
@@ -277,12 +291,16 @@ class CPTPosterior:
         prior: str | Mapping[Hashable, Any] = "bdeu",
         equivalent_sample_size: float = 1.0,
         concentration: float | None = None,
+        unseen: str | None = None,
     ) -> None:
         self.graph = graph
         self.states = states
         self.prior = prior
         self.equivalent_sample_size = equivalent_sample_size
         self.concentration = concentration
+        if unseen is not None:
+            check_choice("unseen", unseen, UNSEEN_ROWS)
+        self.unseen = unseen
         self._dag = check_dag(graph)
         self._check_prior_options()
         self._known_states, self._parent_order = self._read_graph(graph, states)
@@ -295,6 +313,8 @@ class CPTPosterior:
         self.method_: str | None = None
         self.losses_: list[float] = []
         self.em_ = None
+        self.unseen_: str | None = None
+        self.tied_: dict[Hashable, np.ndarray] = {}
 
     # --- set-up --------------------------------------------------------------------------------------------
     def _check_prior_options(self) -> None:
@@ -514,8 +534,17 @@ class CPTPosterior:
         elif method == "svi":
             self._fit_svi(codes, num_steps, learning_rate, show_progress)
         else:
+            if self.unseen == "tied":
+                raise ConfigError("unseen='tied' draws a Dirichlet posterior's unseen rows as one; NUTS draws the "
+                                  "independent rows' model. Use method='conjugate', 'em' or 'svi', or unseen=None")
             self._fit_nuts(codes, num_samples, num_samples if num_warmup is None else num_warmup, show_progress)
         self.method_ = method
+        self.unseen_, self.tied_ = ("independent", {}) if method == "nuts" else (self.unseen or DEFAULT_UNSEEN, {})
+        if self.unseen_ == "tied":  # the rows no row observing the family shows, drawn as one (tie_unseen)
+            for v in structure.nodes:
+                self.alpha_post_[v], mask = tie_unseen(self.alpha_post_[v], self.counts_[v])
+                if mask is not None:
+                    self.tied_[v] = mask
         return self
 
     def _fit_svi(self, codes, num_steps: int, lr: float, show_progress: bool) -> None:
@@ -596,7 +625,11 @@ class CPTPosterior:
         draws = Predictive(cpt_prior, num_samples=int(n), return_sites=sites, parallel=True)(
             s, _tensors(self.alpha_post_)
         )
-        return {v: draws[f"theta_{v}"].reshape(int(n), *s.shape(v)) for v in s.nodes}
+        out = {v: draws[f"theta_{v}"].reshape(int(n), *s.shape(v)) for v in s.nodes}
+        for v, mask in self.tied_.items():  # tied rows hold one concentration: the first one's draw is theirs
+            rows = torch.as_tensor(np.flatnonzero(mask))
+            out[v][:, rows] = out[v][:, rows[:1]]
+        return out
 
     def posterior_mean(self) -> dict[Hashable, np.ndarray]:
         """Posterior mean CPT of every node, ``(n_cols, card)`` (alpha_post / row sum, or the draws' mean)."""

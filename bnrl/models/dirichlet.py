@@ -18,8 +18,8 @@ import numpy as np
 from bnrl.checks import check_choice, check_number
 from bnrl.errors import ConfigError, DataError
 
-__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "ESS_PRIORS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
-           "hierarchical_concentrations", "mixture_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet"]
+__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "DEFAULT_UNSEEN", "ESS_PRIORS", "UNSEEN_ROWS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
+           "hierarchical_concentrations", "mixture_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet", "tie_unseen"]
 
 #: The named CPT parameter priors :func:`prior_concentrations` builds.
 CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "bdeu_eb", "hierarchical", "mixture")
@@ -27,6 +27,10 @@ CPT_PRIORS: tuple[str, ...] = ("bdeu", "bds", "k2", "jeffreys", "perks", "bdeu_e
 ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "bdeu_eb", "hierarchical", "mixture")
 #: The prior a learnt or fitted discrete model uses unless told otherwise.
 DEFAULT_CPT_PRIOR = "bdeu"
+#: How the rows of a CPT that no row of the table informs are drawn (:func:`tie_unseen`).
+UNSEEN_ROWS: tuple[str, ...] = ("independent", "tied")
+#: The way a learnt or fitted model draws them unless told otherwise.
+DEFAULT_UNSEEN = "independent"
 
 
 def check_concentration(alpha, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -321,3 +325,26 @@ def prior_concentrations(counts: np.ndarray, prior: str = DEFAULT_CPT_PRIOR,
     if prior == "mixture":
         return mixture_concentrations(counts, ess)[0]
     return hierarchical_concentrations(counts, ess)[0]
+
+
+def tie_unseen(alpha: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(alpha, tied)``: the parent configurations no row of the table shows (``seen``'s row sums are 0), if
+    there are two or more, made one default row (Friedman & Goldszmidt 1996, "Learning Bayesian networks with
+    local structure", UAI: a default table), else ``tied = None``.
+
+    Each tied row then holds the default row's concentration, the sum of the tied rows' concentrations (BDe's
+    mass of the context they form: ``q0 ESS / (q r)`` per cell under BDeu for ``q0`` unseen rows), and
+    :func:`bnrl.models.posterior_file.tied_draws` draws them as ONE row. Why: drawn independently, the unseen rows' draws average out in
+    any answer that sums over many of them, and its interval shrinks like one over the root of their number
+    although no data informs any of them; drawn together, that ignorance stays whole. The rows hold no
+    counts, so no likelihood or score changes, and each row's posterior mean is unchanged (the tied rows'
+    concentrations are proportional to their own under every prior that is the same on each row; under a
+    prior that is not, their mean becomes the default row's). ``seen``: the family's counts over the rows
+    observing it (available cases on a table with holes), ``(n_cols, card)`` like ``alpha``."""
+    alpha = np.asarray(alpha, dtype=float)
+    mask = np.asarray(seen).sum(axis=1) == 0
+    if int(mask.sum()) < 2:
+        return alpha, None
+    out = alpha.copy()
+    out[mask] = alpha[mask].sum(axis=0)
+    return out, mask

@@ -38,12 +38,18 @@ from bnrl.inference.exact import as_targets, check_assignment
 from bnrl.inference.posterior import answer_frame
 from bnrl.io import atomic_write_text
 from bnrl.models.cpt_structure import CPTStructure
-from bnrl.models.dirichlet import CPT_PRIORS, DEFAULT_CPT_PRIOR, prior_concentrations
+from bnrl.models.dirichlet import (
+    CPT_PRIORS,
+    DEFAULT_CPT_PRIOR,
+    DEFAULT_UNSEEN,
+    UNSEEN_ROWS,
+    prior_concentrations,
+    tie_unseen,
+)
 from bnrl.models.em import available_counts, em_cpts, impute_draws
 
-__all__ = ["DEFAULT_UNSEEN", "FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "UNSEEN_ROWS", "AveragedDirichletNetwork",
-           "DirichletNetwork", "dirichlet_draws", "family_concentrations", "load_posterior", "sidecar_path", "split_draws",
-           "tie_unseen", "tied_draws"]
+__all__ = ["FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork",
+           "dirichlet_draws", "family_concentrations", "load_posterior", "sidecar_path", "split_draws", "tied_draws"]
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
 _VERSION = 1
@@ -53,10 +59,6 @@ _AVERAGED_VERSION = 2
 DRAW_BUDGET = 20_000_000
 #: How :meth:`AveragedDirichletNetwork.from_table` fits each DAG's CPTs when cells are missing.
 FILE_MISSING_METHODS: tuple[str, ...] = ("em", "impute", "available")
-#: How the rows of a CPT that no row of the table informs are drawn (:func:`tie_unseen`).
-UNSEEN_ROWS: tuple[str, ...] = ("independent", "tied")
-#: The way a learnt or fitted model draws them unless told otherwise.
-DEFAULT_UNSEEN = "independent"
 #: What replaces ``.bif`` (or ``.bif.gz``) in the posterior's file name.
 SIDECAR_SUFFIX = ".posterior.json"
 
@@ -87,29 +89,6 @@ def dirichlet_draws(alpha: np.ndarray, n: int, rng: np.random.Generator) -> np.n
     log_g -= log_g.max(axis=-1, keepdims=True)
     g = np.exp(log_g)
     return g / g.sum(axis=-1, keepdims=True)
-
-
-def tie_unseen(alpha: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """``(alpha, tied)``: the parent configurations no row of the table shows (``seen``'s row sums are 0), if
-    there are two or more, made one default row (Friedman & Goldszmidt 1996, "Learning Bayesian networks with
-    local structure", UAI: a default table), else ``tied = None``.
-
-    Each tied row then holds the default row's concentration, the sum of the tied rows' concentrations (BDe's
-    mass of the context they form: ``q0 ESS / (q r)`` per cell under BDeu for ``q0`` unseen rows), and
-    :func:`tied_draws` draws them as ONE row. Why: drawn independently, the unseen rows' draws average out in
-    any answer that sums over many of them, and its interval shrinks like one over the root of their number
-    although no data informs any of them; drawn together, that ignorance stays whole. The rows hold no
-    counts, so no likelihood or score changes, and each row's posterior mean is unchanged (the tied rows'
-    concentrations are proportional to their own under every prior that is the same on each row; under a
-    prior that is not, their mean becomes the default row's). ``seen``: the family's counts over the rows
-    observing it (available cases on a table with holes), ``(n_cols, card)`` like ``alpha``."""
-    alpha = np.asarray(alpha, dtype=float)
-    mask = np.asarray(seen).sum(axis=1) == 0
-    if int(mask.sum()) < 2:
-        return alpha, None
-    out = alpha.copy()
-    out[mask] = alpha[mask].sum(axis=0)
-    return out, mask
 
 
 def tied_draws(alpha: np.ndarray, tied: np.ndarray | None, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -161,11 +140,9 @@ class DirichletNetwork:
 
     # --- from a fit, to and from a file -------------------------------------------------------------------
     @classmethod
-    def from_posterior(cls, posterior, unseen: str = DEFAULT_UNSEEN) -> DirichletNetwork:
-        """From a fitted :class:`~bnrl.models.cpt.CPTPosterior` (conjugate or SVI), states as text; ``unseen``
-        (:data:`UNSEEN_ROWS`): ``"tied"`` draws the parent configurations its counts never show as one row
-        (:func:`tie_unseen`)."""
-        check_choice("unseen", unseen, UNSEEN_ROWS)
+    def from_posterior(cls, posterior) -> DirichletNetwork:
+        """From a fitted :class:`~bnrl.models.cpt.CPTPosterior` (conjugate, EM or SVI), states as text, its
+        tied rows (``unseen="tied"``, :func:`bnrl.models.dirichlet.tie_unseen`) kept."""
         s = posterior.structure_
         if s is None or posterior.alpha_post_ is None:
             raise ModelError("the CPT posterior holds no Dirichlet concentrations (fit it with method "
@@ -173,14 +150,10 @@ class DirichletNetwork:
         text = CPTStructure(list(s.nodes), {v: [str(x) for x in s.states[v]] for v in s.nodes},
                             {v: list(s.parents[v]) for v in s.nodes})
         ess = posterior.equivalent_sample_size if posterior.prior in CPT_PRIORS else None
-        alpha, tied = dict(posterior.alpha_post_), {}
-        if unseen == "tied":
-            for v in s.nodes:
-                alpha[v], tied[v] = tie_unseen(alpha[v], posterior.counts_[v])
         meta = {"method": posterior.method_, "prior": posterior.prior if isinstance(posterior.prior, str) else "custom",
-                "unseen": unseen}
-        return cls(text, alpha, equivalent_sample_size=ess, n_rows=getattr(posterior, "n_rows_", None), meta=meta,
-                   tied=tied)
+                "unseen": posterior.unseen_}
+        return cls(text, posterior.alpha_post_, equivalent_sample_size=ess, n_rows=getattr(posterior, "n_rows_", None),
+                   meta=meta, tied=posterior.tied_)
 
     def save(self, bif_path) -> Path:
         """Write the sidecar of the (already written) BIF file ``bif_path`` atomically; return its path."""
