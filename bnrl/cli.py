@@ -22,6 +22,7 @@ from bnrl.experiments.grid import bench_options
 from bnrl.experiments.shipped import ship_marl, ship_structure, write_shipped
 from bnrl.graphs import check_dag, is_dag, read_graph, structure_metrics, write_graph
 from bnrl.io import atomic_write_frame
+from bnrl.models.dirichlet import DEFAULT_UNSEEN, FIT_UNSEEN, UNSEEN_ROWS
 from bnrl.models.em import MISSING_METHODS
 from bnrl.models.posterior_file import sidecar_path
 from bnrl.report import build_report
@@ -449,7 +450,7 @@ def learn_cmd(
             report["strong_arcs"] = int((posterior.arcs["strength"] >= 0.5).sum())
         else:
             posterior = fit_model(result.graph, table, kind, equivalent_sample_size=ess, seed=seed,
-                                  missing_method=missing_method)
+                                  missing_method=missing_method, unseen=DEFAULT_UNSEEN if kind == "discrete" else None)
             report["structure"] = "on a fixed DAG"
     if out is not None:
         if bif_out:
@@ -518,6 +519,9 @@ def fit_cmd(
     na_values: str | None = typer.Option(None, "--na-values", help=NA_HELP),
     ess: float = typer.Option(1.0, "--ess", help="Discrete: the BDeu equivalent sample size of the Dirichlet prior."),
     missing: str | None = typer.Option(None, "--missing", help=MISSING_HELP),
+    unseen: str | None = typer.Option(None, "--unseen", help="Discrete: how the parent configurations the table "
+                                      "never shows are drawn: tied (as one row) or independent (default: "
+                                      f"{FIT_UNSEEN})."),
 ) -> None:
     """Fit the parameter posterior of a graph you supply to a table and write the model file (.bif: with its
     posterior beside it, model.posterior.json)."""
@@ -526,7 +530,9 @@ def fit_cmd(
     kind, table = load_typed_table(data, data_type.value, max_states, na_values=na_values, allow_missing=True)
     _check_kind(out, kind)
     missing_method, _ = _missing_options(kind, missing, None, averaged=False)
-    posterior = fit_model(dag, table, kind, equivalent_sample_size=ess, missing_method=missing_method)
+    if unseen is not None:
+        check_choice("--unseen", unseen, UNSEEN_ROWS)
+    posterior = fit_model(dag, table, kind, equivalent_sample_size=ess, missing_method=missing_method, unseen=unseen)
     save_model(posterior, out)
     typer.echo(f"wrote {out} ({kind} network: {dag.number_of_nodes()} nodes, {dag.number_of_edges()} edges, "
                f"fitted on {len(table.codes) if kind == 'discrete' else len(table)} rows)")

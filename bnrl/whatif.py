@@ -45,6 +45,7 @@ from bnrl.data.loading import read_cells
 from bnrl.errors import ConfigError, DataError, ModelError, NodeMismatchError, QueryError
 from bnrl.graphs import to_digraph
 from bnrl.inference import posterior_query, query
+from bnrl.models.dirichlet import DEFAULT_UNSEEN, FIT_UNSEEN
 from bnrl.models.em import MISSING_METHODS
 from bnrl.models.posterior_file import (
     AveragedDirichletNetwork,
@@ -95,7 +96,7 @@ def to_dag(graph: nx.DiGraph) -> nx.DiGraph:
 
 
 def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed: int = 0,
-              missing_method: str = "em"):
+              missing_method: str = "em", unseen: str | None = None):
     """The parameter posterior on ``graph``: a fitted ``CPTPosterior`` (discrete ``table``, a
     :class:`~bnrl.data.discrete.DiscreteTable` or frame of states) or ``LinearGaussianPosterior`` (a frame).
 
@@ -105,15 +106,21 @@ def fit_model(graph, table, kind: str, equivalent_sample_size: float = 1.0, seed
     ``"em"`` (the default: EM for the CPTs, the posterior Dirichlet(BDeu + expected counts at the fixed point);
     valid when cells are missing at random), ``"available"`` (each CPT's Dirichlet posterior from the rows
     observing its family; valid only when cells are missing completely at random) or ``"svi"`` (the holes
-    enumerated by Pyro; far slower, see ``CPTPosterior.fit``)."""
+    enumerated by Pyro; far slower, see ``CPTPosterior.fit``). ``unseen`` (discrete): how each CPT's parent
+    configurations that no row shows are drawn (:data:`bnrl.models.dirichlet.UNSEEN_ROWS`); None: the default
+    for a DAG the user gives (:data:`bnrl.models.dirichlet.FIT_UNSEEN`, chosen by ``benchmarks/bench_coverage.py
+    --structure true``; docs/benchmarks.md)."""
     dag = to_dag(nx.DiGraph(graph))
+    if unseen is not None and kind != "discrete":
+        raise ConfigError("unseen applies to a discrete table's CPTs; a continuous model has none")
     if kind == "discrete":
         from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
         tab = table if isinstance(table, DiscreteTable) else encode_discrete(table, max_states=DEFAULT_MAX_STATES,
                                                                              allow_missing=True)
         _same_nodes(dag, tab.columns)
-        post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size)
+        post = CPTPosterior(dag, states=tab.states, equivalent_sample_size=equivalent_sample_size,
+                            unseen=FIT_UNSEEN if unseen is None else unseen)
         if tab.has_missing:  # EM by default (CPTPosterior.fit's "em"); "available" and "svi" by name
             check_choice("missing_method", missing_method, MISSING_METHODS)
             check_family_rows(dag, tab)
@@ -509,7 +516,7 @@ def average_model(graph, table, n_boot: int | None = None, method: str | None = 
     missing_structure = missing_structure or DEFAULT_MISSING_STRUCTURE
     check_choice("missing_structure", missing_structure, MISSING_STRUCTURES)
     fixed = fit_model(graph, tab, "discrete", equivalent_sample_size=equivalent_sample_size, seed=seed,
-                      missing_method="em" if missing_method == "impute" else missing_method)
+                      missing_method="em" if missing_method == "impute" else missing_method, unseen=DEFAULT_UNSEEN)
     if missing_structure == "sem" and tab.has_missing:
         dags = augmented_bootstrap_dags(tab, to_dag(nx.DiGraph(graph)), n_boot, method=method, score=score,
                                         equivalent_sample_size=equivalent_sample_size, seed=seed,
@@ -653,7 +660,8 @@ def learn_model(kind: str, table, structure: str | None = None, n_boot: int | No
                    missing_structure=missing_structure, **options)
     if structure == "fixed":
         return result, fit_model(result.graph, table, kind, equivalent_sample_size=equivalent_sample_size, seed=seed,
-                                 missing_method=missing_method)
+                                 missing_method=missing_method,
+                                 unseen=DEFAULT_UNSEEN if kind == "discrete" else None)
     return result, average_model(result.graph, table, n_boot=n_boot, method=boot_method, score=score or "bic",
                                  equivalent_sample_size=equivalent_sample_size, seed=seed,
                                  missing_method=missing_method, kind=kind, missing_structure=missing_structure,

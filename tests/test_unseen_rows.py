@@ -208,3 +208,33 @@ def test_a_fixed_dag_fit_ties_in_memory_and_in_its_model_file(tmp_path):
         CPTPosterior(GRAPH, states=tab.states, unseen="tied").fit(frame, method="nuts", show_progress=False)
     with pytest.raises(ConfigError, match="unseen"):
         CPTPosterior(GRAPH, unseen="pooled")
+
+
+def test_bnrl_fit_draws_unseen_rows_as_the_option_says(tmp_path, monkeypatch, capsys):
+    from bnrl.cli import main
+    from bnrl.graphs import write_graph
+    from bnrl.models.dirichlet import FIT_UNSEEN
+
+    def run(*args) -> tuple[int, str]:
+        monkeypatch.setattr(sys, "argv", ["bnrl", *map(str, args)])
+        with pytest.raises(SystemExit) as info:
+            main()
+        return info.value.code or 0, capsys.readouterr().err
+
+    _many_states().to_csv(tmp_path / "t.csv", index=False)
+    write_graph(GRAPH, tmp_path / "g.json")
+    for unseen in (None, *UNSEEN_ROWS):
+        out = tmp_path / f"{unseen}.bif"
+        code, err = run("fit", tmp_path / "g.json", tmp_path / "t.csv", "--out", out,
+                        *(() if unseen is None else ("--unseen", unseen)))
+        assert code == 0, err
+        doc = json.loads(sidecar_path(out).read_text())
+        assert doc["unseen"] == (unseen or FIT_UNSEEN)
+        node = next(n for n in doc["nodes"] if n["name"] == "c")
+        assert ("tied" in node) == (doc["unseen"] == "tied")
+    code, err = run("fit", tmp_path / "g.json", tmp_path / "t.csv", "--out", tmp_path / "x.bif", "--unseen", "pooled")
+    assert code == 2 and "--unseen" in err and not (tmp_path / "x.bif").exists()
+    pd.DataFrame({"a": [0.1, 0.5, 0.9, 1.3], "c": [1.0, 0.2, 0.4, 2.0], "b": [0.3, 0.1, 0.2, 0.5]}).to_csv(
+        tmp_path / "cont.csv", index=False)
+    code, err = run("fit", tmp_path / "g.json", tmp_path / "cont.csv", "--out", tmp_path / "c.json", "--unseen", "tied")
+    assert code == 2 and "unseen" in err

@@ -18,7 +18,7 @@ import numpy as np
 from bnrl.checks import check_choice, check_number
 from bnrl.errors import ConfigError, DataError
 
-__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "DEFAULT_UNSEEN", "ESS_PRIORS", "UNSEEN_ROWS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
+__all__ = ["CPT_PRIORS", "DEFAULT_CPT_PRIOR", "DEFAULT_UNSEEN", "ESS_PRIORS", "FIT_UNSEEN", "UNSEEN_ROWS", "check_concentration", "dirichlet_marginals", "dirichlet_posterior",
            "hierarchical_concentrations", "mixture_concentrations", "prior_concentrations", "row_log_marginal", "sample_dirichlet", "tie_unseen"]
 
 #: The named CPT parameter priors :func:`prior_concentrations` builds.
@@ -29,8 +29,10 @@ ESS_PRIORS: tuple[str, ...] = ("bdeu", "bds", "bdeu_eb", "hierarchical", "mixtur
 DEFAULT_CPT_PRIOR = "bdeu"
 #: How the rows of a CPT that no row of the table informs are drawn (:func:`tie_unseen`).
 UNSEEN_ROWS: tuple[str, ...] = ("independent", "tied")
-#: The way a learnt or fitted model draws them unless told otherwise.
+#: The way a learnt model (and a :class:`~bnrl.models.cpt.CPTPosterior`) draws them unless told otherwise.
 DEFAULT_UNSEEN = "independent"
+#: The way a model fitted on a DAG the user gives (``bnrl fit``, :func:`bnrl.whatif.fit_model`) draws them.
+FIT_UNSEEN = "independent"
 
 
 def check_concentration(alpha, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
