@@ -239,6 +239,35 @@ print(shipped_label(missing_meta))
 display(missing.pivot_table(index="condition", columns="way", values=["coverage", "width", "shd"]).round(3))
 
 # %% [markdown]
+# ## 3d. Parent configurations the table never shows
+#
+# A CPT has one row per configuration of its parents, and with many-state parents most of them never appear in a
+# table: their posterior is their prior. Drawn independently, as BDeu's rows are, their draws average out in any
+# answer that sums over many of them, so the interval shrinks although no row informs any of them. Drawn as ONE
+# row (a default table, Friedman & Goldszmidt 1996, holding the summed prior mass of the rows it stands for) the
+# ignorance stays whole, and no posterior mean moves. `fit_model(..., unseen=)` and `bnrl fit --unseen` choose;
+# the default of a fit on a DAG you give, and why, is in docs/benchmarks.md ("Unseen parent configurations drawn
+# together"). Here a child of two 12-state parents: 80 rows for 144 parent configurations.
+
+# %%
+rng = np.random.default_rng(3)
+a_codes, b_codes = rng.integers(12, size=80), rng.integers(12, size=80)
+c_true = np.where(rng.random(80) < 0.8, (a_codes + b_codes) % 2 == 0, rng.random(80) < 0.5)
+pd.DataFrame({"a": [f"a{x}" for x in a_codes], "b": [f"b{x}" for x in b_codes],
+              "c": np.where(c_true, "TRUE", "FALSE")}).to_csv(work / "many_states.csv", index=False)
+kind, many = read_table(work / "many_states.csv")
+family = nx.DiGraph([("a", "c"), ("b", "c")])
+fig, axes = plt.subplots(1, 2, figsize=(8, 3), sharey=True)
+for ax, unseen in zip(axes, ("independent", "tied"), strict=True):
+    fitted = fit_model(family, many, "discrete", unseen=unseen)
+    unseen_answer = posterior_query(fitted, "c", do={"a": "a3"}, samples=samples)
+    plot_interval_answer(unseen_answer, ax=ax, title=f"P(c | do(a=a3)), unseen rows {unseen}")
+    print(f"{unseen}: {int(fitted.tied_['c'].sum()) if 'c' in fitted.tied_ else 0} tied rows;",
+          unseen_answer.loc["TRUE", ["point", "lower", "upper"]].round(3).to_dict())
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
 # ## 4. Interval width against the number of rows
 #
 # Each size is a fresh sample, a fresh structure and a fresh posterior; the interval narrows roughly like
