@@ -31,8 +31,9 @@ DEFAULT_CPT_PRIOR = "bdeu"
 UNSEEN_ROWS: tuple[str, ...] = ("independent", "tied")
 #: The way a learnt model (and a :class:`~bnrl.models.cpt.CPTPosterior`) draws them unless told otherwise.
 DEFAULT_UNSEEN = "independent"
-#: The way a model fitted on a DAG the user gives (``bnrl fit``, :func:`bnrl.whatif.fit_model`) draws them.
-FIT_UNSEEN = "independent"
+#: The way a model fitted on a DAG the user gives (``bnrl fit``, :func:`bnrl.whatif.fit_model`) draws them: tied,
+#: chosen by the TRUE-DAG coverage run of ``benchmarks/bench_coverage.py`` (docs/benchmarks.md, 2026-12-24).
+FIT_UNSEEN = "tied"
 
 
 def check_concentration(alpha, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
