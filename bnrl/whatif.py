@@ -284,11 +284,12 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
             return query(model, targets, evidence=evidence, do=do).to_frame(), "exact, on the network's own CPTs"
         from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
-        post = CPTPosterior(model, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
-                                                                                    seed=seed)
+        post = CPTPosterior(model, equivalent_sample_size=equivalent_sample_size, unseen=FIT_UNSEEN).fit(
+            data, show_progress=False, seed=seed)
         answer = posterior_query(post, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
-        return answer, (f"CPT posterior from {len(data)} rows ({post.method_}), BDeu ESS {equivalent_sample_size}, "
-                        f"{samples} draws, {level:.0%} interval; interval: on a fixed DAG")
+        tied = ", parent configurations the table never shows drawn as one row" if post.unseen_ == "tied" else ""
+        return answer, (f"CPT posterior from {len(data)} rows ({post.method_}), BDeu ESS {equivalent_sample_size}"
+                        f"{tied}, {samples} draws, {level:.0%} interval; interval: on a fixed DAG")
     if len(targets) != 1:
         raise QueryError(f"a linear-Gaussian model answers one target at a time, got {targets}")
     from bnrl.models.lgbn import (  # deferred: loads torch
@@ -427,8 +428,8 @@ def query_batch(path, queries: pd.DataFrame, data=None, samples: int = 1000, lev
         from bnrl.models.cpt import CPTPosterior  # deferred: loads pyro, torch
 
         _, net = load_model(path)
-        post = CPTPosterior(net, equivalent_sample_size=equivalent_sample_size).fit(data, show_progress=False,
-                                                                                  seed=seed)
+        post = CPTPosterior(net, equivalent_sample_size=equivalent_sample_size, unseen=FIT_UNSEEN).fit(
+            data, show_progress=False, seed=seed)
 
         def ask(t, ev, dd):
             return posterior_query(post, t, evidence=ev, do=dd, samples=samples, level=level, seed=seed)
