@@ -52,6 +52,7 @@ from bnrl.models.posterior_file import (
     DirichletNetwork,
     load_posterior,
     sidecar_path,
+    unseen_words,
 )
 from bnrl.scores.linear import VARIANCES
 
@@ -287,9 +288,8 @@ def query_model(path, targets: list[str], evidence: Mapping | None = None, do: M
         post = CPTPosterior(model, equivalent_sample_size=equivalent_sample_size, unseen=FIT_UNSEEN).fit(
             data, show_progress=False, seed=seed)
         answer = posterior_query(post, targets, evidence=evidence, do=do, samples=samples, level=level, seed=seed)
-        tied = ", parent configurations the table never shows drawn as one row" if post.unseen_ == "tied" else ""
         return answer, (f"CPT posterior from {len(data)} rows ({post.method_}), BDeu ESS {equivalent_sample_size}"
-                        f"{tied}, {samples} draws, {level:.0%} interval; interval: on a fixed DAG")
+                        f"{unseen_words(post.unseen_)}, {samples} draws, {level:.0%} interval; interval: on a fixed DAG")
     if len(targets) != 1:
         raise QueryError(f"a linear-Gaussian model answers one target at a time, got {targets}")
     from bnrl.models.lgbn import (  # deferred: loads torch

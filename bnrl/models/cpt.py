@@ -539,7 +539,8 @@ class CPTPosterior:
                                   "independent rows' model. Use method='conjugate', 'em' or 'svi', or unseen=None")
             self._fit_nuts(codes, num_samples, num_samples if num_warmup is None else num_warmup, show_progress)
         self.method_ = method
-        self.unseen_, self.tied_ = ("independent", {}) if method == "nuts" else (self.unseen or DEFAULT_UNSEEN, {})
+        self.unseen_ = "independent" if method == "nuts" else (self.unseen or DEFAULT_UNSEEN)
+        self.tied_ = {}
         if self.unseen_ == "tied":  # the rows no row observing the family shows, drawn as one (tie_unseen)
             for v in structure.nodes:
                 self.alpha_post_[v], mask = tie_unseen(self.alpha_post_[v], self.counts_[v])

@@ -49,7 +49,8 @@ from bnrl.models.dirichlet import (
 from bnrl.models.em import available_counts, em_cpts, impute_draws
 
 __all__ = ["FILE_FORMAT", "FILE_MISSING_METHODS", "SIDECAR_SUFFIX", "AveragedDirichletNetwork", "DirichletNetwork",
-           "dirichlet_draws", "family_concentrations", "load_posterior", "sidecar_path", "split_draws", "tied_draws"]
+           "dirichlet_draws", "family_concentrations", "load_posterior", "sidecar_path", "split_draws", "tied_draws",
+           "unseen_words"]
 
 FILE_FORMAT = "bnrl-dirichlet-posterior"
 _VERSION = 1
@@ -273,8 +274,14 @@ def _holes(meta: Mapping) -> str:
     return _HOLES.get(meta.get("method"), "")
 
 
+def unseen_words(unseen: str | None) -> str:
+    """``", parent configurations the table never shows drawn as one row"`` for ``"tied"``, else ``""``: how
+    the command line's header line names the way a posterior draws its unseen rows."""
+    return ", parent configurations the table never shows drawn as one row" if unseen == "tied" else ""
+
+
 def _unseen(meta: Mapping) -> str:
-    return ", parent configurations the table never shows drawn as one row" if meta.get("unseen") == "tied" else ""
+    return unseen_words(meta.get("unseen"))
 
 
 def _tied_field(net: DirichletNetwork, v) -> dict:
